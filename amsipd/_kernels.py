@@ -23,6 +23,12 @@ _NJ = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
 # updates per array argument, which at ~1 us per configuration budget is measurable.
 _NJI = dict(_NJ, inline="always")
 
+# Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand) the row
+# goes to numpy's pinv/SVD (about 1.4 % of random PA10 configurations); below
+# e_p / (tr(G)^p tr(A)/tr(G)) = GRAM_LOSS a point's V_i is computed from M_i by Jacobi rotations.
+GRAM_RTOL = 1e-4
+GRAM_LOSS = 1e-4
+
 
 @njit(**_NJI)
 def _frames(q, ca, sa, a, d, off, o, z):
@@ -131,12 +137,12 @@ def _gram(A, B, m, out):
 
 
 @njit(**_NJI)
-def _inv_sym(C, m, out):
-    """Inverse of a symmetric 2x2 or 3x3 matrix; returns False when it is (near) singular."""
+def _inv_sym(C, m, out, rtol):
+    """Inverse of a symmetric 2x2 or 3x3 matrix; False when det < rtol tr^m."""
     if m == 2:
         det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
         scale = C[0, 0] + C[1, 1]
-        if not (abs(det) > 1e-12 * scale * scale):
+        if not (abs(det) > rtol * scale * scale):
             return False
         out[0, 0] = C[1, 1] / det
         out[1, 1] = C[0, 0] / det
@@ -148,7 +154,7 @@ def _inv_sym(C, m, out):
     c02 = C[1, 0] * C[2, 1] - C[1, 1] * C[2, 0]
     det = C[0, 0] * c00 + C[0, 1] * c01 + C[0, 2] * c02
     scale = C[0, 0] + C[1, 1] + C[2, 2]
-    if not (abs(det) > 1e-12 * scale * scale * scale):
+    if not (abs(det) > rtol * scale * scale * scale):
         return False
     out[0, 0] = c00 / det
     out[1, 0] = c01 / det
@@ -187,7 +193,66 @@ def _elem_sym(G, m, p):
 
 
 @njit(**_NJI)
-def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, out_V):
+def _sv_product(Ji, Bm, Ci, Jn, m, p, M):
+    """sigma_1 ... sigma_p of M_i = J_i - (J_i J_n^T) C^-1 J_n formed explicitly (eq. 6), by
+    one-sided Jacobi rotations of its rows: accurate where the Gram matrix is ill-conditioned."""
+    n = Ji.shape[1]
+    for r in range(m):
+        for j in range(n):
+            s = Ji[r, j]
+            for u in range(m):
+                w = 0.0
+                for v in range(m):
+                    w += Bm[r, v] * Ci[v, u]
+                s -= w * Jn[u, j]
+            M[r, j] = s
+    for sweep in range(40):
+        rotated = False
+        for r in range(m - 1):
+            for c in range(r + 1, m):
+                al = 0.0
+                be = 0.0
+                ga = 0.0
+                for j in range(n):
+                    al += M[r, j] * M[r, j]
+                    be += M[c, j] * M[c, j]
+                    ga += M[r, j] * M[c, j]
+                if abs(ga) > 1e-15 * math.sqrt(al * be) and ga != 0.0:
+                    rotated = True
+                    zeta = (be - al) / (2.0 * ga)
+                    t = (1.0 if zeta >= 0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                    cs = 1.0 / math.sqrt(1.0 + t * t)
+                    sn = cs * t
+                    for j in range(n):
+                        x = M[r, j]
+                        y = M[c, j]
+                        M[r, j] = cs * x - sn * y
+                        M[c, j] = sn * x + cs * y
+        if not rotated:
+            break
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for r in range(m):
+        nr = 0.0
+        for j in range(n):
+            nr += M[r, j] * M[r, j]
+        nr = math.sqrt(nr)
+        if nr > s1:
+            s1, s2, s3 = nr, s1, s2
+        elif nr > s2:
+            s2, s3 = nr, s2
+        elif nr > s3:
+            s3 = nr
+    if p == 1:
+        return s1
+    if p == 2:
+        return s1 * s2
+    return s1 * s2 * s3
+
+
+@njit(**_NJI)
+def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V):
     """V_i of every AMSI point and E for one configuration (eqs. 6, 13-17).
 
     Uses M_i M_i^T = J_i N J_i^T = J_i J_i^T - (J_i J_n^T) (J_n J_n^T)^-1 (J_n J_i^T), so no
@@ -195,7 +260,7 @@ def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, out_V):
     """
     _jac(o, z, hand, m, Jn)
     _gram(Jn, Jn, m, C)
-    if not _inv_sym(C, m, Ci):
+    if not _inv_sym(C, m, Ci, GRAM_RTOL):
         return np.nan
     E = 0.0
     for i in range(pts.shape[0]):
@@ -210,7 +275,18 @@ def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, out_V):
                         s -= Bm[r, u] * Ci[u, v] * Bm[c, v]
                 G[r, c] = s
         e = _elem_sym(G, m, ranks[i])
-        V = cp[i] * math.sqrt(e) if e > 0.0 else 0.0
+        # Digits lost: the subtraction A - B C^-1 B^T cancels tr(A)/tr(G), and the Gram matrix
+        # squares the conditioning sigma_1^2/sigma_p^2 ~ tr(G)^p/e_p. Where the two together
+        # could cost more than ~1e-11 relative, hand the configuration to the SVD path.
+        trA = 0.0
+        trG = 0.0
+        for r in range(m):
+            trA += A[r, r]
+            trG += G[r, r]
+        if e > 0.0 and trG > 0.0 and e * trG > GRAM_LOSS * trA * trG ** ranks[i]:
+            V = cp[i] * math.sqrt(e)
+        else:
+            V = cp[i] * _sv_product(Ji, Bm, Ci, Jn, m, ranks[i], Mw)
         out_V[i] = V
         E += V
     return E
@@ -341,9 +417,10 @@ def index_batch(q, ca, sa, a, d, off, m, pts, ranks, cp, seg_from, seg_to, seg_p
     A = np.empty((m, m))
     Bm = np.empty((m, m))
     G = np.empty((m, m))
+    Mw = np.empty((m, n))
     for b in range(N):
         _frames(q[b], ca, sa, a, d, off, o, z)
-        out_E[b] = _amsi_one(o, z, m, n, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, out_V[b])
+        out_E[b] = _amsi_one(o, z, m, n, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V[b])
         out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
                                   gx0, gy0, gh, v0, v, dh)
 
@@ -386,7 +463,7 @@ def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_er
             _gram(J, J, m, C)
             for r in range(m):
                 C[r, r] += lam2
-            if not _inv_sym(C, m, Ci):
+            if not _inv_sym(C, m, Ci, 1e-14):
                 out_err[b] = math.sqrt(err2)
                 break
             for r in range(m):

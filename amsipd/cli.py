@@ -1,0 +1,166 @@
+"""The ``amsipd`` command line. A user error prints one clear line per problem and exits 2; no
+traceback. Every command takes ``--json`` for machine-readable output."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from .errors import AmsipError, ConfigError
+
+EXIT_USAGE = 2
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+
+
+def _print_table(headers: list[str], rows: list[list], out=sys.stdout) -> None:
+    cells = [[h for h in headers]] + [[f"{c:.6g}" if isinstance(c, float) else str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    for k, r in enumerate(cells):
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths)), file=out)
+        if k == 0:
+            print("  ".join("-" * w for w in widths), file=out)
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_check_config(args) -> int:
+    from .config import check_file
+
+    problems = [p for f in args.files for p in check_file(f)]
+    if args.json:
+        print(json.dumps({"ok": not problems, "problems": problems}))
+    else:
+        for p in problems:
+            print(p, file=sys.stderr)
+        if not problems:
+            print(f"{len(args.files)} file(s) valid")
+    return EXIT_USAGE if problems else 0
+
+
+def cmd_index(args) -> int:
+    from .index import evaluate
+    from .model import load_world
+
+    world = load_world(args.scene)
+    for q in args.q:
+        if len(q) != world.arm.n:
+            raise ConfigError([f"--q {','.join(map(str, q))}: {len(q)} values for the {world.arm.n} "
+                               f"joints of {world.arm.name} (allowed: {world.arm.n} angles in rad)"])
+    res = evaluate(world.arm, world.scene, np.array(args.q))
+    rows = [res.row(i) for i in range(len(args.q))]
+    if args.json:
+        print(json.dumps(rows[0] if len(rows) == 1 else rows))
+    else:
+        _print_table(["q (rad)", "E", "U", "S", "V"],
+                     [[",".join(f"{x:g}" for x in q), r["E"], r["U"], r["S"],
+                       ",".join(f"{v:.6g}" for v in r["V"])] for q, r in zip(args.q, rows)])
+    return 0
+
+
+def cmd_scan(args) -> int:
+    from .model import load_world
+    from .scan import scan
+
+    world = load_world(args.scene)
+    path = world.scene.path
+    grid = args.grid or (361 if world.arm.kind == "planar" else 20000)
+    if args.vertices:
+        points = [(chr(ord("A") + i) if i < 26 else str(i), float(s)) for i, s in enumerate(path.cum_s_m)]
+    elif args.s is not None:
+        points = [("s", args.s)]
+    else:
+        points = [("t", args.t * path.speed_m_s)]
+    results = []
+    for label, s in points:
+        if not 0.0 <= s <= path.length_m + 1e-9:
+            raise ConfigError([f"--s/--t: arclength {s:g} m is off the path of {world.scene.name} "
+                               f"(allowed: 0..{path.length_m:g} m, 0..{path.duration_s:g} s)"])
+        t0 = time.perf_counter()
+        r = scan(world, path.at_arclength(s), grid=grid, seed=args.seed)
+        results.append((label, s, r, time.perf_counter() - t0))
+    if args.json:
+        out = [dict(r.as_dict(), s=s, wall_time_s=dt) for _, s, r, dt in results]
+        print(json.dumps(out if args.vertices else out[0]))
+    else:
+        print(f"global exploration of {world.scene.name} ({world.arm.name}, "
+              f"{'grid ' + str(grid) + ' x ' + str(grid) + ' x 2 branches' if world.arm.kind == 'planar' else str(grid) + ' random starts'})")
+        _print_table(["point", "s (m)", "target (m)", "S_max", "E", "U", "q (rad)", "time (s)"],
+                     [[lab, s, ",".join(f"{x:.3f}" for x in r.target), r.S_max, r.E, r.U,
+                       ",".join(f"{x:.3f}" for x in r.q), dt] for lab, s, r, dt in results])
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="amsipd", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("check-config", help="validate robot and scene YAML files")
+    c.add_argument("files", nargs="+", metavar="FILE")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_check_config)
+
+    c = sub.add_parser("index", help="E, U, S (eqs. 13-19) at given configurations")
+    c.add_argument("--scene", required=True, help="scene name (config/scenes/NAME.yaml) or path")
+    c.add_argument("--q", type=_floats, action="append", required=True, metavar="Q1,...,Qn",
+                   help="joint angles in rad; repeat for several configurations")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_index)
+
+    c = sub.add_parser("scan", help="global exploration (the paper's maximum value) on the path")
+    c.add_argument("--scene", required=True, help="scene name (config/scenes/NAME.yaml) or path")
+    where = c.add_mutually_exclusive_group(required=True)
+    where.add_argument("--s", type=float, metavar="ARCLENGTH_M", help="arclength along the path (m)")
+    where.add_argument("--t", type=float, metavar="TIME_S", help="time along the path (s)")
+    where.add_argument("--vertices", action="store_true", help="every vertex of the path (A, B, ...)")
+    c.add_argument("--grid", type=int, default=None,
+                   help="planar: N x N grid over (q1, q2) (default 361); chains: N random starts (default 20000)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the random starts (chains)")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_scan)
+    return p
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """Let ``--q -0.5,1`` through: argparse would read ``-0.5,1`` as an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a in ("--q", "--s", "--t"):
+            nxt = next(it, None)
+            out.append(a if nxt is None else f"{a}={nxt}")
+        else:
+            out.append(a)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        for line in e.problems:
+            print(line, file=sys.stderr)
+        return EXIT_USAGE
+    except AmsipError as e:
+        print(f"amsipd: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

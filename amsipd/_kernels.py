@@ -477,3 +477,36 @@ def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_er
                     s += J[r, j] * w[r]
                 qj = q[b, j] + s
                 q[b, j] = min(hi[j], max(lo[j], qj))
+
+
+@njit(**_NJ)
+def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
+                    out_body, out_hand):
+    """Smallest exact signed distance (m) of the specified points to the object for a batch:
+    out_body over the segments that count bands, out_hand over the penetration-only ones
+    (+inf where there are none)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    for b in range(N):
+        _frames(q[b], ca, sa, a, d, off, o, z)
+        body = np.inf
+        hand = np.inf
+        for s in range(seg_from.shape[0]):
+            fa = seg_from[s]
+            fb = seg_to[s]
+            for jj in range(per_link):
+                t = (jj + 0.5) / per_link
+                x = o[fa, 0] + t * (o[fb, 0] - o[fa, 0])
+                y = o[fa, 1] + t * (o[fb, 1] - o[fa, 1])
+                if m == 3:
+                    zz = o[fa, 2] + t * (o[fb, 2] - o[fa, 2])
+                    dist = boxes_sdist(x, y, zz, boxes)
+                else:
+                    dist = polygon_sdist(x, y, poly)
+                if seg_pen[s]:
+                    hand = min(hand, dist)
+                else:
+                    body = min(body, dist)
+        out_body[b] = body
+        out_hand[b] = hand

@@ -219,6 +219,40 @@ class PathConfig(Strict):
         return len(self.points_m[0]) if self.kind == "polyline" else len(self.start_m)
 
 
+class GAConfig(Strict):
+    """The 1-step GA (section 6.2). Defaults chosen by measurement (README, "GA parameters")."""
+
+    population: Annotated[int, Field(ge=2, le=100000)] = 200
+    elite: Annotated[int, Field(ge=1)] = 4
+    tournament: Annotated[int, Field(ge=1, le=16)] = 2
+    crossover_rate: Annotated[float, Field(ge=0, le=1)] = 0.7
+    blend_alpha: Annotated[float, Field(ge=0, le=2)] = 0.25
+    mutation_rate: Annotated[float, Field(ge=0, le=1)] = 0.5
+    mutation_sigma_rad: Annotated[float, Field(gt=0, le=3.2)] = 0.02
+    mutation_sigma_large_rad: Annotated[float, Field(gt=0, le=6.3)] = 0.5
+    large_mutation_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
+    random_immigrants: Annotated[int, Field(ge=0)] = 4
+    actual_immigrant: bool = True
+    dls_iters: Annotated[int, Field(ge=1, le=100)] = 4
+
+    @model_validator(mode="after")
+    def _fits(self) -> "GAConfig":
+        if self.elite + self.random_immigrants + 1 > self.population:
+            raise FieldProblem("elite", f"elite {self.elite} + random_immigrants "
+                               f"{self.random_immigrants} + 1 exceed population {self.population} "
+                               f"(allowed: elite + random_immigrants < population)")
+        return self
+
+
+class ControlConfig(Strict):
+    """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (SPEC s. 2)."""
+
+    kp_per_s: Annotated[float, Field(ge=0, le=1000)] = 30.0
+    kv_per_s: Annotated[float, Field(ge=0, le=100)] = 0.5
+    safety: bool = True
+    clearance_m: Annotated[float, Field(ge=0)] | None = None  # default: the band width dh
+
+
 class Scene(Strict):
     name: str
     robot: str
@@ -226,6 +260,8 @@ class Scene(Strict):
     potential: Potential
     path: PathConfig
     preview_s: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    optimizer: GAConfig = GAConfig()
+    control: ControlConfig = ControlConfig()
 
 
 # --------------------------------------------------------------------------- loading

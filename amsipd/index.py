@@ -64,3 +64,14 @@ def _amsi_svd(arm: ArmModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = np.linalg.svd(jacobian(arm, q, int(f)) @ N, compute_uv=False)
         V[:, i] = c * np.prod(s[:, :p], axis=-1)
     return V.sum(axis=-1), V
+
+
+def clearance(arm: ArmModel, scene: SceneModel, q) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest exact signed distance (m) of the specified points to the object, (...,) each:
+    of the links that count bands (body) and of the penetration-only hand link (hand)."""
+    qb, lead = as_batch(arm, q)
+    body = np.empty(qb.shape[0])
+    handc = np.empty(qb.shape[0])
+    K.clearance_batch(qb, *arm.dh_arrays, arm.m, arm.seg_from, arm.seg_to, arm.seg_pen_only,
+                      arm.per_link, scene.polygon_m, scene.boxes_m, body, handc)
+    return body.reshape(lead), handc.reshape(lead)

@@ -1,0 +1,131 @@
+"""The preview control law (section 3, eqs. 11-12, SPEC.md section 2) and its safety layer.
+
+    qdot_d = J_n^+ (rdot_d + K_p (r_d - r)) + N K_v (q_d(t*) - q)
+
+The first term tracks the hand (with task-space feedback, our addition to eq. 11, so integration
+drift does not accumulate); the second pulls the shape towards the imaginary arm's optimum
+q_d(t*) in the null space N = I - J_n^+ J_n, where it cannot move the hand. The null-space term is
+cut first where a joint would exceed its velocity limit; if the hand's own term exceeds one, the
+whole command is scaled uniformly (direction kept), as SPEC section 2 says.
+
+Safety layer (ours, not the paper's): before a command goes out, the specified points are checked
+one step ahead. The null-space motion may never bring a body point nearer than ``clearance_m``
+(default: the nearest band, dh) or a hand-link point into the object; where the hand's own motion
+would, the null space is used to move away from the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import ControlConfig
+from .index import clearance
+from .kinematics import hand, jacobian
+from .model import ArmModel, SceneModel
+
+NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe
+REPULSE_SCALES = (0.25, 0.5, 1.0, 2.0)  # null-space escape speeds tried, times the joint limits
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control step: the joint velocity (rad/s) and what shaped it."""
+
+    qdot: np.ndarray
+    scale: float  # uniform velocity-limit scaling applied (1 = none)
+    null_scale: float  # fraction of the optimizer's null-space pull that was let through
+    repulsing: bool  # the null space was used to move away from the object
+    clearance_m: float  # body clearance one step ahead (m)
+
+
+class PreviewController:
+    """Computes joint velocities for the actual arm from its configuration, the desired hand
+    motion and the imaginary arm's configuration q_d(t*)."""
+
+    def __init__(self, arm: ArmModel, scene: SceneModel, config: ControlConfig,
+                 safety: bool | None = None):
+        self.arm = arm
+        self.scene = scene
+        self.cfg = config
+        self.safety = config.safety if safety is None else safety
+        self.min_clear_m = scene.dh_m if config.clearance_m is None else config.clearance_m
+        self.eye = np.eye(arm.n)
+
+    def terms(self, q, r_d, rdot_d, q_target, kv_scale: float = 1.0):
+        """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
+        and N itself."""
+        J = jacobian(self.arm, q, self.arm.n)
+        Jp = np.linalg.pinv(J)
+        N = self.eye - Jp @ J
+        e = r_d - hand(self.arm, q)
+        task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
+        null = N @ (self.cfg.kv_per_s * kv_scale * (q_target - q))
+        return task, null, N
+
+    def limit(self, task: np.ndarray, null: np.ndarray) -> tuple[np.ndarray, float]:
+        """task + alpha null with the largest alpha <= 1 that keeps |qdot_j| <= vmax_j; if the task
+        term alone exceeds a limit, the whole command is scaled uniformly (direction kept).
+        Returns the command and the overall scale (1 = the task term went through unscaled).
+
+        The null-space term is budgeted first so that velocity limits cost shape, not tracking."""
+        vmax = self.arm.vmax_rad_s
+        ratio = float(np.max(np.abs(task) / vmax))
+        if ratio >= 1.0:
+            return task / ratio, 1.0 / ratio
+        qdot = task + null
+        if np.all(np.abs(qdot) <= vmax):
+            return qdot, 1.0
+        # largest alpha in [0, 1] with |task_j + alpha null_j| <= vmax_j for all j
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hi = np.where(null > 0, (vmax - task) / null, np.where(null < 0, (-vmax - task) / null, np.inf))
+        alpha = float(np.clip(np.min(hi), 0.0, 1.0))
+        return task + alpha * null, 1.0
+
+    def command(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+        """The velocity command for the next ``dt_s`` seconds."""
+        q = np.asarray(q, float)
+        task, null, N = self.terms(q, r_d, rdot_d, q_target)
+        if not self.safety:
+            qdot, s = self.limit(task, null)
+            return Command(qdot, s, 1.0, False, float("nan"))
+        body0, hand0 = clearance(self.arm, self.scene, q)
+        need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
+        need_hand = min(float(hand0), 0.0)
+        cands, scales = [], []
+        for a in NULL_SCALES:
+            qd, s = self.limit(task, a * null)
+            cands.append(qd)
+            scales.append(s)
+        grad = self._clearance_gradient(q, N)
+        if grad is not None:
+            for b in REPULSE_SCALES:
+                qd, s = self.limit(task, b * grad)
+                cands.append(qd)
+                scales.append(s)
+        cands = np.array(cands)
+        body, handc = clearance(self.arm, self.scene, q + cands * dt_s)
+        ok = (body >= need_body - 1e-12) & (handc >= need_hand - 1e-12)
+        n_null = len(NULL_SCALES)
+        if ok[:n_null].any():
+            k = int(np.argmax(ok[:n_null]))
+            return Command(cands[k], scales[k], NULL_SCALES[k], False, float(body[k]))
+        # nothing keeps the clearance: the candidate that gets closest, a hand-link penetration last
+        k = int(np.argmax(np.where(handc >= need_hand - 1e-12, body, body - 1e3)))
+        return Command(cands[k], scales[k], 0.0, k >= n_null, float(body[k]))
+
+    def _clearance_gradient(self, q, N, eps: float = 1e-5):
+        """Null-space direction that increases the body clearance fastest, scaled to the joint
+        limits (rad/s); None where the clearance does not depend on the null space."""
+        n = self.arm.n
+        probes = np.concatenate([q + eps * self.eye, q - eps * self.eye])
+        body, _ = clearance(self.arm, self.scene, probes)
+        g = (body[:n] - body[n:]) / (2 * eps)
+        if not np.all(np.isfinite(g)):
+            return None
+        d = N @ g
+        norm = float(np.max(np.abs(d) / self.arm.vmax_rad_s))
+        if norm < 1e-9:
+            return None
+        return d / norm

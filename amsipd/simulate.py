@@ -1,0 +1,192 @@
+"""Offline simulation of a whole scene in simulated time (kinematic arm: q += qdot dt, dt = 1/33 s):
+the imaginary arm at the preview point, one GA generation per frame, the preview control law with
+the safety layer, and the global exploration every K-th frame as the reference (Fig. 11a)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .control import PreviewController
+from .errors import AmsipError
+from .ga import ImaginaryArm, OneStepGA, TargetSelector
+from .index import clearance, evaluate
+from .kinematics import hand
+from .model import World
+from .scan import scan
+
+FRAME_RATE_HZ = 33.0
+
+
+@dataclass
+class Trace:
+    """Per-frame arrays of one run."""
+
+    t: np.ndarray
+    q: np.ndarray
+    x: np.ndarray
+    xd: np.ndarray
+    E: np.ndarray
+    U: np.ndarray
+    S: np.ndarray
+    S_ga: np.ndarray
+    S_max: np.ndarray
+    q_ga: np.ndarray
+    body_clear_m: np.ndarray
+    hand_clear_m: np.ndarray
+    null_scale: np.ndarray
+    repulsing: np.ndarray
+    chosen_rank: np.ndarray | None = None  # source of q_d: 0 held, 1 GA individual, 2 local step
+
+
+class Progress:
+    """A one-line progress bar on stderr (only where stderr is a terminal or when forced)."""
+
+    def __init__(self, total: int, label: str, enabled: bool):
+        self.total, self.label, self.enabled = total, label, enabled
+        self.t0 = time.perf_counter()
+        self.last = -1
+
+    def update(self, k: int, extra: str = "") -> None:
+        pct = int(100 * k / max(1, self.total))
+        if not self.enabled or pct == self.last:
+            return
+        self.last = pct
+        bar = "#" * (pct // 4) + "." * (25 - pct // 4)
+        el = time.perf_counter() - self.t0
+        sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% {el:5.1f}s {extra}")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def start_configuration(world: World, seed: int) -> np.ndarray:
+    """The global-exploration optimum with the hand at the start of the path (the paper starts
+    from the best shape at A)."""
+    return scan(world, world.scene.path.position(0.0), seed=seed).q
+
+
+def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
+        safety: bool = True, progress: bool = False, scan_grid: int | None = None,
+        reachable_only: bool | None = None) -> Trace:
+    """Simulate the scene's whole path. ``optimizer`` is "ga" (the 1-step GA) or "scan" (global
+    exploration every frame, the paper's maximum value used directly)."""
+    arm, sc = world.arm, world.scene
+    cfg = world.config.scene
+    if reachable_only is None:
+        reachable_only = safety  # the paper's law as written pulls towards the global best
+    dt = 1.0 / FRAME_RATE_HZ
+    frames = int(math.floor(sc.path.duration_s * FRAME_RATE_HZ)) + 1
+    grid = scan_grid or (181 if arm.kind == "planar" else 5000)
+    q = start_configuration(world, seed)
+    ga = OneStepGA(ImaginaryArm(arm, sc, cfg.optimizer.dls_iters), cfg.optimizer, seed=seed)
+    # start-up: seed the population with the global optimum at the first preview point
+    ga.seed_with(scan(world, sc.path.position(sc.preview_s), seed=seed).q)
+    ctl = PreviewController(arm, sc, cfg.control, safety=safety)
+    n = arm.n
+    tr = Trace(*(np.full(s, np.nan) for s in [
+        frames, (frames, n), (frames, arm.m), (frames, arm.m), frames, frames, frames, frames,
+        frames, (frames, n), frames, frames, frames, frames]))
+    tr.chosen_rank = np.full(frames, np.nan)
+    selector = TargetSelector(ga.fitness, seed) if reachable_only else None
+    bar = Progress(frames, f"simulate {sc.name}", progress)
+    for f in range(frames):
+        t = f * dt
+        t_star = t + sc.preview_s
+        target = sc.path.position(t_star)
+        if optimizer == "ga":
+            best = ga.step(target, actual_q=q)
+            q_d, S_ga = best.q, best.S
+            if selector is not None:
+                pick = selector.choose(ga.ranked, q, target, sc.path.position(t))
+                tr.chosen_rank[f] = 0 if pick is None else (1 if pick[2] == "ga" else 2)
+                # nothing reachable known: hold the shape (hand tracking only)
+                q_d = q if pick is None else pick[0]
+        elif optimizer == "scan":
+            r = scan(world, target, grid=grid, seed=seed)
+            q_d, S_ga = r.q, r.S_max
+        else:
+            raise AmsipError(f"optimizer {optimizer!r} (allowed: ga, scan)")
+        if scan_every and f % scan_every == 0:
+            tr.S_max[f] = S_ga if optimizer == "scan" else scan(world, target, grid=grid, seed=seed).S_max
+        idx = evaluate(arm, sc, q)
+        tr.t[f], tr.q[f], tr.x[f], tr.xd[f] = t, q, hand(arm, q), sc.path.position(t)
+        tr.E[f], tr.U[f], tr.S[f], tr.S_ga[f], tr.q_ga[f] = idx.E, idx.U, idx.S, S_ga, q_d
+        tr.body_clear_m[f], tr.hand_clear_m[f] = clearance(arm, sc, q)
+        # secant feed-forward: the hand lands on r_d(t + dt), not on a tangent past a corner
+        rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
+        cmd = ctl.command(q, sc.path.position(t), rdot, q_d, dt)
+        tr.null_scale[f], tr.repulsing[f] = cmd.null_scale, cmd.repulsing
+        q = np.clip(q + cmd.qdot * dt, arm.lower_rad, arm.upper_rad)
+        bar.update(f + 1, f"S={float(idx.S):7.3f}")
+    bar.done()
+    return tr
+
+
+def summarize(tr: Trace, seed: int, wall_time_s: float) -> dict:
+    err = np.linalg.norm(tr.x - tr.xd, axis=1)
+    has = np.isfinite(tr.S_max) & (tr.S_max > 0)
+    ratio = tr.S_ga[has] / tr.S_max[has]
+    collide = (tr.body_clear_m < 0) | (tr.hand_clear_m < 0)
+    return {
+        "frames": int(len(tr.t)),
+        "tracking_error_rms_m": float(np.sqrt(np.mean(err ** 2))),
+        "tracking_error_max_m": float(np.max(err)),
+        "S_actual_min": float(np.min(tr.S)),
+        "S_actual_mean": float(np.mean(tr.S)),
+        "collisions": int(np.count_nonzero(collide)),
+        "ga_over_max_mean": float(np.mean(ratio)) if ratio.size else None,
+        "ga_over_max_p05": float(np.percentile(ratio, 5)) if ratio.size else None,
+        "ga_over_max_frames": int(ratio.size),
+        "min_body_clearance_m": float(np.min(tr.body_clear_m)),
+        "safety_frames_null_reduced": int(np.count_nonzero(tr.null_scale < 1)),
+        "safety_frames_repulsing": int(np.count_nonzero(tr.repulsing > 0)),
+        "wall_time_s": wall_time_s,
+        "seed": seed,
+    }
+
+
+def write_log(tr: Trace, path: Path, m: int) -> None:
+    n = tr.q.shape[1]
+    axes = "xyz"[:m]
+    header = (["t"] + [f"q{i + 1}" for i in range(n)] + list(axes) + [a + "d" for a in axes]
+              + ["E", "U", "S", "S_ga", "S_max"])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for f in range(len(tr.t)):
+            smax = "" if not np.isfinite(tr.S_max[f]) else repr(float(tr.S_max[f]))
+            w.writerow([f"{tr.t[f]:.6f}", *(repr(float(v)) for v in tr.q[f]),
+                        *(repr(float(v)) for v in tr.x[f]), *(repr(float(v)) for v in tr.xd[f]),
+                        repr(float(tr.E[f])), repr(float(tr.U[f])), repr(float(tr.S[f])),
+                        repr(float(tr.S_ga[f])), smax])
+
+
+def simulate_to(world: World, out: Path, optimizer: str = "ga", scan_every: int = 0,
+                seed: int = 0, safety: bool = True, progress: bool = False,
+                figures: bool = True) -> dict:
+    """Run, then write DIR/log.csv, DIR/summary.json and the figures; returns the summary."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    tr = run(world, optimizer, scan_every, seed, safety, progress)
+    wall = time.perf_counter() - t0
+    summary = summarize(tr, seed, wall)
+    summary.update({"scene": world.scene.name, "optimizer": optimizer, "safety": safety,
+                    "scan_every": scan_every})
+    write_log(tr, out / "log.csv", world.arm.m)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if figures:
+        from . import figures as figs
+
+        figs.all_figures(world, tr, out)
+    return summary

@@ -22,7 +22,7 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
 
 
-def _print_table(headers: list[str], rows: list[list], out=sys.stdout) -> None:
+def _print_table(headers: list[str], rows: list[list], out=None) -> None:
     cells = [[h for h in headers]] + [[f"{c:.6g}" if isinstance(c, float) else str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     for k, r in enumerate(cells):

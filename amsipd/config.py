@@ -19,8 +19,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .errors import ConfigError, SceneNotFoundError
 
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+# strict: YAML's true/on/yes or a quoted "1.0" is not a number (an integer still is)
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
 Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
 
@@ -267,7 +268,9 @@ class Scene(Strict):
 # --------------------------------------------------------------------------- loading
 
 
-CONFIG_ROOTS = (Path.cwd() / "config", Path(__file__).resolve().parent.parent / "config")
+def config_roots() -> tuple[Path, ...]:
+    """Where names are looked up: ./config of the current directory, then the install's tree."""
+    return (Path.cwd() / "config", Path(__file__).resolve().parent.parent / "config")
 
 
 @dataclass(frozen=True)
@@ -288,7 +291,7 @@ def resolve(name: str, what: str) -> Path:
         if p.is_file():
             return p
         raise SceneNotFoundError(what, name, [str(p)])
-    tried = [root / f"{what}s" / f"{name}.yaml" for root in CONFIG_ROOTS]
+    tried = [root / f"{what}s" / f"{name}.yaml" for root in config_roots()]
     for t in tried:
         if t.is_file():
             return t
@@ -298,9 +301,11 @@ def resolve(name: str, what: str) -> Path:
 def read_yaml(path: Path) -> dict:
     """Read a YAML mapping, or raise ConfigError naming the file and the position."""
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError([f"{path}: <file>: cannot read: {e.strerror} (allowed: a readable YAML file)"])
+    except UnicodeDecodeError as e:
+        raise ConfigError([f"{path}: <file>: not UTF-8 text at byte {e.start} (allowed: a UTF-8 YAML file)"])
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -361,15 +366,19 @@ def load_scene(name: str) -> LoadedScene:
     return LoadedScene(scene, robot, scene_file, robot_file)
 
 
+SCENE_KEYS = {"robot", "object", "potential", "path", "preview_s"}
+ROBOT_KEYS = {"kind", "joints", "links_m", "dh", "amsi_points", "specified_points"}
+
+
 def check_file(path: Path | str) -> list[str]:
     """Problems of one configuration file (robot or scene, told apart by their keys); [] if valid."""
     path = Path(path)
     try:
         data = read_yaml(path)
-        if "kind" in data and "joints" in data:
-            validate(Robot, data, path)
-        elif {"object", "path", "potential"} & data.keys():
+        if SCENE_KEYS & data.keys():
             load_scene(str(path))
+        elif ROBOT_KEYS & data.keys():
+            validate(Robot, data, path)
         else:
             return [
                 f"{path}: <document>: not a robot or scene file (allowed: a robot with kind and "
@@ -426,7 +435,7 @@ def _describe(tp: Any) -> str:
     if origin is Literal:
         return " | ".join(str(a) for a in typing.get_args(tp))
     if origin is list:
-        return f"a list of {_describe(_unwrap(typing.get_args(tp)[0]))}s"
+        return f"a list, each {_describe(_unwrap(typing.get_args(tp)[0]))}"
     if origin is tuple:
         return f"a list of {len(typing.get_args(tp))} numbers"
     return {float: "a number", int: "an integer", str: "a string", bool: "true | false"}.get(

@@ -43,13 +43,6 @@ def assert_user_error(rc, out, err, *contains):
     return lines[0]
 
 
-@pytest.fixture
-def tables_to_current_stdout(monkeypatch):
-    """Work around the bug exposed by test_table_output_follows_sys_stdout: route
-    ``_print_table`` to the sys.stdout of the moment (capsys), not the one at import."""
-    orig = amsipd.cli._print_table
-    monkeypatch.setattr(amsipd.cli, "_print_table",
-                        lambda headers, rows, out=None: orig(headers, rows, out=out or sys.stdout))
 
 
 # --------------------------------------------------------------------------- index
@@ -91,7 +84,7 @@ def test_index_negative_values_equal_positive_spelling(capsys):
     assert a == b
 
 
-def test_index_table(capsys, tables_to_current_stdout):
+def test_index_table(capsys):
     rc, out, err = run(capsys, "index", "--scene", "paper-planar4", "--q", Q4)
     assert rc == 0 and err == ""
     header = out.splitlines()[0].split()
@@ -177,7 +170,7 @@ def test_scan_t0_equals_s0(capsys):
     assert a["target"] == pytest.approx([0.10, 1.40])  # point A
 
 
-def test_scan_vertices_table(capsys, tables_to_current_stdout):
+def test_scan_vertices_table(capsys):
     rc, out, err = run(capsys, "scan", "--scene", "paper-planar4", "--vertices", "--grid", "91")
     assert rc == 0 and "Traceback" not in err
     labels = [line.split()[0] for line in out.splitlines()[3:] if line.strip()]
@@ -213,10 +206,6 @@ def test_scan_pa10(capsys):
     assert r["s"] == pytest.approx(0.5)  # 10 s at 0.05 m/s
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "cli._print_table(headers, rows, out=sys.stdout) binds sys.stdout at import time, so the "
-    "tables of 'index' and 'scan' (without --json) ignore a later redirection of sys.stdout "
-    "(contextlib.redirect_stdout, capsys) and go to the import-time stream"))
 def test_table_output_follows_sys_stdout(capsys):
     rc, out, err = run(capsys, "index", "--scene", "paper-planar4", "--q", Q4)
     assert rc == 0

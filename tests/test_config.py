@@ -137,16 +137,9 @@ BAD = [
     pytest.param(MISSING, None, "<file>", ("cannot read",), id="nonexistent-file"),
     # --- missing fields
     pytest.param("planar4", delv("joints"), "joints", ("required field is missing",),
-                 id="missing-robot-joints",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "check_file only treats a file as a robot if it has both 'kind' and 'joints'; "
-                     "a robot missing 'joints' is reported as '<document>: not a robot or scene "
-                     "file' instead of 'joints: required field is missing'"))),
+                 id="missing-robot-joints"),
     pytest.param("planar4", delv("kind"), "kind", ("required field is missing",),
-                 id="missing-robot-kind",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "check_file only treats a file as a robot if it has both 'kind' and 'joints'; "
-                     "a robot missing 'kind' is reported as '<document>: not a robot or scene file'"))),
+                 id="missing-robot-kind"),
     pytest.param("pa10", delv("name"), "name", ("required field is missing",), id="missing-robot-name"),
     pytest.param("paper-planar4", delv("preview_s"), "preview_s", ("required field is missing",),
                  id="missing-scene-preview_s"),
@@ -177,10 +170,7 @@ BAD = [
     pytest.param("planar4", setv("joints.0.position_limits_deg", "wide"), "joints.0.position_limits_deg",
                  ("a list of 2 numbers",), id="wrong-type-string-for-pair"),
     pytest.param("planar4", setv("links_m.0", True), "links_m.0", ("a number",),
-                 id="wrong-type-bool-for-number",
-                 marks=pytest.mark.xfail(strict=True, reason=(
-                     "pydantic lax mode coerces YAML true/on/yes to 1.0: 'links_m: [true, ...]' "
-                     "or 'velocity_limit_rad_s: on' is accepted as a valid file"))),
+                 id="wrong-type-bool-for-number"),
     pytest.param("paper-planar4", setv("potential.v", [-10, float("nan"), -1]), "potential.v.1",
                  ("not finite",), id="nan-number"),
     pytest.param("paper-planar4", setv("preview_s", float("inf")), "preview_s", ("not finite",),
@@ -268,9 +258,6 @@ def test_at_least_ten_kinds_of_bad_file():
     assert len({p.id for p in BAD}) == len(BAD) >= 10
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "read_yaml catches only OSError around Path.read_text(): a file that is not UTF-8 raises "
-    "UnicodeDecodeError, which escapes check_file and main() as a traceback"))
 def test_not_utf8_is_a_problem_line_not_a_traceback(tmp_path, capsys):
     path = tmp_path / "binary.yaml"
     path.write_bytes(b"name: \xff\xfe planar4\nkind: planar\n")
@@ -279,9 +266,6 @@ def test_not_utf8_is_a_problem_line_not_a_traceback(tmp_path, capsys):
     assert lines and all(line.startswith(f"{path}: ") and "(allowed:" in line for line in lines)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "pydantic lax mode coerces numeric strings: a quoted YAML string '1.0' where a number is "
-    "(links_m.0) is accepted as a valid file"))
 def test_numeric_string_is_a_wrong_type(tmp_path, capsys):
     """A string where a number is, even if it looks like one ('1.0'), is a wrong type."""
     path = write(tmp_path, "planar4", setv("links_m.0", "1.0"))
@@ -289,9 +273,6 @@ def test_numeric_string_is_a_wrong_type(tmp_path, capsys):
     assert_problem_lines(rc, out, lines, path, "links_m.0", ("a number",))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "_describe builds 'a list of {inner}s' from an inner description that already has an "
-    "article: 'allowed: a list of a numbers', 'a list of a mapping with ..., velocity_limit_rad_ss'"))
 @pytest.mark.parametrize("base, dotted, value", [
     ("paper-planar4", "potential.v", "abc"),
     ("planar4", "joints", 5),
@@ -460,9 +441,6 @@ def test_load_scene_of_bad_file_raises_config_error(tmp_path):
     assert [dotted_of(p, path) for p in ei.value.problems] == ["potential.v"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "config.CONFIG_ROOTS is computed at import time from Path.cwd(), so 'cwd first' means the "
-    "cwd at import: after os.chdir a scene under the new ./config/scenes/ is not found"))
 def test_scene_name_resolves_against_the_current_cwd(tmp_path, monkeypatch):
     (tmp_path / "config").mkdir()
     write(tmp_path / "config", "paper-planar4", setv("name", "cwd-scene"), name="cwd-scene.yaml")

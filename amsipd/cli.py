@@ -101,6 +101,22 @@ def cmd_scan(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from .model import load_world
+    from .simulate import simulate_to
+
+    world = load_world(args.scene)
+    summary = simulate_to(world, args.out, optimizer=args.optimizer, scan_every=args.scan_every,
+                          seed=args.seed, safety=not args.no_safety,
+                          progress=not args.json and sys.stderr.isatty() or args.progress)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_table(["summary", "value"], [[k, v if v is not None else "-"] for k, v in summary.items()])
+        print(f"wrote {args.out}/log.csv, summary.json and fig_*.png")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -131,6 +147,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="seed of the random starts (chains)")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_scan)
+
+    c = sub.add_parser("simulate", help="run a whole scene offline in simulated time (33 Hz)")
+    c.add_argument("--scene", required=True, help="scene name (config/scenes/NAME.yaml) or path")
+    c.add_argument("--out", required=True, help="output folder: log.csv, summary.json, figures")
+    c.add_argument("--optimizer", choices=["ga", "scan"], default="ga",
+                   help="ga: the 1-step GA (default); scan: global exploration every frame")
+    c.add_argument("--scan-every", type=int, default=0, metavar="K",
+                   help="global exploration every K-th frame as the reference S_max (0: never)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--no-safety", action="store_true",
+                   help="the paper's law as written: no safety layer, pull towards the GA's best")
+    c.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_simulate)
     return p
 
 

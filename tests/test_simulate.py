@@ -1,0 +1,47 @@
+"""The simulate command end to end on a short scene: files, header, summary keys, figures."""
+
+import csv
+import json
+from pathlib import Path
+
+import yaml
+
+from amsipd.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent / "config"
+
+
+def short_scene(tmp_path: Path) -> Path:
+    data = yaml.safe_load((ROOT / "scenes" / "paper-planar4.yaml").read_text())
+    data["path"]["points_m"] = data["path"]["points_m"][:2]  # A -> B, 10 s
+    data["preview_s"] = 2.0
+    data["robot"] = str(ROOT / "robots" / "planar4.yaml")
+    f = tmp_path / "short.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return f
+
+
+def test_simulate_writes_log_summary_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["simulate", "--scene", str(short_scene(tmp_path)), "--out", str(out),
+               "--scan-every", "66", "--seed", "3", "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    with open(out / "log.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t", "q1", "q2", "q3", "q4", "x", "y", "xd", "yd", "E", "U", "S", "S_ga", "S_max"]
+    assert len(rows) - 1 == summary["frames"] == 331
+    assert sum(1 for r in rows[1:] if r[-1] != "") == 6  # frames 0, 66, ..., 330
+    for key in ("frames", "tracking_error_rms_m", "tracking_error_max_m", "S_actual_min", "collisions",
+                "ga_over_max_mean", "ga_over_max_p05", "wall_time_s", "seed"):
+        assert key in summary
+    assert summary["seed"] == 3
+    assert json.loads((out / "summary.json").read_text())["frames"] == 331
+    for name in ("fig_tracking.png", "fig_shapes.png", "fig_amsip_map.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_unknown_scene_is_a_clear_error(tmp_path, capsys):
+    rc = main(["simulate", "--scene", "no-such-scene", "--out", str(tmp_path)])
+    assert rc == 2
+    assert "no such scene" in capsys.readouterr().err

@@ -370,6 +370,13 @@ def _band(d, pen_only, v0, v, dh):
 
 
 @njit(**_NJI)
+def _specified_point(o, fa, fb, t):
+    """The point at fraction t from the origin of frame fa to that of frame fb (m)."""
+    return (o[fa, 0] + t * (o[fb, 0] - o[fa, 0]), o[fa, 1] + t * (o[fb, 1] - o[fa, 1]),
+            o[fa, 2] + t * (o[fb, 2] - o[fa, 2]))
+
+
+@njit(**_NJI)
 def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid, gx0, gy0, gh,
                    v0, v, dh):
     """Potential U of eqs. 9-10 for one configuration: the sum of a(s_ij) over specified points."""
@@ -380,11 +387,8 @@ def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
         fb = seg_to[s]
         pen = seg_pen[s]
         for jj in range(per_link):
-            t = (jj + 0.5) / per_link
-            x = o[fa, 0] + t * (o[fb, 0] - o[fa, 0])
-            y = o[fa, 1] + t * (o[fb, 1] - o[fa, 1])
+            x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
             if m == 3:
-                zz = o[fa, 2] + t * (o[fb, 2] - o[fa, 2])
                 d = boxes_sdist(x, y, zz, boxes)
             else:
                 code = _grid_code(x, y, grid, gx0, gy0, gh) if gh > 0.0 else -1
@@ -496,11 +500,8 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
             fa = seg_from[s]
             fb = seg_to[s]
             for jj in range(per_link):
-                t = (jj + 0.5) / per_link
-                x = o[fa, 0] + t * (o[fb, 0] - o[fa, 0])
-                y = o[fa, 1] + t * (o[fb, 1] - o[fa, 1])
+                x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
                 if m == 3:
-                    zz = o[fa, 2] + t * (o[fb, 2] - o[fa, 2])
                     dist = boxes_sdist(x, y, zz, boxes)
                 else:
                     dist = polygon_sdist(x, y, poly)

@@ -27,6 +27,10 @@ from .model import ArmModel, SceneModel
 
 NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe
 REPULSE_SCALES = (0.25, 0.5, 1.0, 2.0)  # null-space escape speeds tried, times the joint limits
+LIMIT_ZONE_RAD = 0.3  # within this of a joint limit the null space pushes the joint back
+LIMIT_MARGIN_RAD = 0.02  # a safe command keeps every joint this far inside its limits
+LIMIT_GAIN_PER_S = 2.0  # gain of the null-space push away from a joint limit
+HAND_ZONE_M = 0.02  # below this hand-link clearance the null space also moves the hand link away
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,14 @@ class PreviewController:
         null = N @ (self.cfg.kv_per_s * kv_scale * (q_target - q))
         return task, null, N
 
+    def limit_push(self, q, N) -> np.ndarray:
+        """Null-space velocity (rad/s) that moves joints within LIMIT_ZONE_RAD of a limit back
+        inside; zero elsewhere. It never moves the hand (it is projected by N)."""
+        lo, hi = self.arm.lower_rad, self.arm.upper_rad
+        up = np.clip((q - (hi - LIMIT_ZONE_RAD)) / LIMIT_ZONE_RAD, 0.0, None)
+        down = np.clip(((lo + LIMIT_ZONE_RAD) - q) / LIMIT_ZONE_RAD, 0.0, None)
+        return N @ (LIMIT_GAIN_PER_S * LIMIT_ZONE_RAD * (down - up))
+
     def limit(self, task: np.ndarray, null: np.ndarray) -> tuple[np.ndarray, float]:
         """task + alpha null with the largest alpha <= 1 that keeps |qdot_j| <= vmax_j; if the task
         term alone exceeds a limit, the whole command is scaled uniformly (direction kept).
@@ -90,6 +102,7 @@ class PreviewController:
         if not self.safety:
             qdot, s = self.limit(task, null)
             return Command(qdot, s, 1.0, False, float("nan"))
+        null = null + self.limit_push(q, N)
         body0, hand0 = clearance(self.arm, self.scene, q)
         need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
         need_hand = min(float(hand0), 0.0)
@@ -98,15 +111,20 @@ class PreviewController:
             qd, s = self.limit(task, a * null)
             cands.append(qd)
             scales.append(s)
-        grad = self._clearance_gradient(q, N)
-        if grad is not None:
+        escapes = [self._clearance_gradient(q, N, 0)]
+        if hand0 < HAND_ZONE_M:
+            escapes.append(self._clearance_gradient(q, N, 1))
+        for grad in escapes:
+            if grad is None:
+                continue
             for b in REPULSE_SCALES:
                 qd, s = self.limit(task, b * grad)
                 cands.append(qd)
                 scales.append(s)
         cands = np.array(cands)
-        body, handc = clearance(self.arm, self.scene, q + cands * dt_s)
-        ok = (body >= need_body - 1e-12) & (handc >= need_hand - 1e-12)
+        q_next = q + cands * dt_s
+        body, handc = clearance(self.arm, self.scene, q_next)
+        ok = (body >= need_body - 1e-12) & (handc >= need_hand - 1e-12) & self._within_limits(q, q_next)
         n_null = len(NULL_SCALES)
         if ok[:n_null].any():
             k = int(np.argmax(ok[:n_null]))
@@ -115,12 +133,22 @@ class PreviewController:
         k = int(np.argmax(np.where(handc >= need_hand - 1e-12, body, body - 1e3)))
         return Command(cands[k], scales[k], 0.0, k >= n_null, float(body[k]))
 
-    def _clearance_gradient(self, q, N, eps: float = 1e-5):
-        """Null-space direction that increases the body clearance fastest, scaled to the joint
-        limits (rad/s); None where the clearance does not depend on the null space."""
+    def _within_limits(self, q, q_next) -> np.ndarray:
+        """Per candidate: every joint stays LIMIT_MARGIN_RAD inside its limits, or at least does
+        not move further out than it is now (joint-limit guard)."""
+        lo = self.arm.lower_rad + LIMIT_MARGIN_RAD
+        hi = self.arm.upper_rad - LIMIT_MARGIN_RAD
+        ok_hi = (q_next <= hi) | (q_next <= q)
+        ok_lo = (q_next >= lo) | (q_next >= q)
+        return np.all(ok_hi & ok_lo, axis=-1)
+
+    def _clearance_gradient(self, q, N, which: int = 0, eps: float = 1e-5):
+        """Null-space direction that increases the clearance fastest (which = 0: the body,
+        1: the hand link), scaled to the joint velocity limits (rad/s); None where the clearance
+        does not depend on the null space."""
         n = self.arm.n
         probes = np.concatenate([q + eps * self.eye, q - eps * self.eye])
-        body, _ = clearance(self.arm, self.scene, probes)
+        body = clearance(self.arm, self.scene, probes)[which]
         g = (body[:n] - body[n:]) / (2 * eps)
         if not np.all(np.isfinite(g)):
             return None

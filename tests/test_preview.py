@@ -1,0 +1,114 @@
+"""Preview control (SPEC section 2, eqs. 11-12), the 1-step GA (section 3) and the safety layer."""
+
+import numpy as np
+import pytest
+
+from amsipd.closure import wrap
+from amsipd.config import ControlConfig, GAConfig
+from amsipd.control import PreviewController
+from amsipd.errors import OptimizerError
+from amsipd.ga import Evaluation, ImaginaryArm, OneStepGA
+from amsipd.index import clearance
+from amsipd.kinematics import hand, jacobian
+from amsipd.simulate import start_configuration
+
+
+class Peak:
+    """Synthetic fitness: one periodic gene, S = cos(g - centre); centre moves with the target."""
+
+    n_genes = 1
+    periodic = np.ones(1, bool)
+
+    def __init__(self, nan: bool = False):
+        self.nan = nan
+
+    def __call__(self, genes, target):
+        S = np.cos(genes[:, 0] - float(target[0]))
+        if self.nan:
+            S = np.full_like(S, np.nan)
+        z = np.zeros_like(S)
+        return Evaluation(S, S, z, z, genes.copy(), np.ones(len(S), bool), genes.copy())
+
+    def random_genes(self, rng, count):
+        return rng.uniform(-np.pi, np.pi, size=(count, 1))
+
+    def genes_of(self, q):
+        return np.asarray(q, float)[:1].copy()
+
+    def repair(self, genes):
+        return wrap(genes)
+
+
+def test_null_space_never_moves_the_hand(planar, rng):
+    ctl = PreviewController(planar.arm, planar.scene, ControlConfig())
+    for _ in range(5):
+        q = rng.uniform(-2.5, 2.5, planar.arm.n)
+        _, null, N = ctl.terms(q, hand(planar.arm, q), np.zeros(2), rng.uniform(-3, 3, planar.arm.n))
+        J = jacobian(planar.arm, q, planar.arm.n)
+        assert np.abs(J @ N).max() < 1e-9
+        assert np.abs(J @ null).max() < 1e-9
+
+
+def test_hand_tracks_with_kv_zero(planar):
+    arm, sc = planar.arm, planar.scene
+    ctl = PreviewController(arm, sc, ControlConfig(kv_per_s=0.0), safety=False)
+    q = start_configuration(planar, 0)
+    dt = 1 / 33
+    err = []
+    for f in range(60):
+        t = f * dt
+        rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
+        q = q + ctl.command(q, sc.path.position(t), rdot, q, dt).qdot * dt
+        err.append(np.linalg.norm(hand(arm, q) - sc.path.position(t + dt)))
+    assert max(err) < 1e-3
+
+
+def test_ga_follows_a_moving_peak():
+    ga = OneStepGA(Peak(), GAConfig(population=40), seed=3)
+    for f in range(200):
+        best = ga.step(np.array([0.01 * f]))
+    assert abs(wrap(best.q[0] - 0.01 * 199)) < 0.05
+    assert best.S > 0.99
+
+
+def test_fixed_seed_reproduces(planar):
+    def run():
+        ga = OneStepGA(ImaginaryArm(planar.arm, planar.scene), GAConfig(population=60), seed=5)
+        return [ga.step(planar.scene.path.position(10.0 + 0.1 * f)).S for f in range(5)]
+
+    assert run() == run()
+
+
+def test_nan_fitness_holds_last_best_or_raises():
+    ga = OneStepGA(Peak(nan=True), GAConfig(population=10), seed=0)
+    with pytest.raises(OptimizerError, match="no result yet"):
+        ga.step(np.array([0.0]))
+    ok = OneStepGA(Peak(), GAConfig(population=10), seed=0)
+    first = ok.step(np.array([0.0]))
+    ok.fitness = Peak(nan=True)
+    assert ok.step(np.array([0.0])) is first
+    ok.genes = ok.genes[:0]
+    assert ok.step(np.array([0.0])) is first
+
+
+def _worst_clearance(planar, safety: bool) -> tuple[float, float]:
+    arm, sc = planar.arm, planar.scene
+    ctl = PreviewController(arm, sc, ControlConfig(kv_per_s=5.0), safety=safety)
+    q = start_configuration(planar, 0)
+    bad = q + np.array([-1.5, 1.5, -1.5, 1.5])  # pulls the shape hard through the workpiece
+    dt = 1 / 33
+    body0, _ = clearance(arm, sc, q)
+    worst = float(body0)
+    for f in range(60):
+        t = f * dt
+        rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
+        q = q + ctl.command(q, sc.path.position(t), rdot, bad, dt).qdot * dt
+        worst = min(worst, float(clearance(arm, sc, q)[0]))
+    return float(body0), worst
+
+
+def test_safety_keeps_body_out_of_band_1_under_a_bad_target(planar):
+    body0, unsafe = _worst_clearance(planar, safety=False)
+    assert unsafe < planar.scene.dh_m  # the bad target really drags a body point into band 1
+    body0, worst = _worst_clearance(planar, safety=True)
+    assert worst >= min(body0, planar.scene.dh_m) - 1e-9

@@ -14,3 +14,7 @@ path:
   velocity_m_s: [0.0, 0.05, 0.0]
   duration_s: 20.0
 preview_s: 2.0
+control:
+  # S of the PA10 is only ~0.05-0.08, so one specified point in the outermost band (v3 = -1)
+  # already makes S negative: keep the body out of all the bands, not only the nearest one.
+  clearance_m: 0.30

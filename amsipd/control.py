@@ -57,7 +57,7 @@ class PreviewController:
         self.min_clear_m = scene.dh_m if config.clearance_m is None else config.clearance_m
         self.eye = np.eye(arm.n)
 
-    def terms(self, q, r_d, rdot_d, q_target, kv_scale: float = 1.0):
+    def terms(self, q, r_d, rdot_d, q_target):
         """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
         and N itself."""
         J = jacobian(self.arm, q, self.arm.n)
@@ -65,7 +65,7 @@ class PreviewController:
         N = self.eye - Jp @ J
         e = r_d - hand(self.arm, q)
         task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
-        null = N @ (self.cfg.kv_per_s * kv_scale * (q_target - q))
+        null = N @ (self.cfg.kv_per_s * (q_target - q))
         return task, null, N
 
     def limit_push(self, q, N) -> np.ndarray:
@@ -111,9 +111,8 @@ class PreviewController:
             qd, s = self.limit(task, a * null)
             cands.append(qd)
             scales.append(s)
-        escapes = [self._clearance_gradient(q, N, 0)]
-        if hand0 < HAND_ZONE_M:
-            escapes.append(self._clearance_gradient(q, N, 1))
+        body_grad, hand_grad = self._clearance_gradients(q, N)
+        escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
         for grad in escapes:
             if grad is None:
                 continue
@@ -142,14 +141,16 @@ class PreviewController:
         ok_lo = (q_next >= lo) | (q_next >= q)
         return np.all(ok_hi & ok_lo, axis=-1)
 
-    def _clearance_gradient(self, q, N, which: int = 0, eps: float = 1e-5):
-        """Null-space direction that increases the clearance fastest (which = 0: the body,
-        1: the hand link), scaled to the joint velocity limits (rad/s); None where the clearance
-        does not depend on the null space."""
+    def _clearance_gradients(self, q, N, eps: float = 1e-5):
+        """Null-space directions that increase the body and the hand-link clearance fastest,
+        from one batch of central differences, each scaled to the joint velocity limits (rad/s);
+        None where that clearance does not depend on the null space."""
         n = self.arm.n
         probes = np.concatenate([q + eps * self.eye, q - eps * self.eye])
-        body = clearance(self.arm, self.scene, probes)[which]
-        g = (body[:n] - body[n:]) / (2 * eps)
+        return tuple(self._null_direction((c[:n] - c[n:]) / (2 * eps), N)
+                     for c in clearance(self.arm, self.scene, probes))
+
+    def _null_direction(self, g, N):
         if not np.all(np.isfinite(g)):
             return None
         d = N @ g

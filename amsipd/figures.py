@@ -32,6 +32,14 @@ def _draw_object_2d(ax, world: World) -> None:
     ax.contour(xs, ys, d, levels=levels, colors="tab:orange", linewidths=0.6, linestyles="--")
 
 
+def _save(fig, out: Path, name: str) -> Path:
+    fig.tight_layout()
+    f = Path(out) / name
+    fig.savefig(f, dpi=DPI)
+    plt.close(fig)
+    return f
+
+
 def _draw_arm_2d(ax, world: World, q, **kw) -> None:
     o = frames(world.arm, q)
     ax.plot(o[:, 0], o[:, 1], "-o", ms=2.5, **kw)
@@ -75,11 +83,7 @@ def fig_amsip_map(world: World, out: Path, grid: int = 181) -> Path:
     axs[2].set_ylim(-1.5, 3.0)
     axs[2].legend(loc="lower right", fontsize=8)
     axs[2].set_title("(c) optimal shapes with the hand at C")
-    fig.tight_layout()
-    f = out / "fig_amsip_map.png"
-    fig.savefig(f, dpi=DPI)
-    plt.close(fig)
-    return f
+    return _save(fig, out, "fig_amsip_map.png")
 
 
 def fig_tracking(world: World, tr, out: Path) -> Path:
@@ -100,11 +104,7 @@ def fig_tracking(world: World, tr, out: Path) -> Path:
     axs[1].set_xlabel("t (s)")
     axs[1].legend(fontsize=8)
     axs[1].set_title("(b) actual arm")
-    fig.tight_layout()
-    f = out / "fig_tracking.png"
-    fig.savefig(f, dpi=DPI)
-    plt.close(fig)
-    return f
+    return _save(fig, out, "fig_tracking.png")
 
 
 def fig_shapes(world: World, tr, out: Path, count: int = 11) -> Path:
@@ -146,11 +146,7 @@ def fig_shapes(world: World, tr, out: Path, count: int = 11) -> Path:
             ax.set_title(name)
         axes[0].legend(fontsize=7)
         fig.suptitle("PA10 along eq. 26 over the box (dashed: first band)")
-    fig.tight_layout()
-    f = out / "fig_shapes.png"
-    fig.savefig(f, dpi=DPI)
-    plt.close(fig)
-    return f
+    return _save(fig, out, "fig_shapes.png")
 
 
 def all_figures(world: World, tr, out: Path) -> list[Path]:

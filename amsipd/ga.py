@@ -42,6 +42,7 @@ class Evaluation:
 
 class Fitness(Protocol):
     n_genes: int
+    periodic: np.ndarray  # (g,) bool: angle genes (wrap-around) against discrete ones
 
     def __call__(self, genes: np.ndarray, target: np.ndarray) -> Evaluation: ...
 
@@ -215,7 +216,7 @@ class OneStepGA:
         idx = rng.integers(0, P, size=(2, n_child, cfg.tournament)).min(axis=-1)  # sorted: lower is fitter
         a, b = genes[idx[0]], genes[idx[1]]
         # blend crossover (BLX-alpha) along the shorter arc of each periodic gene
-        per = self.fitness.periodic if hasattr(self.fitness, "periodic") else np.ones(g, bool)
+        per = self.fitness.periodic
         diff = np.where(per, wrap(b - a), b - a)
         u = rng.uniform(-cfg.blend_alpha, 1 + cfg.blend_alpha, size=(n_child, g))
         cross = rng.random(n_child) < cfg.crossover_rate
@@ -264,13 +265,13 @@ class TargetSelector:
 
     def __init__(self, fitness: ImaginaryArm, seed: int = 0, from_ga: int = 12, local: int = 24,
                  sigma_rad: float = 0.05, samples: int = 9, min_S: float = 0.0,
-                 check_now: bool = True, reach_rad: float = 0.3,
+                 reach_rad: float = 0.3,
                  pull_now: bool = True, jump_rad: float = 1.0, res_rad: float = 0.05,
                  max_samples: int = 64, margin_rad: float = 0.15):
         self.fitness = fitness
         self.rng = np.random.default_rng(seed + 7919)
         self.from_ga, self.local, self.sigma = from_ga, local, sigma_rad
-        self.samples, self.min_S, self.check_now = samples, min_S, check_now
+        self.samples, self.min_S = samples, min_S
         self.reach_rad, self.pull_now = reach_rad, pull_now
         self.res_rad, self.max_samples = res_rad, max_samples  # sampling of a segment
         self.margin_rad = margin_rad  # kept from the joint limits (the task needs room too)

@@ -48,7 +48,7 @@ def planar_close(arm: ArmModel, target_m, q_head_rad, branch) -> tuple[np.ndarra
     phi3 = np.arctan2(w[..., 1], w[..., 0]) - np.arctan2(l4 * np.sin(q4), l3 + l4 * np.cos(q4))
     q[..., n - 2] = wrap(phi3 - phi)
     q[..., n - 1] = wrap(q4)
-    reachable &= np.all((q >= arm.lower_rad) & (q <= arm.upper_rad), axis=-1)
+    reachable &= np.all((q >= arm.lower_rad) & (q <= arm.upper_rad) | arm.continuous, axis=-1)
     return q, reachable
 
 

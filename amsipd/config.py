@@ -232,7 +232,7 @@ class GAConfig(Strict):
     mutation_sigma_rad: Annotated[float, Field(gt=0, le=3.2)] = 0.02
     mutation_sigma_large_rad: Annotated[float, Field(gt=0, le=6.3)] = 0.5
     large_mutation_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
-    random_immigrants: Annotated[int, Field(ge=0)] = 4
+    random_immigrants: Annotated[int, Field(ge=0)] = 20
     actual_immigrant: bool = True
     dls_iters: Annotated[int, Field(ge=1, le=100)] = 4
 
@@ -249,7 +249,7 @@ class ControlConfig(Strict):
     """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (SPEC s. 2)."""
 
     kp_per_s: Annotated[float, Field(ge=0, le=1000)] = 30.0
-    kv_per_s: Annotated[float, Field(ge=0, le=100)] = 0.5
+    kv_per_s: Annotated[float, Field(ge=0, le=100)] = 2.0
     safety: bool = True
     clearance_m: Annotated[float, Field(ge=0)] | None = None  # default: the band width dh
 

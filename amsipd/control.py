@@ -28,6 +28,7 @@ from .model import ArmModel, SceneModel
 NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe
 REPULSE_SCALES = (0.25, 0.5, 1.0, 2.0)  # null-space escape speeds tried, times the joint limits
 LIMIT_ZONE_RAD = 0.3  # within this of a joint limit the null space pushes the joint back
+# (continuous joints, whose limits span the circle, have no limit to keep away from)
 LIMIT_MARGIN_RAD = 0.02  # a safe command keeps every joint this far inside its limits
 LIMIT_GAIN_PER_S = 2.0  # gain of the null-space push away from a joint limit
 HAND_ZONE_M = 0.02  # below this hand-link clearance the null space also moves the hand link away
@@ -54,7 +55,8 @@ class PreviewController:
         self.scene = scene
         self.cfg = config
         self.safety = config.safety if safety is None else safety
-        self.min_clear_m = scene.dh_m if config.clearance_m is None else config.clearance_m
+        self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
+                            else config.clearance_m)
         self.eye = np.eye(arm.n)
 
     def terms(self, q, r_d, rdot_d, q_target):
@@ -65,7 +67,7 @@ class PreviewController:
         N = self.eye - Jp @ J
         e = r_d - hand(self.arm, q)
         task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
-        null = N @ (self.cfg.kv_per_s * (q_target - q))
+        null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))
         return task, null, N
 
     def limit_push(self, q, N) -> np.ndarray:
@@ -74,7 +76,8 @@ class PreviewController:
         lo, hi = self.arm.lower_rad, self.arm.upper_rad
         up = np.clip((q - (hi - LIMIT_ZONE_RAD)) / LIMIT_ZONE_RAD, 0.0, None)
         down = np.clip(((lo + LIMIT_ZONE_RAD) - q) / LIMIT_ZONE_RAD, 0.0, None)
-        return N @ (LIMIT_GAIN_PER_S * LIMIT_ZONE_RAD * (down - up))
+        push = np.where(self.arm.continuous, 0.0, down - up)
+        return N @ (LIMIT_GAIN_PER_S * LIMIT_ZONE_RAD * push)
 
     def limit(self, task: np.ndarray, null: np.ndarray) -> tuple[np.ndarray, float]:
         """task + alpha null with the largest alpha <= 1 that keeps |qdot_j| <= vmax_j; if the task
@@ -139,7 +142,7 @@ class PreviewController:
         hi = self.arm.upper_rad - LIMIT_MARGIN_RAD
         ok_hi = (q_next <= hi) | (q_next <= q)
         ok_lo = (q_next >= lo) | (q_next >= q)
-        return np.all(ok_hi & ok_lo, axis=-1)
+        return np.all(ok_hi & ok_lo | self.arm.continuous, axis=-1)
 
     def _clearance_gradients(self, q, N, eps: float = 1e-5):
         """Null-space directions that increase the body and the hand-link clearance fastest,

@@ -279,9 +279,12 @@ class TargetSelector:
         self.prev: np.ndarray | None = None
         arm = fitness.arm
         self.q_lo, self.q_hi = arm.lower_rad, arm.upper_rad
+        # genes of continuous joints have no limit to respect on the way (planar: q1..q_{n-2})
+        cont = arm.continuous
+        self.free_genes = np.r_[cont[: arm.n - 2], False] if fitness.planar else cont
 
     def choose(self, ranked: Ranked | None, q_actual: np.ndarray, target_star: np.ndarray,
-               target_now: np.ndarray) -> tuple[np.ndarray, float, str] | None:
+               target_now: np.ndarray, target_soon=None) -> tuple[np.ndarray, float, str] | None:
         """(q_d (n,) rad, S of the chosen peak at t*, source "ga" / "local") or None when no
         reachable shape is known (the caller then holds the shape: hand tracking only)."""
         fit = self.fitness
@@ -339,7 +342,8 @@ class TargetSelector:
         fit = self.fitness
         per = fit.periodic
         genes[:, per] = start[per] + wrap(genes[:, per] - start[per])
-        ok = np.all((genes[:, per] >= fit.lo[per]) & (genes[:, per] <= fit.hi[per]), axis=1)
+        free = self.free_genes
+        ok = np.all((genes[:, per] >= fit.lo[per]) & (genes[:, per] <= fit.hi[per]) | free[per], axis=1)
         if fit.planar:
             ok &= genes[:, -1] == start[-1]
         return ok
@@ -353,7 +357,7 @@ class TargetSelector:
         than the actual arm's joint."""
         lo, hi = self.q_lo + self.margin_rad, self.q_hi - self.margin_rad
         ok = ((q >= lo) | (q >= q_actual)) & ((q <= hi) | (q <= q_actual))
-        return np.all(ok, axis=-1)
+        return np.all(ok | self.fitness.arm.continuous, axis=-1)
 
     def _segments_clear(self, q_actual: np.ndarray, start: np.ndarray, ends: np.ndarray,
                         target: np.ndarray, floor: float) -> np.ndarray:

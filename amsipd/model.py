@@ -101,6 +101,23 @@ class ArmModel:
             arr.setflags(write=False)
         return base
 
+    @property
+    def continuous(self) -> np.ndarray:
+        """(n,) bool: joints whose limits span the whole circle turn without a stop (as URDF's
+        continuous joints); their angles wrap to [-pi, pi)."""
+        return (self.upper_rad - self.lower_rad) >= 2 * math.pi - 1e-9
+
+    def joint_diff(self, q_to, q_from) -> np.ndarray:
+        """q_to - q_from (rad), the short way round on continuous joints."""
+        d = np.asarray(q_to, float) - np.asarray(q_from, float)
+        return np.where(self.continuous, (d + math.pi) % (2 * math.pi) - math.pi, d)
+
+    def integrate(self, q, qdot_rad_s, dt_s: float) -> np.ndarray:
+        """q + qdot dt: continuous joints wrapped, the others clamped to their limits."""
+        q = np.asarray(q, float) + np.asarray(qdot_rad_s, float) * dt_s
+        wrapped = (q + math.pi) % (2 * math.pi) - math.pi
+        return np.where(self.continuous, wrapped, np.clip(q, self.lower_rad, self.upper_rad))
+
     def random_q(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """Uniform random configurations within the joint limits, (count, n) rad."""
         return rng.uniform(self.lower_rad, self.upper_rad, size=(count, self.n))

@@ -16,13 +16,16 @@ import numpy as np
 
 from .control import PreviewController
 from .errors import AmsipError
-from .ga import ImaginaryArm, OneStepGA, TargetSelector
+from .ga import ImaginaryArm, OneStepGA, Ranked, TargetSelector
 from .index import clearance, evaluate
 from .kinematics import hand
 from .model import World
+from .planner import PlannedSelector
 from .scan import scan
 
 FRAME_RATE_HZ = 33.0
+LOOKAHEAD_S = 2.0  # the planner keeps the shape free for the hand's next seconds as well
+SOURCES = {"ga": 1, "local": 2, "plan": 3}  # where q_d came from (0: held)
 
 
 @dataclass
@@ -43,7 +46,7 @@ class Trace:
     hand_clear_m: np.ndarray
     null_scale: np.ndarray
     repulsing: np.ndarray
-    chosen_rank: np.ndarray | None = None  # source of q_d: 0 held, 1 GA individual, 2 local step
+    chosen_rank: np.ndarray | None = None  # source of q_d: 0 held, else SOURCES
 
 
 class Progress:
@@ -86,7 +89,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         reachable_only = safety  # the paper's law as written pulls towards the global best
     dt = 1.0 / FRAME_RATE_HZ
     frames = int(math.floor(sc.path.duration_s * FRAME_RATE_HZ)) + 1
-    grid = scan_grid or (181 if arm.kind == "planar" else 5000)
+    grid = scan_grid or (361 if arm.kind == "planar" else 20000)
     q = start_configuration(world, seed)
     ga = OneStepGA(ImaginaryArm(arm, sc, cfg.optimizer.dls_iters), cfg.optimizer, seed=seed)
     # start-up: seed the population with the global optimum at the first preview point
@@ -97,7 +100,10 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         frames, (frames, n), (frames, arm.m), (frames, arm.m), frames, frames, frames, frames,
         frames, (frames, n), frames, frames, frames, frames]))
     tr.chosen_rank = np.full(frames, np.nan)
-    selector = TargetSelector(ga.fitness, seed) if reachable_only else None
+    selector = None
+    if reachable_only:
+        selector = (PlannedSelector(ga.fitness) if ga.fitness.planar and ga.fitness.n_genes == 3
+                    else TargetSelector(ga.fitness, seed))
     bar = Progress(frames, f"simulate {sc.name}", progress)
     for f in range(frames):
         t = f * dt
@@ -105,17 +111,20 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         target = sc.path.position(t_star)
         if optimizer == "ga":
             best = ga.step(target, actual_q=q)
-            q_d, S_ga = best.q, best.S
-            if selector is not None:
-                pick = selector.choose(ga.ranked, q, target, sc.path.position(t))
-                tr.chosen_rank[f] = 0 if pick is None else (1 if pick[2] == "ga" else 2)
-                # nothing reachable known: hold the shape (hand tracking only)
-                q_d = q if pick is None else pick[0]
+            q_d, S_ga, ranked = best.q, best.S, ga.ranked
         elif optimizer == "scan":
             r = scan(world, target, grid=grid, seed=seed)
             q_d, S_ga = r.q, r.S_max
+            g = ga.fitness.genes_of(r.q)[None]
+            ranked = Ranked(g, np.array([r.S_max]), r.q[None], np.array([r.S_max]))
         else:
             raise AmsipError(f"optimizer {optimizer!r} (allowed: ga, scan)")
+        if selector is not None:
+            pick = selector.choose(ranked, q, target, sc.path.position(t),
+                                   sc.path.position(t + LOOKAHEAD_S))
+            tr.chosen_rank[f] = 0 if pick is None else SOURCES[pick[2]]
+            # nothing reachable known: hold the shape (hand tracking only)
+            q_d = q if pick is None else pick[0]
         if scan_every and f % scan_every == 0:
             tr.S_max[f] = S_ga if optimizer == "scan" else scan(world, target, grid=grid, seed=seed).S_max
         idx = evaluate(arm, sc, q)
@@ -126,7 +135,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
         cmd = ctl.command(q, sc.path.position(t), rdot, q_d, dt)
         tr.null_scale[f], tr.repulsing[f] = cmd.null_scale, cmd.repulsing
-        q = np.clip(q + cmd.qdot * dt, arm.lower_rad, arm.upper_rad)
+        q = arm.integrate(q, cmd.qdot, dt)
         bar.update(f + 1, f"S={float(idx.S):7.3f}")
     bar.done()
     return tr

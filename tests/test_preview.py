@@ -80,10 +80,10 @@ def test_fixed_seed_reproduces(planar):
 
 
 def test_nan_fitness_holds_last_best_or_raises():
-    ga = OneStepGA(Peak(nan=True), GAConfig(population=10), seed=0)
+    ga = OneStepGA(Peak(nan=True), GAConfig(population=10, random_immigrants=2), seed=0)
     with pytest.raises(OptimizerError, match="no result yet"):
         ga.step(np.array([0.0]))
-    ok = OneStepGA(Peak(), GAConfig(population=10), seed=0)
+    ok = OneStepGA(Peak(), GAConfig(population=10, random_immigrants=2), seed=0)
     first = ok.step(np.array([0.0]))
     ok.fitness = Peak(nan=True)
     assert ok.step(np.array([0.0])) is first

@@ -120,8 +120,11 @@ def fig_shapes(world: World, tr, out: Path, count: int = 11) -> Path:
             _draw_arm_2d(ax, world, tr.q[f], color=cmap(i / max(1, count - 1)), lw=1.2,
                          label=f"t={tr.t[f]:.0f} s" if i % 2 == 0 else None)
         ax.set_aspect("equal")
-        ax.set_xlim(-1.2, 3.0)
-        ax.set_ylim(-0.6, 3.0)
+        pts = np.concatenate([frames(world.arm, tr.q[f]) for f in picks])
+        lo = np.minimum(pts.min(axis=0), world.scene.polygon_m.min(axis=0)) - 0.2
+        hi = np.maximum(pts.max(axis=0), world.scene.polygon_m.max(axis=0)) + 0.2
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
         ax.legend(fontsize=7, loc="lower right")
         ax.set_title("actual arm along A..F (grey: object, dashed: bands)")
         axes = [ax]

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .control import PreviewController
-from .errors import AmsipError
+from .errors import AmsipError, OptimizerError, UnreachableError
 from .ga import ImaginaryArm, OneStepGA, Ranked, TargetSelector
 from .index import clearance, evaluate
 from .kinematics import hand
@@ -93,7 +93,10 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
     q = start_configuration(world, seed)
     ga = OneStepGA(ImaginaryArm(arm, sc, cfg.optimizer.dls_iters), cfg.optimizer, seed=seed)
     # start-up: seed the population with the global optimum at the first preview point
-    ga.seed_with(scan(world, sc.path.position(sc.preview_s), seed=seed).q)
+    try:
+        ga.seed_with(scan(world, sc.path.position(sc.preview_s), seed=seed).q)
+    except UnreachableError:
+        pass  # the first preview point is out of reach: the GA starts from random individuals
     ctl = PreviewController(arm, sc, cfg.control, safety=safety)
     n = arm.n
     tr = Trace(*(np.full(s, np.nan) for s in [
@@ -110,8 +113,11 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         t_star = t + sc.preview_s
         target = sc.path.position(t_star)
         if optimizer == "ga":
-            best = ga.step(target, actual_q=q)
-            q_d, S_ga, ranked = best.q, best.S, ga.ranked
+            try:
+                best = ga.step(target, actual_q=q)
+                q_d, S_ga, ranked = best.q, best.S, ga.ranked
+            except OptimizerError:  # nothing found yet: hold the shape (hand tracking only)
+                q_d, S_ga, ranked = q, float("nan"), None
         elif optimizer == "scan":
             r = scan(world, target, grid=grid, seed=seed)
             q_d, S_ga = r.q, r.S_max

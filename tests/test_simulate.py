@@ -4,6 +4,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from amsipd.cli import main
@@ -45,3 +46,26 @@ def test_simulate_unknown_scene_is_a_clear_error(tmp_path, capsys):
     rc = main(["simulate", "--scene", "no-such-scene", "--out", str(tmp_path)])
     assert rc == 2
     assert "no such scene" in capsys.readouterr().err
+
+
+def test_unreachable_path_point_is_a_clear_error(tmp_path, capsys):
+    data = yaml.safe_load((ROOT / "scenes" / "paper-planar4.yaml").read_text())
+    data["path"]["points_m"] = [[0.1, 1.4], [4.5, 1.4]]  # its end is beyond the 4 m reach
+    data["path"]["speed_m_s"] = 1.0
+    data["preview_s"] = 1.0
+    data["robot"] = str(ROOT / "robots" / "planar4.yaml")
+    f = tmp_path / "far.yaml"
+    f.write_text(yaml.safe_dump(data))
+    from amsipd.model import load_world
+    from amsipd.simulate import run
+
+    # the start is reachable; the GA holds its last best where the preview point is not
+    tr = run(load_world(str(f)), "ga", seed=0)
+    assert len(tr.t) > 0 and np.all(np.isfinite(tr.S_ga))
+    assert np.all(tr.S_ga[-40:] == tr.S_ga[-1])  # held over the unreachable end
+    data["path"]["points_m"] = [[9.0, 1.4], [9.5, 1.4]]
+    f.write_text(yaml.safe_dump(data))
+    rc = main(["simulate", "--scene", str(f), "--out", str(tmp_path / "o")])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "cannot reach" in err and "Traceback" not in err

@@ -25,6 +25,8 @@ from .scan import scan
 
 FRAME_RATE_HZ = 33.0
 LOOKAHEAD_S = 2.0  # the planner keeps the shape free for the hand's next seconds as well
+# --optimizer scan explores every frame: a coarser grid than the reference keeps it near real time
+SCAN_OPTIMIZER_GRID = {"planar": 121, "dh": 2000}
 SOURCES = {"ga": 1, "local": 2, "plan": 3}  # where q_d came from (0: held)
 
 
@@ -119,7 +121,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
             except OptimizerError:  # nothing found yet: hold the shape (hand tracking only)
                 q_d, S_ga, ranked = q, float("nan"), None
         elif optimizer == "scan":
-            r = scan(world, target, grid=grid, seed=seed)
+            r = scan(world, target, grid=SCAN_OPTIMIZER_GRID[arm.kind], seed=seed)
             q_d, S_ga = r.q, r.S_max
             g = ga.fitness.genes_of(r.q)[None]
             ranked = Ranked(g, np.array([r.S_max]), r.q[None], np.array([r.S_max]))
@@ -132,7 +134,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
             # nothing reachable known: hold the shape (hand tracking only)
             q_d = q if pick is None else pick[0]
         if scan_every and f % scan_every == 0:
-            tr.S_max[f] = S_ga if optimizer == "scan" else scan(world, target, grid=grid, seed=seed).S_max
+            tr.S_max[f] = scan(world, target, grid=grid, seed=seed).S_max
         idx = evaluate(arm, sc, q)
         tr.t[f], tr.q[f], tr.x[f], tr.xd[f] = t, q, hand(arm, q), sc.path.position(t)
         tr.E[f], tr.U[f], tr.S[f], tr.S_ga[f], tr.q_ga[f] = idx.E, idx.U, idx.S, S_ga, q_d

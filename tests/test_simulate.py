@@ -12,9 +12,11 @@ from amsipd.cli import main
 ROOT = Path(__file__).resolve().parent.parent / "config"
 
 
-def short_scene(tmp_path: Path) -> Path:
+def short_scene(tmp_path: Path, end_m=None) -> Path:
     data = yaml.safe_load((ROOT / "scenes" / "paper-planar4.yaml").read_text())
     data["path"]["points_m"] = data["path"]["points_m"][:2]  # A -> B, 10 s
+    if end_m is not None:
+        data["path"]["points_m"][1] = end_m
     data["preview_s"] = 2.0
     data["robot"] = str(ROOT / "robots" / "planar4.yaml")
     f = tmp_path / "short.yaml"
@@ -69,3 +71,17 @@ def test_unreachable_path_point_is_a_clear_error(tmp_path, capsys):
     assert rc == 1
     err = capsys.readouterr().err
     assert "cannot reach" in err and "Traceback" not in err
+
+
+def test_fixed_seed_reproduces_a_run_and_scan_optimizer_runs(tmp_path, capsys):
+    scene = str(short_scene(tmp_path, [0.25, 1.4]))  # 2 s
+    logs = []
+    for k in range(2):
+        assert main(["simulate", "--scene", scene, "--out", str(tmp_path / f"r{k}"), "--seed", "7",
+                     "--json"]) == 0
+        logs.append((tmp_path / f"r{k}" / "log.csv").read_text())
+    assert logs[0] == logs[1]
+    assert main(["simulate", "--scene", scene, "--out", str(tmp_path / "scan"), "--optimizer", "scan",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["optimizer"] == "scan" and summary["collisions"] == 0

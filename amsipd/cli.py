@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -117,6 +118,36 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from .daemon import run_daemon
+
+    return run_daemon(args.config, args.set or [], args.duration, args.out,
+                      progress=args.progress or sys.stderr.isatty())
+
+
+def cmd_watch(args) -> int:
+    from .subscribers import watch
+
+    watch(connect=args.connect, robot=args.robot, duration_s=args.duration)
+    return 0
+
+
+def cmd_record(args) -> int:
+    from .subscribers import record
+
+    n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration)
+    print(f"recorded {n} samples to {args.out}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .subscribers import plot
+
+    for f in plot(Path(args.recording), Path(args.out)):
+        print(f"wrote {f}")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -161,6 +192,32 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("run", help="the service: control the arm in real time (systemd Type=notify)")
+    c.add_argument("--config", required=True, help="daemon YAML (e.g. config/planar4_sim.yaml)")
+    c.add_argument("--set", action="append", metavar="DOTTED.KEY=VALUE",
+                   help="override a field, e.g. --set loop.control_rate_hz=500 (repeatable)")
+    c.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until SIGTERM/SIGINT)")
+    c.add_argument("--out", default=None, metavar="DIR",
+                   help="at the end, write the run's log.csv, summary.json and figures here")
+    c.add_argument("--progress", action="store_true", help="live progress line even when not a terminal")
+    c.set_defaults(func=cmd_run)
+
+    for name, helptext in (("watch", "live terminal view of a running daemon's telemetry"),
+                           ("record", "record a daemon's telemetry to JSON lines")):
+        c = sub.add_parser(name, help=helptext)
+        c.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+        c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
+        c.add_argument("--duration", type=float, default=None, metavar="S")
+        if name == "record":
+            c.add_argument("--out", required=True, metavar="FILE.jsonl")
+        c.set_defaults(func=cmd_watch if name == "watch" else cmd_record)
+
+    c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
+    c.add_argument("recording", metavar="FILE.jsonl")
+    c.add_argument("--out", required=True, metavar="DIR")
+    c.set_defaults(func=cmd_plot)
     return p
 
 

@@ -375,14 +375,20 @@ def check_file(path: Path | str) -> list[str]:
     path = Path(path)
     try:
         data = read_yaml(path)
-        if SCENE_KEYS & data.keys():
+        if "driver" in data:
+            from .daemon_config import DaemonConfig
+
+            cfg = validate(DaemonConfig, data, path)
+            load_scene(cfg.scene)
+        elif SCENE_KEYS & data.keys():
             load_scene(str(path))
         elif ROBOT_KEYS & data.keys():
             validate(Robot, data, path)
         else:
             return [
-                f"{path}: <document>: not a robot or scene file (allowed: a robot with kind and "
-                f"joints, a scene with robot, object, potential, path, preview_s)"
+                f"{path}: <document>: not a robot, scene or daemon file (allowed: a robot with "
+                f"kind and joints, a scene with robot, object, potential, path, preview_s, a "
+                f"daemon configuration with robot_id, scene, driver)"
             ]
     except ConfigError as e:
         return e.problems

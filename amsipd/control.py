@@ -109,31 +109,34 @@ class PreviewController:
         body0, hand0 = clearance(self.arm, self.scene, q)
         need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
         need_hand = min(float(hand0), 0.0)
-        cands, scales = [], []
-        for a in NULL_SCALES:
-            qd, s = self.limit(task, a * null)
-            cands.append(qd)
-            scales.append(s)
+
+        def judge(cands):
+            q_next = q + cands * dt_s
+            body, handc = clearance(self.arm, self.scene, q_next)
+            hand_ok = handc >= need_hand - 1e-12
+            ok = (body >= need_body - 1e-12) & hand_ok & self._within_limits(q, q_next)
+            return ok, body, hand_ok
+
+        # as much of the optimizer's wish as is safe (the usual case: one batch of candidates)
+        tried = [self.limit(task, a * null) for a in NULL_SCALES]
+        ok, body, hand_ok = judge(np.array([c for c, _ in tried]))
+        if ok.any():
+            k = int(np.argmax(ok))
+            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]))
+        # the hand's own motion would bring the arm closer: escape through the null space
         body_grad, hand_grad = self._clearance_gradients(q, N)
         escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
-        for grad in escapes:
-            if grad is None:
-                continue
-            for b in REPULSE_SCALES:
-                qd, s = self.limit(task, b * grad)
-                cands.append(qd)
-                scales.append(s)
-        cands = np.array(cands)
-        q_next = q + cands * dt_s
-        body, handc = clearance(self.arm, self.scene, q_next)
-        ok = (body >= need_body - 1e-12) & (handc >= need_hand - 1e-12) & self._within_limits(q, q_next)
+        more = [self.limit(task, b * g) for g in escapes if g is not None for b in REPULSE_SCALES]
+        if more:
+            ok2, body2, hand_ok2 = judge(np.array([c for c, _ in more]))
+            tried, ok = tried + more, np.r_[ok, ok2]
+            body, hand_ok = np.r_[body, body2], np.r_[hand_ok, hand_ok2]
         n_null = len(NULL_SCALES)
-        if ok[:n_null].any():
-            k = int(np.argmax(ok[:n_null]))
-            return Command(cands[k], scales[k], NULL_SCALES[k], False, float(body[k]))
-        # nothing keeps the clearance: the candidate that gets closest, a hand-link penetration last
-        k = int(np.argmax(np.where(handc >= need_hand - 1e-12, body, body - 1e3)))
-        return Command(cands[k], scales[k], 0.0, k >= n_null, float(body[k]))
+        if ok.any():
+            k = int(np.argmax(ok))
+        else:  # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
+            k = int(np.argmax(np.where(hand_ok, body, body - 1e3)))
+        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]))
 
     def _within_limits(self, q, q_next) -> np.ndarray:
         """Per candidate: every joint stays LIMIT_MARGIN_RAD inside its limits, or at least does

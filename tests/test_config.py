@@ -132,7 +132,7 @@ BAD = [
     pytest.param(RAW, "- planar4\n- 1.0\n", "<document>", ("top level is list",), id="top-level-list"),
     pytest.param(RAW, "just a string\n", "<document>", ("top level is str",), id="top-level-scalar"),
     pytest.param(RAW, "", "<document>", ("top level",), id="empty-file"),
-    pytest.param(RAW, "foo: 1\nbar: 2\n", "<document>", ("not a robot or scene file",),
+    pytest.param(RAW, "foo: 1\nbar: 2\n", "<document>", ("not a robot, scene or daemon file",),
                  id="neither-robot-nor-scene"),
     pytest.param(MISSING, None, "<file>", ("cannot read",), id="nonexistent-file"),
     # --- missing fields

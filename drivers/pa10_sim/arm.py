@@ -1,0 +1,234 @@
+"""A simulated arm for any ArmModel: velocity servos with a first-order lag, integrated in real
+time, that fault like the PA10's (angle limits, over-speed commands, a servo fault on demand)."""
+
+from __future__ import annotations
+
+import math
+import time
+import types
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from amsipd.model import ArmModel
+from hal.arm import (
+    STATUS_LIMIT_NEG,
+    STATUS_LIMIT_POS,
+    STATUS_VELOCITY_LIMIT,
+    ArmDriver,
+    DriverConfigError,
+    DriverFault,
+    Lifecycle,
+    LimitFault,
+)
+
+VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's velocity limit faults the servo
+
+ALLOWED = {
+    "initial_q_rad": "a list of n numbers (rad) inside the joint limits; default zeros",
+    "time_constant_s": "a number >= 0 (s), 0 = no lag; default 0.02",
+    "noise_rad": "a number >= 0 (rad), Gaussian noise on the measured q; default 0",
+    "noise_seed": "an integer or null; default null",
+    "fail_configure": "true | false; default false",
+    "fault_after_s": "a number >= 0 (s) after activation, or null; default null",
+}
+
+
+class SimArm(ArmDriver):
+    """Simulated servos: the joint velocity follows the command with a first-order lag of time
+    constant tau, ``qdot' = (qdot_cmd - qdot) / tau``, and q integrates it (exactly, for the
+    command held between writes); continuous joints wrap (``ArmModel.integrate``).
+
+    The state advances lazily on read(), write() and stop() by the time elapsed on ``clock``
+    (default ``time.monotonic``; tests pass a fake clock). The base class's lock serializes the
+    control thread's writes with other threads' reads.
+
+    Faults, like a servo: a bounded joint that would pass a position limit stops at it
+    (LimitFault, STATUS_LIMIT_POS/NEG); a command above 1.05 x a velocity limit (LimitFault,
+    STATUS_VELOCITY_LIMIT); ``fault_after_s`` after activation (DriverFault). A fault brakes the arm
+    (command and velocity zero at once), as does stop(). Alarm bits stay latched.
+
+    Parameters: ``arm``, ``config`` (keys in :data:`ALLOWED`), ``name``, ``clock``.
+    Raises: DriverConfigError naming the key and the allowed values for a bad config.
+    """
+
+    def __init__(self, arm: ArmModel, config: Mapping[str, Any] = types.MappingProxyType({}),
+                 name: str | None = None, clock: Callable[[], float] = time.monotonic):
+        super().__init__(arm, config, name)
+        unknown = sorted(set(self.config) - set(ALLOWED))
+        if unknown:
+            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
+                                    f"(allowed: {', '.join(ALLOWED)})")
+        self.time_constant_s = self._number("time_constant_s", 0.02)
+        self.noise_rad = self._number("noise_rad", 0.0)
+        self.fault_after_s = self._number("fault_after_s", None)
+        seed = self.config.get("noise_seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise self._bad("noise_seed", seed)
+        fail = self.config.get("fail_configure", False)
+        if not isinstance(fail, bool):
+            raise self._bad("fail_configure", fail)
+        self._fail_configure = fail
+        self._rng = np.random.default_rng(seed)
+        self._clock = clock
+        n = arm.n
+        self._q = self._checked_q(self.config.get("initial_q_rad", [0.0] * n), "initial_q_rad")
+        self._qdot = np.zeros(n)
+        self._cmd = np.zeros(n)
+        self.last_command = np.zeros(n)  # a copy of the last command sent to the servos (rad/s)
+        self._alarm = 0  # latched STATUS_* bits
+        self._t_last: float | None = None  # clock time the state was advanced to
+        self._t_fault: float | None = None  # clock time of the simulated servo fault
+
+    def set_initial(self, q_rad) -> None:
+        """Place the arm at ``q_rad`` (n,) at rest; allowed while UNCONFIGURED or INACTIVE.
+
+        Raises: DriverConfigError for a bad q; DriverFault in another state.
+        """
+        with self._lock:
+            if self.state not in (Lifecycle.UNCONFIGURED, Lifecycle.INACTIVE):
+                raise DriverFault(self.name, f"set_initial() in state {self.state.value} "
+                                  "(allowed from: unconfigured, inactive)", "deactivate() first")
+            self._q = self._checked_q(q_rad, "initial_q_rad")
+            self._brake()
+
+    # ------------------------------------------------------------------ hooks
+
+    def _on_configure(self) -> None:
+        if self._fail_configure:
+            raise DriverConfigError(self.name, "simulated configuration failure (fail_configure: true)",
+                                    "set fail_configure: false")
+        self._t_last = self._clock()
+        self._brake()
+
+    def _on_activate(self) -> None:
+        self._advance()
+        self._brake()
+        if self.fault_after_s is not None:
+            self._t_fault = self._t_last + self.fault_after_s
+
+    def _on_deactivate(self) -> None:
+        self._t_fault = None
+
+    def _read(self):
+        self._advance()
+        q = self._q
+        if self.noise_rad > 0:
+            q = self.arm.integrate(q, self._rng.normal(0.0, self.noise_rad, q.shape), 1.0)
+        t_s = self._clock() if self._t_last is None else self._t_last  # None: configure failed
+        return t_s, q, self._qdot, self._alarm
+
+    def _write(self, qdot_rad_s: np.ndarray) -> None:
+        fault = self._advance()
+        if fault is not None:
+            raise fault
+        over = np.abs(qdot_rad_s) > VELOCITY_TOLERANCE * self.arm.vmax_rad_s
+        if over.any():
+            self._alarm |= STATUS_VELOCITY_LIMIT
+            names = ", ".join(f"{self.arm.joint_names[j]} {qdot_rad_s[j]:+.3f} rad/s (limit "
+                              f"{self.arm.vmax_rad_s[j]:.3f})" for j in np.flatnonzero(over))
+            raise LimitFault(self.name, f"velocity command over {VELOCITY_TOLERANCE} x the limit: "
+                             f"{names} (status 0x{STATUS_VELOCITY_LIMIT:04X} STATUS_VELOCITY_LIMIT); "
+                             "the arm was stopped", joint=self.arm.joint_names[int(np.argmax(over))],
+                             status=STATUS_VELOCITY_LIMIT)
+        self._cmd = qdot_rad_s.copy()
+        self.last_command = qdot_rad_s.copy()
+
+    def _stop(self) -> None:
+        self._advance()
+        self._brake()
+
+    # ------------------------------------------------------------------ the simulation
+
+    def _advance(self) -> DriverFault | None:
+        """Integrate from the last advance to now; on a fault brake, record it and return it."""
+        if self._t_last is None:  # not configured: nothing runs yet
+            return None
+        now = self._clock()
+        due = self._t_fault is not None and now >= self._t_fault
+        end = max(self._t_fault, self._t_last) if due else now
+        fault = self._move(end - self._t_last)
+        self._t_last = now
+        if fault is None and due:
+            fault = DriverFault(self.name, f"simulated servo fault {self.fault_after_s} s after "
+                                "activation (fault_after_s); the arm was stopped",
+                                "remove fault_after_s from the config")
+        if due:
+            self._t_fault = None
+        if fault is not None:
+            self._brake()  # before _fault, whose _stop advances again
+            self._fault(str(fault))
+        return fault
+
+    def _move(self, dt_s: float) -> LimitFault | None:
+        """Advance q and qdot by dt under the held command (exact for the first-order lag);
+        a bounded joint passing a limit stops there and the LimitFault is returned."""
+        if dt_s <= 0:
+            return None
+        tau = self.time_constant_s
+        if tau > 0:
+            decay = math.exp(-dt_s / tau)
+            lag = self._qdot - self._cmd
+            step = self._cmd * dt_s + lag * (tau * (1.0 - decay))
+            self._qdot = self._cmd + lag * decay
+        else:
+            step = self._cmd * dt_s
+            self._qdot = self._cmd.copy()
+        raw = self._q + step
+        self._q = self.arm.integrate(self._q, step, 1.0)
+        bounded = ~self.arm.continuous
+        over = bounded & (raw > self.arm.upper_rad)
+        under = bounded & (raw < self.arm.lower_rad)
+        if not (over.any() or under.any()):
+            return None
+        status = (STATUS_LIMIT_POS if over.any() else 0) | (STATUS_LIMIT_NEG if under.any() else 0)
+        self._alarm |= status
+        hit = np.flatnonzero(over | under)
+        names = ", ".join(
+            f"joint {self.arm.joint_names[j]} at its "
+            + (f"positive limit {math.degrees(self.arm.upper_rad[j]):.1f} deg (status 0x"
+               f"{STATUS_LIMIT_POS:04X} STATUS_LIMIT_POS)" if over[j] else
+               f"negative limit {math.degrees(self.arm.lower_rad[j]):.1f} deg (status 0x"
+               f"{STATUS_LIMIT_NEG:04X} STATUS_LIMIT_NEG)")
+            for j in hit
+        )
+        return LimitFault(self.name, f"{names}; the arm was stopped",
+                          joint=self.arm.joint_names[int(hit[0])], status=status)
+
+    def _brake(self) -> None:
+        """Command and velocity zero at once (the brakes)."""
+        self._cmd = np.zeros(self.arm.n)
+        self._qdot = np.zeros(self.arm.n)
+        self.last_command = np.zeros(self.arm.n)
+
+    # ------------------------------------------------------------------ config
+
+    def _bad(self, key: str, value) -> DriverConfigError:
+        return DriverConfigError(self.name, f"{key}: {value!r} is not valid (allowed: {ALLOWED[key]})")
+
+    def _number(self, key: str, default: float | None) -> float | None:
+        value = self.config.get(key, default)
+        if value is None and default is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise self._bad(key, value)
+        if not math.isfinite(value) or value < 0:
+            raise self._bad(key, value)
+        return float(value)
+
+    def _checked_q(self, q, key: str) -> np.ndarray:
+        try:
+            q = np.array(q, dtype=float)
+        except (TypeError, ValueError):
+            raise self._bad(key, q) from None
+        if q.shape != (self.arm.n,) or not np.isfinite(q).all():
+            raise self._bad(key, q.tolist() if q.ndim else q)
+        bounded = ~self.arm.continuous
+        outside = bounded & ((q < self.arm.lower_rad) | (q > self.arm.upper_rad))
+        if outside.any():
+            j = int(np.argmax(outside))
+            raise DriverConfigError(
+                self.name, f"{key}: joint {self.arm.joint_names[j]} at {q[j]:.4f} rad is outside its "
+                f"limits (allowed: {self.arm.lower_rad[j]:.4f} .. {self.arm.upper_rad[j]:.4f} rad)")
+        return self.arm.integrate(q, 0.0, 0.0)  # wraps the continuous joints

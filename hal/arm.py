@@ -1,0 +1,311 @@
+"""The arm contract: the lifecycle, the joint-state snapshot, the driver faults and the abstract
+:class:`ArmDriver` whose base class does the common work once (the ros2_control lifecycle, the
+python-can bus model).
+
+A driver writes three hooks (``_read``, ``_write``, ``_stop``) and, where it needs them, the four
+lifecycle hooks (``_on_configure``, ``_on_activate``, ``_on_deactivate``, ``_on_shutdown``); the
+base class checks every transition, every command and every state, so no driver can be commanded
+before it is active and every fault ends in the defined state ERROR with the arm stopped.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import threading
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from amsipd.errors import AmsipError
+from amsipd.model import ArmModel
+
+# Status bits of JointState.status: the PA10's own per-axis status words (SPEC section 5), OR-ed
+# over the axes, plus one of ours.
+STATUS_LIMIT_POS = 0x0001  # a joint reached its positive angle limit
+STATUS_LIMIT_NEG = 0x0002  # a joint reached its negative angle limit
+STATUS_VELOCITY_LIMIT = 0x0004  # a command exceeded a joint's velocity limit (ours, not the PA10's)
+STATUS_COMM_TIMEOUT = 0x0FF0  # the servo missed commands and braked
+STATUS_SERVO_OFF = 0x8000  # servo power off: the driver is not ACTIVE
+
+
+class Lifecycle(enum.Enum):
+    """Driver states (ros2_control): UNCONFIGURED -> INACTIVE (communication up, state readable)
+    -> ACTIVE (servo on, brakes off) -> FINALIZED; ERROR after any fault."""
+
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    FINALIZED = "finalized"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class JointState:
+    """One immutable sample of the arm, safe to hand to other threads (arrays are read-only).
+
+    ``t_s`` is the monotonic clock time of the sample (s); ``q_rad`` and ``qdot_rad_s`` are (n,);
+    ``status`` holds the STATUS_* bits; ``faults`` is human text, empty when fine; ``state`` is the
+    driver's lifecycle state when sampled.
+    """
+
+    t_s: float
+    q_rad: np.ndarray
+    qdot_rad_s: np.ndarray
+    status: int
+    faults: tuple[str, ...]
+    state: Lifecycle
+
+
+# --------------------------------------------------------------------------- faults
+
+
+class DriverFault(AmsipError):
+    """A device problem. ``device`` names the driver; the message is
+    ``DEVICE: what is wrong (what to do)``."""
+
+    default_advice = "check the device, then shut the driver down and start it again"
+
+    def __init__(self, device: str, problem: str, advice: str | None = None):
+        self.device = device
+        self.problem = problem
+        self.advice = advice or self.default_advice
+        super().__init__(f"{device}: {problem} ({self.advice})")
+
+
+class DriverConfigError(DriverFault):
+    """A driver's configuration is wrong (an unknown key, a bad value, an unknown driver)."""
+
+    default_advice = "fix the driver configuration"
+
+
+class NotActiveError(DriverFault):
+    """A call the driver's current lifecycle state does not allow (e.g. write() when not ACTIVE)."""
+
+    default_advice = "bring the driver to the needed state first"
+
+
+class LimitFault(DriverFault):
+    """A joint reached a position limit or was commanded beyond its velocity limit.
+
+    ``joint`` names the joint (None if unknown); ``status`` holds its STATUS_* bits.
+    """
+
+    default_advice = "keep commands inside the joint limits; restart the driver to clear the alarm"
+
+    def __init__(self, device: str, problem: str, advice: str | None = None, *,
+                 joint: str | None = None, status: int = 0):
+        self.joint = joint
+        self.status = status
+        super().__init__(device, problem, advice)
+
+
+class CommunicationTimeout(DriverFault):
+    """The servo missed commands (its watchdog braked the arm) or stopped answering."""
+
+    default_advice = "check the bus and the cycle rate, then restart the driver"
+
+
+# --------------------------------------------------------------------------- the driver
+
+
+_ADVICE = {
+    Lifecycle.UNCONFIGURED: "call configure() first",
+    Lifecycle.INACTIVE: "call activate() first",
+    Lifecycle.FINALIZED: "the driver is shut down; create a new one",
+    Lifecycle.ERROR: "the driver faulted (see read().faults); shut it down and create a new one",
+}
+
+
+class ArmDriver(abc.ABC):
+    """Base of every arm driver.
+
+    Parameters: ``arm`` the model of the arm driven (joint count, limits, names); ``config`` one
+    mapping of driver options (like ``can.Bus(**config)``), kept read-only as ``self.config``;
+    ``name`` the device name used in every message (default ``ClassName[arm name]``).
+
+    Threads: every public method holds one re-entrant lock, so the hooks run one at a time and
+    need no locking of their own; hooks must therefore not block for long.
+    """
+
+    def __init__(self, arm: ArmModel, config: Mapping[str, Any], name: str | None = None):
+        self.name = name or f"{type(self).__name__}[{arm.name}]"
+        if not isinstance(config, Mapping):
+            raise DriverConfigError(self.name, f"config is a {type(config).__name__} (allowed: a mapping)")
+        self.arm = arm
+        self.config = types.MappingProxyType(dict(config))
+        self._state = Lifecycle.UNCONFIGURED
+        self._faults: tuple[str, ...] = ()
+        self._lock = threading.RLock()
+
+    @property
+    def state(self) -> Lifecycle:
+        """The lifecycle state."""
+        return self._state
+
+    @property
+    def faults(self) -> tuple[str, ...]:
+        """The fault texts recorded so far (empty when fine)."""
+        return self._faults
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def configure(self) -> None:
+        """UNCONFIGURED -> INACTIVE: open communication (``_on_configure``).
+
+        Raises: DriverFault from another state; the hook's DriverFault (the driver is then ERROR).
+        """
+        self._transition("configure", (Lifecycle.UNCONFIGURED,), Lifecycle.INACTIVE, self._on_configure)
+
+    def activate(self) -> None:
+        """INACTIVE -> ACTIVE: servo on, brakes off (``_on_activate``). Raises as configure()."""
+        self._transition("activate", (Lifecycle.INACTIVE,), Lifecycle.ACTIVE, self._on_activate)
+
+    def deactivate(self) -> None:
+        """ACTIVE -> INACTIVE: stop (``_stop``), then servo off (``_on_deactivate``).
+        Raises as configure()."""
+        self._transition("deactivate", (Lifecycle.ACTIVE,), Lifecycle.INACTIVE, self._stop_and_deactivate)
+
+    def shutdown(self) -> None:
+        """Any state -> FINALIZED, stopping and deactivating first when ACTIVE
+        (``_on_shutdown``); a no-op when already FINALIZED.
+
+        Raises: the hooks' DriverFault (the driver is then ERROR; shutdown() may be retried).
+        """
+        with self._lock:
+            if self._state is Lifecycle.FINALIZED:
+                return
+            if self._state is Lifecycle.ACTIVE:
+                self._guarded("shutdown", self._stop_and_deactivate)
+            self._guarded("shutdown", self._on_shutdown)
+            self._state = Lifecycle.FINALIZED
+
+    # ------------------------------------------------------------------ I/O
+
+    def read(self) -> JointState:
+        """The arm's state now, in INACTIVE, ACTIVE and ERROR.
+
+        Returns: a JointState; STATUS_SERVO_OFF is set whenever the driver is not ACTIVE.
+        Raises: NotActiveError when UNCONFIGURED or FINALIZED; the hook's DriverFault.
+        """
+        with self._lock:
+            self._require("read", (Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR))
+            t_s, q, qdot, status = self._guarded("read", self._read)
+            if self._state is not Lifecycle.ACTIVE:
+                status |= STATUS_SERVO_OFF
+            return JointState(float(t_s), _frozen(q), _frozen(qdot), int(status), self._faults, self._state)
+
+    def write(self, qdot_rad_s) -> None:
+        """Command joint velocities (rad/s), only when ACTIVE.
+
+        Raises: NotActiveError when not ACTIVE; DriverFault for a command that is not n finite
+        numbers (the driver then stops and is ERROR); the hook's DriverFault.
+        """
+        with self._lock:
+            self._require("write", (Lifecycle.ACTIVE,))
+            try:
+                qdot = np.asarray(qdot_rad_s, dtype=float)
+                ok = qdot.shape == (self.arm.n,) and bool(np.isfinite(qdot).all())
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                fault = DriverFault(self.name, f"rejected the command {qdot_rad_s!r}: need {self.arm.n} "
+                                    "finite joint velocities (rad/s); the arm was stopped",
+                                    "fix the controller that sent it, then restart the driver")
+                self._fault(str(fault))
+                raise fault
+            self._guarded("write", self._write, qdot)
+
+    def stop(self) -> None:
+        """Command zero velocity and engage the brakes where the hardware has them (``_stop``).
+
+        Allowed in every state; a no-op where nothing can move (UNCONFIGURED, FINALIZED).
+        Raises: only the hook's DriverFault (the driver is then ERROR).
+        """
+        with self._lock:
+            if self._state not in (Lifecycle.UNCONFIGURED, Lifecycle.FINALIZED):
+                self._guarded("stop", self._stop)
+
+    # ------------------------------------------------------------------ for subclasses
+
+    def _fault(self, text: str) -> None:
+        """Record a fault: state ERROR, ``text`` appended to the faults, the arm stopped.
+        Never raises (a failing ``_stop`` is recorded as another fault)."""
+        with self._lock:
+            if self._state is Lifecycle.ERROR and text in self._faults:
+                return
+            self._state = Lifecycle.ERROR
+            self._faults = (*self._faults, text)
+            try:
+                self._stop()
+            except Exception as e:  # noqa: BLE001 - nothing else can be done; keep the record
+                self._faults = (*self._faults, f"{self.name}: stop after the fault failed: {e!r}")
+
+    def _on_configure(self) -> None:
+        """Hook: open communication, check the device. Raise DriverFault on failure."""
+
+    def _on_activate(self) -> None:
+        """Hook: servo power on, brakes off, command zero velocity."""
+
+    def _on_deactivate(self) -> None:
+        """Hook: servo power off (``_stop`` has already run)."""
+
+    def _on_shutdown(self) -> None:
+        """Hook: release the device."""
+
+    @abc.abstractmethod
+    def _read(self) -> tuple[float, np.ndarray, np.ndarray, int]:
+        """Hook: the sample ``(t_s, q_rad (n,), qdot_rad_s (n,), status bits)``."""
+
+    @abc.abstractmethod
+    def _write(self, qdot_rad_s: np.ndarray) -> None:
+        """Hook: send a checked (n,) finite velocity command (rad/s); copy it to keep it."""
+
+    @abc.abstractmethod
+    def _stop(self) -> None:
+        """Hook: zero velocity now, brakes on where the hardware has them. May run in any
+        configured state, including ERROR and inside ``_fault``."""
+
+    # ------------------------------------------------------------------ internals
+
+    def _stop_and_deactivate(self) -> None:
+        self._stop()
+        self._on_deactivate()
+
+    def _transition(self, verb: str, sources: tuple[Lifecycle, ...], target: Lifecycle,
+                    hook: Callable[[], None]) -> None:
+        with self._lock:
+            if self._state not in sources:
+                allowed = ", ".join(s.value for s in sources)
+                raise DriverFault(self.name, f"cannot {verb}() in state {self._state.value} "
+                                  f"(allowed from: {allowed})", _ADVICE.get(self._state))
+            self._guarded(verb, hook)
+            self._state = target
+
+    def _require(self, verb: str, states: tuple[Lifecycle, ...]) -> None:
+        if self._state not in states:
+            allowed = ", ".join(s.value for s in states)
+            raise NotActiveError(self.name, f"{verb}() needs state {allowed}, the driver is "
+                                 f"{self._state.value}", _ADVICE.get(self._state))
+
+    def _guarded(self, verb: str, hook: Callable, *args):
+        """Run a hook; on any exception record the fault (ERROR, stopped) and raise DriverFault."""
+        try:
+            return hook(*args)
+        except DriverFault as e:
+            self._fault(str(e))
+            raise
+        except Exception as e:
+            fault = DriverFault(self.name, f"{verb}() failed: {type(e).__name__}: {e}")
+            self._fault(str(fault))
+            raise fault from e
+
+
+def _frozen(a) -> np.ndarray:
+    """A read-only float copy (JointState snapshots are shared between threads)."""
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a

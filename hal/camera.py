@@ -1,0 +1,91 @@
+"""The camera contract: the :class:`Frame` snapshot and the abstract :class:`CameraDriver`
+(start, grab, stop), whose base class checks the state once."""
+
+from __future__ import annotations
+
+import abc
+import threading
+import types
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .arm import DriverConfigError, DriverFault, NotActiveError
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One grabbed frame: ``t_s`` monotonic clock time of the exposure (s), ``seq`` the driver's
+    frame counter (increasing; a gap is a dropped frame), ``image`` the pixels (None where the
+    driver has none), ``scene`` the perception result (for now the workpiece's SceneModel)."""
+
+    t_s: float
+    seq: int
+    image: np.ndarray | None
+    scene: object | None
+
+
+class CameraDriver(abc.ABC):
+    """Base of every camera driver.
+
+    Parameters: ``config`` one mapping of driver options, kept read-only as ``self.config``;
+    ``name`` the device name used in every message (default the class name).
+    Threads: the public methods hold one lock, so the hooks run one at a time.
+    """
+
+    def __init__(self, config: Mapping[str, Any], name: str | None = None):
+        self.name = name or type(self).__name__
+        if not isinstance(config, Mapping):
+            raise DriverConfigError(self.name, f"config is a {type(config).__name__} (allowed: a mapping)")
+        self.config = types.MappingProxyType(dict(config))
+        self._started = False
+        self._lock = threading.RLock()
+
+    @property
+    def started(self) -> bool:
+        """Whether start() has run and stop() has not."""
+        return self._started
+
+    def start(self) -> None:
+        """Start streaming (``_start``); a no-op when started. Raises: the hook's DriverFault."""
+        with self._lock:
+            if not self._started:
+                self._guarded("start", self._start)
+                self._started = True
+
+    def grab(self) -> Frame:
+        """The next frame (``_grab``).
+
+        Raises: NotActiveError before start() or after stop(); the hook's DriverFault.
+        """
+        with self._lock:
+            if not self._started:
+                raise NotActiveError(self.name, "grab() before start()", "call start() first")
+            return self._guarded("grab", self._grab)
+
+    def stop(self) -> None:
+        """Stop streaming (``_stop``); a no-op when not started. Raises: the hook's DriverFault."""
+        with self._lock:
+            if self._started:
+                self._started = False
+                self._guarded("stop", self._stop)
+
+    def _start(self) -> None:
+        """Hook: open the device and start streaming."""
+
+    @abc.abstractmethod
+    def _grab(self) -> Frame:
+        """Hook: the next frame."""
+
+    def _stop(self) -> None:
+        """Hook: stop streaming, release the device."""
+
+    def _guarded(self, verb: str, hook: Callable[[], Any]) -> Any:
+        try:
+            return hook()
+        except DriverFault:
+            raise
+        except Exception as e:
+            raise DriverFault(self.name, f"{verb}() failed: {type(e).__name__}: {e}") from e

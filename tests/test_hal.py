@@ -1,0 +1,299 @@
+"""The HAL contracts: the ArmDriver lifecycle and checks, JointState, faults, CameraDriver and the
+driver registry (entry points with the built-in fallback)."""
+
+import importlib.metadata
+
+import numpy as np
+import pytest
+
+import hal
+from amsipd.errors import AmsipError
+from hal import (
+    STATUS_SERVO_OFF,
+    ArmDriver,
+    CameraDriver,
+    CommunicationTimeout,
+    DriverConfigError,
+    DriverFault,
+    Frame,
+    Lifecycle,
+    LimitFault,
+    NotActiveError,
+)
+from hal import registry
+
+
+class RecordingArm(ArmDriver):
+    """A minimal driver recording its hook calls; ``fail`` names a hook that raises."""
+
+    def __init__(self, arm, config=None, fail=None):
+        super().__init__(arm, config or {}, name="rec")
+        self.calls = []
+        self.fail = fail
+        self.cmd = np.zeros(arm.n)
+
+    def _hook(self, what):
+        self.calls.append(what)
+        if self.fail == what:
+            raise RuntimeError(f"{what} broke")
+
+    def _on_configure(self):
+        self._hook("configure")
+
+    def _on_activate(self):
+        self._hook("activate")
+
+    def _on_deactivate(self):
+        self._hook("deactivate")
+
+    def _on_shutdown(self):
+        self._hook("shutdown")
+
+    def _read(self):
+        self._hook("read")
+        return 1.5, np.arange(self.arm.n, dtype=float), self.cmd, 0
+
+    def _write(self, qdot):
+        self._hook("write")
+        self.cmd = qdot.copy()
+
+    def _stop(self):
+        self._hook("stop")
+        self.cmd = np.zeros(self.arm.n)
+
+
+@pytest.fixture
+def arm(planar):
+    return planar.arm
+
+
+def test_legal_lifecycle_runs_the_hooks_in_order(arm):
+    d = RecordingArm(arm)
+    assert d.state is Lifecycle.UNCONFIGURED
+    d.configure()
+    assert d.state is Lifecycle.INACTIVE
+    d.activate()
+    assert d.state is Lifecycle.ACTIVE
+    d.deactivate()
+    assert d.state is Lifecycle.INACTIVE
+    d.activate()
+    d.shutdown()
+    assert d.state is Lifecycle.FINALIZED
+    assert d.calls == ["configure", "activate", "stop", "deactivate", "activate",
+                       "stop", "deactivate", "shutdown"]
+    d.shutdown()  # idempotent
+    assert d.calls[-1] == "shutdown" and d.calls.count("shutdown") == 1
+
+
+@pytest.mark.parametrize("steps, verb, state", [
+    ([], "activate", "unconfigured"),
+    ([], "deactivate", "unconfigured"),
+    (["configure"], "configure", "inactive"),
+    (["configure"], "deactivate", "inactive"),
+    (["configure", "activate"], "activate", "active"),
+    (["configure", "activate"], "configure", "active"),
+    (["shutdown"], "configure", "finalized"),
+    (["shutdown"], "activate", "finalized"),
+])
+def test_illegal_transition_names_the_state_and_changes_nothing(arm, steps, verb, state):
+    d = RecordingArm(arm)
+    for s in steps:
+        getattr(d, s)()
+    before = d.state
+    with pytest.raises(DriverFault, match=rf"rec: cannot {verb}\(\) in state {state}"):
+        getattr(d, verb)()
+    assert d.state is before
+
+
+def test_write_only_when_active(arm):
+    d = RecordingArm(arm)
+    with pytest.raises(NotActiveError, match="configure"):
+        d.write(np.zeros(arm.n))
+    d.configure()
+    with pytest.raises(NotActiveError, match=r"write\(\) needs state active, the driver is inactive"):
+        d.write(np.zeros(arm.n))
+    assert "write" not in d.calls
+    d.activate()
+    d.write(np.full(arm.n, 0.1))
+    assert d.calls[-1] == "write"
+
+
+def test_read_when_inactive_active_and_error_not_before_or_after(arm):
+    d = RecordingArm(arm)
+    with pytest.raises(NotActiveError):
+        d.read()
+    d.configure()
+    s = d.read()
+    assert s.state is Lifecycle.INACTIVE and s.status & STATUS_SERVO_OFF
+    assert s.t_s == 1.5 and s.faults == ()
+    np.testing.assert_array_equal(s.q_rad, np.arange(arm.n))
+    with pytest.raises(ValueError):
+        s.q_rad[0] = 1.0  # the snapshot is read-only
+    d.activate()
+    assert d.read().status & STATUS_SERVO_OFF == 0
+    d._fault("something broke")
+    s = d.read()
+    assert s.state is Lifecycle.ERROR and s.faults == ("something broke",) and s.status & STATUS_SERVO_OFF
+    d.shutdown()
+    with pytest.raises(NotActiveError, match="finalized"):
+        d.read()
+
+
+def test_failing_hook_ends_in_error_and_raises_driver_fault(arm):
+    d = RecordingArm(arm, fail="configure")
+    with pytest.raises(DriverFault, match=r"rec: configure\(\) failed: RuntimeError: configure broke") as e:
+        d.configure()
+    assert isinstance(e.value.__cause__, RuntimeError)
+    assert d.state is Lifecycle.ERROR and len(d.faults) == 1
+    assert d.calls[-1] == "stop"  # a fault stops the arm
+    with pytest.raises(DriverFault, match="state error"):
+        d.activate()
+    d.stop()  # allowed in ERROR
+    d.shutdown()
+    assert d.state is Lifecycle.FINALIZED
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0, 0, 0], [0, np.inf, 0, 0], [0, 0, 0], "fast", [[0, 0, 0, 0]]])
+def test_bad_command_faults_and_stops(arm, bad):
+    d = RecordingArm(arm)
+    d.configure()
+    d.activate()
+    d.write(np.full(arm.n, 0.2))
+    with pytest.raises(DriverFault, match="rejected the command") as e:
+        d.write(bad)
+    assert e.value.device == "rec"
+    assert d.state is Lifecycle.ERROR and d.calls[-1] == "stop"
+    np.testing.assert_array_equal(d.cmd, 0)
+    with pytest.raises(NotActiveError):
+        d.write(np.zeros(arm.n))
+
+
+def test_stop_never_raises_for_the_state(arm):
+    d = RecordingArm(arm)
+    d.stop()  # unconfigured: nothing to stop
+    assert d.calls == []
+    d.configure()
+    d.stop()
+    d.activate()
+    d.stop()
+    assert d.state is Lifecycle.ACTIVE  # stop() commands zero, it does not deactivate
+    d.shutdown()
+    d.stop()
+    assert d.calls.count("stop") == 3
+
+
+def test_failing_shutdown_is_error_and_can_be_retried(arm):
+    d = RecordingArm(arm, fail="shutdown")
+    d.configure()
+    with pytest.raises(DriverFault):
+        d.shutdown()
+    assert d.state is Lifecycle.ERROR
+    d.fail = None
+    d.shutdown()
+    assert d.state is Lifecycle.FINALIZED
+
+
+def test_one_hierarchy_and_messages_name_device_and_advice():
+    for cls in (DriverFault, DriverConfigError, NotActiveError, LimitFault, CommunicationTimeout):
+        assert issubclass(cls, DriverFault) and issubclass(cls, AmsipError)
+        e = cls("arm0", "something is wrong")
+        assert e.device == "arm0"
+        assert str(e).startswith("arm0: something is wrong (") and str(e).endswith(")")
+        assert len(e.advice) > 10
+    e = LimitFault("arm0", "S2 at limit", joint="S2", status=hal.STATUS_LIMIT_POS)
+    assert e.joint == "S2" and e.status == 1
+    assert (hal.STATUS_LIMIT_POS, hal.STATUS_LIMIT_NEG, hal.STATUS_VELOCITY_LIMIT,
+            hal.STATUS_COMM_TIMEOUT, hal.STATUS_SERVO_OFF) == (0x1, 0x2, 0x4, 0x0FF0, 0x8000)
+    assert [s.value for s in Lifecycle] == ["unconfigured", "inactive", "active", "finalized", "error"]
+
+
+def test_config_must_be_a_mapping(arm):
+    with pytest.raises(DriverConfigError, match="allowed: a mapping"):
+        RecordingArm(arm, config=[("a", 1)])
+
+
+# --------------------------------------------------------------------------- camera
+
+
+class CountingCamera(CameraDriver):
+    def __init__(self, fail=False):
+        super().__init__({}, name="cam")
+        self.fail = fail
+        self.n = 0
+
+    def _grab(self):
+        if self.fail:
+            raise OSError("unplugged")
+        self.n += 1
+        return Frame(float(self.n), self.n, None, None)
+
+
+def test_camera_grab_needs_start():
+    c = CountingCamera()
+    with pytest.raises(NotActiveError, match=r"cam: grab\(\) before start\(\)"):
+        c.grab()
+    c.start()
+    c.start()
+    assert c.started and c.grab().seq == 1
+    c.stop()
+    with pytest.raises(NotActiveError):
+        c.grab()
+
+
+def test_camera_hook_error_is_a_driver_fault():
+    c = CountingCamera(fail=True)
+    c.start()
+    with pytest.raises(DriverFault, match=r"cam: grab\(\) failed: OSError: unplugged"):
+        c.grab()
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def _no_entry_points(monkeypatch, *eps):
+    monkeypatch.setattr(importlib.metadata, "entry_points",
+                        lambda group=None: [e for e in eps if e.group == group])
+
+
+def test_registry_falls_back_to_the_builtin_drivers(monkeypatch):
+    from drivers.pa10_sim import SceneCamera, SimArm
+
+    _no_entry_points(monkeypatch)
+    assert registry.load_driver("pa10_sim", ArmDriver) is SimArm
+    assert registry.load_driver("scene_camera", CameraDriver) is SceneCamera
+    assert registry.available() == registry.BUILTIN
+
+
+def test_registry_uses_installed_entry_points(monkeypatch):
+    from drivers.pa10_sim import SimArm
+
+    ep = importlib.metadata.EntryPoint("other_sim", "drivers.pa10_sim:SimArm", registry.GROUP)
+    unrelated = importlib.metadata.EntryPoint("x", "os:path", "console_scripts")
+    _no_entry_points(monkeypatch, ep, unrelated)
+    assert registry.load_driver("other_sim", ArmDriver) is SimArm
+    assert list(registry.available()) == ["other_sim", "pa10_sim", "scene_camera"]
+
+
+def test_registry_finds_the_real_entry_points_or_the_fallback():
+    from drivers.pa10_sim import SceneCamera, SimArm
+
+    assert hal.load_driver("pa10_sim", ArmDriver) is SimArm
+    assert hal.load_driver("scene_camera", CameraDriver) is SceneCamera
+    assert {"pa10_sim", "scene_camera"} <= set(hal.available())
+
+
+def test_registry_rejects_unknown_names_listing_the_available_ones(monkeypatch):
+    _no_entry_points(monkeypatch)
+    with pytest.raises(DriverConfigError, match=r"'nope'.*unknown driver name.*pa10_sim, scene_camera"):
+        registry.load_driver("nope", ArmDriver)
+
+
+def test_registry_rejects_the_wrong_kind_and_broken_references(monkeypatch):
+    broken = importlib.metadata.EntryPoint("broken", "drivers.no_such_module:Arm", registry.GROUP)
+    _no_entry_points(monkeypatch, broken)
+    with pytest.raises(DriverConfigError, match="is not a subclass of ArmDriver"):
+        registry.load_driver("scene_camera", ArmDriver)
+    with pytest.raises(DriverConfigError, match="is not a subclass of CameraDriver"):
+        registry.load_driver("pa10_sim", CameraDriver)
+    with pytest.raises(DriverConfigError, match="does not load"):
+        registry.load_driver("broken", ArmDriver)

@@ -1,0 +1,321 @@
+"""Telemetry over Zenoh on loopback only (SPEC section 6): free ports, multicast scouting off."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+from amsipd.errors import AmsipError, ConfigError  # noqa: E402
+from amsipd.subscribers import WatchView, open_client, plot, read_recording, record, watch  # noqa: E402
+from amsipd.telemetry import (SCHEMA, TOPICS, NullTelemetry, Telemetry,  # noqa: E402
+                              TelemetrySettings, zenoh_config)
+
+ROBOT = "test-arm"
+EFFECTIVE = {"robot_id": ROBOT, "loop": {"control_rate_hz": 100.0}, "telemetry": {"mode": "peer"}}
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def raw_session(endpoint: str):
+    """An independent subscriber session written out by hand, not through amsipd."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    return zenoh.open(conf)
+
+
+def wait_for(cond, timeout=3.0, step=0.02, action=None) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if action is not None:
+            action()
+        if cond():
+            return True
+        time.sleep(step)
+    return cond()
+
+
+@pytest.fixture
+def endpoint():
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def telemetry(endpoint):
+    tel = Telemetry(TelemetrySettings(listen=(endpoint,)), ROBOT, EFFECTIVE)
+    try:
+        yield tel
+    finally:
+        tel.close()
+
+
+@pytest.fixture
+def sub_session(telemetry, endpoint):
+    s = raw_session(endpoint)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+def state(i: int) -> dict:
+    return {"t": 0.01 * i, "q": [0.1 * i, 0.2], "qdot": [0.0, 0.0], "hand": [0.5, 0.1 * i],
+            "hand_desired": [0.5, 0.1 * i + 0.001]}
+
+
+# -- config -----------------------------------------------------------------------------------
+def test_zenoh_config_sets_loopback_and_no_multicast():
+    conf = zenoh_config(TelemetrySettings(listen=("tcp/127.0.0.1:7999",),
+                                          connect=("tcp/[::1]:7998", "tcp/localhost:7997")))
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
+    assert json.loads(conf.get_json("mode")) == "peer"
+    # an empty listen is written out, not left to Zenoh's tcp/[::]:0 default
+    conf = zenoh_config(TelemetrySettings(listen=()))
+    assert json.loads(conf.get_json("listen/endpoints")) == []
+
+
+@pytest.mark.parametrize("field,bad,why", [
+    ("listen", "tcp/0.0.0.0:7447", "every interface"),
+    ("listen", "tcp/[::]:7447", "every interface"),
+    ("listen", "tcp/192.168.1.20:7447", "not a loopback"),
+    ("connect", "tcp/10.0.0.5:7447", "not a loopback"),
+    ("listen", "udp/127.0.0.1:7447", "only tcp"),
+    ("listen", "tcp/127.0.0.1", "not an endpoint"),
+    ("connect", "tcp/example.org:7447", "not an IP address"),
+])
+def test_zenoh_config_rejects(field, bad, why):
+    kw = {field: ("tcp/127.0.0.1:7447", bad) if field == "listen" else (bad,)}
+    with pytest.raises(ConfigError) as ei:
+        zenoh_config(TelemetrySettings(**kw))
+    idx = 1 if field == "listen" else 0
+    (line,) = ei.value.problems
+    assert line.startswith(f"<telemetry>: telemetry.{field}.{idx}: ")
+    assert why in line and "allowed: tcp/127.0.0.1:PORT" in line
+
+
+def test_zenoh_config_client_needs_connect():
+    with pytest.raises(ConfigError, match="telemetry.connect"):
+        zenoh_config(TelemetrySettings(mode="client"))
+    with pytest.raises(ConfigError, match="telemetry.mode"):
+        zenoh_config(TelemetrySettings(mode="router"))
+
+
+# -- publisher / subscriber -------------------------------------------------------------------
+def test_state_samples_reach_a_raw_subscriber(telemetry, sub_session):
+    got = []
+    sub = sub_session.declare_subscriber(f"amsip/{ROBOT}/state",
+                                         lambda s: got.append((str(s.key_expr), str(s.encoding),
+                                                               s.payload.to_string())))
+    try:
+        i = iter(range(10**6))
+        assert wait_for(lambda: len(got) >= 3, action=lambda: telemetry.publish("state",
+                                                                                state(next(i))))
+    finally:
+        sub.undeclare()
+    k, enc, text = got[0]
+    msg = json.loads(text)
+    assert k == f"amsip/{ROBOT}/state"
+    assert enc.startswith("application/json")
+    assert msg["schema"] == SCHEMA and msg["robot_id"] == ROBOT
+    assert set(TOPICS["state"]) <= set(msg)
+    seqs = [json.loads(t)["seq"] for _, _, t in got]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert telemetry.errors == 0
+
+
+def test_liveliness_token_and_config_queryable(telemetry, sub_session):
+    alive = [str(r.ok.key_expr) for r in sub_session.liveliness().get(f"amsip/{ROBOT}/alive",
+                                                                      timeout=2.0) if r.ok]
+    assert alive == [f"amsip/{ROBOT}/alive"]
+    replies = list(sub_session.get(f"amsip/{ROBOT}/config", timeout=2.0))
+    assert len(replies) == 1 and replies[0].ok is not None
+    assert json.loads(replies[0].ok.payload.to_string()) == EFFECTIVE
+    # a wildcard query finds it too, answered on the concrete key
+    replies = [r.ok for r in sub_session.get("amsip/*/config", timeout=2.0) if r.ok]
+    assert [str(s.key_expr) for s in replies] == [f"amsip/{ROBOT}/config"]
+
+
+def test_token_disappears_on_close(endpoint, sub_session, telemetry):
+    telemetry.close()
+    telemetry.close()  # idempotent
+    assert wait_for(lambda: not [r for r in sub_session.liveliness().get(
+        f"amsip/{ROBOT}/alive", timeout=0.5) if r.ok])
+    telemetry.publish("state", state(0))  # after close: silently nothing
+
+
+def test_publish_never_raises(telemetry):
+    telemetry.publish("nonsense", {"x": 1})
+    telemetry.publish("state", {"bad": object()})  # serialised via str(); no error
+    assert telemetry.errors == 1
+
+
+def test_port_in_use_is_an_amsip_error(telemetry, endpoint):
+    with pytest.raises(AmsipError, match="cannot open the Zenoh session"):
+        Telemetry(TelemetrySettings(listen=(endpoint,)), "other", {})
+
+
+def test_open_client_errors():
+    with pytest.raises(ConfigError, match="--connect"):
+        open_client("tcp/0.0.0.0:7447")
+    with pytest.raises(AmsipError, match="cannot connect"):
+        open_client(f"tcp/127.0.0.1:{free_port()}")
+
+
+# -- record / watch ---------------------------------------------------------------------------
+def _publish_for(tel: Telemetry, stop: threading.Event) -> threading.Thread:
+    def run():
+        i = 0
+        while not stop.is_set():
+            tel.publish("state", state(i))
+            tel.publish("index", {"t": 0.01 * i, "actual": {"E": 1.0, "U": 0.5, "S": 0.4},
+                                  "imaginary": {"E": 1.0, "U": 0.6, "S": 0.5}})
+            tel.publish("timing", {"t": 0.01 * i, "period_s": 0.01, "lateness_s": 1e-4})
+            if i % 20 == 0:
+                tel.publish("status", {"t": 0.01 * i, "lifecycle": "running", "faults": []})
+            i += 1
+            time.sleep(0.01)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th
+
+
+def test_record_captures_samples(telemetry, endpoint, tmp_path):
+    out = tmp_path / "sub" / "rec.jsonl"
+    stop = threading.Event()
+    th = _publish_for(telemetry, stop)
+    try:
+        n = record(connect=endpoint, robot=ROBOT, out=out, duration_s=1.0)
+    finally:
+        stop.set()
+        th.join()
+    recs = read_recording(out)
+    assert n == len(recs) > 20
+    keys = {r["key"] for r in recs}
+    assert {f"amsip/{ROBOT}/state", f"amsip/{ROBOT}/index", f"amsip/{ROBOT}/timing"} <= keys
+    assert {"key": f"amsip/{ROBOT}/alive", "payload": {"alive": True}}.items() <= \
+        next(r for r in recs if r["key"].endswith("/alive")).items()
+    assert all(r["payload"].get("schema") == SCHEMA for r in recs if "/alive" not in r["key"])
+
+
+def test_record_stops_on_event(telemetry, endpoint, tmp_path):
+    ev = threading.Event()
+    threading.Timer(0.3, ev.set).start()
+    t0 = time.monotonic()
+    record(connect=endpoint, robot="*", out=tmp_path / "r.jsonl", duration_s=None, stop_event=ev)
+    assert time.monotonic() - t0 < 2.0
+
+
+def test_watch_prints_summaries(telemetry, endpoint):
+    import io
+
+    stop = threading.Event()
+    th = _publish_for(telemetry, stop)
+    buf = io.StringIO()
+    try:
+        watch(connect=endpoint, robot=ROBOT, duration_s=1.3, stream=buf)
+    finally:
+        stop.set()
+        th.join()
+    lines = buf.getvalue().splitlines()
+    assert 1 <= len(lines) <= 3
+    assert f"{ROBOT} running" in lines[-1] and "S_act=0.400" in lines[-1]
+
+
+def test_watch_view_lines():
+    now = time.time()
+    v = WatchView(start=now - 10)
+    for i in range(10):
+        v.feed(f"amsip/{ROBOT}/timing", now - 0.1 * i, {"period_s": 0.01, "lateness_s": 1e-3 * i})
+    v.feed(f"amsip/{ROBOT}/status", now, {"lifecycle": "fault", "faults": ["estop"]})
+    v.feed(f"amsip/{ROBOT}/alive", now, {"alive": True})
+    page = "\n".join(v.lines(now))
+    assert "lifecycle fault" in page and "estop" in page and "[alive]" in page
+    assert "max 9.00 ms" in page and re.search(r"timing +5\.0 Hz", page)
+
+
+# -- plot -------------------------------------------------------------------------------------
+def _synthetic(path: Path, topics=("state", "index", "timing")) -> None:
+    with open(path, "w") as fh:
+        for i in range(50):
+            t = 0.03 * i
+            pl = {"state": {"t": t, "hand": [0.5, 0.01 * i, 0.2],
+                            "hand_desired": [0.5, 0.01 * i + 0.002, 0.2]},
+                  "index": {"t": t, "actual": {"E": 1.0, "U": 0.5, "S": 0.3 + 0.001 * i},
+                            "imaginary": {"E": 1.0, "U": 0.6, "S": 0.35 + 0.001 * i}},
+                  "timing": {"t": t, "period_s": 0.03 + 1e-5 * (i % 3), "lateness_s": 1e-4 * (i % 7)}}
+            for topic in topics:
+                fh.write(json.dumps({"key": f"amsip/{ROBOT}/{topic}", "received_t": 1e9 + t,
+                                     "payload": pl[topic]}) + "\n")
+
+
+def test_plot_writes_three_figures(tmp_path):
+    rec = tmp_path / "rec.jsonl"
+    _synthetic(rec)
+    files = plot(rec, tmp_path / "figs")
+    assert sorted(p.name for p in files) == ["fig_index.png", "fig_state.png", "fig_timing.png"]
+    for p in files:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_skips_missing_topics(tmp_path):
+    rec = tmp_path / "rec.jsonl"
+    _synthetic(rec, topics=("index",))
+    notes = []
+    files = plot(rec, tmp_path / "figs", note=notes.append)
+    assert [p.name for p in files] == ["fig_index.png"]
+    assert any("fig_timing.png skipped" in m and "'timing'" in m for m in notes)
+    assert any("fig_state.png skipped" in m for m in notes)
+
+
+def test_plot_rejects_bad_files(tmp_path):
+    rec = tmp_path / "bad.jsonl"
+    _synthetic(rec, topics=("state",))
+    with open(rec, "a") as fh:
+        fh.write("{not json\n")
+    with pytest.raises(AmsipError, match=r"bad\.jsonl:51: not JSON"):
+        plot(rec, tmp_path)
+    rec.write_text('{"key": "amsip/x/state", "payload": {}}\n')
+    with pytest.raises(AmsipError, match=r"bad\.jsonl:1: not a telemetry record"):
+        plot(rec, tmp_path)
+    empty = tmp_path / "empty.jsonl"
+    empty.write_text("\n")
+    with pytest.raises(AmsipError, match=r"empty\.jsonl: empty recording"):
+        plot(empty, tmp_path)
+    with pytest.raises(AmsipError, match="no such recording"):
+        plot(tmp_path / "missing.jsonl", tmp_path)
+
+
+# -- the fake ---------------------------------------------------------------------------------
+def test_null_telemetry_records():
+    import numpy as np
+
+    with NullTelemetry(TelemetrySettings(every_n_frames=3), ROBOT, {}) as tel:
+        tel.publish("state", {"t": 0.0, "q": np.zeros(3)})
+        tel.publish("state", {"t": 0.1, "q": np.ones(3)})
+        tel.publish("status", {"lifecycle": "running"})
+        tel.publish("bogus", {})
+        assert tel.count["state"] == 2 and tel.count["status"] == 1
+        assert tel.last["state"]["q"] == [1.0, 1.0, 1.0] and tel.last["state"]["seq"] == 1
+        assert tel.last["status"]["schema"] == SCHEMA and tel.last["status"]["robot_id"] == ROBOT
+        assert tel.errors == 1
+        assert [f for f in range(7) if tel.due(f)] == [0, 3, 6]
+    tel.publish("state", {})
+    assert tel.count["state"] == 2

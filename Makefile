@@ -11,14 +11,16 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
+# the daemon on the simulated planar arm: the paper's whole path (50 s) in real time
 run: $(VENV)/.installed
-	$(VENV)/bin/amsipd scan --scene paper-planar4 --vertices
+	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 51 --out out/run --progress
 
 test: $(VENV)/.installed
 	$(PY) -m pytest
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py
+	$(PY) bench/bench_loop.py --minutes 10
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -77,6 +77,8 @@ class Daemon:
         self.control_stats = CycleStats(int(cfg.loop.control_rate_hz * keep_samples_s))
         self.frame_stats = CycleStats(int(cfg.loop.frame_rate_hz * keep_samples_s))
         self.first_cycle = threading.Event()
+        # time per stage of the frame (s), in the lateness slot of a CycleStats ring buffer
+        self.stage_stats = {k: CycleStats(8192) for k in ("perception", "optimizer_io", "telemetry")}
         self.driver = None
         self.camera = None
         self.worker = None
@@ -193,20 +195,28 @@ class Daemon:
         if self.worker.error:
             self._fail(EXIT_OPTIMIZER, f"optimizer failed: {self.worker.error}; the arm is stopped")
             return
+        clock = time.perf_counter
+        t0 = clock()
         self.camera.grab()  # perception (the scene's workpiece until the camera pipeline lands)
+        t1 = clock()
         self.worker.request(s.t_path, s.q)
         res = self.worker.latest
+        idx = evaluate(self.arm, self.world.scene, s.q)
+        t2 = clock()
         if self.telemetry is not None and k % self.cfg.telemetry.every_n_frames == 0:
-            self._publish(s, res)
+            self._publish(s, res, idx)
+        t3 = clock()
+        st = self.stage_stats
+        st["perception"].add(t1 - t0, 0.0)
+        st["optimizer_io"].add(t2 - t1, 0.0)
+        st["telemetry"].add(t3 - t2, 0.0)
         if self.out_dir is not None:
-            idx = evaluate(self.arm, self.world.scene, s.q)
             self.records.append((s.t_path, s.q.copy(), float(idx.E), float(idx.U), float(idx.S),
                                  float("nan") if res is None else res.S,
                                  s.q.copy() if res is None else res.q_target.copy()))
 
-    def _publish(self, s: ArmSample, res) -> None:
+    def _publish(self, s: ArmSample, res, idx) -> None:
         path = self.world.scene.path
-        idx = evaluate(self.arm, self.world.scene, s.q)
         tel = self.telemetry
         tel.publish("state", {"t": s.t_path, "q": s.q.tolist(), "qdot": s.qdot.tolist(),
                               "command": s.command.tolist(), "hand": hand(self.arm, s.q).tolist(),
@@ -221,7 +231,7 @@ class Daemon:
                                       "eval_time_s": res.eval_time_s})
         fs, cs = self.frame_stats, self.control_stats
         last = (fs.n - 1) % fs.late.shape[0]
-        f_sum, c_sum = fs.summary(), cs.summary()
+        f_sum, c_sum = self._recent_summaries(2.0)
         tel.publish("timing", {
             "t": s.t_path, "period_s": 1.0 / self.cfg.loop.frame_rate_hz,
             "lateness_s": float(fs.late[last]) if fs.n else 0.0,
@@ -236,8 +246,16 @@ class Daemon:
                                "message": "holding the shape (optimizer result stale)" if s.held
                                else "running"})
 
-    def _summary_line(self) -> str:
-        f, c = self.frame_stats.summary(), self.control_stats.summary()
+    def _recent_summaries(self, seconds: float) -> tuple[dict, dict]:
+        """Frame and control statistics over the last ``seconds`` (cheap enough per frame)."""
+        loop = self.cfg.loop
+        return (self.frame_stats.summary(int(seconds * loop.frame_rate_hz) + 1),
+                self.control_stats.summary(int(seconds * loop.control_rate_hz) + 1))
+
+    def _summary_line(self, seconds: float | None = None) -> str:
+        """One line: path time, S, and lateness over the last ``seconds`` (default: one stats
+        interval)."""
+        f, c = self._recent_summaries(seconds or self.cfg.loop.stats_interval_s)
         s = self.sample
         S = float(evaluate(self.arm, self.world.scene, s.q).S) if s is not None else float("nan")
         ms = lambda v: f"{1e3 * v:.2f}ms"  # noqa: E731
@@ -337,10 +355,11 @@ class Daemon:
             k += 1
             now = time.monotonic()
             if self.progress and k % 8 == 0:
-                sys.stderr.write(f"\r{self._summary_line()}   ")
+                sys.stderr.write(f"\r{self._summary_line(2.0)}   ")
             if now >= next_stats:
-                log.info("%s", self._summary_line())
-                self.notify.status(self._summary_line())
+                line = self._summary_line()
+                log.info("%s", line)
+                self.notify.status(line)
                 next_stats = now + self.cfg.loop.stats_interval_s
             if self.duration_s is not None and now - self.t0 >= self.duration_s:
                 break
@@ -424,6 +443,15 @@ class Daemon:
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         figures.fig_tracking(self.world, tr, out)
         figures.fig_shapes(self.world, tr, out)
+        f, c = summary["frame"], summary["control"]
+        print(f"run of {self.cfg.robot_id} ({self.world.scene.name}), {t[-1]:.1f} s: S of the actual "
+              f"arm min {summary['S_actual_min']:.3f}, collisions {summary['collisions']}, "
+              f"tracking error max {1e3 * summary['tracking_error_max_m']:.2f} mm")
+        for name, st, hz in (("frame", f, self.cfg.loop.frame_rate_hz),
+                             ("control", c, self.cfg.loop.control_rate_hz)):
+            print(f"  {name:7} {hz:5g} Hz: lateness p99 {1e3 * st.get('lateness_p99_s', 0):.3f} ms, "
+                  f"max {1e3 * st.get('lateness_max_s', 0):.3f} ms, overruns {st['overruns']}")
+        print(f"  wrote {out}/log.csv, summary.json, fig_tracking.png, fig_shapes.png")
 
 
 def _diff_keys(a: dict, b: dict, prefix: str = "") -> list[str]:

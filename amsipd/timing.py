@@ -40,8 +40,16 @@ class CycleStats:
         order = (np.arange(k) + start) % self.late.shape[0]
         return self.late[order], self.work[order], self.missed[order]
 
-    def summary(self) -> dict:
-        late, work, _ = self.window()
+    def recent(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The last ``count`` (lateness, work) samples, without sorting the whole buffer."""
+        k = min(count, self.n, self.late.shape[0])
+        idx = (self.n - k + np.arange(k)) % self.late.shape[0]
+        return self.late[idx], self.work[idx]
+
+    def summary(self, last: int | None = None) -> dict:
+        """Percentiles over the last ``last`` cycles (all kept ones when None: that sorts the
+        whole buffer, so the loops ask for a short recent window); max and overruns since start."""
+        late, work = self.recent(last) if last is not None else self.window()[:2]
         if late.size == 0:
             return {"cycles": 0, "overruns": self.overruns}
         return {

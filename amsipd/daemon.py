@@ -38,6 +38,7 @@ from .worker import make_worker
 log = logging.getLogger("amsipd")
 
 EXIT_OK, EXIT_CONFIG, EXIT_DRIVER_START, EXIT_OPTIMIZER, EXIT_DRIVER_FAULT = 0, 2, 3, 4, 5
+GC_GEN2_NEVER = 1_000_000_000  # generation-1 collections before a full one: in effect never
 
 
 @dataclass(frozen=True)
@@ -326,14 +327,18 @@ class Daemon:
                 self._shutdown()
                 return EXIT_CONFIG
         self._warm_up()
+        if cfg.realtime.gc_freeze:
+            gc.collect()
+            gc.freeze()  # start-up objects leave the collector's view: shorter pauses later
+            # a full (generation 2) collection holds the GIL for 30-40 ms here (measured with
+            # gc.callbacks during bench_loop): keep the young generations, never the full one
+            g0, g1, _ = gc.get_threshold()
+            gc.set_threshold(g0, g1, GC_GEN2_NEVER)
         self.t0 = time.monotonic()
         control = threading.Thread(target=self._control_loop, name="control", daemon=True)
         control.start()
         if not self.first_cycle.wait(5.0) and not self.stop_event.is_set():
             self._fail(EXIT_DRIVER_FAULT, "the control loop did not complete a cycle in 5 s")
-        if cfg.realtime.gc_freeze:
-            gc.collect()
-            gc.freeze()  # start-up objects leave the collector's view: shorter pauses later
         if not self.stop_event.is_set():
             self.notify.ready(f"running {cfg.robot_id} on {cfg.driver.name}")
             log.info("ready: %s, driver %s active, control %g Hz, frames %g Hz, optimizer in a %s",

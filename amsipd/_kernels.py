@@ -511,3 +511,25 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
                     body = min(body, dist)
         out_body[b] = body
         out_hand[b] = hand
+
+
+@njit(**_NJ)
+def polyline_points(cum, vertices, s, out):
+    """Points at arclengths ``s`` (N,) m along the polyline ``vertices`` (V, m) with cumulative
+    arclengths ``cum`` (V,): clamped to the ends, linear inside a segment; out (N, m)."""
+    last = cum.shape[0] - 2
+    length = cum[-1]
+    m = vertices.shape[1]
+    for b in range(s.shape[0]):
+        sb = min(max(s[b], 0.0), length)
+        lo, hi = 0, cum.shape[0]  # searchsorted(cum, sb, side="right") - 1, clipped to segments
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if cum[mid] <= sb:
+                lo = mid + 1
+            else:
+                hi = mid
+        k = min(max(lo - 1, 0), last)
+        t = (sb - cum[k]) / (cum[k + 1] - cum[k])
+        for r in range(m):
+            out[b, r] = vertices[k, r] * (1 - t) + vertices[k + 1, r] * t

@@ -12,6 +12,11 @@ Safety layer (ours, not the paper's): before a command goes out, the specified p
 one step ahead. The null-space motion may never bring a body point nearer than ``clearance_m``
 (default: the nearest band, dh) or a hand-link point into the object; where the hand's own motion
 would, the null space is used to move away from the object.
+
+:meth:`PreviewController.command_numpy` states the law in numpy, step by step;
+:meth:`PreviewController.command` runs the same arithmetic as one compiled step
+(:mod:`amsipd._control_kernel`, the GIL released), which is what the control thread calls.
+The tests hold the two to the same result.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ LIMIT_ZONE_RAD = 0.3  # within this of a joint limit the null space pushes the j
 LIMIT_MARGIN_RAD = 0.02  # a safe command keeps every joint this far inside its limits
 LIMIT_GAIN_PER_S = 2.0  # gain of the null-space push away from a joint limit
 HAND_ZONE_M = 0.02  # below this hand-link clearance the null space also moves the hand link away
+PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (numpy's default)
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,9 @@ class PreviewController:
         self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
                             else config.clearance_m)
         self.eye = np.eye(arm.n)
+        self._null_scales = np.array(NULL_SCALES)
+        self._repulse_scales = np.array(REPULSE_SCALES)
+        self._continuous = np.ascontiguousarray(arm.continuous)
 
     def terms(self, q, r_d, rdot_d, q_target):
         """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
@@ -99,7 +108,25 @@ class PreviewController:
         return task + alpha * null, 1.0
 
     def command(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
-        """The velocity command for the next ``dt_s`` seconds."""
+        """The velocity command (rad/s) for the next ``dt_s`` seconds from configuration ``q``
+        (rad), the desired hand position ``r_d`` (m) and velocity ``rdot_d`` (m/s) and the
+        imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
+        from ._control_kernel import control_step
+
+        arm, sc, cfg = self.arm, self.scene, self.cfg
+        qdot = np.empty(arm.n)
+        scale, null_scale, repulsing, clear = control_step(
+            np.ascontiguousarray(q, dtype=float), np.asarray(r_d, float),
+            np.asarray(rdot_d, float), np.ascontiguousarray(q_target, dtype=float), float(dt_s),
+            float(cfg.kp_per_s), float(cfg.kv_per_s), bool(self.safety), float(self.min_clear_m),
+            *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad, arm.vmax_rad_s,
+            self._continuous, arm.seg_from, arm.seg_to, arm.seg_pen_only, arm.per_link,
+            sc.polygon_m, sc.boxes_m, self._null_scales, self._repulse_scales, LIMIT_ZONE_RAD,
+            LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, qdot)
+        return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear))
+
+    def command_numpy(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+        """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
         q = np.asarray(q, float)
         task, null, N = self.terms(q, r_d, rdot_d, q_target)
         if not self.safety:

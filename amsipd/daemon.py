@@ -130,6 +130,8 @@ class Daemon:
     # ------------------------------------------------------------------ control thread
 
     def _control_loop(self) -> None:
+        from hal import DriverFault
+
         self._sched_fifo("control")
         tight_timer_slack()
         cfg = self.cfg.loop
@@ -137,6 +139,7 @@ class Daemon:
         path = self.world.scene.path
         metro = Metronome(cfg.control_rate_hz, self.control_stats)
         last_ping = 0.0
+        ts = np.empty(2)  # the two path times of a cycle (s)
         try:
             while True:
                 metro.wait(self.stop_event)
@@ -157,8 +160,10 @@ class Daemon:
                 res = self.worker.latest if self.worker is not None else None
                 held = res is None or now - res.t_done_s > cfg.optimizer_stale_s
                 q_target = state.q_rad if held else res.q_target
-                r_d = path.position(t_path)
-                rdot = (path.position(t_path + dt) - r_d) / dt
+                ts[0], ts[1] = t_path, t_path + dt
+                r = path.position(ts)  # r_d now and one cycle ahead, in one call
+                r_d = r[0]
+                rdot = (r[1] - r_d) / dt
                 cmd = self.controller.command(state.q_rad, r_d, rdot, q_target, dt)
                 self.driver.write(cmd.qdot)
                 self.sample = ArmSample(now, t_path, state.q_rad, state.qdot_rad_s, cmd.qdot, held)
@@ -167,6 +172,8 @@ class Daemon:
                 if wd and now - last_ping >= wd / 2:
                     self.notify.watchdog()  # only from here: only while this loop is healthy
                     last_ping = now
+        except DriverFault as e:  # raised by write() when the fault comes up between calls
+            self._fail(EXIT_DRIVER_FAULT, f"driver {self.cfg.driver.name} faulted: {e}")
         except Exception as e:
             self._fail(EXIT_DRIVER_FAULT, f"control loop: {type(e).__name__}: {e}")
         finally:

@@ -6,6 +6,7 @@ The hot path only reads these arrays; nothing here is built per cycle.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -101,11 +102,14 @@ class ArmModel:
             arr.setflags(write=False)
         return base
 
-    @property
+    @functools.cached_property
     def continuous(self) -> np.ndarray:
-        """(n,) bool: joints whose limits span the whole circle turn without a stop (as URDF's
-        continuous joints); their angles wrap to [-pi, pi)."""
-        return (self.upper_rad - self.lower_rad) >= 2 * math.pi - 1e-9
+        """(n,) bool, read-only: joints whose limits span the whole circle turn without a stop
+        (as URDF's continuous joints); their angles wrap to [-pi, pi). Computed once (the
+        control thread asks every cycle)."""
+        c = (self.upper_rad - self.lower_rad) >= 2 * math.pi - 1e-9
+        c.setflags(write=False)
+        return c
 
     def joint_diff(self, q_to, q_from) -> np.ndarray:
         """q_to - q_from (rad), the short way round on continuous joints."""
@@ -170,11 +174,11 @@ class HandPath:
 
     def at_arclength(self, s_m) -> np.ndarray:
         """Point(s) at arclength s (m), clamped to the path: (...,) -> (..., m)."""
-        s = np.clip(np.asarray(s_m, float), 0.0, self.length_m)
-        k = np.clip(np.searchsorted(self.cum_s_m, s, side="right") - 1, 0, len(self.cum_s_m) - 2)
-        seg_len = self.cum_s_m[k + 1] - self.cum_s_m[k]
-        t = ((s - self.cum_s_m[k]) / seg_len)[..., None]
-        return self.vertices_m[k] * (1 - t) + self.vertices_m[k + 1] * t
+        s = np.asarray(s_m, float)
+        flat = np.ascontiguousarray(s.reshape(-1))
+        out = np.empty((flat.shape[0], self.vertices_m.shape[1]))
+        K.polyline_points(self.cum_s_m, self.vertices_m, flat, out)
+        return out.reshape(*s.shape, self.vertices_m.shape[1])
 
     def position(self, t_s) -> np.ndarray:
         """r_d(t) (m); held at the end after the path's duration."""

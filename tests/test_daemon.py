@@ -223,6 +223,29 @@ def test_driver_fault_while_active_stops_the_arm(caplog):
     assert not d.driver.last_command.any()  # nothing left moving
 
 
+@pytest.mark.parametrize("where", ["read", "write"])
+def test_a_fault_raised_by_the_driver_call_stops_the_arm(where, caplog, monkeypatch):
+    """A servo fault that a read() reports in its state or that a write() raises: either way
+    the same clear line, exit 5, and the last command zero."""
+    from drivers.pa10_sim.arm import SimArm
+    from hal import DriverFault
+
+    calls = {"n": 0}
+    real = getattr(SimArm, f"_{where}")
+
+    def failing(self, *a):
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise DriverFault(self.name, f"synthetic servo fault in {where}()", "check the servo")
+        return real(self, *a)
+
+    monkeypatch.setattr(SimArm, f"_{where}", failing)
+    d = in_process(duration_s=10.0)
+    assert d.run() == EXIT_DRIVER_FAULT
+    assert "driver pa10_sim faulted: " in caplog.text and f"synthetic servo fault in {where}()" in caplog.text
+    assert not d.driver.last_command.any()
+
+
 def test_optimizer_exception_stops_the_arm(caplog, monkeypatch):
     from amsipd import worker
 

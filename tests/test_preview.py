@@ -112,3 +112,36 @@ def test_safety_keeps_body_out_of_band_1_under_a_bad_target(planar):
     assert unsafe < planar.scene.dh_m  # the bad target really drags a body point into band 1
     body0, worst = _worst_clearance(planar, safety=True)
     assert worst >= min(body0, planar.scene.dh_m) - 1e-9
+
+
+@pytest.mark.parametrize("world", ["planar", "pa10"])
+@pytest.mark.parametrize("safety", [True, False])
+def test_compiled_step_is_the_numpy_law(world, safety, request):
+    """command (the compiled step the control thread runs) gives what command_numpy gives, on
+    random states that reach every branch: the optimizer's pull let through, cut, an escape
+    through the null space, and the closest-fallback."""
+    w = request.getfixturevalue(world)
+    arm, sc = w.arm, w.scene
+    ctl = PreviewController(arm, sc, ControlConfig(), safety=safety)
+    rng = np.random.default_rng(7)
+    branches = {}
+    for i in range(600):
+        q = arm.random_q(rng, 1)[0]
+        if i % 3 == 0:  # near the object: the safety layer has work to do
+            q = start_configuration(w, 0) + rng.normal(0, 0.3, arm.n)
+            q = np.clip(q, arm.lower_rad, arm.upper_rad)
+        r_d = hand(arm, q) + rng.normal(0, 0.01, arm.m)
+        rdot = rng.normal(0, 0.3 if i % 5 else 3.0, arm.m)  # every 5th: beyond the velocity limits
+        q_t = arm.random_q(rng, 1)[0]
+        dt = float(rng.choice([0.002, 0.01, 1 / 33]))
+        a = ctl.command(q, r_d, rdot, q_t, dt)
+        b = ctl.command_numpy(q, r_d, rdot, q_t, dt)
+        np.testing.assert_allclose(a.qdot, b.qdot, rtol=1e-9, atol=1e-9)
+        assert (a.scale, a.null_scale, a.repulsing) == pytest.approx((b.scale, b.null_scale, b.repulsing), rel=1e-9)
+        if safety:
+            assert a.clearance_m == pytest.approx(b.clearance_m, rel=1e-9, abs=1e-12)
+        key = ("scaled" if b.scale < 1 else "") + ("escape" if b.repulsing else f"null{b.null_scale}")
+        branches[key] = branches.get(key, 0) + 1
+    if safety:  # the cases above really reached the branches they are meant to
+        assert {"null1.0", "null0.0"} <= set(branches) and any("escape" in k for k in branches), branches
+    assert any(k.startswith("scaled") for k in branches), branches

@@ -20,7 +20,7 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py
-	$(PY) bench/bench_loop.py --minutes 10
+	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -13,17 +13,24 @@ import numpy as np
 
 
 class CycleStats:
-    """Ring buffers of wake-up lateness and work time (s), and counters."""
+    """Ring buffers of wake-up lateness and work time (s), and counters.
 
-    def __init__(self, capacity: int = 8192):
+    Wake-ups later than ``event_s`` are also kept with their deadline (monotonic ns) in a small
+    ring of stall events, so a stall can be lined up with other loops or a machine probe."""
+
+    def __init__(self, capacity: int = 8192, event_s: float = 2e-3, event_capacity: int = 4096):
         self.late = np.zeros(capacity)
         self.work = np.zeros(capacity)
         self.missed = np.zeros(capacity, np.int32)  # deadlines skipped before this cycle
         self.n = 0
         self.overruns = 0
         self.max_late = 0.0
+        self.event_s = event_s
+        self.event_deadline_ns = np.zeros(event_capacity, np.int64)
+        self.event_late = np.zeros(event_capacity)
+        self.n_events = 0
 
-    def add(self, late_s: float, work_s: float, missed: int = 0) -> None:
+    def add(self, late_s: float, work_s: float, missed: int = 0, deadline_ns: int = 0) -> None:
         i = self.n % self.late.shape[0]
         self.late[i] = late_s
         self.work[i] = work_s
@@ -32,6 +39,18 @@ class CycleStats:
         self.n += 1
         if late_s > self.max_late:
             self.max_late = late_s
+        if late_s >= self.event_s:
+            j = self.n_events % self.event_late.shape[0]
+            self.event_deadline_ns[j] = deadline_ns
+            self.event_late[j] = late_s
+            self.n_events += 1
+
+    def events(self) -> tuple[np.ndarray, np.ndarray]:
+        """(deadline monotonic ns, lateness s) of the kept stall events, oldest first."""
+        cap = self.event_late.shape[0]
+        k = min(self.n_events, cap)
+        idx = (self.n_events - k + np.arange(k)) % cap
+        return self.event_deadline_ns[idx], self.event_late[idx]
 
     def window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lateness, work, missed) of the cycles kept, oldest first."""
@@ -91,7 +110,7 @@ class Metronome:
             time.sleep(delay / 1e9)  # clock_nanosleep: tighter wake-ups than Event.wait
         woke = time.monotonic_ns()
         late = max(0.0, (woke - self.next_ns) / 1e9)
-        self.stats.add(late, work, missed)
+        self.stats.add(late, work, missed, self.next_ns)
         self.next_ns += self.period_ns
         self.work_start_ns = woke
         return late

@@ -3,10 +3,17 @@ generation, telemetry) and the control thread (default 500 Hz), with the optimiz
 and in a separate process, measured in the same run.
 
     python bench/bench_loop.py --minutes M [--control-hz 500] [--json] [--isolation thread,process]
+                               [--set DOTTED.KEY=VALUE ...] [--plot FILE.png]
+    python bench/bench_loop.py --report SAVED_OUTPUT [--plot FILE.png]
 
 Each isolation runs the daemon in this process for M minutes on config/planar4_sim.yaml with
 the simulated arm and telemetry on a free loopback port; the first 5 s (start-up) are not
-counted. Prints a table and a JSON report.
+counted. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
+1 ms, SCHED_FIFO above the daemon) measures the machine itself: a daemon stall (a wake-up
+>= 2 ms late) that overlaps a probe stall is the machine's (hypervisor, kernel), not the daemon's
+code; the largest that overlaps none is the loop's "own max". Prints tables and a JSON report
+(every stall with its deadline); ``--plot FILE.png`` draws the stalls over time; ``--report``
+scores, prints and plots a saved output again without measuring.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import logging
 import os
 import platform
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,6 +38,7 @@ from amsipd.daemon import Daemon, _telemetry_factory  # noqa: E402
 from amsipd.daemon_config import load_daemon_config  # noqa: E402
 
 WARMUP_S = 5.0
+STALL_S = 2e-3  # a wake-up this late is a stall event (kept with its deadline)
 
 
 def free_port() -> int:
@@ -57,16 +66,114 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     duration = minutes * 60 + WARMUP_S
     d = Daemon(cfg, config, sets, duration_s=duration, telemetry_factory=_telemetry_factory,
                keep_samples_s=duration + 5)
+    prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
+    probe = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 10:.1f}",
+         "--priority", str(prio), "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     code = d.run()
     out = {"exit_code": code, "wall_s": time.monotonic() - t0}
+    probe_out = json.loads(probe.communicate()[0])
+    counted_from = d.t0 + WARMUP_S
+    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
+    # the probe's max over the counted window (its events are every wake-up >= 1 ms late)
+    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
+        min(probe_out["lateness_max_ms"], 1.0)
+    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
+                    "stalls_over_5ms": int((p_ev[:, 1] >= 5.0).sum()),
+                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+    out["counted_from_monotonic_s"] = counted_from
+    out["stall_events"] = {"probe": p_ev.tolist()}
     for name, st, rate in (("frame", d.frame_stats, cfg.loop.frame_rate_hz),
                            ("control", d.control_stats, control_hz)):
         late, work, missed = st.window()
         skip = int(WARMUP_S * rate)
         out[name] = stats(late[skip:], work[skip:], missed[skip:], 1.0 / rate)
         out[name]["overruns_including_start_up"] = st.overruns
+        dl, lt = st.events()
+        keep = dl / 1e9 >= counted_from
+        out["stall_events"][name] = np.c_[dl[keep] / 1e9, lt[keep] * 1e3].tolist()
+    score(out)
     return out
+
+
+def _coincides(deadline_s: float, late_s: float, probe_events: np.ndarray) -> bool:
+    """The machine stalled while this thread waited: a probe stall [deadline, deadline +
+    lateness] overlaps this one's [deadline, wake-up]."""
+    if probe_events.size == 0:
+        return False
+    start, end = probe_events[:, 0], probe_events[:, 0] + probe_events[:, 1] / 1e3
+    return bool(np.any((start <= deadline_s + late_s) & (end >= deadline_s)))
+
+
+def score(run: dict) -> None:
+    """Per loop of one run: stalls >= 2 ms, how many overlap a machine (probe) stall, and the
+    largest that does not ("own")."""
+    p_ev = np.array(run["stall_events"]["probe"]).reshape(-1, 2)
+    for name in ("frame", "control"):
+        ev = np.array(run["stall_events"][name]).reshape(-1, 2)
+        with_machine = np.array([_coincides(t, L / 1e3, p_ev) for t, L in ev], bool)
+        run[name]["stalls_over_2ms"] = int(ev.shape[0])
+        run[name]["stalls_with_machine_stall"] = int(with_machine.sum())
+        own = ev[~with_machine, 1]
+        run[name]["own_stall_max_ms"] = float(own.max()) if own.size else 0.0
+
+
+def plot(report: dict, path: Path) -> None:
+    """Every stall (wake-up >= 2 ms late) of the frame loop, the control loop and the machine
+    probe over the run, one panel per isolation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = report["runs"]
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 3.2 * len(runs)), squeeze=False)
+    for ax, (iso, r) in zip(axes[:, 0], runs.items()):
+        ev = r["stall_events"]
+        t0 = r["counted_from_monotonic_s"]
+        for name, style in (("probe", dict(c="0.6", marker=".", s=8)),
+                            ("control", dict(c="tab:blue", marker="x", s=14)),
+                            ("frame", dict(c="tab:red", marker="o", s=18))):
+            e = np.array(ev[name]).reshape(-1, 2)
+            e = e[e[:, 1] >= STALL_S * 1e3] if name == "probe" else e
+            ax.scatter((e[:, 0] - t0) / 60, e[:, 1], label=f"{name} ({len(e)})", **style)
+        ax.axhline(10, c="k", lw=0.8, ls="--")
+        ax.set_yscale("log")
+        ax.set_ylabel("wake-up lateness (ms)")
+        ax.set_title(f"optimizer.isolation={iso}: stalls >= 2 ms "
+                     f"(frame max {r['frame']['lateness_max_ms']:.1f} ms, "
+                     f"probe max {r['probe']['lateness_max_ms']:.1f} ms)")
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time in the run (min)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def print_tables(report: dict) -> None:
+    print(f"{'isolation':10} {'loop':8} {'cycles':>8} {'late p50':>9} {'late p99':>9} "
+          f"{'late max':>9} {'overruns':>8} {'work p99':>9}")
+    for iso, r in report["runs"].items():
+        for loop in ("frame", "control"):
+            s = r[loop]
+            print(f"{iso:10} {loop:8} {s['cycles']:8d} {s['lateness_p50_ms']:8.3f}m "
+                  f"{s['lateness_p99_ms']:8.3f}m {s['lateness_max_ms']:8.3f}m {s['overruns']:8d} "
+                  f"{s['work_p99_ms']:8.3f}m")
+    print("(m = milliseconds)")
+    print("stalls >= 2 ms: the daemon's, how many overlap a machine stall (probe), the largest "
+          "that does not; the probe's")
+    print(f"{'isolation':10} {'loop':8} {'stalls':>7} {'machine':>8} {'own max':>9}   "
+          f"{'probe stalls':>12} {'probe p99':>10} {'probe max':>10}")
+    for iso, r in report["runs"].items():
+        p = r["probe"]
+        for loop in ("frame", "control"):
+            s = r[loop]
+            tail = (f"   {p['stalls_over_2ms']:12d} {p['lateness_p99_ms']:9.3f}m "
+                    f"{p['lateness_max_ms']:9.3f}m ({p['scheduler']})") if loop == "frame" else ""
+            print(f"{iso:10} {loop:8} {s['stalls_over_2ms']:7d} {s['stalls_with_machine_stall']:8d} "
+                  f"{s['own_stall_max_ms']:8.3f}m{tail}")
 
 
 def main() -> None:
@@ -78,24 +185,32 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
     ap.add_argument("--set", action="append", default=[], metavar="DOTTED.KEY=VALUE",
                     help="extra daemon overrides, e.g. --set realtime.sched_fifo_priority=50")
+    ap.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the stalls over time")
+    ap.add_argument("--report", type=Path, metavar="FILE",
+                    help="do not measure: score, print and plot a saved report (the JSON line "
+                         "of an earlier run's output)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
-    report = {"minutes": args.minutes, "control_hz": args.control_hz, "overrides": args.set,
-              "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version()},
-              "runs": {}}
-    for iso in args.isolation.split(","):
-        print(f"measuring optimizer.isolation={iso} for {args.minutes:g} min ...", file=sys.stderr)
-        report["runs"][iso] = measure(iso, args.minutes, args.control_hz, args.config, args.set)
+    if args.report:
+        lines = [ln for ln in args.report.read_text().splitlines() if ln.startswith("{")]
+        if not lines:
+            sys.exit(f"{args.report}: no JSON report line in it")
+        report = json.loads(lines[-1])
+        for r in report["runs"].values():
+            score(r)
+    else:
+        report = {"minutes": args.minutes, "control_hz": args.control_hz, "overrides": args.set,
+                  "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version()},
+                  "runs": {}}
+        for iso in args.isolation.split(","):
+            print(f"measuring optimizer.isolation={iso} for {args.minutes:g} min ...",
+                  file=sys.stderr)
+            report["runs"][iso] = measure(iso, args.minutes, args.control_hz, args.config, args.set)
     if not args.json:
-        print(f"{'isolation':10} {'loop':8} {'cycles':>8} {'late p50':>9} {'late p99':>9} "
-              f"{'late max':>9} {'overruns':>8} {'work p99':>9}")
-        for iso, r in report["runs"].items():
-            for loop in ("frame", "control"):
-                s = r[loop]
-                print(f"{iso:10} {loop:8} {s['cycles']:8d} {s['lateness_p50_ms']:8.3f}m "
-                      f"{s['lateness_p99_ms']:8.3f}m {s['lateness_max_ms']:8.3f}m {s['overruns']:8d} "
-                      f"{s['work_p99_ms']:8.3f}m")
-        print("(m = milliseconds)")
+        print_tables(report)
+    if args.plot:
+        plot(report, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
     print(json.dumps(report))
 
 

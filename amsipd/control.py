@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._control_kernel import control_step
 from .config import ControlConfig
 from .index import clearance
 from .kinematics import hand, jacobian
@@ -111,8 +112,6 @@ class PreviewController:
         """The velocity command (rad/s) for the next ``dt_s`` seconds from configuration ``q``
         (rad), the desired hand position ``r_d`` (m) and velocity ``rdot_d`` (m/s) and the
         imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
-        from ._control_kernel import control_step
-
         arm, sc, cfg = self.arm, self.scene, self.cfg
         qdot = np.empty(arm.n)
         scale, null_scale, repulsing, clear = control_step(

@@ -447,6 +447,19 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
     def skip(name: str, topic: str, why: str = "no samples") -> None:
         note(f"{recording}: {name} skipped: {why} on topic {topic!r} (amsip/<robot>/{topic})")
 
+    def finish(fig, name: str, topic: str, drawn: int, why: str, axes, ncol: int = 1) -> bool:
+        """Save a figure that got at least one curve (grid and legend on ``axes``); otherwise
+        close it and note why it was skipped. True if it was drawn."""
+        if not drawn:
+            plt.close(fig)
+            skip(name, topic, why)
+            return False
+        for ax in axes:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, ncol=ncol)
+        save(fig, name)
+        return True
+
     # index
     have = [rb for rb in robots if (rb, "index") in by]
     if not have:
@@ -462,18 +475,12 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
                     if x:
                         ax.plot(x, y, style, label=label(rb, f"{arm} arm"))
                         drawn += 1
-        if not drawn:
-            plt.close(fig)
-            skip("fig_index.png", "index", "no actual/imaginary E or S values")
-        else:
-            a_s.set_ylabel("S (AMSIP)")
-            a_e.set_ylabel("E")
-            a_e.set_xlabel(xl)
-            a_s.set_title("Index of the imaginary and the actual arm")
-            for ax in (a_s, a_e):
-                ax.grid(alpha=0.3)
-                ax.legend(fontsize=8)
-            save(fig, "fig_index.png")
+        a_s.set_ylabel("S (AMSIP)")
+        a_e.set_ylabel("E")
+        a_e.set_xlabel(xl)
+        a_s.set_title("Index of the imaginary and the actual arm")
+        finish(fig, "fig_index.png", "index", drawn, "no actual/imaginary E or S values",
+               (a_s, a_e))
 
     # timing
     have = [rb for rb in robots if (rb, "timing") in by]
@@ -498,20 +505,14 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
                 drawn += 1
             a_p.set_xlabel(xl)
             a_l.set_xlabel(xl)
-        if not drawn:
-            plt.close(fig)
-            skip("fig_timing.png", "timing", "no period_s or lateness_s values")
-        else:
-            a_p.set_ylabel("period [ms]")
-            a_p.ticklabel_format(axis="y", useOffset=False)
-            a_l.set_ylabel("lateness [ms]")
-            a_h.set_xlabel("lateness [ms]")
-            a_h.set_ylabel("frames")
-            a_p.set_title("Control loop timing")
-            for ax in (a_p, a_l, a_h):
-                ax.grid(alpha=0.3)
-                ax.legend(fontsize=8)
-            save(fig, "fig_timing.png")
+        a_p.set_ylabel("period [ms]")
+        a_p.ticklabel_format(axis="y", useOffset=False)
+        a_l.set_ylabel("lateness [ms]")
+        a_h.set_xlabel("lateness [ms]")
+        a_h.set_ylabel("frames")
+        a_p.set_title("Control loop timing")
+        finish(fig, "fig_timing.png", "timing", drawn, "no period_s or lateness_s values",
+               (a_p, a_l, a_h))
 
     # state
     have = [rb for rb in robots if (rb, "state") in by]
@@ -541,17 +542,11 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
             a_e.plot(t, 1e3 * np.linalg.norm(h - hd, axis=1), label=label(rb, "|hand - desired|"))
             a_e.set_xlabel(xl)
             drawn += 1
-        if not drawn:
-            plt.close(fig)
-            skip("fig_state.png", "state", "no samples with hand and hand_desired of equal length")
-        else:
-            a_h.set_ylabel("hand position [m]")
-            a_e.set_ylabel("tracking error [mm]")
-            a_e.set_ylim(bottom=0)
-            a_e.ticklabel_format(axis="y", useOffset=False)
-            a_h.set_title("Hand and desired hand")
-            for ax in (a_h, a_e):
-                ax.grid(alpha=0.3)
-                ax.legend(fontsize=8, ncol=2)
-            save(fig, "fig_state.png")
+        a_h.set_ylabel("hand position [m]")
+        a_e.set_ylabel("tracking error [mm]")
+        a_e.set_ylim(bottom=0)
+        a_e.ticklabel_format(axis="y", useOffset=False)
+        a_h.set_title("Hand and desired hand")
+        finish(fig, "fig_state.png", "state", drawn,
+               "no samples with hand and hand_desired of equal length", (a_h, a_e), ncol=2)
     return written

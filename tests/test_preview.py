@@ -136,7 +136,10 @@ def test_compiled_step_is_the_numpy_law(world, safety, request):
         dt = float(rng.choice([0.002, 0.01, 1 / 33]))
         a = ctl.command(q, r_d, rdot, q_t, dt)
         b = ctl.command_numpy(q, r_d, rdot, q_t, dt)
-        np.testing.assert_allclose(a.qdot, b.qdot, rtol=1e-9, atol=1e-9)
+        # an escape direction is a central difference (eps 1e-5 rad) of a clearance with kinks:
+        # the two builds' last-bit differences in the clearance show up at ~1e-9 there
+        tol = 1e-7 if b.repulsing else 1e-9
+        np.testing.assert_allclose(a.qdot, b.qdot, rtol=tol, atol=tol)
         assert (a.scale, a.null_scale, a.repulsing) == pytest.approx((b.scale, b.null_scale, b.repulsing), rel=1e-9)
         if safety:
             assert a.clearance_m == pytest.approx(b.clearance_m, rel=1e-9, abs=1e-12)

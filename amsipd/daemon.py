@@ -404,12 +404,17 @@ class Daemon:
         self.notify.close()
 
     def _warm_up(self) -> None:
-        """Run the control law once before the loops start: the first call of each compiled
-        kernel loads it from numba's cache, which must not land in a timed cycle."""
+        """Call every compiled kernel the loops use once before they start: the first call of a
+        kernel loads it from numba's cache (or compiles it, holding the GIL for a second or
+        more on a cold cache), which must not land in a timed cycle. The control law, the path,
+        the index and the hand of the telemetry; the optimizer warms up its own when it starts.
+        tests/test_daemon.py checks that no kernel is first called once the loops run."""
         q = self.driver.read().q_rad
         path = self.world.scene.path
         self.controller.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
+        path.position(np.zeros(2))
         evaluate(self.arm, self.world.scene, q)
+        hand(self.arm, q)
 
     def _install_signals(self) -> None:
         if not self.install_signals or threading.current_thread() is not threading.main_thread():

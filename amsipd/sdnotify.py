@@ -19,6 +19,10 @@ class Notifier:
         self.sock = None
         if self.address:
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # never block: WATCHDOG=1 goes out from the control thread, and a receiver that
+            # stops reading fills the queue (net.unix.max_dgram_qlen, 10 here) after a few
+            # seconds; a lost ping is better than a control loop stuck in sendto
+            self.sock.setblocking(False)
         usec = env.get("WATCHDOG_USEC", "")
         pid = env.get("WATCHDOG_PID", "")
         ours = not pid or pid == str(os.getpid())
@@ -29,8 +33,9 @@ class Notifier:
         return self.sock is not None
 
     def send(self, *fields: str) -> None:
-        """Send one datagram of newline-separated ``KEY=value`` fields (errors are swallowed:
-        telling systemd must never take the daemon down)."""
+        """Send one datagram of newline-separated ``KEY=value`` fields without blocking (errors,
+        a full queue included, are swallowed: telling systemd must never take the daemon down
+        or hold up the control loop)."""
         if self.sock is None:
             return
         try:

@@ -274,3 +274,77 @@ def test_daemon_keeps_the_arm_out_of_the_object(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["S_actual_min"] > 0 and summary["collisions"] == 0
     assert summary["tracking_error_max_m"] < 2e-3
+
+
+WARM_UP_PROBE = """
+import json, sys
+from pathlib import Path
+import numba
+from amsipd import _control_kernel, _kernels
+from amsipd.daemon import Daemon
+from amsipd.daemon_config import load_daemon_config
+from amsipd.telemetry import NullTelemetry
+
+def loaded():
+    return sorted(f"{m.__name__}.{k}" for m in (_kernels, _control_kernel)
+                  for k, v in vars(m).items()
+                  if isinstance(v, numba.core.registry.CPUDispatcher) and v.signatures)
+
+seen = {}
+real = Daemon._warm_up
+def warm_up(self):
+    real(self)
+    seen["after_warm_up"] = loaded()
+Daemon._warm_up = warm_up
+sets = ["optimizer.isolation=process", "realtime.sched_fifo_priority=0", "loop.control_rate_hz=100"]
+cfg = load_daemon_config(Path(sys.argv[1]), sets)
+d = Daemon(cfg, Path(sys.argv[1]), sets, duration_s=1.5, install_signals=False,
+           telemetry_factory=lambda c, e: NullTelemetry())
+code = d.run()
+seen["end"] = loaded()
+seen["code"] = code
+seen["frames"] = d.frame_stats.n
+print(json.dumps(seen))
+"""
+
+
+def test_no_kernel_is_first_called_while_the_loops_run():
+    """A kernel's first call loads it from numba's cache or compiles it, holding the GIL for up
+    to seconds: all of them must happen in the warm-up, none in a timed cycle. A fresh
+    interpreter, so that no earlier test has loaded them already."""
+    out = subprocess.run([sys.executable, "-c", WARM_UP_PROBE, str(CONFIG)], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["code"] == 0 and seen["frames"] > 20, seen
+    # the loops' kernels were loaded by the warm-up (the check sees them) ...
+    assert {"amsipd._control_kernel.control_step", "amsipd._kernels.fk_batch",
+            "amsipd._kernels.index_batch", "amsipd._kernels.polyline_points"} <= set(seen["after_warm_up"])
+    # ... and none was first called afterwards
+    assert sorted(set(seen["end"]) - set(seen["after_warm_up"])) == []
+
+
+def test_notify_never_blocks_when_nobody_reads(tmp_path):
+    """A notify socket that nobody reads fills after a few datagrams; WATCHDOG=1 comes from the
+    control thread, so a send must drop the datagram rather than block."""
+    from amsipd.sdnotify import Notifier
+
+    path = tmp_path / "deaf"
+    deaf = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    deaf.bind(str(path))  # bound, never read
+    n = Notifier({"NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "1000000"})
+    done = threading.Event()
+
+    def ping_a_lot():
+        for _ in range(200):  # far more than the queue holds
+            n.watchdog()
+        done.set()
+
+    threading.Thread(target=ping_a_lot, daemon=True).start()
+    try:
+        assert done.wait(10.0), "Notifier.watchdog() blocked on a full notify socket"
+        deaf.settimeout(1.0)
+        assert deaf.recv(64) == b"WATCHDOG=1"  # the ones that fit were delivered
+    finally:
+        n.close()
+        deaf.close()

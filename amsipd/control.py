@@ -65,9 +65,14 @@ class PreviewController:
         self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
                             else config.clearance_m)
         self.eye = np.eye(arm.n)
-        self._null_scales = np.array(NULL_SCALES)
-        self._repulse_scales = np.array(REPULSE_SCALES)
-        self._continuous = np.ascontiguousarray(arm.continuous)
+        # the compiled step's arguments that do not change between calls, packed once
+        self._step_consts = (
+            float(config.kp_per_s), float(config.kv_per_s), bool(self.safety),
+            float(self.min_clear_m), *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad,
+            arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
+            arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m, np.array(NULL_SCALES),
+            np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S,
+            HAND_ZONE_M, PINV_RCOND)
 
     def terms(self, q, r_d, rdot_d, q_target):
         """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
@@ -112,16 +117,11 @@ class PreviewController:
         """The velocity command (rad/s) for the next ``dt_s`` seconds from configuration ``q``
         (rad), the desired hand position ``r_d`` (m) and velocity ``rdot_d`` (m/s) and the
         imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
-        arm, sc, cfg = self.arm, self.scene, self.cfg
-        qdot = np.empty(arm.n)
+        qdot = np.empty(self.arm.n)
         scale, null_scale, repulsing, clear = control_step(
             np.ascontiguousarray(q, dtype=float), np.asarray(r_d, float),
             np.asarray(rdot_d, float), np.ascontiguousarray(q_target, dtype=float), float(dt_s),
-            float(cfg.kp_per_s), float(cfg.kv_per_s), bool(self.safety), float(self.min_clear_m),
-            *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad, arm.vmax_rad_s,
-            self._continuous, arm.seg_from, arm.seg_to, arm.seg_pen_only, arm.per_link,
-            sc.polygon_m, sc.boxes_m, self._null_scales, self._repulse_scales, LIMIT_ZONE_RAD,
-            LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, qdot)
+            *self._step_consts, qdot)
         return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear))
 
     def command_numpy(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:

@@ -16,6 +16,7 @@ run: $(VENV)/.installed
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 51 --out out/run --progress
 
 test: $(VENV)/.installed
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
 
 bench: $(VENV)/.installed

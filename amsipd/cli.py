@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -36,7 +38,7 @@ def _print_table(headers: list[str], rows: list[list], out=None) -> None:
 
 
 def cmd_check_config(args) -> int:
-    from .config import check_file
+    from .schema.check import check_file
 
     problems = [p for f in args.files for p in check_file(f)]
     if args.json:
@@ -50,8 +52,8 @@ def cmd_check_config(args) -> int:
 
 
 def cmd_index(args) -> int:
-    from .index import evaluate
-    from .model import load_world
+    from .core.index import evaluate
+    from .core.world import load_world
 
     world = load_world(args.scene)
     for q in args.q:
@@ -70,12 +72,12 @@ def cmd_index(args) -> int:
 
 
 def cmd_scan(args) -> int:
-    from .model import load_world
-    from .scan import scan
+    from .core.scan import REFERENCE_GRID, scan
+    from .core.world import load_world
 
     world = load_world(args.scene)
     path = world.scene.path
-    grid = args.grid or (361 if world.arm.kind == "planar" else 20000)
+    grid = args.grid or REFERENCE_GRID[world.arm.kind]
     if args.vertices:
         points = [(chr(ord("A") + i) if i < 26 else str(i), float(s)) for i, s in enumerate(path.cum_s_m)]
     elif args.s is not None:
@@ -103,8 +105,8 @@ def cmd_scan(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .model import load_world
-    from .simulate import simulate_to
+    from .core.world import load_world
+    from .offline.simulate import simulate_to
 
     world = load_world(args.scene)
     summary = simulate_to(world, args.out, optimizer=args.optimizer, scan_every=args.scan_every,
@@ -118,22 +120,54 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    from .daemon import run_daemon
+def setup_logging(level: str = "INFO") -> None:
+    """Log to stderr, one line per event; journald adds its own timestamps."""
+    fmt = "%(levelname)s %(name)s: %(message)s" if os.environ.get("JOURNAL_STREAM") else \
+        "%(asctime)s %(levelname)s %(name)s: %(message)s"
+    logging.basicConfig(stream=sys.stderr, level=getattr(logging, level.upper(), logging.INFO),
+                        format=fmt)
 
-    return run_daemon(args.config, args.set or [], args.duration, args.out,
-                      progress=args.progress or sys.stderr.isatty())
+
+def cmd_run(args) -> int:
+    """The service; exit codes as :class:`amsipd.runtime.exits.Exit`. With ``--out``, the run's
+    report is written after the service returned (the runtime imports no offline code)."""
+    from .runtime.daemon import Service
+    from .runtime.exits import Exit
+    from .runtime.telemetry import open_telemetry
+    from .schema.daemon import load_daemon_config
+
+    setup_logging()
+    log = logging.getLogger("amsipd")
+    try:
+        cfg = load_daemon_config(args.config, args.set or [])
+        service = Service(cfg, Path(args.config), args.set or [], args.duration,
+                          telemetry_factory=open_telemetry, keep_records=args.out is not None,
+                          progress=args.progress or sys.stderr.isatty())
+    except ConfigError as e:
+        for line in e.problems:
+            log.error("%s", line)
+        return Exit.CONFIG
+    except AmsipError as e:
+        log.error("%s", e)
+        return Exit.CONFIG
+    code = service.run()
+    if args.out is not None and service.records is not None and service.records.rows:
+        from .offline.report import write_run_report
+
+        write_run_report(service.world, service.records.arrays(), service.frame_stats.summary(),
+                         service.control_stats.summary(), service.cfg, Path(args.out))
+    return int(code)
 
 
 def cmd_watch(args) -> int:
-    from .subscribers import watch
+    from .clients.watch import watch
 
     watch(connect=args.connect, robot=args.robot, duration_s=args.duration)
     return 0
 
 
 def cmd_record(args) -> int:
-    from .subscribers import record
+    from .clients.record import record
 
     n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration)
     print(f"recorded {n} samples to {args.out}")
@@ -141,7 +175,7 @@ def cmd_record(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .subscribers import plot
+    from .clients.plot import plot
 
     for f in plot(Path(args.recording), Path(args.out)):
         print(f"wrote {f}")

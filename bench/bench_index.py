@@ -23,10 +23,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from amsipd.closure import dls_project, planar_close  # noqa: E402
-from amsipd.index import evaluate  # noqa: E402
-from amsipd.model import load_world  # noqa: E402
-from amsipd.reference import reference_index_many  # noqa: E402
+from amsipd.core.closure import dls_project, planar_close  # noqa: E402
+from amsipd.core.index import evaluate  # noqa: E402
+from amsipd.core.world import load_world  # noqa: E402
+from amsipd.offline.reference import reference_index_many  # noqa: E402
 
 
 def on_path(world, count, rng):

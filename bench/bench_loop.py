@@ -34,8 +34,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from amsipd.daemon import Daemon, _telemetry_factory  # noqa: E402
-from amsipd.daemon_config import load_daemon_config  # noqa: E402
+from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.runtime.telemetry import open_telemetry  # noqa: E402
+from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 
 WARMUP_S = 5.0
 STALL_S = 2e-3  # a wake-up this late is a stall event (kept with its deadline)
@@ -64,8 +65,8 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
             f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", "loop.stats_interval_s=60", *extra]
     cfg = load_daemon_config(config, sets)
     duration = minutes * 60 + WARMUP_S
-    d = Daemon(cfg, config, sets, duration_s=duration, telemetry_factory=_telemetry_factory,
-               keep_samples_s=duration + 5)
+    d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
+                keep_samples_s=duration + 5)
     prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
     probe = subprocess.Popen(
         [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 10:.1f}",
@@ -74,7 +75,7 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     code = d.run()
     out = {"exit_code": code, "wall_s": time.monotonic() - t0}
     probe_out = json.loads(probe.communicate()[0])
-    counted_from = d.t0 + WARMUP_S
+    counted_from = d.control.t0 + WARMUP_S
     p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
     # the probe's max over the counted window (its events are every wake-up >= 1 ms late)
     probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
@@ -97,7 +98,7 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     return out
 
 
-def _coincides(deadline_s: float, late_s: float, probe_events: np.ndarray) -> bool:
+def coincides(deadline_s: float, late_s: float, probe_events: np.ndarray) -> bool:
     """The machine stalled while this thread waited: a probe stall [deadline, deadline +
     lateness] overlaps this one's [deadline, wake-up]."""
     if probe_events.size == 0:
@@ -112,7 +113,7 @@ def score(run: dict) -> None:
     p_ev = np.array(run["stall_events"]["probe"]).reshape(-1, 2)
     for name in ("frame", "control"):
         ev = np.array(run["stall_events"][name]).reshape(-1, 2)
-        with_machine = np.array([_coincides(t, L / 1e3, p_ev) for t, L in ev], bool)
+        with_machine = np.array([coincides(t, L / 1e3, p_ev) for t, L in ev], bool)
         run[name]["stalls_over_2ms"] = int(ev.shape[0])
         run[name]["stalls_with_machine_stall"] = int(with_machine.sum())
         own = ev[~with_machine, 1]

@@ -1,27 +1,31 @@
-"""The arm contract: the lifecycle, the joint-state snapshot, the driver faults and the abstract
-:class:`ArmDriver` whose base class does the common work once (the ros2_control lifecycle, the
-python-can bus model).
+"""The arm contract: the arm description a driver is given, the lifecycle, the joint-state
+snapshot and the abstract :class:`ArmDriver` whose base class does the common work once (the
+ros2_control lifecycle, the python-can bus model).
 
 A driver writes three hooks (``_read``, ``_write``, ``_stop``) and, where it needs them, the four
 lifecycle hooks (``_on_configure``, ``_on_activate``, ``_on_deactivate``, ``_on_shutdown``); the
 base class checks every transition, every command and every state, so no driver can be commanded
 before it is active and every fault ends in the defined state ERROR with the arm stopped.
+
+A driver sees a small :class:`ArmDescription` (joint names, limits, count), as a ros2_control
+hardware component sees its ``HardwareInfo``: never a controller or a numeric model. amsipd's
+arm model satisfies the protocol; :class:`ArmInfo` is a plain one for drivers used on their own.
 """
 
 from __future__ import annotations
 
 import abc
 import enum
+import math
 import threading
 import types
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from amsipd.errors import AmsipError
-from amsipd.model import ArmModel
+from .faults import DriverConfigError, DriverFault, NotActiveError
 
 # Status bits of JointState.status: the PA10's own per-axis status words (SPEC section 5), OR-ed
 # over the axes, plus one of ours.
@@ -30,6 +34,70 @@ STATUS_LIMIT_NEG = 0x0002  # a joint reached its negative angle limit
 STATUS_VELOCITY_LIMIT = 0x0004  # a command exceeded a joint's velocity limit (ours, not the PA10's)
 STATUS_COMM_TIMEOUT = 0x0FF0  # the servo missed commands and braked
 STATUS_SERVO_OFF = 0x8000  # servo power off: the driver is not ACTIVE
+
+
+@runtime_checkable
+class ArmDescription(Protocol):
+    """What a driver knows of the arm it drives: ``name``, ``n`` joints named ``joint_names``,
+    position limits ``lower_rad``/``upper_rad`` (n,) and velocity limits ``vmax_rad_s`` (n,)."""
+
+    name: str
+    joint_names: tuple[str, ...]
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    vmax_rad_s: np.ndarray
+
+    @property
+    def n(self) -> int: ...
+
+
+@dataclass(frozen=True, eq=False)
+class ArmInfo:
+    """A plain :class:`ArmDescription` (read-only arrays), checked when built.
+
+    Raises: DriverConfigError when the lists differ in length, a limit is not finite, a lower
+    limit is above its upper limit or a velocity limit is not > 0.
+    """
+
+    name: str
+    joint_names: tuple[str, ...]
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    vmax_rad_s: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.joint_names)
+        arrays = {}
+        for key in ("lower_rad", "upper_rad", "vmax_rad_s"):
+            a = np.array(getattr(self, key), dtype=float).reshape(-1)
+            if a.shape != (n,) or not np.isfinite(a).all():
+                raise DriverConfigError(f"arm {self.name}", f"{key}: need {n} finite numbers, one "
+                                        f"per joint of {', '.join(self.joint_names)}")
+            a.setflags(write=False)
+            arrays[key] = a
+        if (arrays["lower_rad"] > arrays["upper_rad"]).any() or (arrays["vmax_rad_s"] <= 0).any():
+            raise DriverConfigError(f"arm {self.name}", "limits: need lower_rad <= upper_rad and "
+                                    "vmax_rad_s > 0 for every joint")
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        for key, a in arrays.items():
+            object.__setattr__(self, key, a)
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    @classmethod
+    def of(cls, arm: ArmDescription) -> "ArmInfo":
+        """A checked, read-only copy of any description."""
+        return cls(arm.name, tuple(arm.joint_names), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s)
+
+
+@runtime_checkable
+class Placeable(Protocol):
+    """A capability: a driver that can put its arm at a configuration before activation (a
+    simulator). The daemon places the arm at the start shape only when the driver has it."""
+
+    def set_initial(self, q_rad: Sequence[float] | np.ndarray) -> None: ...
 
 
 class Lifecycle(enum.Enum):
@@ -47,9 +115,11 @@ class Lifecycle(enum.Enum):
 class JointState:
     """One immutable sample of the arm, safe to hand to other threads (arrays are read-only).
 
-    ``t_s`` is the monotonic clock time of the sample (s); ``q_rad`` and ``qdot_rad_s`` are (n,);
-    ``status`` holds the STATUS_* bits; ``faults`` is human text, empty when fine; ``state`` is the
-    driver's lifecycle state when sampled.
+    ``t_s`` is the monotonic clock time of the sample (s), for a bus driver the time of its oldest
+    axis status; ``q_rad`` and ``qdot_rad_s`` are (n,); ``status`` holds the STATUS_* bits;
+    ``faults`` is human text, empty when fine; ``state`` is the driver's lifecycle state when
+    sampled; ``axis_t_s`` (n,) the time of each axis's newest status where the driver has one per
+    axis (None otherwise).
     """
 
     t_s: float
@@ -58,55 +128,7 @@ class JointState:
     status: int
     faults: tuple[str, ...]
     state: Lifecycle
-
-
-# --------------------------------------------------------------------------- faults
-
-
-class DriverFault(AmsipError):
-    """A device problem. ``device`` names the driver; the message is
-    ``DEVICE: what is wrong (what to do)``."""
-
-    default_advice = "check the device, then shut the driver down and start it again"
-
-    def __init__(self, device: str, problem: str, advice: str | None = None):
-        self.device = device
-        self.problem = problem
-        self.advice = advice or self.default_advice
-        super().__init__(f"{device}: {problem} ({self.advice})")
-
-
-class DriverConfigError(DriverFault):
-    """A driver's configuration is wrong (an unknown key, a bad value, an unknown driver)."""
-
-    default_advice = "fix the driver configuration"
-
-
-class NotActiveError(DriverFault):
-    """A call the driver's current lifecycle state does not allow (e.g. write() when not ACTIVE)."""
-
-    default_advice = "bring the driver to the needed state first"
-
-
-class LimitFault(DriverFault):
-    """A joint reached a position limit or was commanded beyond its velocity limit.
-
-    ``joint`` names the joint (None if unknown); ``status`` holds its STATUS_* bits.
-    """
-
-    default_advice = "keep commands inside the joint limits; restart the driver to clear the alarm"
-
-    def __init__(self, device: str, problem: str, advice: str | None = None, *,
-                 joint: str | None = None, status: int = 0):
-        self.joint = joint
-        self.status = status
-        super().__init__(device, problem, advice)
-
-
-class CommunicationTimeout(DriverFault):
-    """The servo missed commands (its watchdog braked the arm) or stopped answering."""
-
-    default_advice = "check the bus and the cycle rate, then restart the driver"
+    axis_t_s: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------- the driver
@@ -123,7 +145,7 @@ _ADVICE = {
 class ArmDriver(abc.ABC):
     """Base of every arm driver.
 
-    Parameters: ``arm`` the model of the arm driven (joint count, limits, names); ``config`` one
+    Parameters: ``arm`` the :class:`ArmDescription` of the arm driven; ``config`` one
     mapping of driver options (like ``can.Bus(**config)``), kept read-only as ``self.config``;
     ``name`` the device name used in every message (default ``ClassName[arm name]``).
 
@@ -131,8 +153,12 @@ class ArmDriver(abc.ABC):
     need no locking of their own; hooks must therefore not block for long.
     """
 
-    def __init__(self, arm: ArmModel, config: Mapping[str, Any], name: str | None = None):
-        self.name = name or f"{type(self).__name__}[{arm.name}]"
+    def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None):
+        self.name = name or f"{type(self).__name__}[{getattr(arm, 'name', '?')}]"
+        if not isinstance(arm, ArmDescription):
+            raise DriverConfigError(self.name, f"arm is a {type(arm).__name__} (allowed: an "
+                                    "ArmDescription: name, joint_names, lower_rad, upper_rad, "
+                                    "vmax_rad_s, n)")
         if not isinstance(config, Mapping):
             raise DriverConfigError(self.name, f"config is a {type(config).__name__} (allowed: a mapping)")
         self.arm = arm
@@ -189,14 +215,31 @@ class ArmDriver(abc.ABC):
         """The arm's state now, in INACTIVE, ACTIVE and ERROR.
 
         Returns: a JointState; STATUS_SERVO_OFF is set whenever the driver is not ACTIVE.
-        Raises: NotActiveError when UNCONFIGURED or FINALIZED; the hook's DriverFault.
+        Raises: NotActiveError when UNCONFIGURED or FINALIZED; the hook's DriverFault; a
+        DriverFault for a sample that is not n finite angles and velocities (the driver is then
+        ERROR and stopped: a NaN from the device is never handed to a controller).
         """
         with self._lock:
             self._require("read", (Lifecycle.INACTIVE, Lifecycle.ACTIVE, Lifecycle.ERROR))
-            t_s, q, qdot, status = self._guarded("read", self._read)
+            sample = self._guarded("read", self._read)
+            t_s, q, qdot, status = sample[:4]
+            axis_t = _frozen(sample[4]) if len(sample) > 4 and sample[4] is not None else None
+            n = self.arm.n
+            try:
+                q, qdot = _frozen(q), _frozen(qdot)
+                ok = (q.shape == (n,) and qdot.shape == (n,) and math.isfinite(float(t_s))
+                      and bool(np.isfinite(q).all() and np.isfinite(qdot).all()))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                fault = DriverFault(self.name, f"the device reported t={t_s!r} s, "
+                                    f"q={_show(q)} rad, qdot={_show(qdot)} rad/s: need a finite time and {n} finite "
+                                    "numbers each; the arm was stopped", "check the encoders and the link")
+                self._fault(str(fault))
+                raise fault
             if self._state is not Lifecycle.ACTIVE:
                 status |= STATUS_SERVO_OFF
-            return JointState(float(t_s), _frozen(q), _frozen(qdot), int(status), self._faults, self._state)
+            return JointState(float(t_s), q, qdot, int(status), self._faults, self._state, axis_t)
 
     def write(self, qdot_rad_s) -> None:
         """Command joint velocities (rad/s), only when ACTIVE.
@@ -257,8 +300,9 @@ class ArmDriver(abc.ABC):
         """Hook: release the device."""
 
     @abc.abstractmethod
-    def _read(self) -> tuple[float, np.ndarray, np.ndarray, int]:
-        """Hook: the sample ``(t_s, q_rad (n,), qdot_rad_s (n,), status bits)``."""
+    def _read(self) -> tuple:
+        """Hook: the sample ``(t_s, q_rad (n,), qdot_rad_s (n,), status bits)``, optionally with
+        a fifth item, the time of each axis's newest status (n,) s."""
 
     @abc.abstractmethod
     def _write(self, qdot_rad_s: np.ndarray) -> None:
@@ -302,6 +346,14 @@ class ArmDriver(abc.ABC):
             fault = DriverFault(self.name, f"{verb}() failed: {type(e).__name__}: {e}")
             self._fault(str(fault))
             raise fault from e
+
+
+def _show(a) -> str:
+    """A sample for a message, whatever it is."""
+    try:
+        return str(np.asarray(a, dtype=float).tolist())
+    except (TypeError, ValueError):
+        return repr(a)
 
 
 def _frozen(a) -> np.ndarray:

@@ -1,5 +1,10 @@
 """The camera contract: the :class:`Frame` snapshot and the abstract :class:`CameraDriver`
-(start, grab, stop), whose base class checks the state once."""
+(start, grab, stop), whose base class checks the state once.
+
+A frame is what a camera delivers: pixels, or, for a stand-in that "sees" outlines directly, the
+outlines themselves in work-plane metres. Turning either into the workpiece the optimizer uses is
+the daemon's perception stage, not the driver's.
+"""
 
 from __future__ import annotations
 
@@ -12,19 +17,26 @@ from typing import Any
 
 import numpy as np
 
-from .arm import DriverConfigError, DriverFault, NotActiveError
+from .faults import DriverConfigError, DriverFault, NotActiveError
 
 
 @dataclass(frozen=True)
 class Frame:
-    """One grabbed frame: ``t_s`` monotonic clock time of the exposure (s), ``seq`` the driver's
-    frame counter (increasing; a gap is a dropped frame), ``image`` the pixels (None where the
-    driver has none), ``scene`` the perception result (for now the workpiece's SceneModel)."""
+    """One grabbed frame.
+
+    ``t_s`` monotonic clock time of the exposure (s); ``seq`` the driver's frame counter
+    (increasing; a gap is a dropped frame); ``image`` the pixels (H, W) or (H, W, 3) uint8, None
+    where the driver has none; ``outlines_m`` closed outlines of what was seen, each (k, 2) in
+    work-plane metres, for a driver that sees outlines directly (None for a real camera, whose
+    image the perception stage reads); ``pose`` the camera pose the frame was taken from, a 3 x 3
+    homogeneous transform of the work plane (None where unknown).
+    """
 
     t_s: float
     seq: int
-    image: np.ndarray | None
-    scene: object | None
+    image: np.ndarray | None = None
+    outlines_m: tuple[np.ndarray, ...] | None = None
+    pose: np.ndarray | None = None
 
 
 class CameraDriver(abc.ABC):

@@ -1,24 +1,15 @@
-"""Find driver classes by name: the entry-point group ``amsipd.drivers`` (as python-can's
-``can.interface``), with :data:`BUILTIN` as a fallback for the drivers shipped in this tree.
-
-The fallback keeps a source checkout working when the installed metadata is stale (the package
-was installed before an entry point was added) or absent; an installed entry point of the same
-name wins.
-"""
+"""Find driver classes by name through the entry-point group ``amsipd.drivers`` (as python-can
+finds its interfaces through ``can.interface``). The HAL names no driver itself: a driver exists
+for the daemon once its package declares the entry point and is installed."""
 
 from __future__ import annotations
 
-import importlib
 import importlib.metadata
 
-from .arm import DriverConfigError
+from .faults import DriverConfigError
 
 GROUP = "amsipd.drivers"
-
-BUILTIN: dict[str, str] = {
-    "pa10_sim": "drivers.pa10_sim:SimArm",
-    "scene_camera": "drivers.pa10_sim:SceneCamera",
-}
+REINSTALL = "reinstall the package that provides it (pip install -e . in a checkout of amsipd)"
 
 
 def _entry_points() -> dict:
@@ -26,10 +17,8 @@ def _entry_points() -> dict:
 
 
 def available() -> dict[str, str]:
-    """Every driver name and its ``module:Class`` reference, sorted by name."""
-    found = dict(BUILTIN)
-    found.update({name: ep.value for name, ep in _entry_points().items()})
-    return dict(sorted(found.items()))
+    """Every installed driver name and its ``module:Class`` reference, sorted by name."""
+    return dict(sorted((name, ep.value) for name, ep in _entry_points().items()))
 
 
 def load_driver(name: str, kind: type) -> type:
@@ -41,25 +30,17 @@ def load_driver(name: str, kind: type) -> type:
     does not import, or a class of the wrong kind.
     """
     eps = _entry_points()
-    ref = eps[name].value if name in eps else BUILTIN.get(name)
-    if ref is None:
-        raise DriverConfigError(
-            f"driver {name!r}", "unknown driver name", f"allowed: {', '.join(available())}"
-        )
+    if name not in eps:
+        names = ", ".join(sorted(eps)) or f"none installed in the entry-point group {GROUP}"
+        raise DriverConfigError(f"driver {name!r}", "unknown driver name",
+                                f"allowed: {names}; for a new driver, {REINSTALL}")
+    ref = eps[name].value
     try:
-        if name in eps:
-            obj = eps[name].load()
-        else:
-            module, _, attr = ref.partition(":")
-            obj = getattr(importlib.import_module(module), attr)
+        obj = eps[name].load()
     except (ImportError, AttributeError) as e:
-        raise DriverConfigError(
-            f"driver {name!r}", f"{ref} does not load: {type(e).__name__}: {e}",
-            "reinstall amsipd (pip install -e .) or fix the entry point",
-        ) from e
+        raise DriverConfigError(f"driver {name!r}", f"{ref} does not load: {type(e).__name__}: {e}",
+                                f"{REINSTALL}, or install the driver's extra") from e
     if not (isinstance(obj, type) and issubclass(obj, kind)):
-        raise DriverConfigError(
-            f"driver {name!r}", f"{ref} is not a subclass of {kind.__name__}",
-            f"allowed: the name of a {kind.__name__} from {', '.join(available())}",
-        )
+        raise DriverConfigError(f"driver {name!r}", f"{ref} is not a subclass of {kind.__name__}",
+                                f"allowed: the name of a {kind.__name__} from {', '.join(sorted(eps))}")
     return obj

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from amsipd.model import load_world
+from amsipd.core.world import load_world
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,7 @@ import pytest
 import yaml
 
 from amsipd.cli import main
-from amsipd.config import LoadedScene, load_scene
+from amsipd.schema.loading import LoadedScene, load_scene
 from amsipd.errors import ConfigError, SceneNotFoundError
 
 ROOT = Path(__file__).resolve().parent.parent / "config"

@@ -1,7 +1,7 @@
 """The daemon end to end: telemetry rates seen by an independent Zenoh subscriber, the systemd
-notify protocol on a real socket, SIGTERM/SIGHUP, and the failure rules (bad config, driver that
-fails to configure or faults, optimizer exception): a clear log line, the arm stopped, exit != 0.
-"""
+notify protocol on a real socket, SIGTERM and SIGHUP, and the failure rules. Every "nothing left
+moving" check reads the commands the driver received with their times: the zero command must
+come within one control cycle of the fault, and no motion after it."""
 
 from __future__ import annotations
 
@@ -19,13 +19,15 @@ import pytest
 import yaml
 import zenoh
 
-from amsipd.daemon import (EXIT_CONFIG, EXIT_DRIVER_FAULT, EXIT_DRIVER_START, EXIT_OPTIMIZER,
-                           Daemon)
-from amsipd.daemon_config import load_daemon_config
-from amsipd.telemetry import NullTelemetry
+from amsipd.runtime.control_loop import ControlLoop
+from amsipd.runtime.daemon import Service
+from amsipd.runtime.exits import Exit
+from amsipd.runtime.telemetry import NullTelemetry
+from amsipd.schema.daemon import load_daemon_config
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
+SLACK_S = 0.005  # scheduling slack on top of one control cycle (the VM's own jitter)
 
 
 def free_port() -> int:
@@ -77,14 +79,23 @@ def subscriber(port: int):
     return zenoh.open(conf)
 
 
-def start_daemon(tmp_path: Path, port: int, *extra: str, env_extra=None):
+def start_daemon(tmp_path: Path, port: int, *extra: str, config: Path = CONFIG, env_extra=None):
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000",
                PYTHONUNBUFFERED="1")
     env.update(env_extra or {})
-    cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG),
-           "--set", f"telemetry.listen=[tcp/127.0.0.1:{port}]", *extra]
+    cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(config),
+           "--set", f"telemetry.listen=[tcp/127.0.0.1:{port}]",
+           "--set", f"driver.config.command_log={tmp_path / 'commands.csv'}", *extra]
     return subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                             cwd=ROOT)
+
+
+def read_command_log(path: Path) -> list[tuple[float, str, float]]:
+    rows = []
+    for line in path.read_text().splitlines():
+        t, kind, vmax = line.split(",")
+        rows.append((float(t), kind, float(vmax)))
+    return rows
 
 
 def wait_for(pred, timeout_s: float) -> bool:
@@ -96,9 +107,22 @@ def wait_for(pred, timeout_s: float) -> bool:
     return False
 
 
+def assert_stopped_in_one_cycle(commands, t_detect: float, rate_hz: float, log: str = "") -> None:
+    """The first explicit zero command after ``t_detect`` came within one control cycle, from the
+    control thread (not the main thread's fallback, ``log`` tells), and nothing moved the arm
+    after it."""
+    assert "did not stop the arm" not in log, "the control thread did not stop the arm itself"
+    stops = [t for t, kind, *_ in commands if kind == "stop" and t >= t_detect]
+    assert stops, f"no zero command after the fault at {t_detect:.4f}: {commands[-5:]}"
+    delay = stops[0] - t_detect
+    assert delay <= 1.0 / rate_hz + SLACK_S, f"zero command {1e3 * delay:.1f} ms after the fault"
+    later = [c for c in commands if c[0] > stops[0] and c[1] == "write"]
+    assert not later, f"{len(later)} commands after the zero command"
+
+
 def test_rates_notify_and_sigterm(tmp_path):
     """state, index and timing at 33 +- 1 Hz to an independent subscriber; READY=1 then
-    WATCHDOG=1; SIGTERM: exit 0 within 1 s, the arm's last command zero velocity."""
+    WATCHDOG=1; SIGTERM: the zero command within one control cycle, exit 0 within 1 s."""
     port = free_port()
     notify = NotifySocket(tmp_path / "notify")
     proc = start_daemon(tmp_path, port)
@@ -140,6 +164,7 @@ def test_rates_notify_and_sigterm(tmp_path):
         assert elapsed < 1.0, (elapsed, err[-2000:])
         assert notify.lines("STOPPING=1")
         assert "zero velocity commanded, arm stopped" in err
+        assert_stopped_in_one_cycle(read_command_log(tmp_path / "commands.csv"), t_term, 100.0, err)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -148,25 +173,35 @@ def test_rates_notify_and_sigterm(tmp_path):
         notify.close()
 
 
-def test_sighup_applies_live_fields_and_refuses_others(tmp_path):
+def test_sighup_puts_the_new_gain_in_effect_and_refuses_the_rest(tmp_path):
     cfg = yaml.safe_load(CONFIG.read_text())
-    cfg["optimizer"]["isolation"] = "thread"
     path = tmp_path / "site.yaml"
     path.write_text(yaml.safe_dump(cfg))
     notify = NotifySocket(tmp_path / "notify")
     port = free_port()
-    env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"))
-    proc = subprocess.Popen([sys.executable, "-m", "amsipd.cli", "run", "--config", str(path),
-                             "--set", f"telemetry.listen=[tcp/127.0.0.1:{port}]"],
-                            env=env, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    proc = start_daemon(tmp_path, port, config=path)
+    session = None
+    gains = []
     try:
         assert wait_for(lambda: notify.lines("READY=1"), 60)
+        session = subscriber(port)
+        sub = session.declare_subscriber(
+            "amsip/planar4-sim/status",
+            lambda s: gains.append(json.loads(s.payload.to_string())["gains"]["kv_per_s"]))
+        assert wait_for(lambda: gains, 5) and gains[-1] == 2.0
         cfg["control"] = {"kv_per_s": 1.0}  # live
         cfg["loop"]["control_rate_hz"] = 50  # needs a restart
         path.write_text(yaml.safe_dump(cfg))
         proc.send_signal(signal.SIGHUP)
         assert wait_for(lambda: len(notify.lines("READY=1")) >= 2, 10)
         assert notify.lines("RELOADING=1") and notify.lines("MONOTONIC_USEC=")
+        assert wait_for(lambda: gains[-1] == 1.0, 2), "the controller in use kept the old gain"
+        replies = list(session.get("amsip/planar4-sim/config", timeout=5.0))
+        conf = json.loads(replies[0].ok.payload.to_string())
+        assert conf["daemon"]["control"]["kv_per_s"] == 1.0
+        assert conf["scene"]["control"]["kv_per_s"] == 1.0
+        assert conf["daemon"]["loop"]["control_rate_hz"] == 100.0  # refused: still the old one
+        sub.undeclare()
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=5)
         err = proc.stderr.read()
@@ -176,6 +211,8 @@ def test_sighup_applies_live_fields_and_refuses_others(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+        if session is not None:
+            session.close()
         notify.close()
 
 
@@ -186,30 +223,34 @@ def test_bad_config_file_and_bad_set(tmp_path):
     bad.write_text(yaml.safe_dump(cfg))
     r = subprocess.run([sys.executable, "-m", "amsipd.cli", "run", "--config", str(bad)],
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert r.returncode == EXIT_CONFIG
+    assert r.returncode == Exit.CONFIG
     assert f"{bad}: loop.control_rate_hz:" in r.stderr and "(allowed:" in r.stderr
     assert "Traceback" not in r.stderr
     r = subprocess.run([sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG),
                         "--set", "optimizer.isolation=fiber"], capture_output=True, text=True,
                        cwd=ROOT, timeout=60)
-    assert r.returncode == EXIT_CONFIG
+    assert r.returncode == Exit.CONFIG
     assert "--set optimizer.isolation=fiber" in r.stderr and "optimizer.isolation" in r.stderr
     r = subprocess.run([sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG),
                         "--set", "telemetry.listen=[tcp/0.0.0.0:7447]"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)
-    assert r.returncode == EXIT_CONFIG and "loopback" in r.stderr
+    assert r.returncode == Exit.CONFIG and "loopback" in r.stderr
 
 
-def in_process(*sets: str, duration_s: float = 3.0):
-    sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0", *sets]
+# --------------------------------------------------------------------------- in process
+
+
+def in_process(*sets: str, duration_s: float = 3.0, isolation: str = "thread",
+               keep_records: bool = False) -> Service:
+    sets = [f"optimizer.isolation={isolation}", "realtime.sched_fifo_priority=0", *sets]
     cfg = load_daemon_config(CONFIG, list(sets))
-    return Daemon(cfg, CONFIG, list(sets), duration_s=duration_s,
-                  telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)
+    return Service(cfg, CONFIG, list(sets), duration_s=duration_s, keep_records=keep_records,
+                   telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)
 
 
 def test_driver_that_fails_to_configure(caplog):
     d = in_process("driver.config.fail_configure=true")
-    assert d.run() == EXIT_DRIVER_START
+    assert d.run() == Exit.DRIVER_START
     assert "did not start" in caplog.text
     assert d.driver.state.value in ("error", "finalized")
 
@@ -217,16 +258,16 @@ def test_driver_that_fails_to_configure(caplog):
 def test_driver_fault_while_active_stops_the_arm(caplog):
     d = in_process("driver.config.fault_after_s=1.0", duration_s=10.0)
     t0 = time.monotonic()
-    assert d.run() == EXIT_DRIVER_FAULT
+    assert d.run() == Exit.DRIVER_FAULT
     assert time.monotonic() - t0 < 8.0
     assert "faulted" in caplog.text
-    assert not d.driver.last_command.any()  # nothing left moving
+    assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
 
 
 @pytest.mark.parametrize("where", ["read", "write"])
 def test_a_fault_raised_by_the_driver_call_stops_the_arm(where, caplog, monkeypatch):
     """A servo fault that a read() reports in its state or that a write() raises: either way
-    the same clear line, exit 5, and the last command zero."""
+    the same clear line, exit 5, and the zero command within one cycle."""
     from drivers.pa10_sim.arm import SimArm
     from hal import DriverFault
 
@@ -241,37 +282,145 @@ def test_a_fault_raised_by_the_driver_call_stops_the_arm(where, caplog, monkeypa
 
     monkeypatch.setattr(SimArm, f"_{where}", failing)
     d = in_process(duration_s=10.0)
-    assert d.run() == EXIT_DRIVER_FAULT
+    assert d.run() == Exit.DRIVER_FAULT
     assert "driver pa10_sim faulted: " in caplog.text and f"synthetic servo fault in {where}()" in caplog.text
-    assert not d.driver.last_command.any()
+    assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
 
 
-def test_optimizer_exception_stops_the_arm(caplog, monkeypatch):
-    from amsipd import worker
+@pytest.mark.parametrize("isolation", ["thread", "process"])
+def test_optimizer_exception_stops_the_arm(isolation, caplog, monkeypatch):
+    if isolation == "thread":
+        from amsipd.preview.pipeline import FrameOptimizer
 
-    calls = {"n": 0}
-    real = worker.Planner.step
+        calls = {"n": 0}
+        real = FrameOptimizer.step
 
-    def flaky(self, t, q):
-        calls["n"] += 1
-        if calls["n"] > 40:
-            raise RuntimeError("synthetic optimizer failure")
-        return real(self, t, q)
+        def flaky(self, t, q):
+            calls["n"] += 1
+            if calls["n"] > 40:
+                raise RuntimeError("synthetic optimizer failure")
+            return real(self, t, q)
 
-    monkeypatch.setattr(worker.Planner, "step", flaky)
+        monkeypatch.setattr(FrameOptimizer, "step", flaky)
+        d = in_process(duration_s=10.0)
+        assert d.run() == Exit.OPTIMIZER
+        assert "optimizer failed: the optimizer raised RuntimeError: synthetic optimizer failure" in caplog.text
+    else:  # a child that dies: SIGKILL it two seconds after READY
+        d = in_process(duration_s=10.0, isolation="process")
+
+        def kill_child():
+            if wait_for(lambda: d.control is not None and d.control.first_cycle.is_set(), 60):
+                time.sleep(2.0)
+                os.kill(d.worker.proc.pid, signal.SIGKILL)
+
+        threading.Thread(target=kill_child, daemon=True).start()
+        assert d.run() == Exit.OPTIMIZER
+        assert "optimizer failed: the optimizer process ended (killed by SIGKILL)" in caplog.text
+    assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
+
+
+def test_a_stale_arm_state_stops_the_arm(caplog, monkeypatch):
+    """The driver stops answering (its state's time freezes): stale after loop.state_stale_s."""
+    from drivers.pa10_sim.arm import SimArm
+
+    real = SimArm._read
+    frozen = {}
+
+    def stale(self):
+        t, q, qdot, st = real(self)
+        if len(self.commands) > 100:
+            frozen.setdefault("t", t)
+            return frozen["t"], q, qdot, st
+        return t, q, qdot, st
+
+    monkeypatch.setattr(SimArm, "_read", stale)
     d = in_process(duration_s=10.0)
-    assert d.run() == EXIT_OPTIMIZER
-    assert "optimizer failed: RuntimeError: synthetic optimizer failure" in caplog.text
-    assert not d.driver.last_command.any()
+    assert d.run() == Exit.DRIVER_FAULT
+    assert "s old (limit loop.state_stale_s = 0.1 s): stopping the arm" in caplog.text
+    assert d.fault_t - frozen["t"] < 0.1 + 1.0 / 100 + SLACK_S
+    assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
+
+
+def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
+    """Results stop coming (the worker ignores requests) but it stays alive: past
+    loop.optimizer_stale_s the control law pulls towards the actual shape (hand tracking only),
+    and the daemon runs on."""
+    from amsipd.runtime.worker import ThreadWorker
+
+    real = ThreadWorker.request
+    n = {"k": 0}
+
+    def first_ones(self, *a):
+        n["k"] += 1
+        if n["k"] <= 30:
+            real(self, *a)
+
+    monkeypatch.setattr(ThreadWorker, "request", first_ones)
+    d = in_process(duration_s=3.0)
+    seen = []
+    real_cycle = ControlLoop._cycle
+
+    def watch_cycle(self, *a):
+        ok = real_cycle(self, *a)
+        if self.sample is not None:
+            seen.append((self.sample.t_path, self.sample.held))
+        return ok
+
+    monkeypatch.setattr(ControlLoop, "_cycle", watch_cycle)
+    assert d.run() == Exit.OK
+    first_result = min(t for t, h in seen if not h)  # held before the first result: expected
+    held = [t for t, h in seen if h and t > first_result]
+    assert held, "the shape was never held"
+    last_result = d.worker.last.t_done_s - d.control.t0
+    assert min(held) > last_result + d.cfg.loop.optimizer_stale_s - 0.02
+    assert all(h for t, h in seen if t > last_result + d.cfg.loop.optimizer_stale_s + 0.05)
+    assert d.frames.telemetry.last["status"]["message"].startswith("holding the shape")
+
+
+@pytest.mark.parametrize("isolation", ["thread", "process"])
+def test_live_ga_retune(isolation):
+    """A reload's optimizer.ga reaches the running GA in both isolation modes."""
+    from amsipd.schema.daemon import load_daemon_config as load
+
+    d = in_process(duration_s=4.0, isolation=isolation)
+    done = {}
+
+    def retune():
+        wait_for(lambda: d.worker is not None and d.worker.last is not None
+                 and d.worker.last.generation > 10, 60)
+        new = load(CONFIG, d.sets + ["optimizer.ga={population: 50, random_immigrants: 5}"])
+        done["before"] = d.worker.last.generation
+        done["refused"] = d.apply_live(new, ["optimizer.ga.population",
+                                              "optimizer.ga.random_immigrants"])
+        t_end = time.monotonic() + 2
+        while time.monotonic() < t_end and d.worker.last.generation >= done["before"]:
+            time.sleep(0.01)
+        done["after"] = d.worker.last.generation
+
+    threading.Thread(target=retune, daemon=True).start()
+    assert d.run() == Exit.OK
+    assert done["refused"] == {}
+    assert done["after"] < done["before"], done  # a new population size restarts the GA
+
+
+def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, monkeypatch):
+    monkeypatch.setattr(ControlLoop, "stop_arm", lambda self: False)
+    d = in_process(duration_s=1.5)
+    assert d.run() == Exit.OK
+    assert "the control thread did not stop the arm: stopping it from the main thread" in caplog.text
+    assert [c[1] for c in d.driver.commands if c[1] != "write"][:1] == ["stop"]
 
 
 def test_daemon_keeps_the_arm_out_of_the_object(tmp_path):
     """S of the actual arm stays > 0 over the paper's path in real time (here its first 12 s;
     `make run` covers the whole 50 s path)."""
-    d = in_process(duration_s=12.0)
-    d.out_dir = tmp_path
+    from amsipd.offline.report import daemon_trace, summarize
+
+    d = in_process(duration_s=12.0, keep_records=True)
     assert d.run() == 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    r = d.records.arrays()
+    summary = summarize(daemon_trace(d.world, r["t"], r["q"], r["E"], r["U"], r["S"], r["S_ga"],
+                                     r["q_target"]), 0, 12.0)
     assert summary["S_actual_min"] > 0 and summary["collisions"] == 0
     assert summary["tracking_error_max_m"] < 2e-3
 
@@ -280,54 +429,58 @@ WARM_UP_PROBE = """
 import json, sys
 from pathlib import Path
 import numba
-from amsipd import _control_kernel, _kernels
-from amsipd.daemon import Daemon
-from amsipd.daemon_config import load_daemon_config
-from amsipd.telemetry import NullTelemetry
+from amsipd.core import kernels
+from amsipd.preview import control_kernel
+from amsipd.runtime import shm
+from amsipd.runtime.daemon import Service
+from amsipd.runtime.telemetry import NullTelemetry
+from amsipd.schema.daemon import load_daemon_config
 
 def loaded():
-    return sorted(f"{m.__name__}.{k}" for m in (_kernels, _control_kernel)
+    return sorted(f"{m.__name__}.{k}{sig}" for m in (kernels, control_kernel, shm)
                   for k, v in vars(m).items()
-                  if isinstance(v, numba.core.registry.CPUDispatcher) and v.signatures)
+                  if isinstance(v, numba.core.registry.CPUDispatcher) for sig in v.signatures)
 
 seen = {}
-real = Daemon._warm_up
+real = Service._warm_up
 def warm_up(self):
     real(self)
     seen["after_warm_up"] = loaded()
-Daemon._warm_up = warm_up
+Service._warm_up = warm_up
 sets = ["optimizer.isolation=process", "realtime.sched_fifo_priority=0", "loop.control_rate_hz=100"]
 cfg = load_daemon_config(Path(sys.argv[1]), sets)
-d = Daemon(cfg, Path(sys.argv[1]), sets, duration_s=1.5, install_signals=False,
-           telemetry_factory=lambda c, e: NullTelemetry())
+d = Service(cfg, Path(sys.argv[1]), sets, duration_s=1.5, install_signals=False,
+            telemetry_factory=lambda c, e: NullTelemetry())
 code = d.run()
 seen["end"] = loaded()
-seen["code"] = code
+seen["code"] = int(code)
 seen["frames"] = d.frame_stats.n
+seen["overruns"] = d.control_stats.overruns
 print(json.dumps(seen))
 """
 
 
-def test_no_kernel_is_first_called_while_the_loops_run():
-    """A kernel's first call loads it from numba's cache or compiles it, holding the GIL for up
-    to seconds: all of them must happen in the warm-up, none in a timed cycle. A fresh
-    interpreter, so that no earlier test has loaded them already."""
+def test_no_kernel_signature_is_first_compiled_while_the_loops_run():
+    """A kernel's first call with a new array type loads it from numba's cache or compiles it,
+    holding the GIL for 20 ms up to seconds: every one must happen in the warm-up, none in a
+    timed cycle. Signatures, not only kernels: a read-only array is another type than a writable
+    one. A fresh interpreter, so that no earlier test has loaded them already."""
     out = subprocess.run([sys.executable, "-c", WARM_UP_PROBE, str(CONFIG)], capture_output=True,
                          text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     seen = json.loads(out.stdout.strip().splitlines()[-1])
     assert seen["code"] == 0 and seen["frames"] > 20, seen
-    # the loops' kernels were loaded by the warm-up (the check sees them) ...
-    assert {"amsipd._control_kernel.control_step", "amsipd._kernels.fk_batch",
-            "amsipd._kernels.index_batch", "amsipd._kernels.polyline_points"} <= set(seen["after_warm_up"])
-    # ... and none was first called afterwards
+    names = {s.split("(")[0] for s in seen["after_warm_up"]}
+    assert {"amsipd.core.kernels.index_batch", "amsipd.core.kernels.fk_batch",
+            "amsipd.preview.control_kernel.control_step", "amsipd.core.kernels.polyline_points",
+            "amsipd.runtime.shm._read", "amsipd.runtime.shm._write"} <= names
     assert sorted(set(seen["end"]) - set(seen["after_warm_up"])) == []
 
 
 def test_notify_never_blocks_when_nobody_reads(tmp_path):
     """A notify socket that nobody reads fills after a few datagrams; WATCHDOG=1 comes from the
     control thread, so a send must drop the datagram rather than block."""
-    from amsipd.sdnotify import Notifier
+    from amsipd.runtime.sdnotify import Notifier
 
     path = tmp_path / "deaf"
     deaf = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

@@ -1,26 +1,35 @@
-"""The HAL contracts: the ArmDriver lifecycle and checks, JointState, faults, CameraDriver and the
-driver registry (entry points with the built-in fallback)."""
+"""The HAL contracts: the arm description, the ArmDriver lifecycle and checks, JointState,
+faults, CameraDriver and the driver registry (entry points only); and that hal stands alone."""
 
 import importlib.metadata
+import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import hal
-from amsipd.errors import AmsipError
 from hal import (
     STATUS_SERVO_OFF,
+    ArmDescription,
     ArmDriver,
+    ArmInfo,
     CameraDriver,
     CommunicationTimeout,
     DriverConfigError,
     DriverFault,
     Frame,
+    HalError,
     Lifecycle,
     LimitFault,
     NotActiveError,
+    Placeable,
 )
 from hal import registry
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 class RecordingArm(ArmDriver):
@@ -195,7 +204,7 @@ def test_failing_shutdown_is_error_and_can_be_retried(arm):
 
 def test_one_hierarchy_and_messages_name_device_and_advice():
     for cls in (DriverFault, DriverConfigError, NotActiveError, LimitFault, CommunicationTimeout):
-        assert issubclass(cls, DriverFault) and issubclass(cls, AmsipError)
+        assert issubclass(cls, DriverFault) and issubclass(cls, HalError)
         e = cls("arm0", "something is wrong")
         assert e.device == "arm0"
         assert str(e).startswith("arm0: something is wrong (") and str(e).endswith(")")
@@ -225,7 +234,7 @@ class CountingCamera(CameraDriver):
         if self.fail:
             raise OSError("unplugged")
         self.n += 1
-        return Frame(float(self.n), self.n, None, None)
+        return Frame(float(self.n), self.n)
 
 
 def test_camera_grab_needs_start():
@@ -250,31 +259,30 @@ def test_camera_hook_error_is_a_driver_fault():
 # --------------------------------------------------------------------------- registry
 
 
-def _no_entry_points(monkeypatch, *eps):
+def _only_entry_points(monkeypatch, *eps):
     monkeypatch.setattr(importlib.metadata, "entry_points",
                         lambda group=None: [e for e in eps if e.group == group])
 
 
-def test_registry_falls_back_to_the_builtin_drivers(monkeypatch):
-    from drivers.pa10_sim import SceneCamera, SimArm
-
-    _no_entry_points(monkeypatch)
-    assert registry.load_driver("pa10_sim", ArmDriver) is SimArm
-    assert registry.load_driver("scene_camera", CameraDriver) is SceneCamera
-    assert registry.available() == registry.BUILTIN
+def _ep(name, ref):
+    return importlib.metadata.EntryPoint(name, ref, registry.GROUP)
 
 
-def test_registry_uses_installed_entry_points(monkeypatch):
+def test_registry_uses_the_installed_entry_points_only(monkeypatch):
     from drivers.pa10_sim import SimArm
 
-    ep = importlib.metadata.EntryPoint("other_sim", "drivers.pa10_sim:SimArm", registry.GROUP)
     unrelated = importlib.metadata.EntryPoint("x", "os:path", "console_scripts")
-    _no_entry_points(monkeypatch, ep, unrelated)
+    _only_entry_points(monkeypatch, _ep("other_sim", "drivers.pa10_sim:SimArm"), unrelated)
     assert registry.load_driver("other_sim", ArmDriver) is SimArm
-    assert list(registry.available()) == ["other_sim", "pa10_sim", "scene_camera"]
+    assert list(registry.available()) == ["other_sim"]
+    with pytest.raises(DriverConfigError, match=r"'pa10_sim'.*unknown driver name.*allowed: other_sim"):
+        registry.load_driver("pa10_sim", ArmDriver)  # not declared: the HAL knows no driver itself
+    _only_entry_points(monkeypatch)
+    with pytest.raises(DriverConfigError, match="none installed in the entry-point group amsipd.drivers"):
+        registry.load_driver("pa10_sim", ArmDriver)
 
 
-def test_registry_finds_the_real_entry_points_or_the_fallback():
+def test_registry_finds_the_shipped_drivers_by_their_entry_points():
     from drivers.pa10_sim import SceneCamera, SimArm
 
     assert hal.load_driver("pa10_sim", ArmDriver) is SimArm
@@ -282,18 +290,65 @@ def test_registry_finds_the_real_entry_points_or_the_fallback():
     assert {"pa10_sim", "scene_camera"} <= set(hal.available())
 
 
-def test_registry_rejects_unknown_names_listing_the_available_ones(monkeypatch):
-    _no_entry_points(monkeypatch)
-    with pytest.raises(DriverConfigError, match=r"'nope'.*unknown driver name.*pa10_sim, scene_camera"):
-        registry.load_driver("nope", ArmDriver)
-
-
 def test_registry_rejects_the_wrong_kind_and_broken_references(monkeypatch):
-    broken = importlib.metadata.EntryPoint("broken", "drivers.no_such_module:Arm", registry.GROUP)
-    _no_entry_points(monkeypatch, broken)
+    _only_entry_points(monkeypatch, _ep("broken", "drivers.no_such_module:Arm"),
+                       _ep("pa10_sim", "drivers.pa10_sim:SimArm"),
+                       _ep("scene_camera", "drivers.pa10_sim:SceneCamera"))
     with pytest.raises(DriverConfigError, match="is not a subclass of ArmDriver"):
         registry.load_driver("scene_camera", ArmDriver)
     with pytest.raises(DriverConfigError, match="is not a subclass of CameraDriver"):
         registry.load_driver("pa10_sim", CameraDriver)
     with pytest.raises(DriverConfigError, match="does not load"):
         registry.load_driver("broken", ArmDriver)
+
+
+# --------------------------------------------------------------------------- standing alone
+
+
+def test_import_hal_loads_nothing_of_amsipd_numba_pydantic_or_yaml():
+    """In a fresh interpreter: the HAL is the standard library and numpy."""
+    code = ("import sys, json; import hal; print(json.dumps(sorted({m.split('.')[0] "
+            "for m in sys.modules})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                         check=True)
+    loaded = set(json.loads(out.stdout))
+    assert "hal" in loaded and "numpy" in loaded
+    assert not loaded & {"amsipd", "drivers", "numba", "pydantic", "yaml", "scipy", "zenoh"}, loaded
+
+
+def test_the_core_arm_model_is_an_arm_description(planar):
+    assert isinstance(planar.arm, ArmDescription)
+    info = ArmInfo.of(planar.arm)
+    assert info.n == 4 and info.joint_names == ("q1", "q2", "q3", "q4")
+    assert not info.lower_rad.flags.writeable
+    with pytest.raises(DriverConfigError, match="vmax_rad_s: need 2 finite numbers"):
+        ArmInfo("two", ("a", "b"), [0, 0], [1, 1], [1.0, np.nan])
+    with pytest.raises(DriverConfigError, match="lower_rad <= upper_rad"):
+        ArmInfo("two", ("a", "b"), [0, 2], [1, 1], [1.0, 1.0])
+    with pytest.raises(DriverConfigError, match="allowed: an ArmDescription"):
+        RecordingArm(object())
+
+
+def test_placeable_is_an_explicit_capability(planar):
+    from drivers.pa10_sim import SimArm
+
+    assert isinstance(SimArm(planar.arm, {}), Placeable)
+    assert not isinstance(RecordingArm(planar.arm), Placeable)
+
+
+@pytest.mark.parametrize("bad", [{"q": [np.nan, 0, 0, 0]}, {"qdot": [0, np.inf, 0, 0]},
+                                 {"q": [0, 0, 0]}, {"t": float("nan")}])
+def test_a_non_finite_sample_from_the_device_is_a_fault_and_stops(arm, bad):
+    d = RecordingArm(arm)
+    d.configure()
+    d.activate()
+    real = d._read
+
+    def broken():
+        t, q, qdot, st = real()
+        return bad.get("t", t), bad.get("q", q), bad.get("qdot", qdot), st
+
+    d._read = broken
+    with pytest.raises(DriverFault, match="need a finite time and 4 finite numbers"):
+        d.read()
+    assert d.state is Lifecycle.ERROR and d.calls[-1] == "stop"

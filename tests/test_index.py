@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
 
-from amsipd.index import evaluate
-from amsipd.model import ball_volume
-from amsipd.reference import reference_index
+from amsipd.core.index import evaluate
+from amsipd.core.model import ball_volume
+from amsipd.offline.reference import reference_index
 
 
 def test_ball_volumes():
@@ -41,7 +41,7 @@ def test_agrees_with_reference(world, request, rng):
 def test_agrees_with_reference_near_the_object(planar, rng):
     """Configurations with the hand on the path: many specified points sit in the bands and near
     band boundaries, where the band grid falls back to exact distances."""
-    from amsipd.closure import planar_close
+    from amsipd.core.closure import planar_close
 
     arm, sc = planar.arm, planar.scene
     targets = sc.path.at_arclength(rng.uniform(0, sc.path.length_m, 200))
@@ -72,7 +72,7 @@ def test_amsi_invariant_to_base_rotation(planar, q, theta):
     """Away from singular hands (where pinv itself is discontinuous), E depends only on the
     relative angles."""
     q = np.array(q)
-    from amsipd.kinematics import jacobian
+    from amsipd.core.kinematics import jacobian
 
     assume(np.linalg.svd(jacobian(planar.arm, q, 4), compute_uv=False)[-1] > 1e-3)
     a = evaluate(planar.arm, planar.scene, q)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from amsipd.closure import dls_project, planar_close
-from amsipd.kinematics import frames, hand, jacobian, null_projector, specified_points
+from amsipd.core.closure import dls_project, planar_close
+from amsipd.core.kinematics import frames, hand, jacobian, null_projector, specified_points
 
 
 @pytest.mark.parametrize("world", ["planar", "pa10"])

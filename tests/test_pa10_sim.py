@@ -310,21 +310,22 @@ def test_scene_camera_by_name_returns_the_scene_with_increasing_seq(planar):
     assert [f.seq for f in frames] == [0, 1, 2]
     assert [f.t_s for f in frames] == pytest.approx([100.0, 100.01, 100.02])
     assert all(f.image is None for f in frames)
-    assert frames[0].scene.name == "paper-planar4" and frames[0].scene is frames[2].scene
+    np.testing.assert_array_equal(frames[0].outlines_m[0], planar.scene.polygon_m)
+    assert frames[0].outlines_m is frames[2].outlines_m
     cam.stop()
 
 
-def test_scene_camera_with_a_scene_model(planar):
-    cam = SceneCamera({"scene": planar.scene})
+def test_scene_camera_of_a_spatial_scene_sees_no_outline():
+    cam = SceneCamera({"scene": "paper-pa10"})
     cam.start()
     f = cam.grab()
-    assert f.scene is planar.scene and f.t_s <= time.monotonic()
+    assert f.outlines_m is None and f.t_s <= time.monotonic()
 
 
 @pytest.mark.parametrize("config, match", [
     ({}, "scene is missing"),
     ({"scene": "paper-planar4", "fps": 30}, r"unknown config key\(s\) fps"),
-    ({"scene": 3}, "scene: a int"),
+    ({"scene": 3}, "scene is a int"),
     ({"scene": "no-such-scene"}, "no such scene"),
 ])
 def test_scene_camera_bad_config(config, match):

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from amsipd.ga import ImaginaryArm
-from amsipd.planner import ReachablePeakPlanner
-from amsipd.simulate import start_configuration
+from amsipd.preview.ga import ImaginaryArm
+from amsipd.preview.planner import ReachablePeakPlanner
+from amsipd.preview.pipeline import start_configuration
 
 
 def test_way_is_free_continuous_and_better_at_t_star(planar):

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from amsipd.closure import wrap
-from amsipd.config import ControlConfig, GAConfig
-from amsipd.control import PreviewController
+from amsipd.core.angles import wrap
+from amsipd.schema.models import ControlConfig, GAConfig
+from amsipd.preview.control import PreviewController
 from amsipd.errors import OptimizerError
-from amsipd.ga import Evaluation, ImaginaryArm, OneStepGA
-from amsipd.index import clearance
-from amsipd.kinematics import hand, jacobian
-from amsipd.simulate import start_configuration
+from amsipd.preview.ga import Evaluation, ImaginaryArm, OneStepGA
+from amsipd.core.index import clearance
+from amsipd.core.kinematics import hand, jacobian
+from amsipd.preview.pipeline import start_configuration
 
 
 class Peak:
@@ -148,3 +148,50 @@ def test_compiled_step_is_the_numpy_law(world, safety, request):
     if safety:  # the cases above really reached the branches they are meant to
         assert {"null1.0", "null0.0"} <= set(branches) and any("escape" in k for k in branches), branches
     assert any(k.startswith("scaled") for k in branches), branches
+
+
+def test_chain_target_selector_moves_the_target_continuously_along_checked_segments(pa10):
+    """The chain selector (PA10): the returned q_d has the hand on r_d(t), lies within
+    reach_rad of the actual shape, inside the joint limits, with S > 0 all along the straight
+    segment from the actual shape; a pool whose only peak lies across the object gives None."""
+    from amsipd.core.closure import dls_project
+    from amsipd.core.index import evaluate
+    from amsipd.preview.ga import Ranked
+    from amsipd.preview.selector import TargetSelector
+
+    arm, sc = pa10.arm, pa10.scene
+    fit = ImaginaryArm(arm, sc, 4)
+    ga = OneStepGA(fit, GAConfig(), seed=3)
+    q = start_configuration(pa10, 0)
+    sel = TargetSelector(fit, seed=3)
+    t = 5.0
+    now, star = sc.path.position(t), sc.path.position(t + sc.preview_s)
+    ga.step(star, actual_q=q)
+    pick = sel.choose(ga.ranked, q, star, now, sc.path.position(t + 2.0))
+    assert pick is not None
+    q_d, S_peak, source = pick
+    assert source in ("ga", "local") and S_peak > 0
+    np.testing.assert_allclose(hand(arm, q_d), now, atol=1e-4)  # a pure change of shape
+    assert np.all((q_d >= arm.lower_rad) & (q_d <= arm.upper_rad))
+    assert np.max(np.abs(q_d - q)) <= sel.reach_rad + 0.3  # the closure moves the rest a little
+    u = np.linspace(0, 1, 20)[:, None]
+    seg = fit((q + u * (fit.genes_of(q_d) - q)), now)
+    assert (seg.S[seg.reachable] > 0).all()
+    # a peak better than the actual shape at r_d(t*) whose straight way from the actual shape
+    # crosses S <= 0 at r_d(t): offered alone, it is refused, the shape is held instead
+    qs, ok = dls_project(arm, arm.random_q(np.random.default_rng(7), 3000), star, iters=30)
+    S_star = np.where(ok, evaluate(arm, sc, qs).S, -np.inf)
+    S_here = float(fit(q[None], star).fitness[0])
+    fresh = TargetSelector(fit, seed=3, local=0, reach_rad=10.0)
+    k = None
+    for i in np.argsort(-S_star)[:300]:
+        if S_star[i] <= S_here:
+            break
+        way = fit(q + u * (qs[i] - q), now)
+        if np.any(way.fitness <= 0) and fresh._near(fit.genes_of(q), qs[i:i + 1].copy())[0]:
+            k = int(i)  # on the arm's side of every joint, better at t*, blocked on the way
+            break
+    assert k is not None, "no blocked peak found to offer"
+    bad = Ranked(qs[k:k + 1], S_star[k:k + 1], qs[k:k + 1], S_star[k:k + 1])
+    pick = fresh.choose(bad, q, star, now)
+    assert pick is None or pick[2] == "local"  # the actual shape, never the blocked peak

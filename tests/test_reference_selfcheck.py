@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from amsipd.config import Robot, SceneObject, load_scene
-from amsipd import reference as ref
+from amsipd.schema.loading import load_scene
+from amsipd.schema.models import Robot, SceneObject
+from amsipd.offline import reference as ref
 
 
 @pytest.fixture(scope="module")

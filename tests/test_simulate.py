@@ -58,8 +58,8 @@ def test_unreachable_path_point_is_a_clear_error(tmp_path, capsys):
     data["robot"] = str(ROOT / "robots" / "planar4.yaml")
     f = tmp_path / "far.yaml"
     f.write_text(yaml.safe_dump(data))
-    from amsipd.model import load_world
-    from amsipd.simulate import run
+    from amsipd.core.world import load_world
+    from amsipd.offline.simulate import run
 
     # the start is reachable; the GA holds its last best where the preview point is not
     tr = run(load_world(str(f)), "ga", seed=0)

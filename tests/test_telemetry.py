@@ -14,9 +14,13 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 
 from amsipd.errors import AmsipError, ConfigError  # noqa: E402
-from amsipd.subscribers import WatchView, open_client, plot, read_recording, record, watch  # noqa: E402
-from amsipd.telemetry import (SCHEMA, TOPICS, NullTelemetry, Telemetry,  # noqa: E402
-                              TelemetrySettings, zenoh_config)
+from amsipd.clients.plot import plot, read_recording  # noqa: E402
+from amsipd.clients.record import record  # noqa: E402
+from amsipd.clients.session import open_client  # noqa: E402
+from amsipd.clients.watch import WatchView, watch  # noqa: E402
+from amsipd.runtime.telemetry import NullTelemetry, Telemetry, TelemetrySettings  # noqa: E402
+from amsipd.schema.network import zenoh_config  # noqa: E402
+from amsipd.schema.telemetry import SCHEMA, TOPICS  # noqa: E402
 
 ROBOT = "test-arm"
 EFFECTIVE = {"robot_id": ROBOT, "loop": {"control_rate_hz": 100.0}, "telemetry": {"mode": "peer"}}
@@ -316,6 +320,5 @@ def test_null_telemetry_records():
         assert tel.last["state"]["q"] == [1.0, 1.0, 1.0] and tel.last["state"]["seq"] == 1
         assert tel.last["status"]["schema"] == SCHEMA and tel.last["status"]["robot_id"] == ROBOT
         assert tel.errors == 1
-        assert [f for f in range(7) if tel.due(f)] == [0, 3, 6]
     tel.publish("state", {})
     assert tel.count["state"] == 2

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from amsipd import timing
-from amsipd.timing import CycleStats, Metronome
+from amsipd.runtime import timing
+from amsipd.runtime.timing import CycleStats, Metronome
 
 MS = 1_000_000  # ns
 
@@ -100,7 +100,7 @@ def _bench_loop():
 
 def test_a_daemon_stall_is_attributed_to_the_machine_only_when_the_probe_stalled_too():
     bench = _bench_loop()
-    coincides = bench._coincides
+    coincides = bench.coincides
     probe = np.array([[100.000, 6.0], [200.000, 2.5], [300.000, 55.0]])  # deadline s, late ms
     assert coincides(100.004, 5e-3, probe)  # the probe was still stalled at this deadline
     assert coincides(199.999, 3e-3, probe)  # the probe stalled while this thread waited

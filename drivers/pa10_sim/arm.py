@@ -1,8 +1,10 @@
-"""A simulated arm for any ArmModel: velocity servos with a first-order lag, integrated in real
-time, that fault like the PA10's (angle limits, over-speed commands, a servo fault on demand)."""
+"""A simulated arm for any arm description: velocity servos with a first-order lag, integrated in
+real time, that fault like the PA10's (angle limits, over-speed commands, a servo fault on
+demand), and a record of every command received with its time."""
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 import types
@@ -11,11 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from amsipd.model import ArmModel
-from hal.arm import (
+from amsipd.core import angles
+from hal import (
     STATUS_LIMIT_NEG,
     STATUS_LIMIT_POS,
     STATUS_VELOCITY_LIMIT,
+    ArmDescription,
     ArmDriver,
     DriverConfigError,
     DriverFault,
@@ -32,13 +35,16 @@ ALLOWED = {
     "noise_seed": "an integer or null; default null",
     "fail_configure": "true | false; default false",
     "fault_after_s": "a number >= 0 (s) after activation, or null; default null",
+    "command_log": "a file path (CSV: monotonic time s, kind, max |qdot| rad/s per command), or "
+                   "null; default null",
 }
+COMMANDS_KEPT = 100_000  # the in-memory record of commands (see SimArm.commands)
 
 
 class SimArm(ArmDriver):
     """Simulated servos: the joint velocity follows the command with a first-order lag of time
     constant tau, ``qdot' = (qdot_cmd - qdot) / tau``, and q integrates it (exactly, for the
-    command held between writes); continuous joints wrap (``ArmModel.integrate``).
+    command held between writes); continuous joints wrap (``amsipd.core.angles``).
 
     The state advances lazily on read(), write() and stop() by the time elapsed on ``clock``
     (default ``time.monotonic``; tests pass a fake clock). The base class's lock serializes the
@@ -49,11 +55,17 @@ class SimArm(ArmDriver):
     STATUS_VELOCITY_LIMIT); ``fault_after_s`` after activation (DriverFault). A fault brakes the arm
     (command and velocity zero at once), as does stop(). Alarm bits stay latched.
 
+    ``commands`` keeps the last COMMANDS_KEPT commands as ``(clock time s, kind, qdot copy)``,
+    kind "write" (a command), "stop" (stop() called), "halt" (the base class stopped the arm on
+    its own: deactivate, shutdown, a rejected command) or "brake" (the servo braked on a fault),
+    so a test can see when and by whom the arm was told to stop; ``command_log`` writes the same
+    to a file for tests in another process.
+
     Parameters: ``arm``, ``config`` (keys in :data:`ALLOWED`), ``name``, ``clock``.
     Raises: DriverConfigError naming the key and the allowed values for a bad config.
     """
 
-    def __init__(self, arm: ArmModel, config: Mapping[str, Any] = types.MappingProxyType({}),
+    def __init__(self, arm: ArmDescription, config: Mapping[str, Any] = types.MappingProxyType({}),
                  name: str | None = None, clock: Callable[[], float] = time.monotonic):
         super().__init__(arm, config, name)
         unknown = sorted(set(self.config) - set(ALLOWED))
@@ -72,6 +84,13 @@ class SimArm(ArmDriver):
         self._fail_configure = fail
         self._rng = np.random.default_rng(seed)
         self._clock = clock
+        self._cont = angles.continuous(arm.lower_rad, arm.upper_rad)
+        self.commands: collections.deque = collections.deque(maxlen=COMMANDS_KEPT)
+        self._stop_kind = "halt"
+        log = self.config.get("command_log")
+        if log is not None and not isinstance(log, str):
+            raise self._bad("command_log", log)
+        self._log = open(log, "a", buffering=1, encoding="utf-8") if log else None
         n = arm.n
         self._q = self._checked_q(self.config.get("initial_q_rad", [0.0] * n), "initial_q_rad")
         self._qdot = np.zeros(n)
@@ -115,7 +134,7 @@ class SimArm(ArmDriver):
         self._advance()
         q = self._q
         if self.noise_rad > 0:
-            q = self.arm.integrate(q, self._rng.normal(0.0, self.noise_rad, q.shape), 1.0)
+            q = self._integrate(q, self._rng.normal(0.0, self.noise_rad, q.shape))
         t_s = self._clock() if self._t_last is None else self._t_last  # None: configure failed
         return t_s, q, self._qdot, self._alarm
 
@@ -134,10 +153,26 @@ class SimArm(ArmDriver):
                              status=STATUS_VELOCITY_LIMIT)
         self._cmd = qdot_rad_s.copy()
         self.last_command = qdot_rad_s.copy()
+        self._record("write", self._cmd)
+
+    def stop(self) -> None:
+        """The base class's stop(), recorded as kind "stop" (an explicit zero command)."""
+        with self._lock:
+            self._stop_kind = "stop"
+            try:
+                super().stop()
+            finally:
+                self._stop_kind = "halt"
 
     def _stop(self) -> None:
         self._advance()
         self._brake()
+        self._record(self._stop_kind, self._cmd)
+
+    def _on_shutdown(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
 
     # ------------------------------------------------------------------ the simulation
 
@@ -158,6 +193,7 @@ class SimArm(ArmDriver):
             self._t_fault = None
         if fault is not None:
             self._brake()  # before _fault, whose _stop advances again
+            self._record("brake", self._cmd)
             self._fault(str(fault))
         return fault
 
@@ -176,8 +212,8 @@ class SimArm(ArmDriver):
             step = self._cmd * dt_s
             self._qdot = self._cmd.copy()
         raw = self._q + step
-        self._q = self.arm.integrate(self._q, step, 1.0)
-        bounded = ~self.arm.continuous
+        self._q = self._integrate(self._q, step)
+        bounded = ~self._cont
         over = bounded & (raw > self.arm.upper_rad)
         under = bounded & (raw < self.arm.lower_rad)
         if not (over.any() or under.any()):
@@ -195,6 +231,15 @@ class SimArm(ArmDriver):
         )
         return LimitFault(self.name, f"{names}; the arm was stopped",
                           joint=self.arm.joint_names[int(hit[0])], status=status)
+
+    def _integrate(self, q, step) -> np.ndarray:
+        return angles.integrate(q, step, 1.0, self.arm.lower_rad, self.arm.upper_rad, self._cont)
+
+    def _record(self, kind: str, qdot: np.ndarray) -> None:
+        t = self._clock()
+        self.commands.append((t, kind, qdot.copy()))
+        if self._log is not None:
+            self._log.write(f"{t:.6f},{kind},{float(np.max(np.abs(qdot))) if qdot.size else 0.0:.6g}\n")
 
     def _brake(self) -> None:
         """Command and velocity zero at once (the brakes)."""
@@ -224,11 +269,11 @@ class SimArm(ArmDriver):
             raise self._bad(key, q) from None
         if q.shape != (self.arm.n,) or not np.isfinite(q).all():
             raise self._bad(key, q.tolist() if q.ndim else q)
-        bounded = ~self.arm.continuous
+        bounded = ~self._cont
         outside = bounded & ((q < self.arm.lower_rad) | (q > self.arm.upper_rad))
         if outside.any():
             j = int(np.argmax(outside))
             raise DriverConfigError(
                 self.name, f"{key}: joint {self.arm.joint_names[j]} at {q[j]:.4f} rad is outside its "
                 f"limits (allowed: {self.arm.lower_rad[j]:.4f} .. {self.arm.upper_rad[j]:.4f} rad)")
-        return self.arm.integrate(q, 0.0, 0.0)  # wraps the continuous joints
+        return self._integrate(q, 0.0)  # wraps the continuous joints

@@ -1,0 +1,1 @@
+"""The subscriber commands: ``watch``, ``record`` and ``plot`` of a daemon's telemetry."""

@@ -1,0 +1,539 @@
+"""Compiled (numba) inner loops of the batched kinematics and index.
+
+Each kernel loops over a batch of configurations ``q`` of shape (N, n) and does per-configuration
+scalar work on small fixed-size arrays: no temporaries per configuration, so one core evaluates
+millions of configurations a second. The public, documented API is in :mod:`amsipd.core.kinematics`
+and :mod:`amsipd.core.index`; these functions take the plain arrays of :class:`amsipd.core.model.ArmModel`
+and :class:`amsipd.core.model.SceneModel`.
+
+Conventions: standard DH, ``T_k = Rz(theta_k) Tz(d_k) Tx(a_k) Rx(alpha_k)`` with
+``theta_k = q_k + offset_k`` (rad); frame 0 is the base; lengths in metres. A planar chain is the
+DH chain with alpha = d = offset = 0, read in x, y.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .angles import wrap
+
+NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
+# Helpers are inlined into the batch loops: a call that passes arrays costs reference-count
+# updates per array argument, which at ~1 us per configuration budget is measurable.
+NJIT_INLINE = dict(NJIT, inline="always")
+
+wrap_one = njit(**NJIT_INLINE)(wrap)  # the angle rule of amsipd.core.angles, compiled
+
+# Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand) the row
+# goes to numpy's pinv/SVD (about 1.4 % of random PA10 configurations); below
+# e_p / (tr(G)^p tr(A)/tr(G)) = GRAM_LOSS a point's V_i is computed from M_i by Jacobi rotations.
+GRAM_RTOL = 1e-4
+GRAM_LOSS = 1e-4
+
+
+@njit(**NJIT_INLINE)
+def frames_one(q, ca, sa, a, d, off, o, z):
+    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames for one configuration."""
+    n = q.shape[0]
+    r00, r01, r02 = 1.0, 0.0, 0.0
+    r10, r11, r12 = 0.0, 1.0, 0.0
+    r20, r21, r22 = 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.0
+    o[0, 0] = 0.0
+    o[0, 1] = 0.0
+    o[0, 2] = 0.0
+    z[0, 0] = 0.0
+    z[0, 1] = 0.0
+    z[0, 2] = 1.0
+    for k in range(n):
+        th = q[k] + off[k]
+        ct = math.cos(th)
+        st = math.sin(th)
+        # translation of T_k in frame k-1: (a ct, a st, d)
+        tx = a[k] * ct
+        ty = a[k] * st
+        tz = d[k]
+        px += r00 * tx + r01 * ty + r02 * tz
+        py += r10 * tx + r11 * ty + r12 * tz
+        pz += r20 * tx + r21 * ty + r22 * tz
+        # rotation Rz(th) Rx(alpha) = [[ct, -st ca, st sa], [st, ct ca, -ct sa], [0, sa, ca]]
+        l00, l01, l02 = ct, -st * ca[k], st * sa[k]
+        l10, l11, l12 = st, ct * ca[k], -ct * sa[k]
+        l21, l22 = sa[k], ca[k]
+        n00 = r00 * l00 + r01 * l10
+        n01 = r00 * l01 + r01 * l11 + r02 * l21
+        n02 = r00 * l02 + r01 * l12 + r02 * l22
+        n10 = r10 * l00 + r11 * l10
+        n11 = r10 * l01 + r11 * l11 + r12 * l21
+        n12 = r10 * l02 + r11 * l12 + r12 * l22
+        n20 = r20 * l00 + r21 * l10
+        n21 = r20 * l01 + r21 * l11 + r22 * l21
+        n22 = r20 * l02 + r21 * l12 + r22 * l22
+        r00, r01, r02 = n00, n01, n02
+        r10, r11, r12 = n10, n11, n12
+        r20, r21, r22 = n20, n21, n22
+        o[k + 1, 0] = px
+        o[k + 1, 1] = py
+        o[k + 1, 2] = pz
+        z[k + 1, 0] = r02
+        z[k + 1, 1] = r12
+        z[k + 1, 2] = r22
+
+
+@njit(**NJIT_INLINE)
+def jacobian_one(o, z, frame, m, J):
+    """Position Jacobian (m, n) of the origin of ``frame``: column j = z_j x (o_frame - o_j)."""
+    n = J.shape[1]
+    x0 = o[frame, 0]
+    x1 = o[frame, 1]
+    x2 = o[frame, 2]
+    for j in range(n):
+        if j < frame:
+            dx = x0 - o[j, 0]
+            dy = x1 - o[j, 1]
+            dz = x2 - o[j, 2]
+            c0 = z[j, 1] * dz - z[j, 2] * dy
+            c1 = z[j, 2] * dx - z[j, 0] * dz
+            c2 = z[j, 0] * dy - z[j, 1] * dx
+        else:
+            c0 = 0.0
+            c1 = 0.0
+            c2 = 0.0
+        J[0, j] = c0
+        J[1, j] = c1
+        if m == 3:
+            J[2, j] = c2
+
+
+@njit(**NJIT)
+def fk_batch(q, ca, sa, a, d, off, out_o):
+    """Frame origins for a batch: q (N, n) -> out_o (N, n+1, 3)."""
+    N, n = q.shape
+    z = np.empty((n + 1, 3))
+    for b in range(N):
+        frames_one(q[b], ca, sa, a, d, off, out_o[b], z)
+
+
+@njit(**NJIT)
+def jac_batch(q, ca, sa, a, d, off, frame, m, out_J):
+    """Position Jacobians of one frame origin for a batch: q (N, n) -> out_J (N, m, n)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    for b in range(N):
+        frames_one(q[b], ca, sa, a, d, off, o, z)
+        jacobian_one(o, z, frame, m, out_J[b])
+
+
+@njit(**NJIT_INLINE)
+def _gram(A, B, m, out):
+    """out = A B^T for (m, n) matrices."""
+    n = A.shape[1]
+    for r in range(m):
+        for c in range(m):
+            s = 0.0
+            for j in range(n):
+                s += A[r, j] * B[c, j]
+            out[r, c] = s
+
+
+@njit(**NJIT_INLINE)
+def _inv_sym(C, m, out, rtol):
+    """Inverse of a symmetric 2x2 or 3x3 matrix; False when det < rtol tr^m."""
+    if m == 2:
+        det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
+        scale = C[0, 0] + C[1, 1]
+        if not (abs(det) > rtol * scale * scale):
+            return False
+        out[0, 0] = C[1, 1] / det
+        out[1, 1] = C[0, 0] / det
+        out[0, 1] = -C[0, 1] / det
+        out[1, 0] = -C[1, 0] / det
+        return True
+    c00 = C[1, 1] * C[2, 2] - C[1, 2] * C[2, 1]
+    c01 = C[1, 2] * C[2, 0] - C[1, 0] * C[2, 2]
+    c02 = C[1, 0] * C[2, 1] - C[1, 1] * C[2, 0]
+    det = C[0, 0] * c00 + C[0, 1] * c01 + C[0, 2] * c02
+    scale = C[0, 0] + C[1, 1] + C[2, 2]
+    if not (abs(det) > rtol * scale * scale * scale):
+        return False
+    out[0, 0] = c00 / det
+    out[1, 0] = c01 / det
+    out[2, 0] = c02 / det
+    out[0, 1] = (C[0, 2] * C[2, 1] - C[0, 1] * C[2, 2]) / det
+    out[1, 1] = (C[0, 0] * C[2, 2] - C[0, 2] * C[2, 0]) / det
+    out[2, 1] = (C[0, 1] * C[2, 0] - C[0, 0] * C[2, 1]) / det
+    out[0, 2] = (C[0, 1] * C[1, 2] - C[0, 2] * C[1, 1]) / det
+    out[1, 2] = (C[0, 2] * C[1, 0] - C[0, 0] * C[1, 2]) / det
+    out[2, 2] = (C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]) / det
+    return True
+
+
+@njit(**NJIT_INLINE)
+def _elem_sym(G, m, p):
+    """e_p of the eigenvalues of the symmetric (m, m) matrix G: the sum of its p x p principal
+    minors. With rank(G) <= p this is (sigma_1 ... sigma_p)^2 of M, G = M M^T (eq. 15)."""
+    if p == 1:
+        s = 0.0
+        for r in range(m):
+            s += G[r, r]
+        return s
+    if m == 2:  # p == 2
+        return G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
+    if p == 2:
+        return (
+            G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
+            + G[0, 0] * G[2, 2] - G[0, 2] * G[2, 0]
+            + G[1, 1] * G[2, 2] - G[1, 2] * G[2, 1]
+        )
+    return (
+        G[0, 0] * (G[1, 1] * G[2, 2] - G[1, 2] * G[2, 1])
+        - G[0, 1] * (G[1, 0] * G[2, 2] - G[1, 2] * G[2, 0])
+        + G[0, 2] * (G[1, 0] * G[2, 1] - G[1, 1] * G[2, 0])
+    )
+
+
+@njit(**NJIT_INLINE)
+def _sv_product(Ji, Bm, Ci, Jn, m, p, M):
+    """sigma_1 ... sigma_p of M_i = J_i - (J_i J_n^T) C^-1 J_n formed explicitly (eq. 6), by
+    one-sided Jacobi rotations of its rows: accurate where the Gram matrix is ill-conditioned."""
+    n = Ji.shape[1]
+    for r in range(m):
+        for j in range(n):
+            s = Ji[r, j]
+            for u in range(m):
+                w = 0.0
+                for v in range(m):
+                    w += Bm[r, v] * Ci[v, u]
+                s -= w * Jn[u, j]
+            M[r, j] = s
+    for sweep in range(40):
+        rotated = False
+        for r in range(m - 1):
+            for c in range(r + 1, m):
+                al = 0.0
+                be = 0.0
+                ga = 0.0
+                for j in range(n):
+                    al += M[r, j] * M[r, j]
+                    be += M[c, j] * M[c, j]
+                    ga += M[r, j] * M[c, j]
+                if abs(ga) > 1e-15 * math.sqrt(al * be) and ga != 0.0:
+                    rotated = True
+                    zeta = (be - al) / (2.0 * ga)
+                    t = (1.0 if zeta >= 0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                    cs = 1.0 / math.sqrt(1.0 + t * t)
+                    sn = cs * t
+                    for j in range(n):
+                        x = M[r, j]
+                        y = M[c, j]
+                        M[r, j] = cs * x - sn * y
+                        M[c, j] = sn * x + cs * y
+        if not rotated:
+            break
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for r in range(m):
+        nr = 0.0
+        for j in range(n):
+            nr += M[r, j] * M[r, j]
+        nr = math.sqrt(nr)
+        if nr > s1:
+            s1, s2, s3 = nr, s1, s2
+        elif nr > s2:
+            s2, s3 = nr, s2
+        elif nr > s3:
+            s3 = nr
+    if p == 1:
+        return s1
+    if p == 2:
+        return s1 * s2
+    return s1 * s2 * s3
+
+
+@njit(**NJIT_INLINE)
+def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V):
+    """V_i of every AMSI point and E for one configuration (eqs. 6, 13-17).
+
+    Uses M_i M_i^T = J_i N J_i^T = J_i J_i^T - (J_i J_n^T) (J_n J_n^T)^-1 (J_n J_i^T), so no
+    pseudo-inverse and no SVD. Returns NaN when J_n is singular (the caller falls back to SVD).
+    """
+    jacobian_one(o, z, hand, m, Jn)
+    _gram(Jn, Jn, m, C)
+    if not _inv_sym(C, m, Ci, GRAM_RTOL):
+        return np.nan
+    E = 0.0
+    for i in range(pts.shape[0]):
+        jacobian_one(o, z, pts[i], m, Ji)
+        _gram(Ji, Ji, m, A)
+        _gram(Ji, Jn, m, Bm)
+        for r in range(m):
+            for c in range(m):
+                s = A[r, c]
+                for u in range(m):
+                    for v in range(m):
+                        s -= Bm[r, u] * Ci[u, v] * Bm[c, v]
+                G[r, c] = s
+        e = _elem_sym(G, m, ranks[i])
+        # Digits lost: the subtraction A - B C^-1 B^T cancels tr(A)/tr(G), and the Gram matrix
+        # squares the conditioning sigma_1^2/sigma_p^2 ~ tr(G)^p/e_p. Where the two together
+        # could cost more than ~1e-11 relative, hand the configuration to the SVD path.
+        trA = 0.0
+        trG = 0.0
+        for r in range(m):
+            trA += A[r, r]
+            trG += G[r, r]
+        if e > 0.0 and trG > 0.0 and e * trG > GRAM_LOSS * trA * trG ** ranks[i]:
+            V = cp[i] * math.sqrt(e)
+        else:
+            V = cp[i] * _sv_product(Ji, Bm, Ci, Jn, m, ranks[i], Mw)
+        out_V[i] = V
+        E += V
+    return E
+
+
+@njit(**NJIT_INLINE)
+def polygon_sdist(x, y, poly):
+    """Exact signed distance (m) from (x, y) to a simple polygon's boundary: < 0 strictly inside."""
+    nv = poly.shape[0]
+    best = np.inf
+    inside = False
+    for k in range(nv):
+        ax = poly[k, 0]
+        ay = poly[k, 1]
+        bx = poly[(k + 1) % nv, 0]
+        by = poly[(k + 1) % nv, 1]
+        ex = bx - ax
+        ey = by - ay
+        wx = x - ax
+        wy = y - ay
+        t = (wx * ex + wy * ey) / (ex * ex + ey * ey)
+        t = min(1.0, max(0.0, t))
+        dx = wx - t * ex
+        dy = wy - t * ey
+        dd = dx * dx + dy * dy
+        if dd < best:
+            best = dd
+        if (ay > y) != (by > y):
+            xc = ax + (y - ay) * ex / ey
+            if x < xc:
+                inside = not inside
+    dist = math.sqrt(best)
+    if inside and dist > 0.0:
+        return -dist
+    return dist
+
+
+@njit(**NJIT_INLINE)
+def boxes_sdist(x, y, zz, boxes):
+    """Signed distance (m) to a union of axis-aligned boxes (B, 2, 3): exact outside, < 0 inside."""
+    best = np.inf
+    for k in range(boxes.shape[0]):
+        qx = abs(x - 0.5 * (boxes[k, 0, 0] + boxes[k, 1, 0])) - 0.5 * (boxes[k, 1, 0] - boxes[k, 0, 0])
+        qy = abs(y - 0.5 * (boxes[k, 0, 1] + boxes[k, 1, 1])) - 0.5 * (boxes[k, 1, 1] - boxes[k, 0, 1])
+        qz = abs(zz - 0.5 * (boxes[k, 0, 2] + boxes[k, 1, 2])) - 0.5 * (boxes[k, 1, 2] - boxes[k, 0, 2])
+        ox = max(qx, 0.0)
+        oy = max(qy, 0.0)
+        oz = max(qz, 0.0)
+        sd = math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
+        if sd < best:
+            best = sd
+    return best
+
+
+@njit(**NJIT_INLINE)
+def _grid_code(x, y, grid, x0, y0, h):
+    """Band code of the grid cell holding (x, y): 0 inside, k in 1..nk band u_k, nk+1 beyond the
+    bands, -1 where the cell straddles a band boundary. Off the grid: beyond the bands."""
+    fx = (x - x0) / h
+    fy = (y - y0) / h
+    if fx < 0.0 or fy < 0.0 or fx >= grid.shape[0] or fy >= grid.shape[1]:
+        return 127
+    return grid[int(fx), int(fy)]
+
+
+@njit(**NJIT_INLINE)
+def _band(d, pen_only, v0, v, dh):
+    """Evaluation value a(s) of eq. 9 for signed distance d (m)."""
+    if d < 0.0:
+        return v0
+    if pen_only:
+        return 0.0
+    k = int(d / dh)
+    if k > 0 and d < k * dh:
+        k -= 1
+    elif d >= (k + 1) * dh:
+        k += 1
+    if k < v.shape[0]:
+        return v[k]
+    return 0.0
+
+
+@njit(**NJIT_INLINE)
+def _specified_point(o, fa, fb, t):
+    """The point at fraction t from the origin of frame fa to that of frame fb (m)."""
+    return (o[fa, 0] + t * (o[fb, 0] - o[fa, 0]), o[fa, 1] + t * (o[fb, 1] - o[fa, 1]),
+            o[fa, 2] + t * (o[fb, 2] - o[fa, 2]))
+
+
+@njit(**NJIT_INLINE)
+def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid, gx0, gy0, gh,
+                   v0, v, dh):
+    """Potential U of eqs. 9-10 for one configuration: the sum of a(s_ij) over specified points."""
+    U = 0.0
+    nk = v.shape[0]
+    for s in range(seg_from.shape[0]):
+        fa = seg_from[s]
+        fb = seg_to[s]
+        pen = seg_pen[s]
+        for jj in range(per_link):
+            x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
+            if m == 3:
+                d = boxes_sdist(x, y, zz, boxes)
+            else:
+                code = _grid_code(x, y, grid, gx0, gy0, gh) if gh > 0.0 else -1
+                if code == 0:
+                    U += v0
+                elif code > 0:
+                    if code <= nk and not pen:
+                        U += v[code - 1]
+                    continue
+                else:
+                    d = polygon_sdist(x, y, poly)
+                    U += _band(d, pen, v0, v, dh)
+                continue
+            U += _band(d, pen, v0, v, dh)
+    return U
+
+
+@njit(**NJIT)
+def index_batch(q, ca, sa, a, d, off, m, pts, ranks, cp, seg_from, seg_to, seg_pen, per_link,
+                poly, boxes, grid, gx0, gy0, gh, v0, v, dh, out_E, out_U, out_V):
+    """E (eqs. 13-17), U (eqs. 9-10) and V_i for a batch q (N, n). E is NaN where J_n is
+    singular (the caller recomputes those rows by SVD)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    Jn = np.empty((m, n))
+    Ji = np.empty((m, n))
+    C = np.empty((m, m))
+    Ci = np.empty((m, m))
+    A = np.empty((m, m))
+    Bm = np.empty((m, m))
+    G = np.empty((m, m))
+    Mw = np.empty((m, n))
+    for b in range(N):
+        frames_one(q[b], ca, sa, a, d, off, o, z)
+        out_E[b] = _amsi_one(o, z, m, n, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V[b])
+        out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
+                                  gx0, gy0, gh, v0, v, dh)
+
+
+@njit(**NJIT)
+def polygon_field(poly, x0, y0, h, nx, ny):
+    """Exact signed distance sampled on the grid x0 + i h, y0 + j h (i < nx, j < ny)."""
+    out = np.empty((nx, ny))
+    for i in range(nx):
+        for j in range(ny):
+            out[i, j] = polygon_sdist(x0 + i * h, y0 + j * h, poly)
+    return out
+
+
+@njit(**NJIT)
+def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_err):
+    """Damped-least-squares projection of each q (N, n) onto f(q) = target (N, m), in place:
+    q += J^T (J J^T + lambda^2 I)^-1 (target - f(q)), clamped to [lo, hi]. out_err (N,) gets the
+    final hand error (m)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    J = np.empty((m, n))
+    C = np.empty((m, m))
+    Ci = np.empty((m, m))
+    e = np.empty(m)
+    w = np.empty(m)
+    lam2 = damping * damping
+    for b in range(N):
+        for it in range(iters + 1):
+            frames_one(q[b], ca, sa, a, d, off, o, z)
+            err2 = 0.0
+            for r in range(m):
+                e[r] = targets[b, r] - o[n, r]
+                err2 += e[r] * e[r]
+            if it == iters or err2 < 1e-24:
+                out_err[b] = math.sqrt(err2)
+                break
+            jacobian_one(o, z, n, m, J)
+            _gram(J, J, m, C)
+            for r in range(m):
+                C[r, r] += lam2
+            if not _inv_sym(C, m, Ci, 1e-14):
+                out_err[b] = math.sqrt(err2)
+                break
+            for r in range(m):
+                s = 0.0
+                for c in range(m):
+                    s += Ci[r, c] * e[c]
+                w[r] = s
+            for j in range(n):
+                s = 0.0
+                for r in range(m):
+                    s += J[r, j] * w[r]
+                qj = q[b, j] + s
+                q[b, j] = min(hi[j], max(lo[j], qj))
+
+
+@njit(**NJIT)
+def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
+                    out_body, out_hand):
+    """Smallest exact signed distance (m) of the specified points to the object for a batch:
+    out_body over the segments that count bands, out_hand over the penetration-only ones
+    (+inf where there are none)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    for b in range(N):
+        frames_one(q[b], ca, sa, a, d, off, o, z)
+        body = np.inf
+        hand = np.inf
+        for s in range(seg_from.shape[0]):
+            fa = seg_from[s]
+            fb = seg_to[s]
+            for jj in range(per_link):
+                x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
+                if m == 3:
+                    dist = boxes_sdist(x, y, zz, boxes)
+                else:
+                    dist = polygon_sdist(x, y, poly)
+                if seg_pen[s]:
+                    hand = min(hand, dist)
+                else:
+                    body = min(body, dist)
+        out_body[b] = body
+        out_hand[b] = hand
+
+
+@njit(**NJIT)
+def polyline_points(cum, vertices, s, out):
+    """Points at arclengths ``s`` (N,) m along the polyline ``vertices`` (V, m) with cumulative
+    arclengths ``cum`` (V,): clamped to the ends, linear inside a segment; out (N, m)."""
+    last = cum.shape[0] - 2
+    length = cum[-1]
+    m = vertices.shape[1]
+    for b in range(s.shape[0]):
+        sb = min(max(s[b], 0.0), length)
+        lo, hi = 0, cum.shape[0]  # searchsorted(cum, sb, side="right") - 1, clipped to segments
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if cum[mid] <= sb:
+                lo = mid + 1
+            else:
+                hi = mid
+        k = min(max(lo - 1, 0), last)
+        t = (sb - cum[k]) / (cum[k + 1] - cum[k])
+        for r in range(m):
+            out[b, r] = vertices[k, r] * (1 - t) + vertices[k + 1, r] * t

@@ -1,0 +1,249 @@
+"""Immutable numeric models (the Pinocchio ``Model`` idea): the arm (:class:`ArmModel`), the
+object as the index sees it (:class:`Workpiece`), and the scene's bands, hand path and preview
+time around it (:class:`SceneModel`). :mod:`amsipd.core.world` builds them from configuration.
+
+The hot path only reads these arrays; nothing here is built per cycle. A new workpiece (the
+camera saw something new) is a new :class:`Workpiece` with a higher version, put into the scene
+with :meth:`SceneModel.with_workpiece`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..schema.models import PathConfig, Scene
+from . import angles
+from . import kernels as K
+
+
+def ball_volume(p: int) -> float:
+    """c_p = pi^(p/2) / Gamma(p/2 + 1), the volume of the unit p-ball (eq. 14)."""
+    return math.pi ** (p / 2) / math.gamma(p / 2 + 1)
+
+
+@dataclass(frozen=True, eq=False)
+class ArmModel:
+    """A serial arm of n revolute joints as DH arrays (a planar chain: alpha = d = 0).
+
+    Frame k = origin of DH frame k (planar: end of link k); frame 0 = base, frame n = hand.
+    """
+
+    name: str
+    kind: str  # "planar" | "dh"
+    m: int  # task dimension (hand position only)
+    cos_alpha: np.ndarray  # (n,)
+    sin_alpha: np.ndarray  # (n,)
+    a_m: np.ndarray  # (n,)
+    d_m: np.ndarray  # (n,)
+    offset_rad: np.ndarray  # (n,)
+    lower_rad: np.ndarray  # (n,) joint position limits
+    upper_rad: np.ndarray  # (n,)
+    vmax_rad_s: np.ndarray  # (n,) joint velocity limits
+    joint_names: tuple[str, ...]
+    amsi_frames: np.ndarray  # (K,) int64, points with structural rank 0 dropped
+    ranks: np.ndarray  # (K,) int64 structural ranks p_i
+    c_p: np.ndarray  # (K,) c_p of each point (eq. 14)
+    seg_from: np.ndarray  # (L,) int64
+    seg_to: np.ndarray  # (L,) int64
+    seg_pen_only: np.ndarray  # (L,) bool
+    per_link: int
+
+    @property
+    def n(self) -> int:
+        return self.a_m.shape[0]
+
+    @property
+    def dh_arrays(self) -> tuple:
+        return (self.cos_alpha, self.sin_alpha, self.a_m, self.d_m, self.offset_rad)
+
+    @property
+    def reach_m(self) -> float:
+        """An upper bound of the distance from the base to any frame (m)."""
+        return float(np.sum(np.hypot(self.a_m, self.d_m)))
+
+    @functools.cached_property
+    def continuous(self) -> np.ndarray:
+        """(n,) bool, read-only: joints whose limits span the whole circle turn without a stop
+        (as URDF's continuous joints); their angles wrap to [-pi, pi). Computed once (the
+        control thread asks every cycle)."""
+        c = angles.continuous(self.lower_rad, self.upper_rad)
+        c.setflags(write=False)
+        return c
+
+    def joint_diff(self, q_to, q_from) -> np.ndarray:
+        """q_to - q_from (rad), the short way round on continuous joints."""
+        return angles.joint_diff(q_to, q_from, self.continuous)
+
+    def integrate(self, q, qdot_rad_s, dt_s: float) -> np.ndarray:
+        """q + qdot dt: continuous joints wrapped, the others clamped to their limits."""
+        return angles.integrate(q, qdot_rad_s, dt_s, self.lower_rad, self.upper_rad, self.continuous)
+
+    def random_q(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """Uniform random configurations within the joint limits, (count, n) rad."""
+        return rng.uniform(self.lower_rad, self.upper_rad, size=(count, self.n))
+
+
+@dataclass(frozen=True, eq=False)
+class HandPath:
+    """The desired hand trajectory r_d(t) (m) and its velocity (m/s): a polyline at constant speed
+    or a straight line r_d = start + velocity t (eq. 26)."""
+
+    vertices_m: np.ndarray  # (V, m) polyline vertices (a line: its two ends)
+    cum_s_m: np.ndarray  # (V,) arclength at each vertex
+    speed_m_s: float
+    duration_s: float
+
+    @classmethod
+    def from_config(cls, p: PathConfig) -> "HandPath":
+        if p.kind == "polyline":
+            v = np.asarray(p.points_m, float)
+            speed = p.speed_m_s
+        else:
+            start = np.asarray(p.start_m, float)
+            vel = np.asarray(p.velocity_m_s, float)
+            v = np.stack([start, start + vel * p.duration_s])
+            speed = float(np.linalg.norm(vel))
+        seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        duration = p.duration_s if p.kind == "line" else float(cum[-1] / speed)
+        return cls(v, cum, speed, duration)
+
+    @property
+    def length_m(self) -> float:
+        return float(self.cum_s_m[-1])
+
+    def at_arclength(self, s_m) -> np.ndarray:
+        """Point(s) at arclength s (m), clamped to the path: (...,) -> (..., m)."""
+        s = np.asarray(s_m, float)
+        flat = np.ascontiguousarray(s.reshape(-1))
+        out = np.empty((flat.shape[0], self.vertices_m.shape[1]))
+        K.polyline_points(self.cum_s_m, self.vertices_m, flat, out)
+        return out.reshape(*s.shape, self.vertices_m.shape[1])
+
+    def position(self, t_s) -> np.ndarray:
+        """r_d(t) (m); held at the end after the path's duration."""
+        return self.at_arclength(np.asarray(t_s, float) * self.speed_m_s)
+
+    def velocity(self, t_s) -> np.ndarray:
+        """rdot_d(t) (m/s); zero before 0 and after the end."""
+        t = np.asarray(t_s, float)
+        s = t * self.speed_m_s
+        k = np.clip(np.searchsorted(self.cum_s_m, s, side="right") - 1, 0, len(self.cum_s_m) - 2)
+        d = self.vertices_m[k + 1] - self.vertices_m[k]
+        v = d / np.linalg.norm(d, axis=-1, keepdims=True) * self.speed_m_s
+        moving = ((t >= 0) & (s < self.length_m))[..., None]
+        return np.where(moving, v, 0.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Workpiece:
+    """The object the arm works around, as the index (eqs. 9-10) and the safety layer see it.
+
+    ``polygon_m`` (P, 2) a planar outline ((1, 2) zeros for a spatial scene); ``boxes_m``
+    (B, 2, 3) min/max corners ((1, 2, 3) zeros for a planar one); ``grid`` int8 band codes of the
+    outline (:func:`polygon_band_grid`) on cells of ``grid_h_m`` from ``grid_origin_m``
+    (``grid_h_m`` 0: exact distances everywhere); ``version`` increases with every change, so a
+    consumer in another thread or process knows when to take the new one.
+    """
+
+    polygon_m: np.ndarray
+    boxes_m: np.ndarray
+    grid: np.ndarray = dataclasses.field(repr=False)
+    grid_origin_m: tuple[float, float] = (0.0, 0.0)
+    grid_h_m: float = 0.0
+    version: int = 1
+
+    @classmethod
+    def of_polygon(cls, polygon_m, dh_m: float, nk: int, grid_h_m: float = 0.004,
+                   version: int = 1) -> "Workpiece":
+        """A planar outline (P, 2) m with its band grid for bands of width ``dh_m`` (m), ``nk``."""
+        poly = np.ascontiguousarray(polygon_m, dtype=float)
+        grid, origin, h = polygon_band_grid(poly, dh_m, nk, grid_h_m)
+        return cls(poly, np.zeros((1, 2, 3)), grid, origin, h, version)
+
+    @classmethod
+    def of_boxes(cls, boxes_m, version: int = 1) -> "Workpiece":
+        """Axis-aligned boxes (B, 2, 3) m (exact distances, no grid)."""
+        return cls(np.zeros((1, 2)), np.ascontiguousarray(boxes_m, dtype=float),
+                   np.full((1, 1), -1, np.int8), (0.0, 0.0), 0.0, version)
+
+
+@dataclass(frozen=True, eq=False)
+class SceneModel:
+    """The object (:class:`Workpiece`), the potential bands (eqs. 9-10), the path and the
+    preview time. The workpiece's arrays are also reachable as attributes of the scene
+    (``polygon_m``, ``boxes_m``, ``grid``, ``grid_origin_m``, ``grid_h_m``)."""
+
+    name: str
+    workpiece: Workpiece
+    v0: float
+    v: np.ndarray  # (nk,) v_1..v_nk
+    dh_m: float
+    path: HandPath
+    preview_s: float
+
+    @classmethod
+    def from_config(cls, scene: Scene, grid_h_m: float = 0.004) -> "SceneModel":
+        pot = scene.potential
+        if scene.object.polygon_m is not None:
+            wp = Workpiece.of_polygon(scene.object.polygon_m, pot.dh_m, len(pot.v), grid_h_m)
+        else:
+            wp = Workpiece.of_boxes([[b.min_m, b.max_m] for b in scene.object.boxes])
+        return cls(scene.name, wp, float(pot.v0), np.asarray(pot.v, float), pot.dh_m,
+                   HandPath.from_config(scene.path), scene.preview_s)
+
+    def with_workpiece(self, workpiece: Workpiece) -> "SceneModel":
+        """The same scene around another workpiece (no array is copied)."""
+        return dataclasses.replace(self, workpiece=workpiece)
+
+    @property
+    def polygon_m(self) -> np.ndarray:
+        return self.workpiece.polygon_m
+
+    @property
+    def boxes_m(self) -> np.ndarray:
+        return self.workpiece.boxes_m
+
+    @property
+    def grid(self) -> np.ndarray:
+        return self.workpiece.grid
+
+    @property
+    def grid_origin_m(self) -> tuple[float, float]:
+        return self.workpiece.grid_origin_m
+
+    @property
+    def grid_h_m(self) -> float:
+        return self.workpiece.grid_h_m
+
+
+def polygon_band_grid(poly: np.ndarray, dh_m: float, nk: int, h_m: float):
+    """Band codes of eq. 9 on square cells of side h over the polygon's bounding box widened by
+    the bands plus two cells: 0 inside, k = 1..nk band u_k, nk+1 beyond, -1 undecided.
+
+    The signed distance is 1-Lipschitz, so within a cell it stays within r = h / sqrt(2) of its
+    exact value at the centre: a cell is decided when [d - r, d + r] holds one band. Points in
+    undecided cells (near a boundary) get their distance computed exactly, so U is exact.
+    Returns (grid int8 (nx, ny), (x0, y0) m, h m); h = 0 disables the grid.
+    """
+    if h_m <= 0:
+        return np.full((1, 1), -1, np.int8), (0.0, 0.0), 0.0
+    margin = dh_m * nk + 2 * h_m
+    lo = poly.min(axis=0) - margin
+    hi = poly.max(axis=0) + margin
+    nx, ny = (np.ceil((hi - lo) / h_m).astype(int)).tolist()
+    d = K.polygon_field(poly, float(lo[0] + h_m / 2), float(lo[1] + h_m / 2), h_m, nx, ny)
+    r = h_m / math.sqrt(2.0) * 1.001 + 1e-12
+
+    def code(dist):
+        k = np.floor(dist / dh_m).astype(np.int64) + 1
+        return np.where(dist < 0, 0, np.minimum(k, nk + 1))
+
+    lo_code, hi_code = code(d - r), code(d + r)
+    grid = np.where(lo_code == hi_code, lo_code, -1).astype(np.int8)
+    return grid, (float(lo[0]), float(lo[1])), h_m

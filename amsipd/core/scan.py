@@ -1,0 +1,72 @@
+"""Global exploration: the paper's "maximum value" (section 6.4, Fig. 11a), offline only.
+
+For a planar arm, an N x N grid over the free joints (q1, q2) in [-pi, pi]^2 with both elbow
+branches; for a chain, N random starts within the joint limits projected onto the target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import UnreachableError
+from .closure import dls_project, planar_close
+from .index import IndexResult, evaluate
+from .world import World
+
+# Sizes of a global exploration, by arm kind (an N x N grid over (q1, q2) with both elbow
+# branches for a planar arm, N random starts for a chain), each named once:
+REFERENCE_GRID = {"planar": 361, "dh": 20000}  # the paper's "maximum value": CLI scan, S_max
+START_GRID = {"planar": 181, "dh": 181}  # the start shape and the GA's first seed (quick)
+PER_FRAME_GRID = {"planar": 121, "dh": 2000}  # simulate --optimizer scan: every frame, near real time
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    target: np.ndarray  # (m,) m
+    q: np.ndarray  # (n,) rad, the best configuration
+    S_max: float
+    E: float
+    U: float
+    evaluated: int
+
+    def as_dict(self) -> dict:
+        return {"target": self.target.tolist(), "S_max": self.S_max, "E": self.E, "U": self.U,
+                "q": self.q.tolist()}
+
+
+def planar_grid(world: World, target_m, grid: int) -> tuple[np.ndarray, np.ndarray, IndexResult]:
+    """The index over the (q1, q2) grid, both branches: q (2, N, N, n), reachable, index."""
+    arm = world.arm
+    ax = np.linspace(-np.pi, np.pi, grid)
+    q1, q2 = np.meshgrid(ax, ax, indexing="ij")
+    head = np.stack([q1, q2], axis=-1)[None]  # (1, N, N, 2)
+    branch = np.array([1.0, -1.0])[:, None, None]
+    q, ok = planar_close(arm, np.asarray(target_m, float), head, branch)
+    return q, ok, evaluate(arm, world.scene, q, reachable=ok)
+
+
+def chain_starts(world: World, target_m, starts: int, seed: int = 0):
+    """N random starts projected onto the target: q (N, n), reachable, index."""
+    arm = world.arm
+    q0 = arm.random_q(np.random.default_rng(seed), starts)
+    q, ok = dls_project(arm, q0, np.asarray(target_m, float), iters=30)
+    return q, ok, evaluate(arm, world.scene, q, reachable=ok)
+
+
+def scan(world: World, target_m, grid: int | None = None, seed: int = 0) -> ScanResult:
+    """The best S over the redundant space with the hand at ``target_m`` (eq. 20); ``grid``
+    as :data:`REFERENCE_GRID` when None."""
+    target = np.asarray(target_m, float)
+    grid = REFERENCE_GRID[world.arm.kind] if grid is None else grid
+    if world.arm.kind == "planar":
+        q, ok, idx = planar_grid(world, target, grid)
+    else:
+        q, ok, idx = chain_starts(world, target, grid, seed)
+    if not ok.any():
+        raise UnreachableError(f"the hand of {world.arm.name} cannot reach {target.tolist()} "
+                               f"(no configuration of the scan reaches it; check the path)")
+    S = np.where(ok, idx.S, -np.inf)
+    k = np.unravel_index(int(np.argmax(S)), S.shape)
+    return ScanResult(target, q[k], float(idx.S[k]), float(idx.E[k]), float(idx.U[k]), int(S.size))

@@ -1,0 +1,86 @@
+"""Building the numeric models from validated configuration: the arm with its structural ranks
+(a numeric analysis, run once per arm), the scene, and the :class:`World` of one scene file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..schema.loading import LoadedScene, load_scene
+from ..schema.models import Robot
+from .kinematics import jacobian
+from .model import ArmModel, SceneModel, ball_volume
+
+
+def build_arm(robot: Robot) -> ArmModel:
+    """The :class:`ArmModel` of a validated robot: DH arrays (a planar chain: alpha = d = 0),
+    limits in rad, and the AMSI points with their structural ranks p_i (points with p_i = 0
+    dropped, SPEC section 1)."""
+    n = robot.n
+    if robot.kind == "planar":
+        alpha = np.zeros(n)
+        a = np.asarray(robot.links_m, float)
+        d = np.zeros(n)
+        off = np.zeros(n)
+    else:
+        alpha = np.radians([r.alpha_deg for r in robot.dh])
+        a = np.array([r.a_m for r in robot.dh], float)
+        d = np.array([r.d_m for r in robot.dh], float)
+        off = np.radians([r.theta_offset_deg for r in robot.dh])
+    lims = np.radians([j.position_limits_deg for j in robot.joints])
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ca[np.abs(ca) < 1e-15] = 0.0  # cos(90 deg) is 6e-17 in floating point; make it exact
+    sa[np.abs(sa) < 1e-15] = 0.0
+    segs = robot.specified_points.links
+    base = ArmModel(
+        name=robot.name, kind=robot.kind, m=robot.m,
+        cos_alpha=ca, sin_alpha=sa, a_m=a, d_m=d, offset_rad=off,
+        lower_rad=lims[:, 0].copy(), upper_rad=lims[:, 1].copy(),
+        vmax_rad_s=np.array([j.velocity_limit_rad_s for j in robot.joints], float),
+        joint_names=tuple(j.name for j in robot.joints),
+        amsi_frames=np.asarray(robot.amsi_points, np.int64),
+        ranks=np.zeros(len(robot.amsi_points), np.int64),
+        c_p=np.zeros(len(robot.amsi_points)),
+        seg_from=np.array([s.from_frame for s in segs], np.int64),
+        seg_to=np.array([s.to_frame for s in segs], np.int64),
+        seg_pen_only=np.array([s.penetration_only for s in segs], bool),
+        per_link=robot.specified_points.per_link,
+    )
+    ranks = structural_ranks(base)
+    keep = ranks > 0
+    object.__setattr__(base, "amsi_frames", base.amsi_frames[keep].copy())
+    object.__setattr__(base, "ranks", ranks[keep].copy())
+    object.__setattr__(base, "c_p", np.array([ball_volume(int(p)) for p in ranks[keep]]))
+    for arr in (ca, sa, a, d, off, base.lower_rad, base.upper_rad, base.vmax_rad_s):
+        arr.setflags(write=False)
+    return base
+
+
+def structural_ranks(arm: ArmModel, samples: int = 8, seed: int = 12345) -> np.ndarray:
+    """p_i: the generic rank of M_i = J_i N (eq. 6) for each AMSI point, computed once per arm as
+    the largest numerical rank over a few random configurations."""
+    rng = np.random.default_rng(seed)
+    q = arm.random_q(rng, samples)
+    Jn = jacobian(arm, q, arm.n)
+    N = np.eye(arm.n) - np.linalg.pinv(Jn) @ Jn
+    ranks = np.zeros(len(arm.amsi_frames), np.int64)
+    for i, f in enumerate(arm.amsi_frames):
+        s = np.linalg.svd(jacobian(arm, q, int(f)) @ N, compute_uv=False)
+        ranks[i] = int(np.max(np.sum(s > 1e-9 * max(1.0, s.max()), axis=-1)))
+    return ranks
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """What one scene file gives: the validated config, the arm and the scene models."""
+
+    config: LoadedScene
+    arm: ArmModel
+    scene: SceneModel
+
+
+def load_world(name: str) -> World:
+    """Load a scene by name or path and build its models."""
+    cfg = load_scene(name)
+    return World(cfg, build_arm(cfg.robot), SceneModel.from_config(cfg.scene))

@@ -1,0 +1,159 @@
+"""Figures of a simulated run (matplotlib, Agg), after the paper's Figs. 4-5, 6-10, 11 and 15."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..core import kernels as K  # noqa: E402
+from ..core.kinematics import frames  # noqa: E402
+from ..core.scan import planar_grid  # noqa: E402
+from ..core.world import World  # noqa: E402
+
+DPI = 90
+
+
+def _draw_object_2d(ax, world: World) -> None:
+    """The polygon and its potential bands (contours of the exact distance at k dh)."""
+    sc = world.scene
+    poly = sc.polygon_m
+    lo, hi = poly.min(0) - 0.5, poly.max(0) + 0.5
+    h = 0.01
+    nx, ny = int((hi[0] - lo[0]) / h), int((hi[1] - lo[1]) / h)
+    d = K.polygon_field(poly, float(lo[0]), float(lo[1]), h, nx, ny).T
+    xs, ys = lo[0] + h * np.arange(nx), lo[1] + h * np.arange(ny)
+    levels = sc.dh_m * np.arange(1, len(sc.v) + 1)
+    ax.contourf(xs, ys, d, levels=[-1e9, 0], colors=["0.75"])
+    ax.contour(xs, ys, d, levels=levels, colors="tab:orange", linewidths=0.6, linestyles="--")
+
+
+def _save(fig, out: Path, name: str) -> Path:
+    fig.tight_layout()
+    f = Path(out) / name
+    fig.savefig(f, dpi=DPI)
+    plt.close(fig)
+    return f
+
+
+def _draw_arm_2d(ax, world: World, q, **kw) -> None:
+    o = frames(world.arm, q)
+    ax.plot(o[:, 0], o[:, 1], "-o", ms=2.5, **kw)
+
+
+def fig_amsip_map(world: World, out: Path, grid: int = 181) -> Path:
+    """Figs. 4-5: AMSI E and AMSIP S over (q1, q2) with the hand fixed at C (best branch per
+    point), peaks marked, S < 0 in grey; and the two optimal shapes over the object."""
+    path = world.scene.path
+    C = path.vertices_m[min(2, len(path.vertices_m) - 1)]
+    q, ok, idx = planar_grid(world, C, grid)
+    E = np.where(ok, idx.E, np.nan).max(axis=0)
+    S = np.where(ok, idx.S, -np.inf)
+    S = S.max(axis=0)
+    ax_deg = np.degrees(np.linspace(-np.pi, np.pi, grid))
+    kE = np.unravel_index(np.nanargmax(np.where(ok, idx.E, -np.inf)), idx.E.shape)
+    kS = np.unravel_index(np.argmax(np.where(ok, idx.S, -np.inf)), idx.S.shape)
+    fig, axs = plt.subplots(1, 3, figsize=(15, 4.6))
+    im = axs[0].pcolormesh(ax_deg, ax_deg, E.T, shading="auto", cmap="viridis")
+    fig.colorbar(im, ax=axs[0])
+    axs[0].plot(*np.degrees(q[kE][:2]), "r*", ms=14, label=f"AMSI peak E={idx.E[kE]:.2f}")
+    axs[0].set_title("(a) AMSI E, hand at C")
+    Sshow = np.where(np.isfinite(S) & (S >= 0), S, np.nan)
+    axs[1].pcolormesh(ax_deg, ax_deg, np.where(np.isfinite(S) & (S < 0), 0.0, np.nan).T,
+                      shading="auto", cmap="Greys", vmin=-1, vmax=1)
+    im = axs[1].pcolormesh(ax_deg, ax_deg, Sshow.T, shading="auto", cmap="viridis")
+    fig.colorbar(im, ax=axs[1])
+    axs[1].plot(*np.degrees(q[kS][:2]), "r*", ms=14, label=f"AMSIP peak S={idx.S[kS]:.2f}")
+    axs[1].set_title(f"(b) AMSIP S (grey: S < 0, {np.mean(S < 0) * 100:.0f} %; white: unreachable)")
+    for a in axs[:2]:
+        a.set_xlabel("q1 (deg)")
+        a.set_ylabel("q2 (deg)")
+        a.legend(loc="lower left", fontsize=8)
+    _draw_object_2d(axs[2], world)
+    _draw_arm_2d(axs[2], world, q[kE], color="tab:red", label=f"AMSI-optimal (S={idx.S[kE]:.0f})")
+    _draw_arm_2d(axs[2], world, q[kS], color="tab:blue", label=f"AMSIP-optimal (S={idx.S[kS]:.2f})")
+    axs[2].plot(*C, "k+", ms=12)
+    axs[2].set_aspect("equal")
+    axs[2].set_xlim(-1.5, 3.0)
+    axs[2].set_ylim(-1.5, 3.0)
+    axs[2].legend(loc="lower right", fontsize=8)
+    axs[2].set_title("(c) optimal shapes with the hand at C")
+    return _save(fig, out, "fig_amsip_map.png")
+
+
+def fig_tracking(world: World, tr, out: Path) -> Path:
+    """Fig. 11 / Fig. 15: (a) the imaginary arm, "1-step GA value" against "maximum value";
+    (b) E and S of the actual arm."""
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    axs[0].plot(tr.t, tr.S_ga, lw=1, label="1-step GA value (S of the imaginary arm at t*)")
+    has = np.isfinite(tr.S_max)
+    if has.any():
+        axs[0].plot(tr.t[has], tr.S_max[has], "o", ms=3.5, mfc="none", label="maximum value (global exploration)")
+    axs[0].set_ylabel("S")
+    axs[0].legend(fontsize=8)
+    axs[0].set_title(f"(a) imaginary arm, {world.scene.name}")
+    Sa = np.clip(tr.S, -5, None)
+    axs[1].plot(tr.t, tr.E, lw=1, label="E (AMSI) of the actual arm")
+    axs[1].plot(tr.t, Sa, lw=1, label="S (AMSIP) of the actual arm (clipped at -5)")
+    axs[1].axhline(0, color="k", lw=0.5)
+    axs[1].set_xlabel("t (s)")
+    axs[1].legend(fontsize=8)
+    axs[1].set_title("(b) actual arm")
+    return _save(fig, out, "fig_tracking.png")
+
+
+def fig_shapes(world: World, tr, out: Path, count: int = 11) -> Path:
+    """Figs. 6-10: the actual arm's shapes along the path over the object and its bands (planar),
+    or in two views over the box (PA10)."""
+    picks = np.linspace(0, len(tr.t) - 1, count).astype(int)
+    cmap = plt.get_cmap("viridis")
+    if world.arm.m == 2:
+        fig, ax = plt.subplots(figsize=(8, 7))
+        _draw_object_2d(ax, world)
+        ax.plot(*world.scene.path.vertices_m.T, "k:", lw=1)
+        for i, f in enumerate(picks):
+            _draw_arm_2d(ax, world, tr.q[f], color=cmap(i / max(1, count - 1)), lw=1.2,
+                         label=f"t={tr.t[f]:.0f} s" if i % 2 == 0 else None)
+        ax.set_aspect("equal")
+        pts = np.concatenate([frames(world.arm, tr.q[f]) for f in picks])
+        lo = np.minimum(pts.min(axis=0), world.scene.polygon_m.min(axis=0)) - 0.2
+        hi = np.maximum(pts.max(axis=0), world.scene.polygon_m.max(axis=0)) + 0.2
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.legend(fontsize=7, loc="lower right")
+        ax.set_title("actual arm along A..F (grey: object, dashed: bands)")
+        axes = [ax]
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5.5))
+        bmin, bmax = world.scene.boxes_m[0]
+        for ax, (i, j, name) in zip(axes, [(0, 2, "x-z (side)"), (1, 2, "y-z (front)")]):
+            for b in world.scene.boxes_m:
+                ax.add_patch(plt.Rectangle((b[0][i], b[0][j]), b[1][i] - b[0][i], b[1][j] - b[0][j],
+                                           color="0.75"))
+                g = world.scene.dh_m
+                ax.add_patch(plt.Rectangle((b[0][i] - g, b[0][j] - g), b[1][i] - b[0][i] + 2 * g,
+                                           b[1][j] - b[0][j] + 2 * g, fill=False, ls="--",
+                                           color="tab:orange", lw=0.7))
+            for k, f in enumerate(picks):
+                o = frames(world.arm, tr.q[f])
+                ax.plot(o[:, i], o[:, j], "-o", ms=2.5, color=cmap(k / max(1, count - 1)),
+                        label=f"t={tr.t[f]:.0f} s" if k % 2 == 0 else None)
+            ax.set_aspect("equal")
+            ax.set_xlabel("xyz"[i] + " (m)")
+            ax.set_ylabel("xyz"[j] + " (m)")
+            ax.set_title(name)
+        axes[0].legend(fontsize=7)
+        fig.suptitle("PA10 along eq. 26 over the box (dashed: first band)")
+    return _save(fig, out, "fig_shapes.png")
+
+
+def all_figures(world: World, tr, out: Path) -> list[Path]:
+    out = Path(out)
+    files = [fig_tracking(world, tr, out), fig_shapes(world, tr, out)]
+    if world.arm.kind == "planar":
+        files.append(fig_amsip_map(world, out))
+    return files

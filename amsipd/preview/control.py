@@ -1,0 +1,195 @@
+"""The preview control law (section 3, eqs. 11-12, SPEC.md section 2) and its safety layer.
+
+    qdot_d = J_n^+ (rdot_d + K_p (r_d - r)) + N K_v (q_d(t*) - q)
+
+The first term tracks the hand (with task-space feedback, our addition to eq. 11, so integration
+drift does not accumulate); the second pulls the shape towards the imaginary arm's optimum
+q_d(t*) in the null space N = I - J_n^+ J_n, where it cannot move the hand. The null-space term is
+cut first where a joint would exceed its velocity limit; if the hand's own term exceeds one, the
+whole command is scaled uniformly (direction kept), as SPEC section 2 says.
+
+Safety layer (ours, not the paper's): before a command goes out, the specified points are checked
+one step ahead. The null-space motion may never bring a body point nearer than ``clearance_m``
+(default: the nearest band, dh) or a hand-link point into the object; where the hand's own motion
+would, the null space is used to move away from the object.
+
+:meth:`PreviewController.command_numpy` states the law in numpy, step by step;
+:meth:`PreviewController.command` runs the same arithmetic as one compiled step
+(:mod:`amsipd.preview.control_kernel`, the GIL released), which is what the control thread calls.
+The tests hold the two to the same result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.index import clearance
+from ..core.kinematics import hand, jacobian
+from ..core.model import ArmModel, SceneModel
+from ..schema.models import ControlConfig
+from .control_kernel import control_step
+
+NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe
+REPULSE_SCALES = (0.25, 0.5, 1.0, 2.0)  # null-space escape speeds tried, times the joint limits
+LIMIT_ZONE_RAD = 0.3  # within this of a joint limit the null space pushes the joint back
+# (continuous joints, whose limits span the circle, have no limit to keep away from)
+LIMIT_MARGIN_RAD = 0.02  # a safe command keeps every joint this far inside its limits
+LIMIT_GAIN_PER_S = 2.0  # gain of the null-space push away from a joint limit
+HAND_ZONE_M = 0.02  # below this hand-link clearance the null space also moves the hand link away
+PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (numpy's default)
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control step: the joint velocity (rad/s) and what shaped it."""
+
+    qdot: np.ndarray
+    scale: float  # uniform velocity-limit scaling applied (1 = none)
+    null_scale: float  # fraction of the optimizer's null-space pull that was let through
+    repulsing: bool  # the null space was used to move away from the object
+    clearance_m: float  # body clearance one step ahead (m)
+
+
+class PreviewController:
+    """Computes joint velocities for the actual arm from its configuration, the desired hand
+    motion and the imaginary arm's configuration q_d(t*)."""
+
+    def __init__(self, arm: ArmModel, scene: SceneModel, config: ControlConfig,
+                 safety: bool | None = None):
+        self.arm = arm
+        self.scene = scene
+        self.cfg = config
+        self.safety = config.safety if safety is None else safety
+        self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
+                            else config.clearance_m)
+        self.eye = np.eye(arm.n)
+        # the compiled step always gets these buffers: one array type whatever the caller passes
+        # (a read-only or a writable array would otherwise each load a specialization of it)
+        self._q, self._qt = np.empty(arm.n), np.empty(arm.n)
+        self._r, self._rdot = np.empty(arm.m), np.empty(arm.m)
+        # the compiled step's arguments that do not change between calls, packed once
+        self._step_consts = (
+            float(config.kp_per_s), float(config.kv_per_s), bool(self.safety),
+            float(self.min_clear_m), *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad,
+            arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
+            arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m, np.array(NULL_SCALES),
+            np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S,
+            HAND_ZONE_M, PINV_RCOND)
+
+    def terms(self, q, r_d, rdot_d, q_target):
+        """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
+        and N itself."""
+        J = jacobian(self.arm, q, self.arm.n)
+        Jp = np.linalg.pinv(J)
+        N = self.eye - Jp @ J
+        e = r_d - hand(self.arm, q)
+        task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
+        null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))
+        return task, null, N
+
+    def limit_push(self, q, N) -> np.ndarray:
+        """Null-space velocity (rad/s) that moves joints within LIMIT_ZONE_RAD of a limit back
+        inside; zero elsewhere. It never moves the hand (it is projected by N)."""
+        lo, hi = self.arm.lower_rad, self.arm.upper_rad
+        up = np.clip((q - (hi - LIMIT_ZONE_RAD)) / LIMIT_ZONE_RAD, 0.0, None)
+        down = np.clip(((lo + LIMIT_ZONE_RAD) - q) / LIMIT_ZONE_RAD, 0.0, None)
+        push = np.where(self.arm.continuous, 0.0, down - up)
+        return N @ (LIMIT_GAIN_PER_S * LIMIT_ZONE_RAD * push)
+
+    def limit(self, task: np.ndarray, null: np.ndarray) -> tuple[np.ndarray, float]:
+        """task + alpha null with the largest alpha <= 1 that keeps |qdot_j| <= vmax_j; if the task
+        term alone exceeds a limit, the whole command is scaled uniformly (direction kept).
+        Returns the command and the overall scale (1 = the task term went through unscaled).
+
+        The null-space term is budgeted first so that velocity limits cost shape, not tracking."""
+        vmax = self.arm.vmax_rad_s
+        ratio = float(np.max(np.abs(task) / vmax))
+        if ratio >= 1.0:
+            return task / ratio, 1.0 / ratio
+        qdot = task + null
+        if np.all(np.abs(qdot) <= vmax):
+            return qdot, 1.0
+        # largest alpha in [0, 1] with |task_j + alpha null_j| <= vmax_j for all j
+        with np.errstate(divide="ignore", invalid="ignore"):
+            hi = np.where(null > 0, (vmax - task) / null, np.where(null < 0, (-vmax - task) / null, np.inf))
+        alpha = float(np.clip(np.min(hi), 0.0, 1.0))
+        return task + alpha * null, 1.0
+
+    def command(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+        """The velocity command (rad/s) for the next ``dt_s`` seconds from configuration ``q``
+        (rad), the desired hand position ``r_d`` (m) and velocity ``rdot_d`` (m/s) and the
+        imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
+        qdot = np.empty(self.arm.n)
+        self._q[:], self._r[:], self._rdot[:], self._qt[:] = q, r_d, rdot_d, q_target
+        scale, null_scale, repulsing, clear = control_step(
+            self._q, self._r, self._rdot, self._qt, float(dt_s), *self._step_consts, qdot)
+        return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear))
+
+    def command_numpy(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+        """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
+        q = np.asarray(q, float)
+        task, null, N = self.terms(q, r_d, rdot_d, q_target)
+        if not self.safety:
+            qdot, s = self.limit(task, null)
+            return Command(qdot, s, 1.0, False, float("nan"))
+        null = null + self.limit_push(q, N)
+        body0, hand0 = clearance(self.arm, self.scene, q)
+        need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
+        need_hand = min(float(hand0), 0.0)
+
+        def judge(cands):
+            q_next = q + cands * dt_s
+            body, handc = clearance(self.arm, self.scene, q_next)
+            hand_ok = handc >= need_hand - 1e-12
+            ok = (body >= need_body - 1e-12) & hand_ok & self._within_limits(q, q_next)
+            return ok, body, hand_ok
+
+        # as much of the optimizer's wish as is safe (the usual case: one batch of candidates)
+        tried = [self.limit(task, a * null) for a in NULL_SCALES]
+        ok, body, hand_ok = judge(np.array([c for c, _ in tried]))
+        if ok.any():
+            k = int(np.argmax(ok))
+            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]))
+        # the hand's own motion would bring the arm closer: escape through the null space
+        body_grad, hand_grad = self._clearance_gradients(q, N)
+        escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
+        more = [self.limit(task, b * g) for g in escapes if g is not None for b in REPULSE_SCALES]
+        if more:
+            ok2, body2, hand_ok2 = judge(np.array([c for c, _ in more]))
+            tried, ok = tried + more, np.r_[ok, ok2]
+            body, hand_ok = np.r_[body, body2], np.r_[hand_ok, hand_ok2]
+        n_null = len(NULL_SCALES)
+        if ok.any():
+            k = int(np.argmax(ok))
+        else:  # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
+            k = int(np.argmax(np.where(hand_ok, body, body - 1e3)))
+        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]))
+
+    def _within_limits(self, q, q_next) -> np.ndarray:
+        """Per candidate: every joint stays LIMIT_MARGIN_RAD inside its limits, or at least does
+        not move further out than it is now (joint-limit guard)."""
+        lo = self.arm.lower_rad + LIMIT_MARGIN_RAD
+        hi = self.arm.upper_rad - LIMIT_MARGIN_RAD
+        ok_hi = (q_next <= hi) | (q_next <= q)
+        ok_lo = (q_next >= lo) | (q_next >= q)
+        return np.all(ok_hi & ok_lo | self.arm.continuous, axis=-1)
+
+    def _clearance_gradients(self, q, N, eps: float = 1e-5):
+        """Null-space directions that increase the body and the hand-link clearance fastest,
+        from one batch of central differences, each scaled to the joint velocity limits (rad/s);
+        None where that clearance does not depend on the null space."""
+        n = self.arm.n
+        probes = np.concatenate([q + eps * self.eye, q - eps * self.eye])
+        return tuple(self._null_direction((c[:n] - c[n:]) / (2 * eps), N)
+                     for c in clearance(self.arm, self.scene, probes))
+
+    def _null_direction(self, g, N):
+        if not np.all(np.isfinite(g)):
+            return None
+        d = N @ g
+        norm = float(np.max(np.abs(d) / self.arm.vmax_rad_s))
+        if norm < 1e-9:
+            return None
+        return d / norm

@@ -1,0 +1,147 @@
+"""One frame of the method, the same in the offline simulator and in the service: one GA
+generation for the imaginary arm at r_d(t*) (section 6.2, eqs. 20-25), then the choice of the
+configuration q_d(t*) that the actual arm is pulled towards (eqs. 11-12), a peak the arm can reach
+(SPEC sections 2 and 4).
+
+:class:`FrameOptimizer` is that frame. The simulator calls it in simulated time; the daemon's
+optimizer worker calls it in a thread or in its own process, each frame with the newest workpiece.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.model import Workpiece
+from ..core.scan import PER_FRAME_GRID, START_GRID, scan
+from ..core.world import World
+from ..errors import OptimizerError, UnreachableError
+from ..schema.models import GAConfig
+from .ga import Best, ImaginaryArm, OneStepGA, Ranked
+from .planner import PlannedSelector
+from .selector import TargetSelector
+
+# The selector keeps the shape free for the hand's next seconds as well, not only at r_d(t): a
+# corner of the path must not close the way the arm is taking.
+LOOKAHEAD_S = 2.0
+# where q_d came from: 0 held (nothing reachable known), else one of these
+SOURCES = {"ga": 1, "local": 2, "plan": 3}
+OPTIMIZERS = ("ga", "scan")
+
+
+def start_configuration(world: World, seed: int = 0) -> np.ndarray:
+    """The global-exploration optimum with the hand at the start of the path (rad): the paper
+    starts from the best shape at A."""
+    return scan(world, world.scene.path.position(0.0), grid=START_GRID[world.arm.kind], seed=seed).q
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    """The result of one frame.
+
+    ``q_target`` (n,) rad: q_d(t*), the configuration the actual arm is pulled towards (the
+    actual configuration itself when nothing reachable is known: hold the shape); ``best`` the
+    GA's best individual at t* (None while nothing is feasible); ``S_reachable`` S at t* of the
+    peak that was chosen (NaN when held or when no selector runs); ``source`` where q_d came from
+    (0 held, else :data:`SOURCES`); ``eval_time_s`` the frame's computing time (s).
+    """
+
+    q_target: np.ndarray
+    best: Best | None
+    S_reachable: float
+    source: int
+    eval_time_s: float
+
+    @property
+    def S(self) -> float:
+        """S of the imaginary arm at t* (NaN while the GA has none)."""
+        return float("nan") if self.best is None else self.best.S
+
+
+class FrameOptimizer:
+    """The imaginary arm's optimizer and the choice of q_d, frame by frame.
+
+    Parameters: ``world`` the arm and the scene (the path, bands and first workpiece);
+    ``ga_cfg`` the GA's parameters (default: the scene's ``optimizer`` section); ``seed`` for
+    every random choice; ``optimizer`` "ga" (the 1-step GA) or "scan" (a global exploration every
+    frame, offline only); ``reachable_only`` follow a peak the actual arm can reach (the
+    selectors; our reading of SPEC section 4) rather than the optimum itself (the paper's law as
+    written).
+    """
+
+    def __init__(self, world: World, ga_cfg: GAConfig | None = None, seed: int = 0,
+                 optimizer: str = "ga", reachable_only: bool = True):
+        if optimizer not in OPTIMIZERS:
+            raise OptimizerError(f"optimizer {optimizer!r} (allowed: {', '.join(OPTIMIZERS)})")
+        self.world = world
+        self.optimizer = optimizer
+        self.seed = seed
+        cfg = ga_cfg or world.config.scene.optimizer
+        self.fitness = ImaginaryArm(world.arm, world.scene, cfg.dls_iters)
+        self.ga = OneStepGA(self.fitness, cfg, seed=seed)
+        sc = world.scene
+        try:  # start-up: seed the population with the global optimum at the first preview point
+            self.ga.seed_with(scan(world, sc.path.position(sc.preview_s),
+                                   grid=START_GRID[world.arm.kind], seed=seed).q)
+        except UnreachableError:
+            pass  # the first preview point is out of reach: the GA starts from random individuals
+        self.selector = None
+        if reachable_only:
+            planar = self.fitness.planar and self.fitness.n_genes == 3
+            self.selector = PlannedSelector(self.fitness) if planar else TargetSelector(self.fitness, seed)
+
+    @property
+    def workpiece(self) -> Workpiece:
+        return self.world.scene.workpiece
+
+    def use_workpiece(self, workpiece: Workpiece) -> None:
+        """Evaluate from now on around ``workpiece`` (a no-op for the version in use)."""
+        if workpiece.version == self.workpiece.version:
+            return
+        scene = self.world.scene.with_workpiece(workpiece)
+        self.world = dataclasses.replace(self.world, scene=scene)
+        self.fitness.use_scene(scene)
+
+    def retune(self, ga_cfg: GAConfig) -> None:
+        """New GA parameters, live: a new population size restarts the GA from its current best;
+        otherwise the population carries on under the new rates."""
+        if ga_cfg.population != self.ga.config.population:
+            last = self.ga.last
+            self.ga = OneStepGA(self.fitness, ga_cfg, seed=self.ga.seed + 1)
+            if last is not None:
+                self.ga.seed_with(last.q)
+        else:
+            self.ga.config = ga_cfg
+
+    def step(self, t_s: float, q_actual: np.ndarray) -> FramePlan:
+        """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad."""
+        t0 = time.perf_counter()
+        path, preview_s = self.world.scene.path, self.world.scene.preview_s
+        target = path.position(t_s + preview_s)
+        q_actual = np.asarray(q_actual, float)
+        best, ranked = self._generation(target, q_actual)
+        if self.selector is None:
+            q_d = q_actual.copy() if best is None else best.q
+            return FramePlan(q_d, best, float("nan"), 0 if best is None else SOURCES["ga"],
+                             time.perf_counter() - t0)
+        pick = self.selector.choose(ranked, q_actual, target, path.position(t_s),
+                                    path.position(t_s + LOOKAHEAD_S))
+        if pick is None:  # nothing reachable known: hold the shape (hand tracking only)
+            return FramePlan(q_actual.copy(), best, float("nan"), 0, time.perf_counter() - t0)
+        return FramePlan(pick[0], best, pick[1], SOURCES[pick[2]], time.perf_counter() - t0)
+
+    def _generation(self, target: np.ndarray, q_actual: np.ndarray) -> tuple[Best | None, Ranked | None]:
+        """The best individual at the preview target and the ranked population it came from."""
+        if self.optimizer == "scan":
+            r = scan(self.world, target, grid=PER_FRAME_GRID[self.world.arm.kind], seed=self.seed)
+            g = self.fitness.genes_of(r.q)[None]
+            best = Best(0, target, r.q, r.S_max, r.E, r.U, r.S_max, 1, 0.0)
+            return best, Ranked(g, np.array([r.S_max]), r.q[None], np.array([r.S_max]))
+        try:
+            best = self.ga.step(target, actual_q=q_actual)
+        except OptimizerError:  # nothing found yet: hold the shape
+            return None, None
+        return best, self.ga.ranked

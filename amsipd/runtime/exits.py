@@ -1,0 +1,13 @@
+"""The daemon's exit codes, one place (README, "Failure rules")."""
+
+from __future__ import annotations
+
+import enum
+
+
+class Exit(enum.IntEnum):
+    OK = 0  # a clean stop: --duration reached, SIGTERM or SIGINT
+    CONFIG = 2  # bad configuration: file, --set, or a telemetry endpoint that cannot open
+    DRIVER_START = 3  # the driver did not configure or activate
+    OPTIMIZER = 4  # the optimizer failed, died or stalled
+    DRIVER_FAULT = 5  # the driver faulted while active, or the arm state went stale

@@ -1,0 +1,68 @@
+"""The telemetry payloads of one frame (the topics of :mod:`amsipd.schema.telemetry`), built
+from the frame's snapshots; no I/O here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..core.index import IndexResult
+from ..core.kinematics import hand
+from ..core.model import ArmModel, HandPath
+from .control_loop import ArmSample
+from .timing import CycleStats
+from .worker import OptimizerResult
+
+
+@dataclass(frozen=True)
+class FrameView:
+    """Everything one frame's telemetry shows."""
+
+    sample: ArmSample
+    result: OptimizerResult | None
+    index: IndexResult  # of the actual arm
+    lifecycle: str
+    fault: str | None
+    gains: dict
+    workpiece_version: int
+
+
+def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
+    """Statistics over the last ``seconds`` (cheap enough per frame)."""
+    return stats.summary(int(seconds * rate_hz) + 1)
+
+
+def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: CycleStats,
+                   control_stats: CycleStats, frame_hz: float, control_hz: float) -> dict[str, dict]:
+    """topic -> payload (without the stamp the publisher adds)."""
+    s, res, idx = v.sample, v.result, v.index
+    out = {
+        "state": {"t": s.t_path, "q": s.q.tolist(), "qdot": s.qdot.tolist(),
+                  "command": s.command.tolist(), "hand": hand(arm, s.q).tolist(),
+                  "hand_desired": path.position(s.t_path).tolist(), "held": s.held},
+        "index": {"t": s.t_path,
+                  "actual": {"E": float(idx.E), "U": float(idx.U), "S": float(idx.S)},
+                  "imaginary": {} if res is None else {"S": res.S, "E": res.E, "U": res.U}},
+    }
+    if res is not None:
+        out["optimizer"] = {"t": s.t_path, "generation": res.generation, "best": res.S,
+                            "mean": res.mean_S, "reachable": res.S_reachable,
+                            "q_target": res.q_target.tolist(), "eval_time_s": res.eval_time_s,
+                            "workpiece_version": res.workpiece_version}
+    fs = frame_stats
+    last = (fs.n - 1) % fs.late.shape[0]
+    f_sum = recent(fs, frame_hz, 2.0)
+    c_sum = recent(control_stats, control_hz, 2.0)
+    out["timing"] = {
+        "t": s.t_path, "period_s": 1.0 / frame_hz,
+        "lateness_s": float(fs.late[last]) if fs.n else 0.0,
+        "lateness_p99_s": f_sum.get("lateness_p99_s", 0.0),
+        "lateness_max_s": f_sum.get("lateness_max_s", 0.0), "overruns": fs.overruns,
+        "stage_s": {"frame_work": float(fs.work[last]) if fs.n else 0.0,
+                    "optimizer": None if res is None else res.eval_time_s,
+                    "control_work_p99": c_sum.get("work_p99_s", 0.0)},
+        "control": c_sum, "frame": f_sum}
+    out["status"] = {"t": s.t_path, "lifecycle": v.lifecycle,
+                     "faults": [] if v.fault is None else [v.fault],
+                     "message": "holding the shape (optimizer result stale)" if s.held else "running",
+                     "gains": v.gains, "workpiece_version": v.workpiece_version}
+    return out

@@ -1,0 +1,201 @@
+"""The daemon's telemetry publisher over Zenoh: one publisher per topic of
+:mod:`amsipd.schema.telemetry`, the liveliness token and the config queryable, on a session that
+follows the network rules of :mod:`amsipd.schema.network`."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import AmsipError, ConfigError
+from ..schema.daemon import DaemonConfig
+from ..schema.network import DEFAULT_ENDPOINT, zenoh_config
+from ..schema.telemetry import ALIVE, CONFIG, ROBOT_ID_RE, SCHEMA, TOPICS, dumps, key
+
+log = logging.getLogger("amsipd.telemetry")
+
+ERROR_LOG_INTERVAL_S = 10.0
+
+
+@dataclass(frozen=True)
+class TelemetrySettings:
+    mode: str = "peer"  # "peer" | "client"
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    connect: tuple[str, ...] = ()
+    every_n_frames: int = 1
+
+
+class _Base:
+    """What Telemetry and NullTelemetry share: topic check, seq numbers, decimation."""
+
+    def __init__(self, robot_id: str, every_n_frames: int = 1):
+        self.robot_id = robot_id
+        self.every_n_frames = max(1, int(every_n_frames))
+        self.seq: dict[str, int] = {t: 0 for t in TOPICS}
+        self.errors = 0
+        self.closed = False
+
+    def _stamp(self, topic: str, payload: dict) -> dict:
+        n = self.seq[topic]
+        self.seq[topic] = n + 1
+        msg = dict(payload)
+        msg["schema"] = SCHEMA
+        msg["robot_id"] = self.robot_id
+        msg["seq"] = n
+        return msg
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:  # pragma: no cover - overridden
+        self.closed = True
+
+
+class Telemetry(_Base):
+    """The daemon's Zenoh session: one publisher per topic, the liveliness token and the config
+    queryable. :meth:`publish` never raises; failures are counted in ``errors`` and logged at
+    most once per 10 s. Opening raises ConfigError (bad settings) or AmsipError (Zenoh could not
+    open, e.g. the port is taken)."""
+
+    def __init__(self, settings: Any, robot_id: str, effective_config: dict):
+        import zenoh
+
+        if not isinstance(robot_id, str) or not ROBOT_ID_RE.match(robot_id):
+            raise ConfigError([f"<telemetry>: robot_id: {robot_id!r} cannot be a key segment "
+                               f"(allowed: letters, digits, _ and -)"])
+        conf = zenoh_config(settings)
+        super().__init__(robot_id, getattr(settings, "every_n_frames", 1))
+        self._zenoh = zenoh
+        self._lock = threading.Lock()
+        self._last_log = -float("inf")
+        self._suppressed = 0
+        self._config_json = dumps(effective_config)
+        self._publishers: dict[str, Any] = {}
+        self._token = None
+        self._queryable = None
+        try:
+            self.session = zenoh.open(conf)
+        except Exception as e:  # zenoh.ZError
+            where = ", ".join(list(getattr(settings, "listen", ())) +
+                              list(getattr(settings, "connect", ()))) or "no endpoint"
+            raise AmsipError(f"telemetry: cannot open the Zenoh session ({settings.mode} on "
+                             f"{where}): {e} (is another amsipd using the port? change "
+                             f"telemetry.listen)") from None
+        try:
+            enc = zenoh.Encoding.APPLICATION_JSON
+            for topic in TOPICS:
+                self._publishers[topic] = self.session.declare_publisher(
+                    key(robot_id, topic), encoding=enc,
+                    congestion_control=zenoh.CongestionControl.DROP)
+            self._token = self.session.liveliness().declare_token(key(robot_id, ALIVE))
+            self._queryable = self.session.declare_queryable(key(robot_id, CONFIG),
+                                                             self._on_query)
+        except Exception as e:
+            self.close()
+            raise AmsipError(f"telemetry: cannot declare the keys under "
+                             f"{key(robot_id, '')}: {e}") from None
+
+    # -- config queryable --------------------------------------------------------------------
+    def set_effective_config(self, effective_config: dict) -> None:
+        """Replace what the config queryable answers (after a SIGHUP reload)."""
+        self._config_json = dumps(effective_config)
+
+    def _on_query(self, query) -> None:
+        try:
+            query.reply(key(self.robot_id, CONFIG), self._config_json,
+                        encoding=self._zenoh.Encoding.APPLICATION_JSON)
+        except Exception as e:  # a callback in Zenoh's thread: never let it escape
+            self._error(f"config query: {e}")
+
+    # -- publishing --------------------------------------------------------------------------
+    def publish(self, topic: str, payload: dict) -> None:
+        """Stamp and put one sample; cheap (non-blocking put, congestion control DROP) and never
+        raising."""
+        try:
+            pub = self._publishers.get(topic)
+            if pub is None:
+                if self.closed:
+                    return
+                raise KeyError(f"unknown topic {topic!r} (allowed: {', '.join(TOPICS)})")
+            with self._lock:
+                msg = self._stamp(topic, payload)
+            pub.put(dumps(msg))
+        except Exception as e:
+            self._error(f"publish {topic}: {e}")
+
+    def _error(self, what: str) -> None:
+        self.errors += 1
+        now = time.monotonic()
+        if now - self._last_log >= ERROR_LOG_INTERVAL_S:
+            more = f" ({self._suppressed} more since the last report)" if self._suppressed else ""
+            log.warning("telemetry: %s; %d errors so far%s", what, self.errors, more)
+            self._last_log = now
+            self._suppressed = 0
+        else:
+            self._suppressed += 1
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        pubs, self._publishers = self._publishers, {}
+        for obj in [*pubs.values(), self._token, self._queryable]:
+            if obj is not None:
+                try:
+                    obj.undeclare()
+                except Exception:
+                    pass
+        self._token = self._queryable = None
+        session = getattr(self, "session", None)
+        if session is not None:
+            try:
+                session.close()
+            except Exception:
+                pass
+
+
+class NullTelemetry(_Base):
+    """A stand-in with Telemetry's methods and no network: ``last[topic]`` is the last stamped
+    payload, ``count[topic]`` how many were published."""
+
+    def __init__(self, settings: Any = None, robot_id: str = "test",
+                 effective_config: dict | None = None):
+        super().__init__(robot_id, getattr(settings, "every_n_frames", 1))
+        self.effective_config = effective_config or {}
+        self.last: dict[str, dict] = {}
+        self.count: dict[str, int] = {t: 0 for t in TOPICS}
+
+    def set_effective_config(self, effective_config: dict) -> None:
+        self.effective_config = effective_config
+
+    def publish(self, topic: str, payload: dict) -> None:
+        if self.closed:
+            return
+        if topic not in TOPICS:
+            self.errors += 1
+            return
+        try:
+            msg = json.loads(dumps(self._stamp(topic, payload)))  # what a subscriber would see
+        except Exception:
+            self.errors += 1
+            return
+        self.last[topic] = msg
+        self.count[topic] += 1
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def open_telemetry(cfg: DaemonConfig, effective_config: dict) -> Telemetry:
+    """The daemon's telemetry session from its ``telemetry`` section."""
+    t = cfg.telemetry
+    return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(t.connect),
+                                       every_n_frames=t.every_n_frames), cfg.robot_id, effective_config)

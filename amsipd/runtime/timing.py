@@ -1,0 +1,116 @@
+"""Cycle timing on absolute deadlines (monotonic clock) and its statistics.
+
+A loop asks :class:`Metronome` for the next deadline, sleeps until it, and records how late it
+woke and how long its work took. Nothing is allocated per cycle: samples go into preallocated
+ring buffers.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+class CycleStats:
+    """Ring buffers of wake-up lateness and work time (s), and counters.
+
+    Wake-ups later than ``event_s`` are also kept with their deadline (monotonic ns) in a small
+    ring of stall events, so a stall can be lined up with other loops or a machine probe."""
+
+    def __init__(self, capacity: int = 8192, event_s: float = 2e-3, event_capacity: int = 4096):
+        self.late = np.zeros(capacity)
+        self.work = np.zeros(capacity)
+        self.missed = np.zeros(capacity, np.int32)  # deadlines skipped before this cycle
+        self.n = 0
+        self.overruns = 0
+        self.max_late = 0.0
+        self.event_s = event_s
+        self.event_deadline_ns = np.zeros(event_capacity, np.int64)
+        self.event_late = np.zeros(event_capacity)
+        self.n_events = 0
+
+    def add(self, late_s: float, work_s: float, missed: int = 0, deadline_ns: int = 0) -> None:
+        i = self.n % self.late.shape[0]
+        self.late[i] = late_s
+        self.work[i] = work_s
+        self.missed[i] = missed
+        self.overruns += missed
+        self.n += 1
+        if late_s > self.max_late:
+            self.max_late = late_s
+        if late_s >= self.event_s:
+            j = self.n_events % self.event_late.shape[0]
+            self.event_deadline_ns[j] = deadline_ns
+            self.event_late[j] = late_s
+            self.n_events += 1
+
+    def events(self) -> tuple[np.ndarray, np.ndarray]:
+        """(deadline monotonic ns, lateness s) of the kept stall events, oldest first."""
+        cap = self.event_late.shape[0]
+        k = min(self.n_events, cap)
+        idx = (self.n_events - k + np.arange(k)) % cap
+        return self.event_deadline_ns[idx], self.event_late[idx]
+
+    def window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lateness, work, missed) of the cycles kept, oldest first."""
+        k = min(self.n, self.late.shape[0])
+        start = self.n % self.late.shape[0] if self.n > k else 0
+        order = (np.arange(k) + start) % self.late.shape[0]
+        return self.late[order], self.work[order], self.missed[order]
+
+    def recent(self, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The last ``count`` (lateness, work) samples, without sorting the whole buffer."""
+        k = min(count, self.n, self.late.shape[0])
+        idx = (self.n - k + np.arange(k)) % self.late.shape[0]
+        return self.late[idx], self.work[idx]
+
+    def summary(self, last: int | None = None) -> dict:
+        """Percentiles over the last ``last`` cycles (all kept ones when None: that sorts the
+        whole buffer, so the loops ask for a short recent window); max and overruns since start."""
+        late, work = self.recent(last) if last is not None else self.window()[:2]
+        if late.size == 0:
+            return {"cycles": 0, "overruns": self.overruns}
+        return {
+            "cycles": self.n,
+            "overruns": self.overruns,
+            "lateness_p50_s": float(np.percentile(late, 50)),
+            "lateness_p99_s": float(np.percentile(late, 99)),
+            "lateness_max_s": float(self.max_late),
+            "work_p50_s": float(np.percentile(work, 50)),
+            "work_p99_s": float(np.percentile(work, 99)),
+            "work_max_s": float(work.max()),
+        }
+
+
+class Metronome:
+    """Absolute deadlines t0 + k / rate on the monotonic clock. ``wait()`` sleeps until the next
+    one and returns the lateness (s); a deadline already missed by a whole period counts as an
+    overrun and the schedule skips ahead (it never bursts to catch up)."""
+
+    def __init__(self, rate_hz: float, stats: CycleStats, t0_ns: int | None = None):
+        self.period_ns = int(round(1e9 / rate_hz))
+        self.next_ns = (time.monotonic_ns() if t0_ns is None else t0_ns) + self.period_ns
+        self.stats = stats
+        self.work_start_ns = 0
+
+    def wait(self, stop=None) -> float:
+        """Sleep until the next deadline (``stop``: an Event that skips the sleep once set)."""
+        now = time.monotonic_ns()
+        if self.work_start_ns:
+            work = (now - self.work_start_ns) / 1e9
+        else:
+            work = 0.0
+        missed = 0
+        if now > self.next_ns + self.period_ns:  # missed a whole cycle: skip, do not burst
+            missed = int((now - self.next_ns) // self.period_ns)
+            self.next_ns += missed * self.period_ns
+        delay = self.next_ns - now
+        if delay > 0 and not (stop is not None and stop.is_set()):
+            time.sleep(delay / 1e9)  # clock_nanosleep: tighter wake-ups than Event.wait
+        woke = time.monotonic_ns()
+        late = max(0.0, (woke - self.next_ns) / 1e9)
+        self.stats.add(late, work, missed, self.next_ns)
+        self.next_ns += self.period_ns
+        self.work_start_ns = woke
+        return late

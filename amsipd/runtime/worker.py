@@ -1,0 +1,504 @@
+"""The optimizer side of the daemon: one :class:`FrameOptimizer` frame per request, in a thread
+(:class:`ThreadWorker`) or in a child process (:class:`ProcessWorker`, ``optimizer.isolation:
+process``) so that its Python work does not hold the control thread's GIL.
+
+Both take a request (path time, the actual configuration, the newest workpiece) without waiting,
+publish their newest :class:`OptimizerResult` through a latest-value slot, and show that they are
+alive (:meth:`health`): the daemon never waits on them, and one that dies, fails or stalls past
+its bound is reported in bounded time.
+
+The process worker shares one anonymous memory region with its child (:mod:`amsipd.runtime.shm`:
+request, workpiece, GA parameters, result and status slots, each a seqlock) and a pipe: a byte
+per request wakes the child, and the pipe's end is the child's lifeline (end of file: the daemon
+is gone, leave). The child also asks the kernel for SIGKILL when its parent dies
+(``PR_SET_PDEATHSIG``) and ignores SIGINT and SIGTERM, so a signal to the whole process group
+(Ctrl-C, ``systemctl stop``) is handled by the daemon alone, which then ends the child itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..core.model import Workpiece
+from ..core.world import World, load_world
+from ..errors import OptimizerError
+from ..preview.pipeline import FramePlan, FrameOptimizer
+from ..schema.models import GAConfig
+from . import shm
+
+log = logging.getLogger("amsipd.optimizer")
+
+POLL_S = 0.05  # a worker's idle wake-up, and so its heartbeat period (s)
+STATE_STARTING, STATE_READY, STATE_FAILED = 0, 1, 2
+MESSAGE_BYTES = 1000
+GA_JSON_BYTES = 2048
+
+
+@dataclass(frozen=True)
+class OptimizerResult:
+    """One frame's result: the imaginary arm's configuration q_d(t*) (rad) the actual arm is
+    pulled towards, with what the GA and the selector found."""
+
+    seq: int  # counts results from 1
+    t_done_s: float  # monotonic time it was computed (s)
+    t_path_s: float  # path time of the request (s)
+    q_target: np.ndarray
+    S: float  # GA best at t*
+    S_reachable: float
+    E: float
+    U: float
+    generation: int
+    mean_S: float
+    eval_time_s: float
+    source: int  # 0 held, else amsipd.preview.pipeline.SOURCES
+    workpiece_version: int
+
+
+def result_of(plan: FramePlan, seq: int, t_path_s: float, workpiece_version: int) -> OptimizerResult:
+    b = plan.best
+    nan = float("nan")
+    return OptimizerResult(seq, time.monotonic(), t_path_s, np.asarray(plan.q_target, float).copy(),
+                           plan.S, plan.S_reachable, nan if b is None else b.E,
+                           nan if b is None else b.U, 0 if b is None else b.generation,
+                           nan if b is None else b.mean_S, plan.eval_time_s, plan.source,
+                           workpiece_version)
+
+
+class OptimizerWorker(Protocol):
+    """What the daemon needs of an optimizer worker (thread or process)."""
+
+    last: OptimizerResult | None
+
+    def start(self, stop: threading.Event, timeout_s: float) -> None: ...
+
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None: ...
+
+    def latest(self) -> OptimizerResult | None: ...
+
+    def health(self, now_s: float) -> str | None: ...
+
+    def retune(self, ga_cfg: GAConfig) -> None: ...
+
+    def stop(self, timeout_s: float = 0.5) -> None: ...
+
+
+def warm_up(opt: FrameOptimizer) -> None:
+    """One frame at the path's start, so that every kernel the frames use is loaded (or
+    compiled) now and not in the first real frame."""
+    sc = opt.world.scene
+    q0 = opt.fitness(opt.ga.genes[:1], sc.path.position(0.0)).q[0]
+    opt.step(0.0, q0)
+
+
+# --------------------------------------------------------------------------- thread
+
+
+class ThreadWorker:
+    """The frame optimizer in a thread of the daemon."""
+
+    def __init__(self, world: World, ga_cfg: GAConfig | None, seed: int = 0, stall_s: float = 0.5):
+        self.world, self.ga_cfg, self.seed, self.stall_s = world, ga_cfg, seed, stall_s
+        self.opt: FrameOptimizer | None = None
+        self.last: OptimizerResult | None = None
+        self.error: str | None = None
+        self.heartbeat_s = time.monotonic()
+        self._request: tuple | None = None
+        self._pending_cfg: GAConfig | None = None
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="optimizer", daemon=True)
+
+    def start(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
+        self.opt = FrameOptimizer(self.world, self.ga_cfg, self.seed)
+        warm_up(self.opt)
+        self.heartbeat_s = time.monotonic()
+        self._thread.start()
+
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None:
+        self._request = (t_path_s, np.array(q_rad, float), workpiece)
+        self._wake.set()
+
+    def latest(self) -> OptimizerResult | None:
+        return self.last
+
+    def retune(self, ga_cfg: GAConfig) -> None:
+        self._pending_cfg = ga_cfg
+        self._wake.set()
+
+    def health(self, now_s: float) -> str | None:
+        if self.error is not None:
+            return f"the optimizer raised {self.error}"
+        if self._thread.ident is not None and not self._thread.is_alive() and not self._stop.is_set():
+            return "the optimizer thread ended"
+        age = now_s - self.heartbeat_s
+        if age > self.stall_s:
+            return f"the optimizer thread has shown no life for {age:.2f} s (limit {self.stall_s} s)"
+        return None
+
+    def _loop(self) -> None:
+        seq = 0
+        done = None
+        while not self._stop.is_set():
+            self._wake.wait(POLL_S)
+            self._wake.clear()
+            self.heartbeat_s = time.monotonic()
+            try:
+                cfg, self._pending_cfg = self._pending_cfg, None
+                if cfg is not None:
+                    self.opt.retune(cfg)
+                req = self._request
+                if req is None or req is done or self._stop.is_set():
+                    continue
+                done = req
+                t_path, q, wp = req
+                self.opt.use_workpiece(wp)
+                seq += 1
+                self.last = result_of(self.opt.step(t_path, q), seq, t_path, wp.version)
+                self.heartbeat_s = time.monotonic()
+            except Exception as e:  # reported through health(); the daemon stops the arm
+                self.error = f"{type(e).__name__}: {e}"
+                return
+
+    def stop(self, timeout_s: float = 0.5) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread.ident is not None:
+            self._thread.join(timeout_s)
+
+
+# --------------------------------------------------------------------------- process
+
+
+def process_slots(n: int, polygon_cap: int, boxes_cap: int, cells_cap: int) -> shm.Slots:
+    """The layout of the region a ProcessWorker shares with its child, written once."""
+    f8 = "f8"
+    return shm.Slots({
+        "request": shm.record_dtype(("seq", "i8"), ("t_path_s", f8), ("q_rad", f8, (n,)),
+                                    ("workpiece_version", "i8")),
+        "workpiece": shm.record_dtype(("version", "i8"), ("n_polygon", "i8"), ("n_boxes", "i8"),
+                                      ("nx", "i8"), ("ny", "i8"), ("origin_m", f8, (2,)),
+                                      ("h_m", f8), ("polygon_m", f8, (polygon_cap, 2)),
+                                      ("boxes_m", f8, (boxes_cap, 2, 3)),
+                                      ("grid", "i1", (cells_cap,))),
+        "ga": shm.record_dtype(("length", "i8"), ("json", "u1", (GA_JSON_BYTES,))),
+        "result": shm.record_dtype(("seq", "i8"), ("t_done_s", f8), ("t_path_s", f8),
+                                   ("S", f8), ("S_reachable", f8), ("E", f8), ("U", f8),
+                                   ("generation", "i8"), ("mean_S", f8), ("eval_time_s", f8),
+                                   ("source", "i8"), ("workpiece_version", "i8"),
+                                   ("q_target", f8, (n,))),
+        "status": shm.record_dtype(("state", "i8"), ("heartbeat_s", f8), ("length", "i8"),
+                                   ("message", "u1", (MESSAGE_BYTES,))),
+    })
+
+
+def pack_workpiece(wp: Workpiece, dtype: np.dtype) -> np.ndarray:
+    """A workpiece as one record of the ``workpiece`` slot; OptimizerError when it does not fit."""
+    rec = np.zeros(1, dtype)
+    r = rec[0]
+    poly, boxes, grid = wp.polygon_m, wp.boxes_m, wp.grid
+    caps = (r["polygon_m"].shape[0], r["boxes_m"].shape[0], r["grid"].shape[0])
+    if poly.shape[0] > caps[0] or boxes.shape[0] > caps[1] or grid.size > caps[2]:
+        raise OptimizerError(f"the workpiece ({poly.shape[0]} vertices, {boxes.shape[0]} boxes, "
+                             f"{grid.size} grid cells) exceeds the optimizer's shared memory "
+                             f"({caps[0]}, {caps[1]}, {caps[2]}); raise "
+                             "optimizer.workpiece_capacity_cells")
+    r["version"], r["n_polygon"], r["n_boxes"] = wp.version, poly.shape[0], boxes.shape[0]
+    r["nx"], r["ny"] = grid.shape
+    r["origin_m"], r["h_m"] = wp.grid_origin_m, wp.grid_h_m
+    r["polygon_m"][: poly.shape[0]] = poly
+    r["boxes_m"][: boxes.shape[0]] = boxes
+    r["grid"][: grid.size] = grid.reshape(-1)
+    return rec
+
+
+def unpack_workpiece(r: np.void) -> Workpiece:
+    nx, ny = int(r["nx"]), int(r["ny"])
+    grid = np.array(r["grid"][: nx * ny]).reshape(nx, ny)
+    return Workpiece(np.array(r["polygon_m"][: int(r["n_polygon"])]),
+                     np.array(r["boxes_m"][: int(r["n_boxes"])]), grid,
+                     (float(r["origin_m"][0]), float(r["origin_m"][1])), float(r["h_m"]),
+                     int(r["version"]))
+
+
+def _text(r: np.void, field: str = "message") -> str:
+    return bytes(r[field][: int(r["length"])]).decode("utf-8", "replace")
+
+
+class ProcessWorker:
+    """The frame optimizer in a child process (``python -m amsipd.runtime.optimizer_process``).
+
+    Parameters: ``scene`` the scene name or path the child loads; ``ga_cfg``; ``n`` the joint
+    count; ``workpiece`` the first workpiece (sets the shared memory's capacity together with
+    ``cells_capacity``); ``stall_s`` how long the child may show no life before :meth:`health`
+    reports it.
+    """
+
+    def __init__(self, scene: str, ga_cfg: GAConfig | None, n: int, workpiece: Workpiece,
+                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22):
+        self.scene, self.ga_cfg, self.n, self.seed, self.stall_s = scene, ga_cfg, n, seed, stall_s
+        self.caps = (max(4096, workpiece.polygon_m.shape[0]), max(64, workpiece.boxes_m.shape[0]),
+                     max(cells_capacity, workpiece.grid.size))
+        self.slots = process_slots(n, *self.caps)
+        self.region = shm.SharedRegion(self.slots.size)
+        self.req, self.res, self.wp, self.ga, self.status = (
+            self.slots.slot(self.region, k) for k in ("request", "result", "workpiece", "ga", "status"))
+        self._req_rec = np.zeros(1, self.req.dtype)
+        self._res_out = np.zeros(1, self.res.dtype)
+        self._status_out = np.zeros(1, self.status.dtype)
+        self._wp_version = -1
+        self._workpiece = workpiece
+        self._seq = 0
+        self.last: OptimizerResult | None = None
+        self.proc: subprocess.Popen | None = None
+        self._wake_w: int | None = None
+        self._stopping = False
+
+    # -- start -----------------------------------------------------------------------------------
+    def start(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
+        """Start the child and wait (at most ``timeout_s``, or until ``stop`` is set) until it has
+        loaded its kernels. Raises OptimizerError naming what went wrong."""
+        self._put_workpiece(self._workpiece)
+        wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
+        os.set_blocking(self._wake_w, False)
+        cmd = [sys.executable, "-m", "amsipd.runtime.optimizer_process", "--scene", self.scene,
+               "--ga-json", self.ga_cfg.model_dump_json() if self.ga_cfg else "",
+               "--seed", str(self.seed), "--n", str(self.n), "--fd", str(self.region.fd),
+               "--size", str(self.region.size), "--wake-fd", str(wake_r),
+               "--caps", ",".join(map(str, self.caps)), "--parent", str(os.getpid())]
+        try:
+            self.proc = subprocess.Popen(cmd, pass_fds=(self.region.fd, wake_r),
+                                         stdin=subprocess.DEVNULL)
+        except OSError as e:
+            raise OptimizerError(f"the optimizer process did not start: {e}") from None
+        finally:
+            os.close(wake_r)
+        t_end = time.monotonic() + timeout_s
+        while True:
+            st = self.status.read(self._status_out)
+            if st is not None and st["state"] == STATE_READY:
+                return
+            why = self._start_problem(st, t_end)
+            if why is not None or stop.is_set():
+                self.stop(0.5)
+                raise OptimizerError(why or "start-up interrupted (stop requested)")
+            stop.wait(0.02)
+
+    def _start_problem(self, st, t_end: float) -> str | None:
+        if st is not None and st["state"] == STATE_FAILED:
+            return f"the optimizer process failed to start: {_text(st)}"
+        code = self.proc.poll()
+        if code is not None:
+            return f"the optimizer process ended during start-up ({_exit_text(code)})"
+        if time.monotonic() > t_end:
+            return ("the optimizer process did not finish loading in time (a cold numba cache "
+                    "compiles for a minute: run `amsipd warm-up` once, or raise "
+                    "optimizer.start_timeout_s)")
+        return None
+
+    # -- requests and results --------------------------------------------------------------------
+    def _put_workpiece(self, wp: Workpiece) -> None:
+        self.wp.write(pack_workpiece(wp, self.wp.dtype))
+        self._wp_version = wp.version
+
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None:
+        """Hand the child a new frame; never waits (a child that lags misses the wake-up byte
+        and takes the newest request when it comes back)."""
+        if workpiece.version != self._wp_version:
+            self._put_workpiece(workpiece)
+        self._seq += 1
+        r = self._req_rec[0]
+        r["seq"], r["t_path_s"], r["q_rad"], r["workpiece_version"] = (
+            self._seq, t_path_s, q_rad, workpiece.version)
+        self.req.write(self._req_rec)
+        try:
+            os.write(self._wake_w, b"\0")
+        except (BlockingIOError, OSError):
+            pass  # the pipe is full (the child lags) or gone (health() reports it)
+
+    def latest(self) -> OptimizerResult | None:
+        """The newest result (for one polling thread: the control thread; others read
+        ``last``)."""
+        r = self.res.read(self._res_out)
+        if r is not None and (self.last is None or r["seq"] != self.last.seq):
+            self.last = OptimizerResult(
+                int(r["seq"]), float(r["t_done_s"]), float(r["t_path_s"]), np.array(r["q_target"]),
+                float(r["S"]), float(r["S_reachable"]), float(r["E"]), float(r["U"]),
+                int(r["generation"]), float(r["mean_S"]), float(r["eval_time_s"]),
+                int(r["source"]), int(r["workpiece_version"]))
+        return self.last
+
+    def retune(self, ga_cfg: GAConfig) -> None:
+        """New GA parameters for the child, applied at its next frame."""
+        data = ga_cfg.model_dump_json().encode()
+        rec = np.zeros(1, self.ga.dtype)
+        rec[0]["length"] = len(data)
+        rec[0]["json"][: len(data)] = np.frombuffer(data, np.uint8)
+        self.ga.write(rec)
+        self.ga_cfg = ga_cfg
+
+    # -- health and stop -------------------------------------------------------------------------
+    def health(self, now_s: float) -> str | None:
+        """None while the child runs and shows life; else what is wrong (one line)."""
+        if self.proc is None:
+            return "the optimizer process was not started"
+        code = self.proc.poll()
+        if code is not None:
+            return f"the optimizer process ended ({_exit_text(code)})"
+        st = self.status.read(self._status_out)
+        if st is None:
+            return None
+        if st["state"] == STATE_FAILED:
+            return f"the optimizer process failed: {_text(st)}"
+        age = now_s - float(st["heartbeat_s"])
+        if age > self.stall_s:
+            return f"the optimizer process has shown no life for {age:.2f} s (limit {self.stall_s} s)"
+        return None
+
+    def stop(self, timeout_s: float = 0.5) -> None:
+        """End the child: close its lifeline, wait ``timeout_s``, then SIGKILL. Idempotent."""
+        if self._stopping:
+            return
+        self._stopping = True
+        if self._wake_w is not None:
+            os.close(self._wake_w)
+            self._wake_w = None
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                log.warning("the optimizer process did not leave within %.1f s: killing it", timeout_s)
+                self.proc.kill()
+                try:
+                    self.proc.wait(1.0)
+                except subprocess.TimeoutExpired:
+                    log.error("the optimizer process (pid %d) survived SIGKILL for 1 s", self.proc.pid)
+        self.req = self.res = self.wp = self.ga = self.status = None
+        self.region.close()
+
+
+def _exit_text(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | None,
+                seed: int = 0, stall_s: float = 0.5) -> OptimizerWorker:
+    if isolation == "process":
+        return ProcessWorker(scene, ga_cfg, world.arm.n, world.scene.workpiece, seed, stall_s)
+    return ThreadWorker(world, ga_cfg, seed, stall_s)
+
+
+# --------------------------------------------------------------------------- the child
+
+
+def child_main(argv: list[str]) -> int:
+    """The child process of a ProcessWorker (``python -m amsipd.runtime.optimizer_process``)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="amsipd.runtime.optimizer_process")
+    for name in ("--scene", "--ga-json", "--caps"):
+        ap.add_argument(name, required=True)
+    for name in ("--seed", "--n", "--fd", "--size", "--wake-fd", "--parent"):
+        ap.add_argument(name, type=int, required=True)
+    a = ap.parse_args(argv)
+    _die_with_parent(a.parent)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)  # the daemon ends this process, not the group's signal
+    region = shm.SharedRegion.attach(a.fd, a.size)
+    slots = process_slots(a.n, *(int(c) for c in a.caps.split(",")))
+    status = slots.slot(region, "status")
+    st = np.zeros(1, status.dtype)
+
+    def tell(state: int, message: str = "") -> None:
+        st[0]["state"], st[0]["heartbeat_s"] = state, time.monotonic()
+        data = message.encode()[:MESSAGE_BYTES]
+        st[0]["length"] = len(data)
+        st[0]["message"][: len(data)] = np.frombuffer(data, np.uint8)
+        status.write(st)
+
+    tell(STATE_STARTING)
+    try:
+        ga_cfg = GAConfig.model_validate_json(a.ga_json) if a.ga_json else None
+        opt = FrameOptimizer(load_world(a.scene), ga_cfg, a.seed)
+        _serve(opt, slots, region, a.wake_fd, tell)
+    except Exception as e:
+        tell(STATE_FAILED, f"{type(e).__name__}: {e}")
+        import traceback
+
+        traceback.print_exc()
+        return 1
+    return 0
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """SIGKILL from the kernel when the parent dies (Linux), and leave now if it already has."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(0)
+
+
+def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake_fd: int,
+           tell) -> None:
+    """The child's loop: wait for a wake-up byte (or POLL_S), show life, apply new GA
+    parameters, and answer the newest request; end of file on the pipe ends it."""
+    req, wps, gas, res = (slots.slot(region, k) for k in ("request", "workpiece", "ga", "result"))
+    req_out, wp_out, ga_out = (np.zeros(1, s.dtype) for s in (req, wps, gas))
+    res_rec = np.zeros(1, res.dtype)
+    w = wps.read(wp_out)
+    if w is not None:
+        opt.use_workpiece(unpack_workpiece(w))
+    warm_up(opt)
+    tell(STATE_READY)
+    done_seq, ga_seen, out_seq = 0, 0, 0
+    while True:
+        ready, _, _ = select.select([wake_fd], [], [], POLL_S)
+        if ready and not os.read(wake_fd, 4096):
+            return  # the daemon closed the pipe or is gone
+        tell(STATE_READY)
+        if gas.count != ga_seen:
+            g = gas.read(ga_out)
+            if g is not None:
+                ga_seen = gas.count
+                opt.retune(GAConfig.model_validate_json(_text(g, "json")))
+        r = req.read(req_out)
+        if r is None or int(r["seq"]) == done_seq:
+            continue
+        version = int(r["workpiece_version"])
+        if version != opt.workpiece.version:
+            w = wps.read(wp_out)
+            if w is None or int(w["version"]) != version:
+                continue  # the workpiece is being written: take the request at the next wake-up
+            opt.use_workpiece(unpack_workpiece(w))
+        done_seq = int(r["seq"])
+        t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
+        plan = opt.step(t_path, q)
+        out_seq += 1
+        o = res_rec[0]
+        o["seq"], o["t_done_s"], o["t_path_s"] = out_seq, time.monotonic(), t_path
+        o["S"], o["S_reachable"], o["source"], o["workpiece_version"] = (
+            plan.S, plan.S_reachable, plan.source, version)
+        b = plan.best
+        o["E"], o["U"], o["mean_S"] = (np.nan, np.nan, np.nan) if b is None else (b.E, b.U, b.mean_S)
+        o["generation"] = 0 if b is None else b.generation
+        o["eval_time_s"], o["q_target"] = plan.eval_time_s, plan.q_target
+        res.write(res_rec)

@@ -1,0 +1,258 @@
+"""The configuration models of robots and scenes (pydantic v2).
+
+Unknown keys are rejected everywhere; values are immutable. Units are in the field names
+(``_m``, ``_deg``, ``_rad_s``, ``_s``). Reading files and reporting problems is
+:mod:`amsipd.schema.loading`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+# strict: YAML's true/on/yes or a quoted "1.0" is not a number (an integer still is)
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+Vec2 = tuple[FiniteFloat, FiniteFloat]
+Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+
+
+class FieldProblem(ValueError):
+    """Raised by a model-level check to blame one field (a dotted path below the model)."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(message)
+
+
+class Strict(BaseModel):
+    """Base of every configuration model: unknown keys are errors, values are immutable."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------- robot
+
+
+class Joint(Strict):
+    name: str
+    position_limits_deg: tuple[FiniteFloat, FiniteFloat]
+    velocity_limit_rad_s: PositiveFloat
+
+    @field_validator("position_limits_deg")
+    @classmethod
+    def _low_le_high(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError(f"low {v[0]} > high {v[1]} (allowed: [low, high] with low <= high)")
+        return v
+
+
+class DHLink(Strict):
+    """One row of a standard Denavit-Hartenberg table: T = Rz(theta) Tz(d) Tx(a) Rx(alpha)."""
+
+    alpha_deg: FiniteFloat
+    a_m: FiniteFloat
+    d_m: FiniteFloat
+    theta_offset_deg: FiniteFloat = 0.0
+
+
+class Segment(Strict):
+    """A link carrying specified points s_ij: from the origin of one frame to that of another."""
+
+    from_frame: Annotated[int, Field(ge=0)]
+    to_frame: Annotated[int, Field(ge=0)]
+    penetration_only: bool = False
+
+
+class SpecifiedPoints(Strict):
+    per_link: Annotated[int, Field(ge=1, le=1000)]
+    links: Annotated[list[Segment], Field(min_length=1)]
+
+
+class Robot(Strict):
+    """A serial arm of revolute joints: a planar chain (link lengths) or a DH chain.
+
+    Frame k is the end of link k (planar) or the origin of DH frame k; frame 0 is the base and
+    frame n the hand. ``amsi_points`` are frame indices (SPEC section 1).
+    """
+
+    name: str
+    kind: Literal["planar", "dh"]
+    links_m: list[PositiveFloat] | None = None
+    dh: list[DHLink] | None = None
+    joints: Annotated[list[Joint], Field(min_length=2)]
+    amsi_points: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1)]
+    specified_points: SpecifiedPoints
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Robot":
+        if self.kind == "planar":
+            if self.links_m is None or self.dh is not None:
+                raise FieldProblem("links_m", "a planar robot needs links_m and no dh (allowed: links_m)")
+            n_links = len(self.links_m)
+        else:
+            if self.dh is None or self.links_m is not None:
+                raise FieldProblem("dh", "a dh robot needs dh and no links_m (allowed: dh)")
+            n_links = len(self.dh)
+        if len(self.joints) != n_links:
+            raise FieldProblem(
+                "joints", f"{len(self.joints)} joints for {n_links} links (allowed: one joint per link)"
+            )
+        for i, k in enumerate(self.amsi_points):
+            if k >= n_links:
+                raise FieldProblem(
+                    f"amsi_points.{i}", f"frame {k} is the hand or beyond (allowed: 1..{n_links - 1})"
+                )
+        for i, s in enumerate(self.specified_points.links):
+            if not (s.from_frame < s.to_frame <= n_links):
+                raise FieldProblem(
+                    f"specified_points.links.{i}",
+                    f"segment {s.from_frame}->{s.to_frame} "
+                    f"(allowed: 0 <= from_frame < to_frame <= {n_links})",
+                )
+        return self
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return len(self.joints)
+
+    @property
+    def m(self) -> int:
+        """Task dimension: hand position only (2 planar, 3 spatial)."""
+        return 2 if self.kind == "planar" else 3
+
+
+# --------------------------------------------------------------------------- scene
+
+
+class Box(Strict):
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Box":
+        if any(lo >= hi for lo, hi in zip(self.min_m, self.max_m)):
+            raise ValueError(f"min_m {self.min_m} not below max_m {self.max_m} (allowed: min < max)")
+        return self
+
+
+class SceneObject(Strict):
+    """The workpiece: a 2D polygon (planar scenes) or axis-aligned boxes (spatial scenes)."""
+
+    polygon_m: Annotated[list[Vec2], Field(min_length=3)] | None = None
+    boxes: Annotated[list[Box], Field(min_length=1)] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "SceneObject":
+        if (self.polygon_m is None) == (self.boxes is None):
+            raise ValueError("give exactly one of polygon_m, boxes (allowed: polygon_m | boxes)")
+        return self
+
+    @property
+    def dim(self) -> int:
+        return 2 if self.polygon_m is not None else 3
+
+
+class Potential(Strict):
+    """Potential bands of eqs. 9-10: band u_0 is inside, u_k is (k-1) dh <= d < k dh."""
+
+    dh_m: PositiveFloat
+    v0: FiniteFloat
+    v: Annotated[list[FiniteFloat], Field(min_length=1)]
+
+    @field_validator("v")
+    @classmethod
+    def _increasing_to_zero(cls, v: list[float], info) -> list[float]:
+        v0 = info.data.get("v0")
+        seq = ([v0] if v0 is not None else []) + list(v)
+        if any(a >= b for a, b in zip(seq, seq[1:])) or seq[-1] >= 0:
+            raise ValueError(
+                f"v0, v = {seq} is not increasing towards 0 (allowed: v0 < v1 < ... < vk < 0)"
+            )
+        return v
+
+
+class PathConfig(Strict):
+    """The hand path: a polyline at a constant speed, or a straight line (eq. 26)."""
+
+    kind: Literal["polyline", "line"]
+    points_m: Annotated[list[list[FiniteFloat]], Field(min_length=2)] | None = None
+    speed_m_s: PositiveFloat | None = None
+    start_m: list[FiniteFloat] | None = None
+    velocity_m_s: list[FiniteFloat] | None = None
+    duration_s: PositiveFloat | None = None
+
+    @model_validator(mode="after")
+    def _fields_for_kind(self) -> "PathConfig":
+        need = {"polyline": ("points_m", "speed_m_s"), "line": ("start_m", "velocity_m_s", "duration_s")}
+        for k, fields in need.items():
+            for f in fields:
+                present = getattr(self, f) is not None
+                if k == self.kind and not present:
+                    raise FieldProblem(f, f"kind {k} needs it (allowed: {', '.join(fields)})")
+                if k != self.kind and present:
+                    raise FieldProblem(
+                        f, f"does not belong to kind {self.kind} (allowed: {', '.join(need[self.kind])})"
+                    )
+        if self.kind == "polyline":
+            dims = {len(p) for p in self.points_m}
+            if len(dims) != 1 or dims - {2, 3}:
+                raise FieldProblem("points_m", "every point needs the same 2 or 3 coordinates (allowed: 2 or 3)")
+            for a, b in zip(self.points_m, self.points_m[1:]):
+                if math.dist(a, b) == 0:
+                    raise FieldProblem("points_m", f"repeated point {a} (allowed: distinct consecutive points)")
+        elif len(self.start_m) != len(self.velocity_m_s) or len(self.start_m) not in (2, 3):
+            raise FieldProblem("velocity_m_s", "start_m and velocity_m_s need the same 2 or 3 coordinates (allowed: 2 or 3)")
+        return self
+
+    @property
+    def dim(self) -> int:
+        return len(self.points_m[0]) if self.kind == "polyline" else len(self.start_m)
+
+
+class GAConfig(Strict):
+    """The 1-step GA (section 6.2). Defaults chosen by measurement (README, "GA parameters")."""
+
+    population: Annotated[int, Field(ge=2, le=100000)] = 200
+    elite: Annotated[int, Field(ge=1)] = 4
+    tournament: Annotated[int, Field(ge=1, le=16)] = 2
+    crossover_rate: Annotated[float, Field(ge=0, le=1)] = 0.7
+    blend_alpha: Annotated[float, Field(ge=0, le=2)] = 0.25
+    mutation_rate: Annotated[float, Field(ge=0, le=1)] = 0.5
+    mutation_sigma_rad: Annotated[float, Field(gt=0, le=3.2)] = 0.02
+    mutation_sigma_large_rad: Annotated[float, Field(gt=0, le=6.3)] = 0.5
+    large_mutation_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
+    random_immigrants: Annotated[int, Field(ge=0)] = 20
+    actual_immigrant: bool = True
+    dls_iters: Annotated[int, Field(ge=1, le=100)] = 4
+
+    @model_validator(mode="after")
+    def _fits(self) -> "GAConfig":
+        if self.elite + self.random_immigrants + 1 > self.population:
+            raise FieldProblem("elite", f"elite {self.elite} + random_immigrants "
+                               f"{self.random_immigrants} + 1 exceed population {self.population} "
+                               f"(allowed: elite + random_immigrants < population)")
+        return self
+
+
+class ControlConfig(Strict):
+    """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (SPEC s. 2)."""
+
+    kp_per_s: Annotated[float, Field(ge=0, le=1000)] = 30.0
+    kv_per_s: Annotated[float, Field(ge=0, le=100)] = 2.0
+    safety: bool = True
+    clearance_m: Annotated[float, Field(ge=0)] | None = None  # default: the band width dh
+
+
+class Scene(Strict):
+    name: str
+    robot: str
+    object: SceneObject
+    potential: Potential
+    path: PathConfig
+    preview_s: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    optimizer: GAConfig = GAConfig()
+    control: ControlConfig = ControlConfig()

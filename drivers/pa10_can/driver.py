@@ -1,0 +1,470 @@
+"""The ``pa10_can`` arm driver: the PA10's seven servos over any python-can bus, speaking the
+protocol of ``pa10.dbc`` (PROTOCOL.md). One control cycle per write(): seven command frames,
+then the sync; the servo answers each sync with seven status frames, which a python-can
+Notifier hands to a listener that keeps the newest per axis. The HAL contract and nothing else.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+import urllib.parse
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from hal import (
+    STATUS_VELOCITY_LIMIT,
+    ArmDescription,
+    ArmDriver,
+    CommunicationTimeout,
+    DriverConfigError,
+    DriverFault,
+    Lifecycle,
+    LimitFault,
+)
+
+from . import protocol as p
+
+log = logging.getLogger("amsipd.drivers.pa10_can")
+
+VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's limit faults; below it is clamped
+ANGLE_MARGIN_RAD = math.radians(5.0)  # a status angle further past a limit is implausible
+SPEED_PLAUSIBLE = 2.0  # a status speed above 2 x the limit is implausible
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+REJECTS = ("bad_frame", "unknown_id", "bad_length", "out_of_range", "stale", "foreign_controller",
+           "decode_error")
+HUB_SHUTDOWN_S = 2.0  # the longest shutdown() waits for the bus to close
+
+ALLOWED = {
+    "bus": "a mapping for can.Bus(**bus): interface (virtual, remote, socketcan, ...; not "
+           "udp_multicast), channel (remote: ws://127.0.0.1:PORT/), optional bitrate in bit/s "
+           "(default 1000000, used for the bus load) and the interface's own keyword arguments",
+    "control_rate_hz": "a number > 0 (Hz): the rate write() is called at, the daemon's "
+                       "loop.control_rate_hz; default 100",
+    "load_limit": "a number in (0, 1]: the highest bus load accepted (worst-case stuffing); "
+                  "default 0.7",
+    "configure_timeout_s": "a number > 0 (s): how long configure() and activate() wait for every "
+                           "axis; default 1.0",
+    "status_missing_cycles": "an integer >= 1: cycles without an axis's status before the driver "
+                             "faults; default 3",
+    "status_wait_s": "a number >= 0 (s): how long read() waits for fresh statuses when write() "
+                     "is not cycling; default 0.02",
+    "send_timeout_s": "a number > 0 (s): the longest a frame may wait to be sent; default 0.005",
+    "log": "a file path ending .asc or .blf (python-can's writers: every frame sent and "
+           "received), or null; default null",
+    "sim": "a mapping for pa10-servo-sim (ignored by the driver)",
+}
+
+
+class StatusListener(can.Listener):
+    """The Notifier's listener: the newest valid status of each axis with its receive time
+    (``latest[j] = (monotonic s, Status)``, replaced whole: safe to read from any thread), and a
+    count of every frame by what became of it (``counts``). It never blocks and never raises."""
+
+    def __init__(self, lower_counts, upper_counts, speed_max_counts, sink=None):
+        self.codec = p.codec()
+        self.lo, self.hi, self.smax = lower_counts, upper_counts, speed_max_counts
+        self.latest: list[tuple[float, p.Status] | None] = [None] * p.N_AXES
+        self.counts = dict.fromkeys(("status", *REJECTS), 0)
+        self.error: BaseException | None = None
+        self.sync_sent = -1  # the counter of the last sync sent (set by the driver first)
+        self.sink = sink  # a bus log's queue, or None
+        self._cv = threading.Condition()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.sink is not None:
+            self.sink.put(msg)
+        try:
+            kind = self._take(msg)
+        except Exception:  # noqa: BLE001 - a frame must never stop the receive thread
+            kind = "decode_error"
+        self.counts[kind] += 1
+
+    def on_error(self, exc: Exception) -> None:
+        """The bus failed under the Notifier (a closed bus, a hub that went away): kept for the
+        driver to raise; the short sleep keeps a dead bus from spinning the receive thread."""
+        if self.error is None:
+            self.error = exc
+        time.sleep(0.05)
+
+    def _take(self, msg: can.Message) -> str:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            return "bad_frame"
+        j = msg.arbitration_id - p.STATUS_BASE_ID
+        if not 0 <= j < p.N_AXES:
+            known = msg.arbitration_id in (p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS)
+            return "foreign_controller" if known else "unknown_id"
+        if msg.dlc != 8 or len(msg.data) != 8:
+            return "bad_length"
+        st = self.codec.decode_status(j, msg.data)
+        if not self.lo[j] <= st.angle <= self.hi[j] or abs(st.speed) > self.smax[j]:
+            return "out_of_range"
+        sent = self.sync_sent
+        age = (sent - st.echo) & 0xFF
+        prev = self.latest[j]
+        if sent < 0 or age >= 128 or (prev is not None and age >= (sent - prev[1].echo) & 0xFF):
+            return "stale"  # answers no sync of ours, or no newer one than the status kept
+        with self._cv:
+            self.latest[j] = (time.monotonic(), st)
+            self._cv.notify_all()
+        return "status"
+
+    def wait(self, done, timeout_s: float) -> bool:
+        """Wait until ``done(latest)`` holds, at most ``timeout_s``."""
+        with self._cv:
+            return self._cv.wait_for(lambda: done(self.latest), timeout_s)
+
+
+class Pa10CanDriver(ArmDriver):
+    """The PA10 over CAN.
+
+    configure(): opens ``can.Bus(**bus)`` and a Notifier, sends syncs until every axis answered
+    (at most ``configure_timeout_s``). activate(): clear alarms, enter control mode, release the
+    brakes, and wait until every axis reports it. write(qdot): one cycle (7 commands with the
+    alive counter advanced, then the sync); a speed above 1.05 x its limit faults, one below is
+    clamped to the limit. read(): the newest status of each axis with its receive time
+    (``axis_t_s``; ``t_s`` the oldest), after a fresh sync when write() is not cycling.
+    deactivate(): brakes and servo off (STOP).
+
+    Faults (the arm is then stopped: STOP, then zero-speed commands with the brakes engaged):
+    an alarm in an axis's status (LimitFault for the angle and speed limits,
+    CommunicationTimeout for the servo watchdog, DriverFault otherwise), an axis that left
+    control mode or lost servo power, an axis without a status for ``status_missing_cycles``
+    cycles (CommunicationTimeout), and a bus error (sending failed, or the bus failed under the
+    Notifier). Each names the axis and the cause.
+
+    Parameters: ``arm`` (7 joints), ``config`` (keys in :data:`ALLOWED`), ``name``.
+    Raises: DriverConfigError naming the key and the allowed values, and for a control rate whose
+    bus load exceeds ``load_limit``.
+    """
+
+    def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None):
+        super().__init__(arm, config, name or f"pa10_can[{getattr(arm, 'name', '?')}]")
+        unknown = sorted(set(self.config) - set(ALLOWED))
+        if unknown:
+            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
+                                    f"(allowed: {', '.join(ALLOWED)})")
+        if arm.n != p.N_AXES:
+            raise DriverConfigError(self.name, f"arm {arm.name} has {arm.n} joints (allowed: the "
+                                    f"PA10's {p.N_AXES} axes {', '.join(p.AXES)})")
+        self.bus_config = self._bus_config()
+        self.rate_hz = self._number("control_rate_hz", 100.0, low=0.0)
+        self.period_s = 1.0 / self.rate_hz
+        self.load_limit = self._number("load_limit", 0.7, low=0.0, high=1.0)
+        self.configure_timeout_s = self._number("configure_timeout_s", 1.0, low=0.0)
+        self.status_wait_s = self._number("status_wait_s", 0.02, low=0.0, inclusive=True)
+        self.send_timeout_s = self._number("send_timeout_s", 0.005, low=0.0)
+        missing = self.config.get("status_missing_cycles", 3)
+        if isinstance(missing, bool) or not isinstance(missing, int) or missing < 1:
+            raise self._bad("status_missing_cycles", missing)
+        self.status_missing_cycles = missing
+        self.log_path = self._log_path()
+        self.load = p.bus_load(self.rate_hz, self.bus_config.get("bitrate", p.DEFAULT_BITRATE),
+                               self.load_limit)
+        if self.load.worst > self.load_limit:
+            raise DriverConfigError(self.name, f"control_rate_hz: {self.rate_hz:g} Hz puts "
+                                    f"{100 * self.load.worst:.1f} % worst-case load on the bus, "
+                                    f"above load_limit {100 * self.load_limit:.0f} % (allowed: "
+                                    f"control_rate_hz <= {self.load.max_rate_hz:.0f} Hz at "
+                                    f"bus.bitrate {self.load.bitrate:g}, or a higher bitrate)")
+        self.vmax_rad_s = np.array(arm.vmax_rad_s, dtype=float)
+        self._vmax_counts = [p.speed_counts(v) for v in self.vmax_rad_s]
+        lo = [p.angle_counts(v - ANGLE_MARGIN_RAD) for v in arm.lower_rad]
+        hi = [p.angle_counts(v + ANGLE_MARGIN_RAD) for v in arm.upper_rad]
+        smax = [p.speed_counts(SPEED_PLAUSIBLE * v) for v in self.vmax_rad_s]
+        self._codec = p.codec()
+        self._bus_log = _BusLog(self.log_path) if self.log_path else None
+        self._listener = StatusListener(lo, hi, smax, self._bus_log.queue if self._bus_log else None)
+        self._bus: can.BusABC | None = None
+        self._notifier: can.Notifier | None = None
+        self._sync = 0  # the next sync counter
+        self._alive = 0
+        self._cycles = 0  # write() cycles since activation
+        self._last_sync_t = -math.inf
+        self._braked = False  # stop() engaged the brakes while ACTIVE: release before moving
+        self.sent = {"frames": 0, "send_errors": 0, "idle_syncs": 0}
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Frames received by what became of them (``status`` kept, or a reason it was not), and
+        frames sent, send errors, syncs sent by read() while write() was not cycling."""
+        return {**self._listener.counts, **self.sent, "cycles": self._cycles}
+
+    # ------------------------------------------------------------------ lifecycle hooks
+
+    def _on_configure(self) -> None:
+        try:
+            self._bus = can.Bus(**self.bus_config)
+        except Exception as e:
+            raise DriverFault(self.name, f"bus {self._bus_text()} did not open: "
+                              f"{type(e).__name__}: {e}", "check bus.interface and bus.channel, and "
+                              "that the interface (or the can_remote hub) is up") from e
+        if self._bus_log is not None:
+            self._bus_log.start()
+        self._notifier = can.Notifier(self._bus, [self._listener], timeout=0.1)
+        log.info("%s: %s on %s", self.name, self.load.line(), self._bus_text())
+        deadline = time.monotonic() + self.configure_timeout_s
+        while True:
+            self._send_sync()
+            if self._listener.wait(lambda latest: all(latest), min(0.05, self.configure_timeout_s)):
+                return
+            if time.monotonic() > deadline:
+                raise CommunicationTimeout(
+                    self.name, f"no status from axis {self._axes_without_status()} within "
+                    f"configure_timeout_s = {self.configure_timeout_s:g} s on {self._bus_text()}",
+                    "check that the servo controller (or pa10-servo-sim) is on this bus and on")
+
+    def _on_activate(self) -> None:
+        for command in (p.CTRL_CLEAR_ALARMS, p.CTRL_ENTER_CONTROL, p.CTRL_BRAKE_RELEASE):
+            self._send(self._codec.control_frame(command))
+        deadline = time.monotonic() + self.configure_timeout_s
+        while True:
+            k = self._send_sync()
+            if self._listener.wait(lambda latest: all(r and r[1].echo == k and _ready(r[1].word)
+                                                      for r in latest), 0.05):
+                break
+            if time.monotonic() > deadline:
+                bad = [f"{p.AXES[j]} {p.describe_word(r[1].word) if r else 'no status'}"
+                       for j, r in enumerate(self._listener.latest) if not (r and _ready(r[1].word))]
+                raise DriverFault(self.name, f"activation: axis {', '.join(bad) or '?'} not in "
+                                  f"control mode with the brake released after "
+                                  f"{self.configure_timeout_s:g} s", "clear the cause of the alarm "
+                                  "(a limit, the amplifier), then activate again")
+        self._cycles, self._braked = 0, False
+
+    def _on_deactivate(self) -> None:
+        self._send(self._codec.control_frame(p.CTRL_STOP))
+
+    def _on_shutdown(self) -> None:
+        """Stop the Notifier, then close the bus in a helper thread so that a hub that hangs
+        cannot hold shutdown() longer than HUB_SHUTDOWN_S."""
+        if self._notifier is not None:
+            self._notifier.stop(timeout=1.0)
+            self._notifier = None
+        bus, self._bus = self._bus, None
+        if bus is not None:
+            t = threading.Thread(target=_quiet_shutdown, args=(bus, self.name), daemon=True,
+                                 name=f"{self.name} bus shutdown")
+            t.start()
+            t.join(HUB_SHUTDOWN_S)
+        if self._bus_log is not None:
+            self._bus_log.stop()
+
+    # ------------------------------------------------------------------ I/O hooks
+
+    def _read(self):
+        if self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE) and \
+                time.monotonic() - self._last_sync_t > 1.5 * self.period_s:
+            k = self._send_sync()  # write() is not cycling: ask for a fresh status
+            self.sent["idle_syncs"] += 1
+            self._listener.wait(lambda latest: all(r and r[1].echo == k for r in latest),
+                                self.status_wait_s)
+        if self._state is Lifecycle.ACTIVE:
+            self._check()
+        latest = self._listener.latest
+        nan = (math.nan, p.Status(0, 0, 0, 0))
+        recs = [r or nan for r in latest]
+        t = np.array([r[0] for r in recs])
+        q = np.array([r[1].angle for r in recs], dtype=float) * p.RAD_PER_ANGLE_COUNT
+        qdot = np.array([r[1].speed for r in recs], dtype=float) / p.SPEED_COUNTS_PER_RAD_S
+        status = 0
+        for r in recs:
+            status |= r[1].word & (p.ST_ALARMS | p.ST_SERVO_OFF)
+        return float(t.min()), q, qdot, status, t
+
+    def _write(self, qdot_rad_s: np.ndarray) -> None:
+        self._check()
+        over = np.abs(qdot_rad_s) > VELOCITY_TOLERANCE * self.vmax_rad_s
+        if over.any():
+            j = int(np.argmax(over))
+            names = ", ".join(f"{self.arm.joint_names[i]} {qdot_rad_s[i]:+.3f} rad/s (limit "
+                              f"{self.vmax_rad_s[i]:.3f})" for i in np.flatnonzero(over))
+            raise LimitFault(self.name, f"velocity command over {VELOCITY_TOLERANCE} x the limit: "
+                             f"{names}; the arm was stopped", joint=self.arm.joint_names[j],
+                             status=STATUS_VELOCITY_LIMIT)
+        if self._braked:  # stop() engaged the brakes: release them before moving again
+            self._send(self._codec.control_frame(p.CTRL_BRAKE_RELEASE))
+            self._braked = False
+        self._send_cycle(p.MODE_RUN, [p.speed_counts(min(max(v, -m), m)) for v, m in
+                                      zip(qdot_rad_s.tolist(), self.vmax_rad_s.tolist())])
+        self._cycles += 1
+
+    def _stop(self) -> None:
+        """STOP first when the driver faulted (the servo leaves control mode), then one cycle of
+        zero speed with the brakes engaged. A bus that is gone is recorded, not raised, once the
+        driver is in ERROR (the servo's watchdog brakes a servo that hears nothing)."""
+        if self._bus is None:
+            return
+        try:
+            if self._state is not Lifecycle.ACTIVE:
+                self._send(self._codec.control_frame(p.CTRL_STOP))
+            self._send_cycle(p.MODE_HOLD, [0] * p.N_AXES)
+            self._braked = True
+        except DriverFault:
+            if self._state is not Lifecycle.ERROR:
+                raise
+
+    # ------------------------------------------------------------------ the cycle
+
+    def _send_cycle(self, mode: int, speeds: list[int]) -> None:
+        self._alive = (self._alive + 1) & 0xFF
+        for j, c in enumerate(speeds):
+            self._send(self._codec.command(j, mode, self._alive, c))
+        self._send_sync()
+
+    def _send_sync(self) -> int:
+        k = self._sync
+        self._listener.sync_sent = k
+        self._send(self._codec.sync_frame(k, self.period_s))
+        self._sync = (k + 1) & 0xFF
+        self._last_sync_t = time.monotonic()
+        return k
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self._bus.send(msg, timeout=self.send_timeout_s)
+        except Exception as e:  # can.CanError, or an OSError of a hub that went away
+            self.sent["send_errors"] += 1
+            raise DriverFault(self.name, f"bus error: sending frame 0x{msg.arbitration_id:03X} on "
+                              f"{self._bus_text()} failed: {type(e).__name__}: {e}; the arm was "
+                              "stopped", "check the bus (cable, interface, can_remote hub)") from e
+        self.sent["frames"] += 1
+        if self._bus_log is not None:
+            msg.timestamp = time.time()
+            self._bus_log.queue.put(msg)
+
+    def _check(self) -> None:
+        """Raise the fault the newest statuses or the bus show, if any."""
+        L = self._listener
+        if L.error is not None:
+            raise DriverFault(self.name, f"bus error: {type(L.error).__name__}: {L.error} on "
+                              f"{self._bus_text()}; the arm was stopped",
+                              "check the bus (cable, interface, can_remote hub)")
+        problems, first = [], None
+        for j, r in enumerate(L.latest):
+            word = r[1].word
+            why = _fault_of(word)
+            if why is not None:
+                problems.append(f"axis {p.AXES[j]}: {why}, status {p.describe_word(word)}")
+                first = first or (j, word)
+        if first is not None:
+            j, word = first
+            text = "; ".join(problems) + "; the arm was stopped"
+            if p.alarm_code(word) == p.ALARM_COMM_TIMEOUT:
+                raise CommunicationTimeout(self.name, f"the servo watchdog braked: {text}")
+            if word & (p.ST_LIMIT_POS | p.ST_LIMIT_NEG | p.ST_OVER_SPEED):
+                bits = word & (p.ST_LIMIT_POS | p.ST_LIMIT_NEG | p.ST_OVER_SPEED)
+                raise LimitFault(self.name, text, joint=self.arm.joint_names[j], status=bits)
+            raise DriverFault(self.name, text)
+        if self._cycles:
+            last = (self._sync - 1) & 0xFF
+            late = [f"{p.AXES[j]} ({(last - r[1].echo) & 0xFF} cycles)" for j, r in enumerate(L.latest)
+                    if (last - r[1].echo) & 0xFF >= self.status_missing_cycles]
+            if late:
+                raise CommunicationTimeout(self.name, f"no status from axis {', '.join(late)} "
+                                           f"(limit status_missing_cycles = "
+                                           f"{self.status_missing_cycles}); the arm was stopped")
+
+    # ------------------------------------------------------------------ config
+
+    def _axes_without_status(self) -> str:
+        return ", ".join(a for a, r in zip(p.AXES, self._listener.latest) if r is None)
+
+    def _bus_text(self) -> str:
+        return f"{self.bus_config.get('interface')} {self.bus_config.get('channel')}"
+
+    def _bad(self, key: str, value) -> DriverConfigError:
+        return DriverConfigError(self.name, f"{key}: {value!r} is not valid (allowed: {ALLOWED[key]})")
+
+    def _number(self, key: str, default: float, low: float, high: float = math.inf,
+                inclusive: bool = False) -> float:
+        v = self.config.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v > high or v < low or (v == low and not inclusive):
+            raise self._bad(key, v)
+        return float(v)
+
+    def _bus_config(self) -> dict:
+        bus = self.config.get("bus")
+        if not isinstance(bus, Mapping) or not isinstance(bus.get("interface"), str) or \
+                "channel" not in bus:
+            raise self._bad("bus", bus)
+        bus = dict(bus)
+        if bus["interface"] == "udp_multicast":
+            raise DriverConfigError(self.name, "bus.interface: udp_multicast is not allowed (no "
+                                    "multicast here; allowed: virtual, remote, socketcan, ...)")
+        if bus["interface"] == "remote":
+            url = urllib.parse.urlparse(str(bus["channel"]))
+            if url.scheme != "ws" or url.hostname not in LOOPBACK or url.port is None:
+                raise DriverConfigError(self.name, f"bus.channel: {bus['channel']!r} is not valid "
+                                        "for interface remote (allowed: ws://127.0.0.1:PORT/, a hub "
+                                        "on the loopback)")
+        rate = bus.get("bitrate", p.DEFAULT_BITRATE)
+        if isinstance(rate, bool) or not isinstance(rate, int) or not 10_000 <= rate <= 1_000_000:
+            raise DriverConfigError(self.name, f"bus.bitrate: {rate!r} is not valid (allowed: an "
+                                    "integer 10000 .. 1000000 bit/s, classic CAN)")
+        return bus
+
+    def _log_path(self) -> Path | None:
+        v = self.config.get("log")
+        if v is None:
+            return None
+        if not isinstance(v, str) or Path(v).suffix.lower() not in (".asc", ".blf"):
+            raise self._bad("log", v)
+        return Path(v)
+
+
+def _ready(word: int) -> bool:
+    """In control mode, servo on, brake released, no alarm."""
+    return word & (p.ST_CONTROL | p.ST_BRAKE | p.ST_SERVO_OFF | p.ST_ALARMS) == p.ST_CONTROL
+
+
+def _fault_of(word: int) -> str | None:
+    """Why a status word of an ACTIVE arm is a fault, or None."""
+    if word & p.ST_ALARMS:
+        return "alarm"
+    if word & p.ST_SERVO_OFF:
+        return "servo power off"
+    if not word & p.ST_CONTROL:
+        return "left control mode (a STOP from elsewhere?)"
+    return None
+
+
+def _quiet_shutdown(bus: can.BusABC, name: str) -> None:
+    try:
+        bus.shutdown()
+    except Exception as e:  # noqa: BLE001 - a bus that is already gone cannot be closed better
+        log.debug("%s: closing the bus: %s: %s", name, type(e).__name__, e)
+
+
+class _BusLog:
+    """Every frame sent and received, written by python-can's own writer (ASC or BLF, by the
+    file's suffix) in a thread of its own: the control thread and the Notifier only queue."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._writer = can.Logger(str(self.path))
+        self._thread = threading.Thread(target=self._run, daemon=True, name="pa10_can bus log")
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (msg := self.queue.get()) is not None:
+            self._writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        if self._thread is not None:
+            self.queue.put(None)
+            self._thread.join(2.0)
+            self._writer.stop()
+            self._thread = None

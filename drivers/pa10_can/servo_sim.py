@@ -1,0 +1,523 @@
+"""The PA10 servo controller simulated on a python-can bus (the other end of ``pa10.dbc``):
+seven axes with a first-order velocity response and the PA10's limits, a status reply to every
+sync, the watchdog, and faults on request. :class:`ServoSim` for tests in the same process;
+``pa10-servo-sim --config FILE`` (:func:`main`) runs it on the bus of a daemon YAML.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import can
+import numpy as np
+import yaml
+
+from . import protocol as p
+
+PA10_LIMITS_DEG = (177.0, 91.0, 174.0, 137.0, 255.0, 165.0, 255.0)  # SPEC section 4
+PA10_VMAX_RAD_S = (1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0)  # SPEC section 5's defaults
+OVER_SPEED = 1.05  # a command above 1.05 x an axis's limit raises its over-speed alarm
+SHUTDOWN_S = 2.0  # the longest close() waits for the bus to close
+
+COUNTERS = ("command", "sync", "control", "status_sent", "bad_frame", "unknown_id", "bad_length",
+            "out_of_range", "stale_alive", "not_in_control", "unsupported", "refused", "foreign",
+            "decode_error", "lost_by_request", "status_dropped", "send_errors")
+
+
+class ServoSim(can.Listener):
+    """Seven PA10 servos behind one bus.
+
+    Each axis follows its speed command with a first-order lag (time constant
+    ``time_constant_s``); q integrates it, exactly for the command held between updates. The
+    servo answers every sync with the status of every axis, echoing the sync counter; the
+    commands received since the previous sync take effect at the sync.
+
+    Modes (PROTOCOL.md): ENTER_CONTROL (servo on, brake engaged), BRAKE_RELEASE, STOP (brake,
+    servo off, out of control mode), CLEAR_ALARMS. A fresh command (alive counter advanced) with
+    servo on, brake release and dead-man bits moves the axis; one without brake release or
+    dead-man brakes it. The watchdog is armed from the first fresh command after a brake release:
+    an armed axis that gets no fresh command for ``watchdog_cycles`` syncs, or hears nothing for
+    ``watchdog_cycles + 0.5`` cycle periods, trips (alarm code 0xFF, status word 0x0FF0). Any
+    alarm (watchdog, an angle limit reached, an over-speed command, an alarm on request, the bus
+    lost) brakes every axis at once and leaves control mode until CLEAR_ALARMS.
+
+    The silence watchdog runs on the simulator's own tick count (at most 2 ticks per wake-up):
+    a pause of the simulator's process is not taken for the controller's silence.
+
+    Faults on request (any thread): :meth:`drop_status`, :meth:`delay_status`,
+    :meth:`drop_commands`, :meth:`raise_alarm`, :meth:`mute`. :attr:`counters` counts every
+    frame by what became of it; :meth:`snapshot` is the servos' state.
+
+    Parameters: ``bus`` a mapping for ``can.Bus(**bus)`` or an open bus; position limits
+    ``lower_rad``/``upper_rad`` and ``vmax_rad_s`` (7,) (default: the PA10's); ``initial_q_rad``;
+    ``time_constant_s``; ``watchdog_cycles``.
+    """
+
+    def __init__(self, bus, lower_rad: Sequence[float] | None = None,
+                 upper_rad: Sequence[float] | None = None, vmax_rad_s: Sequence[float] | None = None,
+                 initial_q_rad: Sequence[float] | None = None, time_constant_s: float = 0.01,
+                 watchdog_cycles: int = 3, clock: Callable[[], float] = time.monotonic):
+        n = p.N_AXES
+        limits = np.radians(PA10_LIMITS_DEG)
+        self.lower = np.array(-limits if lower_rad is None else lower_rad, dtype=float)
+        self.upper = np.array(limits if upper_rad is None else upper_rad, dtype=float)
+        self.vmax = np.array(PA10_VMAX_RAD_S if vmax_rad_s is None else vmax_rad_s, dtype=float)
+        self.tau = float(time_constant_s)
+        self.watchdog_cycles = int(watchdog_cycles)
+        self._bus_spec = bus
+        self._bus: can.BusABC | None = None
+        self._notifier: can.Notifier | None = None
+        self._clock = clock
+        self._codec = p.codec()
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._tick_thread: threading.Thread | None = None
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.trips: list[tuple[float, int, str]] = []  # (clock s, sync counter, why)
+        self.bus_error: BaseException | None = None
+        self.q = np.array(np.zeros(n) if initial_q_rad is None else initial_q_rad, dtype=float)
+        self.qdot = np.zeros(n)
+        self.cmd = np.zeros(n)  # the speed command in effect (rad/s)
+        self.control = np.zeros(n, bool)
+        self.servo_on = np.zeros(n, bool)
+        self.brake = np.ones(n, bool)
+        self.armed = np.zeros(n, bool)
+        self.alarm_bits = np.zeros(n, int)  # ST_LIMIT_POS | ST_LIMIT_NEG | ST_OVER_SPEED
+        self.alarm_code = np.zeros(n, int)
+        self.missed = np.zeros(n, int)
+        self._pending: list[tuple[int, int] | None] = [None] * n  # (mode, speed counts) since the last sync
+        self._last_alive: list[int | None] = [None] * n
+        self._last_fresh_wd = np.zeros(n)  # watchdog clock of the last fresh command
+        self.period_s = 0.01  # the controller's cycle period, from its syncs
+        self.last_sync = -1
+        self._t_last = clock()
+        self._wd_clock = 0.0
+        self._faults = {"drop_status": 0, "drop_axes": None, "delay_s": 0.0, "drop_commands": 0,
+                        "mute": False}
+        self._delayed: list[tuple[float, list[can.Message]]] = []
+
+    # ------------------------------------------------------------------ running
+
+    def start(self) -> "ServoSim":
+        """Open the bus (when given a mapping), start receiving and the watchdog tick."""
+        self._bus = can.Bus(**self._bus_spec) if isinstance(self._bus_spec, Mapping) else self._bus_spec
+        self._t_last = self._clock()
+        self._notifier = can.Notifier(self._bus, [self], timeout=0.1)
+        self._tick_thread = threading.Thread(target=self._tick_loop, daemon=True, name="servo-sim tick")
+        self._tick_thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop receiving and ticking; close the bus if it was opened here (bounded in time)."""
+        self._stop.set()
+        if self._tick_thread is not None:
+            self._tick_thread.join(1.0)
+        if self._notifier is not None:
+            self._notifier.stop(timeout=1.0)
+        if self._bus is not None and isinstance(self._bus_spec, Mapping):
+            t = threading.Thread(target=_quiet_shutdown, args=(self._bus,), daemon=True)
+            t.start()
+            t.join(SHUTDOWN_S)
+        self._bus = None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ------------------------------------------------------------------ faults on request
+
+    def drop_status(self, syncs: int = 1, axes: Sequence[int] | None = None) -> None:
+        """Do not send the status of ``axes`` (indices, default all) for the next ``syncs`` syncs."""
+        with self._lock:
+            self._faults.update(drop_status=int(syncs), drop_axes=None if axes is None else set(axes))
+
+    def delay_status(self, seconds: float) -> None:
+        """Send every status ``seconds`` late (0: on time)."""
+        with self._lock:
+            self._faults["delay_s"] = float(seconds)
+
+    def drop_commands(self, syncs: int) -> None:
+        """Lose every command frame until ``syncs`` syncs have passed, as a broken bus would."""
+        with self._lock:
+            self._faults["drop_commands"] = int(syncs)
+
+    def raise_alarm(self, axis: int, code: int = 0x01) -> None:
+        """A servo alarm (code, PROTOCOL.md) on ``axis``: every axis brakes."""
+        with self._lock:
+            self._advance()
+            self.alarm_code[axis] = code & 0xFF
+            self._brake_all(f"alarm 0x{code:02X} on request, axis {p.AXES[axis]}")
+
+    def mute(self, on: bool = True) -> None:
+        """Stop (or resume) answering; commands are still received."""
+        with self._lock:
+            self._faults["mute"] = bool(on)
+
+    def snapshot(self) -> dict:
+        """The servos now: q, qdot, cmd (rad, rad/s), status words, braked (every axis at rest
+        with its brake engaged)."""
+        with self._lock:
+            self._advance()
+            words = [self._word(j) for j in range(p.N_AXES)]
+            return {"q": self.q.tolist(), "qdot": self.qdot.tolist(), "cmd": self.cmd.tolist(),
+                    "words": words, "braked": bool(self.brake.all() and not self.qdot.any()),
+                    "trips": list(self.trips), "counters": dict(self.counters)}
+
+    # ------------------------------------------------------------------ frames in
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            try:
+                kind, out = self._take(msg)
+            except Exception:  # noqa: BLE001 - a frame must never stop the receive thread
+                kind, out = "decode_error", []
+            self.counters[kind] += 1
+        self._send(out)
+
+    def on_error(self, exc: Exception) -> None:
+        """The bus failed (the hub went away): brake, remember why; do not spin on a dead bus."""
+        with self._lock:
+            if self.bus_error is None:
+                self.bus_error = exc
+                self._advance()
+                self._brake_all(f"bus lost: {type(exc).__name__}")
+        time.sleep(0.05)
+
+    def _take(self, msg: can.Message) -> tuple[str, list[can.Message]]:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            return "bad_frame", []
+        i, data = msg.arbitration_id, bytes(msg.data)
+        if i == p.SYNC_ID:
+            if len(data) != 3:
+                return "bad_length", []
+            k, period = self._codec.decode_sync(data)
+            return "sync", self._on_sync(k, period)
+        if i == p.CONTROL_ID:
+            if len(data) != 2:
+                return "bad_length", []
+            return self._on_control(*self._codec.decode_control(data)), []
+        if i in p.CMD_IDS:
+            if len(data) != 8:
+                return "bad_length", []
+            return self._on_command(i - p.CMD_BASE_ID, *self._codec.decode_command(i - p.CMD_BASE_ID, data)), []
+        return ("foreign" if i in p.STATUS_IDS else "unknown_id"), []
+
+    def _on_control(self, command: int, mask: int) -> str:
+        axes = np.array([(mask >> j) & 1 for j in range(p.N_AXES)], bool)
+        if command not in p.CONTROL_NAMES or not axes.any() or mask > p.ALL_AXES_MASK:
+            return "out_of_range"
+        self._advance()
+        if command == p.CTRL_ENTER_CONTROL:
+            if (self.alarm_code | self.alarm_bits).any():
+                return "refused"  # alarms first: CLEAR_ALARMS
+            self.control[axes] = self.servo_on[axes] = True
+            self._brake(axes)
+            for j in np.flatnonzero(axes):
+                self._last_alive[j] = None  # the controller's counter may start anywhere
+        elif command == p.CTRL_STOP:
+            self._brake(axes)
+            self.control[axes] = self.servo_on[axes] = False
+        elif command == p.CTRL_BRAKE_RELEASE:
+            self.brake[axes & self.control] = False
+        else:  # CLEAR_ALARMS
+            self.alarm_code[axes] = self.alarm_bits[axes] = self.missed[axes] = 0
+        return "control"
+
+    def _on_command(self, j: int, mode: int, alive: int, speed: int, torque: int) -> str:
+        if self._faults["drop_commands"] > 0:
+            return "lost_by_request"
+        if mode & (p.MODE_RESERVED | 0x10000) or torque and not mode & p.MODE_TORQUE:
+            return "out_of_range"
+        last = self._last_alive[j]
+        if last is not None and not 0 < (alive - last) & 0xFF < 128:
+            return "stale_alive"  # repeated, or older than the last one taken
+        if not self.control[j]:
+            return "not_in_control"
+        self._last_alive[j] = alive
+        if mode & p.MODE_TORQUE:
+            return "unsupported"  # speed mode only
+        if abs(speed) > OVER_SPEED * self.vmax[j] * p.SPEED_COUNTS_PER_RAD_S:
+            self._advance()
+            self.alarm_bits[j] |= p.ST_OVER_SPEED
+            self._brake_all(f"over-speed command on {p.AXES[j]}: {speed} counts")
+            return "out_of_range"
+        self._pending[j] = (mode, speed)
+        return "command"
+
+    def _on_sync(self, k: int, period_s: float) -> list[can.Message]:
+        if period_s > 0:
+            self.period_s = period_s
+        self.last_sync = k
+        self._advance()
+        lost = self._faults["drop_commands"] > 0
+        if lost:
+            self._faults["drop_commands"] -= 1
+        for j in range(p.N_AXES):
+            pend, self._pending[j] = self._pending[j], None
+            if pend is not None and self.control[j]:
+                self._apply(j, *pend)
+            elif self.armed[j]:
+                self.missed[j] += 1
+                if self.missed[j] >= self.watchdog_cycles:
+                    self.alarm_code[j] = p.ALARM_COMM_TIMEOUT
+                    self._brake_all(f"watchdog: {self.missed[j]} cycles without a command on "
+                                    f"{p.AXES[j]}", k)
+        return self._status_frames(k)
+
+    def _apply(self, j: int, mode: int, speed: int) -> None:
+        if not mode & p.MODE_SERVO_ON:
+            self._brake(np.arange(p.N_AXES) == j)
+            self.control[j] = self.servo_on[j] = False
+            return
+        self.missed[j] = 0
+        if not (mode & p.MODE_BRAKE_RELEASE and mode & p.MODE_DEAD_MAN) or self.brake[j]:
+            self._brake(np.arange(p.N_AXES) == j)  # brake held, or engaged now (re-release needed)
+            return
+        self.cmd[j] = speed / p.SPEED_COUNTS_PER_RAD_S
+        self.armed[j] = True
+        self._last_fresh_wd[j] = self._wd_clock
+
+    # ------------------------------------------------------------------ frames out
+
+    def _status_frames(self, k: int) -> list[can.Message]:
+        f = self._faults
+        if f["mute"]:
+            return []
+        drop = f["drop_axes"] if f["drop_status"] > 0 else set()
+        if f["drop_status"] > 0:
+            f["drop_status"] -= 1
+            drop = set(range(p.N_AXES)) if drop is None else drop
+        out = []
+        for j in range(p.N_AXES):
+            if j in drop:
+                self.counters["status_dropped"] += 1
+                continue
+            st = p.Status(self._word(j), p.angle_counts(self.q[j]), p.speed_counts(self.qdot[j]), k)
+            out.append(self._codec.status_frame(j, st))
+        if f["delay_s"] > 0 and out:
+            self._delayed.append((self._clock() + f["delay_s"], out))
+            return []
+        return out
+
+    def _send(self, msgs: list[can.Message]) -> None:
+        bus = self._bus
+        for m in msgs:
+            try:
+                bus.send(m, timeout=0.005)
+                self.counters["status_sent"] += 1
+            except Exception:  # noqa: BLE001 - a bus that is gone: counted; on_error brakes
+                self.counters["send_errors"] += 1
+
+    def _word(self, j: int) -> int:
+        w = int(self.alarm_bits[j]) | (int(self.alarm_code[j]) << 4)
+        w |= p.ST_CMD_MISSED if self.missed[j] else 0
+        w |= p.ST_BRAKE if self.brake[j] else 0
+        w |= p.ST_CONTROL if self.control[j] else 0
+        w |= 0 if self.servo_on[j] else p.ST_SERVO_OFF
+        return w
+
+    # ------------------------------------------------------------------ the servos
+
+    def _tick_loop(self) -> None:
+        tick_last = self._clock()
+        while True:
+            with self._lock:
+                tick = min(max(self.period_s / 2, 0.001), 0.005)
+                due = min((t for t, _ in self._delayed), default=math.inf)
+            if self._stop.wait(max(0.0, min(tick, due - self._clock()))):
+                return
+            now = self._clock()
+            out = []
+            with self._lock:
+                self._wd_clock += min(now - tick_last, 2 * tick)
+                tick_last = now
+                self._advance()
+                late = self._wd_clock - self._last_fresh_wd > (self.watchdog_cycles + 0.5) * self.period_s
+                if (self.armed & late).any():
+                    j = int(np.argmax(self.armed & late))
+                    self.alarm_code[self.armed & late] = p.ALARM_COMM_TIMEOUT
+                    self._brake_all(f"watchdog: no command on {p.AXES[j]} for "
+                                    f"{self.watchdog_cycles} cycle periods", self.last_sync)
+                ready = [m for t, ms in self._delayed if t <= now for m in ms]
+                self._delayed = [(t, ms) for t, ms in self._delayed if t > now]
+                out = ready
+            self._send(out)
+
+    def _advance(self) -> None:
+        """Integrate from the last update to now under the command in effect (exact for the
+        first-order lag); an axis passing a position limit stops there with its limit alarm."""
+        now = self._clock()
+        dt, self._t_last = now - self._t_last, now
+        if dt <= 0:
+            return
+        if self.tau > 0:
+            decay = math.exp(-dt / self.tau)
+            lag = self.qdot - self.cmd
+            step = self.cmd * dt + lag * (self.tau * (1.0 - decay))
+            self.qdot = self.cmd + lag * decay
+        else:
+            step = self.cmd * dt
+            self.qdot = self.cmd.copy()
+        self.q = self.q + step
+        over, under = self.q > self.upper, self.q < self.lower
+        if over.any() or under.any():
+            self.q = np.clip(self.q, self.lower, self.upper)
+            self.alarm_bits[over] |= p.ST_LIMIT_POS
+            self.alarm_bits[under] |= p.ST_LIMIT_NEG
+            self._brake_all("angle limit on " + ", ".join(p.AXES[j] for j in np.flatnonzero(over | under)))
+
+    def _brake(self, axes: np.ndarray) -> None:
+        self.cmd[axes] = self.qdot[axes] = 0.0
+        self.brake[axes] = True
+        self.armed[axes] = False
+        self.missed[axes] = 0
+
+    def _brake_all(self, why: str, sync: int | None = None) -> None:
+        """Any alarm: every axis brakes at once and leaves control mode."""
+        self._brake(np.ones(p.N_AXES, bool))
+        self.control[:] = self.servo_on[:] = False
+        self.trips.append((self._clock(), self.last_sync if sync is None else sync, why))
+
+
+def _quiet_shutdown(bus: can.BusABC) -> None:
+    try:
+        bus.shutdown()
+    except Exception:  # noqa: BLE001 - a bus that is already gone cannot be closed better
+        pass
+
+
+# --------------------------------------------------------------------------- console script
+
+
+def limits_from_robot(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, vmax) from a robot YAML (``joints: [{position_limits_deg, velocity_limit_rad_s}]``)."""
+    joints = yaml.safe_load(path.read_text())["joints"]
+    lim = np.radians([j["position_limits_deg"] for j in joints])
+    return lim[:, 0], lim[:, 1], np.array([j["velocity_limit_rad_s"] for j in joints], dtype=float)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pa10-servo-sim", description=__doc__.splitlines()[0])
+    ap.add_argument("--config", required=True, type=Path,
+                    help="the daemon YAML: the bus is driver.config.bus, the simulator's options "
+                         "driver.config.sim (initial_q_rad, time_constant_s, velocity_limits_rad_s)")
+    ap.add_argument("--robot", type=Path, help="robot YAML for the limits (default: robots/pa10.yaml "
+                    "beside the config, else the PA10's built-in limits)")
+    ap.add_argument("--drop-status-every", type=int, default=0, metavar="N",
+                    help="drop one status frame (axis S1) every N syncs")
+    ap.add_argument("--delay-status-ms", type=float, default=0.0, help="send every status late")
+    ap.add_argument("--alarm", metavar="AXIS:CODE:AFTER_S",
+                    help="raise alarm CODE (e.g. 1) on AXIS (e.g. E1) AFTER_S s after start")
+    ap.add_argument("--mute-after", type=float, metavar="S", help="stop answering S s after start")
+    ap.add_argument("--drop-commands-after", type=float, metavar="S",
+                    help="lose the commands of 3 cycles S s after the first command (the watchdog trips)")
+    ap.add_argument("--duration", type=float, metavar="S", help="exit after S s (default: run until SIGTERM)")
+    ap.add_argument("--priority", type=int, default=0, metavar="N",
+                    help="SCHED_FIFO priority N, as a servo controller runs (0: the normal scheduler)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``pa10-servo-sim``: run until SIGTERM/SIGINT (exit 0) or --duration; print one JSON line
+    (counters, trips, final state) on exit. A bad config exits 2 with one line."""
+    args = _parser().parse_args(argv)
+    try:
+        sim = _from_config(args)
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
+        print(f"pa10-servo-sim: {args.config}: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+    if args.priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
+        except OSError as e:
+            print(f"pa10-servo-sim: SCHED_FIFO {args.priority} not permitted ({e}): normal scheduler",
+                  file=sys.stderr)
+    done = threading.Event()
+    for s in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(s, lambda *_: done.set())
+    try:
+        sim.start()
+    except Exception as e:  # noqa: BLE001 - one line, no traceback
+        print(f"pa10-servo-sim: the bus did not open: {type(e).__name__}: {e}", file=sys.stderr)
+        return 3
+    print(f"pa10-servo-sim: {p.N_AXES} axes on {sim._bus_spec.get('interface')} "
+          f"{sim._bus_spec.get('channel')}", file=sys.stderr, flush=True)
+    t0 = time.monotonic()
+    plan = _fault_plan(args, sim)
+    while not done.wait(0.005):
+        now = time.monotonic() - t0
+        for item in list(plan):
+            if item[0](now):
+                item[1]()
+                plan.remove(item)
+        if args.duration is not None and now >= args.duration:
+            break
+    sim.close()
+    snap = sim.snapshot()
+    print(json.dumps({"counters": snap["counters"], "trips": snap["trips"], "braked": snap["braked"],
+                      "q": snap["q"], "words": snap["words"]}), flush=True)
+    return 0
+
+
+def _from_config(args) -> ServoSim:
+    cfg = yaml.safe_load(args.config.read_text())
+    dcfg = cfg["driver"]["config"]
+    bus = dict(dcfg["bus"])
+    sim_cfg = dict(dcfg.get("sim") or {})
+    robot = args.robot or args.config.parent / "robots" / "pa10.yaml"
+    lower = upper = vmax = None
+    if robot.exists():
+        lower, upper, vmax = limits_from_robot(robot)
+    if "velocity_limits_rad_s" in sim_cfg:
+        vmax = np.array(sim_cfg["velocity_limits_rad_s"], dtype=float)
+    q0 = sim_cfg.get("initial_q_rad")
+    for key, v in (("velocity_limits_rad_s", vmax), ("initial_q_rad", q0)):
+        if v is not None and np.shape(v) != (p.N_AXES,):
+            raise ValueError(f"driver.config.sim.{key}: need {p.N_AXES} numbers")
+    return ServoSim(bus, lower, upper, vmax, q0, float(sim_cfg.get("time_constant_s", 0.01)))
+
+
+def _fault_plan(args, sim: ServoSim) -> list:
+    """(when(t since start), action) pairs from the fault options."""
+    plan = []
+    if args.drop_status_every > 0:
+        every = args.drop_status_every
+
+        def dropper(_t, state={"next": every}):
+            if sim.last_sync >= 0 and sim.counters["sync"] >= state["next"]:
+                sim.drop_status(1, [0])
+                state["next"] += every
+            return False  # stays in the plan
+        plan.append((dropper, lambda: None))
+    if args.delay_status_ms > 0:
+        sim.delay_status(args.delay_status_ms / 1e3)
+    if args.alarm:
+        axis, code, after = args.alarm.split(":")
+        plan.append((lambda t, a=float(after): t >= a,
+                     lambda: sim.raise_alarm(p.AXES.index(axis), int(code, 0))))
+    if args.mute_after is not None:
+        plan.append((lambda t: t >= args.mute_after, sim.mute))
+    if args.drop_commands_after is not None:
+        first: list[float] = []
+
+        def due(t):
+            if not first and sim.counters["command"]:
+                first.append(t)
+            return bool(first) and t - first[0] >= args.drop_commands_after
+        plan.append((due, lambda: sim.drop_commands(sim.watchdog_cycles)))
+    return plan
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+# amsipd run --config config/pa10_can_sim.yaml
+# The paper's PA10 experiment (eq. 26) over CAN, with no hardware: the pa10_can driver on a
+# python-can-remote hub on the loopback, and the servo simulator on the same hub, each in its own
+# process. Start them in this order (drivers/pa10_can/README.md):
+#   python -m can_remote --interface=virtual --channel=0 -H 127.0.0.1 -p 54701
+#   pa10-servo-sim --config config/pa10_can_sim.yaml
+#   amsipd run --config config/pa10_can_sim.yaml
+# Telemetry on tcp/127.0.0.1:7447.
+robot_id: pa10-can-sim
+scene: paper-pa10
+driver:
+  name: pa10_can
+  config:
+    bus: {interface: remote, channel: "ws://127.0.0.1:54701/", bitrate: 1000000}
+    control_rate_hz: &control_rate 100   # = loop.control_rate_hz (the same YAML anchor)
+    load_limit: 0.7                      # 100 Hz: 19.8 % worst case at 1 Mbit/s
+    configure_timeout_s: 2.0
+    status_missing_cycles: 3
+    log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
+    sim:                                 # read by pa10-servo-sim only
+      # the daemon's start shape (amsipd.preview.pipeline.start_configuration of paper-pa10):
+      # a real arm is brought there before the run; tests/test_pa10_can.py keeps it on the path
+      initial_q_rad: [-2.260605125593994, 1.0497724961209118, 1.713443820856539,
+                      -0.533097432097772, -0.9455200706176241, 1.0484890349269747,
+                      -1.090719952665789]
+      time_constant_s: 0.01
+camera:
+  name: scene_camera          # perception stand-in: the workpiece from the scene
+loop:
+  frame_rate_hz: 33           # the camera's video rate: one GA generation per frame
+  control_rate_hz: *control_rate
+  optimizer_stale_s: 0.5      # older optimizer result: hold the shape, keep tracking the hand
+  state_stale_s: 0.1          # older arm state: stop the arm
+  stats_interval_s: 10
+optimizer:
+  isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
+realtime:
+  sched_fifo_priority: 50     # control thread (frame loop one below); a warning where not permitted
+  mlockall: false
+  gc_freeze: true
+  switch_interval_s: 0.0001   # GIL hand-over to a waking loop within 0.1 ms
+telemetry:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]
+  connect: []
+  every_n_frames: 1

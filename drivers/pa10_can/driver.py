@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -57,6 +58,8 @@ ALLOWED = {
     "status_wait_s": "a number >= 0 (s): how long read() waits for fresh statuses when write() "
                      "is not cycling; default 0.02",
     "send_timeout_s": "a number > 0 (s): the longest a frame may wait to be sent; default 0.005",
+    "rx_priority": "an integer 0 .. 99: SCHED_FIFO priority of the receive thread (0: the "
+                   "scheduler of the thread that configures); default 0",
     "log": "a file path ending .asc or .blf (python-can's writers: every frame sent and "
            "received), or null; default null",
     "sim": "a mapping for pa10-servo-sim (ignored by the driver)",
@@ -165,6 +168,10 @@ class Pa10CanDriver(ArmDriver):
         if isinstance(missing, bool) or not isinstance(missing, int) or missing < 1:
             raise self._bad("status_missing_cycles", missing)
         self.status_missing_cycles = missing
+        prio = self.config.get("rx_priority", 0)
+        if isinstance(prio, bool) or not isinstance(prio, int) or not 0 <= prio <= 99:
+            raise self._bad("rx_priority", prio)
+        self.rx_priority = prio
         self.log_path = self._log_path()
         self.load = p.bus_load(self.rate_hz, self.bus_config.get("bitrate", p.DEFAULT_BITRATE),
                                self.load_limit)
@@ -208,7 +215,7 @@ class Pa10CanDriver(ArmDriver):
                               "that the interface (or the can_remote hub) is up") from e
         if self._bus_log is not None:
             self._bus_log.start()
-        self._notifier = can.Notifier(self._bus, [self._listener], timeout=0.1)
+        self._notifier = self._start_notifier()
         log.info("%s: %s on %s", self.name, self.load.line(), self._bus_text())
         deadline = time.monotonic() + self.configure_timeout_s
         while True:
@@ -220,6 +227,24 @@ class Pa10CanDriver(ArmDriver):
                     self.name, f"no status from axis {self._axes_without_status()} within "
                     f"configure_timeout_s = {self.configure_timeout_s:g} s on {self._bus_text()}",
                     "check that the servo controller (or pa10-servo-sim) is on this bus and on")
+
+    def _start_notifier(self) -> can.Notifier:
+        """The Notifier, created from a helper thread that first takes ``rx_priority`` (SCHED_FIFO):
+        its receive thread inherits the policy, so statuses are taken in time on a loaded machine."""
+        box: list = []
+
+        def make():
+            if self.rx_priority:
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rx_priority))
+                except OSError as e:
+                    log.warning("%s: rx_priority %d (SCHED_FIFO) not permitted (%s): the receive "
+                                "thread runs on the normal scheduler", self.name, self.rx_priority, e)
+            box.append(can.Notifier(self._bus, [self._listener], timeout=0.1))
+        t = threading.Thread(target=make, name=f"{self.name} notifier start")
+        t.start()
+        t.join()
+        return box[0]
 
     def _on_activate(self) -> None:
         for command in (p.CTRL_CLEAR_ALARMS, p.CTRL_ENTER_CONTROL, p.CTRL_BRAKE_RELEASE):
@@ -250,7 +275,7 @@ class Pa10CanDriver(ArmDriver):
             self._notifier = None
         bus, self._bus = self._bus, None
         if bus is not None:
-            t = threading.Thread(target=_quiet_shutdown, args=(bus, self.name), daemon=True,
+            t = threading.Thread(target=p.close_bus, args=(bus, self.name), daemon=True,
                                  name=f"{self.name} bus shutdown")
             t.start()
             t.join(HUB_SHUTDOWN_S)
@@ -347,22 +372,24 @@ class Pa10CanDriver(ArmDriver):
             raise DriverFault(self.name, f"bus error: {type(L.error).__name__}: {L.error} on "
                               f"{self._bus_text()}; the arm was stopped",
                               "check the bus (cable, interface, can_remote hub)")
-        problems, first = [], None
-        for j, r in enumerate(L.latest):
-            word = r[1].word
-            why = _fault_of(word)
-            if why is not None:
-                problems.append(f"axis {p.AXES[j]}: {why}, status {p.describe_word(word)}")
-                first = first or (j, word)
-        if first is not None:
-            j, word = first
-            text = "; ".join(problems) + "; the arm was stopped"
-            if p.alarm_code(word) == p.ALARM_COMM_TIMEOUT:
+        words = [r[1].word for r in L.latest]
+        alarms = [j for j, w in enumerate(words) if w & p.ST_ALARMS]
+        if alarms:
+            timeout = [j for j in alarms if p.alarm_code(words[j]) == p.ALARM_COMM_TIMEOUT]
+            j = (timeout or alarms)[0]
+            text = "; ".join(f"axis {p.AXES[i]}: status {p.describe_word(words[i])}" for i in alarms)
+            text += "; every axis braked, the arm was stopped"
+            if timeout:
                 raise CommunicationTimeout(self.name, f"the servo watchdog braked: {text}")
-            if word & (p.ST_LIMIT_POS | p.ST_LIMIT_NEG | p.ST_OVER_SPEED):
-                bits = word & (p.ST_LIMIT_POS | p.ST_LIMIT_NEG | p.ST_OVER_SPEED)
-                raise LimitFault(self.name, text, joint=self.arm.joint_names[j], status=bits)
+            bits = words[j] & (p.ST_LIMIT_POS | p.ST_LIMIT_NEG | p.ST_OVER_SPEED)
+            if bits:
+                raise LimitFault(self.name, text, joint=self.arm.joint_names[j],
+                                 status=(bits & 0x3) | (STATUS_VELOCITY_LIMIT if bits & p.ST_OVER_SPEED else 0))
             raise DriverFault(self.name, text)
+        off = [f"axis {p.AXES[j]}: {why}, status {p.describe_word(w)}" for j, w in enumerate(words)
+               if (why := _fault_of(w)) is not None]
+        if off:
+            raise DriverFault(self.name, "; ".join(off) + "; the arm was stopped")
         if self._cycles:
             last = (self._sync - 1) & 0xFF
             late = [f"{p.AXES[j]} ({(last - r[1].echo) & 0xFF} cycles)" for j, r in enumerate(L.latest)
@@ -427,21 +454,12 @@ def _ready(word: int) -> bool:
 
 
 def _fault_of(word: int) -> str | None:
-    """Why a status word of an ACTIVE arm is a fault, or None."""
-    if word & p.ST_ALARMS:
-        return "alarm"
+    """Why a status word without an alarm is a fault for an ACTIVE arm, or None."""
     if word & p.ST_SERVO_OFF:
         return "servo power off"
     if not word & p.ST_CONTROL:
         return "left control mode (a STOP from elsewhere?)"
     return None
-
-
-def _quiet_shutdown(bus: can.BusABC, name: str) -> None:
-    try:
-        bus.shutdown()
-    except Exception as e:  # noqa: BLE001 - a bus that is already gone cannot be closed better
-        log.debug("%s: closing the bus: %s: %s", name, type(e).__name__, e)
 
 
 class _BusLog:

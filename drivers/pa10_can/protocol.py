@@ -8,6 +8,7 @@ Shared by the driver and the servo simulator; python-can's ``can.Message`` is th
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import random
 from dataclasses import dataclass
@@ -15,6 +16,8 @@ from pathlib import Path
 
 import can
 import cantools
+
+log = logging.getLogger("amsipd.drivers.pa10_can")
 
 DBC_PATH = Path(__file__).with_name("pa10.dbc")
 AXES = ("S1", "S2", "S3", "E1", "E2", "W1", "W2")
@@ -177,6 +180,16 @@ def _word_signals(message) -> tuple[tuple[str, int, int], ...]:
 
 def _frame(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+
+
+def close_bus(bus: can.BusABC, name: str = "bus") -> None:
+    """Shut a bus down; one that is already gone is marked shut down (python-can's base class)
+    so that nothing tries again later from a garbage collection."""
+    try:
+        bus.shutdown()
+    except Exception as e:  # noqa: BLE001 - a bus that is already gone cannot be closed better
+        log.debug("%s: closing the bus: %s: %s", name, type(e).__name__, e)
+        can.BusABC.shutdown(bus)
 
 
 # --------------------------------------------------------------------------- units

@@ -124,7 +124,7 @@ class ServoSim(can.Listener):
         if self._notifier is not None:
             self._notifier.stop(timeout=1.0)
         if self._bus is not None and isinstance(self._bus_spec, Mapping):
-            t = threading.Thread(target=_quiet_shutdown, args=(self._bus,), daemon=True)
+            t = threading.Thread(target=p.close_bus, args=(self._bus, "pa10-servo-sim"), daemon=True)
             t.start()
             t.join(SHUTDOWN_S)
         self._bus = None
@@ -388,13 +388,6 @@ class ServoSim(can.Listener):
         self._brake(np.ones(p.N_AXES, bool))
         self.control[:] = self.servo_on[:] = False
         self.trips.append((self._clock(), self.last_sync if sync is None else sync, why))
-
-
-def _quiet_shutdown(bus: can.BusABC) -> None:
-    try:
-        bus.shutdown()
-    except Exception:  # noqa: BLE001 - a bus that is already gone cannot be closed better
-        pass
 
 
 # --------------------------------------------------------------------------- console script

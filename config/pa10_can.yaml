@@ -1,0 +1,36 @@
+# amsipd run --config config/pa10_can.yaml
+# The paper's PA10 experiment (eq. 26) on a PA10 behind a CAN bus: SocketCAN vcan0 here (a real
+# adapter: change driver.config.bus only, e.g. channel can0). The servo controller (or a gateway
+# to its ARCNET link, or pa10-servo-sim on vcan0) answers on the same bus; bring the arm to the
+# start shape first (drivers/pa10_can/README.md). Telemetry on tcp/127.0.0.1:7447.
+robot_id: pa10-can
+scene: paper-pa10
+driver:
+  name: pa10_can
+  config:
+    bus: {interface: socketcan, channel: vcan0, bitrate: 1000000}
+    control_rate_hz: &control_rate 100   # = loop.control_rate_hz (the same YAML anchor)
+    load_limit: 0.7                      # 100 Hz: 19.8 % worst case at 1 Mbit/s
+    configure_timeout_s: 2.0
+    status_missing_cycles: 3
+    log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
+camera:
+  name: scene_camera          # perception stand-in: the workpiece from the scene
+loop:
+  frame_rate_hz: 33           # the camera's video rate: one GA generation per frame
+  control_rate_hz: *control_rate
+  optimizer_stale_s: 0.5      # older optimizer result: hold the shape, keep tracking the hand
+  state_stale_s: 0.1          # older arm state: stop the arm
+  stats_interval_s: 10
+optimizer:
+  isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
+realtime:
+  sched_fifo_priority: 50     # control thread (frame loop one below); a warning where not permitted
+  mlockall: false
+  gc_freeze: true
+  switch_interval_s: 0.0001   # GIL hand-over to a waking loop within 0.1 ms
+telemetry:
+  mode: peer
+  listen: [tcp/127.0.0.1:7447]
+  connect: []
+  every_n_frames: 1

@@ -599,3 +599,19 @@ def test_a_stale_alive_counter_is_ignored_and_counted(lone_sim):
     sim.on_message_received(c.sync_frame(2, 0.02))
     assert sim.counters["stale_alive"] == stale + 3
     assert sim.snapshot()["cmd"][0] == pytest.approx(0.2)  # the stale 0.8 rad/s was not taken
+
+
+def test_an_over_speed_command_alarms_the_servo_and_brakes_every_axis(arm):
+    sim = ServoSim({"interface": "virtual", "channel": "over-speed"}, arm.lower_rad, arm.upper_rad,
+                   arm.vmax_rad_s, Q0).start()
+    c = p.codec()
+    try:
+        for f in (c.control_frame(p.CTRL_ENTER_CONTROL), c.control_frame(p.CTRL_BRAKE_RELEASE),
+                  c.command(1, p.MODE_RUN, 1, 100), c.sync_frame(1, 0.02),
+                  c.command(0, p.MODE_RUN, 1, p.speed_counts(1.2 * arm.vmax_rad_s[0])), c.sync_frame(2, 0.02)):
+            sim.on_message_received(f)
+        snap = sim.snapshot()
+        assert snap["words"][0] & p.ST_OVER_SPEED and snap["braked"] and not any(snap["cmd"])
+        assert "over-speed" in sim.trips[-1][2]
+    finally:
+        sim.close()

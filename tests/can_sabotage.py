@@ -1,0 +1,60 @@
+"""The CAN safety tests can fail: break each guarded piece of the driver or the simulator once,
+run the tests that guard it, expect a failure, restore the file.
+
+    .venv/bin/python tests/can_sabotage.py [FIRST_CASE]
+
+Not collected by pytest (it runs pytest itself); exits 1 if a broken piece went unnoticed."""
+import subprocess, sys
+ROOT = str(__import__("pathlib").Path(__file__).resolve().parent.parent)
+D, S = "drivers/pa10_can/driver.py", "drivers/pa10_can/servo_sim.py"
+CASES = [
+ ("driver ignores alarms", D, [("alarms = [j for j, w in enumerate(words) if w & p.ST_ALARMS]", "alarms = []")],
+  "three_missed or an_alarm or angle_limit"),
+ ("driver ignores missing statuses", D, [("        if self._cycles:\n            last =", "        if False:\n            last =")],
+  "stops_answering"),
+ ("fault without STOP", D, [("                self._send(self._codec.control_frame(p.CTRL_STOP))\n            self._send_cycle", "                pass\n            self._send_cycle")],
+  "three_missed or an_alarm or stops_answering"),
+ ("stop keeps the brake released", D, [("self._send_cycle(p.MODE_HOLD, [0] * p.N_AXES)", "self._send_cycle(p.MODE_RUN, [0] * p.N_AXES)")],
+  "an_alarm or deactivate"),
+ ("no over-speed fault", D, [("over = np.abs(qdot_rad_s) > VELOCITY_TOLERANCE * self.vmax_rad_s", "over = np.zeros(7, bool)")],
+  "lifecycle and virtual"),
+ ("no clamp", D, [("p.speed_counts(min(max(v, -m), m))", "p.speed_counts(v)")],
+  "independent_client and virtual"),
+ ("alive counter stuck", D, [("self._alive = (self._alive + 1) & 0xFF", "self._alive = self._alive")],
+  "independent_client and virtual"),
+ ("listener keeps stale statuses", D, [('            return "stale"  #', '            pass  #')],
+  "driver_listener"),
+ ("listener keeps implausible statuses", D, [('            return "out_of_range"', '            pass')],
+  "driver_listener or malformed_frames_on_a_live_bus"),
+ ("driver blind to a dead bus", D, [('            raise DriverFault(self.name, f"bus error: sending', '            return\n            raise DriverFault(self.name, f"bus error: sending'),
+                                     ("        if self.error is None:\n            self.error = exc", "        if False:\n            self.error = exc"),
+                                     ("        if self._cycles:\n            last =", "        if False:\n            last =")],
+  "going_away"),
+ ("servo watchdog off", S, [("if self.missed[j] >= self.watchdog_cycles:", "if False:"), ("if (self.armed & late).any():", "if False:")],
+  "three_missed or going_away"),
+ ("servo takes stale alive counters", S, [("        if last is not None and not 0 < (alive - last) & 0xFF < 128:", "        if False:")],
+  "stale_alive_counter or malformed_frames_on_a_live_bus"),
+ ("servo passes its angle limits", S, [("            self.q = np.clip(self.q, self.lower, self.upper)\n", "")],
+  "angle_limit or simulator_counts"),
+ ("servo obeys over-speed", S, [("        if abs(speed) > OVER_SPEED * self.vmax[j] * p.SPEED_COUNTS_PER_RAD_S:", "        if False:")],
+  "simulator_counts or over_speed"),
+]
+bad = 0
+for name, f, subs, k in CASES[int(sys.argv[1]) if len(sys.argv) > 1 else 0:]:
+    path = f"{ROOT}/{f}"
+    orig = open(path).read()
+    s = orig
+    for a, b in subs:
+        assert a in s, (name, a)
+        s = s.replace(a, b)
+    open(path, "w").write(s)
+    try:
+        r = subprocess.run([f"{ROOT}/.venv/bin/python", "-m", "pytest", "tests/test_pa10_can.py", "-q", "-x",
+                            "-p", "no:cacheprovider", "-k", k], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    finally:
+        open(path, "w").write(orig)
+    last = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr[-200:]
+    ok = r.returncode != 0
+    bad += not ok
+    print(f"{'caught' if ok else 'MISSED'}: {name}: {last}", flush=True)
+sys.exit(1 if bad else 0)

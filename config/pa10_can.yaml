@@ -13,6 +13,7 @@ driver:
     load_limit: 0.7                      # 100 Hz: 19.8 % worst case at 1 Mbit/s
     configure_timeout_s: 2.0
     status_missing_cycles: 3
+    rx_priority: 50                      # SCHED_FIFO receive thread (realtime.sched_fifo_priority)
     log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
 camera:
   name: scene_camera          # perception stand-in: the workpiece from the scene

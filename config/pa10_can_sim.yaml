@@ -16,6 +16,7 @@ driver:
     load_limit: 0.7                      # 100 Hz: 19.8 % worst case at 1 Mbit/s
     configure_timeout_s: 2.0
     status_missing_cycles: 3
+    rx_priority: 50                      # SCHED_FIFO receive thread (realtime.sched_fifo_priority)
     log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
     sim:                                 # read by pa10-servo-sim only
       # the daemon's start shape (amsipd.preview.pipeline.start_configuration of paper-pa10):

@@ -65,7 +65,8 @@ class BusEnv:
 
     kind: str
     hub: Hub | None = None
-    channel: str = field(default_factory=lambda: f"test-{uuid.uuid4().hex[:8]}")
+    # no trailing digits: BLF takes a channel name's trailing number as the channel (uint16)
+    channel: str = field(default_factory=lambda: f"test-{uuid.uuid4().hex[:8]}-bus")
 
     def config(self) -> dict:
         if self.kind == "virtual":

@@ -484,7 +484,16 @@ def test_bus_log_file_is_python_cans_own_and_decodes_with_the_dbc(arm, tmp_path,
     db = cantools.database.load_file(str(DBC))
     names = [db.get_message_by_frame_id(m.arbitration_id).name for m in can.LogReader(str(log))]
     assert names.count("PA10_Cmd_S1") >= 11 and names.count("PA10_Status_W2") >= 10
-    assert "PA10_Control" in names and "PA10_Sync" in names
+    assert "PA10_Control" in names and "PA10_Sync" in names and rig.driver._bus_log.errors == 0
+
+
+def test_a_frame_the_log_writer_refuses_is_counted_and_logging_goes_on(arm, tmp_path, rig_factory):
+    log = tmp_path / "bus.blf"
+    rig = rig_factory(BusEnv("virtual", channel="bus-123456789"), log=str(log))  # no uint16 channel
+    assert cycle(rig.driver, 5, MOVE, RATE_HZ)[1] is None
+    rig.driver.shutdown()
+    assert rig.driver._bus_log.errors > 0  # the received frames, on channel 123456789
+    assert sum(1 for m in can.LogReader(str(log)) if m.arbitration_id == p.CMD_IDS[0]) >= 6
 
 
 # --------------------------------------------------------------------------- hypothesis

@@ -80,6 +80,7 @@ class StatusListener(can.Listener):
         self.sync_sent = -1  # the counter of the last sync sent (set by the driver first)
         self.sink = sink  # a bus log's queue, or None
         self._cv = threading.Condition()
+        self._batch = (-1, 0)  # (sync echo, statuses kept for it so far)
 
     def on_message_received(self, msg: can.Message) -> None:
         if self.sink is not None:
@@ -115,8 +116,11 @@ class StatusListener(can.Listener):
         if sent < 0 or age >= 128 or (prev is not None and age >= (sent - prev[1].echo) & 0xFF):
             return "stale"  # answers no sync of ours, or no newer one than the status kept
         with self._cv:
+            first = prev is None
             self.latest[j] = (time.monotonic(), st)
-            self._cv.notify_all()
+            self._batch = (st.echo, self._batch[1] + 1 if self._batch[0] == st.echo else 1)
+            if first or self._batch[1] == p.N_AXES:  # wake a waiter only when it may be done
+                self._cv.notify_all()
         return "status"
 
     def wait(self, done, timeout_s: float) -> bool:
@@ -133,7 +137,9 @@ class Pa10CanDriver(ArmDriver):
     brakes, and wait until every axis reports it. write(qdot): one cycle (7 commands with the
     alive counter advanced, then the sync); a speed above 1.05 x its limit faults, one below is
     clamped to the limit. read(): the newest status of each axis with its receive time
-    (``axis_t_s``; ``t_s`` the oldest), after a fresh sync when write() is not cycling.
+    (``axis_t_s``; ``t_s`` the oldest); while write() is not cycling (INACTIVE, before the first
+    write, after stop()) it first sends a sync and waits up to ``status_wait_s`` for the answers.
+    Once write() cycles, read() never waits: a late cycle is not made later.
     deactivate(): brakes and servo off (STOP).
 
     Faults (the arm is then stopped: STOP, then zero-speed commands with the brakes engaged):
@@ -196,12 +202,13 @@ class Pa10CanDriver(ArmDriver):
         self._cycles = 0  # write() cycles since activation
         self._last_sync_t = -math.inf
         self._braked = False  # stop() engaged the brakes while ACTIVE: release before moving
-        self.sent = {"frames": 0, "send_errors": 0, "idle_syncs": 0}
+        self.sent = {"frames": 0, "commands": 0, "send_errors": 0, "idle_syncs": 0}
 
     @property
     def counters(self) -> dict[str, int]:
         """Frames received by what became of them (``status`` kept, or a reason it was not), and
-        frames sent, send errors, syncs sent by read() while write() was not cycling."""
+        frames sent (``commands`` of them), send errors, syncs sent by read() while write() was
+        not cycling, write() cycles since activation."""
         return {**self._listener.counts, **self.sent, "cycles": self._cycles}
 
     # ------------------------------------------------------------------ lifecycle hooks
@@ -285,7 +292,8 @@ class Pa10CanDriver(ArmDriver):
     # ------------------------------------------------------------------ I/O hooks
 
     def _read(self):
-        if self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE) and \
+        cycling = self._state is Lifecycle.ACTIVE and self._cycles and not self._braked
+        if self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE) and not cycling and \
                 time.monotonic() - self._last_sync_t > 1.5 * self.period_s:
             k = self._send_sync()  # write() is not cycling: ask for a fresh status
             self.sent["idle_syncs"] += 1
@@ -342,6 +350,7 @@ class Pa10CanDriver(ArmDriver):
         self._alive = (self._alive + 1) & 0xFF
         for j, c in enumerate(speeds):
             self._send(self._codec.command(j, mode, self._alive, c))
+            self.sent["commands"] += 1
         self._send_sync()
 
     def _send_sync(self) -> int:
@@ -469,6 +478,7 @@ class _BusLog:
     def __init__(self, path: Path):
         self.path = path
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.errors = 0  # frames the writer refused (e.g. BLF: a channel that is no number)
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
@@ -478,7 +488,13 @@ class _BusLog:
 
     def _run(self) -> None:
         while (msg := self.queue.get()) is not None:
-            self._writer.on_message_received(msg)
+            try:
+                self._writer.on_message_received(msg)
+            except Exception as e:  # noqa: BLE001 - a frame the writer cannot take: counted
+                self.errors += 1
+                if self.errors == 1:
+                    log.warning("bus log %s: a frame was not written: %s: %s", self.path,
+                                type(e).__name__, e)
 
     def stop(self) -> None:
         if self._thread is not None:

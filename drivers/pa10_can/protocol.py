@@ -106,7 +106,9 @@ class Codec:
     """Encode and decode the DBC's frames (cantools), raw values = PA10 counts and words.
 
     Decoding raises ``ValueError`` (cantools' DecodeError is one) for a frame that does not fit
-    its message; the callers count such frames.
+    its message; the callers count such frames. Encoding takes values the caller has put in range
+    (``speed_counts``, ``angle_counts``, masked words and counters): cantools' range check
+    (``strict``) is left off on this hot path; tests/test_pa10_can.py decodes what it sends.
     """
 
     def __init__(self, path: Path = DBC_PATH):
@@ -125,7 +127,7 @@ class Codec:
         values = {name: (mode >> start) & mask for name, start, mask in self._cmd_word}
         values.update(AliveCounter=alive & 0xFF, CmdReserved=0, SpeedCmd=speed_counts,
                       TorqueCmd=torque_counts)
-        return _frame(CMD_IDS[axis], self.cmd[axis].encode(values, scaling=False))
+        return _frame(CMD_IDS[axis], self.cmd[axis].encode(values, scaling=False, strict=False))
 
     def sync_frame(self, counter: int, period_s: float) -> can.Message:
         units = min(max(round(period_s / SYNC_PERIOD_UNIT_S), 1), 0xFFFF)
@@ -159,7 +161,7 @@ class Codec:
     def status_frame(self, axis: int, st: Status) -> can.Message:
         values = {name: (st.word >> start) & mask for name, start, mask in self._status_word}
         values.update(Angle=st.angle, Speed=st.speed, SyncEcho=st.echo & 0xFF)
-        return _frame(STATUS_IDS[axis], self.status[axis].encode(values, scaling=False))
+        return _frame(STATUS_IDS[axis], self.status[axis].encode(values, scaling=False, strict=False))
 
     def decode_status(self, axis: int, data: bytes) -> Status:
         v = self.status[axis].decode(bytes(data), decode_choices=False, scaling=False)

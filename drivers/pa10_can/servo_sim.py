@@ -81,7 +81,8 @@ class ServoSim(can.Listener):
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._tick_thread: threading.Thread | None = None
-        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.counters = dict.fromkeys(COUNTERS, 0)  # every frame once, by what became of it
+        self.received = {"command": 0, "sync": 0, "control": 0}  # frames by id, whatever became of them
         self.trips: list[tuple[float, int, str]] = []  # (clock s, sync counter, why)
         self.bus_error: BaseException | None = None
         self.q = np.array(np.zeros(n) if initial_q_rad is None else initial_q_rad, dtype=float)
@@ -172,7 +173,8 @@ class ServoSim(can.Listener):
             words = [self._word(j) for j in range(p.N_AXES)]
             return {"q": self.q.tolist(), "qdot": self.qdot.tolist(), "cmd": self.cmd.tolist(),
                     "words": words, "braked": bool(self.brake.all() and not self.qdot.any()),
-                    "trips": list(self.trips), "counters": dict(self.counters)}
+                    "trips": list(self.trips), "counters": dict(self.counters),
+                    "received": dict(self.received)}
 
     # ------------------------------------------------------------------ frames in
 
@@ -198,6 +200,9 @@ class ServoSim(can.Listener):
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
             return "bad_frame", []
         i, data = msg.arbitration_id, bytes(msg.data)
+        kind = "command" if i in p.CMD_IDS else "sync" if i == p.SYNC_ID else "control" if i == p.CONTROL_ID else None
+        if kind:
+            self.received[kind] += 1
         if i == p.SYNC_ID:
             if len(data) != 3:
                 return "bad_length", []
@@ -299,12 +304,13 @@ class ServoSim(can.Listener):
             f["drop_status"] -= 1
             drop = set(range(p.N_AXES)) if drop is None else drop
         out = []
-        for j in range(p.N_AXES):
+        angles = np.clip(np.rint(self.q / p.RAD_PER_ANGLE_COUNT), -p.ANGLE_COUNTS_MAX, p.ANGLE_COUNTS_MAX)
+        speeds = np.clip(np.rint(self.qdot * p.SPEED_COUNTS_PER_RAD_S), -p.SPEED_COUNTS_MAX, p.SPEED_COUNTS_MAX)
+        for j, a, v in zip(range(p.N_AXES), angles.astype(int).tolist(), speeds.astype(int).tolist()):
             if j in drop:
                 self.counters["status_dropped"] += 1
                 continue
-            st = p.Status(self._word(j), p.angle_counts(self.q[j]), p.speed_counts(self.qdot[j]), k)
-            out.append(self._codec.status_frame(j, st))
+            out.append(self._codec.status_frame(j, p.Status(self._word(j), a, v, k)))
         if f["delay_s"] > 0 and out:
             self._delayed.append((self._clock() + f["delay_s"], out))
             return []
@@ -430,6 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
         print(f"pa10-servo-sim: {args.config}: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
+    sys.setswitchinterval(1e-4)  # hand the GIL to a waking receive thread within 0.1 ms, as the daemon
     if args.priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
@@ -458,7 +465,8 @@ def main(argv: list[str] | None = None) -> int:
             break
     sim.close()
     snap = sim.snapshot()
-    print(json.dumps({"counters": snap["counters"], "trips": snap["trips"], "braked": snap["braked"],
+    print(json.dumps({"counters": snap["counters"], "received": snap["received"],
+                      "trips": snap["trips"], "braked": snap["braked"],
                       "q": snap["q"], "words": snap["words"]}), flush=True)
     return 0
 

@@ -15,6 +15,11 @@ driver:
     status_missing_cycles: 3
     rx_priority: 50                      # SCHED_FIFO receive thread (realtime.sched_fifo_priority)
     log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
+control:
+  # keep the body 1 cm outside the outermost band (n_k dh = 0.30 m, the scene's clearance): the
+  # angles come quantized to PA10 counts and one cycle old, and a body point held at the band
+  # edge flickers into band 3 (S = E - 1) on single frames
+  clearance_m: 0.31
 camera:
   name: scene_camera          # perception stand-in: the workpiece from the scene
 loop:

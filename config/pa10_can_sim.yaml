@@ -19,12 +19,19 @@ driver:
     rx_priority: 50                      # SCHED_FIFO receive thread (realtime.sched_fifo_priority)
     log: null                            # e.g. out/pa10_can.asc: every frame, python-can's writer
     sim:                                 # read by pa10-servo-sim only
-      # the daemon's start shape (amsipd.preview.pipeline.start_configuration of paper-pa10):
-      # a real arm is brought there before the run; tests/test_pa10_can.py keeps it on the path
-      initial_q_rad: [-2.260605125593994, 1.0497724961209118, 1.713443820856539,
-                      -0.533097432097772, -0.9455200706176241, 1.0484890349269747,
-                      -1.090719952665789]
+      # the start shape: amsipd.preview.pipeline.start_configuration(paper-pa10, seed=1), the
+      # shoulder turned back (S1 +43 deg). The daemon's own seed-0 shape (S1 -129 deg) runs S1
+      # into its -177 deg limit at t = 17 s, on pa10_sim too (drivers/pa10_can/README.md).
+      # A real arm is brought there before the run; tests/test_pa10_can.py keeps it on the path.
+      initial_q_rad: [0.7550880707912315, -0.8861455055565529, 2.822451115901901,
+                      0.6148182370643657, 0.6611886128546057, -0.9030738979860758,
+                      -3.0041775789053142]
       time_constant_s: 0.01
+control:
+  # keep the body 1 cm outside the outermost band (n_k dh = 0.30 m, the scene's clearance): the
+  # angles come quantized to PA10 counts and one cycle old, and a body point held at the band
+  # edge flickers into band 3 (S = E - 1) on single frames
+  clearance_m: 0.31
 camera:
   name: scene_camera          # perception stand-in: the workpiece from the scene
 loop:

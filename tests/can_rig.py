@@ -17,7 +17,7 @@ import can
 import cantools
 import numpy as np
 
-from drivers.pa10_can.protocol import close_bus
+from drivers.pa10_can.protocol import close_bus, open_bus
 
 ROOT = Path(__file__).resolve().parent.parent
 DBC = ROOT / "drivers" / "pa10_can" / "pa10.dbc"
@@ -92,7 +92,7 @@ class Monitor(can.Listener):
         self.db = cantools.database.load_file(str(DBC))
         self.frames: list[tuple[float, int, str | None, dict]] = []
         self.error: Exception | None = None
-        self.bus = can.Bus(**bus_config)
+        self.bus = open_bus(bus_config)
         self.notifier = can.Notifier(self.bus, [self], timeout=0.1)
 
     def on_message_received(self, m: can.Message) -> None:

@@ -215,7 +215,7 @@ class Pa10CanDriver(ArmDriver):
 
     def _on_configure(self) -> None:
         try:
-            self._bus = can.Bus(**self.bus_config)
+            self._bus = p.open_bus(self.bus_config)
         except Exception as e:
             raise DriverFault(self.name, f"bus {self._bus_text()} did not open: "
                               f"{type(e).__name__}: {e}", "check bus.interface and bus.channel, and "

@@ -10,7 +10,9 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import os
 import random
+import socket
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -182,6 +184,18 @@ def _word_signals(message) -> tuple[tuple[str, int, int], ...]:
 
 def _frame(arbitration_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+
+
+def open_bus(config: dict) -> can.BusABC:
+    """``can.Bus(**config)``; a bus carried over TCP (python-can-remote's websocket) gets
+    TCP_NODELAY, so that each frame leaves at once instead of waiting for the previous one's
+    acknowledgement (Nagle's algorithm; the hub sets it on its side)."""
+    bus = can.Bus(**config)
+    sock = getattr(bus, "socket", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_STREAM and \
+            os.environ.get("PA10_CAN_NAGLE") != "1":
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return bus
 
 
 def close_bus(bus: can.BusABC, name: str = "bus") -> None:

@@ -105,12 +105,13 @@ class ServoSim(can.Listener):
         self._faults = {"drop_status": 0, "drop_axes": None, "delay_s": 0.0, "drop_commands": 0,
                         "mute": False}
         self._delayed: list[tuple[float, list[can.Message]]] = []
+        self._sync_arrivals: list[float] = []  # clock times of the syncs that came while moving
 
     # ------------------------------------------------------------------ running
 
     def start(self) -> "ServoSim":
         """Open the bus (when given a mapping), start receiving and the watchdog tick."""
-        self._bus = can.Bus(**self._bus_spec) if isinstance(self._bus_spec, Mapping) else self._bus_spec
+        self._bus = p.open_bus(self._bus_spec) if isinstance(self._bus_spec, Mapping) else self._bus_spec
         self._t_last = self._clock()
         self._notifier = can.Notifier(self._bus, [self], timeout=0.1)
         self._tick_thread = threading.Thread(target=self._tick_loop, daemon=True, name="servo-sim tick")
@@ -175,6 +176,18 @@ class ServoSim(can.Listener):
                     "words": words, "braked": bool(self.brake.all() and not self.qdot.any()),
                     "trips": list(self.trips), "counters": dict(self.counters),
                     "received": dict(self.received)}
+
+    def sync_jitter(self) -> dict:
+        """How regular the controller's syncs came while the axes moved: the deviation of each
+        interval from the controller's period (ms), p50/p99/max, and the number of intervals."""
+        with self._lock:
+            t = np.array(self._sync_arrivals)
+        dt = np.diff(t)
+        dev = np.abs(dt[dt < 10 * self.period_s] - self.period_s) * 1e3  # one motion at a time
+        if not dev.size:
+            return {"intervals": 0}
+        return {"intervals": int(dev.size), "p50_ms": float(np.percentile(dev, 50)),
+                "p99_ms": float(np.percentile(dev, 99)), "max_ms": float(dev.max())}
 
     # ------------------------------------------------------------------ frames in
 
@@ -263,6 +276,7 @@ class ServoSim(can.Listener):
     def _on_sync(self, k: int, period_s: float) -> list[can.Message]:
         if period_s > 0:
             self.period_s = period_s
+        t_arrival = self._clock()
         self.last_sync = k
         self._advance()
         lost = self._faults["drop_commands"] > 0
@@ -278,6 +292,8 @@ class ServoSim(can.Listener):
                     self.alarm_code[j] = p.ALARM_COMM_TIMEOUT
                     self._brake_all(f"watchdog: {self.missed[j]} cycles without a command on "
                                     f"{p.AXES[j]}", k)
+        if self.armed.any():  # moving on: the controller's cycle as the servo sees it
+            self._sync_arrivals.append(t_arrival)
         return self._status_frames(k)
 
     def _apply(self, j: int, mode: int, speed: int) -> None:
@@ -466,6 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     sim.close()
     snap = sim.snapshot()
     print(json.dumps({"counters": snap["counters"], "received": snap["received"],
+                      "sync_jitter": sim.sync_jitter(),
                       "trips": snap["trips"], "braked": snap["braked"],
                       "q": snap["q"], "words": snap["words"]}), flush=True)
     return 0

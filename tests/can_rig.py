@@ -8,6 +8,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -22,8 +23,32 @@ from drivers.pa10_can.protocol import close_bus, open_bus
 ROOT = Path(__file__).resolve().parent.parent
 DBC = ROOT / "drivers" / "pa10_can" / "pa10.dbc"
 HAS_VCAN = Path("/sys/class/net/vcan0").exists()
+RT_PRIORITY = 10  # SCHED_FIFO of the rig's cycle loop, receive threads and hub: above any load
 NO_VCAN = ("no vcan0 on this machine: its kernel has no SocketCAN (SPEC section 6); the same test "
            "bodies run where `ip link add dev vcan0 type vcan && ip link set up vcan0` works")
+
+
+def fifo(priority: int = RT_PRIORITY) -> None:
+    """This thread (or a child process, before exec) on SCHED_FIFO where permitted, as the daemon's
+    control thread: a loaded machine cannot then delay the rig's cycles or its receive threads
+    long enough to look like a bus fault."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        pass
+
+
+def in_fifo_thread(fn, *args):
+    """``fn(*args)`` in a SCHED_FIFO thread (threads it starts inherit it); its result."""
+    out: list = []
+
+    def run():
+        fifo()
+        out.append(fn(*args))
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    return out[0]
 
 
 def free_port() -> int:
@@ -41,7 +66,7 @@ class Hub:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
              "-H", "127.0.0.1", "-p", str(self.port)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=fifo)
         t_end = time.monotonic() + 15
         while True:
             try:
@@ -116,9 +141,13 @@ class Monitor(can.Listener):
 
 
 def cycle(driver, n: int, qdot, rate_hz: float, each=None):
-    """Up to ``n`` cycles of read() then write(qdot) on absolute deadlines; ``each(k)`` runs
-    before cycle k; ``qdot`` may be a function of k. Returns (cycles done, the exception that
-    ended it or None)."""
+    """Up to ``n`` cycles of read() then write(qdot) on absolute deadlines, in a SCHED_FIFO
+    thread; ``each(k)`` runs before cycle k; ``qdot`` may be a function of k. Returns (cycles
+    done, the exception that ended it or None)."""
+    return in_fifo_thread(_cycle, driver, n, qdot, rate_hz, each)
+
+
+def _cycle(driver, n, qdot, rate_hz, each):
     period = 1.0 / rate_hz
     t = time.monotonic()
     for k in range(n):
@@ -139,6 +168,7 @@ def sim_process(config: Path, *options: str) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("pa10-servo-sim")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "drivers.pa10_can.servo_sim"]
     return subprocess.Popen([*cmd, "--config", str(config),
-                             "--robot", str(ROOT / "config" / "robots" / "pa10.yaml"), *options],
+                             "--robot", str(ROOT / "config" / "robots" / "pa10.yaml"),
+                             "--priority", str(RT_PRIORITY), *options],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})

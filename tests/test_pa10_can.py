@@ -20,7 +20,8 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from can_rig import DBC, HAS_VCAN, NO_VCAN, ROOT, BusEnv, Hub, Monitor, cycle, sim_process
+from can_rig import (DBC, HAS_VCAN, NO_VCAN, ROOT, RT_PRIORITY, BusEnv, Hub, Monitor, cycle,
+                     in_fifo_thread, sim_process)
 
 from drivers.pa10_can import Pa10CanDriver, ServoSim
 from drivers.pa10_can import protocol as p
@@ -70,9 +71,9 @@ class Rig:
 
     def __init__(self, bus: BusEnv, arm, activate=True, **driver_config):
         self.bus = bus
-        self.sim = ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start()
+        self.sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)
         self.monitor = Monitor(bus.config())
-        cfg = {"bus": bus.config(), "control_rate_hz": RATE_HZ, **driver_config}
+        cfg = {"bus": bus.config(), "control_rate_hz": RATE_HZ, "rx_priority": RT_PRIORITY, **driver_config}
         self.driver = Pa10CanDriver(arm, cfg)
         self.driver.configure()
         if activate:
@@ -279,10 +280,11 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         time.sleep(1.5)  # both connected
         logger = None
     else:
-        sim = ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start()
+        sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)
         lbus = can.Bus(**bus.config())
         logger = (can.Notifier(lbus, [can.Logger(str(log))], timeout=0.1), lbus)
-    d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": rate, "configure_timeout_s": 3.0})
+    d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": rate, "configure_timeout_s": 3.0,
+                            "rx_priority": RT_PRIORITY})
     try:
         d.configure()
         d.activate()
@@ -448,7 +450,8 @@ def test_servo_sim_process_watchdog_trips_and_it_exits_cleanly(module_hub, arm, 
     cfg_file.write_text(yaml.safe_dump({"driver": {"name": "pa10_can", "config": {
         "bus": bus.config(), "sim": {"initial_q_rad": Q0.tolist()}}}}))
     proc = sim_process(cfg_file, "--drop-commands-after", "0.3")
-    d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": RATE_HZ, "configure_timeout_s": 5.0})
+    d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": RATE_HZ, "configure_timeout_s": 5.0,
+                            "rx_priority": RT_PRIORITY})
     try:
         d.configure()
         d.activate()

@@ -534,7 +534,7 @@ def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(ar
     hi = [p.angle_counts(v + 0.1) for v in arm.upper_rad]
     smax = [p.speed_counts(2 * v) for v in arm.vmax_rad_s]
     L = StatusListener(lo, hi, smax)
-    L.sync_sent = 100
+    L.expect(100)
     for m in batch:
         before = dict(L.counts)
         prev = list(L.latest)

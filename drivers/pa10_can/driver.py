@@ -77,10 +77,10 @@ class StatusListener(can.Listener):
         self.latest: list[tuple[float, p.Status] | None] = [None] * p.N_AXES
         self.counts = dict.fromkeys(("status", *REJECTS), 0)
         self.error: BaseException | None = None
-        self.sync_sent = -1  # the counter of the last sync sent (set by the driver first)
+        self.sync_sent = -1  # the counter of the last sync sent (expect() before sending it)
         self.sink = sink  # a bus log's queue, or None
         self._cv = threading.Condition()
-        self._batch = (-1, 0)  # (sync echo, statuses kept for it so far)
+        self._answers = [0] * 256  # statuses kept per sync counter (zeroed when it is sent)
 
     def on_message_received(self, msg: can.Message) -> None:
         if self.sink is not None:
@@ -118,10 +118,15 @@ class StatusListener(can.Listener):
         with self._cv:
             first = prev is None
             self.latest[j] = (time.monotonic(), st)
-            self._batch = (st.echo, self._batch[1] + 1 if self._batch[0] == st.echo else 1)
-            if first or self._batch[1] == p.N_AXES:  # wake a waiter only when it may be done
+            self._answers[st.echo] += 1
+            if first or self._answers[st.echo] == p.N_AXES:  # wake a waiter when it may be done
                 self._cv.notify_all()
         return "status"
+
+    def expect(self, k: int) -> None:
+        """Sync ``k`` is about to be sent: its answers count from zero."""
+        self._answers[k] = 0
+        self.sync_sent = k
 
     def wait(self, done, timeout_s: float) -> bool:
         """Wait until ``done(latest)`` holds, at most ``timeout_s``."""
@@ -188,7 +193,6 @@ class Pa10CanDriver(ArmDriver):
                                     f"control_rate_hz <= {self.load.max_rate_hz:.0f} Hz at "
                                     f"bus.bitrate {self.load.bitrate:g}, or a higher bitrate)")
         self.vmax_rad_s = np.array(arm.vmax_rad_s, dtype=float)
-        self._vmax_counts = [p.speed_counts(v) for v in self.vmax_rad_s]
         lo = [p.angle_counts(v - ANGLE_MARGIN_RAD) for v in arm.lower_rad]
         hi = [p.angle_counts(v + ANGLE_MARGIN_RAD) for v in arm.upper_rad]
         smax = [p.speed_counts(SPEED_PLAUSIBLE * v) for v in self.vmax_rad_s]
@@ -355,7 +359,7 @@ class Pa10CanDriver(ArmDriver):
 
     def _send_sync(self) -> int:
         k = self._sync
-        self._listener.sync_sent = k
+        self._listener.expect(k)
         self._send(self._codec.sync_frame(k, self.period_s))
         self._sync = (k + 1) & 0xFF
         self._last_sync_t = time.monotonic()

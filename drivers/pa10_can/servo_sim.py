@@ -510,13 +510,13 @@ def _fault_plan(args, sim: ServoSim) -> list:
     """(when(t since start), action) pairs from the fault options."""
     plan = []
     if args.drop_status_every > 0:
-        every = args.drop_status_every
+        every, due_at = args.drop_status_every, [args.drop_status_every]
 
-        def dropper(_t, state={"next": every}):
-            if sim.last_sync >= 0 and sim.counters["sync"] >= state["next"]:
+        def dropper(_t):
+            if sim.counters["sync"] >= due_at[0]:
                 sim.drop_status(1, [0])
-                state["next"] += every
-            return False  # stays in the plan
+                due_at[0] += every
+            return False  # never done: stays in the plan
         plan.append((dropper, lambda: None))
     if args.delay_status_ms > 0:
         sim.delay_status(args.delay_status_ms / 1e3)

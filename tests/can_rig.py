@@ -5,6 +5,7 @@ decodes every frame with its own copy of the DBC, and a cycle loop on absolute d
 from __future__ import annotations
 
 import os
+import select
 import socket
 import subprocess
 import sys
@@ -164,11 +165,18 @@ def _cycle(driver, n, qdot, rate_hz, each):
 
 
 def sim_process(config: Path, *options: str) -> subprocess.Popen:
-    """``pa10-servo-sim --config FILE OPTIONS`` in its own process (stdout: its JSON summary)."""
+    """``pa10-servo-sim --config FILE OPTIONS`` in its own process, returned once it is on the
+    bus (its first line on stderr); stdout then holds its JSON summary."""
     exe = Path(sys.executable).with_name("pa10-servo-sim")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "drivers.pa10_can.servo_sim"]
-    return subprocess.Popen([*cmd, "--config", str(config),
+    proc = subprocess.Popen([*cmd, "--config", str(config),
                              "--robot", str(ROOT / "config" / "robots" / "pa10.yaml"),
                              "--priority", str(RT_PRIORITY), *options],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    ready, _, _ = select.select([proc.stderr], [], [], 30.0)
+    line = proc.stderr.readline() if ready else ""
+    if "axes on" not in line:
+        proc.kill()
+        raise RuntimeError(f"pa10-servo-sim did not start: {line!r}")
+    return proc

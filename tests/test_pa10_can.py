@@ -277,7 +277,7 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         procs.append(subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c",
                                        bus.hub.url, "-f", str(log)], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
-        time.sleep(1.5)  # both connected
+        time.sleep(1.5)  # the logger connected (the simulator is: sim_process waits for it)
         logger = None
     else:
         sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)
@@ -627,3 +627,52 @@ def test_an_over_speed_command_alarms_the_servo_and_brakes_every_axis(arm):
         assert "over-speed" in sim.trips[-1][2]
     finally:
         sim.close()
+
+
+# --------------------------------------------------------------------------- the daemon
+
+
+def test_the_daemon_on_the_can_bus_stops_with_its_exit_code_when_the_servo_watchdog_trips(module_hub, tmp_path):
+    """config/pa10_can_sim.yaml on a hub of the test's own, the simulator in its own process
+    losing 3 cycles of commands 1.5 s into the run: the servo brakes (0x0FF0), the daemon exits
+    with DRIVER_FAULT, and on the bus the last commands are STOP and zero-speed holds."""
+    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.exits import Exit
+    from amsipd.runtime.telemetry import NullTelemetry
+    from amsipd.schema.daemon import load_daemon_config
+
+    bus = BusEnv("remote", module_hub)
+    cfg = yaml.safe_load((ROOT / "config" / "pa10_can_sim.yaml").read_text())
+    cfg["scene"] = str(ROOT / "config" / "scenes" / "paper-pa10.yaml")
+    cfg["driver"]["config"]["bus"] = bus.config()
+    cfg["driver"]["config"]["rx_priority"] = RT_PRIORITY
+    cfg["realtime"]["sched_fifo_priority"] = RT_PRIORITY
+    cfg["optimizer"]["isolation"] = "thread"
+    cfg["telemetry"]["enabled"] = False
+    path = tmp_path / "pa10_can_sim.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    sim = sim_process(path, "--drop-commands-after", "1.5")
+    monitor = Monitor(bus.config())
+    try:
+        service = Service(load_daemon_config(path), path, [], duration_s=10.0,
+                          telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)
+        t0 = time.monotonic()
+        assert service.run() == Exit.DRIVER_FAULT
+        assert time.monotonic() - t0 < 9.0 and "watchdog" in service.fault
+        time.sleep(0.2)
+    finally:
+        monitor.close()
+        sim.send_signal(signal.SIGTERM)
+        out, err = sim.communicate(timeout=10)
+    assert sim.returncode == 0 and "Traceback" not in err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["braked"] and "watchdog" in summary["trips"][0][2]
+    frames = monitor.frames
+    first_alarm = next(i for i, f in enumerate(frames) if f[2] and f[2].startswith("PA10_Status")
+                       and f[3]["AlarmCode"] == p.ALARM_COMM_TIMEOUT)
+    after = frames[first_alarm:]
+    assert any(f[2] == "PA10_Control" and f[3]["ControlCommand"] == p.CTRL_STOP for f in after)
+    moving = [f for f in after if f[2] and f[2].startswith("PA10_Cmd") and f[3]["BrakeRelease"]]
+    assert len(moving) <= 2 * 7  # at most the two cycles the driver may take to see the alarm
+    last = {f[2]: f[3] for f in frames if f[2] and f[2].startswith("PA10_Cmd")}
+    assert all(v["SpeedCmd"] == 0 and not v["BrakeRelease"] for v in last.values())

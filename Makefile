@@ -11,9 +11,15 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
-# the daemon on the simulated planar arm: the paper's whole path (50 s) in real time
-run: $(VENV)/.installed
-	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 51 --out out/run --progress
+# numba's cache, built once in the set-up (the first start would otherwise compile before READY)
+$(VENV)/.warm: $(VENV)/.installed
+	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
+	touch $@
+
+# the daemon on the simulated planar arm: the paper's whole path (50 s, 53 s with the slowing
+# into its corners) in real time
+run: $(VENV)/.installed $(VENV)/.warm
+	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 test: $(VENV)/.installed
 	$(VENV)/bin/lint-imports

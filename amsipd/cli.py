@@ -13,16 +13,80 @@ from pathlib import Path
 
 import numpy as np
 
+from hal import HalError
+
 from .errors import AmsipError, ConfigError
 
 EXIT_USAGE = 2
 
 
+# --------------------------------------------------------------------------- argument types
+# Each raises ArgumentTypeError with what is wrong and what is allowed; the parser prints it as
+# one line and exits 2.
+
+MAX_GRID = {"planar": 1001, "dh": 200_000}  # a larger exploration runs out of memory here
+
+
 def _floats(text: str) -> list[float]:
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
+        values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+    if not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"{text!r} has a value that is not finite (allowed: "
+                                         "finite numbers)")
+    return values
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not np.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not finite (allowed: a finite number)")
+    return v
+
+
+def _positive_seconds(text: str) -> float:
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not > 0 (allowed: seconds > 0)")
+    return v
+
+
+def _count(low: int, high: int | None = None):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < low or (high is not None and v > high):
+            rng = f">= {low}" if high is None else f"{low}..{high}"
+            raise argparse.ArgumentTypeError(f"{v} is out of range (allowed: {rng})")
+        return v
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``amsipd COMMAND: what is wrong``, exit 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: {message}\n")
+
+
+def _writable_dir(path: str) -> Path:
+    """Create ``path`` and check that a file can be written there, before any work starts."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".amsipd-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError([f"--out {path}: <argument>: cannot write there: {e.strerror} (allowed: "
+                           "a directory you can write)"]) from None
+    return out
 
 
 def _print_table(headers: list[str], rows: list[list], out=None) -> None:
@@ -38,9 +102,16 @@ def _print_table(headers: list[str], rows: list[list], out=None) -> None:
 
 
 def cmd_check_config(args) -> int:
-    from .schema.check import check_file
+    from .core.checks import path_problems
+    from .core.world import load_world
+    from .schema.check import check_file, scene_of
 
-    problems = [p for f in args.files for p in check_file(f)]
+    problems = []
+    for f in args.files:
+        found = check_file(f)
+        if not found and (scene := scene_of(f)) is not None:
+            found = path_problems(load_world(scene), f)  # what needs the numeric core
+        problems += found
     if args.json:
         print(json.dumps({"ok": not problems, "problems": problems}))
     else:
@@ -78,6 +149,9 @@ def cmd_scan(args) -> int:
     world = load_world(args.scene)
     path = world.scene.path
     grid = args.grid or REFERENCE_GRID[world.arm.kind]
+    if grid > MAX_GRID[world.arm.kind]:
+        raise ConfigError([f"--grid {grid}: <argument>: too large for {world.arm.kind} arms "
+                           f"(allowed: 2..{MAX_GRID[world.arm.kind]})"])
     if args.vertices:
         points = [(chr(ord("A") + i) if i < 26 else str(i), float(s)) for i, s in enumerate(path.cum_s_m)]
     elif args.s is not None:
@@ -109,6 +183,7 @@ def cmd_simulate(args) -> int:
     from .offline.simulate import simulate_to
 
     world = load_world(args.scene)
+    _writable_dir(args.out)
     summary = simulate_to(world, args.out, optimizer=args.optimizer, scan_every=args.scan_every,
                           seed=args.seed, safety=not args.no_safety,
                           progress=not args.json and sys.stderr.isatty() or args.progress)
@@ -139,6 +214,8 @@ def cmd_run(args) -> int:
     setup_logging()
     log = logging.getLogger("amsipd")
     try:
+        if args.out is not None:
+            _writable_dir(args.out)
         cfg = load_daemon_config(args.config, args.set or [])
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
                           telemetry_factory=open_telemetry, keep_records=args.out is not None,
@@ -159,18 +236,43 @@ def cmd_run(args) -> int:
     return int(code)
 
 
+def cmd_warm_up(args) -> int:
+    """Build numba's cache for a daemon configuration (a set-up step)."""
+    from .runtime.daemon import warm_kernels
+    from .schema.daemon import load_daemon_config
+
+    took = warm_kernels(load_daemon_config(args.config, args.set or []))
+    print(f"kernels for {args.config} loaded in {took:.1f} s "
+          f"(cache: {os.environ.get('NUMBA_CACHE_DIR') or 'next to the sources'})")
+    return 0
+
+
 def cmd_watch(args) -> int:
     from .clients.watch import watch
 
-    watch(connect=args.connect, robot=args.robot, duration_s=args.duration)
+    watch(connect=args.connect, robot=args.robot, duration_s=args.duration, zid=args.zid)
     return 0
 
 
 def cmd_record(args) -> int:
     from .clients.record import record
 
-    n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration)
+    n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration,
+               zid=args.zid)
     print(f"recorded {n} samples to {args.out}")
+    return 0
+
+
+def cmd_show_config(args) -> int:
+    from .clients.session import check_robot, open_client, query_config
+
+    check_robot(args.robot)
+    session = open_client(args.connect)
+    try:
+        zid, conf = query_config(session, args.robot, args.zid)
+    finally:
+        session.close()
+    print(json.dumps({"zid": zid, "config": conf}, indent=None if args.json else 2))
     return 0
 
 
@@ -186,8 +288,8 @@ def cmd_plot(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="amsipd", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = _Parser(prog="amsipd", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     c = sub.add_parser("check-config", help="validate robot and scene YAML files")
     c.add_argument("files", nargs="+", metavar="FILE")
@@ -204,12 +306,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("scan", help="global exploration (the paper's maximum value) on the path")
     c.add_argument("--scene", required=True, help="scene name (config/scenes/NAME.yaml) or path")
     where = c.add_mutually_exclusive_group(required=True)
-    where.add_argument("--s", type=float, metavar="ARCLENGTH_M", help="arclength along the path (m)")
-    where.add_argument("--t", type=float, metavar="TIME_S", help="time along the path (s)")
+    where.add_argument("--s", type=_finite, metavar="ARCLENGTH_M", help="arclength along the path (m)")
+    where.add_argument("--t", type=_finite, metavar="TIME_S", help="time along the path (s)")
     where.add_argument("--vertices", action="store_true", help="every vertex of the path (A, B, ...)")
-    c.add_argument("--grid", type=int, default=None,
+    c.add_argument("--grid", type=_count(2), default=None,
                    help="planar: N x N grid over (q1, q2) (default 361); chains: N random starts (default 20000)")
-    c.add_argument("--seed", type=int, default=0, help="seed of the random starts (chains)")
+    c.add_argument("--seed", type=_count(0, 2**32 - 1), default=0, help="seed of the random starts (chains)")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_scan)
 
@@ -218,9 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, help="output folder: log.csv, summary.json, figures")
     c.add_argument("--optimizer", choices=["ga", "scan"], default="ga",
                    help="ga: the 1-step GA (default); scan: global exploration every frame")
-    c.add_argument("--scan-every", type=int, default=0, metavar="K",
+    c.add_argument("--scan-every", type=_count(0), default=0, metavar="K",
                    help="global exploration every K-th frame as the reference S_max (0: never)")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seed", type=_count(0, 2**32 - 1), default=0)
     c.add_argument("--no-safety", action="store_true",
                    help="the paper's law as written: no safety layer, pull towards the GA's best")
     c.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
@@ -231,22 +333,37 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--config", required=True, help="daemon YAML (e.g. config/planar4_sim.yaml)")
     c.add_argument("--set", action="append", metavar="DOTTED.KEY=VALUE",
                    help="override a field, e.g. --set loop.control_rate_hz=500 (repeatable)")
-    c.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after S seconds (default: run until SIGTERM/SIGINT)")
+    c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
+                   help="stop S seconds after READY (default: run until SIGTERM/SIGINT)")
     c.add_argument("--out", default=None, metavar="DIR",
                    help="at the end, write the run's log.csv, summary.json and figures here")
     c.add_argument("--progress", action="store_true", help="live progress line even when not a terminal")
     c.set_defaults(func=cmd_run)
+
+    c = sub.add_parser("warm-up", help="build numba's cache for a daemon configuration (set-up)")
+    c.add_argument("--config", required=True, help="daemon YAML (e.g. config/planar4_sim.yaml)")
+    c.add_argument("--set", action="append", metavar="DOTTED.KEY=VALUE")
+    c.set_defaults(func=cmd_warm_up)
 
     for name, helptext in (("watch", "live terminal view of a running daemon's telemetry"),
                            ("record", "record a daemon's telemetry to JSON lines")):
         c = sub.add_parser(name, help=helptext)
         c.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
         c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
-        c.add_argument("--duration", type=float, default=None, metavar="S")
+        c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S")
+        c.add_argument("--zid", default=None, metavar="ZENOH_ID",
+                       help="follow the daemon with this Zenoh id (default: the first one seen)")
         if name == "record":
             c.add_argument("--out", required=True, metavar="FILE.jsonl")
         c.set_defaults(func=cmd_watch if name == "watch" else cmd_record)
+
+    c = sub.add_parser("show-config", help="the effective configuration of a running daemon")
+    c.add_argument("--robot", required=True, metavar="ID")
+    c.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
+    c.add_argument("--zid", default=None, metavar="ZENOH_ID",
+                   help="the daemon to ask, when several answer for the robot")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_show_config)
 
     c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
     c.add_argument("recording", metavar="FILE.jsonl")
@@ -276,8 +393,11 @@ def main(argv: list[str] | None = None) -> int:
         for line in e.problems:
             print(line, file=sys.stderr)
         return EXIT_USAGE
-    except AmsipError as e:
+    except (AmsipError, HalError) as e:
         print(f"amsipd: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:  # an output that cannot be written (disk full, a file vanished)
+        print(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

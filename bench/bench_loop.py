@@ -75,7 +75,7 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     code = d.run()
     out = {"exit_code": code, "wall_s": time.monotonic() - t0}
     probe_out = json.loads(probe.communicate()[0])
-    counted_from = d.control.t0 + WARMUP_S
+    counted_from = d.t_ready + WARMUP_S
     p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
     # the probe's max over the counted window (its events are every wake-up >= 1 ms late)
     probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \

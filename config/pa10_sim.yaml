@@ -15,6 +15,22 @@ loop:
   optimizer_stale_s: 0.5      # older optimizer result: hold the shape, keep tracking the hand
   state_stale_s: 0.1          # older arm state: stop the arm
   stats_interval_s: 10
+supervisor:                   # how long a part may show no life before the arm is stopped (s)
+  control_s: 0.2
+  frames_s: 0.3
+  optimizer_s: 0.3
+  camera_s: 0.3
+  telemetry_s: 0.4
+  start_timeout_s: 120        # the optimizer loading (or, on a cold numba cache, compiling) its kernels
+tracking:                     # keeping the hand on the path (README, "Tracking")
+  servo_time_constant_s: 0.02 # the servo model for the feed-forward: the simulated servo's lag
+  servo_lead_gain: 0.5        # half the deadbeat lead: 0.2 mm at the corners, noise x1.8
+  target_filter_s: 0.1        # the optimizer's target followed smoothly
+  corner_accel_m_s2: 0.2      # the hand slows into corners and at the ends ...
+  corner_speed_fraction: 0.02 # ... to 2 % of the path speed; the geometry is unchanged
+  slow_error_m: 0.002         # the path clock slows above 2 mm of tracking error ...
+  stop_error_m: 0.02          # ... and the arm is stopped at 20 mm (the path tolerance)
+  held_limit_s: 2.0           # ... or when the clock has waited 2 s
 optimizer:
   isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
 realtime:

@@ -44,7 +44,8 @@ class CameraDriver(abc.ABC):
 
     Parameters: ``config`` one mapping of driver options, kept read-only as ``self.config``;
     ``name`` the device name used in every message (default the class name).
-    Threads: the public methods hold one lock, so the hooks run one at a time.
+    Threads: start() and stop() hold one lock; grab() is for one grabbing thread and does not
+    hold it (see grab()).
     """
 
     def __init__(self, config: Mapping[str, Any], name: str | None = None):
@@ -67,15 +68,18 @@ class CameraDriver(abc.ABC):
                 self._guarded("start", self._start)
                 self._started = True
 
-    def grab(self) -> Frame:
-        """The next frame (``_grab``).
+    def grab(self) -> Frame | None:
+        """The next frame (``_grab``), or None when the camera has none to give now (a dropped
+        frame, the end of a recording); a driver may block until its next frame, but should not
+        for longer than a few frame periods. One thread grabs; the lock is not held during the
+        hook, so stop() from another thread never waits for a grab that hangs (``_stop`` must
+        make a blocked ``_grab`` return).
 
         Raises: NotActiveError before start() or after stop(); the hook's DriverFault.
         """
-        with self._lock:
-            if not self._started:
-                raise NotActiveError(self.name, "grab() before start()", "call start() first")
-            return self._guarded("grab", self._grab)
+        if not self._started:
+            raise NotActiveError(self.name, "grab() before start()", "call start() first")
+        return self._guarded("grab", self._grab)
 
     def stop(self) -> None:
         """Stop streaming (``_stop``); a no-op when not started. Raises: the hook's DriverFault."""
@@ -88,8 +92,8 @@ class CameraDriver(abc.ABC):
         """Hook: open the device and start streaming."""
 
     @abc.abstractmethod
-    def _grab(self) -> Frame:
-        """Hook: the next frame."""
+    def _grab(self) -> Frame | None:
+        """Hook: the next frame, or None for none now."""
 
     def _stop(self) -> None:
         """Hook: stop streaming, release the device."""

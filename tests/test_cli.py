@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-import amsipd.cli
 from amsipd.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent / "config"

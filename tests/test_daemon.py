@@ -363,7 +363,7 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     def watch_cycle(self, *a):
         ok = real_cycle(self, *a)
         if self.sample is not None:
-            seen.append((self.sample.t_path, self.sample.held))
+            seen.append((self.sample.t_mono, self.sample.held))
         return ok
 
     monkeypatch.setattr(ControlLoop, "_cycle", watch_cycle)
@@ -371,10 +371,10 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     first_result = min(t for t, h in seen if not h)  # held before the first result: expected
     held = [t for t, h in seen if h and t > first_result]
     assert held, "the shape was never held"
-    last_result = d.worker.last.t_done_s - d.control.t0
-    assert min(held) > last_result + d.cfg.loop.optimizer_stale_s - 0.02
-    assert all(h for t, h in seen if t > last_result + d.cfg.loop.optimizer_stale_s + 0.05)
-    assert d.frames.telemetry.last["status"]["message"].startswith("holding the shape")
+    stale_from = d.worker.last.t_done_s + d.cfg.loop.optimizer_stale_s  # monotonic (s)
+    assert min(held) > stale_from - 0.02
+    assert all(h for t, h in seen if t > stale_from + 0.02)
+    assert d.telemetry.last["status"]["message"].startswith("holding the shape")
 
 
 @pytest.mark.parametrize("isolation", ["thread", "process"])

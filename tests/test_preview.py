@@ -5,7 +5,7 @@ import pytest
 
 from amsipd.core.angles import wrap
 from amsipd.schema.models import ControlConfig, GAConfig
-from amsipd.preview.control import PreviewController
+from amsipd.preview.control import SIGMA0_M, PreviewController
 from amsipd.errors import OptimizerError
 from amsipd.preview.ga import Evaluation, ImaginaryArm, OneStepGA
 from amsipd.core.index import clearance
@@ -130,6 +130,8 @@ def test_compiled_step_is_the_numpy_law(world, safety, request):
         if i % 3 == 0:  # near the object: the safety layer has work to do
             q = start_configuration(w, 0) + rng.normal(0, 0.3, arm.n)
             q = np.clip(q, arm.lower_rad, arm.upper_rad)
+        if i % 7 == 1:  # nearly stretched: a singular hand Jacobian, the damped pseudo-inverse
+            q = rng.normal(0, 0.01, arm.n)
         r_d = hand(arm, q) + rng.normal(0, 0.01, arm.m)
         rdot = rng.normal(0, 0.3 if i % 5 else 3.0, arm.m)  # every 5th: beyond the velocity limits
         q_t = arm.random_q(rng, 1)[0]
@@ -143,11 +145,18 @@ def test_compiled_step_is_the_numpy_law(world, safety, request):
         assert (a.scale, a.null_scale, a.repulsing) == pytest.approx((b.scale, b.null_scale, b.repulsing), rel=1e-9)
         if safety:
             assert a.clearance_m == pytest.approx(b.clearance_m, rel=1e-9, abs=1e-12)
+        assert a.error_m == pytest.approx(b.error_m, rel=1e-9) and a.safe == b.safe
         key = ("scaled" if b.scale < 1 else "") + ("escape" if b.repulsing else f"null{b.null_scale}")
+        if np.linalg.svd(jacobian(arm, q, arm.n), compute_uv=False)[-1] < SIGMA0_M:
+            key += "-damped"
+        if not b.safe:
+            key += "-fallback"
         branches[key] = branches.get(key, 0) + 1
     if safety:  # the cases above really reached the branches they are meant to
         assert {"null1.0", "null0.0"} <= set(branches) and any("escape" in k for k in branches), branches
+        assert any(k.endswith("fallback") for k in branches), branches
     assert any(k.startswith("scaled") for k in branches), branches
+    assert any("damped" in k for k in branches), branches
 
 
 def test_chain_target_selector_moves_the_target_continuously_along_checked_segments(pa10):

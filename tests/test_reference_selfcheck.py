@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from amsipd.schema.loading import load_scene
-from amsipd.schema.models import Robot, SceneObject
+from amsipd.schema.models import Joint, Robot, SceneObject, SpecifiedPoints
 from amsipd.offline import reference as ref
 
 
@@ -85,20 +85,15 @@ def test_structural_ranks(planar, pa10):
 
 
 def test_rank_zero_point_is_dropped(planar):
-    # A 2-link planar arm has no redundancy: N = 0, so M_1 = 0 and V_1 = 0.
-    robot = Robot.model_validate(
-        {
-            "name": "planar2-selfcheck",
-            "kind": "planar",
-            "links_m": [1.0, 1.0],
-            "joints": [
-                {"name": "q1", "position_limits_deg": [-180, 180], "velocity_limit_rad_s": 1.0},
-                {"name": "q2", "position_limits_deg": [-180, 180], "velocity_limit_rad_s": 1.0},
-            ],
-            "amsi_points": [1],
-            "specified_points": {"per_link": 2, "links": [{"from_frame": 0, "to_frame": 1}]},
-        }
-    )
+    # A 2-link planar arm has no redundancy: N = 0, so M_1 = 0 and V_1 = 0. (A configuration
+    # refuses such an arm; the oracle is checked on it directly, built without that check.)
+    joint = {"position_limits_deg": [-180, 180], "velocity_limit_rad_s": 1.0}
+    robot = Robot.model_construct(
+        name="planar2-selfcheck", kind="planar", links_m=[1.0, 1.0], dh=None,
+        joints=[Joint.model_validate({"name": f"q{i}", **joint}) for i in (1, 2)],
+        amsi_points=[1],
+        specified_points=SpecifiedPoints.model_validate(
+            {"per_link": 2, "links": [{"from_frame": 0, "to_frame": 1}]}))
     assert ref.structural_ranks(robot) == (0,)
     out = ref.reference_index(robot, planar.scene, [0.3, 0.7])
     assert out["V"] == [0.0] and out["E"] == 0.0

@@ -145,9 +145,10 @@ def test_state_samples_reach_a_raw_subscriber(telemetry, sub_session):
 
 
 def test_liveliness_token_and_config_queryable(telemetry, sub_session):
-    alive = [str(r.ok.key_expr) for r in sub_session.liveliness().get(f"amsip/{ROBOT}/alive",
+    alive = [str(r.ok.key_expr) for r in sub_session.liveliness().get(f"amsip/{ROBOT}/alive/*",
                                                                       timeout=2.0) if r.ok]
-    assert alive == [f"amsip/{ROBOT}/alive"]
+    assert alive == [f"amsip/{ROBOT}/alive/{telemetry.zid}"]
+    assert telemetry.zid == str(telemetry.session.zid())
     replies = list(sub_session.get(f"amsip/{ROBOT}/config", timeout=2.0))
     assert len(replies) == 1 and replies[0].ok is not None
     assert json.loads(replies[0].ok.payload.to_string()) == EFFECTIVE
@@ -160,7 +161,7 @@ def test_token_disappears_on_close(endpoint, sub_session, telemetry):
     telemetry.close()
     telemetry.close()  # idempotent
     assert wait_for(lambda: not [r for r in sub_session.liveliness().get(
-        f"amsip/{ROBOT}/alive", timeout=0.5) if r.ok])
+        f"amsip/{ROBOT}/alive/*", timeout=0.5) if r.ok])
     telemetry.publish("state", state(0))  # after close: silently nothing
 
 
@@ -214,9 +215,10 @@ def test_record_captures_samples(telemetry, endpoint, tmp_path):
     assert n == len(recs) > 20
     keys = {r["key"] for r in recs}
     assert {f"amsip/{ROBOT}/state", f"amsip/{ROBOT}/index", f"amsip/{ROBOT}/timing"} <= keys
-    assert {"key": f"amsip/{ROBOT}/alive", "payload": {"alive": True}}.items() <= \
-        next(r for r in recs if r["key"].endswith("/alive")).items()
-    assert all(r["payload"].get("schema") == SCHEMA for r in recs if "/alive" not in r["key"])
+    assert {"key": f"amsip/{ROBOT}/alive/{telemetry.zid}", "payload": {"alive": True}}.items() <= \
+        next(r for r in recs if "/alive/" in r["key"]).items()
+    assert all(r["payload"].get("schema") == SCHEMA and r["payload"]["zid"] == telemetry.zid
+               for r in recs if "/alive/" not in r["key"])
 
 
 def test_record_stops_on_event(telemetry, endpoint, tmp_path):
@@ -243,16 +245,40 @@ def test_watch_prints_summaries(telemetry, endpoint):
     assert f"{ROBOT} running" in lines[-1] and "S_act=0.400" in lines[-1]
 
 
+def stamped(payload: dict, zid: str = "z1", robot: str = ROBOT) -> dict:
+    return {**payload, "schema": SCHEMA, "robot_id": robot, "zid": zid, "seq": 0}
+
+
 def test_watch_view_lines():
     now = time.time()
     v = WatchView(start=now - 10)
+    v.feed(f"amsip/{ROBOT}/alive/z1", now, {"alive": True})
     for i in range(10):
-        v.feed(f"amsip/{ROBOT}/timing", now - 0.1 * i, {"period_s": 0.01, "lateness_s": 1e-3 * i})
-    v.feed(f"amsip/{ROBOT}/status", now, {"lifecycle": "fault", "faults": ["estop"]})
-    v.feed(f"amsip/{ROBOT}/alive", now, {"alive": True})
+        v.feed(f"amsip/{ROBOT}/timing", now - 0.1 * i,
+               stamped({"period_s": 0.01, "lateness_s": 1e-3 * i}))
+    v.feed(f"amsip/{ROBOT}/status", now, stamped({"lifecycle": "fault", "faults": ["estop"]}))
     page = "\n".join(v.lines(now))
-    assert "lifecycle fault" in page and "estop" in page and "[alive]" in page
+    assert "lifecycle fault" in page and "estop" in page and "[alive] zid z1" in page
     assert "max 9.00 ms" in page and re.search(r"timing +5\.0 Hz", page)
+
+
+def test_watch_keeps_to_one_daemon_and_ignores_garbage():
+    """Another session's samples under the same robot id, and garbage on amsip/**, never show:
+    they are counted."""
+    now = time.time()
+    v = WatchView(start=now - 10)
+    v.feed(f"amsip/{ROBOT}/alive/z1", now, {"alive": True})
+    v.feed(f"amsip/{ROBOT}/status", now, stamped({"lifecycle": "active", "faults": []}))
+    v.feed(f"amsip/{ROBOT}/status", now, stamped({"lifecycle": "FORGED", "faults": []}, zid="z9"))
+    v.feed(f"amsip/{ROBOT}/alive/z9", now, {"alive": True})
+    v.feed("amsip/ghost/state", now, {"t": 1})  # not of our schema
+    v.feed("amsip/ghost2/state", now, "garbage")
+    v.feed("amsip/ghost3/status", now, stamped({"lifecycle": "x"}, robot="someone-else"))
+    page = "\n".join(v.lines(now))
+    assert "lifecycle active" in page and "FORGED" not in page and "ghost" not in page.split("ignored")[0]
+    assert list(v.robots) == [ROBOT]
+    assert v.follower.foreign == 2 and v.follower.invalid == 3
+    assert f"{ROBOT}: z9" in page
 
 
 # -- plot -------------------------------------------------------------------------------------
@@ -267,7 +293,7 @@ def _synthetic(path: Path, topics=("state", "index", "timing")) -> None:
                   "timing": {"t": t, "period_s": 0.03 + 1e-5 * (i % 3), "lateness_s": 1e-4 * (i % 7)}}
             for topic in topics:
                 fh.write(json.dumps({"key": f"amsip/{ROBOT}/{topic}", "received_t": 1e9 + t,
-                                     "payload": pl[topic]}) + "\n")
+                                     "payload": stamped(pl[topic])}) + "\n")
 
 
 def test_plot_writes_three_figures(tmp_path):
@@ -289,22 +315,55 @@ def test_plot_skips_missing_topics(tmp_path):
     assert any("fig_state.png skipped" in m for m in notes)
 
 
-def test_plot_rejects_bad_files(tmp_path):
+def test_plot_skips_bad_lines_and_counts_them(tmp_path):
+    """Garbage in a recording (not JSON, not a record, another schema, another session's
+    samples) is skipped and counted; the rest is plotted."""
     rec = tmp_path / "bad.jsonl"
-    _synthetic(rec, topics=("state",))
+    _synthetic(rec, topics=("index",))
     with open(rec, "a") as fh:
         fh.write("{not json\n")
-    with pytest.raises(AmsipError, match=r"bad\.jsonl:51: not JSON"):
-        plot(rec, tmp_path)
-    rec.write_text('{"key": "amsip/x/state", "payload": {}}\n')
-    with pytest.raises(AmsipError, match=r"bad\.jsonl:1: not a telemetry record"):
-        plot(rec, tmp_path)
+        fh.write('{"key": "amsip/x/state", "payload": {}}\n')
+        fh.write(json.dumps({"key": f"amsip/{ROBOT}/index", "received_t": 1e9,
+                             "payload": stamped({"t": 9.0}, zid="other")}) + "\n")
+    notes = []
+    files = plot(rec, tmp_path / "figs", note=notes.append)
+    assert [p.name for p in files] == ["fig_index.png"]
+    assert any("skipped 3 lines (1 not JSON, 1 not a telemetry record, 1 another session or not "
+               "of our schema; the first at line 51)" in m for m in notes), notes
+
+
+def test_plot_rejects_files_without_a_record(tmp_path):
+    rec = tmp_path / "bad.jsonl"
+    rec.write_text('{"key": "amsip/x/state", "payload": {}}\n{oops\n')
+    with pytest.raises(AmsipError, match=r"bad\.jsonl: no telemetry record in it"):
+        plot(rec, tmp_path, note=lambda m: None)
     empty = tmp_path / "empty.jsonl"
     empty.write_text("\n")
-    with pytest.raises(AmsipError, match=r"empty\.jsonl: empty recording"):
+    with pytest.raises(AmsipError, match=r"empty\.jsonl: no telemetry record"):
         plot(empty, tmp_path)
     with pytest.raises(AmsipError, match="no such recording"):
         plot(tmp_path / "missing.jsonl", tmp_path)
+
+
+def test_a_forged_config_queryable_is_not_believed(telemetry, endpoint, sub_session):
+    """A second session declares the same queryable and token: a query keeps to the daemon's
+    zid (the reply's replier id comes from Zenoh, not from the payload)."""
+    from amsipd.clients.session import query_config
+
+    forger = raw_session(endpoint)
+    try:
+        q = forger.declare_queryable(f"amsip/{ROBOT}/config",
+                                     lambda query: query.reply(f"amsip/{ROBOT}/config", '{"forged": 1}'))
+        tok = forger.liveliness().declare_token(f"amsip/{ROBOT}/alive/{telemetry.zid}")
+        time.sleep(0.3)
+        zid, conf = query_config(sub_session, ROBOT, telemetry.zid)
+        assert zid == telemetry.zid and conf == EFFECTIVE
+        with pytest.raises(AmsipError, match="2 sessions answer"):
+            query_config(sub_session, ROBOT)
+        q.undeclare()
+        tok.undeclare()
+    finally:
+        forger.close()
 
 
 # -- the fake ---------------------------------------------------------------------------------

@@ -10,13 +10,17 @@ from typing import Callable
 
 from ..errors import AmsipError
 from ..schema.telemetry import topic_of
+from .session import Follower
 
 
 DPI = 90
 
 
-def read_recording(recording: Path) -> list[dict]:
-    """The records of a ``record`` file; AmsipError names the file and line of a bad one."""
+def read_recording(recording: Path, note: Callable[[str], None] | None = None) -> list[dict]:
+    """The records of a ``record`` file that belong to one daemon per robot (:class:`Follower`).
+    A line that is not JSON, not a record, not of our schema or of another session is skipped
+    and counted (``note`` gets one line with the counts and the first bad line). AmsipError for
+    a file that cannot be read or holds no valid record."""
     recording = Path(recording)
     try:
         text = recording.read_text(encoding="utf-8")
@@ -25,24 +29,35 @@ def read_recording(recording: Path) -> list[dict]:
                          f"amsipd record)") from None
     except (OSError, UnicodeDecodeError) as e:
         raise AmsipError(f"{recording}: cannot read the recording: {e}") from None
-    records = []
+    records, bad, first_bad = [], collections.Counter(), None
+    follow = Follower()
     for lineno, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
+        why = None
         try:
             rec = json.loads(line)
-        except ValueError as e:
-            raise AmsipError(f"{recording}:{lineno}: not JSON ({e.msg}); a recording has one "
-                             f"JSON object per line as written by amsipd record") from None
-        if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
-                and isinstance(rec.get("received_t"), (int, float))
-                and isinstance(rec.get("payload"), dict)):
-            raise AmsipError(f"{recording}:{lineno}: not a telemetry record (expected "
-                             f'{{"key": str, "received_t": number, "payload": {{...}}}})')
+        except ValueError:
+            why = "not JSON"
+        if why is None and not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
+                                and isinstance(rec.get("received_t"), (int, float))
+                                and isinstance(rec.get("payload"), dict)):
+            why = "not a telemetry record"
+        if why is None and not follow.accept(rec["key"], rec["payload"]):
+            why = "another session or not of our schema"
+        if why is not None:
+            bad[why] += 1
+            first_bad = first_bad or lineno
+            continue
         records.append(rec)
+    if bad:
+        counts = ", ".join(f"{n} {why}" for why, n in bad.items())
+        (note or (lambda m: print(m, file=sys.stderr)))(
+            f"{recording}: skipped {sum(bad.values())} lines ({counts}; the first at line {first_bad})")
     if not records:
-        raise AmsipError(f"{recording}: empty recording (no samples; was the daemon publishing? "
-                         f"check with amsipd watch)")
+        raise AmsipError(f"{recording}: no telemetry record in it (a recording has one JSON object "
+                         f"per line as written by amsipd record; was the daemon publishing? check "
+                         f"with amsipd watch)")
     return records
 
 
@@ -82,7 +97,7 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
 
     note = note or (lambda m: print(m, file=sys.stderr))
     recording, out_dir = Path(recording), Path(out_dir)
-    records = read_recording(recording)
+    records = read_recording(recording, note)
     t0 = min(r["received_t"] for r in records)
     by: dict[tuple[str, str], list[dict]] = collections.defaultdict(list)
     for r in records:

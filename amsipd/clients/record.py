@@ -11,50 +11,48 @@ from typing import TextIO
 
 from ..errors import AmsipError
 from ..schema.network import DEFAULT_ENDPOINT
-from ..schema.telemetry import ALIVE, topic_of
-from .session import Collector, Rates, check_robot, open_client, should_stop
+from ..schema.telemetry import topic_of
+from .session import Follower, Rates, alive_of, subscription, until_stopped
 
 
 def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("telemetry.jsonl"),
            duration_s: float | None = None, stop_event: threading.Event | None = None, *,
-           mode: str = "client", progress: TextIO | None = None) -> int:
-    """Write every sample under ``amsip/<robot>/**`` (and the liveliness changes of
-    ``amsip/<robot>/alive``, payload ``{"alive": bool}``) to ``out`` as JSON lines
-    ``{"key", "received_t", "payload"}`` until ``duration_s`` passes, ``stop_event`` is set or
-    Ctrl-C; returns the number of lines written. A progress line (count, rate per topic) goes to
-    stderr (or ``progress``) every second when that is a terminal."""
-    check_robot(robot)
+           mode: str = "client", progress: TextIO | None = None, zid: str | None = None) -> int:
+    """Write the samples of one daemon per robot under ``amsip/<robot>/**`` (and its liveliness
+    changes, payload ``{"alive": bool}``) to ``out`` as JSON lines ``{"key", "received_t",
+    "payload"}`` until ``duration_s`` passes, ``stop_event`` is set or Ctrl-C; returns the number
+    of lines written. The daemon followed is the one with Zenoh id ``zid``, or the first seen
+    (:class:`Follower`); what others publish there is counted and reported, not written. A
+    progress line (count, rate per topic) goes to stderr (or ``progress``) every second when
+    that is a terminal."""
     out = Path(out)
     progress = sys.stderr if progress is None else progress
     show = bool(getattr(progress, "isatty", lambda: False)())
-    session = open_client(connect, mode=mode)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(out, "w", encoding="utf-8")
+    except OSError as e:
+        raise AmsipError(f"{out}: cannot write the recording: {e.strerror}") from None
     n = 0
     rates = Rates()
-    col = None
-    fh = None
+    follow = Follower(zid)
+
+    def write_pending(col) -> None:
+        nonlocal n
+        for k, rt, payload in col.drain():
+            if not follow.accept(k, payload):
+                continue
+            fh.write(json.dumps({"key": k, "received_t": rt, "payload": payload},
+                                separators=(",", ":")) + "\n")
+            n += 1
+            if show and alive_of(k) is None:
+                rates.add(topic_of(k)[1], rt)
+
     try:
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            fh = open(out, "w", encoding="utf-8")
-        except OSError as e:
-            raise AmsipError(f"{out}: cannot write the recording: {e.strerror}") from None
-        col = Collector(session, robot)
-
-        def write_pending() -> None:
-            nonlocal n
-            for k, rt, payload in col.drain():
-                fh.write(json.dumps({"key": k, "received_t": rt, "payload": payload},
-                                    separators=(",", ":")) + "\n")
-                n += 1
-                topic = topic_of(k)[1]
-                if show and topic != ALIVE:
-                    rates.add(topic, rt)
-
-        t0 = last_flush = last_progress = time.monotonic()
-        try:
-            while not should_stop(t0, duration_s, stop_event):
-                write_pending()
-                now = time.monotonic()
+        with subscription(connect, robot, mode) as col:
+            last_flush = last_progress = time.monotonic()
+            for now in until_stopped(duration_s, stop_event, 0.02):
+                write_pending(col)
                 if now - last_flush >= 0.5:
                     fh.flush()
                     last_flush = now
@@ -64,22 +62,12 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("
                     progress.write(f"\rrecorded {n} samples  {per}\x1b[K")
                     progress.flush()
                     last_progress = now
-                time.sleep(0.02)
-        except KeyboardInterrupt:
-            pass
-        col.close()
-        write_pending()  # what arrived before the undeclare
-        col = None
+            write_pending(col)  # what arrived before the undeclare
     finally:
-        if col is not None:
-            col.close()
-        try:
-            session.close()
-        except Exception:
-            pass
-        if fh is not None:
-            fh.close()
+        fh.close()
         if show:
             progress.write(f"\rrecorded {n} samples to {out}\x1b[K\n")
-            progress.flush()
+        if follow.note():
+            progress.write(f"amsipd record: {follow.note()}\n")
+        progress.flush()
     return n

@@ -10,7 +10,7 @@ from typing import Any, TextIO
 
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import ALIVE, TOPICS, topic_of
-from .session import RATE_WINDOW_S, Collector, Rates, check_robot, open_client, should_stop
+from .session import RATE_WINDOW_S, Follower, Rates, alive_of, subscription, until_stopped
 
 
 def _pct(values: list[float], p: float) -> float:
@@ -28,22 +28,30 @@ class _RobotView:
         self.latest: dict[str, dict] = {}
         self.lateness: collections.deque = collections.deque()  # (received_t, lateness_s)
         self.alive: bool | None = None
+        self.zid: str | None = None
 
 
 class WatchView:
     """The state behind ``watch``: fed with samples, rendered as lines (separate from the
     session so it can be tested and reused)."""
 
-    def __init__(self, start: float | None = None):
+    def __init__(self, start: float | None = None, follower: Follower | None = None):
         self.start = time.time() if start is None else start
         self.robots: dict[str, _RobotView] = {}
+        self.follower = follower or Follower()
 
     def feed(self, k: str, received_t: float, payload: Any) -> None:
-        robot, topic = topic_of(k)
-        v = self.robots.get(robot) or self.robots.setdefault(robot, _RobotView(self.start))
-        if topic == ALIVE:
-            v.alive = bool(isinstance(payload, dict) and payload.get("alive"))
+        """One sample; dropped unless it is of the daemon followed for its robot."""
+        if not self.follower.accept(k, payload):
             return
+        alive = alive_of(k)
+        robot, topic = (alive[0], ALIVE) if alive else topic_of(k)
+        v = self.robots.get(robot) or self.robots.setdefault(robot, _RobotView(self.start))
+        if alive:
+            v.alive = bool(isinstance(payload, dict) and payload.get("alive"))
+            v.zid = alive[1]
+            return
+        v.zid = payload.get("zid")
         v.rates.add(topic, received_t)
         if isinstance(payload, dict):
             v.latest[topic] = payload
@@ -81,12 +89,13 @@ class WatchView:
     def lines(self, now: float) -> list[str]:
         """The terminal page."""
         if not self.robots:
-            return ["waiting for telemetry ..."]
-        out = []
+            return ["waiting for telemetry ..."] + ([self.follower.note()] if self.follower.note() else [])
+        out = [self.follower.note()] if self.follower.note() else []
         for robot, v in sorted(self.robots.items()):
             alive = {True: "alive", False: "GONE", None: "?"}[v.alive]
             lifecycle, faults = self._status(v)
-            out.append(f"robot {robot} [{alive}]  lifecycle {lifecycle}  faults {faults}")
+            out.append(f"robot {robot} [{alive}] zid {v.zid or '?'}  lifecycle {lifecycle}  "
+                       f"faults {faults}")
             msg = v.latest.get("status", {}).get("message")
             if msg:
                 out.append(f"  message: {msg}")
@@ -128,40 +137,24 @@ class WatchView:
 
 def watch(connect: str = DEFAULT_ENDPOINT, robot: str = "*", duration_s: float | None = None,
           stream: TextIO = sys.stdout, stop_event: threading.Event | None = None, *,
-          mode: str = "client") -> None:
-    """A live view of ``amsip/<robot>/**``: redrawn at 2 Hz on a terminal, one summary line per
-    robot per second otherwise. Stops after ``duration_s``, on ``stop_event`` or Ctrl-C."""
-    check_robot(robot)
+          mode: str = "client", zid: str | None = None) -> None:
+    """A live view of one daemon per robot under ``amsip/<robot>/**`` (the one with Zenoh id
+    ``zid``, or the first seen): redrawn at 2 Hz on a terminal, one summary line per robot per
+    second otherwise. Stops after ``duration_s``, on ``stop_event`` or Ctrl-C."""
     tty = bool(getattr(stream, "isatty", lambda: False)())
     interval = 0.5 if tty else 1.0
-    session = open_client(connect, mode=mode)
-    col = None
-    view = WatchView()
-    try:
-        col = Collector(session, robot)
-        t0 = time.monotonic()
-        last = t0 - interval
-        try:
-            while not should_stop(t0, duration_s, stop_event):
-                for k, rt, payload in col.drain():
-                    view.feed(k, rt, payload)
-                now = time.monotonic()
-                if now - last >= interval:
-                    last = now
-                    if tty:
-                        head = f"amsipd watch  {connect}  amsip/{robot}/**  (Ctrl-C to quit)"
-                        stream.write("\x1b[H\x1b[J" + "\n".join([head, ""] +
-                                                                 view.lines(time.time())) + "\n")
-                    else:
-                        stream.write("\n".join(view.summary(time.time())) + "\n")
-                    stream.flush()
-                time.sleep(0.05)
-        except KeyboardInterrupt:
-            pass
-    finally:
-        if col is not None:
-            col.close()
-        try:
-            session.close()
-        except Exception:
-            pass
+    view = WatchView(follower=Follower(zid))
+    with subscription(connect, robot, mode) as col:
+        last = time.monotonic() - interval
+        for now in until_stopped(duration_s, stop_event, 0.05):
+            for k, rt, payload in col.drain():
+                view.feed(k, rt, payload)
+            if now - last < interval:
+                continue
+            last = now
+            if tty:
+                head = f"amsipd watch  {connect}  amsip/{robot}/**  (Ctrl-C to quit)"
+                stream.write("\x1b[H\x1b[J" + "\n".join([head, ""] + view.lines(time.time())) + "\n")
+            else:
+                stream.write("\n".join(view.summary(time.time())) + "\n")
+            stream.flush()

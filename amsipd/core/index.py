@@ -32,10 +32,28 @@ class IndexResult:
                 "V": [float(x) for x in self.V[i]]}
 
 
+def _finite_rows(qb: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The rows the kernels may see, and the mask of them (None: all). The kernels are compiled
+    with fastmath, which assumes no NaN: a non-finite configuration never reaches them (its
+    results are NaN) - inside, NaN would index the band grid out of bounds."""
+    ok = np.isfinite(qb).all(axis=1)
+    return (qb, None) if ok.all() else (np.ascontiguousarray(qb[ok]), ok)
+
+
+def _spread(values: np.ndarray, ok: np.ndarray | None, shape: tuple) -> np.ndarray:
+    if ok is None:
+        return values
+    out = np.full(shape, np.nan)
+    out[ok] = values
+    return out
+
+
 def evaluate(arm: ArmModel, scene: SceneModel, q, reachable=None) -> IndexResult:
     """The index at configurations q (..., n) rad. ``reachable`` (..., bool), where given, sets
-    E = V = 0 for configurations whose hand does not reach its target (eq. 18)."""
-    qb, lead = as_batch(arm, q)
+    E = V = 0 for configurations whose hand does not reach its target (eq. 18). A non-finite
+    configuration gives NaN."""
+    qall, lead = as_batch(arm, q)
+    qb, ok = _finite_rows(qall)
     N = qb.shape[0]
     E = np.empty(N)
     U = np.empty(N)
@@ -47,6 +65,8 @@ def evaluate(arm: ArmModel, scene: SceneModel, q, reachable=None) -> IndexResult
     singular = np.isnan(E)
     if singular.any():
         E[singular], V[singular] = _amsi_svd(arm, qb[singular])
+    n_all = qall.shape[0]
+    E, U, V = _spread(E, ok, (n_all,)), _spread(U, ok, (n_all,)), _spread(V, ok, (n_all, V.shape[1]))
     if reachable is not None:
         miss = ~np.broadcast_to(np.asarray(reachable, bool), lead).reshape(-1)
         E[miss] = 0.0
@@ -68,10 +88,13 @@ def _amsi_svd(arm: ArmModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def clearance(arm: ArmModel, scene: SceneModel, q) -> tuple[np.ndarray, np.ndarray]:
     """Smallest exact signed distance (m) of the specified points to the object, (...,) each:
-    of the links that count bands (body) and of the penetration-only hand link (hand)."""
-    qb, lead = as_batch(arm, q)
+    of the links that count bands (body) and of the penetration-only hand link (hand); NaN for a
+    non-finite configuration."""
+    qall, lead = as_batch(arm, q)
+    qb, ok = _finite_rows(qall)
     body = np.empty(qb.shape[0])
     handc = np.empty(qb.shape[0])
     K.clearance_batch(qb, *arm.dh_arrays, arm.m, arm.seg_from, arm.seg_to, arm.seg_pen_only,
                       arm.per_link, scene.polygon_m, scene.boxes_m, body, handc)
-    return body.reshape(lead), handc.reshape(lead)
+    n_all = qall.shape[0]
+    return (_spread(body, ok, (n_all,)).reshape(lead), _spread(handc, ok, (n_all,)).reshape(lead))

@@ -55,11 +55,8 @@ def chain_starts(world: World, target_m, starts: int, seed: int = 0):
     return q, ok, evaluate(arm, world.scene, q, reachable=ok)
 
 
-def scan(world: World, target_m, grid: int | None = None, seed: int = 0) -> ScanResult:
-    """The best S over the redundant space with the hand at ``target_m`` (eq. 20); ``grid``
-    as :data:`REFERENCE_GRID` when None."""
-    target = np.asarray(target_m, float)
-    grid = REFERENCE_GRID[world.arm.kind] if grid is None else grid
+def _explore(world: World, target: np.ndarray, grid: int, seed: int):
+    """q (..., n), reachable, index of the exploration; UnreachableError when none reaches."""
     if world.arm.kind == "planar":
         q, ok, idx = planar_grid(world, target, grid)
     else:
@@ -67,6 +64,25 @@ def scan(world: World, target_m, grid: int | None = None, seed: int = 0) -> Scan
     if not ok.any():
         raise UnreachableError(f"the hand of {world.arm.name} cannot reach {target.tolist()} "
                                f"(no configuration of the scan reaches it; check the path)")
+    return q, ok, idx
+
+
+def best_configurations(world: World, target_m, grid: int, seed: int = 0,
+                        count: int = 8) -> np.ndarray:
+    """The ``count`` best reachable configurations (count, n) rad of the exploration, best S
+    first (the first is :func:`scan`'s); fewer where fewer reach. UnreachableError for none."""
+    q, ok, idx = _explore(world, np.asarray(target_m, float), grid, seed)
+    S = np.where(ok, idx.S, -np.inf).reshape(-1)
+    order = np.argsort(-S, kind="stable")[: min(count, int(ok.sum()))]
+    return q.reshape(-1, world.arm.n)[order]
+
+
+def scan(world: World, target_m, grid: int | None = None, seed: int = 0) -> ScanResult:
+    """The best S over the redundant space with the hand at ``target_m`` (eq. 20); ``grid``
+    as :data:`REFERENCE_GRID` when None."""
+    target = np.asarray(target_m, float)
+    grid = REFERENCE_GRID[world.arm.kind] if grid is None else grid
+    q, ok, idx = _explore(world, target, grid, seed)
     S = np.where(ok, idx.S, -np.inf)
     k = np.unravel_index(int(np.argmax(S)), S.shape)
     return ScanResult(target, q[k], float(idx.S[k]), float(idx.E[k]), float(idx.U[k]), int(S.size))

@@ -39,6 +39,12 @@ LIMIT_MARGIN_RAD = 0.02  # a safe command keeps every joint this far inside its 
 LIMIT_GAIN_PER_S = 2.0  # gain of the null-space push away from a joint limit
 HAND_ZONE_M = 0.02  # below this hand-link clearance the null space also moves the hand link away
 PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (numpy's default)
+# Near a singularity of J_n (e.g. the arm stretched towards a target out of reach) J^+ is damped
+# (numerical filtering): lambda^2 = (1 - (s_min / SIGMA0)^2) LAMBDA_MAX^2 below SIGMA0, so the task
+# term stays bounded and does not flip sign from one cycle to the next. SIGMA0 is below the
+# smallest singular value met along either paper scene (0.101 m/rad PA10, 0.712 planar4).
+SIGMA0_M = 0.05
+LAMBDA_MAX_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,20 @@ class Command:
     null_scale: float  # fraction of the optimizer's null-space pull that was let through
     repulsing: bool  # the null space was used to move away from the object
     clearance_m: float  # body clearance one step ahead (m)
+    error_m: float = float("nan")  # |r_d - r|, the hand's distance from where it should be (m)
+    safe: bool = True  # the command keeps the clearance and the joint-limit margin (False: the
+    # safety layer found none that does and sent the one that gets least close)
+
+
+def damped_pinv(J: np.ndarray) -> np.ndarray:
+    """J^+ (numpy's pinv) away from singularities; J^T (J J^T + lambda^2 I)^-1 with
+    lambda^2 = (1 - (s_min / SIGMA0_M)^2) LAMBDA_MAX_M^2 where the smallest singular value
+    s_min < SIGMA0_M (numerical filtering)."""
+    s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
+    if s_min >= SIGMA0_M:
+        return np.linalg.pinv(J, PINV_RCOND)
+    lam2 = (1.0 - (s_min / SIGMA0_M) ** 2) * LAMBDA_MAX_M ** 2
+    return J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(J.shape[0]))
 
 
 class PreviewController:
@@ -63,7 +83,7 @@ class PreviewController:
         self.cfg = config
         self.safety = config.safety if safety is None else safety
         self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
-                            else config.clearance_m)
+                            else config.clearance_m) + config.clearance_margin_m
         self.eye = np.eye(arm.n)
         # the compiled step always gets these buffers: one array type whatever the caller passes
         # (a read-only or a writable array would otherwise each load a specialization of it)
@@ -76,13 +96,13 @@ class PreviewController:
             arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m, np.array(NULL_SCALES),
             np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S,
-            HAND_ZONE_M, PINV_RCOND)
+            HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M)
 
     def terms(self, q, r_d, rdot_d, q_target):
         """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
         and N itself."""
         J = jacobian(self.arm, q, self.arm.n)
-        Jp = np.linalg.pinv(J)
+        Jp = damped_pinv(J)
         N = self.eye - Jp @ J
         e = r_d - hand(self.arm, q)
         task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
@@ -123,17 +143,19 @@ class PreviewController:
         imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
         qdot = np.empty(self.arm.n)
         self._q[:], self._r[:], self._rdot[:], self._qt[:] = q, r_d, rdot_d, q_target
-        scale, null_scale, repulsing, clear = control_step(
+        scale, null_scale, repulsing, clear, err, safe = control_step(
             self._q, self._r, self._rdot, self._qt, float(dt_s), *self._step_consts, qdot)
-        return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear))
+        return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear),
+                       float(err), bool(safe))
 
     def command_numpy(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
         """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
         q = np.asarray(q, float)
         task, null, N = self.terms(q, r_d, rdot_d, q_target)
+        err = float(np.linalg.norm(np.asarray(r_d, float) - hand(self.arm, q)))
         if not self.safety:
             qdot, s = self.limit(task, null)
-            return Command(qdot, s, 1.0, False, float("nan"))
+            return Command(qdot, s, 1.0, False, float("nan"), err, True)
         null = null + self.limit_push(q, N)
         body0, hand0 = clearance(self.arm, self.scene, q)
         need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
@@ -151,7 +173,7 @@ class PreviewController:
         ok, body, hand_ok = judge(np.array([c for c, _ in tried]))
         if ok.any():
             k = int(np.argmax(ok))
-            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]))
+            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]), err, True)
         # the hand's own motion would bring the arm closer: escape through the null space
         body_grad, hand_grad = self._clearance_gradients(q, N)
         escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
@@ -161,11 +183,12 @@ class PreviewController:
             tried, ok = tried + more, np.r_[ok, ok2]
             body, hand_ok = np.r_[body, body2], np.r_[hand_ok, hand_ok2]
         n_null = len(NULL_SCALES)
-        if ok.any():
+        safe = bool(ok.any())
+        if safe:
             k = int(np.argmax(ok))
         else:  # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
             k = int(np.argmax(np.where(hand_ok, body, body - 1e3)))
-        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]))
+        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]), err, safe)
 
     def _within_limits(self, q, q_next) -> np.ndarray:
         """Per candidate: every joint stays LIMIT_MARGIN_RAD inside its limits, or at least does

@@ -96,22 +96,32 @@ def _null_direction(g, N, vmax, out):
 def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min_clear_m,
                  ca, sa, a, d, off, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
                  poly, boxes, null_scales, repulse_scales, limit_zone_rad, limit_margin_rad,
-                 limit_gain_per_s, hand_zone_m, rcond, out_qdot):
+                 limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max, out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
-    ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m)).
-    Arguments as in :class:`amsipd.preview.control.PreviewController` and its module constants."""
+    ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
+    hand error |r_d - r| (m), safe). Arguments as in
+    :class:`amsipd.preview.control.PreviewController` and its module constants."""
     n = q.shape[0]
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))
     frames_one(q, ca, sa, a, d, off, o, z)
     J = np.zeros((m, n))
     jacobian_one(o, z, n, m, J)
-    Jp = np.linalg.pinv(J, rcond)
+    s_min = np.linalg.svd(J)[1][-1]
+    if s_min >= sigma0:
+        Jp = np.ascontiguousarray(np.linalg.pinv(J, rcond))
+    else:  # near a singularity: damped (numerical filtering, control.damped_pinv)
+        lam2 = (1.0 - (s_min / sigma0) ** 2) * lambda_max * lambda_max
+        Jp = np.ascontiguousarray(J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(m)))
     N = np.eye(n) - Jp @ J
     # task term J^+ (rdot_d + K_p (r_d - r)) (eq. 11 with task-space feedback)
     w = np.empty(m)
+    err2 = 0.0
     for r in range(m):
-        w[r] = rdot_d[r] + kp_per_s * (r_d[r] - o[n, r])
+        e_r = r_d[r] - o[n, r]
+        err2 += e_r * e_r
+        w[r] = rdot_d[r] + kp_per_s * e_r
+    err = math.sqrt(err2)
     task = Jp @ w
     # null-space term N K_v (q_d(t*) - q) (eq. 12), the short way round on continuous joints
     dq = np.empty(n)
@@ -123,7 +133,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     null = N @ dq
     if not safety:
         s = _limit(task, null, 1.0, vmax, out_qdot)
-        return s, 1.0, False, np.nan
+        return s, 1.0, False, np.nan, err, True
     # push away from joint limits, inside the null space
     push = np.zeros(n)
     for j in range(n):
@@ -165,7 +175,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
         scales[k] = _limit(task, null, null_scales[k], vmax, cands[k])
         if judge(k):
             out_qdot[:] = cands[k]
-            return scales[k], null_scales[k], False, body[k]
+            return scales[k], null_scales[k], False, body[k], err, True
     # the hand's own motion would bring the arm closer: escape through the null space along the
     # clearance gradients (central differences)
     eps = 1e-5
@@ -199,7 +209,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     for k in range(n_null, total):
         if judge(k):
             out_qdot[:] = cands[k]
-            return scales[k], 0.0, True, body[k]
+            return scales[k], 0.0, True, body[k], err, True
     # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
     best = 0
     best_v = -np.inf
@@ -209,4 +219,4 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
             best_v = v
             best = k
     out_qdot[:] = cands[best]
-    return scales[best], 0.0, best >= n_null, body[best]
+    return scales[best], 0.0, best >= n_null, body[best], err, False

@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Workpiece
-from ..core.scan import PER_FRAME_GRID, START_GRID, scan
+from ..core.scan import PER_FRAME_GRID, START_GRID, best_configurations, scan
 from ..core.world import World
 from ..errors import OptimizerError, UnreachableError
 from ..schema.models import GAConfig
+from .control import PreviewController
 from .ga import Best, ImaginaryArm, OneStepGA, Ranked
 from .planner import PlannedSelector
 from .selector import TargetSelector
@@ -32,10 +33,42 @@ SOURCES = {"ga": 1, "local": 2, "plan": 3}
 OPTIMIZERS = ("ga", "scan")
 
 
+START_CANDIDATES = 12  # shapes at the start of the path tried, best S first
+FOLLOW_STEP_S = 0.05  # the step of the start shape's path check (s)
+FOLLOW_ERROR_M = 0.01  # the hand further than this from the path: the shape cannot follow it
+
+
 def start_configuration(world: World, seed: int = 0) -> np.ndarray:
-    """The global-exploration optimum with the hand at the start of the path (rad): the paper
-    starts from the best shape at A."""
-    return scan(world, world.scene.path.position(0.0), grid=START_GRID[world.arm.kind], seed=seed).q
+    """The start shape (rad): the paper starts from the best shape at A. Of the best shapes of a
+    quick global exploration at the path's start, the first (best S) from which the hand can
+    follow the whole path within the joint limits (:func:`follows_path`): two shapes of a PA10
+    with nearly the same S can lie on either side of S1's limit for the path to come. The best
+    shape if none can."""
+    cands = best_configurations(world, world.scene.path.position(0.0),
+                                grid=START_GRID[world.arm.kind], seed=seed, count=START_CANDIDATES)
+    for q in cands:
+        if follows_path(world, q):
+            return q
+    return cands[0]
+
+
+def follows_path(world: World, q0: np.ndarray) -> bool:
+    """Whether the hand can follow the whole path from ``q0`` with the hand-tracking law and the
+    safety layer's joint-limit guard alone (no pull towards an optimum): every command safe, the
+    hand within FOLLOW_ERROR_M of the path. Continuous joints never block."""
+    arm, path = world.arm, world.scene.path
+    if arm.continuous.all():
+        return True
+    ctl = PreviewController(arm, world.scene, world.config.scene.control.model_copy(
+        update={"kv_per_s": 0.0}))
+    q, dt = np.array(q0, float), FOLLOW_STEP_S
+    for t in np.arange(0.0, path.duration_s + dt, dt):
+        r, r_next = path.position(t), path.position(t + dt)
+        cmd = ctl.command(q, r, (r_next - r) / dt, q, dt)
+        if not cmd.safe or cmd.error_m > FOLLOW_ERROR_M:
+            return False
+        q = arm.integrate(q, cmd.qdot, dt)
+    return True
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ immutable :class:`ArmSample` to the frame loop (a latest-value slot: one attribu
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -22,10 +23,12 @@ from hal import ArmDriver, HalError, Lifecycle
 
 from ..core.model import HandPath
 from ..preview.control import PreviewController
-from ..schema.daemon import LoopSection, RealtimeSection
+from ..schema.daemon import LoopSection, RealtimeSection, TrackingSection
 from .exits import Exit
+from .path_clock import PathClock
 from .realtime import sched_fifo, tight_timer_slack
 from .sdnotify import Notifier
+from .servo import ServoLead
 from .timing import CycleStats, Metronome
 
 log = logging.getLogger("amsipd")
@@ -41,6 +44,8 @@ class ArmSample:
     qdot: np.ndarray  # (n,) rad/s
     command: np.ndarray  # (n,) rad/s
     held: bool  # True: the optimizer result was stale, the shape was held
+    rate: float = 1.0  # the path clock's rate (1: real time, 0: waiting for the arm)
+    error_m: float = 0.0  # the hand's distance from r_d at this cycle (m)
 
 
 class ControlLoop:
@@ -48,30 +53,42 @@ class ControlLoop:
 
     ``controller`` may be replaced while it runs (a reload): each cycle reads the attribute once.
     ``fail(code, message)`` records a fault and asks every part to stop; ``stop`` is that request.
+    ``clock`` is the path clock (:class:`PathClock`), ``servo`` the lag compensation.
     """
 
     def __init__(self, driver: ArmDriver, driver_name: str, path: HandPath,
                  controller: PreviewController, loop: LoopSection, realtime: RealtimeSection,
-                 latest_result: Callable, notify: Notifier, stats: CycleStats,
-                 fail: Callable[[int, str], None], stop: threading.Event):
+                 tracking: TrackingSection, latest_result: Callable, notify: Notifier,
+                 stats: CycleStats, fail: Callable[[int, str], None], stop: threading.Event):
         self.driver, self.driver_name, self.path = driver, driver_name, path
         self.controller = controller
         self.loop, self.realtime = loop, realtime
         self.latest_result = latest_result
         self.notify, self.stats = notify, stats
         self.fail, self.stop = fail, stop
+        dt = 1.0 / loop.control_rate_hz
+        self.clock = PathClock(tracking, path.duration_s, path)
+        self.servo = ServoLead(tracking.servo_time_constant_s, dt, driver.arm.vmax_rad_s,
+                               tracking.servo_lead_gain)
         self.sample: ArmSample | None = None
         self.first_cycle = threading.Event()
         self.heartbeat_s = time.monotonic()
-        self.t0 = 0.0  # monotonic time of path time 0 (set before the thread starts)
         self.stopped_at: float | None = None  # monotonic time of the final zero command
+        self.unsafe_cycles = 0  # cycles held because the safety layer found no safe command
+        self._error_m = 0.0
+        self._zero = np.zeros(driver.arm.n)
+        self._arm = controller.arm
+        self._target_gain = 1.0 - math.exp(-dt / tracking.target_filter_s) if \
+            tracking.target_filter_s > 0 else 1.0
+        self._q_target: np.ndarray | None = None  # the filtered target (rad)
+        self._last_now: float | None = None
+        self._ts = np.empty(2)  # the two path times of a cycle (s)
 
     def run(self) -> None:
         sched_fifo(self.realtime, "control")
         tight_timer_slack()
         dt = 1.0 / self.loop.control_rate_hz
         metro = Metronome(self.loop.control_rate_hz, self.stats)
-        ts = np.empty(2)  # the two path times of a cycle (s)
         last_ping = 0.0
         try:
             while True:
@@ -80,7 +97,7 @@ class ControlLoop:
                     break
                 now = time.monotonic()
                 self.heartbeat_s = now
-                if not self._cycle(now, dt, ts):
+                if not self._cycle(now, dt):
                     break
                 wd = self.notify.watchdog_s
                 if wd and now - last_ping >= wd / 2:
@@ -89,11 +106,11 @@ class ControlLoop:
         except HalError as e:  # raised by write() when the fault comes up between calls
             self.fail(Exit.DRIVER_FAULT, f"driver {self.driver_name} faulted: {e}")
         except Exception as e:
-            self.fail(Exit.DRIVER_FAULT, f"control loop: {type(e).__name__}: {e}")
+            self.fail(Exit.LOOP, f"control loop: {type(e).__name__}: {e}")
         finally:
             self.stop_arm()
 
-    def _cycle(self, now: float, dt: float, ts: np.ndarray) -> bool:
+    def _cycle(self, now: float, dt: float) -> bool:
         """One read -> law -> write; False when the arm must stop."""
         state = self.driver.read()
         if state.faults or state.state is Lifecycle.ERROR:
@@ -105,20 +122,54 @@ class ControlLoop:
             self.fail(Exit.DRIVER_FAULT, f"arm state from {self.driver_name} is {age:.3f} s old "
                       f"(limit loop.state_stale_s = {self.loop.state_stale_s} s): stopping the arm")
             return False
-        t_path = now - self.t0
+        # the clock advances by the time that really passed: during a stall of the loop the arm
+        # went on at its last command, and so does the path
+        elapsed = 0.0 if self._last_now is None else now - self._last_now
+        self._last_now = now
+        clk = self.clock.step(elapsed, self._error_m, dt)
+        if clk.fault is not None:
+            self.fail(Exit.PATH, clk.fault)
+            return False
         res = self.latest_result()
         held = res is None or now - res.t_done_s > self.loop.optimizer_stale_s
-        q_target = state.q_rad if held else res.q_target
-        ts[0], ts[1] = t_path, t_path + dt
+        q_target = self._filtered_target(state.q_rad if held else res.q_target, state.q_rad)
+        ts = self._ts
+        ts[0], ts[1] = clk.t_s, clk.t_next_s
         r = self.path.position(ts)  # r_d now and one cycle ahead, in one call
         rdot = (r[1] - r[0]) / dt
         cmd = self.controller.command(state.q_rad, r[0], rdot, q_target, dt)
+        self._error_m = cmd.error_m
+        if cmd.safe:
+            qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)
+        else:  # no command keeps the clearance and the joint limits: hold still, the clock waits
+            qdot = self._zero
+            self.unsafe_cycles += 1
+            if self.unsafe_cycles == 1 or self.unsafe_cycles % 100 == 0:
+                log.warning("safety layer: no safe command at t = %.2f s (%d cycles so far): "
+                            "holding the arm still", clk.t_s, self.unsafe_cycles)
         if self.stop.is_set():  # a stop came during the cycle: no new motion, the zero follows
             return False
-        self.driver.write(cmd.qdot)
-        self.sample = ArmSample(now, t_path, state.q_rad, state.qdot_rad_s, cmd.qdot, held)
+        self.driver.write(qdot)
+        self.sample = ArmSample(now, clk.t_s, state.q_rad, state.qdot_rad_s, qdot, held,
+                                clk.rate, cmd.error_m)
         self.first_cycle.set()
         return True
+
+    def _filtered_target(self, q_target: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """The target after the first-order filter (tracking.target_filter_s), the short way
+        round on continuous joints; it starts at the arm's own shape."""
+        if self._target_gain >= 1.0:
+            return q_target
+        if self._q_target is None:
+            self._q_target = np.array(q, float)
+        self._q_target += self._target_gain * self._arm.joint_diff(q_target, self._q_target)
+        return self._q_target
+
+    def health(self, now_s: float, stall_s: float) -> str | None:
+        age = now_s - self.heartbeat_s
+        if self.first_cycle.is_set() and self.stopped_at is None and age > stall_s:
+            return f"the control loop has not cycled for {age:.2f} s (limit supervisor.control_s = {stall_s:g} s)"
+        return None
 
     def stop_arm(self) -> bool:
         """Zero velocity and brakes now; True when the driver took it (logged either way)."""

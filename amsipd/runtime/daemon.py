@@ -1,8 +1,13 @@
 """``amsipd run``: the service's composition. It builds the parts (driver, camera, optimizer
 worker, telemetry, the control and frame loops), starts them in order, tells systemd READY=1 once
-the first control cycle ran, then supervises from the main thread: signals, reloads, the health
-of every part, progress and the stats line. A fault anywhere ends in the arm stopped, every part
-shut down and the documented exit code (:class:`Exit`).
+every kernel of every process is loaded and the first control cycle ran, then supervises from the
+main thread: signals, reloads, the health of every part, progress and the stats line.
+
+The supervisor's one rule: each part shows that it is alive (a heartbeat, or a child process that
+answers); one that dies, raises or stalls past its bound (``supervisor:``) is named in a log line,
+the arm gets its zero command within one control cycle (the control thread's next cycle; the main
+thread's own stop if the control thread is the part that stalled), and the daemon exits with the
+part's code (:class:`Exit`) in bounded time. No wait anywhere without a timeout.
 """
 
 from __future__ import annotations
@@ -18,26 +23,78 @@ import numpy as np
 
 from hal import ArmDriver, CameraDriver, HalError, Lifecycle, Placeable, load_driver
 
+from ..core.checks import path_problems
 from ..core.index import evaluate
 from ..core.kinematics import hand
 from ..core.world import load_world
-from ..errors import AmsipError
+from ..errors import AmsipError, ConfigError
 from ..preview.control import PreviewController
 from ..preview.pipeline import start_configuration
 from ..schema.daemon import DaemonConfig
+from .camera import CameraThread
 from .control_loop import ControlLoop
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
+from .payloads import frame_payloads
 from .realtime import apply_process_settings, freeze_garbage_collector
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
+from .telemetry import TelemetryStage
 from .timing import CycleStats
 from .worker import make_worker
 
 log = logging.getLogger("amsipd")
 
 SUPERVISE_S = 0.02  # the main thread's period: signals, health, progress (s)
-JOIN_S = 0.5  # how long a loop thread may take to end after a stop (s)
+JOIN_S = 0.3  # how long the loop threads may take, together, to end after a stop (s)
+SHUTDOWN_S = 0.5  # how long each part's shutdown may take (s); the optimizer's is bounded itself
+FIRST_CYCLE_S = 5.0
+
+
+def warm_kernels(cfg: DaemonConfig) -> float:
+    """Load (and on an empty cache compile) every kernel the daemon's processes call for ``cfg``:
+    the control step, the path, the index, the hand, the frame optimizer's and the shared-memory
+    slots'. Returns the seconds it took. A set-up step can run it (``amsipd warm-up``) so that
+    the first start does not compile before READY."""
+    from ..preview.pipeline import FrameOptimizer
+    from . import shm
+    from .worker import warm_up
+
+    t0 = time.perf_counter()
+    world = load_world(cfg.scene)
+    arm, path = world.arm, world.scene.path
+    q = start_configuration(world, 0)
+    q.setflags(write=False)  # the driver's samples are read-only arrays
+    ctl = PreviewController(arm, world.scene, cfg.control or world.config.scene.control)
+    ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
+    path.position(np.zeros(2))
+    evaluate(arm, world.scene, q)
+    hand(arm, q)
+    warm_up(FrameOptimizer(world, cfg.optimizer.ga))
+    slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
+    region = shm.SharedRegion(slots.size)
+    slot = slots.slot(region, "x")
+    slot.write(np.zeros(1, slot.dtype))
+    slot.read()
+    del slot
+    region.close()
+    return time.perf_counter() - t0
+
+
+def bounded(what: str, fn, timeout_s: float) -> None:
+    """Run ``fn`` in a thread of its own and wait at most ``timeout_s``: a part that hangs in its
+    shutdown is logged and left behind (a daemon thread), never waited for."""
+    def run():
+        try:
+            fn()
+        except Exception as e:  # logged, never raised: the other parts still get shut down
+            log.error("%s: %s: %s", what, type(e).__name__, e)
+
+    t = threading.Thread(target=run, name=what, daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive():
+        log.error("%s did not finish within %.1f s: left behind", what, timeout_s)
 
 
 class Service:
@@ -60,28 +117,35 @@ class Service:
         self.fault: str | None = None
         self.fault_t: float | None = None  # monotonic time the fault was detected
         self.world = load_world(cfg.scene)
+        problems = path_problems(self.world, str(cfg.scene))
+        if problems:
+            raise ConfigError(problems)
         self.arm = self.world.arm
         self.control_stats = CycleStats(int(cfg.loop.control_rate_hz * keep_samples_s))
         self.frame_stats = CycleStats(int(cfg.loop.frame_rate_hz * keep_samples_s))
         self.records = FrameRecords() if keep_records else None
         self.driver: ArmDriver | None = None
         self.camera: CameraDriver | None = None
+        self.cam_thread: CameraThread | None = None
         self.worker = None
         self.telemetry = None
+        self.stage: TelemetryStage | None = None
         self.control: ControlLoop | None = None
         self.frames: FrameLoop | None = None
+        self.t_ready: float | None = None
         self.reloader = Reloader(self.config_file, self.sets, lambda: self.cfg, self.apply_live,
                                  self.notify, self.summary_line)
-        self._threads: list[threading.Thread] = []
+        self._threads: dict[str, threading.Thread] = {}
 
-    # ------------------------------------------------------------------ faults
+    # ------------------------------------------------------------------ faults and stops
 
     def fail(self, code: int, message: str) -> None:
         """Record the first fault (its message, exit code and monotonic time) and ask every part
         to stop: the control thread commands zero velocity at its next cycle."""
         if self.fault is None:
-            self.fault, self.exit_code, self.fault_t = message, Exit(code), time.monotonic()
-            log.error("%s", message)
+            self.fault_t = time.monotonic()
+            self.fault, self.exit_code = message, Exit(code)
+            log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
         self.stop_event.set()
 
     def request_stop(self, reason: str) -> None:
@@ -107,20 +171,29 @@ class Service:
         cls = load_driver(self.cfg.camera.name, CameraDriver)
         self.camera = cls({"scene": self.cfg.scene, **self.cfg.camera.config})
         self.camera.start()
+        self.cam_thread = CameraThread(self.camera, self.cfg.loop.frame_rate_hz,
+                                       self.cfg.supervisor.camera_s)
 
     def _start_parts(self) -> int | None:
         """Driver, camera, optimizer, telemetry in that order; an exit code if one failed."""
         cfg = self.cfg
         try:
             self._start_driver()
-            self._start_camera()
         except (HalError, AmsipError) as e:
             log.error("driver %s did not start: %s", cfg.driver.name, e)
             return Exit.DRIVER_START
         try:
-            self.worker = make_worker(cfg.optimizer.isolation, self.world, cfg.scene, cfg.optimizer.ga)
-            self.worker.start(self.stop_event, 120.0)
+            self._start_camera()
+        except (HalError, AmsipError) as e:
+            log.error("camera %s did not start: %s", cfg.camera.name, e)
+            return Exit.CAMERA
+        try:
+            self.worker = make_worker(cfg.optimizer.isolation, self.world, cfg.scene,
+                                      cfg.optimizer.ga, stall_s=cfg.supervisor.optimizer_s)
+            self.worker.start(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
+            if self.stop_event.is_set():
+                return Exit.OK  # a stop came during the start-up
             log.error("%s", e)
             return Exit.OPTIMIZER
         if cfg.telemetry.enabled and self.telemetry_factory is not None:
@@ -132,21 +205,29 @@ class Service:
         return None
 
     def _build_loops(self) -> None:
-        self.control = ControlLoop(self.driver, self.cfg.driver.name, self.world.scene.path,
-                                   self.controller(), self.cfg.loop, self.cfg.realtime,
+        cfg = self.cfg
+        self.control = ControlLoop(self.driver, cfg.driver.name, self.world.scene.path,
+                                   self.controller(), cfg.loop, cfg.realtime, cfg.tracking,
                                    self.worker.latest, self.notify, self.control_stats, self.fail,
                                    self.stop_event)
-        self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.camera,
-                                self.worker, self.control, self.frame_stats, self.control_stats,
-                                self.telemetry, self.records, lambda: self.fault,
-                                lambda: self.driver.state.value)
+        if self.telemetry is not None:
+            self.stage = TelemetryStage(self._payloads, [self.telemetry], cfg.supervisor.telemetry_s)
+        self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
+                                self.worker, self.control, self.frame_stats, self.stage,
+                                self.records, lambda: self.fault, lambda: self.driver.state.value)
+
+    def _payloads(self, view) -> dict[str, dict]:
+        loop = self.cfg.loop
+        return frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
+                              self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
 
     def _warm_up(self) -> None:
         """Call every compiled kernel the loops use once before they start: the first call of a
-        kernel loads it from numba's cache (or compiles it, holding the GIL for a second or more
-        on a cold cache), which must not land in a timed cycle. The control law, the path, the
-        index and the telemetry's hand; the optimizer warms up its own when it starts.
-        tests/test_daemon.py checks that no kernel is first called once the loops run."""
+        kernel with an array type loads it from numba's cache (or compiles it, holding the GIL
+        for a second or more on a cold cache), which must not land in a timed cycle. The control
+        law, the path, the index, the telemetry's hand and the process worker's slot reads; the
+        optimizer warms up its own (in its own process) before it reports ready.
+        tests/test_daemon.py checks that no kernel signature is first compiled later."""
         q = self.driver.read().q_rad
         path = self.world.scene.path
         self.control.controller.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
@@ -163,20 +244,23 @@ class Service:
         apply_process_settings(cfg.realtime)
         try:
             code = self._start_parts()
-            if code is not None:
-                return code
+            if code is not None or self.stop_event.is_set():
+                return self.exit_code if code is None else code
             self._build_loops()
             self._warm_up()
             if cfg.realtime.gc_freeze:
                 freeze_garbage_collector()
-            self.control.t0 = time.monotonic()
             self._start_thread("control", self.control.run)
-            if not self._wait_first_cycle(5.0):
+            if not self._wait_first_cycle(FIRST_CYCLE_S):
                 return self.exit_code
+            self.t_ready = time.monotonic()
             self.notify.ready(f"running {cfg.robot_id} on {cfg.driver.name}")
             log.info("ready: %s, driver %s active, control %g Hz, frames %g Hz, optimizer in a %s",
                      cfg.robot_id, cfg.driver.name, cfg.loop.control_rate_hz,
                      cfg.loop.frame_rate_hz, cfg.optimizer.isolation)
+            self._start_thread("camera", lambda: self.cam_thread.run(self.stop_event))
+            if self.stage is not None:
+                self._start_thread("telemetry", lambda: self.stage.run(self.stop_event))
             self._start_thread("frames", lambda: self.frames.run(self.stop_event))
             self._supervise()
             return self.exit_code
@@ -185,7 +269,7 @@ class Service:
 
     def _start_thread(self, name: str, target) -> None:
         t = threading.Thread(target=target, name=name, daemon=True)
-        self._threads.append(t)
+        self._threads[name] = t
         t.start()
 
     def _wait_first_cycle(self, timeout_s: float) -> bool:
@@ -194,7 +278,7 @@ class Service:
             if self.stop_event.is_set():
                 return False
             if time.monotonic() > t_end:
-                self.fail(Exit.DRIVER_FAULT, f"the control loop did not complete a cycle in {timeout_s:g} s")
+                self.fail(Exit.LOOP, f"the control loop did not complete a cycle in {timeout_s:g} s")
                 return False
             self.stop_event.wait(SUPERVISE_S)
         return True
@@ -202,9 +286,8 @@ class Service:
     def _supervise(self) -> None:
         """The main thread until a stop: signals (handled between these waits), reloads, the
         parts' health, the progress and stats lines, and --duration (counted from READY)."""
-        t_ready = time.monotonic()
-        next_stats = t_ready + self.cfg.loop.stats_interval_s
-        next_progress = t_ready
+        next_stats = self.t_ready + self.cfg.loop.stats_interval_s
+        next_progress = self.t_ready
         while not self.stop_event.wait(SUPERVISE_S):
             now = time.monotonic()
             self._check_health(now)
@@ -219,17 +302,35 @@ class Service:
                 log.info("%s", line)
                 self.notify.status(line)
                 next_stats = now + self.cfg.loop.stats_interval_s
-            if self.duration_s is not None and now - t_ready >= self.duration_s:
+            if self.duration_s is not None and now - self.t_ready >= self.duration_s:
                 break
         if self.progress:
             sys.stderr.write("\n")
 
     def _check_health(self, now: float) -> None:
-        why = self.worker.health(now)
-        if why is not None:
-            self.fail(Exit.OPTIMIZER, f"optimizer failed: {why}; the arm is stopped")
-        if self.frames.error is not None:
-            self.fail(Exit.OPTIMIZER, f"frame loop: {self.frames.error}; the arm is stopped")
+        """The supervisor's rule: the first part that is dead, failed or stalled past its bound
+        stops the arm and names itself."""
+        sup = self.cfg.supervisor
+        parts = [("optimizer", lambda: self.worker.health(now), Exit.OPTIMIZER),
+                 ("camera", lambda: self.cam_thread.health(now), Exit.CAMERA),
+                 ("frame loop", lambda: self.frames.health(now, sup.frames_s), Exit.LOOP),
+                 ("control loop", lambda: self.control.health(now, sup.control_s), Exit.LOOP)]
+        if self.stage is not None:
+            parts.append(("telemetry", lambda: self.stage.health(now), Exit.LOOP))
+        for name, health, code in parts:
+            why = health()
+            if why is not None:
+                self.fail(code, f"{name} failed: {why}; stopping the arm")
+                if name == "control loop":  # it cannot stop the arm itself: do it from here
+                    threading.Thread(target=self._emergency_stop, name="stop", daemon=True).start()
+                return
+
+    def _emergency_stop(self) -> None:
+        try:
+            self.driver.stop()
+            log.error("the arm was stopped from the main thread (the control loop stalled)")
+        except HalError as e:
+            log.error("driver %s: emergency stop failed: %s", self.cfg.driver.name, e)
 
     # ------------------------------------------------------------------ stop
 
@@ -239,8 +340,14 @@ class Service:
         (it died or hangs), the arm is stopped from here, with an error line."""
         self.stop_event.set()
         self.notify.stopping()
-        for t in self._threads:
-            t.join(JOIN_S)
+        if self.stage is not None:
+            self.stage.wake()
+        if self.camera is not None:  # a grab() that hangs returns once the camera is stopped
+            bounded("camera stop", self.camera.stop, SHUTDOWN_S)
+        t_end = time.monotonic() + JOIN_S
+        for t in self._threads.values():
+            t.join(max(0.0, t_end - time.monotonic()))
+        log.debug("stop: threads joined %.3f s after the stop", time.monotonic() - t_end + JOIN_S)
         if self.driver is not None and (self.control is None or self.control.stopped_at is None):
             if self.control is not None and self.control.first_cycle.is_set():
                 log.error("the control thread did not stop the arm: stopping it from the main thread")
@@ -248,19 +355,17 @@ class Service:
                 self.driver.stop()
             except HalError as e:
                 log.error("driver %s: stop failed: %s", self.cfg.driver.name, e)
-        self._shutdown_driver()
-        for part, how in ((self.camera, "stop"), (self.worker, "stop"), (self.telemetry, "close")):
-            try:
-                if part is not None:
-                    getattr(part, how)()
-            except Exception as e:
-                log.error("shutting down %s: %s", type(part).__name__, e)
+        if self.driver is not None:
+            bounded("driver shutdown", self._shutdown_driver, SHUTDOWN_S)
+        for name, part, how in (("optimizer", self.worker, "stop"), ("telemetry", self.telemetry, "close")):
+            if part is not None:
+                t = time.monotonic()
+                bounded(f"{name} shutdown", getattr(part, how), SHUTDOWN_S)
+                log.debug("stop: %s shut down in %.3f s", name, time.monotonic() - t)
         log.info("stopped: %s", self.summary_line())
         self.notify.close()
 
     def _shutdown_driver(self) -> None:
-        if self.driver is None:
-            return
         for step in ("deactivate", "shutdown"):
             try:
                 if step != "deactivate" or self.driver.state is Lifecycle.ACTIVE:

@@ -11,3 +11,6 @@ class Exit(enum.IntEnum):
     DRIVER_START = 3  # the driver did not configure or activate
     OPTIMIZER = 4  # the optimizer failed, died or stalled
     DRIVER_FAULT = 5  # the driver faulted while active, or the arm state went stale
+    CAMERA = 6  # the camera failed or its grab() stalled
+    LOOP = 7  # a loop of the daemon (control, frames, telemetry) raised or stalled
+    PATH = 8  # the arm could not follow the path (path tolerance; a joint limit ahead)

@@ -14,7 +14,7 @@ from typing import Any
 from ..errors import AmsipError, ConfigError
 from ..schema.daemon import DaemonConfig
 from ..schema.network import DEFAULT_ENDPOINT, zenoh_config
-from ..schema.telemetry import ALIVE, CONFIG, ROBOT_ID_RE, SCHEMA, TOPICS, dumps, key
+from ..schema.telemetry import CONFIG, ROBOT_ID_RE, SCHEMA, TOPICS, alive_key, dumps, key
 
 log = logging.getLogger("amsipd.telemetry")
 
@@ -32,8 +32,9 @@ class TelemetrySettings:
 class _Base:
     """What Telemetry and NullTelemetry share: topic check, seq numbers, decimation."""
 
-    def __init__(self, robot_id: str, every_n_frames: int = 1):
+    def __init__(self, robot_id: str, every_n_frames: int = 1, zid: str = "0"):
         self.robot_id = robot_id
+        self.zid = zid  # the session's Zenoh id: in every payload and in the liveliness token
         self.every_n_frames = max(1, int(every_n_frames))
         self.seq: dict[str, int] = {t: 0 for t in TOPICS}
         self.errors = 0
@@ -45,6 +46,7 @@ class _Base:
         msg = dict(payload)
         msg["schema"] = SCHEMA
         msg["robot_id"] = self.robot_id
+        msg["zid"] = self.zid
         msg["seq"] = n
         return msg
 
@@ -94,13 +96,27 @@ class Telemetry(_Base):
                 self._publishers[topic] = self.session.declare_publisher(
                     key(robot_id, topic), encoding=enc,
                     congestion_control=zenoh.CongestionControl.DROP)
-            self._token = self.session.liveliness().declare_token(key(robot_id, ALIVE))
+            self.zid = str(self.session.zid())
+            others = self._announced()
+            if others:
+                log.warning("telemetry: another session already announces robot %s (zid %s): two "
+                            "daemons with one robot_id, or a peer posing as this one; subscribers "
+                            "keep to this daemon's zid %s", robot_id, ", ".join(others), self.zid)
+            self._token = self.session.liveliness().declare_token(alive_key(robot_id, self.zid))
             self._queryable = self.session.declare_queryable(key(robot_id, CONFIG),
                                                              self._on_query)
         except Exception as e:
             self.close()
             raise AmsipError(f"telemetry: cannot declare the keys under "
                              f"{key(robot_id, '')}: {e}") from None
+
+    def _announced(self) -> list[str]:
+        """The zids of other sessions whose liveliness token announces this robot now."""
+        try:
+            replies = self.session.liveliness().get(alive_key(self.robot_id, "*"), timeout=0.2)
+            return sorted({str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok} - {self.zid})
+        except Exception:  # liveliness is a nicety here
+            return []
 
     # -- config queryable --------------------------------------------------------------------
     def set_effective_config(self, effective_config: dict) -> None:
@@ -199,3 +215,60 @@ def open_telemetry(cfg: DaemonConfig, effective_config: dict) -> Telemetry:
     t = cfg.telemetry
     return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(t.connect),
                                        every_n_frames=t.every_n_frames), cfg.robot_id, effective_config)
+
+
+class TelemetryStage:
+    """Publishing in a thread of its own, fed by the frame loop through a latest-value slot
+    (:meth:`offer`): a slow or stuck publisher never holds up the frame loop, and a view that
+    comes before the previous one was published replaces it (``dropped`` counts them).
+
+    ``build(view) -> {topic: payload}`` makes the payloads; ``sinks`` get ``publish(topic,
+    payload)`` for each."""
+
+    def __init__(self, build, sinks: list, stall_s: float):
+        self.build, self.sinks, self.stall_s = build, list(sinks), stall_s
+        self._view = None
+        self._wake = threading.Event()
+        self.published = 0
+        self.dropped = 0
+        self.heartbeat_s = time.monotonic()
+        self.started = False  # health() judges only a running part
+        self.error: str | None = None
+
+    def wake(self) -> None:
+        """Wake the thread now (at a stop: it then sees the stop at once)."""
+        self._wake.set()
+
+    def offer(self, view) -> None:
+        if self._view is not None:
+            self.dropped += 1
+        self._view = view
+        self._wake.set()
+
+    def run(self, stop: threading.Event) -> None:
+        self.heartbeat_s = time.monotonic()
+        self.started = True
+        try:
+            while not stop.is_set():
+                self._wake.wait(0.1)
+                self._wake.clear()
+                self.heartbeat_s = time.monotonic()
+                view, self._view = self._view, None
+                if view is None:
+                    continue
+                for topic, payload in self.build(view).items():
+                    for sink in self.sinks:
+                        sink.publish(topic, payload)
+                self.published += 1
+                self.heartbeat_s = time.monotonic()
+        except Exception as e:  # reported by health(); the supervisor stops the arm
+            self.error = f"{type(e).__name__}: {e}"
+
+    def health(self, now_s: float) -> str | None:
+        if self.error is not None:
+            return f"telemetry failed: {self.error}"
+        age = now_s - self.heartbeat_s
+        if self.started and age > self.stall_s:
+            return (f"telemetry has shown no life for {age:.2f} s (limit "
+                    f"supervisor.telemetry_s = {self.stall_s:g} s)")
+        return None

@@ -40,6 +40,9 @@ from . import shm
 log = logging.getLogger("amsipd.optimizer")
 
 POLL_S = 0.05  # a worker's idle wake-up, and so its heartbeat period (s)
+# Fault injection for the tests and bench/bench_faults.py: with this environment variable set to
+# S, a worker's frame raises RuntimeError S seconds after the worker became ready.
+INJECT_RAISE_ENV = "AMSIPD_INJECT_OPTIMIZER_RAISE_S"
 STATE_STARTING, STATE_READY, STATE_FAILED = 0, 1, 2
 MESSAGE_BYTES = 1000
 GA_JSON_BYTES = 2048
@@ -93,6 +96,23 @@ class OptimizerWorker(Protocol):
     def stop(self, timeout_s: float = 0.5) -> None: ...
 
 
+class InjectedFault(RuntimeError):
+    """The optimizer fault asked for by INJECT_RAISE_ENV."""
+
+
+def injection_deadline() -> float | None:
+    """The monotonic time after which a frame raises InjectedFault (None: never)."""
+    value = os.environ.get(INJECT_RAISE_ENV)
+    return None if not value else time.monotonic() + float(value)
+
+
+def check_injection(deadline: float | None) -> None:
+    if deadline is not None and time.monotonic() >= deadline:
+        log.info("fault injection: the optimizer raises at monotonic %.6f s (%s)", time.monotonic(),
+                 INJECT_RAISE_ENV)
+        raise InjectedFault(f"injected optimizer fault ({INJECT_RAISE_ENV})")
+
+
 def warm_up(opt: FrameOptimizer) -> None:
     """One frame at the path's start, so that every kernel the frames use is loaded (or
     compiled) now and not in the first real frame."""
@@ -123,6 +143,7 @@ class ThreadWorker:
         self.opt = FrameOptimizer(self.world, self.ga_cfg, self.seed)
         warm_up(self.opt)
         self.heartbeat_s = time.monotonic()
+        self._inject = injection_deadline()
         self._thread.start()
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None:
@@ -162,6 +183,7 @@ class ThreadWorker:
                     continue
                 done = req
                 t_path, q, wp = req
+                check_injection(self._inject)
                 self.opt.use_workpiece(wp)
                 seq += 1
                 self.last = result_of(self.opt.step(t_path, q), seq, t_path, wp.version)
@@ -375,9 +397,12 @@ class ProcessWorker:
             self._wake_w = None
         if self.proc is not None and self.proc.poll() is None:
             try:
+                if _stopped(self.proc.pid):  # SIGSTOPped: it cannot leave by itself
+                    raise subprocess.TimeoutExpired(self.proc.args, 0)
                 self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
-                log.warning("the optimizer process did not leave within %.1f s: killing it", timeout_s)
+                log.warning("the optimizer process did not leave (stopped or within %.1f s): "
+                            "killing it", timeout_s)
                 self.proc.kill()
                 try:
                     self.proc.wait(1.0)
@@ -385,6 +410,15 @@ class ProcessWorker:
                     log.error("the optimizer process (pid %d) survived SIGKILL for 1 s", self.proc.pid)
         self.req = self.res = self.wp = self.ga = self.status = None
         self.region.close()
+
+
+def _stopped(pid: int) -> bool:
+    """The process is stopped (SIGSTOP, a debugger): state T or t in /proc."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] in ("T", "t")
+    except OSError:
+        return False
 
 
 def _exit_text(code: int) -> str:
@@ -417,6 +451,8 @@ def child_main(argv: list[str]) -> int:
         ap.add_argument(name, type=int, required=True)
     a = ap.parse_args(argv)
     _die_with_parent(a.parent)
+    logging.basicConfig(stream=sys.stderr, level=logging.INFO,
+                        format="%(asctime)s %(levelname)s amsipd.optimizer[child]: %(message)s")
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the daemon ends this process, not the group's signal
     region = shm.SharedRegion.attach(a.fd, a.size)
@@ -469,6 +505,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         opt.use_workpiece(unpack_workpiece(w))
     warm_up(opt)
     tell(STATE_READY)
+    inject = injection_deadline()
     done_seq, ga_seen, out_seq = 0, 0, 0
     while True:
         ready, _, _ = select.select([wake_fd], [], [], POLL_S)
@@ -491,6 +528,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
             opt.use_workpiece(unpack_workpiece(w))
         done_seq = int(r["seq"])
         t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
+        check_injection(inject)
         plan = opt.step(t_path, q)
         out_seq += 1
         o = res_rec[0]

@@ -36,3 +36,13 @@ def check_file(path: Path | str) -> list[str]:
     return []
 
 
+
+
+def scene_of(path: Path | str) -> str | None:
+    """The scene a valid scene or daemon file names (a path or a name), None for a robot file."""
+    data = read_yaml(Path(path))
+    if "driver" in data:
+        return validate(DaemonConfig, data, path).scene
+    if SCENE_KEYS & data.keys():
+        return str(path)
+    return None

@@ -9,12 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
-from .loading import read_yaml, validate
-from .models import ControlConfig, GAConfig, Strict
+from .loading import parse_yaml, read_yaml, validate
+from .models import ControlConfig, FieldProblem, GAConfig, Strict, number
 from .network import ALLOWED_ENDPOINTS, endpoint_problem
 
 
@@ -23,12 +22,63 @@ class DriverSection(Strict):
     config: dict[str, Any] = {}
 
 
+# The safety layer checks every command one control period ahead: below this rate a period is
+# long enough for a body point to cross the clearance margin between two checks.
+MIN_CONTROL_RATE_HZ = 50.0
+
+
 class LoopSection(Strict):
-    frame_rate_hz: Annotated[float, Field(gt=0, le=1000)] = 33.0
-    control_rate_hz: Annotated[float, Field(gt=0, le=2000)] = 100.0
-    optimizer_stale_s: Annotated[float, Field(gt=0)] = 0.5  # older: hold the shape
-    state_stale_s: Annotated[float, Field(gt=0)] = 0.1  # older arm state: stop the arm
-    stats_interval_s: Annotated[float, Field(gt=0)] = 10.0
+    frame_rate_hz: number(ge=1, le=200) = 33.0
+    control_rate_hz: number(ge=MIN_CONTROL_RATE_HZ, le=2000) = 100.0
+    optimizer_stale_s: number(gt=0, le=10) = 0.5  # older optimizer result: hold the shape
+    state_stale_s: number(gt=0, le=1) = 0.1  # older arm state: stop the arm
+    stats_interval_s: number(gt=0, le=3600) = 10.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "LoopSection":
+        if self.control_rate_hz < self.frame_rate_hz:
+            raise FieldProblem("control_rate_hz", f"{self.control_rate_hz:g} Hz is below the frame "
+                               f"rate {self.frame_rate_hz:g} Hz (allowed: >= frame_rate_hz)")
+        if self.state_stale_s < 2.0 / self.control_rate_hz:
+            raise FieldProblem("state_stale_s", f"{self.state_stale_s:g} s is under two control "
+                               f"periods (allowed: >= {2.0 / self.control_rate_hz:g} s)")
+        return self
+
+
+class SupervisorSection(Strict):
+    """How long each part may show no life before the daemon stops the arm and exits (s)."""
+
+    control_s: number(gt=0, le=2) = 0.2
+    frames_s: number(gt=0, le=2) = 0.3
+    optimizer_s: number(gt=0, le=10) = 0.3
+    camera_s: number(gt=0, le=10) = 0.3
+    telemetry_s: number(gt=0, le=10) = 0.4
+    start_timeout_s: number(gt=0, le=3600) = 120.0  # the optimizer loading its kernels
+
+
+class TrackingSection(Strict):
+    """How the daemon keeps the hand on the path: the servo model's feed-forward, the path clock
+    that waits for the arm, and the path tolerance (ros2_control's goal tolerances)."""
+
+    servo_time_constant_s: number(ge=0, le=1) = 0.0  # the servo's first-order lag (0: none)
+    servo_lead_gain: number(ge=0, le=1) = 1.0  # of the deadbeat lead (1: deadbeat, 0: none)
+    # the hand slows into each corner of the path and at its ends with this acceleration, to
+    # corner_speed_fraction of the path speed (0: corners at full speed); the geometry is kept
+    corner_accel_m_s2: number(ge=0, le=100) = 0.0
+    corner_speed_fraction: number(gt=0, le=1) = 0.05
+    # the optimizer's target q_d is followed through a first-order filter of this time constant,
+    # so that a new target is no joint-velocity step for the servo (0: no filter)
+    target_filter_s: number(ge=0, le=10) = 0.0
+    slow_error_m: number(gt=0, le=1) = 0.002  # tracking error where the path clock starts to slow
+    stop_error_m: number(gt=0, le=1) = 0.02  # ... where it stops; beyond it the arm is stopped
+    held_limit_s: number(gt=0, le=60) = 2.0  # the clock stopped this long: the path tolerance fault
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "TrackingSection":
+        if self.stop_error_m <= self.slow_error_m:
+            raise FieldProblem("stop_error_m", f"{self.stop_error_m:g} m is not above slow_error_m "
+                               f"{self.slow_error_m:g} m (allowed: > slow_error_m)")
+        return self
 
 
 class OptimizerSection(Strict):
@@ -40,7 +90,7 @@ class RealtimeSection(Strict):
     sched_fifo_priority: Annotated[int, Field(ge=0, le=99)] = 0  # 0: leave the scheduler alone
     mlockall: bool = False
     gc_freeze: bool = True
-    switch_interval_s: Annotated[float, Field(gt=0, le=0.1)] = 0.0005
+    switch_interval_s: number(gt=0, le=0.1) = 0.0005
 
 
 class TelemetrySection(Strict):
@@ -68,6 +118,8 @@ class DaemonConfig(Strict):
     camera: DriverSection = DriverSection(name="scene_camera")
     control: ControlConfig | None = None  # overrides the scene's control section
     loop: LoopSection = LoopSection()
+    supervisor: SupervisorSection = SupervisorSection()
+    tracking: TrackingSection = TrackingSection()
     optimizer: OptimizerSection = OptimizerSection()
     realtime: RealtimeSection = RealtimeSection()
     telemetry: TelemetrySection = TelemetrySection()
@@ -85,10 +137,10 @@ def apply_sets(data: dict, sets: list[str]) -> dict:
             raise ConfigError([f"--set {item}: <argument>: not dotted.key=value "
                                f"(allowed: e.g. --set loop.control_rate_hz=500)"])
         try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError:
-            raise ConfigError([f"--set {item}: {key}: value is not YAML (allowed: a number, "
-                               f"string, list or mapping)"]) from None
+            value = parse_yaml(raw, f"--set {item}")
+        except ConfigError:
+            raise ConfigError([f"--set {item}: {key}: value is not YAML within the limits "
+                               f"(allowed: a number, string, list or mapping)"]) from None
         node = data
         parts = key.split(".")
         for p in parts[:-1]:

@@ -3,6 +3,7 @@ pydantic's errors to one line each, ``FILE: dotted.path: what is wrong (allowed:
 
 from __future__ import annotations
 
+import os
 import types
 import typing
 from dataclasses import dataclass
@@ -45,23 +46,77 @@ def resolve(name: str, what: str) -> Path:
     raise SceneNotFoundError(what, name, [str(t) for t in dict.fromkeys(tried)])
 
 
-def read_yaml(path: Path) -> dict:
-    """Read a YAML mapping, or raise ConfigError naming the file and the position."""
+# Limits checked before and while YAML is parsed: a configuration is a few kB with no aliases,
+# so these refuse a huge file or an alias bomb in milliseconds instead of minutes and gigabytes.
+MAX_YAML_BYTES = 1 << 20
+MAX_YAML_ALIASES = 100
+MAX_YAML_NODES = 100_000
+
+
+class _YamlTooBig(Exception):
+    pass
+
+
+class LimitedLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses more than MAX_YAML_ALIASES aliases or MAX_YAML_NODES nodes."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._aliases = 0
+        self._nodes = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_YAML_ALIASES:
+                raise _YamlTooBig(f"more than {MAX_YAML_ALIASES} YAML aliases (allowed: at most "
+                                  f"{MAX_YAML_ALIASES}; a configuration needs none)")
+        else:
+            self._nodes += 1
+            if self._nodes > MAX_YAML_NODES:
+                raise _YamlTooBig(f"more than {MAX_YAML_NODES} YAML nodes (allowed: at most "
+                                  f"{MAX_YAML_NODES})")
+        return super().compose_node(parent, index)
+
+
+def parse_yaml(text: str, where: str) -> Any:
+    """YAML text to data under the limits; ConfigError naming ``where`` and the position."""
+    if len(text) > MAX_YAML_BYTES:
+        raise ConfigError([f"{where}: <document>: {len(text)} bytes (allowed: at most "
+                           f"{MAX_YAML_BYTES} bytes)"])
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError([f"{path}: <file>: cannot read: {e.strerror} (allowed: a readable YAML file)"])
-    except UnicodeDecodeError as e:
-        raise ConfigError([f"{path}: <file>: not UTF-8 text at byte {e.start} (allowed: a UTF-8 YAML file)"])
-    try:
-        data = yaml.safe_load(text)
+        return yaml.load(text, Loader=LimitedLoader)  # noqa: S506 - a SafeLoader with limits
+    except _YamlTooBig as e:
+        raise ConfigError([f"{where}: <document>: {e}"]) from None
     except yaml.YAMLError as e:
-        where = ""
+        at = ""
         mark = getattr(e, "problem_mark", None)
         if mark is not None:
-            where = f" at line {mark.line + 1} column {mark.column + 1}"
+            at = f" at line {mark.line + 1} column {mark.column + 1}"
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError([f"{path}: <document>: bad YAML{where}: {problem} (allowed: valid YAML)"])
+        raise ConfigError([f"{where}: <document>: bad YAML{at}: {problem} (allowed: valid YAML)"]) from None
+
+
+def read_yaml(path: Path) -> dict:
+    """Read a YAML mapping, or raise ConfigError naming the file and the position. The size is
+    checked before anything is read into memory."""
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size > MAX_YAML_BYTES:
+                raise ConfigError([f"{path}: <file>: {size} bytes (allowed: at most "
+                                   f"{MAX_YAML_BYTES} bytes)"])
+            raw = fh.read(MAX_YAML_BYTES + 1)
+    except OSError as e:
+        raise ConfigError([f"{path}: <file>: cannot read: {e.strerror} (allowed: a readable YAML file)"])
+    if len(raw) > MAX_YAML_BYTES:  # grew while read, or not a regular file
+        raise ConfigError([f"{path}: <file>: more than {MAX_YAML_BYTES} bytes (allowed: at most "
+                           f"{MAX_YAML_BYTES} bytes)"])
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError([f"{path}: <file>: not UTF-8 text at byte {e.start} (allowed: a UTF-8 YAML file)"])
+    data = parse_yaml(text, str(path))
     if not isinstance(data, dict):
         raise ConfigError(
             [f"{path}: <document>: top level is {type(data).__name__} (allowed: a mapping of fields)"]

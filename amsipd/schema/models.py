@@ -8,15 +8,22 @@ Unknown keys are rejected everywhere; values are immutable. Units are in the fie
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-# strict: YAML's true/on/yes or a quoted "1.0" is not a number (an integer still is)
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
-Vec2 = tuple[FiniteFloat, FiniteFloat]
-Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+# Every model is strict (Strict below): YAML's true/on/yes, 1 for true, or a quoted "1.0" is not a
+# number or a flag (an integer still is a number); and every number is finite unless said so.
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+# YAML gives lists: a fixed-length pair or triple is a tuple validated from a list
+Vec2 = Annotated[tuple[FiniteFloat, FiniteFloat], Field(strict=False)]
+Vec3 = Annotated[tuple[FiniteFloat, FiniteFloat, FiniteFloat], Field(strict=False)]
+
+
+def number(**bounds) -> Any:
+    """A finite float field with bounds (gt, ge, lt, le)."""
+    return Annotated[float, Field(allow_inf_nan=False, **bounds)]
 
 
 class FieldProblem(ValueError):
@@ -28,9 +35,10 @@ class FieldProblem(ValueError):
 
 
 class Strict(BaseModel):
-    """Base of every configuration model: unknown keys are errors, values are immutable."""
+    """Base of every configuration model: unknown keys are errors, values are immutable, types
+    are strict (no bool for a number, no string for a number or a flag)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 # --------------------------------------------------------------------------- robot
@@ -38,7 +46,7 @@ class Strict(BaseModel):
 
 class Joint(Strict):
     name: str
-    position_limits_deg: tuple[FiniteFloat, FiniteFloat]
+    position_limits_deg: Vec2
     velocity_limit_rad_s: PositiveFloat
 
     @field_validator("position_limits_deg")
@@ -100,6 +108,11 @@ class Robot(Strict):
             raise FieldProblem(
                 "joints", f"{len(self.joints)} joints for {n_links} links (allowed: one joint per link)"
             )
+        m = 2 if self.kind == "planar" else 3
+        if n_links <= m:
+            raise FieldProblem(
+                "joints", f"{n_links} joints: not redundant for a {m}D hand position (allowed: at "
+                f"least {m + 1} joints for a {self.kind} robot)")
         for i, k in enumerate(self.amsi_points):
             if k >= n_links:
                 raise FieldProblem(
@@ -139,6 +152,37 @@ class Box(Strict):
         return self
 
 
+def polygon_problem(points: list[tuple[float, float]]) -> str | None:
+    """Why a closed outline is not a simple polygon (a repeated vertex, zero area, two edges that
+    cross or touch away from their shared vertex), or None. O(P^2), P is small."""
+    p = [tuple(map(float, v)) for v in points]
+    k = len(p)
+    for i in range(k):
+        if p[i] == p[(i + 1) % k]:
+            return f"vertex {i} repeats the next one"
+    def orient(a, b, c):
+        v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        return (v > 1e-15) - (v < -1e-15)
+
+    def on(a, b, c):  # c on segment a-b, given collinear
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    for i in range(k):
+        a, b = p[i], p[(i + 1) % k]
+        for j in range(i + 1, k):
+            if j == i or (j + 1) % k == i or j == (i + 1) % k:
+                continue  # neighbouring edges share a vertex
+            c, d = p[j], p[(j + 1) % k]
+            o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+            if (o1 != o2 and o3 != o4) or (o1 == 0 and on(a, b, c)) or (o2 == 0 and on(a, b, d)) \
+                    or (o3 == 0 and on(c, d, a)) or (o4 == 0 and on(c, d, b)):
+                return f"edges {i} and {j} intersect"
+    area = sum(p[i][0] * p[(i + 1) % k][1] - p[(i + 1) % k][0] * p[i][1] for i in range(k)) / 2
+    if abs(area) < 1e-12:
+        return "the polygon has no area"
+    return None
+
+
 class SceneObject(Strict):
     """The workpiece: a 2D polygon (planar scenes) or axis-aligned boxes (spatial scenes)."""
 
@@ -149,6 +193,11 @@ class SceneObject(Strict):
     def _one_kind(self) -> "SceneObject":
         if (self.polygon_m is None) == (self.boxes is None):
             raise ValueError("give exactly one of polygon_m, boxes (allowed: polygon_m | boxes)")
+        if self.polygon_m is not None:
+            why = polygon_problem(self.polygon_m)
+            if why is not None:
+                raise FieldProblem("polygon_m", f"{why} (allowed: a simple polygon: at least 3 "
+                                   "distinct vertices, edges meeting only at shared vertices)")
         return self
 
     @property
@@ -219,12 +268,12 @@ class GAConfig(Strict):
     population: Annotated[int, Field(ge=2, le=100000)] = 200
     elite: Annotated[int, Field(ge=1)] = 4
     tournament: Annotated[int, Field(ge=1, le=16)] = 2
-    crossover_rate: Annotated[float, Field(ge=0, le=1)] = 0.7
-    blend_alpha: Annotated[float, Field(ge=0, le=2)] = 0.25
-    mutation_rate: Annotated[float, Field(ge=0, le=1)] = 0.5
-    mutation_sigma_rad: Annotated[float, Field(gt=0, le=3.2)] = 0.02
-    mutation_sigma_large_rad: Annotated[float, Field(gt=0, le=6.3)] = 0.5
-    large_mutation_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
+    crossover_rate: number(ge=0, le=1) = 0.7
+    blend_alpha: number(ge=0, le=2) = 0.25
+    mutation_rate: number(ge=0, le=1) = 0.5
+    mutation_sigma_rad: number(gt=0, le=3.2) = 0.02
+    mutation_sigma_large_rad: number(gt=0, le=6.3) = 0.5
+    large_mutation_fraction: number(ge=0, le=1) = 0.2
     random_immigrants: Annotated[int, Field(ge=0)] = 20
     actual_immigrant: bool = True
     dls_iters: Annotated[int, Field(ge=1, le=100)] = 4
@@ -241,10 +290,13 @@ class GAConfig(Strict):
 class ControlConfig(Strict):
     """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (SPEC s. 2)."""
 
-    kp_per_s: Annotated[float, Field(ge=0, le=1000)] = 30.0
-    kv_per_s: Annotated[float, Field(ge=0, le=100)] = 2.0
+    kp_per_s: number(ge=0, le=1000) = 30.0
+    kv_per_s: number(ge=0, le=100) = 2.0
     safety: bool = True
-    clearance_m: Annotated[float, Field(ge=0)] | None = None  # default: the band width dh
+    clearance_m: number(ge=0, le=10) | None = None  # default: outside all bands, n_k dh
+    # kept beyond clearance_m, so that the servo's lag and one control period cannot carry a
+    # body point into the outermost band (m)
+    clearance_margin_m: number(ge=0, le=0.1) = 0.005
 
 
 class Scene(Strict):
@@ -253,6 +305,6 @@ class Scene(Strict):
     object: SceneObject
     potential: Potential
     path: PathConfig
-    preview_s: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    preview_s: number(ge=0, le=3600)
     optimizer: GAConfig = GAConfig()
     control: ControlConfig = ControlConfig()

@@ -97,4 +97,7 @@ def session_config(mode: str, listen: list[str], connect: list[str]):
     conf.insert_json5("connect/endpoints", json.dumps(connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    # no shared-memory transport: it creates /dev/shm/<n>.zenoh, which a SIGKILL leaves behind,
+    # and JSON samples of a few hundred bytes over the loopback do not need it
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     return conf

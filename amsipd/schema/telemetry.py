@@ -9,12 +9,16 @@ Key space, for a robot ``<id>``::
     amsip/<id>/timing      t, period_s, lateness_s, lateness_p99_s, lateness_max_s, stage_s: {..},
                            overruns
     amsip/<id>/status      t, lifecycle, faults: [..], message
-    amsip/<id>/alive       liveliness token (present while the daemon runs)
+    amsip/<id>/alive/<zid> liveliness token (present while the daemon runs), <zid> its session's
+                           Zenoh id
     amsip/<id>/config      queryable: the effective configuration as JSON
 
 Every sample is a UTF-8 JSON object (encoding ``application/json``) with the topic's fields plus
-``schema`` (:data:`SCHEMA`), ``robot_id`` and ``seq`` (a per-topic counter from 0, so a gap shows
-a lost sample). ``t`` is the controller's clock in seconds; the fields listed are the schema's,
+``schema`` (:data:`SCHEMA`), ``robot_id``, ``zid`` (the publishing daemon's Zenoh id) and ``seq``
+(a per-topic counter from 0, so a gap shows a lost sample). A subscriber keeps to one daemon:
+the zid of its liveliness token, or of its first valid sample (:func:`payload_problem`); a query
+keeps to the reply whose ``replier_id`` is that zid. Nothing here authenticates a peer: on the
+loopback any local process can publish under ``amsip/**`` (README, "Telemetry trust"). ``t`` is the controller's clock in seconds; the fields listed are the schema's,
 extra fields are allowed and subscribers ignore what they do not know.
 """
 
@@ -43,6 +47,27 @@ ROBOT_ID_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 def key(robot_id: str, topic: str) -> str:
     """``amsip/<robot_id>/<topic>``."""
     return f"{KEY_PREFIX}/{robot_id}/{topic}"
+
+
+def alive_key(robot_id: str, zid: str) -> str:
+    """``amsip/<robot_id>/alive/<zid>``: the liveliness token of the daemon with that Zenoh id."""
+    return f"{KEY_PREFIX}/{robot_id}/{ALIVE}/{zid}"
+
+
+def payload_problem(key_expr: str, payload) -> str | None:
+    """Why a sample is not one of ours (wrong schema, robot or topic, a missing zid), or None."""
+    robot, topic = topic_of(key_expr)
+    if topic not in TOPICS:
+        return f"unknown topic {topic!r}"
+    if not isinstance(payload, dict):
+        return "not a JSON object"
+    if payload.get("schema") != SCHEMA:
+        return f"schema {payload.get('schema')!r} (allowed: {SCHEMA})"
+    if payload.get("robot_id") != robot:
+        return f"robot_id {payload.get('robot_id')!r} under the key of {robot!r}"
+    if not isinstance(payload.get("zid"), str) or not payload["zid"]:
+        return "no zid"
+    return None
 
 
 def topic_of(key_expr: str) -> tuple[str, str]:

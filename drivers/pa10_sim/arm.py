@@ -5,6 +5,7 @@ demand), and a record of every command received with its time."""
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import time
 import types
@@ -37,7 +38,10 @@ ALLOWED = {
     "fault_after_s": "a number >= 0 (s) after activation, or null; default null",
     "command_log": "a file path (CSV: monotonic time s, kind, max |qdot| rad/s per command), or "
                    "null; default null",
+    "stall_after_s": "a number >= 0 (s) after activation, or null: from then on the driver stops "
+                     "answering (read() repeats its last sample, the arm runs on); default null",
 }
+log = logging.getLogger("amsipd.drivers.pa10_sim")
 COMMANDS_KEPT = 100_000  # the in-memory record of commands (see SimArm.commands)
 
 
@@ -75,6 +79,9 @@ class SimArm(ArmDriver):
         self.time_constant_s = self._number("time_constant_s", 0.02)
         self.noise_rad = self._number("noise_rad", 0.0)
         self.fault_after_s = self._number("fault_after_s", None)
+        self.stall_after_s = self._number("stall_after_s", None)
+        self._t_stall: float | None = None  # clock time the driver stops answering
+        self._frozen: tuple | None = None  # the sample it then repeats
         seed = self.config.get("noise_seed")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise self._bad("noise_seed", seed)
@@ -126,16 +133,25 @@ class SimArm(ArmDriver):
         self._brake()
         if self.fault_after_s is not None:
             self._t_fault = self._t_last + self.fault_after_s
+        if self.stall_after_s is not None:
+            self._t_stall = self._t_last + self.stall_after_s
 
     def _on_deactivate(self) -> None:
         self._t_fault = None
 
     def _read(self):
         self._advance()
+        if self._frozen is not None:
+            return self._frozen
         q = self._q
         if self.noise_rad > 0:
             q = self._integrate(q, self._rng.normal(0.0, self.noise_rad, q.shape))
         t_s = self._clock() if self._t_last is None else self._t_last  # None: configure failed
+        if self._t_stall is not None and t_s >= self._t_stall:
+            self._frozen = (t_s, q.copy(), self._qdot.copy(), self._alarm)
+            log.info("fault injection: %s stops answering at monotonic %.6f s (stall_after_s)",
+                     self.name, t_s)
+            return self._frozen
         return t_s, q, self._qdot, self._alarm
 
     def _write(self, qdot_rad_s: np.ndarray) -> None:

@@ -3,6 +3,9 @@ stand-in for runs without images."""
 
 from __future__ import annotations
 
+import logging
+import math
+import threading
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -13,7 +16,15 @@ from amsipd.core.world import load_world
 from amsipd.errors import ConfigError
 from hal import CameraDriver, DriverConfigError, Frame
 
-ALLOWED = {"scene": "a scene name or path (e.g. paper-planar4)"}
+ALLOWED = {
+    "scene": "a scene name or path (e.g. paper-planar4)",
+    "stall_after_s": "a number >= 0 (s) after start, or null: grab() then blocks until stop() "
+                     "(a camera that hangs); default null",
+    "drop_after_s": "a number >= 0 (s) after start, or null: grab() then returns no frame for "
+                    "drop_for_s (a camera that stops delivering); default null",
+    "drop_for_s": "a number > 0 (s); default 1e9 (for good)",
+}
+log = logging.getLogger("amsipd.drivers.pa10_sim")
 
 
 class SceneCamera(CameraDriver):
@@ -46,8 +57,45 @@ class SceneCamera(CameraDriver):
             self.outlines[0].setflags(write=False)
         self._clock = clock
         self._seq = 0
+        self.stall_after_s = self._seconds("stall_after_s")
+        self.drop_after_s = self._seconds("drop_after_s")
+        self.drop_for_s = self._seconds("drop_for_s", 1e9)
+        self._t_start: float | None = None
+        self._stopped = threading.Event()
+        self._told = set()
 
-    def _grab(self) -> Frame:
-        frame = Frame(t_s=float(self._clock()), seq=self._seq, outlines_m=self.outlines)
+    def _seconds(self, key: str, default: float | None = None) -> float | None:
+        v = self.config.get(key, default)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise DriverConfigError(self.name, f"{key}: {v!r} is not valid (allowed: {ALLOWED[key]})")
+        return float(v)
+
+    def _start(self) -> None:
+        self._t_start = self._clock()
+        self._stopped.clear()
+
+    def _stop(self) -> None:
+        self._stopped.set()
+
+    def _injected(self, what: str, after_s: float | None, now: float) -> bool:
+        if after_s is None or now < self._t_start + after_s:
+            return False
+        if what not in self._told:
+            self._told.add(what)
+            log.info("fault injection: %s %s at monotonic %.6f s", self.name, what, now)
+        return True
+
+    def _grab(self) -> Frame | None:
+        now = float(self._clock())
+        if self._injected("hangs in grab()", self.stall_after_s, now):
+            while not self._stopped.wait(0.05):
+                pass
+            return None
+        if self._injected("stops delivering", self.drop_after_s, now) and \
+                now < self._t_start + self.drop_after_s + self.drop_for_s:
+            return None
+        frame = Frame(t_s=now, seq=self._seq, outlines_m=self.outlines)
         self._seq += 1
         return frame

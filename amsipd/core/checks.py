@@ -1,0 +1,60 @@
+"""Checks of a scene that need the numeric core (check-config and the daemon's start-up run them
+after the schema's): can the hand reach every point of its path?"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .closure import dls_project, planar_close
+from .world import World
+
+PATH_STEP_M = 0.01  # the path is checked every centimetre (and at every vertex)
+PLANAR_GRID = 61  # (q1, q2) grid per point, both elbow branches
+CHAIN_STARTS = 64  # random starts projected onto each point
+CHAIN_TOL_M = 1e-4
+
+
+def path_samples(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Path times (s) every PATH_STEP_M and at each vertex, and the points there (m)."""
+    path = world.scene.path
+    s = np.union1d(np.arange(0.0, path.length_m, PATH_STEP_M), path.cum_s_m)
+    return s / path.speed_m_s, path.at_arclength(s)
+
+
+def unreachable_path_points(world: World, seed: int = 0) -> list[tuple[float, np.ndarray]]:
+    """(path time s, point m) of every sample of the path the hand cannot reach within the
+    joint limits; [] when the whole path is in the workspace."""
+    arm = world.arm
+    t, pts = path_samples(world)
+    if arm.kind == "planar":
+        head = _free_joint_samples(arm, seed)
+        head = np.concatenate([head, head])
+        branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
+        ok = np.array([planar_close(arm, p, head, branch)[1].any() for p in pts])
+    else:
+        q0 = arm.random_q(np.random.default_rng(seed), CHAIN_STARTS)
+        ok = np.array([dls_project(arm, q0, p, iters=40, tol_m=CHAIN_TOL_M)[1].any() for p in pts])
+    return [(float(t[i]), pts[i]) for i in np.flatnonzero(~ok)]
+
+
+def _free_joint_samples(arm, seed: int) -> np.ndarray:
+    """Configurations of a planar arm's n-2 free joints: a grid for up to two, random beyond."""
+    free = arm.n - 2
+    lo, hi = arm.lower_rad[:free], arm.upper_rad[:free]
+    if free <= 2:
+        axes = [np.linspace(lo[j], hi[j], PLANAR_GRID) for j in range(free)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, free)
+    return np.random.default_rng(seed).uniform(lo, hi, size=(PLANAR_GRID ** 2, free))
+
+
+def path_problems(world: World, source: str) -> list[str]:
+    """One line per stretch of the path out of reach, ``SOURCE: path: ...``."""
+    bad = unreachable_path_points(world)
+    if not bad:
+        return []
+    first_t, first_p = bad[0]
+    last_t = bad[-1][0]
+    where = ", ".join(f"{x:.3f}" for x in first_p)
+    return [f"{source}: path: the hand of {world.arm.name} cannot reach {len(bad)} of the checked "
+            f"path points, the first at t = {first_t:.2f} s ({where}) m, the last at t = "
+            f"{last_t:.2f} s (allowed: a path inside the arm's workspace and joint limits)"]

@@ -1,0 +1,290 @@
+"""Faults a lab meets, each repeated: the daemon (planar4 on the simulated arm, optimizer in its
+own process) in its own process group as systemd runs it, a fault injected 1-2 s after READY,
+and what followed measured from outside.
+
+    python bench/bench_faults.py [--trials 10] [--kinds K1,K2] [--json] [--out FILE.json]
+
+Kinds: optimizer SIGKILL, optimizer SIGSTOP (2 s), optimizer exception, a camera that hangs in
+grab(), a driver that stops answering, SIGTERM to the PID, SIGTERM to the group, SIGINT to the
+group, SIGKILL of the daemon. Times on the system's monotonic clock, shared by all processes:
+the fault (when the bench acted, or the injection's own log line), its detection (the daemon's
+"(detected at monotonic T s)" line), the first zero command after it (the simulated arm's command
+log), the exit (waitpid). Left behind: child processes alive 0.5 s after the exit, /dev/shm
+entries new since the start that no process uses. Prints a table and a JSON report.
+Criteria: detected within 0.5 s, zero command within one control cycle (10 ms) of detection,
+exit within 1 s, nothing left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "config" / "planar4_sim.yaml"
+CYCLE_S = 0.01  # the shipped control rate, 100 Hz
+SLACK_S = 0.005
+DETECTED = re.compile(r"\(detected at monotonic ([0-9.]+) s\)")
+INJECTED = re.compile(r"fault injection: .* at monotonic ([0-9.]+) s")
+
+KINDS = {
+    "optimizer SIGKILL": dict(code=4),
+    "optimizer SIGSTOP 2 s": dict(code=4),
+    "optimizer exception": dict(code=4, env={"AMSIPD_INJECT_OPTIMIZER_RAISE_S": "DELAY"}),
+    "camera hangs": dict(code=6, sets=["camera.config.stall_after_s=DELAY"]),
+    "driver stops answering": dict(code=5, sets=["driver.config.stall_after_s=DELAY"]),
+    "SIGTERM to the PID": dict(code=0),
+    "SIGTERM to the group": dict(code=0),
+    "SIGINT to the group": dict(code=0),
+    "SIGKILL of the daemon": dict(code=-9),
+}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def children_of(pid: int) -> list[int]:
+    """Every live process whose parent is ``pid``."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie is gone for our purpose)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def shm_names() -> set[str]:
+    try:
+        return set(os.listdir("/dev/shm"))
+    except FileNotFoundError:
+        return set()
+
+
+def shm_orphans() -> set[str]:
+    """/dev/shm entries that no live process maps or holds open: what a process left behind.
+    (The directory is shared with every other process on the machine.)"""
+    names = shm_names()
+    used = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            used.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in
+                        (d / "maps").read_text().splitlines() if "/dev/shm/" in line)
+            used.update(os.readlink(f).rsplit("/dev/shm/", 1)[1] for f in (d / "fd").iterdir()
+                        if "/dev/shm/" in os.readlink(f))
+        except OSError:
+            continue
+    return {n for n in names if n not in used}
+
+
+def notify_socket(path: Path) -> socket.socket:
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    s.bind(str(path))
+    s.settimeout(0.1)
+    return s
+
+
+def wait_ready(sock: socket.socket, proc: subprocess.Popen, timeout_s: float) -> float | None:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and proc.poll() is None:
+        try:
+            if b"READY=1" in sock.recv(4096):
+                return time.monotonic()
+        except socket.timeout:
+            continue
+    return None
+
+
+def first_stop(log: Path, after: float) -> float | None:
+    for line in log.read_text().splitlines() if log.exists() else []:
+        t, kind, _ = line.split(",")
+        if kind == "stop" and float(t) >= after:
+            return float(t)
+    return None
+
+
+def trial(kind: str, rng: random.Random) -> dict:
+    spec = KINDS[kind]
+    delay = rng.uniform(1.0, 2.0)
+    with tempfile.TemporaryDirectory(prefix="amsipd-fault-") as tmp:
+        tmp = Path(tmp)
+        sock = notify_socket(tmp / "notify")
+        log, err_file = tmp / "commands.csv", tmp / "stderr.txt"
+        sets = [f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", f"driver.config.command_log={log}"]
+        sets += [s.replace("DELAY", f"{delay + 3.0:.3f}") for s in spec.get("sets", [])]  # from start-up
+        env = dict(os.environ, NOTIFY_SOCKET=str(tmp / "notify"), PYTHONUNBUFFERED="1")
+        env.update({k: v.replace("DELAY", f"{delay:.3f}") for k, v in spec.get("env", {}).items()})
+        shm_before = shm_names()
+        with open(err_file, "w") as err:
+            cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG),
+                   *sum((["--set", s] for s in sets), [])]
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err, cwd=ROOT,
+                                    start_new_session=True)
+        try:
+            t_ready = wait_ready(sock, proc, 120)
+            if t_ready is None:
+                return {"kind": kind, "error": "no READY", "stderr": err_file.read_text()[-2000:]}
+            kids = children_of(proc.pid)
+            time.sleep(delay)
+            t_fault = act(kind, proc, kids)
+            try:
+                rc = proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                rc = proc.wait(5.0)
+                rc = f"hung ({rc})"
+            t_exit = time.monotonic()
+            text = err_file.read_text()
+            t_fault = t_fault if t_fault is not None else _stamp(INJECTED, text)
+            t_detect = _stamp(DETECTED, text)
+            if spec["code"] in (0,) or kind == "SIGKILL of the daemon":
+                t_detect = t_fault  # a request, not a fault to detect
+            t_zero = first_stop(log, t_detect) if t_detect is not None else None
+            time.sleep(0.5)
+            left_procs = [p for p in kids if alive(p)]
+            left_shm = sorted(shm_orphans() - shm_before)
+            return {"kind": kind, "exit_code": rc, "expected_code": spec["code"],
+                    "fault_to_detection_s": _dt(t_fault, t_detect),
+                    "detection_to_zero_s": _dt(t_detect, t_zero),
+                    "fault_to_exit_s": _dt(t_fault, t_exit),
+                    "left_processes": left_procs, "left_shm": left_shm,
+                    "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+            sock.close()
+
+
+def act(kind: str, proc: subprocess.Popen, kids: list[int]) -> float | None:
+    """Do what the kind says now; the monotonic time of it (None: the daemon logs it)."""
+    t = time.monotonic()
+    if kind.startswith("optimizer SIG"):
+        os.kill(kids[0], signal.SIGKILL if "KILL" in kind else signal.SIGSTOP)
+        if "STOP" in kind:  # continued after 2 s, if still there
+            subprocess.Popen([sys.executable, "-c", f"import os,signal,time; time.sleep(2.0)\n"
+                              f"try: os.kill({kids[0]}, signal.SIGCONT)\nexcept OSError: pass"])
+        return t
+    if kind == "SIGTERM to the PID":
+        proc.send_signal(signal.SIGTERM)
+    elif kind == "SIGTERM to the group":
+        os.killpg(proc.pid, signal.SIGTERM)
+    elif kind == "SIGINT to the group":
+        os.killpg(proc.pid, signal.SIGINT)
+    elif kind == "SIGKILL of the daemon":
+        os.kill(proc.pid, signal.SIGKILL)
+    else:
+        return None  # injected by the daemon's own knobs; it logs the time
+    return t
+
+
+def _stamp(pattern, text: str) -> float | None:
+    m = pattern.search(text)
+    return float(m.group(1)) if m else None
+
+
+def _dt(a, b):
+    return None if a is None or b is None else b - a
+
+
+def verdict(r: dict) -> list[str]:
+    """What failed the criteria in one trial ([] when every one held)."""
+    bad = []
+    if "error" in r:
+        return [r["error"]]
+    if r["exit_code"] != r["expected_code"]:
+        bad.append(f"exit {r['exit_code']} (expected {r['expected_code']})")
+    if r["kind"] != "SIGKILL of the daemon":
+        if r["expected_code"] != 0 and not (r["fault_to_detection_s"] is not None
+                                            and r["fault_to_detection_s"] <= 0.5):
+            bad.append(f"detection {r['fault_to_detection_s']}")
+        z = r["detection_to_zero_s"]
+        if z is None or z > CYCLE_S + SLACK_S:
+            bad.append(f"zero command {z}")
+    e = r["fault_to_exit_s"]
+    if e is None or e > 1.0 + (r["fault_to_detection_s"] or 0.0):
+        bad.append(f"exit after {e}")
+    if r["left_processes"] or r["left_shm"]:
+        bad.append(f"left {r['left_processes']} {r['left_shm']}")
+    if r["traceback"] and r["expected_code"] in (0, -9):  # a stop signal: no traceback
+        bad.append("traceback")
+    return bad
+
+
+def table(results: list[dict]) -> str:
+    rows = [f"{'kind':24} {'trials':>6} {'exit codes':>12} {'detect max':>10} {'zero max':>9} "
+            f"{'exit max':>9} {'left':>5} {'failed':>6}"]
+
+    def mx(vals, scale=1e3, unit="ms"):
+        vals = [v for v in vals if v is not None]
+        return f"{scale * max(vals):.1f}{unit}" if vals else "n/a"
+
+    for kind in dict.fromkeys(r["kind"] for r in results):
+        rs = [r for r in results if r["kind"] == kind]
+        codes = ",".join(sorted({str(r.get("exit_code")) for r in rs}))
+        det = mx([r.get("fault_to_detection_s") for r in rs]) if KINDS[kind]["code"] > 0 else "request"
+        zero = mx([r.get("detection_to_zero_s") for r in rs]) if kind != "SIGKILL of the daemon" else "n/a"
+        left = sum(bool(r.get("left_processes") or r.get("left_shm")) for r in rs)
+        failed = sum(bool(verdict(r)) for r in rs)
+        rows.append(f"{kind:24} {len(rs):6d} {codes:>12} {det:>10} {zero:>9} "
+                    f"{mx([r.get('fault_to_exit_s') for r in rs]):>9} {left:5d} {failed:6d}")
+    return "\n".join(rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--kinds", default=",".join(KINDS))
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", action="store_true", help="print only the JSON report")
+    ap.add_argument("--out", type=Path, help="also write the JSON report here")
+    args = ap.parse_args()
+    rng = random.Random(args.seed)
+    results = []
+    for kind in args.kinds.split(","):
+        for i in range(args.trials):
+            r = trial(kind, rng)
+            r["failed"] = verdict(r)
+            results.append(r)
+            print(f"{kind} #{i + 1}: {r.get('exit_code')} {r['failed'] or 'ok'}", file=sys.stderr)
+    report = {"trials": args.trials, "results": results,
+              "all_held": not any(r["failed"] for r in results)}
+    if not args.json:
+        print(table(results))
+        print(f"every criterion held in every trial: {report['all_held']}")
+    text = json.dumps(report, default=lambda o: o.item() if isinstance(o, np.generic) else str(o))
+    if args.out:
+        args.out.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

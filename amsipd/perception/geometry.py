@@ -3,9 +3,11 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 
 def points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -81,14 +83,50 @@ def clip_segments(a: np.ndarray, b: np.ndarray, clip: np.ndarray):
 
 
 
-def _crossings(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, d: np.ndarray, edges: np.ndarray):
-    """The parameters t in (0, 1) where segments a + t d cross the integers strictly between
-    lo and hi: (edge index, t) arrays."""
-    k0 = np.floor(lo) + 1
-    n = np.maximum(0, np.ceil(hi) - k0).astype(np.int64)[edges]
-    e = np.repeat(edges, n)
-    k = k0[e] + (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
-    return e, (k - a[e]) / d[e]
+@njit(cache=True, nogil=True)
+def _accumulate(ax, ay, bx, by, acc, width, height):
+    """Add the edges a -> b (pixel-corner coordinates: pixel (r, c) is [c, c + 1] x [r, r + 1])
+    to the accumulation rows ``acc`` (height * (width + 1)): every edge is walked piece by
+    piece between the pixel columns and rows it crosses; a piece adds its height, split by
+    where it lies in its pixel, so that the running sum along a row is the covered area."""
+    w1 = width + 1
+    for e in range(ax.shape[0]):
+        x0, y0, x1, y1 = ax[e], ay[e], bx[e], by[e]
+        dx, dy = x1 - x0, y1 - y0
+        if dy == 0.0 or max(y0, y1) <= 0.0 or min(y0, y1) >= height:
+            continue
+        inf = 1e300
+        if dx > 0:
+            tx, dtx = (math.floor(x0) + 1 - x0) / dx, 1.0 / dx
+        elif dx < 0:
+            tx, dtx = (math.ceil(x0) - 1 - x0) / dx, -1.0 / dx
+        else:
+            tx, dtx = inf, inf
+        if dy > 0:
+            ty, dty = (math.floor(y0) + 1 - y0) / dy, 1.0 / dy
+        else:
+            ty, dty = (math.ceil(y0) - 1 - y0) / dy, -1.0 / dy
+        t = 0.0
+        while t < 1.0:
+            tn = min(tx, ty, 1.0)
+            mx = x0 + 0.5 * (t + tn) * dx
+            my = y0 + 0.5 * (t + tn) * dy
+            row = math.floor(my)
+            col = math.floor(mx)
+            if 0 <= row < height and col < width:
+                hgt = (tn - t) * dy
+                base = int(row) * w1
+                if col < 0:  # left of the image: all of its height reaches the whole row
+                    acc[base] += hgt
+                else:
+                    xm = mx - col
+                    acc[base + int(col)] += hgt * (1.0 - xm)
+                    acc[base + int(col) + 1] += hgt * xm
+            if tn == tx:
+                tx += dtx
+            if tn == ty:
+                ty += dty
+            t = tn
 
 
 def polygon_coverage(polygons_px: Sequence[np.ndarray], width: int, height: int, holes: bool = False) -> np.ndarray:
@@ -99,50 +137,18 @@ def polygon_coverage(polygons_px: Sequence[np.ndarray], width: int, height: int,
     1). True: the polygons keep their own orientation, so that outlines of opposite sense cancel
     (the outer borders and the holes of ``cv2.findContours``); coverage = |winding| clamped to 1.
 
-    Signed-area accumulation (as font rasterisers do): every edge is cut where it crosses a
-    pixel column or row; each piece adds its height, split by where it lies in its pixel, to an
-    accumulation row whose running sum along x is the covered area. Exact to rounding, so the
-    ground truth of an anti-aliased image is the polygon itself.
+    Signed-area accumulation (as font rasterisers do, :func:`_accumulate`), exact to rounding,
+    so the ground truth of an anti-aliased image is the polygon itself.
     """
-    ax, ay, bx, by = [], [], [], []
+    acc = np.zeros(height * (width + 1))
     for poly in polygons_px:
-        p = np.asarray(poly, float) + 0.5  # pixel (r, c) is the unit square [c, c + 1] x [r, r + 1]
+        p = np.asarray(poly, float) + 0.5
         if len(p) < 3:
             continue
         if not holes and signed_area(p) < 0:
             p = p[::-1]
         q = np.roll(p, -1, axis=0)
-        ax.append(p[:, 0]), ay.append(p[:, 1]), bx.append(q[:, 0]), by.append(q[:, 1])
-    acc = np.zeros(height * (width + 1))
-    if not ax:
-        return np.zeros((height, width), np.float32)
-    a = np.stack([np.concatenate(ax), np.concatenate(ay)], 1)
-    b = np.stack([np.concatenate(bx), np.concatenate(by)], 1)
-    keep = (a[:, 1] != b[:, 1]) & (np.maximum(a[:, 1], b[:, 1]) > 0) & (np.minimum(a[:, 1], b[:, 1]) < height)
-    a, b = a[keep], b[keep]
-    d = b - a
-    E = np.arange(len(a))
-    ex, tx = _crossings(np.minimum(a[:, 0], b[:, 0]), np.maximum(a[:, 0], b[:, 0]), a[:, 0], d[:, 0], E[d[:, 0] != 0])
-    ey, ty = _crossings(np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1]), a[:, 1], d[:, 1], E)
-    e = np.concatenate([E, E, ex, ey])
-    t = np.concatenate([np.zeros(len(E)), np.ones(len(E)), tx, ty])
-    order = np.lexsort((t, e))
-    e, t = e[order], t[order]
-    same = e[:-1] == e[1:]
-    pe, t0, t1 = e[:-1][same], t[:-1][same], t[1:][same]
-    p0 = a[pe] + t0[:, None] * d[pe]
-    p1 = a[pe] + t1[:, None] * d[pe]
-    mid = 0.5 * (p0 + p1)
-    col = np.floor(mid[:, 0]).astype(np.int64)
-    row = np.floor(mid[:, 1]).astype(np.int64)
-    dy = p1[:, 1] - p0[:, 1]
-    ok = (row >= 0) & (row < height) & (col < width)
-    col, row, dy, xm = col[ok], row[ok], dy[ok], mid[ok, 0] - col[ok]
-    left = col < 0  # wholly left of the image: all of its height reaches every pixel of the row
-    xm = np.where(left, 0.0, xm)
-    col = np.maximum(col, 0)
-    base = row * (width + 1) + col
-    acc += np.bincount(base, weights=dy * (1.0 - xm), minlength=acc.size)
-    acc += np.bincount(base + 1, weights=dy * xm, minlength=acc.size)
+        _accumulate(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), np.ascontiguousarray(q[:, 0]),
+                    np.ascontiguousarray(q[:, 1]), acc, width, height)
     cov = np.cumsum(acc.reshape(height, width + 1), axis=1)[:, :width]
     return np.minimum(np.abs(cov), 1.0).astype(np.float32)

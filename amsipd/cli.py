@@ -182,6 +182,18 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_surface(args) -> int:
+    from .perception.commands import surface
+
+    return surface(args)
+
+
+def cmd_calibrate(args) -> int:
+    from .perception.commands import calibrate
+
+    return calibrate(args)
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -247,6 +259,22 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "record":
             c.add_argument("--out", required=True, metavar="FILE.jsonl")
         c.set_defaults(func=cmd_watch if name == "watch" else cmd_record)
+
+    c = sub.add_parser("surface", help="the object's surface in a camera image, in metres (sub-pixel)")
+    c.add_argument("image", metavar="IMAGE")
+    c.add_argument("--calib", required=True, metavar="FILE", help="calibration YAML (amsipd calibrate)")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_surface)
+
+    c = sub.add_parser("calibrate", help="camera calibration from a picture of a chessboard on the work plane")
+    c.add_argument("image", metavar="IMAGE")
+    c.add_argument("--pattern", required=True, metavar="chessboard:COLSxROWS:SQUARE_M",
+                   help="inner corners and square side (m), e.g. chessboard:9x6:0.025")
+    c.add_argument("--out", required=True, metavar="FILE", help="calibration YAML to write")
+    c.add_argument("--origin", choices=["image_centre", "board"], default="image_centre",
+                   help="camera-plane origin: under the image centre (default) or at the board's corner")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
 
     c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
     c.add_argument("recording", metavar="FILE.jsonl")

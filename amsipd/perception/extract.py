@@ -402,6 +402,18 @@ def _result(outlines, polylines, closed, calib: Calibration, pose, t0: float) ->
                       None if pose is None else np.asarray(pose, float))
 
 
+def warm_up() -> float:
+    """Load (or compile) the compiled kernel before the first frame, so that no frame pays for
+    it (the first numba call in a process costs about 0.4 s even from the cache). Returns the
+    seconds it took."""
+    t0 = time.perf_counter()
+    grey = np.full((32, 32), 200, np.uint8)
+    grey[8:24, 8:24] = 60
+    calib = Calibration(np.eye(3), (32, 32))
+    extract_surface(grey, calib)
+    return time.perf_counter() - t0
+
+
 # --------------------------------------------------------------------------- files
 
 

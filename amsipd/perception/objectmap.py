@@ -119,6 +119,7 @@ class ObjectMap:
         self._grid = np.full((nx, ny), config.nk + 1, np.int8)
         self.version = 0
         self.last_update = {"seen": 0, "changed": 0, "recomputed": 0}
+        polygon_coverage([np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])], 3, 3)  # load the kernel now
 
     # ---------------------------------------------------------------- views
 

@@ -21,6 +21,7 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py
+	$(PY) bench/bench_vision.py --plot out/bench/vision.png
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
 
 clean:

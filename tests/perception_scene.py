@@ -37,3 +37,11 @@ def pose(i: int) -> np.ndarray:
 
 def options(seed: int, **kw) -> RenderOptions:
     return RenderOptions(seed=seed, **kw)
+
+
+def distance_to_outline(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance (N,) from points (N, 2) to the nearest side of a closed polygon (P, 2)."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    d = b - a
+    t = np.clip(np.einsum("nkj,kj->nk", pts[:, None] - a[None], d) / np.sum(d * d, axis=1), 0, 1)
+    return np.linalg.norm(pts[:, None] - (a[None] + t[..., None] * d[None]), axis=2).min(axis=1)

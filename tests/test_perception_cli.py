@@ -14,7 +14,7 @@ import pytest
 from amsipd.cli import main
 from amsipd.perception.calibration import Calibration, pose_matrix
 from amsipd.perception.render import RenderOptions, pinhole_calibration, render_chessboard, render_view
-from perception_scene import HARD, options, workpiece_polygon
+from perception_scene import HARD, distance_to_outline, options, workpiece_polygon
 
 TRUTH = pinhole_calibration(0.6, (640, 480), tilt_deg=(6.0, -4.0))
 POSE = pose_matrix(0.85, 1.25, 0.3)
@@ -55,11 +55,7 @@ def test_surface_json_is_the_workpiece_in_metres(capsys, files):
     pts = np.concatenate([np.asarray(p, float) for p in r["polylines"]])
     assert len(pts) > 300
     work = pts @ POSE[:2, :2].T + POSE[:2, 2]
-    poly = workpiece_polygon()
-    a, b = poly, np.roll(poly, -1, axis=0)
-    d = b - a
-    t = np.clip(np.einsum("nkj,kj->nk", work[:, None] - a[None], d) / np.sum(d * d, axis=1), 0, 1)
-    dist = np.linalg.norm(work[:, None] - (a[None] + t[..., None] * d[None]), axis=2).min(axis=1)
+    dist = distance_to_outline(work, workpiece_polygon())
     assert dist.max() < 1.5e-3
 
 

@@ -13,7 +13,8 @@ from amsipd.perception.calibration import Calibration
 from amsipd.perception.extract import ExtractConfig, Status, extract_surface, load_image
 from amsipd.perception.geometry import polygon_coverage, signed_area
 from amsipd.perception.render import RenderOptions, render_view, true_boundary_px
-from perception_scene import HARD, OBSTACLE, TILT_DEG, VIEWS, camera, options, pose, workpiece_polygon
+from perception_scene import (HARD, OBSTACLE, TILT_DEG, VIEWS, camera, distance_to_outline, options, pose,
+                              workpiece_polygon)
 
 
 def measure(calib, P, polys, opts, config=ExtractConfig()):
@@ -72,10 +73,7 @@ def test_polylines_in_metres_lie_on_the_workpiece():
     poly = workpiece_polygon()
     res, _ = measure(calib, P, [poly], options(2, **HARD))
     pts = np.concatenate(res.polylines_m)
-    a, b = poly, np.roll(poly, -1, axis=0)
-    d = b - a
-    t = np.clip(np.einsum("nkj,kj->nk", pts[:, None] - a[None], d) / np.sum(d * d, axis=1), 0, 1)
-    dist = np.linalg.norm(pts[:, None] - (a[None] + t[..., None] * d[None]), axis=2).min(axis=1)
+    dist = distance_to_outline(pts, poly)
     assert dist.max() < 1.5e-3, dist.max()
     assert np.median(dist) < 0.2e-3
 

@@ -69,6 +69,7 @@ class Calibration:
     ``homography`` (3, 3) undistorted pixel -> camera-plane metres; ``image_size`` (width,
     height) px of the images it applies to; ``intrinsics`` (3, 3) or None; ``distortion`` (4,)
     or (5,) or None (needs intrinsics).
+    Raises: ConfigError (source ``<calibration>``) for values a file could not hold either.
     """
 
     homography: np.ndarray

@@ -120,8 +120,9 @@ class Extraction:
         return self.status is Status.OK
 
 
-def check_frame(image, calib: Calibration | None, config: ExtractConfig = DEFAULT):
-    """The grey image (H, W) uint8 of a frame, or (None, Status, message) for a bad one."""
+def check_frame(image, calib: Calibration | None):
+    """(grey (H, W) uint8, Status.OK, "") for a usable frame (BGR and BGRA converted), or
+    (None, status, message) for a bad one; ``calib`` None skips the size check."""
     if image is None:
         return None, Status.NO_FRAME, "no image in the frame"
     if not isinstance(image, np.ndarray):
@@ -340,7 +341,7 @@ def extract_surface(image, calib: Calibration, pose=None, config: ExtractConfig 
     none, or the reason the frame could not be read). Never raises for a bad frame.
     """
     t0 = time.perf_counter()
-    grey, status, message = check_frame(image, calib, config)
+    grey, status, message = check_frame(image, calib)
     if grey is None:
         return _bad(status, message, t0)
     h, w = grey.shape

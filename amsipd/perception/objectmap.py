@@ -185,6 +185,7 @@ class ObjectMap:
         sense; the border of the footprint closing an outline it cuts). Rebuilds the distance
         field and the band codes near the change and increases ``version`` when any cell
         changed between free and object. Returns whether it did.
+        Raises: ValueError for a footprint that is not a finite (k >= 3, 2) array.
         """
         cfg = self.config
         nx, ny = cfg.shape

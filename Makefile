@@ -11,8 +11,11 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
-# numba's cache, built once in the set-up (the first start would otherwise compile before READY)
-$(VENV)/.warm: $(VENV)/.installed
+# numba's cache, built once in the set-up (the first start would otherwise compile before READY),
+# again when a kernel source changes (amsipd/core/jit.py keys the cache by them)
+KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/preview/control_kernel.py \
+	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
+$(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
 	touch $@
 
@@ -29,6 +32,7 @@ bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py
 	$(PY) bench/bench_vision.py --plot out/bench/vision.png
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
+	$(PY) bench/bench_camera.py --out out/bench/camera
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -231,8 +231,10 @@ def cmd_run(args) -> int:
     if args.out is not None and service.records is not None and service.records.rows:
         from .offline.report import write_run_report
 
-        write_run_report(service.world, service.records.arrays(), service.frame_stats.summary(),
-                         service.control_stats.summary(), service.cfg, Path(args.out))
+        rec = service.records
+        write_run_report(service.world, rec.arrays(), service.frame_stats.summary(),
+                         service.control_stats.summary(), service.cfg, Path(args.out),
+                         rec.views, rec.maps)
     return int(code)
 
 
@@ -241,9 +243,11 @@ def cmd_warm_up(args) -> int:
     from .runtime.daemon import warm_kernels
     from .schema.daemon import load_daemon_config
 
+    from .core import jit
+
     took = warm_kernels(load_daemon_config(args.config, args.set or []))
     print(f"kernels for {args.config} loaded in {took:.1f} s "
-          f"(cache: {os.environ.get('NUMBA_CACHE_DIR') or 'next to the sources'})")
+          f"(cache: {jit.CACHE_DIR or 'next to the sources'})")
     return 0
 
 

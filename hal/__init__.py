@@ -18,7 +18,7 @@ from .arm import (
     Lifecycle,
     Placeable,
 )
-from .camera import CameraDriver, Frame
+from .camera import CameraDriver, Frame, ViewHint
 from .faults import (
     CommunicationTimeout,
     DriverConfigError,
@@ -32,7 +32,7 @@ from .registry import GROUP, available, load_driver
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
     "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "JointState", "Lifecycle",
-    "Placeable", "CameraDriver", "Frame", "CommunicationTimeout", "DriverConfigError",
+    "Placeable", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver",
 ]

@@ -39,6 +39,17 @@ class Frame:
     pose: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class ViewHint:
+    """Where the daemon expects a hand-mounted camera to be at the next frame: ``pose`` the 3 x 3
+    homogeneous transform from the camera plane to the work plane, ``t_path_s`` the path time
+    (s). A simulated camera renders its view from it (and times its scene's events by it); a
+    real camera ignores it."""
+
+    pose: np.ndarray
+    t_path_s: float = 0.0
+
+
 class CameraDriver(abc.ABC):
     """Base of every camera driver.
 
@@ -68,7 +79,7 @@ class CameraDriver(abc.ABC):
                 self._guarded("start", self._start)
                 self._started = True
 
-    def grab(self) -> Frame | None:
+    def grab(self, hint: ViewHint | None = None) -> Frame | None:
         """The next frame (``_grab``), or None when the camera has none to give now (a dropped
         frame, the end of a recording); a driver may block until its next frame, but should not
         for longer than a few frame periods. One thread grabs; the lock is not held during the
@@ -79,7 +90,7 @@ class CameraDriver(abc.ABC):
         """
         if not self._started:
             raise NotActiveError(self.name, "grab() before start()", "call start() first")
-        return self._guarded("grab", self._grab)
+        return self._guarded("grab", lambda: self._grab(hint))
 
     def stop(self) -> None:
         """Stop streaming (``_stop``); a no-op when not started. Raises: the hook's DriverFault."""
@@ -92,8 +103,8 @@ class CameraDriver(abc.ABC):
         """Hook: open the device and start streaming."""
 
     @abc.abstractmethod
-    def _grab(self) -> Frame | None:
-        """Hook: the next frame, or None for none now."""
+    def _grab(self, hint: ViewHint | None) -> Frame | None:
+        """Hook: the next frame, or None for none now (``hint``: see :class:`ViewHint`)."""
 
     def _stop(self) -> None:
         """Hook: stop streaming, release the device."""

@@ -295,11 +295,11 @@ def test_optimizer_exception_stops_the_arm(isolation, caplog, monkeypatch):
         calls = {"n": 0}
         real = FrameOptimizer.step
 
-        def flaky(self, t, q):
+        def flaky(self, t, q, targets=None):
             calls["n"] += 1
             if calls["n"] > 40:
                 raise RuntimeError("synthetic optimizer failure")
-            return real(self, t, q)
+            return real(self, t, q, targets)
 
         monkeypatch.setattr(FrameOptimizer, "step", flaky)
         d = in_process(duration_s=10.0)
@@ -430,6 +430,7 @@ import json, sys
 from pathlib import Path
 import numba
 from amsipd.core import kernels
+from amsipd.perception import extract, geometry
 from amsipd.preview import control_kernel
 from amsipd.runtime import shm
 from amsipd.runtime.daemon import Service
@@ -437,7 +438,7 @@ from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
 
 def loaded():
-    return sorted(f"{m.__name__}.{k}{sig}" for m in (kernels, control_kernel, shm)
+    return sorted(f"{m.__name__}.{k}{sig}" for m in (kernels, control_kernel, shm, extract, geometry)
                   for k, v in vars(m).items()
                   if isinstance(v, numba.core.registry.CPUDispatcher) for sig in v.signatures)
 
@@ -460,13 +461,15 @@ print(json.dumps(seen))
 """
 
 
-def test_no_kernel_signature_is_first_compiled_while_the_loops_run():
+@pytest.mark.parametrize("config", [CONFIG, ROOT / "config" / "planar4_camera.yaml"], ids=["sim", "camera"])
+def test_no_kernel_signature_is_first_compiled_while_the_loops_run(config):
     """A kernel's first call with a new array type loads it from numba's cache or compiles it,
     holding the GIL for 20 ms up to seconds: every one must happen in the warm-up, none in a
     timed cycle. Signatures, not only kernels: a read-only array is another type than a writable
-    one. A fresh interpreter, so that no earlier test has loaded them already."""
-    out = subprocess.run([sys.executable, "-c", WARM_UP_PROBE, str(CONFIG)], capture_output=True,
-                         text=True, timeout=120, cwd=ROOT)
+    one. A fresh interpreter, so that no earlier test has loaded them already. With the camera:
+    the extraction's and the object map's kernels, and the control law around the map."""
+    out = subprocess.run([sys.executable, "-c", WARM_UP_PROBE, str(config)], capture_output=True,
+                         text=True, timeout=180, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
     seen = json.loads(out.stdout.strip().splitlines()[-1])
     assert seen["code"] == 0 and seen["frames"] > 20, seen

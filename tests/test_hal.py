@@ -230,7 +230,7 @@ class CountingCamera(CameraDriver):
         self.fail = fail
         self.n = 0
 
-    def _grab(self):
+    def _grab(self, hint=None):
         if self.fail:
             raise OSError("unplugged")
         self.n += 1

@@ -83,3 +83,29 @@ def test_an_arm_that_does_not_follow_ends_in_the_path_fault(caplog, monkeypatch)
     assert d.run() == Exit.PATH
     assert "from the path at t =" in caplog.text or "waited" in caplog.text
     assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
+
+
+def test_corners_are_a_polygons_vertices_and_not_a_camera_surfaces_wiggles(planar):
+    """The hand slows into real corners only: the paper path's four turns are found where they
+    are; a camera-made surface (points every 2.5 mm, a fraction of a pixel of noise, corners
+    rounded by the blur) gives the same four and no others."""
+    import numpy as np
+
+    from amsipd.core.model import HandPath
+    from amsipd.runtime.path_clock import corner_arclengths
+
+    p = planar.scene.path
+    np.testing.assert_allclose(corner_arclengths(p), [0, 0.75, 1.5, 2.25, 3.0, 3.75], atol=1e-12)
+    rng = np.random.default_rng(3)
+    s = np.arange(0, p.length_m, 0.0025)
+    pts = p.at_arclength(s) + rng.normal(0, 0.0003, (len(s), 2))
+    for c in (0.75, 1.5, 2.25, 3.0):  # round each corner off over 3 mm
+        near = np.abs(s - c) < 0.003
+        pts[near] = (p.at_arclength(c - 0.003) + p.at_arclength(c + 0.003)) / 2 + rng.normal(0, 0.0003, (near.sum(), 2))
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    noisy = HandPath(pts, np.concatenate([[0], np.cumsum(seg)]), p.speed_m_s, p.duration_s)
+    found = corner_arclengths(noisy)
+    assert len(found) == 6, found
+    # (the noisy surface is longer than the path: compare where the corners are, not their arclengths)
+    where = noisy.at_arclength(found[1:-1])
+    np.testing.assert_allclose(where, p.vertices_m[1:-1], atol=0.005)

@@ -169,8 +169,7 @@ def test_snapshot_is_a_workpiece_for_the_index():
     big = np.array([[-0.8, 0.2], [2.8, 0.2], [2.8, 3.2], [-0.8, 3.2]])
     assert m.update([poly], big)  # outlines given directly: the whole plane seen
     snap = m.snapshot()
-    with pytest.raises(ValueError):
-        snap.grid[0, 0] = 1
+    assert not np.shares_memory(snap.grid, m.grid) and not np.shares_memory(snap.sdf_m, m.sdf_m)
     wp = snap.workpiece(poly)
     assert wp.version == m.version == 1 and wp.grid_h_m == CFG.cell_m
     scene = world.scene.with_workpiece(wp)

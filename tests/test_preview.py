@@ -115,14 +115,14 @@ def test_safety_keeps_body_out_of_band_1_under_a_bad_target(planar):
 
 
 @pytest.mark.parametrize("world", ["planar", "pa10"])
-@pytest.mark.parametrize("safety", [True, False])
-def test_compiled_step_is_the_numpy_law(world, safety, request):
+@pytest.mark.parametrize("safety,hand_m", [(True, 0.0), (True, 0.02), (False, 0.0)])
+def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
     """command (the compiled step the control thread runs) gives what command_numpy gives, on
     random states that reach every branch: the optimizer's pull let through, cut, an escape
-    through the null space, and the closest-fallback."""
+    through the null space, and the closest-fallback; with and without a hand-link margin."""
     w = request.getfixturevalue(world)
     arm, sc = w.arm, w.scene
-    ctl = PreviewController(arm, sc, ControlConfig(), safety=safety)
+    ctl = PreviewController(arm, sc, ControlConfig(hand_clearance_m=hand_m), safety=safety)
     rng = np.random.default_rng(7)
     branches = {}
     for i in range(600):

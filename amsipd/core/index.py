@@ -87,7 +87,8 @@ def _amsi_svd(arm: ArmModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def clearance(arm: ArmModel, scene: SceneModel, q) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest exact signed distance (m) of the specified points to the object, (...,) each:
+    """Smallest signed distance (m) of the specified points to the object (exact to a polygon or
+    boxes; from the workpiece's distance field for an object map), (...,) each:
     of the links that count bands (body) and of the penetration-only hand link (hand); NaN for a
     non-finite configuration."""
     qall, lead = as_batch(arm, q)
@@ -95,6 +96,7 @@ def clearance(arm: ArmModel, scene: SceneModel, q) -> tuple[np.ndarray, np.ndarr
     body = np.empty(qb.shape[0])
     handc = np.empty(qb.shape[0])
     K.clearance_batch(qb, *arm.dh_arrays, arm.m, arm.seg_from, arm.seg_to, arm.seg_pen_only,
-                      arm.per_link, scene.polygon_m, scene.boxes_m, body, handc)
+                      arm.per_link, scene.polygon_m, scene.boxes_m, scene.sdf_m, scene.sdf_geom,
+                      body, handc)
     n_all = qall.shape[0]
     return (_spread(body, ok, (n_all,)).reshape(lead), _spread(handc, ok, (n_all,)).reshape(lead))

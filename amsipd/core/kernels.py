@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from . import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+
 from .angles import wrap
 
 NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
@@ -487,15 +489,59 @@ def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_er
                 q[b, j] = min(hi[j], max(lo[j], qj))
 
 
+@njit(**NJIT_INLINE)
+def sdf_sample(sdf, geom, x, y):
+    """The signed distance (m) at (x, y) from a sampled field: bilinear between cell centres
+    ``geom`` = (x0, y0, h, far): cell [i, j] is centred at (x0 + (i + 0.5) h, y0 + (j + 0.5) h);
+    off the field, ``far`` (the field's clamp: nothing known there)."""
+    h = geom[2]
+    fx = (x - geom[0]) / h - 0.5
+    fy = (y - geom[1]) / h - 0.5
+    nx = sdf.shape[0]
+    ny = sdf.shape[1]
+    if fx < -0.5 or fy < -0.5 or fx > nx - 0.5 or fy > ny - 0.5:
+        return geom[3]
+    fx = min(max(fx, 0.0), nx - 1.0)
+    fy = min(max(fy, 0.0), ny - 1.0)
+    i = min(int(fx), nx - 2) if nx > 1 else 0
+    j = min(int(fy), ny - 2) if ny > 1 else 0
+    tx = fx - i
+    ty = fy - j
+    i1 = min(i + 1, nx - 1)
+    j1 = min(j + 1, ny - 1)
+    return ((1 - tx) * ((1 - ty) * sdf[i, j] + ty * sdf[i, j1])
+            + tx * ((1 - ty) * sdf[i1, j] + ty * sdf[i1, j1]))
+
+
+PEN_SAMPLE_M = 0.005  # the hand link's clearance is sampled at most this far apart (m)
+
+
+@njit(**NJIT_INLINE)
+def _object_sdist(x, y, zz, m, poly, boxes, sdf, sdf_geom):
+    """Signed distance (m) of a point to the object: boxes, a sampled field or a polygon."""
+    if m == 3:
+        return boxes_sdist(x, y, zz, boxes)
+    if sdf_geom[2] > 0.0:
+        return sdf_sample(sdf, sdf_geom, x, y)
+    return polygon_sdist(x, y, poly)
+
+
 @njit(**NJIT)
 def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
-                    out_body, out_hand):
-    """Smallest exact signed distance (m) of the specified points to the object for a batch:
-    out_body over the segments that count bands, out_hand over the penetration-only ones
-    (+inf where there are none)."""
+                    sdf, sdf_geom, out_body, out_hand):
+    """Smallest signed distance (m) to the object for a batch: out_body over the specified
+    points of the segments that count bands, out_hand along the penetration-only (hand) link
+    (+inf where there are none). Exact to the polygon or boxes; from the sampled field ``sdf``
+    (an object map, :func:`sdf_sample`) where ``sdf_geom[2]`` (its cell) is > 0.
+
+    The hand link is judged along its length, not at its specified points only: from its joint
+    to its last specified point (the rest touches the surface by design, SPEC s. 1) every
+    PEN_SAMPLE_M at most, so that an object smaller than the points' spacing (a tenth of the
+    link) cannot slip between them. The body's bands (SPEC s. 1-2) keep it many spacings away."""
     N, n = q.shape
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))
+    last = (per_link - 0.5) / per_link
     for b in range(N):
         frames_one(q[b], ca, sa, a, d, off, o, z)
         body = np.inf
@@ -503,16 +549,17 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
         for s in range(seg_from.shape[0]):
             fa = seg_from[s]
             fb = seg_to[s]
-            for jj in range(per_link):
-                x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
-                if m == 3:
-                    dist = boxes_sdist(x, y, zz, boxes)
-                else:
-                    dist = polygon_sdist(x, y, poly)
-                if seg_pen[s]:
-                    hand = min(hand, dist)
-                else:
-                    body = min(body, dist)
+            if seg_pen[s]:
+                length = math.sqrt((o[fb, 0] - o[fa, 0]) ** 2 + (o[fb, 1] - o[fa, 1]) ** 2
+                                   + (o[fb, 2] - o[fa, 2]) ** 2)
+                ns = max(per_link, int(math.ceil(last * length / PEN_SAMPLE_M)) + 1)
+                for jj in range(ns):
+                    x, y, zz = _specified_point(o, fa, fb, last * jj / (ns - 1))
+                    hand = min(hand, _object_sdist(x, y, zz, m, poly, boxes, sdf, sdf_geom))
+            else:
+                for jj in range(per_link):
+                    x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
+                    body = min(body, _object_sdist(x, y, zz, m, poly, boxes, sdf, sdf_geom))
         out_body[b] = body
         out_hand[b] = hand
 
@@ -520,12 +567,13 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
 @njit(**NJIT)
 def polyline_points(cum, vertices, s, out):
     """Points at arclengths ``s`` (N,) m along the polyline ``vertices`` (V, m) with cumulative
-    arclengths ``cum`` (V,): clamped to the ends, linear inside a segment; out (N, m)."""
+    arclengths ``cum`` (V,) (from 0, or from where a piece of a longer path begins): clamped to
+    the ends, linear inside a segment; out (N, m)."""
     last = cum.shape[0] - 2
     length = cum[-1]
     m = vertices.shape[1]
     for b in range(s.shape[0]):
-        sb = min(max(s[b], 0.0), length)
+        sb = min(max(s[b], cum[0]), length)  # cum[0] is 0 for a whole path
         lo, hi = 0, cum.shape[0]  # searchsorted(cum, sb, side="right") - 1, clipped to segments
         while lo < hi:
             mid = (lo + hi) // 2

@@ -157,6 +157,17 @@ class Workpiece:
     grid_origin_m: tuple[float, float] = (0.0, 0.0)
     grid_h_m: float = 0.0
     version: int = 1
+    # a sampled signed distance field (an object map: float32 (nx, ny) m on the grid's cells, <0
+    # inside) that the clearance uses instead of the polygon; (1, 1) zeros when there is none
+    sdf_m: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((1, 1), np.float32),
+                                          repr=False)
+    sdf_far_m: float = 0.0  # the field's value off its extent and where it is clamped
+
+    @property
+    def sdf_geom(self) -> np.ndarray:
+        """(x0, y0, h, far) of the sampled field (h 0: none) for the kernels."""
+        h = self.grid_h_m if self.sdf_m.size > 1 else 0.0
+        return np.array([*self.grid_origin_m, h, self.sdf_far_m])
 
     @classmethod
     def of_polygon(cls, polygon_m, dh_m: float, nk: int, grid_h_m: float = 0.004,
@@ -186,6 +197,12 @@ class SceneModel:
     dh_m: float
     path: HandPath
     preview_s: float
+    # the scene's timed obstacles (ground truth): (polygon (k, 2) m, appear_at_s, velocity (2,) m/s)
+    obstacles: tuple = ()
+
+    def obstacles_at(self, t_s: float) -> list[np.ndarray]:
+        """The obstacles' polygons (k, 2) m that are there at path time ``t_s``."""
+        return [poly + vel * (t_s - t0) for poly, t0, vel in self.obstacles if t_s >= t0]
 
     @classmethod
     def from_config(cls, scene: Scene, grid_h_m: float = 0.004) -> "SceneModel":
@@ -194,8 +211,10 @@ class SceneModel:
             wp = Workpiece.of_polygon(scene.object.polygon_m, pot.dh_m, len(pot.v), grid_h_m)
         else:
             wp = Workpiece.of_boxes([[b.min_m, b.max_m] for b in scene.object.boxes])
+        obstacles = tuple((np.asarray(o.polygon_m, float), float(o.appear_at_s),
+                           np.asarray(o.velocity_m_s, float)) for o in scene.obstacles)
         return cls(scene.name, wp, float(pot.v0), np.asarray(pot.v, float), pot.dh_m,
-                   HandPath.from_config(scene.path), scene.preview_s)
+                   HandPath.from_config(scene.path), scene.preview_s, obstacles)
 
     def with_workpiece(self, workpiece: Workpiece) -> "SceneModel":
         """The same scene around another workpiece (no array is copied)."""
@@ -220,6 +239,14 @@ class SceneModel:
     @property
     def grid_h_m(self) -> float:
         return self.workpiece.grid_h_m
+
+    @property
+    def sdf_m(self) -> np.ndarray:
+        return self.workpiece.sdf_m
+
+    @property
+    def sdf_geom(self) -> np.ndarray:
+        return self.workpiece.sdf_geom
 
 
 def polygon_band_grid(poly: np.ndarray, dh_m: float, nk: int, h_m: float):

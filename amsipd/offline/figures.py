@@ -157,3 +157,107 @@ def all_figures(world: World, tr, out: Path) -> list[Path]:
     if world.arm.kind == "planar":
         files.append(fig_amsip_map(world, out))
     return files
+
+
+def fig_camera(views, out: Path, count: int = 6) -> Path | None:
+    """What the camera saw: ``count`` of a run's kept frames (path time, grey image, the
+    extracted surface in pixels), the surface drawn on each."""
+    if not views:
+        return None
+    picks = np.unique(np.linspace(0, len(views) - 1, min(count, len(views))).astype(int))
+    cols = 3
+    rows = int(np.ceil(len(picks) / cols))
+    fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    for ax in axs.flat:
+        ax.axis("off")
+    for ax, i in zip(axs.flat, picks):
+        t, image, polylines_px = views[i]
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+        for pl in polylines_px:
+            ax.plot(pl[:, 0], pl[:, 1], "-", color="tab:red", lw=1.2)
+        ax.set_title(f"t = {t:.1f} s: {len(polylines_px)} surface piece(s)", fontsize=9)
+    fig.suptitle("what the camera saw (red: the extracted surface)")
+    return _save(fig, out, "fig_camera.png")
+
+
+def fig_map(world: World, maps, out: Path, count: int = 4) -> Path | None:
+    """The object map over time: cells seen (light), object cells (dark) and the potential
+    bands the index reads from it, with the true outline (and obstacles) and the path."""
+    if not maps:
+        return None
+    picks = np.unique(np.linspace(0, len(maps) - 1, min(count, len(maps))).astype(int))
+    sc = world.scene
+    fig, axs = plt.subplots(1, len(picks), figsize=(4.3 * len(picks), 4.2), squeeze=False)
+    nk = len(sc.v)
+    for ax, i in zip(axs[0], picks):
+        t, grid, known, origin, h = maps[i]
+        ext = (origin[0], origin[0] + h * grid.shape[0], origin[1], origin[1] + h * grid.shape[1])
+        img = np.full(grid.shape, 1.0)
+        if known is not None:
+            img[known] = 0.85
+        for k in range(1, nk + 1):
+            img[grid == k] = 0.85 - 0.12 * (nk + 1 - k)
+        img[grid == 0] = 0.1
+        ax.imshow(img.T, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=1)
+        poly = np.vstack([sc.polygon_m, sc.polygon_m[:1]])
+        ax.plot(poly[:, 0], poly[:, 1], "-", color="tab:blue", lw=0.8)
+        for ob in sc.obstacles_at(t):
+            ob = np.vstack([ob, ob[:1]])
+            ax.plot(ob[:, 0], ob[:, 1], "-", color="tab:red", lw=1.0)
+        ax.plot(*sc.path.vertices_m.T, "k:", lw=0.8)
+        ax.set_aspect("equal")
+        ax.set_title(f"t = {t:.1f} s", fontsize=9)
+    fig.suptitle("the object map (dark: object, grey: its bands, light: seen; blue: true outline, "
+                 "red: true obstacles)", fontsize=9)
+    return _save(fig, out, "fig_map.png")
+
+
+def fig_obstacle(world: World, tr, out: Path) -> Path | None:
+    """The sudden obstacle: (a) S of the actual arm against the true geometry (the obstacle
+    included) and the imaginary arm's S as the optimizer saw it, the appearance marked; (b) the
+    actual and the imaginary arm's clearance to the obstacle; (c) the actual arm's shapes
+    from 1 s before to 4 s after the appearance, over the object and the obstacle."""
+    from .truth import obstacle_clearance_m
+
+    sc = world.scene
+    if not sc.obstacles or world.arm.m != 2:
+        return None
+    t0 = sc.obstacles[0][1]
+    fig = plt.figure(figsize=(14, 6.5))
+    a1 = fig.add_subplot(2, 2, 1)
+    a2 = fig.add_subplot(2, 2, 3, sharex=a1)
+    a3 = fig.add_subplot(1, 2, 2)
+    a1.plot(tr.t, np.clip(tr.S, -5, None), lw=1, label="S of the actual arm (true geometry)")
+    a1.plot(tr.t, tr.S_ga, lw=1, label="S of the imaginary arm (on the map)")
+    a1.axhline(0, color="k", lw=0.5)
+    for k, (_, ta, _) in enumerate(sc.obstacles):
+        for ax in (a1, a2):
+            ax.axvline(ta, color="tab:red", lw=1, ls="--", label="obstacle appears" if ax is a1 and k == 0 else None)
+    a1.set_ylabel("S")
+    a1.legend(fontsize=8)
+    a1.set_title("(a) the index, true geometry")
+    d_a = obstacle_clearance_m(world, 0, tr.t, tr.q)
+    d_d = obstacle_clearance_m(world, 0, np.maximum(tr.t + sc.preview_s, t0), tr.q_best)
+    a2.plot(tr.t, d_a, lw=1, label="actual arm")
+    a2.plot(tr.t, d_d, lw=1, label="imaginary arm (the GA's best at t*; the obstacle where it will be)")
+    a2.axhline(0, color="k", lw=0.5)
+    a2.set_xlim(max(float(tr.t[0]), t0 - 5.0), float(tr.t[-1]))
+    a2.set_ylim(-0.05, max(0.3, float(np.nanmax(d_d[tr.t >= t0 - 5.0], initial=0.0))))
+    a2.set_ylabel("clearance to the obstacle (m)")
+    a2.set_xlabel("t (s)")
+    a2.legend(fontsize=8)
+    a2.set_title("(b) clearance to the obstacle")
+    _draw_object_2d(a3, world)
+    a3.plot(*sc.path.vertices_m.T, "k:", lw=1)
+    for ob in sc.obstacles_at(t0 + 4.0):
+        a3.fill(ob[:, 0], ob[:, 1], color="tab:red", alpha=0.6)
+    cmap = plt.get_cmap("viridis")
+    offsets = (-1.0, 0.0, 0.5, 1.0, 2.0, 4.0)
+    for i, dt in enumerate(offsets):
+        f = int(np.argmin(np.abs(tr.t - (t0 + dt))))
+        _draw_arm_2d(a3, world, tr.q[f], color=cmap(i / (len(offsets) - 1)), lw=1.2,
+                     label=f"t = {tr.t[f]:.1f} s ({dt:+.1f} s)")
+    a3.set_aspect("equal")
+    a3.legend(fontsize=7, loc="lower left")
+    a3.set_title("(c) the actual arm around the appearance (red: the obstacle)")
+    return _save(fig, out, "fig_obstacle.png")

@@ -35,6 +35,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from ..core import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+
 from .calibration import Calibration
 
 

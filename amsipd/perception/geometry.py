@@ -9,6 +9,8 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
+from ..core import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+
 
 def points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Even-odd test of points (N, 2) against a polygon (E, 2): (N,) bool."""

@@ -85,13 +85,17 @@ class MapSnapshot:
     grid_origin_m: tuple[float, float]
     grid_h_m: float
     version: int
+    sdf_far_m: float = 0.0
 
-    def workpiece(self, polygon_m) -> Workpiece:
-        """The :class:`Workpiece` the index reads: this grid (never -1, so the index never falls
-        back to exact distances) with ``polygon_m`` (P, 2) for consumers that compute exact
-        distances to a polygon themselves."""
+    def workpiece(self, polygon_m, version: int | None = None) -> Workpiece:
+        """The :class:`Workpiece` the index and the safety layer read: this grid (never -1, so
+        the index never falls back to exact distances), the distance field (the clearance
+        samples it) and ``polygon_m`` (P, 2), kept for consumers that want a polygon;
+        ``version`` (default the map's)."""
+        sdf = np.zeros((1, 1), np.float32) if self.sdf_m is None else self.sdf_m
         return Workpiece(np.ascontiguousarray(polygon_m, dtype=float), np.zeros((1, 2, 3)), self.grid,
-                         self.grid_origin_m, self.grid_h_m, self.version)
+                         self.grid_origin_m, self.grid_h_m,
+                         self.version if version is None else version, sdf, self.sdf_far_m)
 
 
 def band_codes(sdf_m: np.ndarray, dh_m: float, nk: int) -> np.ndarray:
@@ -165,10 +169,11 @@ class ObjectMap:
         g = self._grid.copy()
         k = self._known.copy()
         d = self._sdf.copy() if sdf else None
-        for a in (g, k, d):
-            if a is not None:
-                a.setflags(write=False)
-        return MapSnapshot(g, d, k, self.grid_origin_m, float(self.config.cell_m), self.version)
+        # copies, to be treated as immutable, but not flagged read-only: a read-only array is
+        # another type to the compiled kernels, which would load a second specialization in a
+        # timed loop
+        return MapSnapshot(g, d, k, self.grid_origin_m, float(self.config.cell_m), self.version,
+                           float(self.config.clamp_m))
 
     # ---------------------------------------------------------------- update
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..core.index import clearance
 from ..core.kinematics import hand, jacobian
-from ..core.model import ArmModel, SceneModel
+from ..core.model import ArmModel, SceneModel, Workpiece
 from ..schema.models import ControlConfig
 from .control_kernel import control_step
 
@@ -89,14 +89,29 @@ class PreviewController:
         # (a read-only or a writable array would otherwise each load a specialization of it)
         self._q, self._qt = np.empty(arm.n), np.empty(arm.n)
         self._r, self._rdot = np.empty(arm.m), np.empty(arm.m)
-        # the compiled step's arguments that do not change between calls, packed once
-        self._step_consts = (
+        self._step_consts = self._pack(scene)
+
+    def _pack(self, scene: SceneModel) -> tuple:
+        """The compiled step's arguments that do not change between calls, packed once (and
+        again for a new workpiece)."""
+        arm, config = self.arm, self.cfg
+        return (
             float(config.kp_per_s), float(config.kv_per_s), bool(self.safety),
-            float(self.min_clear_m), *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad,
+            float(self.min_clear_m), float(config.hand_clearance_m), *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad,
             arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
-            arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m, np.array(NULL_SCALES),
-            np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD, LIMIT_GAIN_PER_S,
-            HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M)
+            arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
+            np.ascontiguousarray(scene.sdf_m, dtype=np.float32), scene.sdf_geom,
+            np.array(NULL_SCALES), np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD,
+            LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M)
+
+    def use_workpiece(self, workpiece: Workpiece) -> None:
+        """Judge from now on around ``workpiece`` (a new object map): the next command sees it
+        (one attribute assignment, safe while another thread calls :meth:`command`)."""
+        if workpiece.version == self.scene.workpiece.version:
+            return
+        scene = self.scene.with_workpiece(workpiece)
+        consts = self._pack(scene)
+        self.scene, self._step_consts = scene, consts
 
     def terms(self, q, r_d, rdot_d, q_target):
         """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
@@ -159,7 +174,7 @@ class PreviewController:
         null = null + self.limit_push(q, N)
         body0, hand0 = clearance(self.arm, self.scene, q)
         need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
-        need_hand = min(float(hand0), 0.0)
+        need_hand = min(float(hand0), self.cfg.hand_clearance_m)
 
         def judge(cands):
             q_next = q + cands * dt_s

@@ -18,6 +18,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..core import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+
 from ..core.kernels import NJIT, clearance_batch, frames_one, jacobian_one, wrap_one
 
 
@@ -94,8 +96,8 @@ def _null_direction(g, N, vmax, out):
 
 @njit(**NJIT)
 def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min_clear_m,
-                 ca, sa, a, d, off, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
-                 poly, boxes, null_scales, repulse_scales, limit_zone_rad, limit_margin_rad,
+                 min_hand_m, ca, sa, a, d, off, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
+                 poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad, limit_margin_rad,
                  limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max, out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
     ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
@@ -147,10 +149,10 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     body1 = np.empty(1)
     hand1 = np.empty(1)
     clearance_batch(qb, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
-                    body1, hand1)
+                    sdf, sdf_geom, body1, hand1)
     hand0 = hand1[0]
     need_body = min(body1[0], min_clear_m)
-    need_hand = min(hand0, 0.0)
+    need_hand = min(hand0, min_hand_m)
     n_null = null_scales.shape[0]
     n_rep = repulse_scales.shape[0]
     cap = n_null + 2 * n_rep
@@ -164,7 +166,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
         for j in range(n):
             qn[0, j] = q[j] + cands[k, j] * dt_s
         clearance_batch(qn, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly,
-                        boxes, body1, hand1)
+                        boxes, sdf, sdf_geom, body1, hand1)
         body[k] = body1[0]
         hand_ok[k] = hand1[0] >= need_hand - 1e-12
         return (body1[0] >= need_body - 1e-12) and hand_ok[k] and \
@@ -189,7 +191,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     pb = np.empty(2 * n)
     ph = np.empty(2 * n)
     clearance_batch(probes, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly,
-                    boxes, pb, ph)
+                    boxes, sdf, sdf_geom, pb, ph)
     g = np.empty(n)
     dirs = np.empty((2, n))
     n_dirs = 0

@@ -71,6 +71,13 @@ def follows_path(world: World, q0: np.ndarray) -> bool:
     return True
 
 
+def frame_targets(path, t_s: float, preview_s: float) -> np.ndarray:
+    """(3, m) m: where the hand should be now, at the preview time t* = t + preview_s, and
+    LOOKAHEAD_S ahead, on ``path``: what one frame of the optimizer needs of the path."""
+    return np.stack([path.position(t_s), path.position(t_s + preview_s),
+                     path.position(t_s + LOOKAHEAD_S)])
+
+
 @dataclass(frozen=True)
 class FramePlan:
     """The result of one frame.
@@ -149,19 +156,23 @@ class FrameOptimizer:
         else:
             self.ga.config = ga_cfg
 
-    def step(self, t_s: float, q_actual: np.ndarray) -> FramePlan:
-        """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad."""
+    def targets(self, t_s: float, path=None) -> np.ndarray:
+        """(3, m) m: r_d(t), r_d(t*) and r_d(t + LOOKAHEAD_S) on ``path`` (default the scene's)."""
+        return frame_targets(path or self.world.scene.path, t_s, self.world.scene.preview_s)
+
+    def step(self, t_s: float, q_actual: np.ndarray, targets: np.ndarray | None = None) -> FramePlan:
+        """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad;
+        ``targets`` (3, m) r_d(t), r_d(t*), r_d(t + LOOKAHEAD_S) (default: on the scene's path;
+        the service gives them from the path the camera sees)."""
         t0 = time.perf_counter()
-        path, preview_s = self.world.scene.path, self.world.scene.preview_s
-        target = path.position(t_s + preview_s)
+        now, target, soon = self.targets(t_s) if targets is None else np.asarray(targets, float)
         q_actual = np.asarray(q_actual, float)
         best, ranked = self._generation(target, q_actual)
         if self.selector is None:
             q_d = q_actual.copy() if best is None else best.q
             return FramePlan(q_d, best, float("nan"), 0 if best is None else SOURCES["ga"],
                              time.perf_counter() - t0)
-        pick = self.selector.choose(ranked, q_actual, target, path.position(t_s),
-                                    path.position(t_s + LOOKAHEAD_S))
+        pick = self.selector.choose(ranked, q_actual, target, now, soon)
         if pick is None:  # nothing reachable known: hold the shape (hand tracking only)
             return FramePlan(q_actual.copy(), best, float("nan"), 0, time.perf_counter() - t0)
         return FramePlan(pick[0], best, pick[1], SOURCES[pick[2]], time.perf_counter() - t0)

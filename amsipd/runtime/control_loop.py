@@ -81,6 +81,7 @@ class ControlLoop:
         self._target_gain = 1.0 - math.exp(-dt / tracking.target_filter_s) if \
             tracking.target_filter_s > 0 else 1.0
         self._q_target: np.ndarray | None = None  # the filtered target (rad)
+        self.hold_shape = False  # set by the frame loop while perception is degraded
         self._last_now: float | None = None
         self._ts = np.empty(2)  # the two path times of a cycle (s)
 
@@ -131,7 +132,7 @@ class ControlLoop:
             self.fail(Exit.PATH, clk.fault)
             return False
         res = self.latest_result()
-        held = res is None or now - res.t_done_s > self.loop.optimizer_stale_s
+        held = res is None or now - res.t_done_s > self.loop.optimizer_stale_s or self.hold_shape
         q_target = self._filtered_target(state.q_rad if held else res.q_target, state.q_rad)
         ts = self._ts
         ts[0], ts[1] = clk.t_s, clk.t_next_s
@@ -154,6 +155,11 @@ class ControlLoop:
                                 clk.rate, cmd.error_m)
         self.first_cycle.set()
         return True
+
+    def use_path(self, path: HandPath) -> None:
+        """Follow ``path`` from the next cycle on (a new path from the camera)."""
+        self.clock.use_path(path)
+        self.path = path
 
     def _filtered_target(self, q_target: np.ndarray, q: np.ndarray) -> np.ndarray:
         """The target after the first-order filter (tracking.target_filter_s), the short way

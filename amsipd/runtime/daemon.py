@@ -29,13 +29,14 @@ from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
 from ..preview.control import PreviewController
-from ..preview.pipeline import start_configuration
+from ..preview.pipeline import frame_targets, start_configuration
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
 from .control_loop import ControlLoop
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
 from .payloads import frame_payloads
+from .perception import Perception
 from .realtime import apply_process_settings, freeze_garbage_collector
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
@@ -126,6 +127,7 @@ class Service:
         self.records = FrameRecords() if keep_records else None
         self.driver: ArmDriver | None = None
         self.camera: CameraDriver | None = None
+        self.perception: Perception | None = None
         self.cam_thread: CameraThread | None = None
         self.worker = None
         self.telemetry = None
@@ -156,8 +158,14 @@ class Service:
     # ------------------------------------------------------------------ start-up
 
     def controller(self) -> PreviewController:
-        return PreviewController(self.arm, self.world.scene,
-                                 self.cfg.control or self.world.config.scene.control)
+        """The control law around the newest workpiece."""
+        ctl = PreviewController(self.arm, self.world.scene,
+                                self.cfg.control or self.world.config.scene.control)
+        wp = self.frames.workpiece if self.frames is not None else \
+            self.perception.workpiece if self.perception is not None else None
+        if wp is not None:
+            ctl.use_workpiece(wp)
+        return ctl
 
     def _start_driver(self) -> None:
         cls = load_driver(self.cfg.driver.name, ArmDriver)
@@ -168,11 +176,11 @@ class Service:
         self.driver.activate()
 
     def _start_camera(self) -> None:
-        cls = load_driver(self.cfg.camera.name, CameraDriver)
-        self.camera = cls({"scene": self.cfg.scene, **self.cfg.camera.config})
+        cam = self.cfg.camera
+        self.perception = Perception(self.world.scene, cam, self.config_file.parent)
+        cls = load_driver(cam.name, CameraDriver)
+        self.camera = cls({"scene": self.cfg.scene, **cam.config})
         self.camera.start()
-        self.cam_thread = CameraThread(self.camera, self.cfg.loop.frame_rate_hz,
-                                       self.cfg.supervisor.camera_s)
 
     def _start_parts(self) -> int | None:
         """Driver, camera, optimizer, telemetry in that order; an exit code if one failed."""
@@ -189,7 +197,8 @@ class Service:
             return Exit.CAMERA
         try:
             self.worker = make_worker(cfg.optimizer.isolation, self.world, cfg.scene,
-                                      cfg.optimizer.ga, stall_s=cfg.supervisor.optimizer_s)
+                                      cfg.optimizer.ga, self.perception.workpiece,
+                                      stall_s=cfg.supervisor.optimizer_s)
             self.worker.start(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
             if self.stop_event.is_set():
@@ -210,11 +219,19 @@ class Service:
                                    self.controller(), cfg.loop, cfg.realtime, cfg.tracking,
                                    self.worker.latest, self.notify, self.control_stats, self.fail,
                                    self.stop_event)
+        if self.perception.surface is not None:
+            self.control.clock.cap = 0.0  # the hand waits for the camera's first path
+        self.cam_thread = CameraThread(self.camera, self.perception, self.arm,
+                                       self.world.scene.path, cfg.loop.frame_rate_hz,
+                                       cfg.supervisor.camera_s, cfg.camera.lookahead_s,
+                                       lambda: self.control.sample)
         if self.telemetry is not None:
             self.stage = TelemetryStage(self._payloads, [self.telemetry], cfg.supervisor.telemetry_s)
+        preview_s = self.world.scene.preview_s
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
-                                self.records, lambda: self.fault, lambda: self.driver.state.value)
+                                self.records, lambda: self.fault, lambda: self.driver.state.value,
+                                lambda t, path: frame_targets(path, t, preview_s))
 
     def _payloads(self, view) -> dict[str, dict]:
         loop = self.cfg.loop
@@ -230,9 +247,11 @@ class Service:
         tests/test_daemon.py checks that no kernel signature is first compiled later."""
         q = self.driver.read().q_rad
         path = self.world.scene.path
-        self.control.controller.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
+        ctl = self.control.controller  # around the perception's first workpiece (an object map)
+        ctl.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
         path.position(np.zeros(2))
         evaluate(self.arm, self.world.scene, q)
+        evaluate(self.arm, ctl.scene, q)
         hand(self.arm, q)
         self.worker.latest()  # a process worker's seqlock read kernel
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import HandPath
+from ..core.pathgeom import corner_indices
 from ..schema.daemon import TrackingSection
 
 RATE_SLEW_PER_S = 4.0  # the rate changes at most this much per second: no velocity steps
@@ -28,18 +29,12 @@ class ClockState:
     fault: str | None  # why the arm must stop (None: fine)
 
 
-CORNER_DEG = 1.0  # a turn of the path sharper than this is a corner the hand slows into
-
-
 def corner_arclengths(path: HandPath) -> np.ndarray:
-    """Arclengths (m) of the path's ends and of every vertex where it turns by more than
-    CORNER_DEG: where the hand's velocity would step."""
-    v = path.vertices_m
-    d = np.diff(v, axis=0)
-    u = d / np.linalg.norm(d, axis=1, keepdims=True)
-    turn = np.degrees(np.arccos(np.clip(np.sum(u[:-1] * u[1:], axis=1), -1.0, 1.0)))
-    inner = path.cum_s_m[1:-1][turn > CORNER_DEG]
-    return np.concatenate([[0.0], inner, [path.length_m]])
+    """Arclengths (m) of the path's ends (0 and its whole length, also for a piece of a path
+    seen by the camera) and of its corners (:func:`amsipd.core.pathgeom.corner_indices`):
+    where the hand's velocity would step."""
+    inner = path.cum_s_m[corner_indices(path.vertices_m, path.cum_s_m)]
+    return np.concatenate([[0.0], inner, [path.duration_s * path.speed_m_s]])
 
 
 class PathClock:
@@ -53,13 +48,20 @@ class PathClock:
     def __init__(self, tracking: TrackingSection, duration_s: float, path: HandPath | None = None):
         self.cfg = tracking
         self.duration_s = duration_s
-        self.speed_m_s = path.speed_m_s if path is not None else 1.0
-        self.corners = corner_arclengths(path) if path is not None and \
-            tracking.corner_accel_m_s2 > 0 else np.zeros(0)
+        self.speed_m_s = 1.0
+        self.corners = np.zeros(0)
+        if path is not None:
+            self.use_path(path)
         self.t_s = 0.0
         self.rate = 1.0
         self.cap = 1.0  # set by other parts (perception): the highest rate they allow
         self.held_s = 0.0  # how long the tracking error has held the clock
+
+    def use_path(self, path: HandPath) -> None:
+        """The path's speed, duration and corners from now on (a new path from the camera); the
+        clock's time and rate carry on."""
+        self.speed_m_s, self.duration_s = path.speed_m_s, path.duration_s
+        self.corners = corner_arclengths(path) if self.cfg.corner_accel_m_s2 > 0 else np.zeros(0)
 
     def corner_rate(self, t_s: float) -> float:
         """The rate the corners allow at path time ``t_s`` (1 far from every corner)."""

@@ -24,6 +24,9 @@ class FrameView:
     fault: str | None
     gains: dict
     workpiece_version: int
+    camera_status: str = "ok"
+    camera_degraded: bool = False
+    camera_message: str = ""
 
 
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
@@ -61,8 +64,15 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
                     "optimizer": None if res is None else res.eval_time_s,
                     "control_work_p99": c_sum.get("work_p99_s", 0.0)},
         "control": c_sum, "frame": f_sum}
+    if v.camera_degraded:
+        message = f"no usable camera frame ({v.camera_status}): the arm slows to a stop"
+    elif s.held:
+        message = "holding the shape (optimizer result stale)"
+    else:
+        message = "running"
     out["status"] = {"t": s.t_path, "lifecycle": v.lifecycle,
-                     "faults": [] if v.fault is None else [v.fault],
-                     "message": "holding the shape (optimizer result stale)" if s.held else "running",
-                     "gains": v.gains, "workpiece_version": v.workpiece_version}
+                     "faults": [] if v.fault is None else [v.fault], "message": message,
+                     "gains": v.gains, "workpiece_version": v.workpiece_version,
+                     "camera": v.camera_status, "camera_message": v.camera_message,
+                     "path_rate": s.rate, "tracking_error_m": s.error_m}
     return out

@@ -25,6 +25,8 @@ import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
+from ..core import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+
 SEQ_BYTES = 8  # the counter: int64, the first 8 bytes of a slot (records start 8-byte aligned)
 READ_TRIES = 1000  # a reader gives up (returns None) after this many torn copies in a row
 

@@ -66,6 +66,7 @@ class OptimizerResult:
     eval_time_s: float
     source: int  # 0 held, else amsipd.preview.pipeline.SOURCES
     workpiece_version: int
+    q_best: np.ndarray | None = None  # the GA's best at t* (rad; NaN while it has none)
 
 
 def result_of(plan: FramePlan, seq: int, t_path_s: float, workpiece_version: int) -> OptimizerResult:
@@ -75,7 +76,12 @@ def result_of(plan: FramePlan, seq: int, t_path_s: float, workpiece_version: int
                            plan.S, plan.S_reachable, nan if b is None else b.E,
                            nan if b is None else b.U, 0 if b is None else b.generation,
                            nan if b is None else b.mean_S, plan.eval_time_s, plan.source,
-                           workpiece_version)
+                           workpiece_version, _best_q(plan, len(plan.q_target)))
+
+
+def _best_q(plan: FramePlan, n: int) -> np.ndarray:
+    """The GA's best configuration at t* (rad), NaN while there is none."""
+    return np.full(n, np.nan) if plan.best is None else np.asarray(plan.best.q, float).copy()
 
 
 class OptimizerWorker(Protocol):
@@ -85,7 +91,8 @@ class OptimizerWorker(Protocol):
 
     def start(self, stop: threading.Event, timeout_s: float) -> None: ...
 
-    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None: ...
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
+                targets: np.ndarray | None = None) -> None: ...
 
     def latest(self) -> OptimizerResult | None: ...
 
@@ -146,8 +153,10 @@ class ThreadWorker:
         self._inject = injection_deadline()
         self._thread.start()
 
-    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None:
-        self._request = (t_path_s, np.array(q_rad, float), workpiece)
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
+                targets: np.ndarray | None = None) -> None:
+        self._request = (t_path_s, np.array(q_rad, float), workpiece,
+                         None if targets is None else np.array(targets, float))
         self._wake.set()
 
     def latest(self) -> OptimizerResult | None:
@@ -182,11 +191,11 @@ class ThreadWorker:
                 if req is None or req is done or self._stop.is_set():
                     continue
                 done = req
-                t_path, q, wp = req
+                t_path, q, wp, targets = req
                 check_injection(self._inject)
                 self.opt.use_workpiece(wp)
                 seq += 1
-                self.last = result_of(self.opt.step(t_path, q), seq, t_path, wp.version)
+                self.last = result_of(self.opt.step(t_path, q, targets), seq, t_path, wp.version)
                 self.heartbeat_s = time.monotonic()
             except Exception as e:  # reported through health(); the daemon stops the arm
                 self.error = f"{type(e).__name__}: {e}"
@@ -202,12 +211,14 @@ class ThreadWorker:
 # --------------------------------------------------------------------------- process
 
 
-def process_slots(n: int, polygon_cap: int, boxes_cap: int, cells_cap: int) -> shm.Slots:
-    """The layout of the region a ProcessWorker shares with its child, written once."""
+def process_slots(n: int, m: int, polygon_cap: int, boxes_cap: int, cells_cap: int) -> shm.Slots:
+    """The layout of the region a ProcessWorker shares with its child, written once: ``n``
+    joints, task dimension ``m``, the workpiece's capacities."""
     f8 = "f8"
     return shm.Slots({
         "request": shm.record_dtype(("seq", "i8"), ("t_path_s", f8), ("q_rad", f8, (n,)),
-                                    ("workpiece_version", "i8")),
+                                    ("workpiece_version", "i8"), ("has_targets", "i8"),
+                                    ("targets_m", f8, (3, m))),
         "workpiece": shm.record_dtype(("version", "i8"), ("n_polygon", "i8"), ("n_boxes", "i8"),
                                       ("nx", "i8"), ("ny", "i8"), ("origin_m", f8, (2,)),
                                       ("h_m", f8), ("polygon_m", f8, (polygon_cap, 2)),
@@ -218,7 +229,7 @@ def process_slots(n: int, polygon_cap: int, boxes_cap: int, cells_cap: int) -> s
                                    ("S", f8), ("S_reachable", f8), ("E", f8), ("U", f8),
                                    ("generation", "i8"), ("mean_S", f8), ("eval_time_s", f8),
                                    ("source", "i8"), ("workpiece_version", "i8"),
-                                   ("q_target", f8, (n,))),
+                                   ("q_target", f8, (n,)), ("q_best", f8, (n,))),
         "status": shm.record_dtype(("state", "i8"), ("heartbeat_s", f8), ("length", "i8"),
                                    ("message", "u1", (MESSAGE_BYTES,))),
     })
@@ -267,11 +278,12 @@ class ProcessWorker:
     """
 
     def __init__(self, scene: str, ga_cfg: GAConfig | None, n: int, workpiece: Workpiece,
-                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22):
+                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22, m: int = 2):
         self.scene, self.ga_cfg, self.n, self.seed, self.stall_s = scene, ga_cfg, n, seed, stall_s
+        self.m = m
         self.caps = (max(4096, workpiece.polygon_m.shape[0]), max(64, workpiece.boxes_m.shape[0]),
                      max(cells_capacity, workpiece.grid.size))
-        self.slots = process_slots(n, *self.caps)
+        self.slots = process_slots(n, m, *self.caps)
         self.region = shm.SharedRegion(self.slots.size)
         self.req, self.res, self.wp, self.ga, self.status = (
             self.slots.slot(self.region, k) for k in ("request", "result", "workpiece", "ga", "status"))
@@ -295,7 +307,8 @@ class ProcessWorker:
         os.set_blocking(self._wake_w, False)
         cmd = [sys.executable, "-m", "amsipd.runtime.optimizer_process", "--scene", self.scene,
                "--ga-json", self.ga_cfg.model_dump_json() if self.ga_cfg else "",
-               "--seed", str(self.seed), "--n", str(self.n), "--fd", str(self.region.fd),
+               "--seed", str(self.seed), "--n", str(self.n), "--m", str(self.m),
+               "--fd", str(self.region.fd),
                "--size", str(self.region.size), "--wake-fd", str(wake_r),
                "--caps", ",".join(map(str, self.caps)), "--parent", str(os.getpid())]
         try:
@@ -333,7 +346,8 @@ class ProcessWorker:
         self.wp.write(pack_workpiece(wp, self.wp.dtype))
         self._wp_version = wp.version
 
-    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece) -> None:
+    def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
+                targets: np.ndarray | None = None) -> None:
         """Hand the child a new frame; never waits (a child that lags misses the wake-up byte
         and takes the newest request when it comes back)."""
         if workpiece.version != self._wp_version:
@@ -342,6 +356,9 @@ class ProcessWorker:
         r = self._req_rec[0]
         r["seq"], r["t_path_s"], r["q_rad"], r["workpiece_version"] = (
             self._seq, t_path_s, q_rad, workpiece.version)
+        r["has_targets"] = targets is not None
+        if targets is not None:
+            r["targets_m"] = targets
         self.req.write(self._req_rec)
         try:
             os.write(self._wake_w, b"\0")
@@ -357,7 +374,7 @@ class ProcessWorker:
                 int(r["seq"]), float(r["t_done_s"]), float(r["t_path_s"]), np.array(r["q_target"]),
                 float(r["S"]), float(r["S_reachable"]), float(r["E"]), float(r["U"]),
                 int(r["generation"]), float(r["mean_S"]), float(r["eval_time_s"]),
-                int(r["source"]), int(r["workpiece_version"]))
+                int(r["source"]), int(r["workpiece_version"]), np.array(r["q_best"]))
         return self.last
 
     def retune(self, ga_cfg: GAConfig) -> None:
@@ -431,9 +448,14 @@ def _exit_text(code: int) -> str:
 
 
 def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | None,
-                seed: int = 0, stall_s: float = 0.5) -> OptimizerWorker:
+                workpiece: Workpiece | None = None, seed: int = 0,
+                stall_s: float = 0.5) -> OptimizerWorker:
+    """The worker for ``optimizer.isolation``; ``workpiece`` the first one it will get (default
+    the scene's: it sets the shared memory's size)."""
     if isolation == "process":
-        return ProcessWorker(scene, ga_cfg, world.arm.n, world.scene.workpiece, seed, stall_s)
+        wp = workpiece or world.scene.workpiece
+        cells = max(1 << 22, wp.grid.size, world.scene.workpiece.grid.size)
+        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells, m=world.arm.m)
     return ThreadWorker(world, ga_cfg, seed, stall_s)
 
 
@@ -447,7 +469,7 @@ def child_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="amsipd.runtime.optimizer_process")
     for name in ("--scene", "--ga-json", "--caps"):
         ap.add_argument(name, required=True)
-    for name in ("--seed", "--n", "--fd", "--size", "--wake-fd", "--parent"):
+    for name in ("--seed", "--n", "--m", "--fd", "--size", "--wake-fd", "--parent"):
         ap.add_argument(name, type=int, required=True)
     a = ap.parse_args(argv)
     _die_with_parent(a.parent)
@@ -456,7 +478,7 @@ def child_main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the daemon ends this process, not the group's signal
     region = shm.SharedRegion.attach(a.fd, a.size)
-    slots = process_slots(a.n, *(int(c) for c in a.caps.split(",")))
+    slots = process_slots(a.n, a.m, *(int(c) for c in a.caps.split(",")))
     status = slots.slot(region, "status")
     st = np.zeros(1, status.dtype)
 
@@ -528,8 +550,9 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
             opt.use_workpiece(unpack_workpiece(w))
         done_seq = int(r["seq"])
         t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
+        targets = np.array(r["targets_m"]) if r["has_targets"] else None
         check_injection(inject)
-        plan = opt.step(t_path, q)
+        plan = opt.step(t_path, q, targets)
         out_seq += 1
         o = res_rec[0]
         o["seq"], o["t_done_s"], o["t_path_s"] = out_seq, time.monotonic(), t_path
@@ -539,4 +562,5 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         o["E"], o["U"], o["mean_S"] = (np.nan, np.nan, np.nan) if b is None else (b.E, b.U, b.mean_S)
         o["generation"] = 0 if b is None else b.generation
         o["eval_time_s"], o["q_target"] = plan.eval_time_s, plan.q_target
+        o["q_best"] = _best_q(plan, len(plan.q_target))
         res.write(res_rec)

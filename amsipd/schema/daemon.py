@@ -13,13 +13,37 @@ from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
 from .loading import parse_yaml, read_yaml, validate
-from .models import ControlConfig, FieldProblem, GAConfig, Strict, number
+from .models import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number
 from .network import ALLOWED_ENDPOINTS, endpoint_problem
 
 
 class DriverSection(Strict):
     name: str
     config: dict[str, Any] = {}
+
+
+class MapSection(Strict):
+    """The object map over the work plane (planar scenes): what the camera has seen."""
+
+    origin_m: Vec2 = (-1.0, -0.5)  # the work-plane corner of cell [0, 0]
+    size_m: Vec2 = (4.5, 4.0)
+    cell_m: number(ge=0.001, le=0.1) = 0.005
+    margin_m: number(ge=0.02, le=1) = 0.05  # the distance field is exact this far beyond the bands
+
+
+class CameraSection(DriverSection):
+    """The camera: its driver, and how the daemon reads its frames. With ``calibration`` (a
+    YAML file of ``amsipd calibrate``, relative to this file) the camera gives images and the
+    daemon extracts the surface, keeps the object map and takes the hand path from the surface;
+    without, the driver gives outlines (the scene camera)."""
+
+    name: str = "scene_camera"
+    calibration: str | None = None
+    lookahead_s: number(ge=0, le=600) = 5.0  # the view's centre follows the hand this far ahead
+    hold_s: number(gt=0, le=600) = 1.0  # no usable frame this long: the arm slows to a stop
+    path_from_camera: bool = True  # r_d(t) from the extracted surface (False: the scene's path)
+    uniform_level: number(ge=0, le=255) | None = None  # a frame with no edge: object below it
+    map: MapSection = MapSection()
 
 
 # The safety layer checks every command one control period ahead: below this rate a period is
@@ -115,7 +139,7 @@ class DaemonConfig(Strict):
     robot_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]+$")]
     scene: str
     driver: DriverSection
-    camera: DriverSection = DriverSection(name="scene_camera")
+    camera: CameraSection = CameraSection()
     control: ControlConfig | None = None  # overrides the scene's control section
     loop: LoopSection = LoopSection()
     supervisor: SupervisorSection = SupervisorSection()

@@ -297,6 +297,28 @@ class ControlConfig(Strict):
     # kept beyond clearance_m, so that the servo's lag and one control period cannot carry a
     # body point into the outermost band (m)
     clearance_margin_m: number(ge=0, le=0.1) = 0.005
+    # the hand link's specified points keep this far from the object as the controller sees it
+    # (m); 0: they only must not enter it. An object map is good to about half a cell: keep
+    # that much so that the true object is not entered either
+    hand_clearance_m: number(ge=0, le=0.05) = 0.0
+
+
+class Obstacle(Strict):
+    """An obstacle of the scene (ground truth, as the workpiece is): a simple polygon that is
+    there from path time ``appear_at_s`` on, moving at ``velocity_m_s`` from then (planar
+    scenes). What a camera sees of it is the camera's business; the offline figures and the
+    daemon's report judge the arm against it."""
+
+    polygon_m: Annotated[list[Vec2], Field(min_length=3)]
+    appear_at_s: number(ge=0, le=1e6) = 0.0
+    velocity_m_s: Vec2 = (0.0, 0.0)
+
+    @model_validator(mode="after")
+    def _simple(self) -> "Obstacle":
+        why = polygon_problem(self.polygon_m)
+        if why is not None:
+            raise FieldProblem("polygon_m", f"{why} (allowed: a simple polygon)")
+        return self
 
 
 class Scene(Strict):
@@ -308,3 +330,4 @@ class Scene(Strict):
     preview_s: number(ge=0, le=3600)
     optimizer: GAConfig = GAConfig()
     control: ControlConfig = ControlConfig()
+    obstacles: list[Obstacle] = []

@@ -1,6 +1,8 @@
-"""The simulated PA10 (any arm model from config) and the scene camera (perception stand-in)."""
+"""The simulation driver: the simulated arm (any arm description), the scene camera (a stand-in
+that sees the workpiece's outline directly) and the simulated hand-mounted camera (images)."""
 
 from .arm import SimArm
 from .camera import SceneCamera
+from .sim_camera import SimCamera
 
-__all__ = ["SimArm", "SceneCamera"]
+__all__ = ["SimArm", "SceneCamera", "SimCamera"]

@@ -87,7 +87,7 @@ class SceneCamera(CameraDriver):
             log.info("fault injection: %s %s at monotonic %.6f s", self.name, what, now)
         return True
 
-    def _grab(self) -> Frame | None:
+    def _grab(self, hint=None) -> Frame | None:
         now = float(self._clock())
         if self._injected("hangs in grab()", self.stall_after_s, now):
             while not self._stopped.wait(0.05):

@@ -1,0 +1,63 @@
+"""numba's on-disk cache, keyed by every compiled source together.
+
+numba invalidates a cached function when its own file changes, not when a function it calls
+from another file does: ``control_step`` (preview/control_kernel.py) compiles
+``clearance_batch`` (core/kernels.py) into itself, so after a change to kernels.py a cache
+from before would go on running the old clearance in the safety layer, silently. (Found in
+issue 10: a stale cache let a daemon run with a safety rule that its source no longer had.)
+
+Every module that compiles kernels imports this one before its first ``@njit``: it points
+numba's cache at a directory named after a hash of all those sources (:data:`KERNEL_SOURCES`),
+under ``NUMBA_CACHE_DIR`` where that is set (the systemd unit's cache directory), else under
+``$XDG_CACHE_HOME/amsipd/numba`` (``~/.cache``). A changed source starts a new directory; old
+ones can be deleted at will (``amsipd warm-up`` fills the new one). Where neither can be
+written, numba's own choice stays (next to the sources).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+PACKAGE = Path(__file__).resolve().parent.parent
+KERNEL_SOURCES = ("core/kernels.py", "core/jit.py", "preview/control_kernel.py", "runtime/shm.py",
+                  "perception/extract.py", "perception/geometry.py")
+
+
+def fingerprint(root: Path = PACKAGE, sources=KERNEL_SOURCES) -> str:
+    """12 hex digits of a hash over the kernel sources' bytes (and numba's version)."""
+    h = hashlib.sha256(numba.__version__.encode())
+    for rel in sources:
+        h.update(rel.encode())
+        try:
+            h.update((root / rel).read_bytes())
+        except OSError:
+            h.update(b"<missing>")
+    return h.hexdigest()[:12]
+
+
+def cache_dir(environ=os.environ) -> Path:
+    """Where the compiled kernels of these sources live."""
+    base = environ.get("NUMBA_CACHE_DIR")
+    if not base:
+        xdg = environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        base = os.path.join(xdg, "amsipd", "numba")
+    return Path(base) / f"amsipd-{fingerprint()}"
+
+
+def _use_cache_dir() -> str | None:
+    d = cache_dir()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        if not os.access(d, os.W_OK):
+            return None
+    except OSError:
+        return None
+    numba.config.CACHE_DIR = str(d)
+    return str(d)
+
+
+CACHE_DIR = _use_cache_dir()  # None: numba's default (next to the sources)

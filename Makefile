@@ -11,9 +11,18 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
-# the daemon on the simulated planar arm: the paper's whole path (50 s) in real time
-run: $(VENV)/.installed
-	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 51 --out out/run --progress
+# numba's cache, built once in the set-up (the first start would otherwise compile before READY),
+# again when a kernel source changes (amsipd/core/jit.py keys the cache by them)
+KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/preview/control_kernel.py \
+	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
+$(VENV)/.warm: $(VENV)/.installed $(KERNELS)
+	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
+	touch $@
+
+# the daemon on the simulated planar arm: the paper's whole path (50 s, 53 s with the slowing
+# into its corners) in real time
+run: $(VENV)/.installed $(VENV)/.warm
+	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 test: $(VENV)/.installed
 	$(VENV)/bin/lint-imports
@@ -21,7 +30,9 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py
+	$(PY) bench/bench_vision.py --plot out/bench/vision.png
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
+	$(PY) bench/bench_camera.py --out out/bench/camera
 
 clean:
 	rm -rf $(VENV) build *.egg-info

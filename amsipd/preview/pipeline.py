@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.model import Workpiece
-from ..core.scan import PER_FRAME_GRID, START_GRID, scan
+from ..core.scan import PER_FRAME_GRID, START_GRID, best_configurations, scan
 from ..core.world import World
 from ..errors import OptimizerError, UnreachableError
 from ..schema.models import GAConfig
+from .control import PreviewController
 from .ga import Best, ImaginaryArm, OneStepGA, Ranked
 from .planner import PlannedSelector
 from .selector import TargetSelector
@@ -32,10 +33,49 @@ SOURCES = {"ga": 1, "local": 2, "plan": 3}
 OPTIMIZERS = ("ga", "scan")
 
 
+START_CANDIDATES = 12  # shapes at the start of the path tried, best S first
+FOLLOW_STEP_S = 0.05  # the step of the start shape's path check (s)
+FOLLOW_ERROR_M = 0.01  # the hand further than this from the path: the shape cannot follow it
+
+
 def start_configuration(world: World, seed: int = 0) -> np.ndarray:
-    """The global-exploration optimum with the hand at the start of the path (rad): the paper
-    starts from the best shape at A."""
-    return scan(world, world.scene.path.position(0.0), grid=START_GRID[world.arm.kind], seed=seed).q
+    """The start shape (rad): the paper starts from the best shape at A. Of the best shapes of a
+    quick global exploration at the path's start, the first (best S) from which the hand can
+    follow the whole path within the joint limits (:func:`follows_path`): two shapes of a PA10
+    with nearly the same S can lie on either side of S1's limit for the path to come. The best
+    shape if none can."""
+    cands = best_configurations(world, world.scene.path.position(0.0),
+                                grid=START_GRID[world.arm.kind], seed=seed, count=START_CANDIDATES)
+    for q in cands:
+        if follows_path(world, q):
+            return q
+    return cands[0]
+
+
+def follows_path(world: World, q0: np.ndarray) -> bool:
+    """Whether the hand can follow the whole path from ``q0`` with the hand-tracking law and the
+    safety layer's joint-limit guard alone (no pull towards an optimum): every command safe, the
+    hand within FOLLOW_ERROR_M of the path. Continuous joints never block."""
+    arm, path = world.arm, world.scene.path
+    if arm.continuous.all():
+        return True
+    ctl = PreviewController(arm, world.scene, world.config.scene.control.model_copy(
+        update={"kv_per_s": 0.0}))
+    q, dt = np.array(q0, float), FOLLOW_STEP_S
+    for t in np.arange(0.0, path.duration_s + dt, dt):
+        r, r_next = path.position(t), path.position(t + dt)
+        cmd = ctl.command(q, r, (r_next - r) / dt, q, dt)
+        if not cmd.safe or cmd.error_m > FOLLOW_ERROR_M:
+            return False
+        q = arm.integrate(q, cmd.qdot, dt)
+    return True
+
+
+def frame_targets(path, t_s: float, preview_s: float) -> np.ndarray:
+    """(3, m) m: where the hand should be now, at the preview time t* = t + preview_s, and
+    LOOKAHEAD_S ahead, on ``path``: what one frame of the optimizer needs of the path."""
+    return np.stack([path.position(t_s), path.position(t_s + preview_s),
+                     path.position(t_s + LOOKAHEAD_S)])
 
 
 @dataclass(frozen=True)
@@ -116,19 +156,23 @@ class FrameOptimizer:
         else:
             self.ga.config = ga_cfg
 
-    def step(self, t_s: float, q_actual: np.ndarray) -> FramePlan:
-        """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad."""
+    def targets(self, t_s: float, path=None) -> np.ndarray:
+        """(3, m) m: r_d(t), r_d(t*) and r_d(t + LOOKAHEAD_S) on ``path`` (default the scene's)."""
+        return frame_targets(path or self.world.scene.path, t_s, self.world.scene.preview_s)
+
+    def step(self, t_s: float, q_actual: np.ndarray, targets: np.ndarray | None = None) -> FramePlan:
+        """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad;
+        ``targets`` (3, m) r_d(t), r_d(t*), r_d(t + LOOKAHEAD_S) (default: on the scene's path;
+        the service gives them from the path the camera sees)."""
         t0 = time.perf_counter()
-        path, preview_s = self.world.scene.path, self.world.scene.preview_s
-        target = path.position(t_s + preview_s)
+        now, target, soon = self.targets(t_s) if targets is None else np.asarray(targets, float)
         q_actual = np.asarray(q_actual, float)
         best, ranked = self._generation(target, q_actual)
         if self.selector is None:
             q_d = q_actual.copy() if best is None else best.q
             return FramePlan(q_d, best, float("nan"), 0 if best is None else SOURCES["ga"],
                              time.perf_counter() - t0)
-        pick = self.selector.choose(ranked, q_actual, target, path.position(t_s),
-                                    path.position(t_s + LOOKAHEAD_S))
+        pick = self.selector.choose(ranked, q_actual, target, now, soon)
         if pick is None:  # nothing reachable known: hold the shape (hand tracking only)
             return FramePlan(q_actual.copy(), best, float("nan"), 0, time.perf_counter() - t0)
         return FramePlan(pick[0], best, pick[1], SOURCES[pick[2]], time.perf_counter() - t0)

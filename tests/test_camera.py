@@ -242,3 +242,28 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     tr = daemon_trace(d.world, r["t"], r["q"], r["E"], r["U"], r["S"], r["S_ga"], r["q_target"])
     assert tr.S.min() > 0 and (tr.hand_clear_m >= 0).all() and (tr.body_clear_m >= 0).all()
     assert path_distance_m(d.world.scene.path.vertices_m, tr.x).max() < 0.003
+
+
+def test_the_outline_camera_of_a_spatial_scene_keeps_the_scenes_boxes(pa10):
+    """The scene camera gives a spatial scene's frames no outline: the boxes stay the workpiece
+    and every frame counts as usable (before, such a frame was 'no_outline' and the daemon on
+    config/pa10_sim.yaml slowed the arm to a stop after camera.hold_s)."""
+    from drivers.pa10_sim import SceneCamera
+
+    cfg = load_daemon_config(ROOT / "config" / "pa10_sim.yaml", [])
+    per = Perception(pa10.scene, cfg.camera, ROOT / "config")
+    cam = SceneCamera({"scene": "paper-pa10"})
+    cam.start()
+    before = per.good_t_s
+    res = per.process(cam.grab(None), 0.0)
+    assert res.status == "ok" and res.workpiece is pa10.scene.workpiece and per.good_t_s >= before
+
+
+def test_the_daemon_on_the_spatial_scene_never_thinks_its_camera_is_gone(caplog):
+    caplog.set_level(logging.INFO, "amsipd")
+    config = ROOT / "config" / "pa10_sim.yaml"
+    sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0", "camera.hold_s=0.3"]
+    d = Service(load_daemon_config(config, sets), config, sets, duration_s=2.0,
+                telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)
+    assert d.run() == Exit.OK
+    assert "no usable frame" not in caplog.text and d.frames.degraded is False

@@ -6,7 +6,8 @@ clock use, each a new version when what was seen changes (issue 10).
   the frame's outlines and view footprint, and the map's band codes and distance field become
   the workpiece; the hand path r_d(t) follows the extracted surface
   (:class:`amsipd.perception.surface_path.SurfacePath`).
-- A frame that carries outlines (the scene camera, a stand-in): the outline is the workpiece.
+- Without a calibration (the scene camera, a stand-in): a frame's outline is the workpiece; a
+  spatial scene's frames carry none and its boxes stay the workpiece.
 - No frame, or a bad one: nothing changes; :attr:`good_t_s` tells the caller how old the last
   usable frame is (it holds the map, then slows the arm to a stop).
 """
@@ -86,13 +87,11 @@ class Perception:
         """One frame (None: none came) with the hand at path arclength ``s_now_m`` (m)."""
         if frame is None:
             return self._result(None, "no_frame", "the camera delivered no frame")
-        if frame.outlines_m and not self.images:
-            self._take_outline(np.asarray(frame.outlines_m[0], float))
+        if not self.images:  # the outline camera: its outline is the workpiece; a spatial
+            if frame.outlines_m:  # scene's frames carry none, and the scene's boxes stay
+                self._take_outline(np.asarray(frame.outlines_m[0], float))
             self.good_t_s = time.monotonic()
             return self._result(frame, "ok", "")
-        if not self.images:
-            return self._result(frame, "no_outline", "the frame has neither outlines nor a calibration "
-                                "to read its image with (set camera.calibration)")
         return self._take_image(frame, s_now_m)
 
     def _take_outline(self, outline: np.ndarray) -> None:

@@ -14,6 +14,7 @@ from .arm import (
     ArmDescription,
     ArmDriver,
     ArmInfo,
+    Clocked,
     JointState,
     Lifecycle,
     Placeable,
@@ -31,7 +32,7 @@ from .registry import GROUP, available, load_driver
 
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
-    "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "JointState", "Lifecycle",
+    "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "Clocked", "JointState", "Lifecycle",
     "Placeable", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver",

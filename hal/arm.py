@@ -100,6 +100,16 @@ class Placeable(Protocol):
     def set_initial(self, q_rad: Sequence[float] | np.ndarray) -> None: ...
 
 
+@runtime_checkable
+class Clocked(Protocol):
+    """A capability: a driver whose bus traffic is paced by the daemon's write() calls (a
+    fieldbus with a per-cycle sync). The daemon tells it its control rate before configure(),
+    so that the rate is given once (``loop.control_rate_hz``), not repeated in the driver's
+    config. Raises DriverConfigError for a rate the driver cannot carry."""
+
+    def set_control_rate(self, rate_hz: float) -> None: ...
+
+
 class Lifecycle(enum.Enum):
     """Driver states (ros2_control): UNCONFIGURED -> INACTIVE (communication up, state readable)
     -> ACTIVE (servo on, brakes off) -> FINALIZED; ERROR after any fault."""

@@ -189,6 +189,22 @@ def test_a_rate_over_the_bus_load_limit_is_refused_with_the_load_and_the_limit(a
         Pa10CanDriver(arm, {"bus": {**bus, "bitrate": 500_000}, "control_rate_hz": 200})
 
 
+def test_the_daemon_gives_the_driver_its_control_rate(arm):
+    """hal.Clocked: the rate is set once, by the daemon; a different one in the driver's config
+    is refused naming both fields, and so is a rate the bus cannot carry."""
+    from hal import Clocked
+
+    bus = {"interface": "virtual", "channel": "rate"}
+    d = Pa10CanDriver(arm, {"bus": bus})
+    assert isinstance(d, Clocked)
+    d.set_control_rate(200.0)
+    assert d.rate_hz == 200.0 and d.period_s == pytest.approx(0.005)
+    with pytest.raises(DriverConfigError, match=r"control_rate_hz: 100 Hz in the driver config.*loop.control_rate_hz is 200"):
+        Pa10CanDriver(arm, {"bus": bus, "control_rate_hz": 100}).set_control_rate(200.0)
+    with pytest.raises(DriverConfigError, match=r"worst-case load"):
+        Pa10CanDriver(arm, {"bus": bus}).set_control_rate(400.0)
+
+
 def test_shipped_configs_are_valid_and_start_on_the_path(arm, pa10):
     from amsipd.core.index import evaluate
     from amsipd.core.kinematics import hand
@@ -198,8 +214,10 @@ def test_shipped_configs_are_valid_and_start_on_the_path(arm, pa10):
         path = ROOT / "config" / name
         assert check_file(path) == []
         cfg = yaml.safe_load(path.read_text())
-        assert cfg["driver"]["config"]["control_rate_hz"] == cfg["loop"]["control_rate_hz"]
-        Pa10CanDriver(arm, cfg["driver"]["config"])  # the driver accepts its section
+        assert "control_rate_hz" not in cfg["driver"]["config"]  # the daemon gives its own
+        d = Pa10CanDriver(arm, cfg["driver"]["config"])  # the driver accepts its section
+        d.set_control_rate(cfg["loop"]["control_rate_hz"])
+        assert d.rate_hz == cfg["loop"]["control_rate_hz"]
     sim = yaml.safe_load((ROOT / "config" / "pa10_can_sim.yaml").read_text())["driver"]["config"]["sim"]
     q0 = np.array(sim["initial_q_rad"])
     assert np.allclose(hand(pa10.arm, q0), pa10.scene.path.position(0.0), atol=1e-6)

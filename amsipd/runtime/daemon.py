@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hal import ArmDriver, CameraDriver, HalError, Lifecycle, Placeable, load_driver
+from hal import ArmDriver, CameraDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
 
 from ..core.checks import path_problems
 from ..core.index import evaluate
@@ -80,6 +80,35 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     del slot
     region.close()
     return time.perf_counter() - t0
+
+
+def driver_problems(cfg: DaemonConfig, config_file: Path) -> list[str]:
+    """What the drivers themselves say of their sections, for ``amsipd check-config``: the arm
+    driver and the camera are looked up by entry point and constructed (their constructors
+    check their config; nothing is opened or started), the arm driver is told the control rate
+    (:class:`hal.Clocked`), the camera's calibration file is read. One line each, naming the
+    file and the section."""
+    from ..perception.calibration import Calibration
+
+    problems = []
+    arm = load_world(cfg.scene).arm
+    try:
+        driver = load_driver(cfg.driver.name, ArmDriver)(arm, dict(cfg.driver.config))
+        if isinstance(driver, Clocked):
+            driver.set_control_rate(cfg.loop.control_rate_hz)
+    except (HalError, AmsipError) as e:
+        problems.append(f"{config_file}: driver.config: {e}")
+    try:
+        load_driver(cfg.camera.name, CameraDriver)({"scene": cfg.scene, **cfg.camera.config})
+    except (HalError, AmsipError) as e:
+        problems.append(f"{config_file}: camera.config: {e}")
+    if cfg.camera.calibration is not None:
+        calib = Path(cfg.camera.calibration)
+        try:
+            Calibration.load(calib if calib.is_absolute() else Path(config_file).parent / calib)
+        except AmsipError as e:
+            problems.append(f"{config_file}: camera.calibration: {e}")
+    return problems
 
 
 def bounded(what: str, fn, timeout_s: float) -> None:
@@ -170,6 +199,8 @@ class Service:
     def _start_driver(self) -> None:
         cls = load_driver(self.cfg.driver.name, ArmDriver)
         self.driver = cls(self.arm, dict(self.cfg.driver.config))
+        if isinstance(self.driver, Clocked):
+            self.driver.set_control_rate(self.cfg.loop.control_rate_hz)
         if isinstance(self.driver, Placeable) and "initial_q_rad" not in self.cfg.driver.config:
             self.driver.set_initial(start_configuration(self.world, 0))
         self.driver.configure()

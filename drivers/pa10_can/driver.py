@@ -47,8 +47,9 @@ ALLOWED = {
     "bus": "a mapping for can.Bus(**bus): interface (virtual, remote, socketcan, ...; not "
            "udp_multicast), channel (remote: ws://127.0.0.1:PORT/), optional bitrate in bit/s "
            "(default 1000000, used for the bus load) and the interface's own keyword arguments",
-    "control_rate_hz": "a number > 0 (Hz): the rate write() is called at, the daemon's "
-                       "loop.control_rate_hz; default 100",
+    "control_rate_hz": "a number > 0 (Hz): the rate write() is called at; the daemon gives its "
+                       "loop.control_rate_hz (hal.Clocked), so leave it out there or give the "
+                       "same; default 100",
     "load_limit": "a number in (0, 1]: the highest bus load accepted (worst-case stuffing); "
                   "default 0.7",
     "configure_timeout_s": "a number > 0 (s): how long configure() and activate() wait for every "
@@ -169,8 +170,6 @@ class Pa10CanDriver(ArmDriver):
             raise DriverConfigError(self.name, f"arm {arm.name} has {arm.n} joints (allowed: the "
                                     f"PA10's {p.N_AXES} axes {', '.join(p.AXES)})")
         self.bus_config = self._bus_config()
-        self.rate_hz = self._number("control_rate_hz", 100.0, low=0.0)
-        self.period_s = 1.0 / self.rate_hz
         self.load_limit = self._number("load_limit", 0.7, low=0.0, high=1.0)
         self.configure_timeout_s = self._number("configure_timeout_s", 1.0, low=0.0)
         self.status_wait_s = self._number("status_wait_s", 0.02, low=0.0, inclusive=True)
@@ -184,14 +183,7 @@ class Pa10CanDriver(ArmDriver):
             raise self._bad("rx_priority", prio)
         self.rx_priority = prio
         self.log_path = self._log_path()
-        self.load = p.bus_load(self.rate_hz, self.bus_config.get("bitrate", p.DEFAULT_BITRATE),
-                               self.load_limit)
-        if self.load.worst > self.load_limit:
-            raise DriverConfigError(self.name, f"control_rate_hz: {self.rate_hz:g} Hz puts "
-                                    f"{100 * self.load.worst:.1f} % worst-case load on the bus, "
-                                    f"above load_limit {100 * self.load_limit:.0f} % (allowed: "
-                                    f"control_rate_hz <= {self.load.max_rate_hz:.0f} Hz at "
-                                    f"bus.bitrate {self.load.bitrate:g}, or a higher bitrate)")
+        self._set_rate(self._number("control_rate_hz", 100.0, low=0.0))
         self.vmax_rad_s = np.array(arm.vmax_rad_s, dtype=float)
         lo = [p.angle_counts(v - ANGLE_MARGIN_RAD) for v in arm.lower_rad]
         hi = [p.angle_counts(v + ANGLE_MARGIN_RAD) for v in arm.upper_rad]
@@ -207,6 +199,29 @@ class Pa10CanDriver(ArmDriver):
         self._last_sync_t = -math.inf
         self._braked = False  # stop() engaged the brakes while ACTIVE: release before moving
         self.sent = {"frames": 0, "commands": 0, "send_errors": 0, "idle_syncs": 0}
+
+    def set_control_rate(self, rate_hz: float) -> None:
+        """:class:`hal.Clocked`: the daemon's control rate (Hz), before configure(). A
+        ``control_rate_hz`` in the config must agree with it.
+        Raises: DriverConfigError for a disagreement or a rate the bus cannot carry."""
+        self._require("set_control_rate", (Lifecycle.UNCONFIGURED,))
+        given = self.config.get("control_rate_hz")
+        if given is not None and abs(float(given) - float(rate_hz)) > 1e-9:
+            raise DriverConfigError(self.name, f"control_rate_hz: {given:g} Hz in the driver config, "
+                                    f"but the daemon's loop.control_rate_hz is {rate_hz:g} Hz "
+                                    "(allowed: the same, or leave it out: the daemon gives its own)")
+        self._set_rate(float(rate_hz))
+
+    def _set_rate(self, rate_hz: float) -> None:
+        """The cycle rate (Hz) and the bus load it makes, checked against ``load_limit``."""
+        load = p.bus_load(rate_hz, self.bus_config.get("bitrate", p.DEFAULT_BITRATE), self.load_limit)
+        if load.worst > self.load_limit:
+            raise DriverConfigError(self.name, f"control_rate_hz: {rate_hz:g} Hz puts "
+                                    f"{100 * load.worst:.1f} % worst-case load on the bus, "
+                                    f"above load_limit {100 * self.load_limit:.0f} % (allowed: "
+                                    f"control_rate_hz <= {load.max_rate_hz:.0f} Hz at "
+                                    f"bus.bitrate {load.bitrate:g}, or a higher bitrate)")
+        self.rate_hz, self.period_s, self.load = rate_hz, 1.0 / rate_hz, load
 
     @property
     def counters(self) -> dict[str, int]:

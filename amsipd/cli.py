@@ -104,13 +104,18 @@ def _print_table(headers: list[str], rows: list[list], out=None) -> None:
 def cmd_check_config(args) -> int:
     from .core.checks import path_problems
     from .core.world import load_world
-    from .schema.check import check_file, scene_of
+    from .schema.check import check_file, is_daemon_file, scene_of
+
+    from .runtime.daemon import driver_problems
+    from .schema.daemon import load_daemon_config
 
     problems = []
     for f in args.files:
         found = check_file(f)
         if not found and (scene := scene_of(f)) is not None:
             found = path_problems(load_world(scene), f)  # what needs the numeric core
+        if not found and is_daemon_file(f):
+            found = driver_problems(load_daemon_config(Path(f)), Path(f))  # the drivers' own checks
         problems += found
     if args.json:
         print(json.dumps({"ok": not problems, "problems": problems}))

@@ -229,3 +229,26 @@ def test_module_entry_point_check_config_exit_code(tmp_path):
     assert len(lines) == 2, lines
     assert all(line.startswith(f"{bad}: ") and "(allowed:" in line for line in lines)
     assert {line.split(": ")[1] for line in lines} == {"links_m.1", "joints.0.velocity_limit"}
+
+
+@pytest.mark.parametrize("section,key,value,expect", [
+    ("camera", "view_w_m", -1.6, "camera.config: SimCamera: view_w_m: -1.6 is not valid (allowed:"),
+    ("camera", "zoom", 2, "camera.config: SimCamera: unknown config key(s) zoom (allowed:"),
+    ("driver", "time_constant_s", "fast", "driver.config: "),
+])
+def test_check_config_runs_the_drivers_own_checks(tmp_path, capsys, section, key, value, expect):
+    """A bad driver or camera section fails check-config (not only the start): the drivers are
+    looked up and constructed, nothing is opened."""
+    data = yaml.safe_load((ROOT / "planar4_camera.yaml").read_text())
+    data["camera"]["calibration"] = str(ROOT / "cameras" / "sim_camera.yaml")
+    data[section]["config"][key] = value
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    rc, out, err = run(capsys, "check-config", str(bad))
+    assert_user_error(rc, out, err, f"{bad}: {expect}")
+    good = tmp_path / "good.yaml"
+    data = yaml.safe_load((ROOT / "planar4_camera.yaml").read_text())
+    data["camera"]["calibration"] = "nowhere.yaml"
+    good.write_text(yaml.safe_dump(data))
+    rc, out, err = run(capsys, "check-config", str(good))
+    assert_user_error(rc, out, err, f"{good}: camera.calibration: ", "nowhere.yaml")

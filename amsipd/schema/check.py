@@ -38,6 +38,11 @@ def check_file(path: Path | str) -> list[str]:
 
 
 
+def is_daemon_file(path: Path | str) -> bool:
+    """Whether a (readable) configuration file is a daemon configuration."""
+    return "driver" in read_yaml(Path(path))
+
+
 def scene_of(path: Path | str) -> str | None:
     """The scene a valid scene or daemon file names (a path or a name), None for a robot file."""
     data = read_yaml(Path(path))

@@ -7,7 +7,7 @@ command-to-status round trip, the cycle jitter, frames lost and the bus load.
 Each run drives the ``pa10_can`` driver from a SCHED_FIFO loop on absolute deadlines with a smooth
 command inside the joint limits. ``virtual``: the simulator in this process; ``remote``: a
 python-can-remote hub (127.0.0.1, a free port) and ``pa10-servo-sim`` each in its own process,
-both SCHED_FIFO as the units in drivers/pa10_can/README.md; ``socketcan``: vcan0, skipped where
+both SCHED_FIFO as the units in the README ("The PA10 over CAN"); ``socketcan``: vcan0, skipped where
 there is none. ``max`` is the highest rate the bus-load limit (70 % worst case at 1 Mbit/s)
 allows. ``--long BUS:RATE:SECONDS`` runs that one combination longer (the 5-minute run).
 
@@ -83,10 +83,13 @@ class FrameTap(can.Listener):
 
     def __init__(self, driver):
         self.seen: list[tuple[int, bytes]] = []
+        self.first_command_s = math.nan  # monotonic time the cycle's first command frame left
         driver._notifier.add_listener(self)
         send = driver._bus.send
 
         def tapped(msg, timeout=None):
+            if msg.arbitration_id in p.CMD_IDS and math.isnan(self.first_command_s):
+                self.first_command_s = time.monotonic()
             send(msg, timeout)
             self.seen.append((msg.arbitration_id, bytes(msg.data)))
         driver._bus.send = tapped
@@ -165,12 +168,14 @@ def measure(kind: str, rate_hz: float, seconds: float, priority: int) -> dict:
                 t0 = time.monotonic()
                 rec["late"][k], rec["t0"][k] = t0 - nxt, t0
                 driver.read()
+                tap.first_command_s = math.nan
                 driver.write(0.5 * arm.vmax_rad_s * np.sin(2 * math.pi * t0 / 4.0 + phase))
+                t_cmd = tap.first_command_s
                 k_sync = (driver._sync - 1) & 0xFF
                 nxt += period
                 if L.wait(lambda latest: all(r[1].echo == k_sync for r in latest),
                           max(0.0, nxt - time.monotonic() - 2e-4)):
-                    rec["rt"][k] = max(r[0] for r in L.latest) - t0
+                    rec["rt"][k] = max(r[0] for r in L.latest) - t_cmd
         except Exception as e:  # noqa: BLE001 - recorded: the run's result says what ended it
             result["fault"] = f"{type(e).__name__}: {e}"
 

@@ -33,6 +33,7 @@ bench: $(VENV)/.installed
 	$(PY) bench/bench_vision.py --plot out/bench/vision.png
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
 	$(PY) bench/bench_camera.py --out out/bench/camera
+	$(PY) bench/bench_can.py --seconds 30 --rates 33,100,max --long remote:33:300 --out out/bench/can.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -49,6 +49,7 @@ log = logging.getLogger("amsipd")
 SUPERVISE_S = 0.02  # the main thread's period: signals, health, progress (s)
 JOIN_S = 0.3  # how long the loop threads may take, together, to end after a stop (s)
 SHUTDOWN_S = 0.5  # how long each part's shutdown may take (s); the optimizer's is bounded itself
+KILL_WAIT_S = 1.0  # how long a SIGKILLed optimizer process may take to go (s)
 FIRST_CYCLE_S = 5.0
 
 
@@ -407,10 +408,13 @@ class Service:
                 log.error("driver %s: stop failed: %s", self.cfg.driver.name, e)
         if self.driver is not None:
             bounded("driver shutdown", self._shutdown_driver, SHUTDOWN_S)
-        for name, part, how in (("optimizer", self.worker, "stop"), ("telemetry", self.telemetry, "close")):
+        # the optimizer process gets SHUTDOWN_S to leave, then SIGKILL and up to KILL_WAIT_S to go:
+        # waiting less would log it "left behind" while it is being killed
+        for name, part, how, limit_s in (("optimizer", self.worker, "stop", SHUTDOWN_S + KILL_WAIT_S + 0.2),
+                                         ("telemetry", self.telemetry, "close", SHUTDOWN_S)):
             if part is not None:
                 t = time.monotonic()
-                bounded(f"{name} shutdown", getattr(part, how), SHUTDOWN_S)
+                bounded(f"{name} shutdown", getattr(part, how), limit_s)
                 log.debug("stop: %s shut down in %.3f s", name, time.monotonic() - t)
         log.info("stopped: %s", self.summary_line())
         self.notify.close()

@@ -404,8 +404,9 @@ class ProcessWorker:
             return f"the optimizer process has shown no life for {age:.2f} s (limit {self.stall_s} s)"
         return None
 
-    def stop(self, timeout_s: float = 0.5) -> None:
-        """End the child: close its lifeline, wait ``timeout_s``, then SIGKILL. Idempotent."""
+    def stop(self, timeout_s: float = 0.5, kill_wait_s: float = 1.0) -> None:
+        """End the child: close its lifeline, wait ``timeout_s``, then SIGKILL and wait up to
+        ``kill_wait_s``. Idempotent."""
         if self._stopping:
             return
         self._stopping = True
@@ -422,9 +423,10 @@ class ProcessWorker:
                             "killing it", timeout_s)
                 self.proc.kill()
                 try:
-                    self.proc.wait(1.0)
+                    self.proc.wait(kill_wait_s)
                 except subprocess.TimeoutExpired:
-                    log.error("the optimizer process (pid %d) survived SIGKILL for 1 s", self.proc.pid)
+                    log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid,
+                              kill_wait_s)
         self.req = self.res = self.wp = self.ga = self.status = None
         self.region.close()
 

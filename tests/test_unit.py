@@ -513,7 +513,9 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
     for sub in ("scenes", "robots"):
         shutil.copytree(ROOT / "config" / sub, box.etc / "config" / sub)
     box.etc.joinpath(f"{INSTANCE}.yaml").write_text(yaml.safe_dump(cfg))
-    seed_numba_cache(Path(box.env["NUMBA_CACHE_DIR"]))
+    numba_cache = box.env.get("NUMBA_CACHE_DIR")
+    if numba_cache:
+        seed_numba_cache(Path(numba_cache))
     subprocess.run(["chown", "-R", f"{NOBODY}:{NOBODY}", box.dirs["C"] + "/amsipd"], check=True)
     shm_before = sorted(os.listdir("/dev/shm"))
     notify = NotifyListener(sandbox_base / "notify")
@@ -571,6 +573,17 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
             time.sleep(0.05)
         assert any(m[3] == "WATCHDOG=1" and m[1] == pid for m in notify.messages)
 
+        # a reload as systemctl reload sends it: the file read again, READY=1 again
+        reload = one(box.svc, "ExecReload").replace("$MAINPID", str(pid))
+        r = subprocess.run(box.argv(reload), env=env, capture_output=True, text=True, timeout=30)
+        assert r.returncode == 0, r.stderr
+        t_end = time.monotonic() + 10
+        while time.monotonic() < t_end and not any(
+                m[3] == "READY=1" and m[0] > ready[0] for m in notify.messages):
+            time.sleep(0.05)
+        assert notify.first("RELOADING=1") is not None, "".join(err)
+        assert [m for m in notify.messages if m[3] == "READY=1" and m[0] > ready[0]], "".join(err)
+
         # the stop as systemd sends it
         proc.send_signal(getattr(signal, one(box.svc, "KillSignal")))
         code = proc.wait(seconds(one(box.svc, "TimeoutStopSec")))
@@ -591,4 +604,4 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
     assert written.stat().st_mode & 0o777 == 0o666 & ~int(one(box.svc, "UMask"), 8)
     kinds = [line.split(",")[1] for line in written.read_text().splitlines()]
     assert "write" in kinds and "stop" in kinds[len(kinds) - kinds[::-1].index("write"):]
-    assert any(Path(box.env["NUMBA_CACHE_DIR"]).rglob("*.nbi"))
+    assert numba_cache and any(Path(numba_cache).rglob("*.nbi")), "numba's cache not written"

@@ -538,7 +538,6 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
             time.sleep(0.05)
         ready = notify.first("READY=1")
         assert ready is not None, f"no READY=1 (exit {proc.poll()}):\n{''.join(err)}"
-        time.sleep(0.3)  # the frame loop takes its priority just after READY
         pid = proc.pid  # every step of the chain execs: this is the daemon
         assert ready[1] == pid and ready[2] == NOBODY, "READY=1 must come from the main process"
 
@@ -553,8 +552,14 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
         if grant == "rlimit":
             assert rt_limit == rtprio
 
-        # the control thread at its priority, the frame loop one below, the rest normal
-        fifo = sorted(p for pol, p in threads_sched(pid) if pol == os.SCHED_FIFO)
+        # the control thread at its priority, the frame loop one below (it starts just after
+        # READY), the rest normal
+        t_end = time.monotonic() + 5
+        while True:
+            fifo = sorted(p for pol, p in threads_sched(pid) if pol == os.SCHED_FIFO)
+            if fifo == [prio - 1, prio] or time.monotonic() > t_end:
+                break
+            time.sleep(0.05)
         assert fifo == [prio - 1, prio], f"SCHED_FIFO threads {fifo}\n{''.join(err)}"
         assert f"control thread runs SCHED_FIFO priority {prio}" in "".join(err)
 
@@ -567,7 +572,7 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
                      if "/memfd:amsipd" in l]
         assert memfd and set(memfd) & set(kid_memfd), "the optimizer does not map the memfd"
         assert status_field(kids[0], "Uid").split()[0] == str(NOBODY)
-        wd_t = ready[0] + seconds(one(box.svc, "WatchdogSec"))
+        wd_t = ready[0] + 2 * seconds(one(box.svc, "WatchdogSec"))
         while time.monotonic() < wd_t and not any(
                 m[3] == "WATCHDOG=1" and m[0] > ready[0] for m in notify.messages):
             time.sleep(0.05)

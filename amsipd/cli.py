@@ -104,13 +104,18 @@ def _print_table(headers: list[str], rows: list[list], out=None) -> None:
 def cmd_check_config(args) -> int:
     from .core.checks import path_problems
     from .core.world import load_world
-    from .schema.check import check_file, scene_of
+    from .schema.check import check_file, is_daemon_file, scene_of
+
+    from .runtime.daemon import driver_problems
+    from .schema.daemon import load_daemon_config
 
     problems = []
     for f in args.files:
         found = check_file(f)
         if not found and (scene := scene_of(f)) is not None:
             found = path_problems(load_world(scene), f)  # what needs the numeric core
+        if not found and is_daemon_file(f):
+            found = driver_problems(load_daemon_config(Path(f)), Path(f))  # the drivers' own checks
         problems += found
     if args.json:
         print(json.dumps({"ok": not problems, "problems": problems}))
@@ -231,8 +236,10 @@ def cmd_run(args) -> int:
     if args.out is not None and service.records is not None and service.records.rows:
         from .offline.report import write_run_report
 
-        write_run_report(service.world, service.records.arrays(), service.frame_stats.summary(),
-                         service.control_stats.summary(), service.cfg, Path(args.out))
+        rec = service.records
+        write_run_report(service.world, rec.arrays(), service.frame_stats.summary(),
+                         service.control_stats.summary(), service.cfg, Path(args.out),
+                         rec.views, rec.maps)
     return int(code)
 
 
@@ -241,9 +248,11 @@ def cmd_warm_up(args) -> int:
     from .runtime.daemon import warm_kernels
     from .schema.daemon import load_daemon_config
 
+    from .core import jit
+
     took = warm_kernels(load_daemon_config(args.config, args.set or []))
     print(f"kernels for {args.config} loaded in {took:.1f} s "
-          f"(cache: {os.environ.get('NUMBA_CACHE_DIR') or 'next to the sources'})")
+          f"(cache: {jit.CACHE_DIR or 'next to the sources'})")
     return 0
 
 
@@ -282,6 +291,18 @@ def cmd_plot(args) -> int:
     for f in plot(Path(args.recording), Path(args.out)):
         print(f"wrote {f}")
     return 0
+
+
+def cmd_surface(args) -> int:
+    from .perception.commands import surface
+
+    return surface(args)
+
+
+def cmd_calibrate(args) -> int:
+    from .perception.commands import calibrate
+
+    return calibrate(args)
 
 
 # --------------------------------------------------------------------------- parser
@@ -364,6 +385,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the daemon to ask, when several answer for the robot")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_show_config)
+
+    c = sub.add_parser("surface", help="the object's surface in a camera image, in metres (sub-pixel)")
+    c.add_argument("image", metavar="IMAGE")
+    c.add_argument("--calib", required=True, metavar="FILE", help="calibration YAML (amsipd calibrate)")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_surface)
+
+    c = sub.add_parser("calibrate", help="camera calibration from a picture of a chessboard on the work plane")
+    c.add_argument("image", metavar="IMAGE")
+    c.add_argument("--pattern", required=True, metavar="chessboard:COLSxROWS:SQUARE_M",
+                   help="inner corners and square side (m), e.g. chessboard:9x6:0.025")
+    c.add_argument("--out", required=True, metavar="FILE", help="calibration YAML to write")
+    c.add_argument("--origin", choices=["image_centre", "board"], default="image_centre",
+                   help="camera-plane origin: under the image centre (default) or at the board's corner")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
 
     c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
     c.add_argument("recording", metavar="FILE.jsonl")

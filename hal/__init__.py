@@ -14,11 +14,12 @@ from .arm import (
     ArmDescription,
     ArmDriver,
     ArmInfo,
+    Clocked,
     JointState,
     Lifecycle,
     Placeable,
 )
-from .camera import CameraDriver, Frame
+from .camera import CameraDriver, Frame, ViewHint
 from .faults import (
     CommunicationTimeout,
     DriverConfigError,
@@ -31,8 +32,8 @@ from .registry import GROUP, available, load_driver
 
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
-    "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "JointState", "Lifecycle",
-    "Placeable", "CameraDriver", "Frame", "CommunicationTimeout", "DriverConfigError",
+    "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "Clocked", "JointState", "Lifecycle",
+    "Placeable", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver",
 ]

@@ -1,0 +1,155 @@
+"""ROS 2 topics over rmw_zenoh from an open Zenoh session: a node, a ``sensor_msgs/msg/JointState``
+publisher on ``/amsip/<robot>/joint_states`` and a ``geometry_msgs/msg/PoseStamped`` publisher on
+``/amsip/<robot>/hand_pose``, in the wire form of :mod:`amsipd.schema.ros2` (key expressions,
+liveliness tokens, CDR and the attachment rmw_zenoh subscribers require).
+
+The session is the caller's (the daemon shares its telemetry session, which follows
+:mod:`amsipd.schema.network`); :meth:`Ros2Publisher.close` undeclares what this object declared
+and leaves the session open. Call :meth:`publish` from the frame loop, never from the control
+thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..errors import AmsipError, ConfigError
+from ..schema import ros2 as R
+
+log = logging.getLogger("amsipd.ros2")
+
+ERROR_LOG_INTERVAL_S = 10.0
+
+
+def entity_gid(token_keyexpr: str) -> bytes:
+    """The GID rmw_zenoh derives from an entity's liveliness key expression (XXH3-128)."""
+    import xxhash
+
+    return R.gid_from_xxh3_128(xxhash.xxh3_128_intdigest(token_keyexpr.encode("utf-8")))
+
+
+@dataclass(frozen=True)
+class Ros2Topic:
+    """One declared topic: its data key expression, its liveliness token and its GID."""
+
+    topic: str
+    type_name: str
+    keyexpr: str
+    token: str
+    gid: bytes
+
+
+class Ros2Publisher:
+    """A ROS 2 node with the two publishers, on ``session`` (a :class:`zenoh.Session`).
+
+    :param session: an open Zenoh session (shared; not closed here).
+    :param robot_id: the daemon's robot id (``-`` becomes ``_`` in the ROS names).
+    :param joint_names: the arm's joint names, in order.
+    :param domain_id: ``ROS_DOMAIN_ID`` (0..232).
+    :param node_name: the ROS node's name (namespace ``/``).
+    :param frame_id: ``header.frame_id`` of both messages.
+    :param qos: the publishers' QoS as the liveliness token announces it (default: reliable,
+        volatile, keep last 10); samples are put with congestion control DROP either way, as
+        rmw_zenoh does for KEEP_LAST.
+    :param node_id: the node's id within the session (entity ids follow it); unique per session.
+    Raises ConfigError for a bad name or domain, AmsipError if Zenoh refuses a declaration.
+    """
+
+    def __init__(self, session: Any, robot_id: str, joint_names: Sequence[str], *,
+                 domain_id: int = 0, node_name: str = "amsipd", frame_id: str = "world",
+                 qos: R.Qos = R.Qos(), node_id: int = 0):
+        import zenoh
+
+        if not isinstance(domain_id, int) or not 0 <= domain_id <= 232:
+            raise ConfigError([f"<telemetry.ros2>: domain_id: {domain_id!r} "
+                               f"(allowed: an integer 0..232)"])
+        if not isinstance(node_name, str) or not R.is_ros_token(node_name):
+            raise ConfigError([f"<telemetry.ros2>: node_name: {node_name!r} is not a ROS node "
+                               f"name (allowed: letters, digits and _, not starting with a digit)"])
+        self.session = session
+        self.joint_names = [str(j) for j in joint_names]
+        self.frame_id = frame_id
+        self.errors = 0
+        self.closed = False
+        self._last_log = -float("inf")
+        self._lock = threading.Lock()
+        self._seq = {}
+        self.node = R.NodeInfo(domain_id, str(session.zid()), node_id, node_name)
+        self.node_token = R.node_token(self.node)
+        self.topics: dict[str, Ros2Topic] = {}
+        self._decl: list[Any] = []
+        self._pubs: dict[str, Any] = {}
+        specs = {"joint_states": (R.joint_states_topic(robot_id), R.JOINT_STATE),
+                 "hand_pose": (R.hand_pose_topic(robot_id), R.POSE_STAMPED)}
+        try:
+            self._decl.append(session.liveliness().declare_token(self.node_token))
+            for k, (name, (topic, type_name)) in enumerate(specs.items(), start=1):
+                token = R.entity_token(self.node, node_id + k, R.PUBLISHER, topic, type_name, qos)
+                t = Ros2Topic(topic, type_name, R.topic_keyexpr(domain_id, topic, type_name),
+                              token, entity_gid(token))
+                reliable = qos.reliability != R.RELIABILITY_BEST_EFFORT
+                pub = session.declare_publisher(
+                    t.keyexpr, congestion_control=zenoh.CongestionControl.DROP,
+                    reliability=(zenoh.Reliability.RELIABLE if reliable
+                                 else zenoh.Reliability.BEST_EFFORT))
+                self._decl.append(pub)
+                self._decl.append(session.liveliness().declare_token(token))
+                self.topics[name], self._pubs[name], self._seq[name] = t, pub, 1
+        except Exception as e:
+            self.close()
+            raise AmsipError(f"ros2: cannot declare the ROS 2 node {node_name!r} on the Zenoh "
+                             f"session: {e}") from None
+
+    def publish(self, q, qdot, hand_m, hand_orientation_xyzw=(0.0, 0.0, 0.0, 1.0),
+                stamp_ns: int | None = None) -> None:
+        """Put one JointState (position q rad, velocity qdot rad/s) and one PoseStamped (the
+        hand at ``hand_m``, 2 or 3 coordinates); never raises (errors are counted)."""
+        if self.closed:
+            return
+        try:
+            now = time.time_ns() if stamp_ns is None else int(stamp_ns)
+            js = R.cdr_joint_state(now, self.frame_id, self.joint_names, np.asarray(q, float),
+                                   np.asarray(qdot, float))
+            pose = R.cdr_pose_stamped(now, self.frame_id, hand_m, hand_orientation_xyzw)
+            self._put("joint_states", js, now)
+            self._put("hand_pose", pose, now)
+        except Exception as e:
+            self._error(f"publish: {e}")
+
+    def _put(self, name: str, payload: bytes, stamp_ns: int) -> None:
+        with self._lock:
+            seq = self._seq[name]
+            self._seq[name] = seq + 1
+        att = R.encode_attachment(seq, stamp_ns, self.topics[name].gid)
+        self._pubs[name].put(payload, attachment=att)
+
+    def _error(self, what: str) -> None:
+        self.errors += 1
+        now = time.monotonic()
+        if now - self._last_log >= ERROR_LOG_INTERVAL_S:
+            log.warning("ros2: %s; %d errors so far", what, self.errors)
+            self._last_log = now
+
+    def close(self) -> None:
+        """Undeclare the publishers and tokens (the session stays open); idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        decl, self._decl, self._pubs = self._decl, [], {}
+        for obj in reversed(decl):
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

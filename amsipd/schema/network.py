@@ -98,3 +98,20 @@ def session_config(mode: str, listen: list[str], connect: list[str]):
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     return conf
+
+
+ALLOWED_HOSTPORTS = "127.0.0.1:PORT, localhost:PORT, [::1]:PORT"
+
+
+def loopback_hostport(listen: Any, field: str = "telemetry.foxglove.listen",
+                      source: str = "<telemetry>") -> tuple[str, int]:
+    """(host, port) of a loopback ``HOST:PORT`` (a WebSocket server's address), by the same rule
+    as the Zenoh endpoints; raises ConfigError naming ``field`` otherwise (port 0: any free)."""
+    why = (f"{listen!r} is not a string" if not isinstance(listen, str)
+           else endpoint_problem("tcp/" + listen, listen=True))
+    if why is not None:
+        why = why.replace("'tcp/", "'").replace("an endpoint of the form PROTO/HOST:PORT",
+                                                 "of the form HOST:PORT")
+        raise ConfigError([f"{source}: {field}: {why} (allowed: {ALLOWED_HOSTPORTS})"])
+    host, port = listen.rsplit(":", 1)
+    return (host[1:-1] if host.startswith("[") else host), int(port)

@@ -1,0 +1,490 @@
+"""The Foxglove view: a live WebSocket server (``foxglove-sdk``) and/or an MCAP file with the
+channels of :mod:`amsipd.schema.viz`, logged from one call the frame loop makes per frame.
+
+- :class:`VizScene` is what changes only with the workpiece (object, bands, desired path);
+  :class:`VizFrame` is one frame's arrays (both arms' frame origins, r_d(t), r_d(t*), the
+  specified points and their band codes, q, qdot, the command). Planar arms (m = 2) are drawn in
+  the x-y plane at z = 0; spatial arms (m = 3) in 3D with the object's boxes.
+- :meth:`FoxgloveView.log_frame` builds the ``SceneUpdate`` and the two ``JointStates``, logs
+  them and the JSON payloads, and flushes the queued log lines. Call it from the frame loop's
+  telemetry stage, never from the control thread; it never raises (errors are counted).
+- A slow viewer loses data, not the daemon's time: each client has a bounded queue
+  (``backlog``) from which the oldest data message is dropped when it is full.
+- The MCAP writer uses lz4 chunks or none (zstd chunk writes stalled up to 3 ms).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..errors import AmsipError, ConfigError
+from ..schema import viz as V
+from ..schema.network import loopback_hostport
+from ..schema.telemetry import dumps
+
+log = logging.getLogger("amsipd.foxglove")
+
+DEFAULT_LISTEN = "127.0.0.1:8765"
+MCAP_COMPRESSIONS = ("lz4", "none")
+ERROR_LOG_INTERVAL_S = 10.0
+
+
+# -- geometry (numpy, no Foxglove types) ---------------------------------------------------------
+def band_codes(dist_m, dh_m: float, nk: int) -> np.ndarray:
+    """Band code per signed distance: 0 inside, k = 1..nk in band u_k, nk + 1 beyond."""
+    d = np.asarray(dist_m, float)
+    k = np.floor(d / dh_m).astype(np.int64)
+    # the quotient can round across a boundary (0.3 / 0.1 < 3): decide by the products, as the
+    # index's kernel does (amsipd.core.kernels._band)
+    k = np.where(d >= (k + 1) * dh_m, k + 1, np.where((k > 0) & (d < k * dh_m), k - 1, k))
+    return np.where(d < 0, 0, np.minimum(k + 1, nk + 1))
+
+
+def polygon_sdist(poly_m, pts_m) -> np.ndarray:
+    """Exact signed distance (m) of points (..., 2) to a simple polygon (k, 2): < 0 inside."""
+    poly = np.asarray(poly_m, float)
+    p = np.asarray(pts_m, float)[..., None, :]
+    a, b = poly, np.roll(poly, -1, axis=0)
+    e = b - a
+    w = p - a
+    t = np.clip((w * e).sum(-1) / (e * e).sum(-1), 0.0, 1.0)
+    d = np.sqrt(((w - t[..., None] * e) ** 2).sum(-1)).min(-1)
+    ay, by = a[:, 1], b[:, 1]
+    y, x = p[..., 1], p[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = a[:, 0] + (y - ay) * e[:, 0] / e[:, 1]
+    crosses = ((ay > y) != (by > y)) & (x < xc)
+    inside = crosses.sum(-1) % 2 == 1
+    return np.where(inside, -d, d)
+
+
+def boxes_sdist(boxes_m, pts_m) -> np.ndarray:
+    """Signed distance (m) of points (..., 3) to a union of axis-aligned boxes (B, 2, 3)."""
+    b = np.asarray(boxes_m, float)
+    p = np.asarray(pts_m, float)[..., None, :]
+    q = np.abs(p - b[:, :, :].mean(axis=1)) - (b[:, 1] - b[:, 0]) / 2
+    outside = np.sqrt((np.maximum(q, 0.0) ** 2).sum(-1))
+    return (outside + np.minimum(q.max(-1), 0.0)).min(-1)
+
+
+def contour_segments(x: np.ndarray, y: np.ndarray, f: np.ndarray, level: float) -> np.ndarray:
+    """Marching squares: the segments (S, 2, 2) where ``f`` (nx, ny) on the grid ``x`` (nx,) x
+    ``y`` (ny,) crosses ``level``, linearly interpolated along the cell edges."""
+    below = f < level
+    X, Y = np.meshgrid(x, y, indexing="ij")
+
+    def cross(i0, j0, i1, j1):  # crossing point and mask along the edge (i0,j0)-(i1,j1)
+        f0, f1 = f[i0, j0], f[i1, j1]
+        m = below[i0, j0] != below[i1, j1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(m, (level - f0) / (f1 - f0), 0.0)
+        pt = np.stack([X[i0, j0] + t * (X[i1, j1] - X[i0, j0]),
+                       Y[i0, j0] + t * (Y[i1, j1] - Y[i0, j0])], axis=-1)
+        return pt, m
+
+    s0, s1 = slice(0, -1), slice(1, None)
+    edges = [cross(s0, s0, s1, s0), cross(s0, s1, s1, s1),   # bottom, top
+             cross(s0, s0, s0, s1), cross(s1, s0, s1, s1)]   # left, right
+    pts = np.stack([e[0] for e in edges], axis=-2).reshape(-1, 4, 2)
+    mask = np.stack([e[1] for e in edges], axis=-1).reshape(-1, 4)
+    n = mask.sum(-1)
+    two = n == 2
+    order = np.argsort(~mask[two], axis=-1, kind="stable")[:, :2]
+    segs = [np.take_along_axis(pts[two], order[..., None], axis=1)]
+    four = n == 4
+    if four.any():  # saddle: bottom-left and top-right
+        segs += [pts[four][:, [0, 2]], pts[four][:, [1, 3]]]
+    return np.concatenate(segs, axis=0)
+
+
+def polygon_band_outlines(poly_m, dh_m: float, nk: int, cell_m: float | None = None) -> list:
+    """The outer boundaries of the bands u_1..u_nk of a polygon (at d = k dh), as segments
+    (S, 2, 2) per band, from the signed distance on a grid of ``cell_m`` (default dh / 5)."""
+    poly = np.asarray(poly_m, float)
+    h = dh_m / 5.0 if cell_m is None else cell_m
+    margin = nk * dh_m + 2 * h
+    lo, hi = poly.min(0) - margin, poly.max(0) + margin
+    x = np.arange(lo[0], hi[0] + h, h)
+    y = np.arange(lo[1], hi[1] + h, h)
+    X, Y = np.meshgrid(x, y, indexing="ij")
+    f = polygon_sdist(poly, np.stack([X, Y], -1))
+    return [contour_segments(x, y, f, k * dh_m) for k in range(1, nk + 1)]
+
+
+def _xyz(a) -> np.ndarray:
+    """(..., 2 or 3) -> (..., 3), planar coordinates at z = 0."""
+    a = np.asarray(a, float)
+    if a.shape[-1] == 3:
+        return a
+    return np.concatenate([a, np.zeros(a.shape[:-1] + (1,))], axis=-1)
+
+
+# -- what the caller passes ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class VizScene:
+    """What changes only with the workpiece: ``polygon_m`` (k, 2) or ``boxes_m`` (B, 2, 3)
+    (min, max corners), the band width ``dh_m`` and count ``nk`` (eqs. 9-10), the desired path's
+    vertices ``path_m`` (p, m) and a ``version`` (the workpiece's)."""
+
+    path_m: np.ndarray
+    dh_m: float
+    nk: int
+    polygon_m: np.ndarray | None = None
+    boxes_m: np.ndarray | None = None
+    version: int = 0
+
+    def __post_init__(self):
+        if (self.polygon_m is None) == (self.boxes_m is None):
+            raise ValueError("give exactly one of polygon_m, boxes_m")
+
+
+@dataclass(frozen=True)
+class VizFrame:
+    """One frame: frame origins (n+1, m) of the actual arm and of the imaginary arm at t* (or
+    None), r_d(t) and r_d(t*) (m,), the specified points (P, m) with their band codes (P,), the
+    actual q (rad) and qdot (rad/s), the command (rad/s) and q_d(t*) (rad) or None."""
+
+    actual_frames_m: np.ndarray
+    rd_t_m: np.ndarray
+    points_m: np.ndarray
+    point_bands: np.ndarray
+    q_rad: np.ndarray
+    qdot_rad_s: np.ndarray
+    command_rad_s: np.ndarray
+    imaginary_frames_m: np.ndarray | None = None
+    rd_tstar_m: np.ndarray | None = None
+    q_target_rad: np.ndarray | None = None
+
+
+def viz_scene(scene) -> VizScene:
+    """The :class:`VizScene` of an :class:`amsipd.core.model.SceneModel`."""
+    wp = scene.workpiece
+    planar = scene.path.vertices_m.shape[1] == 2
+    return VizScene(path_m=scene.path.vertices_m, dh_m=float(scene.dh_m), nk=len(scene.v),
+                    polygon_m=wp.polygon_m if planar else None,
+                    boxes_m=None if planar else wp.boxes_m, version=wp.version)
+
+
+def viz_frame(arm, scene, q, qdot, command, t_s: float, q_target=None) -> VizFrame:
+    """The :class:`VizFrame` of the actual arm at ``q`` and, with ``q_target``, the imaginary
+    arm at t* = t + preview (``arm``: an ArmModel, ``scene``: a SceneModel)."""
+    from ..core.kinematics import frames, specified_points
+
+    pts = specified_points(arm, q)
+    wp = scene.workpiece
+    d = polygon_sdist(wp.polygon_m, pts) if arm.m == 2 else boxes_sdist(wp.boxes_m, pts)
+    return VizFrame(
+        actual_frames_m=frames(arm, q), rd_t_m=scene.path.position(t_s), points_m=pts,
+        point_bands=band_codes(d, scene.dh_m, len(scene.v)), q_rad=np.asarray(q, float),
+        qdot_rad_s=np.asarray(qdot, float), command_rad_s=np.asarray(command, float),
+        imaginary_frames_m=None if q_target is None else frames(arm, q_target),
+        rd_tstar_m=scene.path.position(t_s + scene.preview_s),
+        q_target_rad=None if q_target is None else np.asarray(q_target, float))
+
+
+# -- Foxglove messages ---------------------------------------------------------------------------
+ACTUAL_RGBA = (0.15, 0.45, 0.95, 1.0)
+IMAGINARY_RGBA = (1.0, 0.55, 0.1, 0.55)
+OBJECT_RGBA = (0.35, 0.35, 0.38, 0.9)
+PATH_RGBA = (0.1, 0.7, 0.3, 1.0)
+RD_T_RGBA = (0.1, 0.8, 0.3, 1.0)
+RD_TSTAR_RGBA = (0.85, 0.2, 0.85, 1.0)
+INSIDE_RGBA = (0.5, 0.0, 0.0, 1.0)
+BEYOND_RGBA = (0.2, 0.75, 0.3, 1.0)
+
+
+def band_rgba(code: int, nk: int) -> tuple[float, float, float, float]:
+    """Colour of a band code: dark red inside, red (u_1) to yellow (u_nk), green beyond."""
+    if code <= 0:
+        return INSIDE_RGBA
+    if code > nk:
+        return BEYOND_RGBA
+    s = (code - 1) / max(nk - 1, 1)
+    return (1.0, 0.15 + 0.75 * s, 0.1, 1.0)
+
+
+class _Messages:
+    """Builds the SceneUpdate entities and JointStates from numpy arrays (foxglove.messages)."""
+
+    def __init__(self, joint_names: Sequence[str]):
+        import foxglove.messages as M
+
+        self.M = M
+        self.joint_names = [str(j) for j in joint_names]
+        self._colors: dict[tuple, Any] = {}
+        self._identity = M.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+        self._outlines: tuple = (None, [])
+
+    def color(self, rgba) -> Any:
+        c = self._colors.get(rgba)
+        if c is None:
+            c = self._colors[rgba] = self.M.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        return c
+
+    def pose(self, p=(0.0, 0.0, 0.0)) -> Any:
+        M = self.M
+        return M.Pose(position=M.Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                      orientation=self._identity)
+
+    def points(self, a) -> list:
+        P3 = self.M.Point3
+        return [P3(x=x, y=y, z=z) for x, y, z in _xyz(a).tolist()]
+
+    def spheres(self, centres, size_m: float, colors) -> list:
+        M = self.M
+        size = M.Vector3(x=size_m, y=size_m, z=size_m)
+        return [M.SpherePrimitive(pose=self.pose(c), size=size, color=col)
+                for c, col in zip(_xyz(centres).tolist(), colors)]
+
+    def line(self, pts, rgba, thickness_m: float, kind: str = "LineStrip") -> Any:
+        M = self.M
+        return M.LinePrimitive(type=getattr(M.LinePrimitiveLineType, kind), pose=self.pose(),
+                               thickness=thickness_m, points=self.points(pts),
+                               color=self.color(rgba))
+
+    def entity(self, entity_id: str, stamp, **prims) -> Any:
+        return self.M.SceneEntity(timestamp=stamp, frame_id=V.WORLD_FRAME, id=entity_id, **prims)
+
+    def arm(self, entity_id: str, frames_m, rgba, stamp) -> Any:
+        return self.entity(entity_id, stamp, lines=[self.line(frames_m, rgba, 0.025)],
+                           spheres=self.spheres(frames_m, 0.05, [self.color(rgba)] * len(frames_m)))
+
+    def outlines(self, scene: VizScene) -> list:
+        """The band outlines of the scene's polygon, computed once per scene."""
+        if self._outlines[0] is not scene:
+            self._outlines = (scene, polygon_band_outlines(scene.polygon_m, scene.dh_m, scene.nk))
+        return self._outlines[1]
+
+    def static_entities(self, scene: VizScene, stamp) -> list:
+        """The object with its bands and the desired path."""
+        M = self.M
+        if scene.polygon_m is not None:
+            lines = [self.line(scene.polygon_m, OBJECT_RGBA, 0.012, "LineLoop")]
+            for k, segs in enumerate(self.outlines(scene)):
+                rgba = band_rgba(k + 1, scene.nk)[:3] + (0.8,)
+                lines.append(self.line(segs.reshape(-1, 2), rgba, 0.004, "LineList"))
+            obj = self.entity("object", stamp, lines=lines)
+        else:
+            cubes = []
+            for lo, hi in np.asarray(scene.boxes_m, float).tolist():
+                lo, hi = np.array(lo), np.array(hi)
+                for k in range(scene.nk, -1, -1):  # the bands as boxes grown by k dh (outer bound)
+                    rgba = OBJECT_RGBA if k == 0 else band_rgba(k, scene.nk)[:3] + (0.07,)
+                    size = hi - lo + 2 * k * scene.dh_m
+                    cubes.append(M.CubePrimitive(
+                        pose=self.pose((lo + hi) / 2),
+                        size=M.Vector3(x=size[0], y=size[1], z=size[2]), color=self.color(rgba)))
+            obj = self.entity("object", stamp, cubes=cubes)
+        path = self.entity("path", stamp, lines=[self.line(scene.path_m, PATH_RGBA, 0.006)])
+        return [obj, path]
+
+    def frame_entities(self, f: VizFrame, nk: int, stamp) -> list:
+        """The actual and imaginary arms, r_d(t), r_d(t*) and the specified points."""
+        out = [self.arm("arm/actual", f.actual_frames_m, ACTUAL_RGBA, stamp)]
+        if f.imaginary_frames_m is not None:
+            out.append(self.arm("arm/imaginary", f.imaginary_frames_m, IMAGINARY_RGBA, stamp))
+        targets = [f.rd_t_m] + ([] if f.rd_tstar_m is None else [f.rd_tstar_m])
+        cols = [self.color(RD_T_RGBA), self.color(RD_TSTAR_RGBA)][:len(targets)]
+        out.append(self.entity("targets", stamp, spheres=self.spheres(np.array(targets), 0.04, cols)))
+        cols = [self.color(band_rgba(int(c), nk)) for c in np.asarray(f.point_bands).tolist()]
+        out.append(self.entity("points", stamp, spheres=self.spheres(f.points_m, 0.025, cols)))
+        return out
+
+    def joint_states(self, stamp, position, velocity) -> Any:
+        M = self.M
+        pos = [None] * len(self.joint_names) if position is None else np.asarray(position).tolist()
+        vel = np.asarray(velocity).tolist()
+        return M.JointStates(timestamp=stamp, joints=[
+            M.JointState(name=n, position=p, velocity=v)
+            for n, p, v in zip(self.joint_names, pos, vel)])
+
+
+# -- the view ------------------------------------------------------------------------------------
+class LogQueue(logging.Handler):
+    """A logging handler that only queues records (bounded; the oldest go first), so any thread
+    may log; :meth:`FoxgloveView.log_frame` drains the queue onto the Log channel."""
+
+    def __init__(self, maxlen: int = 256, level: int = logging.INFO):
+        super().__init__(level)
+        self.records: collections.deque = collections.deque(maxlen=maxlen)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
+_LEVELS = {logging.DEBUG: "Debug", logging.INFO: "Info", logging.WARNING: "Warning",
+           logging.ERROR: "Error", logging.CRITICAL: "Fatal"}
+
+
+@dataclass
+class ViewCounters:
+    frames: int = 0
+    errors: int = 0
+    log_lines: int = 0
+    last_error: str = ""
+    stage_s: dict = field(default_factory=dict)  # last frame: build, log
+
+
+class FoxgloveView:
+    """Foxglove channels on a context of their own, with a live server and/or an MCAP file.
+
+    :param joint_names: the arm's joint names (the JointStates' names).
+    :param scene: the static scene (:class:`VizScene`); replace with :meth:`set_scene`.
+    :param listen: ``HOST:PORT`` on the loopback for the live server (default
+        ``127.0.0.1:8765``; port 0 picks a free one), or None for no server.
+    :param mcap_path: a file to record into, or None; ``mcap_compression`` "lz4" or "none".
+    :param backlog: messages queued per viewer before the oldest data message is dropped.
+    :param static_every_n_frames: the object and path are sent again every N frames (a viewer
+        that connects later sees them within N frames), and whenever the scene changes.
+    Raises ConfigError for a listen address off the loopback or a bad compression, AmsipError if
+    the server cannot listen or the file cannot be created.
+    """
+
+    def __init__(self, joint_names: Sequence[str], scene: VizScene, *,
+                 listen: str | None = DEFAULT_LISTEN, mcap_path: str | None = None,
+                 mcap_compression: str = "lz4", name: str = "amsipd", backlog: int = 64,
+                 static_every_n_frames: int = 33, allow_overwrite: bool = False):
+        import foxglove
+        from foxglove.channels import JointStatesChannel, LogChannel, SceneUpdateChannel
+
+        hostport = None if listen is None else loopback_hostport(listen)
+        if mcap_compression not in MCAP_COMPRESSIONS:
+            raise ConfigError([f"<telemetry.foxglove>: mcap_compression: {mcap_compression!r} "
+                               f"(allowed: {', '.join(MCAP_COMPRESSIONS)}; zstd stalls writes)"])
+        self.msgs = _Messages(joint_names)
+        self.scene = scene
+        if scene.polygon_m is not None:
+            self.msgs.outlines(scene)  # once, at start-up
+        self.static_every = max(1, int(static_every_n_frames))
+        self.counters = ViewCounters()
+        self.log_queue = LogQueue()
+        self._lock = threading.Lock()
+        self._last_error_log = -float("inf")
+        self._static_due = True
+        self._static: tuple = (None, [])
+        self.closed = False
+        self.server = self.mcap = None
+        self.context = ctx = foxglove.Context()
+        self.scene_ch = SceneUpdateChannel(V.SCENE, context=ctx)
+        self.joints_ch = JointStatesChannel(V.JOINT_STATES, context=ctx)
+        self.command_ch = JointStatesChannel(V.JOINT_COMMAND, context=ctx)
+        self.log_ch = LogChannel(V.LOG, context=ctx)
+        self.json_ch = {topic: foxglove.Channel(topic, schema=schema, context=ctx)
+                        for topic, schema in V.JSON_SCHEMAS.items()}
+        try:
+            if mcap_path is not None:
+                self.mcap = foxglove.open_mcap(mcap_path, allow_overwrite=allow_overwrite,
+                                               context=ctx, writer_options=_mcap_options(mcap_compression))
+            if hostport is not None:
+                self.server = foxglove.start_server(name=name, host=hostport[0], port=hostport[1],
+                                                    context=ctx, message_backlog_size=int(backlog))
+        except Exception as e:
+            self.close()
+            raise AmsipError(f"foxglove: cannot start ({'listen ' + listen if listen else ''}"
+                             f"{' mcap ' + str(mcap_path) if mcap_path else ''}): {e} (is the "
+                             f"port taken or the file there? change telemetry.foxglove.listen)") from None
+
+    @property
+    def port(self) -> int | None:
+        """The live server's port (the one picked when listening on port 0)."""
+        return None if self.server is None else self.server.port
+
+    def set_scene(self, scene: VizScene) -> None:
+        """A new workpiece or path: the static entities go out with the next frame."""
+        if scene.polygon_m is not None:
+            self.msgs.outlines(scene)
+        self.scene = scene
+        self._static_due = True
+
+    def log_frame(self, frame: VizFrame, payloads: dict[str, dict] | None = None,
+                  log_time_ns: int | None = None) -> None:
+        """Log one frame: the scene, both JointStates, the JSON payloads (telemetry topic ->
+        payload, as :func:`amsipd.runtime.payloads.frame_payloads` returns) and the queued log
+        lines. Never raises."""
+        if self.closed:
+            return
+        try:
+            t0 = time.perf_counter()
+            now = time.time_ns() if log_time_ns is None else int(log_time_ns)
+            stamp = self.msgs.M.Timestamp(sec=now // 1_000_000_000, nsec=now % 1_000_000_000)
+            n = self.counters.frames
+            static = self._static_due or n % self.static_every == 0
+            entities = list(self._static_entities(stamp)) if static else []
+            entities += self.msgs.frame_entities(frame, self.scene.nk, stamp)
+            update = self.msgs.M.SceneUpdate(entities=entities)
+            joints = self.msgs.joint_states(stamp, frame.q_rad, frame.qdot_rad_s)
+            command = self.msgs.joint_states(stamp, frame.q_target_rad, frame.command_rad_s)
+            t1 = time.perf_counter()
+            self.scene_ch.log(update, log_time=now)
+            self.joints_ch.log(joints, log_time=now)
+            self.command_ch.log(command, log_time=now)
+            for topic, payload in (payloads or {}).items():
+                ch = self.json_ch.get(V.JSON_TOPIC_OF.get(topic, ""))
+                if ch is not None:
+                    ch.log(dumps(payload), log_time=now)
+            self._drain_log(now)
+            self._static_due = False
+            self.counters.frames = n + 1
+            self.counters.stage_s = {"build": t1 - t0, "log": time.perf_counter() - t1}
+        except Exception as e:
+            self._error(f"log_frame: {e}")
+
+    def _static_entities(self, stamp) -> list:
+        """The object and path entities, built once per scene (their stamp: the first send)."""
+        if self._static[0] is not self.scene:
+            self._static = (self.scene, self.msgs.static_entities(self.scene, stamp))
+        return self._static[1]
+
+    def _drain_log(self, now_ns: int) -> None:
+        M = self.msgs.M
+        q = self.log_queue.records
+        while q:
+            r = q.popleft()
+            ns = int(r.created * 1e9)
+            self.log_ch.log(M.Log(
+                timestamp=M.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000),
+                level=getattr(M.LogLevel, _LEVELS.get(r.levelno, "Unknown")),
+                message=r.getMessage(), name=r.name, file=r.pathname or "", line=r.lineno or 0),
+                log_time=now_ns)
+            self.counters.log_lines += 1
+
+    def _error(self, what: str) -> None:
+        self.counters.errors += 1
+        self.counters.last_error = what
+        now = time.monotonic()
+        if now - self._last_error_log >= ERROR_LOG_INTERVAL_S:
+            log.warning("foxglove: %s; %d errors so far", what, self.counters.errors)
+            self._last_error_log = now
+
+    def close(self) -> None:
+        """Stop the server and finish the MCAP file; idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        for what, obj, method in (("server", self.server, "stop"), ("mcap", self.mcap, "close")):
+            if obj is not None:
+                try:
+                    getattr(obj, method)()
+                except Exception as e:
+                    log.warning("foxglove: closing the %s: %s", what, e)
+        self.server = self.mcap = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _mcap_options(compression: str):
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    return MCAPWriteOptions(compression=MCAPCompression.Lz4 if compression == "lz4" else None,
+                            profile="")

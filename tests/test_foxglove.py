@@ -350,3 +350,39 @@ def test_port_taken_is_an_amsip_error(planar):
 def test_vizscene_needs_one_object():
     with pytest.raises(ValueError):
         VizScene(path_m=np.zeros((2, 2)), dh_m=0.1, nk=3)
+
+
+# -- layout --------------------------------------------------------------------------------------
+def test_layout_opens_on_the_3d_view_and_plots_fields_that_exist():
+    """config/foxglove/amsipd-layout.json is in the Foxglove app's export format (configById and a
+    split tree of panel ids, as foxglove-sdk's example layouts): every plotted path names a field
+    of our JSON schemas, so the layout cannot drift from the wire format."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "config" / "foxglove" / "amsipd-layout.json"
+    layout = json.loads(path.read_text())
+    assert {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"} <= set(layout)
+
+    def leaves(node):
+        if isinstance(node, str):
+            return [node]
+        assert set(node) >= {"first", "second", "direction"}
+        return leaves(node["first"]) + leaves(node["second"])
+
+    panels = leaves(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])
+    assert panels[0].startswith("3D!")
+    assert set(layout["configById"][panels[0]]["topics"]) == {V.SCENE}
+    plotted = {}
+    for pid in panels[1:]:
+        assert pid.startswith("Plot!")
+        for series in layout["configById"][pid]["paths"]:
+            topic, *fields = series["value"].split(".")
+            props = V.JSON_SCHEMAS[topic]["properties"]
+            for f in fields[:-1]:
+                props = props[f]["properties"]
+            assert fields[-1] in props, series["value"]
+            plotted.setdefault(pid, []).append(series["value"])
+    values = [v for vs in plotted.values() for v in vs]
+    assert "/amsip/index.actual.S" in values and "/amsip/index.actual.E" in values
+    assert "/amsip/timing.lateness_s" in values

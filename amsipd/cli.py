@@ -219,7 +219,8 @@ def cmd_run(args) -> int:
         cfg = load_daemon_config(args.config, args.set or [])
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
                           telemetry_factory=open_telemetry, keep_records=args.out is not None,
-                          progress=args.progress or sys.stderr.isatty())
+                          progress=args.progress or sys.stderr.isatty(),
+                          mcap_path=None if args.out is None else str(Path(args.out) / "run.mcap"))
     except ConfigError as e:
         for line in e.problems:
             log.error("%s", line)
@@ -352,7 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
                    help="stop S seconds after READY (default: run until SIGTERM/SIGINT)")
     c.add_argument("--out", default=None, metavar="DIR",
-                   help="at the end, write the run's log.csv, summary.json and figures here")
+                   help="write the run's MCAP (run.mcap) and, at the end, its log.csv, "
+                        "summary.json and figures here")
     c.add_argument("--progress", action="store_true", help="live progress line even when not a terminal")
     c.set_defaults(func=cmd_run)
 

@@ -30,6 +30,7 @@ from amsipd.runtime.foxglove_view import (  # noqa: E402
 SUBPROTOCOL = "foxglove.sdk.v1"
 ALL_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointStates",
               V.JOINT_COMMAND: "foxglove.JointStates", V.LOG: "foxglove.Log",
+              V.STATE: "amsipd.state",
               V.INDEX: "amsipd.index", V.OPTIMIZER: "amsipd.optimizer",
               V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status"}
 
@@ -38,7 +39,7 @@ def payloads(k: int, n: int) -> dict[str, dict]:
     """One frame's telemetry payloads in the form of amsipd.runtime.payloads.frame_payloads."""
     t = k / 33.0
     return {
-        "state": {"t": t, "q": [0.0] * n},  # not a Foxglove JSON channel: skipped
+        "state": {"t": t, "q": [0.0] * n, "hand": [1.0, 2.0]},
         "index": {"t": t, "actual": {"E": 4.0 + k, "U": -1.0, "S": 3.0 + k},
                   "imaginary": {"E": 5.0, "U": 0.0, "S": 5.0}},
         "optimizer": {"t": t, "generation": k, "best": 5.0, "mean": 4.0, "reachable": 0.9,
@@ -314,14 +315,16 @@ def test_pa10_scene_is_3d_with_boxes_and_bands(pa10):
         q = np.zeros(arm.n)
         f = viz_frame(arm, scene, q, q, q, 0.0)
         assert f.actual_frames_m.shape == (arm.n + 1, 3) and f.imaginary_frames_m is None
-        view.log_frame(f, None)
-        assert view.counters.errors == 0 and view.counters.frames == 1
+        view.log_frame(f, None)  # no server, no file: nothing is built
+        assert view.counters.errors == 0 and (view.counters.frames, view.counters.skipped) == (0, 1)
+        assert len(view.msgs.frame_entities(f, len(scene.v), None)) == 3
     finally:
         view.close()
 
 
-def test_log_lines_from_other_threads_are_queued_not_sent(planar, planar_frames):
-    view = FoxgloveView(joint_names(4), viz_scene(planar.scene), listen=None)
+def test_log_lines_from_other_threads_are_queued_not_sent(planar, planar_frames, tmp_path):
+    view = FoxgloveView(joint_names(4), viz_scene(planar.scene), listen=None,
+                        mcap_path=str(tmp_path / "x.mcap"))
     log = logging.getLogger("amsipd.test.threads")
     log.addHandler(view.log_queue)
     try:

@@ -41,6 +41,7 @@ from .realtime import apply_process_settings, freeze_garbage_collector
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
 from .telemetry import TelemetryStage
+from .viewing import ViewingStage
 from .timing import CycleStats
 from .worker import make_worker
 
@@ -105,7 +106,8 @@ class Service:
     def __init__(self, cfg: DaemonConfig, config_file: Path, sets: list[str],
                  duration_s: float | None = None, notifier: Notifier | None = None,
                  telemetry_factory=None, keep_records: bool = False, progress: bool = False,
-                 keep_samples_s: float = 600.0, install_signals: bool = True):
+                 keep_samples_s: float = 600.0, install_signals: bool = True,
+                 mcap_path: str | None = None):
         self.cfg = cfg
         self.config_file, self.sets = Path(config_file), list(sets)
         self.duration_s = duration_s
@@ -132,6 +134,8 @@ class Service:
         self.worker = None
         self.telemetry = None
         self.stage: TelemetryStage | None = None
+        self.mcap_path = mcap_path  # the run's MCAP file (amsipd run --out DIR: DIR/run.mcap)
+        self.viewing: ViewingStage | None = None
         self.control: ControlLoop | None = None
         self.frames: FrameLoop | None = None
         self.t_ready: float | None = None
@@ -211,6 +215,26 @@ class Service:
             except AmsipError as e:
                 log.error("telemetry did not start: %s", e)
                 return Exit.CONFIG
+        t = cfg.telemetry
+        if t.foxglove.enabled or t.ros2.enabled or self.mcap_path or t.mcap.path:
+            try:
+                self.viewing = ViewingStage(cfg, self.arm, self.world.scene, self._payloads,
+                                            session=getattr(self.telemetry, "session", None),
+                                            zid=getattr(self.telemetry, "zid", "0"),
+                                            mcap_path=self.mcap_path)
+            except ConfigError as e:
+                for line in e.problems:
+                    log.error("viewing did not start: %s", line)
+                return Exit.CONFIG
+            except AmsipError as e:
+                log.error("viewing did not start: %s", e)
+                return Exit.CONFIG
+            view = self.viewing.view
+            port = None if view is None else view.port
+            parts = [f"Foxglove on ws://{t.foxglove.listen.rsplit(':', 1)[0]}:{port}" if port else "",
+                     f"MCAP to {self.mcap_path or t.mcap.path}" if (self.mcap_path or t.mcap.path) else "",
+                     f"ROS 2 (domain {t.ros2.domain_id})" if t.ros2.enabled else ""]
+            log.info("viewing: %s", ", ".join(p for p in parts if p))
         return None
 
     def _build_loops(self) -> None:
@@ -231,7 +255,8 @@ class Service:
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
                                 self.records, lambda: self.fault, lambda: self.driver.state.value,
-                                lambda t, path: frame_targets(path, t, preview_s))
+                                lambda t, path: frame_targets(path, t, preview_s),
+                                viewing=self.viewing)
 
     def _payloads(self, view) -> dict[str, dict]:
         loop = self.cfg.loop
@@ -253,6 +278,8 @@ class Service:
         evaluate(self.arm, self.world.scene, q)
         evaluate(self.arm, ctl.scene, q)
         hand(self.arm, q)
+        if self.viewing is not None:
+            self.viewing.warm(q)
         self.worker.latest()  # a process worker's seqlock read kernel
 
     # ------------------------------------------------------------------ run
@@ -280,6 +307,8 @@ class Service:
             self._start_thread("camera", lambda: self.cam_thread.run(self.stop_event))
             if self.stage is not None:
                 self._start_thread("telemetry", lambda: self.stage.run(self.stop_event))
+            if self.viewing is not None:
+                self._start_thread("viewing", lambda: self.viewing.run(self.stop_event))
             self._start_thread("frames", lambda: self.frames.run(self.stop_event))
             self._supervise()
             return self.exit_code
@@ -361,6 +390,8 @@ class Service:
         self.notify.stopping()
         if self.stage is not None:
             self.stage.wake()
+        if self.viewing is not None:
+            self.viewing.wake()
         if self.camera is not None:  # a grab() that hangs returns once the camera is stopped
             bounded("camera stop", self.camera.stop, SHUTDOWN_S)
         t_end = time.monotonic() + JOIN_S
@@ -376,7 +407,9 @@ class Service:
                 log.error("driver %s: stop failed: %s", self.cfg.driver.name, e)
         if self.driver is not None:
             bounded("driver shutdown", self._shutdown_driver, SHUTDOWN_S)
-        for name, part, how in (("optimizer", self.worker, "stop"), ("telemetry", self.telemetry, "close")):
+        # the viewing before the telemetry: its ROS 2 node lives on the telemetry's session
+        for name, part, how in (("optimizer", self.worker, "stop"), ("viewing", self.viewing, "close"),
+                                ("telemetry", self.telemetry, "close")):
             if part is not None:
                 t = time.monotonic()
                 bounded(f"{name} shutdown", getattr(part, how), SHUTDOWN_S)

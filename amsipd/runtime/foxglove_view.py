@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -139,10 +138,33 @@ class VizScene:
     polygon_m: np.ndarray | None = None
     boxes_m: np.ndarray | None = None
     version: int = 0
+    # an object map instead (planar): its signed distance (nx, ny) m (< 0 inside) on cells of
+    # ``sdf_h_m`` from ``sdf_origin_m``, values off the map at ``sdf_far_m``
+    sdf_m: np.ndarray | None = None
+    sdf_origin_m: tuple = (0.0, 0.0)
+    sdf_h_m: float = 0.0
+    sdf_far_m: float = 0.0
 
     def __post_init__(self):
-        if (self.polygon_m is None) == (self.boxes_m is None):
-            raise ValueError("give exactly one of polygon_m, boxes_m")
+        if sum(a is not None for a in (self.polygon_m, self.boxes_m, self.sdf_m)) != 1:
+            raise ValueError("give exactly one of polygon_m, boxes_m, sdf_m")
+
+    @property
+    def planar(self) -> bool:
+        return self.boxes_m is None
+
+    def sdist(self, pts_m) -> np.ndarray:
+        """Signed distance (m) of points (..., m) to the object."""
+        if self.polygon_m is not None:
+            return polygon_sdist(self.polygon_m, pts_m)
+        if self.boxes_m is not None:
+            return boxes_sdist(self.boxes_m, pts_m)
+        p = np.asarray(pts_m, float)
+        ij = np.floor((p[..., :2] - np.asarray(self.sdf_origin_m)) / self.sdf_h_m).astype(np.int64)
+        nx, ny = self.sdf_m.shape
+        inside = (ij[..., 0] >= 0) & (ij[..., 0] < nx) & (ij[..., 1] >= 0) & (ij[..., 1] < ny)
+        d = self.sdf_m[np.clip(ij[..., 0], 0, nx - 1), np.clip(ij[..., 1], 0, ny - 1)]
+        return np.where(inside, d, self.sdf_far_m).astype(float)
 
 
 @dataclass(frozen=True)
@@ -163,29 +185,53 @@ class VizFrame:
     q_target_rad: np.ndarray | None = None
 
 
-def viz_scene(scene) -> VizScene:
-    """The :class:`VizScene` of an :class:`amsipd.core.model.SceneModel`."""
-    wp = scene.workpiece
-    planar = scene.path.vertices_m.shape[1] == 2
-    return VizScene(path_m=scene.path.vertices_m, dh_m=float(scene.dh_m), nk=len(scene.v),
-                    polygon_m=wp.polygon_m if planar else None,
-                    boxes_m=None if planar else wp.boxes_m, version=wp.version)
+MAP_DRAW_CELL_M = 0.02  # an object map is drawn (and its points' bands looked up) on this grid
 
 
-def viz_frame(arm, scene, q, qdot, command, t_s: float, q_target=None) -> VizFrame:
+def viz_scene(scene, workpiece=None, path=None) -> VizScene:
+    """The :class:`VizScene` of an :class:`amsipd.core.model.SceneModel`, around ``workpiece``
+    (default: the scene's) along ``path`` (a HandPath; default: the scene's). An object map
+    (a workpiece with a sampled distance field) is drawn from its field subsampled to cells of
+    about ``MAP_DRAW_CELL_M``."""
+    wp = scene.workpiece if workpiece is None else workpiece
+    path = scene.path if path is None else path
+    planar = path.vertices_m.shape[1] == 2
+    common = dict(path_m=path.vertices_m, dh_m=float(scene.dh_m), nk=len(scene.v),
+                  version=wp.version)
+    if not planar:
+        return VizScene(boxes_m=wp.boxes_m, **common)
+    if wp.sdf_m.size > 1 and wp.grid_h_m > 0:
+        step = max(1, int(round(MAP_DRAW_CELL_M / wp.grid_h_m)))
+        sdf = np.asarray(wp.sdf_m[::step, ::step], float)
+        h = wp.grid_h_m * step
+        origin = (wp.grid_origin_m[0] + (step - 1) * wp.grid_h_m / 2,
+                  wp.grid_origin_m[1] + (step - 1) * wp.grid_h_m / 2)
+        return VizScene(sdf_m=sdf, sdf_origin_m=origin, sdf_h_m=h, sdf_far_m=float(wp.sdf_far_m),
+                        **common)
+    return VizScene(polygon_m=wp.polygon_m, **common)
+
+
+def viz_frame(arm, scene, q, qdot, command, t_s: float, q_target=None, viz: VizScene | None = None,
+              path=None) -> VizFrame:
     """The :class:`VizFrame` of the actual arm at ``q`` and, with ``q_target``, the imaginary
-    arm at t* = t + preview (``arm``: an ArmModel, ``scene``: a SceneModel)."""
+    arm at t* = t + preview (``arm``: an ArmModel, ``scene``: a SceneModel; the points' bands
+    against ``viz``'s object if given, else the scene's; r_d along ``path``, default the
+    scene's)."""
     from ..core.kinematics import frames, specified_points
 
     pts = specified_points(arm, q)
-    wp = scene.workpiece
-    d = polygon_sdist(wp.polygon_m, pts) if arm.m == 2 else boxes_sdist(wp.boxes_m, pts)
+    path = scene.path if path is None else path
+    if viz is not None:
+        d = viz.sdist(pts)
+    else:
+        wp = scene.workpiece
+        d = polygon_sdist(wp.polygon_m, pts) if arm.m == 2 else boxes_sdist(wp.boxes_m, pts)
     return VizFrame(
-        actual_frames_m=frames(arm, q), rd_t_m=scene.path.position(t_s), points_m=pts,
+        actual_frames_m=frames(arm, q), rd_t_m=path.position(t_s), points_m=pts,
         point_bands=band_codes(d, scene.dh_m, len(scene.v)), q_rad=np.asarray(q, float),
         qdot_rad_s=np.asarray(qdot, float), command_rad_s=np.asarray(command, float),
         imaginary_frames_m=None if q_target is None else frames(arm, q_target),
-        rd_tstar_m=scene.path.position(t_s + scene.preview_s),
+        rd_tstar_m=path.position(t_s + scene.preview_s),
         q_target_rad=None if q_target is None else np.asarray(q_target, float))
 
 
@@ -198,6 +244,7 @@ RD_T_RGBA = (0.1, 0.8, 0.3, 1.0)
 RD_TSTAR_RGBA = (0.85, 0.2, 0.85, 1.0)
 INSIDE_RGBA = (0.5, 0.0, 0.0, 1.0)
 BEYOND_RGBA = (0.2, 0.75, 0.3, 1.0)
+SURFACE_RGBA = (1.0, 0.2, 0.1, 1.0)
 
 
 def band_rgba(code: int, nk: int) -> tuple[float, float, float, float]:
@@ -257,15 +304,31 @@ class _Messages:
                            spheres=self.spheres(frames_m, 0.05, [self.color(rgba)] * len(frames_m)))
 
     def outlines(self, scene: VizScene) -> list:
-        """The band outlines of the scene's polygon, computed once per scene."""
+        """The band outlines of a planar scene (a polygon's, or an object map's with the
+        object's own outline first), computed once per scene."""
         if self._outlines[0] is not scene:
-            self._outlines = (scene, polygon_band_outlines(scene.polygon_m, scene.dh_m, scene.nk))
+            if scene.polygon_m is not None:
+                segs = polygon_band_outlines(scene.polygon_m, scene.dh_m, scene.nk)
+            else:
+                nx, ny = scene.sdf_m.shape
+                x = scene.sdf_origin_m[0] + (np.arange(nx) + 0.5) * scene.sdf_h_m
+                y = scene.sdf_origin_m[1] + (np.arange(ny) + 0.5) * scene.sdf_h_m
+                segs = [contour_segments(x, y, scene.sdf_m, k * scene.dh_m)
+                        for k in range(0, scene.nk + 1)]
+            self._outlines = (scene, segs)
         return self._outlines[1]
 
     def static_entities(self, scene: VizScene, stamp) -> list:
         """The object with its bands and the desired path."""
         M = self.M
-        if scene.polygon_m is not None:
+        if scene.sdf_m is not None:
+            outline, *bands = self.outlines(scene)
+            lines = [self.line(outline.reshape(-1, 2), OBJECT_RGBA, 0.012, "LineList")]
+            for k, segs in enumerate(bands):
+                rgba = band_rgba(k + 1, scene.nk)[:3] + (0.8,)
+                lines.append(self.line(segs.reshape(-1, 2), rgba, 0.004, "LineList"))
+            obj = self.entity("object", stamp, lines=lines)
+        elif scene.polygon_m is not None:
             lines = [self.line(scene.polygon_m, OBJECT_RGBA, 0.012, "LineLoop")]
             for k, segs in enumerate(self.outlines(scene)):
                 rgba = band_rgba(k + 1, scene.nk)[:3] + (0.8,)
@@ -326,14 +389,44 @@ _LEVELS = {logging.DEBUG: "Debug", logging.INFO: "Info", logging.WARNING: "Warni
 @dataclass
 class ViewCounters:
     frames: int = 0
+    skipped: int = 0  # frames not built: no viewer subscribed and no file
+    images: int = 0
     errors: int = 0
     log_lines: int = 0
     last_error: str = ""
-    stage_s: dict = field(default_factory=dict)  # last frame: build, log
+    stage_s: dict = field(default_factory=dict)  # last frame: build, live, mcap, image
+
+
+class _Output:
+    """One sink's context with every channel on it: the live server's or the MCAP file's (two
+    contexts, so that each one's cost is measured on its own)."""
+
+    def __init__(self, name: str):
+        import foxglove
+        from foxglove.channels import (CompressedImageChannel, ImageAnnotationsChannel,
+                                       JointStatesChannel, LogChannel, SceneUpdateChannel)
+
+        self.name = name
+        self.context = ctx = foxglove.Context()
+        self.scene = SceneUpdateChannel(V.SCENE, context=ctx)
+        self.joints = JointStatesChannel(V.JOINT_STATES, context=ctx)
+        self.command = JointStatesChannel(V.JOINT_COMMAND, context=ctx)
+        self.log = LogChannel(V.LOG, context=ctx)
+        self.image = CompressedImageChannel(V.IMAGE, context=ctx)
+        self.surface = ImageAnnotationsChannel(V.IMAGE_SURFACE, context=ctx)
+        self.json = {topic: foxglove.Channel(topic, schema=schema, context=ctx)
+                     for topic, schema in V.JSON_SCHEMAS.items()}
+
+    def wants_frame(self) -> bool:
+        return any(ch.has_sinks() for ch in (self.scene, self.joints, self.command,
+                                             *self.json.values()))
+
+    def wants_image(self) -> bool:
+        return self.image.has_sinks() or self.surface.has_sinks()
 
 
 class FoxgloveView:
-    """Foxglove channels on a context of their own, with a live server and/or an MCAP file.
+    """Foxglove channels with a live server and/or an MCAP file (each on a context of its own).
 
     :param joint_names: the arm's joint names (the JointStates' names).
     :param scene: the static scene (:class:`VizScene`); replace with :meth:`set_scene`.
@@ -343,6 +436,7 @@ class FoxgloveView:
     :param backlog: messages queued per viewer before the oldest data message is dropped.
     :param static_every_n_frames: the object and path are sent again every N frames (a viewer
         that connects later sees them within N frames), and whenever the scene changes.
+    A frame that no viewer has subscribed to and no file records is not built at all.
     Raises ConfigError for a listen address off the loopback or a bad compression, AmsipError if
     the server cannot listen or the file cannot be created.
     """
@@ -352,7 +446,6 @@ class FoxgloveView:
                  mcap_compression: str = "lz4", name: str = "amsipd", backlog: int = 64,
                  static_every_n_frames: int = 33, allow_overwrite: bool = False):
         import foxglove
-        from foxglove.channels import JointStatesChannel, LogChannel, SceneUpdateChannel
 
         hostport = None if listen is None else loopback_hostport(listen)
         if mcap_compression not in MCAP_COMPRESSIONS:
@@ -360,31 +453,30 @@ class FoxgloveView:
                                f"(allowed: {', '.join(MCAP_COMPRESSIONS)}; zstd stalls writes)"])
         self.msgs = _Messages(joint_names)
         self.scene = scene
-        if scene.polygon_m is not None:
+        if scene.planar:
             self.msgs.outlines(scene)  # once, at start-up
         self.static_every = max(1, int(static_every_n_frames))
         self.counters = ViewCounters()
         self.log_queue = LogQueue()
-        self._lock = threading.Lock()
         self._last_error_log = -float("inf")
         self._static_due = True
         self._static: tuple = (None, [])
         self.closed = False
         self.server = self.mcap = None
-        self.context = ctx = foxglove.Context()
-        self.scene_ch = SceneUpdateChannel(V.SCENE, context=ctx)
-        self.joints_ch = JointStatesChannel(V.JOINT_STATES, context=ctx)
-        self.command_ch = JointStatesChannel(V.JOINT_COMMAND, context=ctx)
-        self.log_ch = LogChannel(V.LOG, context=ctx)
-        self.json_ch = {topic: foxglove.Channel(topic, schema=schema, context=ctx)
-                        for topic, schema in V.JSON_SCHEMAS.items()}
+        self.outputs: list[_Output] = []
         try:
             if mcap_path is not None:
+                out = _Output("mcap")
                 self.mcap = foxglove.open_mcap(mcap_path, allow_overwrite=allow_overwrite,
-                                               context=ctx, writer_options=_mcap_options(mcap_compression))
+                                               context=out.context,
+                                               writer_options=_mcap_options(mcap_compression))
+                self.outputs.append(out)
             if hostport is not None:
+                out = _Output("live")
                 self.server = foxglove.start_server(name=name, host=hostport[0], port=hostport[1],
-                                                    context=ctx, message_backlog_size=int(backlog))
+                                                    context=out.context,
+                                                    message_backlog_size=int(backlog))
+                self.outputs.append(out)
         except Exception as e:
             self.close()
             raise AmsipError(f"foxglove: cannot start ({'listen ' + listen if listen else ''}"
@@ -396,12 +488,22 @@ class FoxgloveView:
         """The live server's port (the one picked when listening on port 0)."""
         return None if self.server is None else self.server.port
 
+    def wants_frame(self) -> bool:
+        """Whether a frame would go anywhere (a subscribed viewer or the file)."""
+        return any(o.wants_frame() for o in self.outputs)
+
+    def wants_image(self) -> bool:
+        return any(o.wants_image() for o in self.outputs)
+
     def set_scene(self, scene: VizScene) -> None:
         """A new workpiece or path: the static entities go out with the next frame."""
-        if scene.polygon_m is not None:
+        if scene.planar:
             self.msgs.outlines(scene)
         self.scene = scene
         self._static_due = True
+
+    def _stamp(self, now_ns: int):
+        return self.msgs.M.Timestamp(sec=now_ns // 1_000_000_000, nsec=now_ns % 1_000_000_000)
 
     def log_frame(self, frame: VizFrame, payloads: dict[str, dict] | None = None,
                   log_time_ns: int | None = None) -> None:
@@ -411,9 +513,15 @@ class FoxgloveView:
         if self.closed:
             return
         try:
-            t0 = time.perf_counter()
+            outs = [o for o in self.outputs if o.wants_frame()]
             now = time.time_ns() if log_time_ns is None else int(log_time_ns)
-            stamp = self.msgs.M.Timestamp(sec=now // 1_000_000_000, nsec=now % 1_000_000_000)
+            if not outs:
+                self.counters.skipped += 1
+                for o in self.outputs:
+                    self._drain_log(o, now, keep=True)
+                return
+            t0 = time.perf_counter()
+            stamp = self._stamp(now)
             n = self.counters.frames
             static = self._static_due or n % self.static_every == 0
             entities = list(self._static_entities(stamp)) if static else []
@@ -421,20 +529,70 @@ class FoxgloveView:
             update = self.msgs.M.SceneUpdate(entities=entities)
             joints = self.msgs.joint_states(stamp, frame.q_rad, frame.qdot_rad_s)
             command = self.msgs.joint_states(stamp, frame.q_target_rad, frame.command_rad_s)
-            t1 = time.perf_counter()
-            self.scene_ch.log(update, log_time=now)
-            self.joints_ch.log(joints, log_time=now)
-            self.command_ch.log(command, log_time=now)
-            for topic, payload in (payloads or {}).items():
-                ch = self.json_ch.get(V.JSON_TOPIC_OF.get(topic, ""))
-                if ch is not None:
-                    ch.log(dumps(payload), log_time=now)
-            self._drain_log(now)
+            texts = [(V.JSON_TOPIC_OF.get(topic), dumps(payload))
+                     for topic, payload in (payloads or {}).items()]
+            stage = {"build": time.perf_counter() - t0}
+            records = self._take_log()
+            for o in outs:
+                t1 = time.perf_counter()
+                o.scene.log(update, log_time=now)
+                o.joints.log(joints, log_time=now)
+                o.command.log(command, log_time=now)
+                for topic, text in texts:
+                    ch = o.json.get(topic)
+                    if ch is not None:
+                        ch.log(text, log_time=now)
+                self._log_records(o, records, now)
+                stage[o.name] = time.perf_counter() - t1
             self._static_due = False
             self.counters.frames = n + 1
-            self.counters.stage_s = {"build": t1 - t0, "log": time.perf_counter() - t1}
+            self.counters.stage_s = stage
         except Exception as e:
             self._error(f"log_frame: {e}")
+
+    def log_image(self, image: np.ndarray, polylines_px=(), width_px: int = 320,
+                  log_time_ns: int | None = None, quality: int = 80) -> None:
+        """The camera's frame (grey or BGR uint8) as JPEG, downscaled to ``width_px``, and the
+        extracted surface (polylines in the image's pixels) as annotations on it. Never raises."""
+        if self.closed:
+            return
+        try:
+            outs = [o for o in self.outputs if o.wants_image()]
+            if not outs:
+                return
+            import cv2
+
+            t0 = time.perf_counter()
+            now = time.time_ns() if log_time_ns is None else int(log_time_ns)
+            stamp = self._stamp(now)
+            img = np.asarray(image)
+            scale = min(1.0, float(width_px) / img.shape[1])
+            if scale < 1.0:
+                img = cv2.resize(img, (int(round(img.shape[1] * scale)),
+                                       int(round(img.shape[0] * scale))),
+                                 interpolation=cv2.INTER_AREA)
+            ok, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+            if not ok:
+                raise ValueError("JPEG encoding failed")
+            M = self.msgs.M
+            msg = M.CompressedImage(timestamp=stamp, frame_id=V.CAMERA_FRAME, data=jpg.tobytes(),
+                                    format="jpeg")
+            colour = self.msgs.color(SURFACE_RGBA)
+            P2 = M.Point2
+            points = [M.PointsAnnotation(
+                timestamp=stamp, type=M.PointsAnnotationType.LineStrip,
+                points=[P2(x=float(x) * scale, y=float(y) * scale)
+                        for x, y in np.asarray(pl, float).reshape(-1, 2).tolist()],
+                outline_color=colour, thickness=2.0)
+                for pl in polylines_px if len(pl) >= 2]
+            ann = M.ImageAnnotations(points=points)
+            for o in outs:
+                o.image.log(msg, log_time=now)
+                o.surface.log(ann, log_time=now)
+            self.counters.images += 1
+            self.counters.stage_s = dict(self.counters.stage_s, image=time.perf_counter() - t0)
+        except Exception as e:
+            self._error(f"log_image: {e}")
 
     def _static_entities(self, stamp) -> list:
         """The object and path entities, built once per scene (their stamp: the first send)."""
@@ -442,13 +600,23 @@ class FoxgloveView:
             self._static = (self.scene, self.msgs.static_entities(self.scene, stamp))
         return self._static[1]
 
-    def _drain_log(self, now_ns: int) -> None:
-        M = self.msgs.M
+    def _take_log(self) -> list:
         q = self.log_queue.records
+        out = []
         while q:
-            r = q.popleft()
+            out.append(q.popleft())
+        return out
+
+    def _drain_log(self, o: _Output, now_ns: int, keep: bool = False) -> None:
+        """Log lines when no frame goes out: to a subscribed Log channel, else kept queued."""
+        if o.log.has_sinks():
+            self._log_records(o, self._take_log(), now_ns)
+
+    def _log_records(self, o: _Output, records: list, now_ns: int) -> None:
+        M = self.msgs.M
+        for r in records:
             ns = int(r.created * 1e9)
-            self.log_ch.log(M.Log(
+            o.log.log(M.Log(
                 timestamp=M.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000),
                 level=getattr(M.LogLevel, _LEVELS.get(r.levelno, "Unknown")),
                 message=r.getMessage(), name=r.name, file=r.pathname or "", line=r.lineno or 0),

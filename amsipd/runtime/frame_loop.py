@@ -72,12 +72,14 @@ class FrameLoop:
                  camera: CameraThread, worker: OptimizerWorker, control: ControlLoop,
                  frame_stats: CycleStats, telemetry: TelemetryStage | None = None,
                  records: FrameRecords | None = None, fault: Callable[[], str | None] = lambda: None,
-                 lifecycle: Callable[[], str] = lambda: "?", targets: Callable | None = None):
+                 lifecycle: Callable[[], str] = lambda: "?", targets: Callable | None = None,
+                 viewing=None):
         self.get_cfg, self.arm, self.scene = get_cfg, arm, scene
         self.camera, self.worker, self.control = camera, worker, control
         self.frame_stats = frame_stats
         self.stage_stats = {k: CycleStats(8192) for k in STAGES}
         self.telemetry, self.records = telemetry, records
+        self.viewing = viewing  # a ViewingStage (Foxglove, MCAP, ROS 2) or None
         self.fault, self.lifecycle, self.targets = fault, lifecycle, targets
         self.heartbeat_s = time.monotonic()
         self.started = False  # health() judges only a running part
@@ -155,12 +157,19 @@ class FrameLoop:
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
         t2 = clock()
         cfg = self.get_cfg()
-        if self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0:
+        publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
+        if publish or self.viewing is not None:
             ctl = self.control.controller.cfg
-            self.telemetry.offer(FrameView(s, res, idx, self.lifecycle(), self.fault(),
-                                           {"kp_per_s": ctl.kp_per_s, "kv_per_s": ctl.kv_per_s},
-                                           self.workpiece.version, self.camera.perception.status,
-                                           self.degraded, self.camera.perception.message))
+            view = FrameView(s, res, idx, self.lifecycle(), self.fault(),
+                             {"kp_per_s": ctl.kp_per_s, "kv_per_s": ctl.kv_per_s},
+                             self.workpiece.version, self.camera.perception.status,
+                             self.degraded, self.camera.perception.message,
+                             self.camera.latest, self.workpiece, self.control.path,
+                             self.path_version)
+            if publish:
+                self.telemetry.offer(view)
+            if self.viewing is not None:  # its own thread and slot: never waited for
+                self.viewing.offer(view)
         t3 = clock()
         st = self.stage_stats
         st["perception"].add(t1 - t0, 0.0)

@@ -4,6 +4,7 @@ from the frame's snapshots; no I/O here."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from ..core.index import IndexResult
 from ..core.kinematics import hand
@@ -27,6 +28,12 @@ class FrameView:
     camera_status: str = "ok"
     camera_degraded: bool = False
     camera_message: str = ""
+    # for the viewing stage: the newest perception result (its frame and extracted surface),
+    # the workpiece and the hand path in use with its version
+    perception: Any = None
+    workpiece: Any = None
+    path: HandPath | None = None
+    path_version: int = 0
 
 
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:

@@ -178,6 +178,19 @@ class Telemetry(_Base):
                 pass
 
 
+class Stamper(_Base):
+    """Stamps payloads as :class:`Telemetry` does (schema, robot_id, zid, seq per topic), for
+    the sinks that carry the same payloads elsewhere (the Foxglove JSON channels, MCAP)."""
+
+    def stamp(self, topic: str, payload: dict) -> dict:
+        if topic not in self.seq:
+            self.seq[topic] = 0
+        return self._stamp(topic, payload)
+
+    def close(self) -> None:
+        self.closed = True
+
+
 class NullTelemetry(_Base):
     """A stand-in with Telemetry's methods and no network: ``last[topic]`` is the last stamped
     payload, ``count[topic]`` how many were published."""
@@ -213,7 +226,10 @@ class NullTelemetry(_Base):
 def open_telemetry(cfg: DaemonConfig, effective_config: dict) -> Telemetry:
     """The daemon's telemetry session from its ``telemetry`` section."""
     t = cfg.telemetry
-    return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(t.connect),
+    connect = list(t.connect)
+    if t.ros2.enabled and t.ros2.router is not None and t.ros2.router not in connect:
+        connect.append(t.ros2.router)  # rmw_zenohd: ROS 2 tools see the topics through it
+    return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(connect),
                                        every_n_frames=t.every_n_frames), cfg.robot_id, effective_config)
 
 

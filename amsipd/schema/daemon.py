@@ -14,7 +14,7 @@ from pydantic import Field, field_validator, model_validator
 from ..errors import ConfigError
 from .loading import parse_yaml, read_yaml, validate
 from .models import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number
-from .network import ALLOWED_ENDPOINTS, endpoint_problem
+from .network import ALLOWED_ENDPOINTS, ALLOWED_HOSTPORTS, endpoint_problem, hostport_problem
 
 
 class DriverSection(Strict):
@@ -117,12 +117,83 @@ class RealtimeSection(Strict):
     switch_interval_s: number(gt=0, le=0.1) = 0.0005
 
 
+# rmw_zenohd, the router every ROS 2 host with rmw_zenoh runs, listens on port 7447 (on every
+# interface: rmw_zenoh_cpp/config/DEFAULT_RMW_ZENOH_ROUTER_CONFIG.json5, "listen" endpoints
+# "tcp/[::]:7447"), the same port as our own telemetry default: with ROS 2 on, the daemon
+# connects to the router there and its own listen endpoint must be another port.
+RMW_ZENOH_ROUTER = "tcp/127.0.0.1:7447"
+
+
+class FoxgloveSection(Strict):
+    """The live Foxglove view (foxglove-sdk's WebSocket server, README "Foxglove, MCAP and ROS 2")."""
+
+    enabled: bool = False
+    listen: str = "127.0.0.1:8765"  # HOST:PORT on the loopback (port 0: any free one)
+    backlog: Annotated[int, Field(ge=4, le=100000)] = 64  # per viewer; the oldest are dropped
+    image_every_n_frames: Annotated[int, Field(ge=1, le=1000)] = 3  # the camera image at 11 Hz
+    image_width_px: Annotated[int, Field(ge=16, le=4096)] = 320  # downscaled to this width
+
+    @field_validator("listen")
+    @classmethod
+    def _loopback(cls, v: str) -> str:
+        why = hostport_problem(v)
+        if why is not None:
+            raise ValueError(f"{why}: the viewer stays on the loopback (allowed: {ALLOWED_HOSTPORTS})")
+        return v
+
+
+class McapSection(Strict):
+    """The daemon's own MCAP recording of the Foxglove channels (``amsipd run --out DIR`` sets
+    ``path`` to ``DIR/run.mcap``)."""
+
+    path: str | None = None
+    compression: Literal["lz4", "none"] = "lz4"  # zstd chunk writes stalled up to 3 ms
+
+
+class Ros2Section(Strict):
+    """ROS 2 topics over rmw_zenoh on the daemon's own Zenoh session."""
+
+    enabled: bool = False
+    domain_id: Annotated[int, Field(ge=0, le=232)] = 0
+    node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "amsipd"
+    router: str | None = RMW_ZENOH_ROUTER  # rmw_zenohd to connect to (null: none)
+
+    @field_validator("router")
+    @classmethod
+    def _loopback(cls, v: str | None) -> str | None:
+        why = None if v is None else endpoint_problem(v, listen=False)
+        if why is not None:
+            raise ValueError(f"{why}: telemetry stays on the loopback (allowed: {ALLOWED_ENDPOINTS})")
+        return v
+
+
 class TelemetrySection(Strict):
     enabled: bool = True
     mode: Literal["peer", "client"] = "peer"
     listen: list[str] = ["tcp/127.0.0.1:7447"]
     connect: list[str] = []
     every_n_frames: Annotated[int, Field(ge=1, le=1000)] = 1
+    foxglove: FoxgloveSection = FoxgloveSection()
+    mcap: McapSection = McapSection()
+    ros2: Ros2Section = Ros2Section()
+
+    @model_validator(mode="after")
+    def _ros2_fits(self) -> "TelemetrySection":
+        if not self.ros2.enabled:
+            return self
+        if not self.enabled:
+            raise FieldProblem("ros2.enabled", "ROS 2 publishes on the daemon's Zenoh session, "
+                               "which telemetry.enabled = false turns off (allowed: false, or "
+                               "telemetry.enabled = true)")
+        router = self.ros2.router
+        port = None if router is None else router.rsplit(":", 1)[1]
+        for i, e in enumerate(self.listen):
+            if port is not None and e.rsplit(":", 1)[1] == port:
+                raise FieldProblem(f"listen.{i}", f"{e!r} takes the port of rmw_zenohd "
+                                   f"(telemetry.ros2.router {router}), which the daemon connects "
+                                   f"to with ROS 2 on (allowed: another port, e.g. "
+                                   f"tcp/127.0.0.1:7448)")
+        return self
 
     @field_validator("listen", "connect")
     @classmethod

@@ -106,15 +106,22 @@ def session_config(mode: str, listen: list[str], connect: list[str]):
 ALLOWED_HOSTPORTS = "127.0.0.1:PORT, localhost:PORT, [::1]:PORT"
 
 
+def hostport_problem(listen: Any) -> str | None:
+    """Why ``listen`` is not a loopback ``HOST:PORT`` (by the rule of the Zenoh endpoints), or None."""
+    why = (f"{listen!r} is not a string" if not isinstance(listen, str)
+           else endpoint_problem("tcp/" + listen, listen=True))
+    if why is None:
+        return None
+    return why.replace("'tcp/", "'").replace("an endpoint of the form PROTO/HOST:PORT",
+                                             "of the form HOST:PORT")
+
+
 def loopback_hostport(listen: Any, field: str = "telemetry.foxglove.listen",
                       source: str = "<telemetry>") -> tuple[str, int]:
     """(host, port) of a loopback ``HOST:PORT`` (a WebSocket server's address), by the same rule
     as the Zenoh endpoints; raises ConfigError naming ``field`` otherwise (port 0: any free)."""
-    why = (f"{listen!r} is not a string" if not isinstance(listen, str)
-           else endpoint_problem("tcp/" + listen, listen=True))
+    why = hostport_problem(listen)
     if why is not None:
-        why = why.replace("'tcp/", "'").replace("an endpoint of the form PROTO/HOST:PORT",
-                                                 "of the form HOST:PORT")
         raise ConfigError([f"{source}: {field}: {why} (allowed: {ALLOWED_HOSTPORTS})"])
     host, port = listen.rsplit(":", 1)
     return (host[1:-1] if host.startswith("[") else host), int(port)

@@ -262,9 +262,10 @@ def cmd_watch(args) -> int:
 def cmd_record(args) -> int:
     from .clients.record import record
 
-    n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration,
-               zid=args.zid)
-    print(f"recorded {n} samples to {args.out}")
+    outs = [Path(o) for o in args.out]
+    n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
+               zid=args.zid, compression=args.compression)
+    print(f"recorded {n} samples to {', '.join(map(str, outs))}")
     return 0
 
 
@@ -364,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_warm_up)
 
     for name, helptext in (("watch", "live terminal view of a running daemon's telemetry"),
-                           ("record", "record a daemon's telemetry to JSON lines")):
+                           ("record", "record a daemon's telemetry to JSON lines or MCAP")):
         c = sub.add_parser(name, help=helptext)
         c.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
         c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
@@ -372,7 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--zid", default=None, metavar="ZENOH_ID",
                        help="follow the daemon with this Zenoh id (default: the first one seen)")
         if name == "record":
-            c.add_argument("--out", required=True, metavar="FILE.jsonl")
+            c.add_argument("--out", required=True, action="append", metavar="FILE.jsonl|FILE.mcap",
+                           help="JSON lines, or MCAP for a name ending in .mcap (repeatable: "
+                                "every file gets the same samples)")
+            c.add_argument("--compression", choices=("lz4", "none"), default="lz4",
+                           help="MCAP chunk compression (zstd stalled writes: not offered)")
         c.set_defaults(func=cmd_watch if name == "watch" else cmd_record)
 
     c = sub.add_parser("show-config", help="the effective configuration of a running daemon")
@@ -400,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
-    c.add_argument("recording", metavar="FILE.jsonl")
+    c.add_argument("recording", metavar="FILE.jsonl|FILE.mcap")
     c.add_argument("--out", required=True, metavar="DIR")
     c.set_defaults(func=cmd_plot)
     return p

@@ -1,4 +1,6 @@
-"""``amsipd plot``: the Figs. 11/15-style figures of a recording."""
+"""``amsipd plot``: the Figs. 11/15-style figures of a recording, JSON lines (``amsipd record``)
+or MCAP (``amsipd record --out x.mcap``, or the ``run.mcap`` of ``amsipd run --out DIR``): the
+MCAP file's JSON channels carry the same payloads, so both give the same figures."""
 
 from __future__ import annotations
 
@@ -14,6 +16,37 @@ from .session import Follower
 
 
 DPI = 90
+MCAP_MAGIC = b"\x89MCAP"
+
+
+def _mcap_lines(recording: Path):
+    """(key, received_t, payload) of the JSON telemetry channels of an MCAP file (the channels
+    of :mod:`amsipd.schema.viz`; the log time is the receive time)."""
+    from mcap.reader import make_reader
+
+    from ..schema.telemetry import key
+    from ..schema.viz import TELEMETRY_TOPIC_OF
+
+    with open(recording, "rb") as f:
+        reader = make_reader(f)
+        for _, channel, message in reader.iter_messages(topics=list(TELEMETRY_TOPIC_OF)):
+            topic = TELEMETRY_TOPIC_OF[channel.topic]
+            try:
+                payload = json.loads(message.data)
+            except ValueError:
+                yield None, None, None
+                continue
+            robot = payload.get("robot_id") if isinstance(payload, dict) else None
+            yield key(robot if isinstance(robot, str) else "?", topic), \
+                message.log_time / 1e9, payload
+
+
+def _is_mcap(recording: Path) -> bool:
+    try:
+        with open(recording, "rb") as f:
+            return f.read(5) == MCAP_MAGIC
+    except OSError:
+        return False
 
 
 def read_recording(recording: Path, note: Callable[[str], None] | None = None) -> list[dict]:
@@ -22,6 +55,8 @@ def read_recording(recording: Path, note: Callable[[str], None] | None = None) -
     and counted (``note`` gets one line with the counts and the first bad line). AmsipError for
     a file that cannot be read or holds no valid record."""
     recording = Path(recording)
+    if _is_mcap(recording):
+        return _read_mcap(recording, note)
     try:
         text = recording.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -61,6 +96,29 @@ def read_recording(recording: Path, note: Callable[[str], None] | None = None) -
     return records
 
 
+def _read_mcap(recording: Path, note) -> list[dict]:
+    records, bad = [], collections.Counter()
+    follow = Follower()
+    try:
+        for k, rt, payload in _mcap_lines(recording):
+            if k is None:
+                bad["not JSON"] += 1
+            elif not follow.accept(k, payload):
+                bad["another session or not of our schema"] += 1
+            else:
+                records.append({"key": k, "received_t": rt, "payload": payload})
+    except Exception as e:  # a truncated or foreign file
+        raise AmsipError(f"{recording}: cannot read the MCAP recording: {e}") from None
+    if bad:
+        counts = ", ".join(f"{n} {why}" for why, n in bad.items())
+        (note or (lambda m: print(m, file=sys.stderr)))(
+            f"{recording}: skipped {sum(bad.values())} messages ({counts})")
+    if not records:
+        raise AmsipError(f"{recording}: no telemetry message in it (an MCAP recording of amsipd "
+                         f"has JSON channels /amsip/index, /amsip/state, ...)")
+    return records
+
+
 def _series(records: list[dict], t0: float) -> tuple[list[float], list[dict], str]:
     """Times and payloads of one (robot, topic): the controller's t if every sample has it,
     else the receive time from the first sample."""
@@ -83,12 +141,13 @@ def _pairs(ts, payloads, get) -> tuple[list[float], list[float]]:
     return xs, ys
 
 
-def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None = None
-         ) -> list[Path]:
+def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None = None,
+         series: dict | None = None) -> list[Path]:
     """``fig_index.png`` (S and E of the imaginary and actual arm over time, the Figs. 11/15
     analogue), ``fig_timing.png`` (period, wake-up lateness, lateness histogram) and
-    ``fig_state.png`` (hand vs desired hand, tracking error) from a recording; a figure whose
-    topic is missing is skipped with a message (to stderr or ``note``). Returns the files."""
+    ``fig_state.png`` (hand vs desired hand, tracking error) from a recording (JSONL or MCAP);
+    a figure whose topic is missing is skipped with a message (to stderr or ``note``). Returns
+    the files; ``series`` (a dict) gets the data each curve is drawn from, by figure and label."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,6 +163,10 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
         by[topic_of(r["key"])].append(r)
     robots = sorted({rb for rb, _ in by})
     out_dir.mkdir(parents=True, exist_ok=True)
+    series = {} if series is None else series
+
+    def keep(fig_name: str, what: str, *arrays) -> None:
+        series[(fig_name, what)] = tuple(np.asarray(a, float) for a in arrays)
     written: list[Path] = []
 
     def label(robot: str, what: str) -> str:
@@ -146,6 +209,7 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
                     x, y = _pairs(ts, ps, lambda p: p[arm][c])
                     if x:
                         ax.plot(x, y, style, label=label(rb, f"{arm} arm"))
+                        keep("fig_index.png", f"{rb} {arm} {c}", x, y)
                         drawn += 1
         a_s.set_ylabel("S (AMSIP)")
         a_e.set_ylabel("E")
@@ -166,11 +230,13 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
             x, y = _pairs(ts, ps, lambda p: p["period_s"])
             if x:
                 a_p.plot(x, 1e3 * np.asarray(y), lw=0.8, label=label(rb, "period"))
+                keep("fig_timing.png", f"{rb} period", x, y)
                 drawn += 1
             x, y = _pairs(ts, ps, lambda p: p["lateness_s"])
             if x:
                 ms = 1e3 * np.asarray(y)
                 a_l.plot(x, ms, lw=0.8, label=label(rb, "wake-up lateness"))
+                keep("fig_timing.png", f"{rb} lateness", x, y)
                 a_h.hist(ms, bins=min(60, max(5, len(ms) // 5)), alpha=0.7,
                          label=label(rb, f"p99 {np.percentile(ms, 99):.3f} ms, max "
                                          f"{ms.max():.3f} ms"))
@@ -212,6 +278,7 @@ def plot(recording: Path, out_dir: Path, *, note: Callable[[str], None] | None =
                 a_h.plot(t, hd[:, i], "--", color=line.get_color(),
                          label=label(rb, f"desired {c}"))
             a_e.plot(t, 1e3 * np.linalg.norm(h - hd, axis=1), label=label(rb, "|hand - desired|"))
+            keep("fig_state.png", f"{rb} hand", t, h, hd)
             a_e.set_xlabel(xl)
             drawn += 1
         a_h.set_ylabel("hand position [m]")

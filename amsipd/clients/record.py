@@ -1,8 +1,18 @@
-"""``amsipd record``: a daemon's telemetry to JSON lines."""
+"""``amsipd record``: a daemon's telemetry to JSON lines and/or MCAP (``--out`` ending in
+``.mcap``; repeatable, every file gets the same samples).
+
+The MCAP file has the Foxglove view's channels (:mod:`amsipd.schema.viz`) made from the Zenoh
+telemetry: the JSON channels carry each payload as it arrived; every ``state`` sample also gives
+a ``SceneUpdate`` (both arms, the object and its bands, path, targets, points) and the two
+``JointStates``, drawn with the arm and scene of the daemon's effective configuration (its
+config queryable). The scene is the scene file's: an object map the daemon's camera built is not
+in the telemetry (the daemon's own ``run.mcap`` has it, and the camera image and log lines).
+"""
 
 from __future__ import annotations
 
 import json
+import logging
 import sys
 import threading
 import time
@@ -12,27 +22,142 @@ from typing import TextIO
 from ..errors import AmsipError
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import topic_of
-from .session import Follower, Rates, alive_of, subscription, until_stopped
+from .session import Follower, Rates, alive_of, query_config, subscription, until_stopped
+
+log = logging.getLogger("amsipd.record")
 
 
-def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("telemetry.jsonl"),
+class JsonlSink:
+    """``{"key", "received_t", "payload"}`` per line."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.fh = open(out, "w", encoding="utf-8")
+
+    def write(self, k: str, rt: float, payload: dict) -> None:
+        self.fh.write(json.dumps({"key": k, "received_t": rt, "payload": payload},
+                                 separators=(",", ":")) + "\n")
+
+    def flush(self) -> None:
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+class McapSink:
+    """The Foxglove channels from the telemetry (lz4 chunks or none). ``config`` gives the
+    daemon's effective configuration (called once, at the first sample), for the arm and
+    scene; without one only the JSON channels are written."""
+
+    def __init__(self, out: Path, compression: str = "lz4"):
+        self.out, self.compression = out, compression
+        self.view = None
+        self.world = None
+        self.q_target = None
+        self.frames = 0
+        self.open_view(None)
+
+    def open_view(self, world) -> None:
+        from ..runtime.foxglove_view import FoxgloveView, viz_scene
+
+        if world is None:
+            # JSON channels first; the scene and joints once the configuration is known
+            self.view = FoxgloveView([], _placeholder_scene(), listen=None, mcap_path=str(self.out),
+                                     mcap_compression=self.compression, allow_overwrite=True)
+            return
+        self.world = world
+        self.view.msgs.joint_names = [f"joint_{k + 1}" for k in range(world.arm.n)]
+        self.view.set_scene(viz_scene(world.scene))
+
+    def write(self, k: str, rt: float, payload: dict) -> None:
+        if alive_of(k) is not None:
+            return
+        topic = topic_of(k)[1]
+        now = int(round(rt * 1e9))
+        if topic == "optimizer" and isinstance(payload.get("q_target"), list):
+            self.q_target = payload["q_target"]
+        if topic == "state" and self.world is not None:
+            self._frame(payload, now)
+        self.view.log_json(topic, payload, now)
+
+    def _frame(self, p: dict, now_ns: int) -> None:
+        import numpy as np
+
+        from ..runtime.foxglove_view import viz_frame
+
+        arm, scene = self.world.arm, self.world.scene
+        try:
+            q = np.asarray(p["q"], float)
+            qdot = np.asarray(p.get("qdot", np.zeros(arm.n)), float)
+            cmd = np.asarray(p.get("command", np.zeros(arm.n)), float)
+            if q.shape != (arm.n,) or qdot.shape != q.shape or cmd.shape != q.shape:
+                return
+            qt = None if self.q_target is None or len(self.q_target) != arm.n else \
+                np.asarray(self.q_target, float)
+            frame = viz_frame(arm, scene, q, qdot, cmd, float(p["t"]), q_target=qt,
+                              viz=self.view.scene)
+        except (KeyError, TypeError, ValueError):
+            return
+        self.view.log_frame(frame, None, log_time_ns=now_ns)
+        self.frames += 1
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.view.close()
+
+
+def _placeholder_scene():
+    import numpy as np
+
+    from ..runtime.foxglove_view import VizScene
+
+    return VizScene(path_m=np.zeros((2, 2)), dh_m=0.1, nk=1, polygon_m=np.array(
+        [[0.0, 0.0], [1e-3, 0.0], [0.0, 1e-3]]))
+
+
+def _world_of(session, robot: str, zid: str):
+    """The world (arm, scene) of the daemon ``zid`` of ``robot`` from its config queryable."""
+    from ..core.world import load_world
+
+    _, conf = query_config(session, robot, zid)
+    return load_world(conf["daemon"]["scene"])
+
+
+def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetry.jsonl"),
            duration_s: float | None = None, stop_event: threading.Event | None = None, *,
-           mode: str = "client", progress: TextIO | None = None, zid: str | None = None) -> int:
+           mode: str = "client", progress: TextIO | None = None, zid: str | None = None,
+           compression: str = "lz4") -> int:
     """Write the samples of one daemon per robot under ``amsip/<robot>/**`` (and its liveliness
     changes, payload ``{"alive": bool}``) to ``out`` as JSON lines ``{"key", "received_t",
     "payload"}`` until ``duration_s`` passes, ``stop_event`` is set or Ctrl-C; returns the number
     of lines written. The daemon followed is the one with Zenoh id ``zid``, or the first seen
     (:class:`Follower`); what others publish there is counted and reported, not written. A
     progress line (count, rate per topic) goes to stderr (or ``progress``) every second when
-    that is a terminal."""
-    out = Path(out)
+    that is a terminal.
+
+    ``out`` is a path or a list of paths: one ending in ``.mcap`` gets MCAP (``compression``
+    "lz4" or "none"), any other JSON lines; each gets every sample."""
+    outs = [Path(o) for o in (out if isinstance(out, (list, tuple)) else [out])]
+    out = outs[0]
     progress = sys.stderr if progress is None else progress
     show = bool(getattr(progress, "isatty", lambda: False)())
+    sinks: list = []
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fh = open(out, "w", encoding="utf-8")
+        for o in outs:
+            o.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(McapSink(o, compression) if o.suffix == ".mcap" else JsonlSink(o))
     except OSError as e:
-        raise AmsipError(f"{out}: cannot write the recording: {e.strerror}") from None
+        for sk in sinks:
+            sk.close()
+        raise AmsipError(f"{o}: cannot write the recording: {e.strerror}") from None
+    except AmsipError:
+        for sk in sinks:
+            sk.close()
+        raise
+    mcaps = [sk for sk in sinks if isinstance(sk, McapSink)]
     n = 0
     rates = Rates()
     follow = Follower(zid)
@@ -42,11 +167,29 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("
         for k, rt, payload in col.drain():
             if not follow.accept(k, payload):
                 continue
-            fh.write(json.dumps({"key": k, "received_t": rt, "payload": payload},
-                                separators=(",", ":")) + "\n")
+            if mcaps and mcaps[0].world is None and follow.zids:
+                _configure(col, k)
+            for sk in sinks:
+                sk.write(k, rt, payload)
             n += 1
             if show and alive_of(k) is None:
                 rates.add(topic_of(k)[1], rt)
+
+    asked: set = set()
+
+    def _configure(col, k: str) -> None:
+        robot_id = topic_of(k)[0] if alive_of(k) is None else alive_of(k)[0]
+        if robot_id in asked or robot_id not in follow.zids:
+            return
+        asked.add(robot_id)
+        try:
+            world = _world_of(col.session, robot_id, follow.zids[robot_id])
+        except Exception as e:  # the JSON channels are still written
+            progress.write(f"amsipd record: no scene in the MCAP file: the daemon's configuration "
+                           f"could not be had ({e})\n")
+            return
+        for sk in mcaps:
+            sk.open_view(world)
 
     try:
         with subscription(connect, robot, mode) as col:
@@ -54,7 +197,8 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("
             for now in until_stopped(duration_s, stop_event, 0.02):
                 write_pending(col)
                 if now - last_flush >= 0.5:
-                    fh.flush()
+                    for sk in sinks:
+                        sk.flush()
                     last_flush = now
                 if show and now - last_progress >= 1.0:
                     r = rates.rates(time.time())
@@ -64,7 +208,8 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out: Path = Path("
                     last_progress = now
             write_pending(col)  # what arrived before the undeclare
     finally:
-        fh.close()
+        for sk in sinks:
+            sk.close()
         if show:
             progress.write(f"\rrecorded {n} samples to {out}\x1b[K\n")
         if follow.note():

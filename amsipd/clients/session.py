@@ -54,6 +54,7 @@ class Collector:
 
     def __init__(self, session, robot: str):
         self.q: collections.deque = collections.deque()
+        self.session = session
         sel = f"{KEY_PREFIX}/{robot}/**"
         self.subs = [session.declare_subscriber(sel, self._on_sample)]
         try:

@@ -226,7 +226,7 @@ class Service:
                 for line in e.problems:
                     log.error("viewing did not start: %s", line)
                 return Exit.CONFIG
-            except AmsipError as e:
+            except Exception as e:  # AmsipError, or the SDK's own: the arm has not moved yet
                 log.error("viewing did not start: %s", e)
                 return Exit.CONFIG
             view = self.viewing.view

@@ -550,6 +550,21 @@ class FoxgloveView:
         except Exception as e:
             self._error(f"log_frame: {e}")
 
+    def log_json(self, topic: str, payload: Any, log_time_ns: int | None = None) -> None:
+        """One telemetry payload (topic of :data:`amsipd.schema.telemetry.TOPICS`) on its JSON
+        channel alone (``amsipd record`` writes them as they arrive). Never raises."""
+        if self.closed:
+            return
+        try:
+            now = time.time_ns() if log_time_ns is None else int(log_time_ns)
+            text = payload if isinstance(payload, str) else dumps(payload)
+            for o in self.outputs:
+                ch = o.json.get(V.JSON_TOPIC_OF.get(topic, ""))
+                if ch is not None:
+                    ch.log(text, log_time=now)
+        except Exception as e:
+            self._error(f"log_json: {e}")
+
     def log_image(self, image: np.ndarray, polylines_px=(), width_px: int = 320,
                   log_time_ns: int | None = None, quality: int = 80) -> None:
         """The camera's frame (grey or BGR uint8) as JPEG, downscaled to ``width_px``, and the

@@ -52,7 +52,7 @@ class ViewingStage:
         self.image_every = t.foxglove.image_every_n_frames
         self.image_width = t.foxglove.image_width_px
         self.joint_names = [f"joint_{k + 1}" for k in range(arm.n)]
-        self.stamper = Stamper(cfg.robot_id, zid)
+        self.stamper = Stamper(cfg.robot_id, zid=zid)
         self.stats = {k: CycleStats(8192) for k in STAGES}
         self.view: FoxgloveView | None = None
         self.ros2 = None

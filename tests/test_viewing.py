@@ -46,6 +46,17 @@ MCAP_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointS
                V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status"}
 
 
+def protobuf_class(name: str, fds_bytes: bytes):
+    """A message class from an MCAP protobuf schema (a FileDescriptorSet), by Google's runtime."""
+    pytest.importorskip("google.protobuf", reason="protobuf not installed")
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(fds_bytes).file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -265,3 +276,105 @@ def test_run_out_leaves_run_mcap(daemon):
     assert counts[V.SCENE] >= 20 * RATE_HZ  # the whole run, at the frame rate
     assert counts[V.LOG] >= 1  # the daemon's own log lines ("ready: ...")
     assert (daemon.out / "summary.json").is_file()
+
+
+# --------------------------------------------------------------------------- in process
+def in_process(tmp_path, *sets: str, duration_s: float = 3.0, config: Path = CONFIG):
+    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.telemetry import NullTelemetry
+    from amsipd.schema.daemon import load_daemon_config
+
+    sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0", *sets]
+    cfg = load_daemon_config(config, list(sets))
+    return Service(cfg, config, list(sets), duration_s=duration_s, install_signals=False,
+                   telemetry_factory=lambda c, e: NullTelemetry(),
+                   mcap_path=str(tmp_path / "run.mcap"))
+
+
+def test_a_stuck_viewer_loses_views_never_frames(tmp_path, monkeypatch):
+    """The viewing stage stalls for 0.5 s per frame: the frame loop keeps its rate (no overrun),
+    the views that came meanwhile are dropped, the arm runs to the end."""
+    from amsipd.runtime.viewing import ViewingStage
+
+    monkeypatch.setattr(ViewingStage, "step", lambda self, v: time.sleep(0.5))
+    svc = in_process(tmp_path)
+    assert svc.run() == 0
+    frames = svc.frame_stats.summary()
+    assert frames["overruns"] == 0 and frames["cycles"] >= 2.5 * RATE_HZ
+    assert svc.viewing.dropped >= 0.8 * frames["cycles"] and svc.viewing.taken <= 10
+
+
+def test_a_failing_viewer_never_raises_into_the_frame_loop(tmp_path, monkeypatch, caplog):
+    """Every call of the viewing stage raises: the stage ends with an error line, the frame loop
+    and the arm go on, the daemon exits 0."""
+    from amsipd.runtime import viewing
+
+    def boom(*a, **k):
+        raise RuntimeError("broken viewer")
+
+    monkeypatch.setattr(viewing, "viz_frame", boom)
+    svc = in_process(tmp_path)
+    assert svc.run() == 0
+    assert svc.frames.error is None and svc.fault is None
+    assert svc.viewing.error == "RuntimeError: broken viewer"
+    assert "viewing stopped: RuntimeError: broken viewer" in caplog.text
+    assert svc.frame_stats.summary()["overruns"] == 0
+
+
+def test_camera_image_with_the_surface_in_the_run_mcap(tmp_path):
+    """With the camera pipeline (planar4_camera.yaml): the frame the camera thread grabbed as a
+    JPEG (downscaled) with the extracted surface as image annotations, in the run's MCAP."""
+    import cv2
+
+    svc = in_process(tmp_path, "telemetry.foxglove.image_every_n_frames=2", duration_s=3.0,
+                     config=ROOT / "config" / "planar4_camera.yaml")
+    assert svc.run() == 0
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert summary.schemas[topics[V.IMAGE].schema_id].name == "foxglove.CompressedImage"
+        assert summary.schemas[topics[V.IMAGE_SURFACE].schema_id].name == "foxglove.ImageAnnotations"
+        n_img = summary.statistics.channel_message_counts[topics[V.IMAGE].id]
+        assert n_img >= 10
+        data = next(m.data for _, _, m in reader.iter_messages(topics=[V.IMAGE]))
+        ann = next(m.data for _, _, m in reader.iter_messages(topics=[V.IMAGE_SURFACE]))
+        schemas = {t: summary.schemas[topics[t].schema_id] for t in (V.IMAGE, V.IMAGE_SURFACE)}
+    Image, Ann = (protobuf_class(schemas[t].name, schemas[t].data) for t in (V.IMAGE, V.IMAGE_SURFACE))
+    img = Image.FromString(data)
+    assert img.format == "jpeg"
+    pixels = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert pixels.shape[1] == 320  # downscaled from 640
+    lines = Ann.FromString(ann).points
+    assert lines and all(len(pl.points) >= 2 for pl in lines)
+    xy = np.array([[p.x, p.y] for pl in lines for p in pl.points])
+    assert (xy >= -1).all() and (xy[:, 0] <= 321).all() and (xy[:, 1] <= pixels.shape[0] + 1).all()
+
+
+@pytest.mark.parametrize("sets, field, allowed", [
+    (["telemetry.foxglove.listen=0.0.0.0:8765"], "telemetry.foxglove.listen", "127.0.0.1:PORT"),
+    (["telemetry.foxglove.listen=192.168.1.2:8765"], "telemetry.foxglove.listen", "127.0.0.1:PORT"),
+    (["telemetry.ros2.router=tcp/0.0.0.0:7447"], "telemetry.ros2.router", "tcp/127.0.0.1:PORT"),
+    (["telemetry.ros2.enabled=true"], "telemetry.listen.0", "another port"),
+    (["telemetry.ros2.enabled=true", "telemetry.enabled=false"], "telemetry.ros2.enabled",
+     "telemetry.enabled = true"),
+    (["telemetry.ros2.domain_id=300"], "telemetry.ros2.domain_id", "232"),
+    (["telemetry.mcap.compression=zstd"], "telemetry.mcap.compression", "lz4"),
+])
+def test_bad_viewing_config_names_file_field_and_allowed(sets, field, allowed):
+    from amsipd.errors import ConfigError
+    from amsipd.schema.daemon import load_daemon_config
+
+    with pytest.raises(ConfigError) as e:
+        load_daemon_config(CONFIG, sets)
+    (line,) = e.value.problems
+    assert line.startswith(str(CONFIG)) and f": {field}: " in line and allowed in line, line
+
+
+def test_shipped_configs_keep_the_viewing_off():
+    from amsipd.schema.daemon import load_daemon_config
+
+    for name in ("planar4_sim", "planar4_camera", "planar4_obstacle", "pa10_sim"):
+        t = load_daemon_config(ROOT / "config" / f"{name}.yaml", []).telemetry
+        assert not (t.foxglove.enabled or t.ros2.enabled or t.mcap.path), name
+        assert t.foxglove.listen == "127.0.0.1:8765"

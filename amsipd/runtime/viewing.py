@@ -92,9 +92,13 @@ class ViewingStage:
         return self.view is not None or self.ros2 is not None
 
     def warm(self, q: np.ndarray) -> None:
-        """Call the kinematics kernels this stage uses once (before the loops run)."""
-        viz_frame(self.arm, self.scene, q, q, q, 0.0, q_target=q, viz=self._viz)
-        hand(self.arm, q)
+        """Call the kinematics kernels this stage uses once (before the loops run); never
+        raises (a failure is logged, and the stage's own thread meets it again)."""
+        try:
+            viz_frame(self.arm, self.scene, q, q, q, 0.0, q_target=q, viz=self._viz)
+            hand(self.arm, q)
+        except Exception as e:
+            log.warning("viewing: warm-up failed: %s: %s", type(e).__name__, e)
 
     # -- the frame loop's side ---------------------------------------------------------------
     def offer(self, view: FrameView) -> None:

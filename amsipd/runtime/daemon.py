@@ -142,6 +142,8 @@ class Service:
         self.reloader = Reloader(self.config_file, self.sets, lambda: self.cfg, self.apply_live,
                                  self.notify, self.summary_line)
         self._threads: dict[str, threading.Thread] = {}
+        self._payloads_lock = threading.Lock()
+        self._payloads_last: tuple | None = None
 
     # ------------------------------------------------------------------ faults and stops
 
@@ -259,9 +261,17 @@ class Service:
                                 viewing=self.viewing)
 
     def _payloads(self, view) -> dict[str, dict]:
-        loop = self.cfg.loop
-        return frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
-                              self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
+        """The frame's payloads, built once for the telemetry and the viewing stage (whichever
+        asks first builds them; the other, in its own thread, takes them: the stamps copy)."""
+        with self._payloads_lock:
+            last = self._payloads_last
+            if last is not None and last[0] is view:
+                return last[1]
+            loop = self.cfg.loop
+            out = frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
+                                 self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
+            self._payloads_last = (view, out)
+            return out
 
     def _warm_up(self) -> None:
         """Call every compiled kernel the loops use once before they start: the first call of a

@@ -1,0 +1,213 @@
+"""The cost of the viewing in the daemon (issue 12): everything off against everything on, in ONE
+bench run, each with the machine probe beside it.
+
+    python bench/bench_viz_daemon.py [--seconds 45] [--control-hz 500] [--order off,on]
+                                     [--set DOTTED.KEY=VALUE ...] [--json]
+
+Each mode runs the daemon in this process (config/planar4_sim.yaml: the simulated arm, the
+optimizer in its own process, Zenoh telemetry on a free loopback port) for ``--seconds`` after
+READY; the first 5 s are not counted.
+
+- ``off``: telemetry.foxglove, telemetry.ros2 and the MCAP file off (the shipped default); no
+  client.
+- ``on``: the Foxglove server on a free port with a reading client that subscribes to every
+  channel, the run's MCAP (lz4), ROS 2 (JointState and PoseStamped) on the daemon's Zenoh
+  session, and a Zenoh subscriber to the telemetry and the ROS 2 keys; the clients run in a
+  process of their own (bench/viz_clients.py), as real viewers do.
+
+Reported per mode: the frame loop's stages and the viewing stages (time per call, p50/p99 ms);
+the control thread's and the frame loop's lateness p50/p99/max and overruns; stalls >= 2 ms and
+how many coincide with a stall of the machine probe (bench/probe.py, SCHED_FIFO above the
+daemon: the hypervisor's or kernel's, not our code's). The acceptance lines: control lateness
+p99 (on) - p99 (off) <= 0.1 ms, and no frame-loop overrun with everything on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_loop import STALL_S, WARMUP_S, free_port, score, stats  # noqa: E402
+
+from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.runtime.telemetry import open_telemetry  # noqa: E402
+from amsipd.schema.daemon import load_daemon_config  # noqa: E402
+
+DOMAIN = 3
+ACCEPT_LATENESS_DELTA_MS = 0.1
+
+
+def stage_summary(st, skip: int) -> dict:
+    late = st.window()[0][skip:]  # the stages keep their time in the lateness slot
+    if late.size == 0:
+        return {"calls": 0}
+    return {"calls": int(late.size), "p50_ms": float(np.percentile(late, 50) * 1e3),
+            "p99_ms": float(np.percentile(late, 99) * 1e3), "max_ms": float(late.max() * 1e3)}
+
+
+def measure(mode: str, seconds: float, control_hz: float, config: Path, extra: list[str],
+            tmp: Path) -> dict:
+    zport, wport = free_port(), free_port()
+    sets = [f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{zport}]",
+            "loop.stats_interval_s=60", *extra]
+    mcap = None
+    if mode == "on":
+        sets += ["telemetry.foxglove.enabled=true", f"telemetry.foxglove.listen=127.0.0.1:{wport}",
+                 "telemetry.ros2.enabled=true", f"telemetry.ros2.domain_id={DOMAIN}",
+                 "telemetry.ros2.router=null"]
+        mcap = str(tmp / f"bench_{mode}.mcap")
+    cfg = load_daemon_config(config, sets)
+    duration = seconds + WARMUP_S
+    d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
+                keep_samples_s=duration + 5, mcap_path=mcap)
+    prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
+    probe = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 15:.1f}",
+         "--priority", str(prio), "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
+    clients = None
+    if mode == "on":
+        clients = subprocess.Popen(
+            [sys.executable, str(ROOT / "bench" / "viz_clients.py"), "--ws", str(wport),
+             "--zenoh", str(zport), "--domain", str(DOMAIN), "--seconds", f"{duration + 8:.1f}"],
+            stdout=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    try:
+        code = d.run()
+    finally:
+        wall = time.monotonic() - t0
+        probe_text = probe.communicate(timeout=60)[0]
+        client_text = ""
+        if clients is not None:
+            try:
+                client_text = clients.communicate(timeout=30)[0]
+            except subprocess.TimeoutExpired:
+                clients.terminate()
+                client_text = clients.communicate()[0]
+    out = {"mode": mode, "exit_code": int(code), "wall_s": wall, "overrides": sets}
+    probe_out = json.loads(probe_text)
+    counted_from = d.t_ready + WARMUP_S
+    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
+    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
+        min(probe_out["lateness_max_ms"], 1.0)
+    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
+                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+    out["stall_events"] = {"probe": p_ev.tolist()}
+    for name, st, rate in (("frame", d.frame_stats, cfg.loop.frame_rate_hz),
+                           ("control", d.control_stats, control_hz)):
+        late, work, missed = st.window()
+        skip = int(WARMUP_S * rate)
+        out[name] = stats(late[skip:], work[skip:], missed[skip:], 1.0 / rate)
+        out[name]["overruns_including_start_up"] = st.overruns
+        dl, lt = st.events()
+        keep = dl / 1e9 >= counted_from
+        out["stall_events"][name] = np.c_[dl[keep] / 1e9, lt[keep] * 1e3].tolist()
+    score(out)
+    skip = int(WARMUP_S * cfg.loop.frame_rate_hz)
+    out["stages"] = {f"frame_loop.{k}": stage_summary(st, skip)
+                     for k, st in d.frames.stage_stats.items()}
+    if d.viewing is not None:
+        for k, st in d.viewing.stats.items():
+            if st.n:
+                out["stages"][f"viewing.{k}"] = stage_summary(st, skip)
+        c = d.viewing.view.counters if d.viewing.view is not None else None
+        out["viewing"] = {"taken": d.viewing.taken, "dropped": d.viewing.dropped,
+                          "frames": c.frames if c else 0, "errors": c.errors if c else 0,
+                          "ros2_errors": d.viewing.ros2.errors if d.viewing.ros2 else 0}
+    if mcap is not None and Path(mcap).exists():
+        out["mcap_bytes"] = Path(mcap).stat().st_size
+        Path(mcap).unlink()
+    if client_text.strip():
+        cl = json.loads(client_text)
+        out["clients"] = cl
+    return out
+
+
+def print_tables(report: dict) -> None:
+    runs = report["runs"]
+    print(f"{'mode':5} {'loop':8} {'cycles':>7} {'late p50':>9} {'late p99':>9} {'late max':>9} "
+          f"{'overruns':>8} {'stalls':>6} {'w/probe':>7} {'own max':>8}")
+    for mode, r in runs.items():
+        for loop in ("control", "frame"):
+            s = r[loop]
+            print(f"{mode:5} {loop:8} {s['cycles']:7d} {s['lateness_p50_ms']:8.3f}m "
+                  f"{s['lateness_p99_ms']:8.3f}m {s['lateness_max_ms']:8.3f}m {s['overruns']:8d} "
+                  f"{s['stalls_over_2ms']:6d} {s['stalls_with_machine_stall']:7d} "
+                  f"{s['own_stall_max_ms']:7.2f}m")
+    for mode, r in runs.items():
+        p = r["probe"]
+        print(f"{mode:5} probe: p99 {p['lateness_p99_ms']:.3f} ms, max {p['lateness_max_ms']:.1f} ms, "
+              f"stalls >= 2 ms {p['stalls_over_2ms']}, >= 10 ms {p['stalls_over_10ms']} "
+              f"({p['scheduler']})")
+    print(f"{'stage (per call)':28} " + " ".join(f"{m + ' p50':>9} {m + ' p99':>9}" for m in runs))
+    names = sorted({k for r in runs.values() for k in r["stages"]})
+    for k in names:
+        cells = []
+        for r in runs.values():
+            s = r["stages"].get(k)
+            cells.append(f"{s['p50_ms']:8.3f}m {s['p99_ms']:8.3f}m" if s and s.get("calls")
+                         else f"{'-':>9} {'-':>9}")
+        print(f"{k:28} " + " ".join(cells))
+    print("(m = milliseconds)")
+    a = report["acceptance"]
+    print(f"control lateness p99: off {a['control_p99_off_ms']:.3f} ms, on "
+          f"{a['control_p99_on_ms']:.3f} ms, delta {a['delta_ms']:+.3f} ms (limit "
+          f"{ACCEPT_LATENESS_DELTA_MS} ms): {'met' if a['lateness_met'] else 'NOT met'}")
+    print(f"frame-loop overruns with everything on: {a['frame_overruns_on']}: "
+          f"{'met' if a['overruns_met'] else 'NOT met'}")
+    if "clients" in runs.get("on", {}):
+        cl = runs["on"]["clients"]
+        fox = cl.get("foxglove", {})
+        print(f"clients (on): Foxglove {sum(fox.values())} messages on {len(fox)} channels "
+              f"(/amsip/scene {fox.get('/amsip/scene', 0)}), Zenoh {sum(cl['zenoh'].values())} "
+              f"samples on {len(cl['zenoh'])} keys{'; ' + cl['error'] if 'error' in cl else ''}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=45.0)
+    ap.add_argument("--control-hz", type=float, default=500.0)
+    ap.add_argument("--order", default="off,on")
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "planar4_sim.yaml")
+    ap.add_argument("--set", action="append", default=[], metavar="DOTTED.KEY=VALUE")
+    ap.add_argument("--json", action="store_true", help="print only the JSON report")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
+    report = {"seconds": args.seconds, "control_hz": args.control_hz, "order": args.order,
+              "stall_threshold_ms": STALL_S * 1e3,
+              "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
+                          "loadavg_before": os.getloadavg()},
+              "runs": {}}
+    with tempfile.TemporaryDirectory(prefix="bench_viz_") as tmp:
+        for mode in args.order.split(","):
+            print(f"measuring with the viewing {mode} for {args.seconds:g} s ...", file=sys.stderr)
+            report["runs"][mode] = measure(mode, args.seconds, args.control_hz, args.config,
+                                           args.set, Path(tmp))
+    off, on = report["runs"]["off"], report["runs"]["on"]
+    delta = on["control"]["lateness_p99_ms"] - off["control"]["lateness_p99_ms"]
+    report["acceptance"] = {
+        "control_p99_off_ms": off["control"]["lateness_p99_ms"],
+        "control_p99_on_ms": on["control"]["lateness_p99_ms"], "delta_ms": delta,
+        "lateness_met": bool(delta <= ACCEPT_LATENESS_DELTA_MS),
+        "frame_overruns_on": on["frame"]["overruns"], "overruns_met": on["frame"]["overruns"] == 0}
+    report["machine"]["loadavg_after"] = os.getloadavg()
+    if not args.json:
+        print_tables(report)
+    print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()

@@ -141,8 +141,8 @@ def bench(scene_name: str, frames: int, rate_hz: float, tmp_mcap: str) -> dict:
             if k >= 10:  # warm-up
                 t_["arrays"].append(t1 - t0)
                 t_["scene_build"].append(live.counters.stage_s["build"])
-                t_["foxglove_log"].append(live.counters.stage_s["log"])
-                t_["mcap_log"].append(rec.counters.stage_s["log"])
+                t_["foxglove_log"].append(live.counters.stage_s["live"])
+                t_["mcap_log"].append(rec.counters.stage_s["mcap"])
                 t_["ros2_publish"].append(t4 - t3)
             next_t += period
             time.sleep(max(0.0, next_t - time.perf_counter()))

@@ -32,6 +32,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -59,16 +60,38 @@ def stage_summary(st, skip: int) -> dict:
             "p99_ms": float(np.percentile(late, 99) * 1e3), "max_ms": float(late.max() * 1e3)}
 
 
+def child_stages(viewing, skip: int) -> dict:
+    """The viewer process's own stage times (sent back when it stopped)."""
+    out = {}
+    for k, v in viewing.child_times.items():
+        a = np.asarray(v[skip:], float)
+        if a.size:
+            out[f"viewer_process.{k}"] = {"calls": int(a.size),
+                                          "p50_ms": float(np.percentile(a, 50) * 1e3),
+                                          "p99_ms": float(np.percentile(a, 99) * 1e3),
+                                          "max_ms": float(a.max() * 1e3)}
+    return out
+
+
+def viewing_counters(viewing) -> dict:
+    return {"taken": viewing.taken, "dropped": viewing.dropped,
+            "send_dropped": viewing.send_dropped, "viewer_process": viewing.child_counters,
+            "ros2_errors": viewing.ros2.errors if viewing.ros2 else 0}
+
+
 def measure(mode: str, seconds: float, control_hz: float, config: Path, extra: list[str],
             tmp: Path) -> dict:
     zport, wport = free_port(), free_port()
     sets = [f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{zport}]",
             "loop.stats_interval_s=60", *extra]
     mcap = None
-    if mode == "on":
-        sets += ["telemetry.foxglove.enabled=true", f"telemetry.foxglove.listen=127.0.0.1:{wport}",
-                 "telemetry.ros2.enabled=true", f"telemetry.ros2.domain_id={DOMAIN}",
+    parts = {"on": ("foxglove", "mcap", "ros2")}.get(mode, tuple(mode.split("+")))
+    if "foxglove" in parts:
+        sets += ["telemetry.foxglove.enabled=true", f"telemetry.foxglove.listen=127.0.0.1:{wport}"]
+    if "ros2" in parts:
+        sets += ["telemetry.ros2.enabled=true", f"telemetry.ros2.domain_id={DOMAIN}",
                  "telemetry.ros2.router=null"]
+    if "mcap" in parts:
         mcap = str(tmp / f"bench_{mode}.mcap")
     cfg = load_daemon_config(config, sets)
     duration = seconds + WARMUP_S
@@ -79,7 +102,7 @@ def measure(mode: str, seconds: float, control_hz: float, config: Path, extra: l
         [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 15:.1f}",
          "--priority", str(prio), "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
     clients = None
-    if mode == "on":
+    if mode != "off":
         clients = subprocess.Popen(
             [sys.executable, str(ROOT / "bench" / "viz_clients.py"), "--ws", str(wport),
              "--zenoh", str(zport), "--domain", str(DOMAIN), "--seconds", f"{duration + 8:.1f}"],
@@ -123,16 +146,138 @@ def measure(mode: str, seconds: float, control_hz: float, config: Path, extra: l
         for k, st in d.viewing.stats.items():
             if st.n:
                 out["stages"][f"viewing.{k}"] = stage_summary(st, skip)
-        c = d.viewing.view.counters if d.viewing.view is not None else None
-        out["viewing"] = {"taken": d.viewing.taken, "dropped": d.viewing.dropped,
-                          "frames": c.frames if c else 0, "errors": c.errors if c else 0,
-                          "ros2_errors": d.viewing.ros2.errors if d.viewing.ros2 else 0}
+        out["stages"].update(child_stages(d.viewing, skip))
+        out["viewing"] = viewing_counters(d.viewing)
     if mcap is not None and Path(mcap).exists():
         out["mcap_bytes"] = Path(mcap).stat().st_size
         Path(mcap).unlink()
     if client_text.strip():
         cl = json.loads(client_text)
         out["clients"] = cl
+    return out
+
+
+def _states(n: int, marks: list[tuple[int, bool]]) -> np.ndarray:
+    """Per index 0..n-1: whether the viewing was on, from (index at the flip, state after)."""
+    on = np.ones(n, bool)
+    for i, state in marks:
+        on[min(i, n):] = state
+    return on
+
+
+def measure_interleaved(seconds: float, window_s: float, control_hz: float, config: Path,
+                        extra: list[str], tmp: Path) -> dict:
+    """One daemon with everything on (and its clients); the viewing is paused and resumed
+    every ``window_s`` (the frame loop then offers it nothing: no Foxglove message, no MCAP
+    write, no ROS 2 sample; the server, the file and the declarations stay). The control
+    thread's cycles are split by the state they ran in: an A/B under the same machine load."""
+    zport, wport = free_port(), free_port()
+    sets = [f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{zport}]",
+            "loop.stats_interval_s=60", "telemetry.foxglove.enabled=true",
+            f"telemetry.foxglove.listen=127.0.0.1:{wport}", "telemetry.ros2.enabled=true",
+            f"telemetry.ros2.domain_id={DOMAIN}", "telemetry.ros2.router=null", *extra]
+    mcap = str(tmp / "bench_interleaved.mcap")
+    cfg = load_daemon_config(config, sets)
+    duration = seconds + WARMUP_S
+    d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
+                keep_samples_s=duration + 5, mcap_path=mcap)
+    prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
+    probe = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 15:.1f}",
+         "--priority", str(prio), "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
+    clients = subprocess.Popen(
+        [sys.executable, str(ROOT / "bench" / "viz_clients.py"), "--ws", str(wport),
+         "--zenoh", str(zport), "--domain", str(DOMAIN), "--seconds", f"{duration + 8:.1f}"],
+        stdout=subprocess.PIPE, text=True)
+    marks = {"control": [], "frame": [], "stage": [], "time": []}
+    done = threading.Event()
+
+    def toggler():
+        while d.t_ready is None or d.viewing is None or d.frames is None:
+            if done.wait(0.05):
+                return
+        state = True
+        while not done.wait(window_s):
+            state = not state
+            d.viewing.paused = not state
+            marks["control"].append((d.control_stats.n, state))
+            marks["frame"].append((d.frame_stats.n, state))
+            marks["stage"].append((d.frames.stage_stats["telemetry"].n, state))
+            marks["time"].append((time.monotonic(), state))
+
+    th = threading.Thread(target=toggler, daemon=True)
+    th.start()
+    t0 = time.monotonic()
+    try:
+        code = d.run()
+    finally:
+        done.set()
+        th.join(2)
+        wall = time.monotonic() - t0
+        probe_text = probe.communicate(timeout=60)[0]
+        try:
+            client_text = clients.communicate(timeout=30)[0]
+        except subprocess.TimeoutExpired:
+            clients.terminate()
+            client_text = clients.communicate()[0]
+    out = {"mode": f"interleaved every {window_s:g} s", "exit_code": int(code), "wall_s": wall,
+           "overrides": sets, "windows": len(marks["time"]) + 1}
+    probe_out = json.loads(probe_text)
+    counted_from = d.t_ready + WARMUP_S
+    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
+    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
+        min(probe_out["lateness_max_ms"], 1.0)
+    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
+                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+
+    def state_at_time(ts: np.ndarray) -> np.ndarray:
+        on = np.ones(ts.shape, bool)
+        for t, state in marks["time"]:
+            on[ts >= t] = state
+        return on
+
+    for half, want in (("on", True), ("off", False)):
+        r = {"probe": out["probe"], "stall_events": {}}
+        pt = p_ev[:, 0] if len(p_ev) else np.zeros(0)
+        r["stall_events"]["probe"] = p_ev[state_at_time(pt) == want].tolist() if len(p_ev) else []
+        for name, st, rate in (("frame", d.frame_stats, cfg.loop.frame_rate_hz),
+                               ("control", d.control_stats, control_hz)):
+            late, work, missed = st.window()
+            on = _states(late.size, marks[name])
+            skip = int(WARMUP_S * rate)
+            sel = np.zeros(late.size, bool)
+            sel[skip:] = True
+            sel &= on == want
+            r[name] = stats(late[sel], work[sel], missed[sel], 1.0 / rate)
+            dl, lt = st.events()
+            keep = (dl / 1e9 >= counted_from) & (state_at_time(dl / 1e9) == want)
+            r["stall_events"][name] = np.c_[dl[keep] / 1e9, lt[keep] * 1e3].tolist()
+        score(r)
+        r["stages"] = {}
+        for k, st in d.frames.stage_stats.items():
+            late = st.window()[0]
+            on = _states(late.size, marks["stage"])
+            skip = int(WARMUP_S * cfg.loop.frame_rate_hz)
+            sel = np.zeros(late.size, bool)
+            sel[skip:] = True
+            sel &= on == want
+            v = late[sel]
+            r["stages"][f"frame_loop.{k}"] = {"calls": int(v.size),
+                                              "p50_ms": float(np.percentile(v, 50) * 1e3),
+                                              "p99_ms": float(np.percentile(v, 99) * 1e3),
+                                              "max_ms": float(v.max() * 1e3)} if v.size else {"calls": 0}
+        if want:
+            for k, st in d.viewing.stats.items():
+                if st.n:
+                    r["stages"][f"viewing.{k}"] = stage_summary(st, 0)
+            r["stages"].update(child_stages(d.viewing, 0))
+        out[half] = r
+    out["viewing"] = viewing_counters(d.viewing)
+    if Path(mcap).exists():
+        out["mcap_bytes"] = Path(mcap).stat().st_size
+        Path(mcap).unlink()
+    if client_text.strip():
+        out["clients"] = json.loads(client_text)
     return out
 
 
@@ -180,9 +325,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=45.0)
     ap.add_argument("--control-hz", type=float, default=500.0)
-    ap.add_argument("--order", default="off,on")
+    ap.add_argument("--order", default="off,on",
+                    help="modes in order: off, on, or parts joined by + (foxglove+mcap, ros2, ...)")
     ap.add_argument("--config", type=Path, default=ROOT / "config" / "planar4_sim.yaml")
     ap.add_argument("--set", action="append", default=[], metavar="DOTTED.KEY=VALUE")
+    ap.add_argument("--interleave", type=float, default=0.0, metavar="S",
+                    help="one daemon with everything on, the viewing paused and resumed every S "
+                         "seconds; on and off compared over the same run (default: --order, a "
+                         "daemon per mode)")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
@@ -192,10 +342,20 @@ def main() -> None:
                           "loadavg_before": os.getloadavg()},
               "runs": {}}
     with tempfile.TemporaryDirectory(prefix="bench_viz_") as tmp:
-        for mode in args.order.split(","):
-            print(f"measuring with the viewing {mode} for {args.seconds:g} s ...", file=sys.stderr)
-            report["runs"][mode] = measure(mode, args.seconds, args.control_hz, args.config,
-                                           args.set, Path(tmp))
+        if args.interleave:
+            print(f"measuring one daemon, the viewing on and off every {args.interleave:g} s, "
+                  f"for {args.seconds:g} s ...", file=sys.stderr)
+            il = measure_interleaved(args.seconds, args.interleave, args.control_hz, args.config,
+                                     args.set, Path(tmp))
+            report["interleaved"] = {k: v for k, v in il.items()
+                                     if k not in ("on", "off", "probe")}
+            report["runs"] = {"off": il["off"], "on": il["on"]}
+            report["runs"]["on"]["clients"] = il.get("clients", {})
+        else:
+            for mode in args.order.split(","):
+                print(f"measuring with the viewing {mode} for {args.seconds:g} s ...", file=sys.stderr)
+                report["runs"][mode] = measure(mode, args.seconds, args.control_hz, args.config,
+                                               args.set, Path(tmp))
     off, on = report["runs"]["off"], report["runs"]["on"]
     delta = on["control"]["lateness_p99_ms"] - off["control"]["lateness_p99_ms"]
     report["acceptance"] = {

@@ -312,7 +312,8 @@ def test_a_failing_viewer_never_raises_into_the_frame_loop(tmp_path, monkeypatch
     def boom(*a, **k):
         raise RuntimeError("broken viewer")
 
-    monkeypatch.setattr(viewing, "viz_frame", boom)
+    monkeypatch.setattr(viewing, "hand", boom)  # warm-up and every ROS 2 publish
+    monkeypatch.setattr(viewing.ViewingStage, "_send", boom)  # every frame to the viewer
     svc = in_process(tmp_path)
     assert svc.run() == 0
     assert svc.frames.error is None and svc.fault is None

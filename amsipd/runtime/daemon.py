@@ -231,8 +231,7 @@ class Service:
             except Exception as e:  # AmsipError, or the SDK's own: the arm has not moved yet
                 log.error("viewing did not start: %s", e)
                 return Exit.CONFIG
-            view = self.viewing.view
-            port = None if view is None else view.port
+            port = self.viewing.port
             parts = [f"Foxglove on ws://{t.foxglove.listen.rsplit(':', 1)[0]}:{port}" if port else "",
                      f"MCAP to {self.mcap_path or t.mcap.path}" if (self.mcap_path or t.mcap.path) else "",
                      f"ROS 2 (domain {t.ros2.domain_id})" if t.ros2.enabled else ""]

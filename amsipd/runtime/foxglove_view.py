@@ -565,32 +565,41 @@ class FoxgloveView:
         except Exception as e:
             self._error(f"log_json: {e}")
 
+    def skip(self, log_time_ns: int | None = None) -> None:
+        """A frame nobody wants (no subscribed viewer, no file): counted, log lines kept."""
+        self.counters.skipped += 1
+        now = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        for o in self.outputs:
+            self._drain_log(o, now)
+
     def log_image(self, image: np.ndarray, polylines_px=(), width_px: int = 320,
                   log_time_ns: int | None = None, quality: int = 80) -> None:
         """The camera's frame (grey or BGR uint8) as JPEG, downscaled to ``width_px``, and the
         extracted surface (polylines in the image's pixels) as annotations on it. Never raises."""
+        if self.closed or not self.wants_image():
+            return
+        try:
+            jpeg, scale = encode_jpeg(image, width_px, quality)
+        except Exception as e:
+            self._error(f"log_image: {e}")
+            return
+        self.log_jpeg(jpeg, polylines_px, scale, log_time_ns)
+
+    def log_jpeg(self, jpeg: bytes, polylines_px=(), scale: float = 1.0,
+                 log_time_ns: int | None = None) -> None:
+        """A JPEG of the camera's frame and the surface (polylines in the full image's pixels,
+        drawn at ``scale``, the JPEG's size over the full image's). Never raises."""
         if self.closed:
             return
         try:
             outs = [o for o in self.outputs if o.wants_image()]
             if not outs:
                 return
-            import cv2
-
             t0 = time.perf_counter()
             now = time.time_ns() if log_time_ns is None else int(log_time_ns)
             stamp = self._stamp(now)
-            img = np.asarray(image)
-            scale = min(1.0, float(width_px) / img.shape[1])
-            if scale < 1.0:
-                img = cv2.resize(img, (int(round(img.shape[1] * scale)),
-                                       int(round(img.shape[0] * scale))),
-                                 interpolation=cv2.INTER_AREA)
-            ok, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-            if not ok:
-                raise ValueError("JPEG encoding failed")
             M = self.msgs.M
-            msg = M.CompressedImage(timestamp=stamp, frame_id=V.CAMERA_FRAME, data=jpg.tobytes(),
+            msg = M.CompressedImage(timestamp=stamp, frame_id=V.CAMERA_FRAME, data=bytes(jpeg),
                                     format="jpeg")
             colour = self.msgs.color(SURFACE_RGBA)
             P2 = M.Point2
@@ -664,6 +673,22 @@ class FoxgloveView:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def encode_jpeg(image: np.ndarray, width_px: int = 320, quality: int = 80) -> tuple[bytes, float]:
+    """(JPEG bytes, scale) of a grey or BGR uint8 image downscaled to ``width_px`` (OpenCV,
+    which releases the GIL while it works)."""
+    import cv2
+
+    img = np.asarray(image)
+    scale = min(1.0, float(width_px) / img.shape[1])
+    if scale < 1.0:
+        img = cv2.resize(img, (int(round(img.shape[1] * scale)), int(round(img.shape[0] * scale))),
+                         interpolation=cv2.INTER_AREA)
+    ok, jpg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return jpg.tobytes(), scale
 
 
 def _mcap_options(compression: str):

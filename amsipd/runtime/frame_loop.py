@@ -158,7 +158,8 @@ class FrameLoop:
         t2 = clock()
         cfg = self.get_cfg()
         publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
-        if publish or self.viewing is not None:
+        viewing = self.viewing is not None and not self.viewing.paused
+        if publish or viewing:
             ctl = self.control.controller.cfg
             view = FrameView(s, res, idx, self.lifecycle(), self.fault(),
                              {"kp_per_s": ctl.kp_per_s, "kv_per_s": ctl.kv_per_s},
@@ -168,7 +169,7 @@ class FrameLoop:
                              self.path_version)
             if publish:
                 self.telemetry.offer(view)
-            if self.viewing is not None:  # its own thread and slot: never waited for
+            if viewing:  # its own thread and slot: never waited for
                 self.viewing.offer(view)
         t3 = clock()
         st = self.stage_stats

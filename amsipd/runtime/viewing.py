@@ -1,6 +1,10 @@
-"""The viewing stage: the live Foxglove view, the daemon's MCAP file and the ROS 2 topics, in a
-thread of their own, fed by the frame loop through a latest-value slot (:meth:`offer`, the same
-rule as :class:`amsipd.runtime.telemetry.TelemetryStage`).
+"""The viewing stage: the live Foxglove view, the daemon's MCAP file and the ROS 2 topics, fed
+by the frame loop through a latest-value slot (:meth:`offer`, the same rule as
+:class:`amsipd.runtime.telemetry.TelemetryStage`) into a thread of their own. The Foxglove view
+and the MCAP writer run in a child process (:mod:`amsipd.runtime.viewer_process`): this thread
+only stamps the payloads, pickles the frame's arrays and sends them without blocking (a full
+socket drops the frame: ``send_dropped``), encodes the camera's JPEG (OpenCV, the GIL released)
+and publishes ROS 2 on the daemon's own Zenoh session.
 
 - Never the control thread, never the frame loop's time: the frame loop only drops the frame's
   view into the slot; a view that comes before the previous one was taken replaces it
@@ -9,15 +13,20 @@ rule as :class:`amsipd.runtime.telemetry.TelemetryStage`).
 - Never raising into the daemon: every sink counts its errors and logs at most one line per
   10 s; an exception in this thread ends the stage with an error line, and the arm goes on (the
   viewing is not a safety function, so the supervisor does not stop the arm for it: README).
-- Timing: ``stats[stage]`` per call: ``payloads`` (the JSON payloads, stamped as the Zenoh
-  telemetry stamps them), ``arrays`` (both arms, the points and their bands), ``build`` (the
-  Foxglove messages), ``live`` and ``mcap`` (logging to each), ``image`` (JPEG and annotations),
-  ``ros2`` (CDR, attachment, put).
+- Timing: ``stats[stage]`` per call in the daemon: ``payloads`` (the JSON payloads, stamped as
+  the Zenoh telemetry stamps them), ``send`` (pickle and send a frame), ``jpeg`` (downscale and
+  encode the camera's frame), ``ros2`` (CDR, attachment, put); ``child_times[stage]`` in the
+  child, after :meth:`close`: ``arrays`` (both arms, the points and their bands), ``build``
+  (the Foxglove messages), ``live`` and ``mcap`` (logging to each), ``image``.
 """
 
 from __future__ import annotations
 
 import logging
+import pickle
+import socket
+import subprocess
+import sys
 import threading
 import time
 from typing import Any, Callable
@@ -28,14 +37,17 @@ from ..core.kinematics import hand
 from ..core.model import ArmModel, SceneModel
 from ..errors import AmsipError
 from ..schema.daemon import DaemonConfig
-from .foxglove_view import FoxgloveView, viz_frame, viz_scene
+from .foxglove_view import LogQueue, encode_jpeg, viz_frame, viz_scene
 from .payloads import FrameView
+from .realtime import sched_fifo
 from .telemetry import Stamper
 from .timing import CycleStats
 
 log = logging.getLogger("amsipd.viewing")
 
-STAGES = ("payloads", "arrays", "build", "live", "mcap", "image", "ros2")
+STAGES = ("payloads", "send", "jpeg", "ros2")
+CHILD_START_S = 60.0  # the child loads numpy, numba's cached kernels and the SDK
+SOCKET_BUFFER = 4 << 20
 SCENE_REFRESH_S = 1.0  # a changed workpiece or path is redrawn at most this often
 
 
@@ -49,31 +61,35 @@ class ViewingStage:
                  zid: str = "0", mcap_path: str | None = None):
         t = cfg.telemetry
         self.arm, self.scene, self.build_payloads = arm, scene, build_payloads
+        self.realtime = cfg.realtime
         self.image_every = t.foxglove.image_every_n_frames
         self.image_width = t.foxglove.image_width_px
         self.joint_names = [f"joint_{k + 1}" for k in range(arm.n)]
         self.stamper = Stamper(cfg.robot_id, zid=zid)
         self.stats = {k: CycleStats(8192) for k in STAGES}
-        self.view: FoxgloveView | None = None
+        self.proc: subprocess.Popen | None = None
+        self.sock: socket.socket | None = None
+        self.port: int | None = None
+        self.child_times: dict[str, list] = {}
+        self.child_counters: dict = {}
+        self.send_dropped = 0
         self.ros2 = None
         self._view = None
         self._wake = threading.Event()
         self.taken = self.dropped = 0
+        self.paused = False  # the frame loop offers nothing while set (bench_viz_daemon's A/B)
         self.error: str | None = None
         self._viz = viz_scene(scene)
         self._scene_key = (scene.workpiece.version, 0)
         self._scene_t = -float("inf")
         self._image_seq = -1
+        self.log_queue = LogQueue()
         self._handler_on = False
         mcap_path = mcap_path if mcap_path is not None else t.mcap.path
         try:
             if t.foxglove.enabled or mcap_path is not None:
-                self.view = FoxgloveView(self.joint_names, self._viz,
-                                         listen=t.foxglove.listen if t.foxglove.enabled else None,
-                                         mcap_path=mcap_path, mcap_compression=t.mcap.compression,
-                                         name=f"amsipd {cfg.robot_id}", backlog=t.foxglove.backlog,
-                                         allow_overwrite=True)
-                logging.getLogger("amsipd").addHandler(self.view.log_queue)
+                self._start_child(cfg, mcap_path)
+                logging.getLogger("amsipd").addHandler(self.log_queue)
                 self._handler_on = True
             if t.ros2.enabled:
                 if session is None:
@@ -87,15 +103,46 @@ class ViewingStage:
             self.close()
             raise
 
+    def _start_child(self, cfg: DaemonConfig, mcap_path: str | None) -> None:
+        t = cfg.telemetry
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        for sk in (parent, child):
+            for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+                try:
+                    sk.setsockopt(socket.SOL_SOCKET, opt, SOCKET_BUFFER)
+                except OSError:
+                    pass
+        self.sock = parent
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "amsipd.runtime.viewer_process", "--fd", str(child.fileno())],
+                pass_fds=(child.fileno(),))
+        finally:
+            child.close()
+        settings = {"scene": cfg.scene, "joint_names": self.joint_names, "viz": self._viz,
+                    "listen": t.foxglove.listen if t.foxglove.enabled else None,
+                    "mcap_path": mcap_path, "compression": t.mcap.compression,
+                    "name": f"amsipd {cfg.robot_id}", "backlog": t.foxglove.backlog}
+        parent.settimeout(CHILD_START_S)
+        try:
+            parent.send(pickle.dumps(("start", settings)))
+            reply = pickle.loads(parent.recv(1 << 16) or pickle.dumps(("error", "it exited")))
+        except (OSError, socket.timeout) as e:
+            reply = ("error", f"no answer in {CHILD_START_S:g} s ({e})")
+        if reply[0] != "ready":
+            raise AmsipError(f"foxglove: the viewer process did not start: {reply[1]} "
+                             f"(telemetry.foxglove.listen {t.foxglove.listen}, mcap {mcap_path})")
+        self.port = reply[1]
+        parent.setblocking(False)
+
     @property
     def enabled(self) -> bool:
-        return self.view is not None or self.ros2 is not None
+        return self.sock is not None or self.ros2 is not None
 
     def warm(self, q: np.ndarray) -> None:
-        """Call the kinematics kernels this stage uses once (before the loops run); never
+        """Call the kinematics kernel this thread uses once (before the loops run); never
         raises (a failure is logged, and the stage's own thread meets it again)."""
         try:
-            viz_frame(self.arm, self.scene, q, q, q, 0.0, q_target=q, viz=self._viz)
             hand(self.arm, q)
         except Exception as e:
             log.warning("viewing: warm-up failed: %s: %s", type(e).__name__, e)
@@ -113,6 +160,10 @@ class ViewingStage:
 
     # -- the stage's thread -------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
+        # SCHED_FIFO below the frame loop (where permitted): a thread of the normal scheduler
+        # that holds the GIL can be taken off the CPU by any other process, and the control
+        # thread then waits for the GIL until it is back (bench/bench_viz_daemon.py)
+        sched_fifo(self.realtime, "viewing", below=2)
         try:
             while not stop.is_set():
                 self._wake.wait(0.1)
@@ -130,35 +181,49 @@ class ViewingStage:
         clock = time.perf_counter
         s, res = v.sample, v.result
         now_ns = time.time_ns()
-        if self.view is not None:
+        if self.sock is not None:
             t0 = clock()
             self._refresh_scene(v)
-            if self.view.wants_frame():
-                payloads = {k: self.stamper.stamp(k, p) for k, p in self.build_payloads(v).items()}
-                t1 = clock()
-                frame = viz_frame(self.arm, self.scene, s.q, s.qdot, s.command, s.t_path,
-                                  None if res is None else res.q_target, viz=self._viz,
-                                  path=v.path)
-                t2 = clock()
-                self.view.log_frame(frame, payloads, log_time_ns=now_ns)
-                st = self.view.counters.stage_s
-                self.stats["payloads"].add(t1 - t0, 0.0)
-                self.stats["arrays"].add(t2 - t1, 0.0)
-                for k in ("build", "live", "mcap"):
-                    if k in st:
-                        self.stats[k].add(st[k], 0.0)
+            payloads = {k: self.stamper.stamp(k, p) for k, p in self.build_payloads(v).items()}
+            t1 = clock()
+            arrays = {"q": s.q, "qdot": s.qdot, "command": s.command, "t": s.t_path,
+                      "q_target": None if res is None else res.q_target}
+            self._send(("frame", arrays, payloads, now_ns))
+            records = self.log_queue.records
+            if records:
+                lines = []
+                while records:
+                    r = records.popleft()
+                    lines.append((r.created, r.levelno, r.name, r.getMessage(), r.pathname,
+                                  r.lineno))
+                self._send(("log", lines))
+            self.stats["payloads"].add(t1 - t0, 0.0)
+            self.stats["send"].add(clock() - t1, 0.0)
             p = v.perception
             if p is not None and p.frame is not None and p.frame.image is not None and \
-                    p.seq != self._image_seq and self.taken % self.image_every == 0 and \
-                    self.view.wants_image():
+                    p.seq != self._image_seq and self.taken % self.image_every == 0:
                 self._image_seq = p.seq
                 t3 = clock()
-                self.view.log_image(p.frame.image, p.polylines_px, self.image_width, now_ns)
-                self.stats["image"].add(clock() - t3, 0.0)
+                jpeg, scale = encode_jpeg(p.frame.image, self.image_width)
+                self._send(("image", jpeg, tuple(np.asarray(pl, np.float32) for pl in
+                                                 p.polylines_px), scale, now_ns))
+                self.stats["jpeg"].add(clock() - t3, 0.0)
         if self.ros2 is not None:
             t4 = clock()
             self.ros2.publish(s.q, s.qdot, hand(self.arm, s.q), stamp_ns=now_ns)
             self.stats["ros2"].add(clock() - t4, 0.0)
+
+    def _send(self, msg) -> None:
+        """One message to the viewer process; a full socket drops it (never blocks)."""
+        try:
+            self.sock.send(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
+        except BlockingIOError:
+            self.send_dropped += 1
+        except OSError as e:  # the child is gone: the view ends, the arm goes on
+            log.error("viewing: the viewer process is gone (%s, exit code %s): Foxglove and MCAP "
+                      "are off until a restart", e, None if self.proc is None else self.proc.poll())
+            self.sock.close()
+            self.sock = None
 
     def _refresh_scene(self, v: FrameView) -> None:
         """A new workpiece or path is redrawn, at most every SCENE_REFRESH_S (an object map
@@ -172,19 +237,44 @@ class ViewingStage:
             return
         self._scene_key, self._scene_t = key, now
         self._viz = viz_scene(self.scene, wp, v.path)
-        self.view.set_scene(self._viz)
+        self._send(("scene", self._viz, v.path))
 
     def summary(self) -> dict:
         return {k: st.summary() for k, st in self.stats.items() if st.n}
 
     def close(self) -> None:
-        """ROS 2 undeclared (the session stays open), the server stopped, the file finished."""
-        if self._handler_on and self.view is not None:
-            logging.getLogger("amsipd").removeHandler(self.view.log_queue)
+        """ROS 2 undeclared (the session stays open); the viewer process told to stop (it stops
+        the server and finishes the file), waited for a bounded time, killed past it."""
+        if self._handler_on:
+            logging.getLogger("amsipd").removeHandler(self.log_queue)
             self._handler_on = False
-        for part in (self.ros2, self.view):
-            if part is not None:
-                try:
-                    part.close()
-                except Exception as e:
-                    log.warning("viewing: closing %s: %s", type(part).__name__, e)
+        if self.ros2 is not None:
+            try:
+                self.ros2.close()
+            except Exception as e:
+                log.warning("viewing: closing ROS 2: %s", e)
+        sock, self.sock = self.sock, None
+        if sock is not None:
+            try:
+                sock.settimeout(3.0)
+                sock.send(pickle.dumps(("stop",)))
+                while True:
+                    data = sock.recv(64 << 20)
+                    if not data:
+                        break
+                    msg = pickle.loads(data)
+                    if msg[0] == "stats":
+                        self.child_times, self.child_counters = msg[1], msg[2]
+                        break
+            except (OSError, socket.timeout, pickle.UnpicklingError) as e:
+                log.warning("viewing: the viewer process did not report: %s", e)
+            finally:
+                sock.close()
+        if self.proc is not None:
+            try:
+                self.proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                log.warning("viewing: the viewer process did not exit in 3 s: killed")
+                self.proc.kill()
+                self.proc.wait(1.0)
+            self.proc = None

@@ -1,0 +1,119 @@
+"""The Foxglove view in a process of its own: ``python -m amsipd.runtime.viewer_process --fd N``
+(started by :class:`amsipd.runtime.viewing.ViewingStage`, never by hand).
+
+Why a process: building a ``SceneUpdate`` in Python takes about a millisecond of the GIL per
+frame, and a control thread that wakes while another thread holds the GIL waits for it
+(bench/bench_viz_daemon.py measured +0.1 to +0.7 ms on the control thread's lateness p99 with
+the view in a thread). Here the daemon's side is a pickle and a non-blocking ``send`` per frame.
+
+The link is one ``AF_UNIX`` ``SOCK_SEQPACKET`` socket (whole messages, no framing, no shared
+memory left in /dev/shm): the parent sends pickled tuples
+
+    ("start", settings)                -> the child answers ("ready", port) or ("error", text)
+    ("scene", VizScene)                   a new workpiece or path
+    ("frame", arrays, payloads, t_ns)     one frame (:func:`viz_frame`'s inputs and the JSON)
+    ("image", jpeg, polylines, scale, t_ns)
+    ("log", [(created, levelno, name, message, path, line), ...])
+    ("stop",)                          -> ("stats", {stage: [seconds, ...]}, counters)
+
+and the child exits on "stop" or when the parent's end closes (the daemon died).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import pickle
+import socket
+import sys
+import time
+
+import numpy as np
+
+log = logging.getLogger("amsipd.viewer")
+MAX_MESSAGE = 4 << 20
+
+
+def serve(sock: socket.socket) -> int:
+    from ..core.world import load_world
+    from .foxglove_view import FoxgloveView, viz_frame
+
+    kind, settings = pickle.loads(sock.recv(MAX_MESSAGE))
+    assert kind == "start"
+    try:
+        world = load_world(settings["scene"])
+        view = FoxgloveView(settings["joint_names"], settings["viz"], listen=settings["listen"],
+                            mcap_path=settings["mcap_path"],
+                            mcap_compression=settings["compression"], name=settings["name"],
+                            backlog=settings["backlog"], allow_overwrite=True)
+        q = np.zeros(world.arm.n)
+        viz_frame(world.arm, world.scene, q, q, q, 0.0, q_target=q, viz=settings["viz"])
+    except Exception as e:
+        sock.send(pickle.dumps(("error", f"{type(e).__name__}: {e}")))
+        return 1
+    sock.send(pickle.dumps(("ready", view.port)))
+    arm, scene = world.arm, world.scene
+    viz, path = settings["viz"], None
+    times: dict[str, list] = {"arrays": [], "build": [], "live": [], "mcap": [], "image": []}
+    logger = logging.getLogger("amsipd.viewer.lines")
+    logger.propagate = False
+    logger.addHandler(view.log_queue)
+    try:
+        while True:
+            data = sock.recv(MAX_MESSAGE)
+            if not data:
+                break  # the parent is gone
+            msg = pickle.loads(data)
+            kind = msg[0]
+            if kind == "stop":
+                break
+            if kind == "scene":
+                viz, path = msg[1], msg[2]
+                view.set_scene(viz)
+            elif kind == "frame":
+                a, payloads, t_ns = msg[1], msg[2], msg[3]
+                if not view.wants_frame():
+                    view.skip(t_ns)
+                    continue
+                t0 = time.perf_counter()
+                frame = viz_frame(arm, scene, a["q"], a["qdot"], a["command"], a["t"],
+                                  a["q_target"], viz=viz, path=path)
+                times["arrays"].append(time.perf_counter() - t0)
+                view.log_frame(frame, payloads, log_time_ns=t_ns)
+                for k in ("build", "live", "mcap"):
+                    if k in view.counters.stage_s:
+                        times[k].append(view.counters.stage_s[k])
+            elif kind == "image":
+                t0 = time.perf_counter()
+                view.log_jpeg(msg[1], msg[2], msg[3], msg[4])
+                times["image"].append(time.perf_counter() - t0)
+            elif kind == "log":
+                for created, levelno, name, message, pathname, lineno in msg[1]:
+                    r = logging.LogRecord(name, levelno, pathname, lineno, message, None, None)
+                    r.created = created
+                    view.log_queue.emit(r)
+    finally:
+        c = view.counters
+        try:
+            sock.send(pickle.dumps(("stats", times, {
+                "frames": c.frames, "skipped": c.skipped, "images": c.images, "errors": c.errors,
+                "log_lines": c.log_lines, "last_error": c.last_error})))
+        except OSError:
+            pass
+        view.close()
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fd", type=int, required=True)
+    args = ap.parse_args(argv)
+    sock = socket.socket(fileno=args.fd)
+    try:
+        return serve(sock)
+    finally:
+        sock.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import pickle
 import socket
 import sys
@@ -32,6 +33,7 @@ import numpy as np
 
 log = logging.getLogger("amsipd.viewer")
 MAX_MESSAGE = 4 << 20
+NICE = 10
 
 
 def serve(sock: socket.socket) -> int:
@@ -108,6 +110,12 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--fd", type=int, required=True)
     args = ap.parse_args(argv)
+    try:
+        # best effort: on a busy machine this process yields the CPU to the daemon's threads
+        # (one of which may hold the daemon's GIL that the control thread waits for)
+        os.nice(NICE)
+    except OSError:
+        pass
     sock = socket.socket(fileno=args.fd)
     try:
         return serve(sock)

@@ -6,8 +6,10 @@ channels of :mod:`amsipd.schema.viz`, logged from one call the frame loop makes 
   specified points and their band codes, q, qdot, the command). Planar arms (m = 2) are drawn in
   the x-y plane at z = 0; spatial arms (m = 3) in 3D with the object's boxes.
 - :meth:`FoxgloveView.log_frame` builds the ``SceneUpdate`` and the two ``JointStates``, logs
-  them and the JSON payloads, and flushes the queued log lines. Call it from the frame loop's
-  telemetry stage, never from the control thread; it never raises (errors are counted).
+  them and the JSON payloads, and flushes the queued log lines; it never raises (errors are
+  counted). The daemon calls it in its viewer process (:mod:`amsipd.runtime.viewer_process`,
+  fed by :mod:`amsipd.runtime.viewing`), never from the control thread; ``amsipd record``
+  calls it in its own process.
 - A slow viewer loses data, not the daemon's time: each client has a bounded queue
   (``backlog``) from which the oldest data message is dropped when it is full.
 - The MCAP writer uses lz4 chunks or none (zstd chunk writes stalled up to 3 ms).

@@ -379,3 +379,31 @@ def test_shipped_configs_keep_the_viewing_off():
         t = load_daemon_config(ROOT / "config" / f"{name}.yaml", []).telemetry
         assert not (t.foxglove.enabled or t.ros2.enabled or t.mcap.path), name
         assert t.foxglove.listen == "127.0.0.1:8765"
+
+
+def test_with_ros2_on_the_session_connects_to_the_router():
+    """telemetry.ros2.router: the daemon's session connects to rmw_zenohd there (here a Zenoh
+    peer that listens on a free loopback port stands in for the router) and the router sees the
+    daemon's keys; the daemon's own listen port is another."""
+    import zenoh
+
+    from amsipd.runtime.telemetry import open_telemetry
+    from amsipd.schema.daemon import load_daemon_config
+
+    router_port, own_port = free_port(), free_port()
+    router = zenoh.open(session_config("peer", [f"tcp/127.0.0.1:{router_port}"], []))
+    seen: list[str] = []
+    try:
+        sub = router.liveliness().declare_subscriber("amsip/**", lambda s: seen.append(
+            str(s.key_expr)), history=True)
+        cfg = load_daemon_config(CONFIG, [f"telemetry.listen=[tcp/127.0.0.1:{own_port}]",
+                                          "telemetry.ros2.enabled=true",
+                                          f"telemetry.ros2.router=tcp/127.0.0.1:{router_port}"])
+        tel = open_telemetry(cfg, {})
+        try:
+            assert wait_for(lambda: any(k.startswith("amsip/planar4-sim/alive/") for k in seen), 10)
+        finally:
+            tel.close()
+        sub.undeclare()
+    finally:
+        router.close()

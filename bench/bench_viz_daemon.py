@@ -50,6 +50,7 @@ from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 
 DOMAIN = 3
 ACCEPT_LATENESS_DELTA_MS = 0.1
+CLIENTS_NICE = 0  # --clients-nice: the viewers' process niced (cause attribution only)
 
 
 def stage_summary(st, skip: int) -> dict:
@@ -165,6 +166,25 @@ def _states(n: int, marks: list[tuple[int, bool]]) -> np.ndarray:
     return on
 
 
+def paired(late: np.ndarray, marks: list[tuple[int, bool]], skip: int) -> dict:
+    """The control thread's lateness p99 per window, and the on - off difference of each pair
+    of adjacent windows: its median is robust to the machine's bursts, which land in one window
+    of a pair and dominate a pooled p99."""
+    bounds = [0] + [i for i, _ in marks] + [late.size]
+    states = [True] + [st for _, st in marks]
+    wins = [(states[k], float(np.percentile(late[a:b], 99) * 1e3))
+            for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])) if a >= skip and b - a > 50]
+    diffs = [(p if s_ else q) - (q if s_ else p)
+             for (s_, p), (_, q) in zip(wins[0::2], wins[1::2])]
+    if not diffs:
+        return {"pairs": 0}
+    d = np.asarray(diffs)
+    return {"pairs": int(d.size), "median_delta_p99_ms": float(np.median(d)),
+            "q25_ms": float(np.percentile(d, 25)), "q75_ms": float(np.percentile(d, 75)),
+            "window_p99_on_median_ms": float(np.median([p for s_, p in wins if s_])),
+            "window_p99_off_median_ms": float(np.median([p for s_, p in wins if not s_]))}
+
+
 def measure_interleaved(seconds: float, window_s: float, control_hz: float, config: Path,
                         extra: list[str], tmp: Path) -> dict:
     """One daemon with everything on (and its clients); the viewing is paused and resumed
@@ -188,7 +208,8 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
     clients = subprocess.Popen(
         [sys.executable, str(ROOT / "bench" / "viz_clients.py"), "--ws", str(wport),
          "--zenoh", str(zport), "--domain", str(DOMAIN), "--seconds", f"{duration + 8:.1f}"],
-        stdout=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, text=True,
+        preexec_fn=(lambda: os.nice(CLIENTS_NICE)) if CLIENTS_NICE else None)
     marks = {"control": [], "frame": [], "stage": [], "time": []}
     done = threading.Event()
 
@@ -272,6 +293,8 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
                     r["stages"][f"viewing.{k}"] = stage_summary(st, 0)
             r["stages"].update(child_stages(d.viewing, 0))
         out[half] = r
+    out["paired_windows"] = paired(d.control_stats.window()[0], marks["control"],
+                                   int(WARMUP_S * control_hz))
     out["viewing"] = viewing_counters(d.viewing)
     if Path(mcap).exists():
         out["mcap_bytes"] = Path(mcap).stat().st_size
@@ -313,6 +336,12 @@ def print_tables(report: dict) -> None:
           f"{ACCEPT_LATENESS_DELTA_MS} ms): {'met' if a['lateness_met'] else 'NOT met'}")
     print(f"frame-loop overruns with everything on: {a['frame_overruns_on']}: "
           f"{'met' if a['overruns_met'] else 'NOT met'}")
+    pw = report.get("interleaved", {}).get("paired_windows")
+    if pw and pw.get("pairs"):
+        print(f"per-window control p99 (1 window = {report['interleave_s']:g} s), {pw['pairs']} "
+              f"on/off pairs: median on - off {pw['median_delta_p99_ms']:+.3f} ms (quartiles "
+              f"{pw['q25_ms']:+.3f} / {pw['q75_ms']:+.3f}); median window p99 on "
+              f"{pw['window_p99_on_median_ms']:.3f} ms, off {pw['window_p99_off_median_ms']:.3f} ms")
     if "clients" in runs.get("on", {}):
         cl = runs["on"]["clients"]
         fox = cl.get("foxglove", {})
@@ -334,9 +363,14 @@ def main() -> None:
                          "seconds; on and off compared over the same run (default: --order, a "
                          "daemon per mode)")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
+    ap.add_argument("--clients-nice", type=int, default=0, metavar="N",
+                    help="run the viewers' process at nice N (to see what their CPU costs)")
     args = ap.parse_args()
+    global CLIENTS_NICE
+    CLIENTS_NICE = args.clients_nice
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
     report = {"seconds": args.seconds, "control_hz": args.control_hz, "order": args.order,
+              "interleave_s": args.interleave, "clients_nice": args.clients_nice,
               "stall_threshold_ms": STALL_S * 1e3,
               "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                           "loadavg_before": os.getloadavg()},

@@ -33,6 +33,8 @@ bench: $(VENV)/.installed
 	$(PY) bench/bench_vision.py --plot out/bench/vision.png
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
 	$(PY) bench/bench_camera.py --out out/bench/camera
+	$(PY) bench/bench_viz.py
+	$(PY) bench/bench_viz_daemon.py --seconds 80 --interleave 1
 
 clean:
 	rm -rf $(VENV) build *.egg-info

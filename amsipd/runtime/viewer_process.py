@@ -25,6 +25,7 @@ import argparse
 import logging
 import os
 import pickle
+import signal
 import socket
 import sys
 import time
@@ -110,6 +111,11 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--fd", type=int, required=True)
     args = ap.parse_args(argv)
+    # a Ctrl-C or a stop for the whole process group (systemd's KillMode=mixed sends SIGTERM to
+    # the main process only; a terminal's Ctrl-C reaches everyone): the daemon ends this process
+    # with "stop", so that the MCAP file is finished; should the daemon die, the socket closes
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
     try:
         # best effort: on a busy machine this process yields the CPU to the daemon's threads
         # (one of which may hold the daemon's GIL that the control thread waits for)

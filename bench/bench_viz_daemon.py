@@ -186,17 +186,21 @@ def paired(late: np.ndarray, marks: list[tuple[int, bool]], skip: int) -> dict:
 
 
 def measure_interleaved(seconds: float, window_s: float, control_hz: float, config: Path,
-                        extra: list[str], tmp: Path) -> dict:
+                        extra: list[str], tmp: Path, parts: tuple = ("foxglove", "mcap", "ros2")
+                        ) -> dict:
     """One daemon with everything on (and its clients); the viewing is paused and resumed
     every ``window_s`` (the frame loop then offers it nothing: no Foxglove message, no MCAP
     write, no ROS 2 sample; the server, the file and the declarations stay). The control
     thread's cycles are split by the state they ran in: an A/B under the same machine load."""
     zport, wport = free_port(), free_port()
     sets = [f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{zport}]",
-            "loop.stats_interval_s=60", "telemetry.foxglove.enabled=true",
-            f"telemetry.foxglove.listen=127.0.0.1:{wport}", "telemetry.ros2.enabled=true",
-            f"telemetry.ros2.domain_id={DOMAIN}", "telemetry.ros2.router=null", *extra]
-    mcap = str(tmp / "bench_interleaved.mcap")
+            "loop.stats_interval_s=60", *extra]
+    if "foxglove" in parts:
+        sets += ["telemetry.foxglove.enabled=true", f"telemetry.foxglove.listen=127.0.0.1:{wport}"]
+    if "ros2" in parts:
+        sets += ["telemetry.ros2.enabled=true", f"telemetry.ros2.domain_id={DOMAIN}",
+                 "telemetry.ros2.router=null"]
+    mcap = str(tmp / "bench_interleaved.mcap") if "mcap" in parts else None
     cfg = load_daemon_config(config, sets)
     duration = seconds + WARMUP_S
     d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
@@ -209,7 +213,8 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
         [sys.executable, str(ROOT / "bench" / "viz_clients.py"), "--ws", str(wport),
          "--zenoh", str(zport), "--domain", str(DOMAIN), "--seconds", f"{duration + 8:.1f}"],
         stdout=subprocess.PIPE, text=True,
-        preexec_fn=(lambda: os.nice(CLIENTS_NICE)) if CLIENTS_NICE else None)
+        preexec_fn=(lambda: os.nice(CLIENTS_NICE)) if CLIENTS_NICE else None) \
+        if "foxglove" in parts else None
     marks = {"control": [], "frame": [], "stage": [], "time": []}
     done = threading.Event()
 
@@ -236,12 +241,14 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
         th.join(2)
         wall = time.monotonic() - t0
         probe_text = probe.communicate(timeout=60)[0]
-        try:
-            client_text = clients.communicate(timeout=30)[0]
-        except subprocess.TimeoutExpired:
-            clients.terminate()
-            client_text = clients.communicate()[0]
-    out = {"mode": f"interleaved every {window_s:g} s", "exit_code": int(code), "wall_s": wall,
+        client_text = ""
+        if clients is not None:
+            try:
+                client_text = clients.communicate(timeout=30)[0]
+            except subprocess.TimeoutExpired:
+                clients.terminate()
+                client_text = clients.communicate()[0]
+    out = {"mode": f"interleaved every {window_s:g} s, {'+'.join(parts)}", "exit_code": int(code), "wall_s": wall,
            "overrides": sets, "windows": len(marks["time"]) + 1}
     probe_out = json.loads(probe_text)
     counted_from = d.t_ready + WARMUP_S
@@ -296,7 +303,7 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
     out["paired_windows"] = paired(d.control_stats.window()[0], marks["control"],
                                    int(WARMUP_S * control_hz))
     out["viewing"] = viewing_counters(d.viewing)
-    if Path(mcap).exists():
+    if mcap is not None and Path(mcap).exists():
         out["mcap_bytes"] = Path(mcap).stat().st_size
         Path(mcap).unlink()
     if client_text.strip():
@@ -342,12 +349,13 @@ def print_tables(report: dict) -> None:
               f"on/off pairs: median on - off {pw['median_delta_p99_ms']:+.3f} ms (quartiles "
               f"{pw['q25_ms']:+.3f} / {pw['q75_ms']:+.3f}); median window p99 on "
               f"{pw['window_p99_on_median_ms']:.3f} ms, off {pw['window_p99_off_median_ms']:.3f} ms")
-    if "clients" in runs.get("on", {}):
+    if runs.get("on", {}).get("clients"):
         cl = runs["on"]["clients"]
         fox = cl.get("foxglove", {})
         print(f"clients (on): Foxglove {sum(fox.values())} messages on {len(fox)} channels "
               f"(/amsip/scene {fox.get('/amsip/scene', 0)}), Zenoh {sum(cl['zenoh'].values())} "
-              f"samples on {len(cl['zenoh'])} keys{'; ' + cl['error'] if 'error' in cl else ''}")
+              f"samples on {len(cl['zenoh'])} keys"
+              f"{'; the WebSocket ended: ' + cl['error'] if 'error' in cl else ''}")
 
 
 def main() -> None:
@@ -363,6 +371,8 @@ def main() -> None:
                          "seconds; on and off compared over the same run (default: --order, a "
                          "daemon per mode)")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
+    ap.add_argument("--parts", default="on", help="with --interleave: what is on, 'on' (all) "
+                    "or parts joined by + (mcap, foxglove, ros2; the clients come with foxglove)")
     ap.add_argument("--clients-nice", type=int, default=0, metavar="N",
                     help="run the viewers' process at nice N (to see what their CPU costs)")
     args = ap.parse_args()
@@ -379,8 +389,10 @@ def main() -> None:
         if args.interleave:
             print(f"measuring one daemon, the viewing on and off every {args.interleave:g} s, "
                   f"for {args.seconds:g} s ...", file=sys.stderr)
+            parts = ("foxglove", "mcap", "ros2") if args.parts == "on" else \
+                tuple(args.parts.split("+"))
             il = measure_interleaved(args.seconds, args.interleave, args.control_hz, args.config,
-                                     args.set, Path(tmp))
+                                     args.set, Path(tmp), parts)
             report["interleaved"] = {k: v for k, v in il.items()
                                      if k not in ("on", "off", "probe")}
             report["runs"] = {"off": il["off"], "on": il["on"]}

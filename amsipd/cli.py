@@ -224,7 +224,8 @@ def cmd_run(args) -> int:
         cfg = load_daemon_config(args.config, args.set or [])
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
                           telemetry_factory=open_telemetry, keep_records=args.out is not None,
-                          progress=args.progress or sys.stderr.isatty())
+                          progress=args.progress or sys.stderr.isatty(),
+                          mcap_path=None if args.out is None else str(Path(args.out) / "run.mcap"))
     except ConfigError as e:
         for line in e.problems:
             log.error("%s", line)
@@ -266,9 +267,10 @@ def cmd_watch(args) -> int:
 def cmd_record(args) -> int:
     from .clients.record import record
 
-    n = record(connect=args.connect, robot=args.robot, out=Path(args.out), duration_s=args.duration,
-               zid=args.zid)
-    print(f"recorded {n} samples to {args.out}")
+    outs = [Path(o) for o in args.out]
+    n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
+               zid=args.zid, compression=args.compression)
+    print(f"recorded {n} samples to {', '.join(map(str, outs))}")
     return 0
 
 
@@ -357,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
                    help="stop S seconds after READY (default: run until SIGTERM/SIGINT)")
     c.add_argument("--out", default=None, metavar="DIR",
-                   help="at the end, write the run's log.csv, summary.json and figures here")
+                   help="write the run's MCAP (run.mcap) and, at the end, its log.csv, "
+                        "summary.json and figures here")
     c.add_argument("--progress", action="store_true", help="live progress line even when not a terminal")
     c.set_defaults(func=cmd_run)
 
@@ -367,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_warm_up)
 
     for name, helptext in (("watch", "live terminal view of a running daemon's telemetry"),
-                           ("record", "record a daemon's telemetry to JSON lines")):
+                           ("record", "record a daemon's telemetry to JSON lines or MCAP")):
         c = sub.add_parser(name, help=helptext)
         c.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT")
         c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
@@ -375,7 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--zid", default=None, metavar="ZENOH_ID",
                        help="follow the daemon with this Zenoh id (default: the first one seen)")
         if name == "record":
-            c.add_argument("--out", required=True, metavar="FILE.jsonl")
+            c.add_argument("--out", required=True, action="append", metavar="FILE.jsonl|FILE.mcap",
+                           help="JSON lines, or MCAP for a name ending in .mcap (repeatable: "
+                                "every file gets the same samples)")
+            c.add_argument("--compression", choices=("lz4", "none"), default="lz4",
+                           help="MCAP chunk compression (zstd stalled writes: not offered)")
         c.set_defaults(func=cmd_watch if name == "watch" else cmd_record)
 
     c = sub.add_parser("show-config", help="the effective configuration of a running daemon")
@@ -403,7 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     c = sub.add_parser("plot", help="figures (Fig. 11/15 style) from a recording")
-    c.add_argument("recording", metavar="FILE.jsonl")
+    c.add_argument("recording", metavar="FILE.jsonl|FILE.mcap")
     c.add_argument("--out", required=True, metavar="DIR")
     c.set_defaults(func=cmd_plot)
     return p

@@ -41,6 +41,7 @@ from .realtime import apply_process_settings, freeze_garbage_collector
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
 from .telemetry import TelemetryStage
+from .viewing import ViewingStage
 from .timing import CycleStats
 from .worker import make_worker
 
@@ -50,6 +51,7 @@ SUPERVISE_S = 0.02  # the main thread's period: signals, health, progress (s)
 JOIN_S = 0.3  # how long the loop threads may take, together, to end after a stop (s)
 SHUTDOWN_S = 0.5  # how long each part's shutdown may take (s); the optimizer's is bounded itself
 KILL_WAIT_S = 1.0  # how long a SIGKILLed optimizer process may take to go (s)
+VIEWING_STOP_S = 1.5  # how long the viewer process may take to finish its MCAP file (s)
 FIRST_CYCLE_S = 5.0
 
 
@@ -135,7 +137,8 @@ class Service:
     def __init__(self, cfg: DaemonConfig, config_file: Path, sets: list[str],
                  duration_s: float | None = None, notifier: Notifier | None = None,
                  telemetry_factory=None, keep_records: bool = False, progress: bool = False,
-                 keep_samples_s: float = 600.0, install_signals: bool = True):
+                 keep_samples_s: float = 600.0, install_signals: bool = True,
+                 mcap_path: str | None = None):
         self.cfg = cfg
         self.config_file, self.sets = Path(config_file), list(sets)
         self.duration_s = duration_s
@@ -162,12 +165,16 @@ class Service:
         self.worker = None
         self.telemetry = None
         self.stage: TelemetryStage | None = None
+        self.mcap_path = mcap_path  # the run's MCAP file (amsipd run --out DIR: DIR/run.mcap)
+        self.viewing: ViewingStage | None = None
         self.control: ControlLoop | None = None
         self.frames: FrameLoop | None = None
         self.t_ready: float | None = None
         self.reloader = Reloader(self.config_file, self.sets, lambda: self.cfg, self.apply_live,
                                  self.notify, self.summary_line)
         self._threads: dict[str, threading.Thread] = {}
+        self._payloads_lock = threading.Lock()
+        self._payloads_last: tuple | None = None
 
     # ------------------------------------------------------------------ faults and stops
 
@@ -243,6 +250,25 @@ class Service:
             except AmsipError as e:
                 log.error("telemetry did not start: %s", e)
                 return Exit.CONFIG
+        t = cfg.telemetry
+        if t.foxglove.enabled or t.ros2.enabled or self.mcap_path or t.mcap.path:
+            try:
+                self.viewing = ViewingStage(cfg, self.arm, self.world.scene, self._payloads,
+                                            session=getattr(self.telemetry, "session", None),
+                                            zid=getattr(self.telemetry, "zid", "0"),
+                                            mcap_path=self.mcap_path)
+            except ConfigError as e:
+                for line in e.problems:
+                    log.error("viewing did not start: %s", line)
+                return Exit.CONFIG
+            except Exception as e:  # AmsipError, or the SDK's own: the arm has not moved yet
+                log.error("viewing did not start: %s", e)
+                return Exit.CONFIG
+            port = self.viewing.port
+            parts = [f"Foxglove on ws://{t.foxglove.listen.rsplit(':', 1)[0]}:{port}" if port else "",
+                     f"MCAP to {self.mcap_path or t.mcap.path}" if (self.mcap_path or t.mcap.path) else "",
+                     f"ROS 2 (domain {t.ros2.domain_id})" if t.ros2.enabled else ""]
+            log.info("viewing: %s", ", ".join(p for p in parts if p))
         return None
 
     def _build_loops(self) -> None:
@@ -263,12 +289,21 @@ class Service:
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
                                 self.records, lambda: self.fault, lambda: self.driver.state.value,
-                                lambda t, path: frame_targets(path, t, preview_s))
+                                lambda t, path: frame_targets(path, t, preview_s),
+                                viewing=self.viewing)
 
     def _payloads(self, view) -> dict[str, dict]:
-        loop = self.cfg.loop
-        return frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
-                              self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
+        """The frame's payloads, built once for the telemetry and the viewing stage (whichever
+        asks first builds them; the other, in its own thread, takes them: the stamps copy)."""
+        with self._payloads_lock:
+            last = self._payloads_last
+            if last is not None and last[0] is view:
+                return last[1]
+            loop = self.cfg.loop
+            out = frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
+                                 self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
+            self._payloads_last = (view, out)
+            return out
 
     def _warm_up(self) -> None:
         """Call every compiled kernel the loops use once before they start: the first call of a
@@ -285,6 +320,8 @@ class Service:
         evaluate(self.arm, self.world.scene, q)
         evaluate(self.arm, ctl.scene, q)
         hand(self.arm, q)
+        if self.viewing is not None:
+            self.viewing.warm(q)
         self.worker.latest()  # a process worker's seqlock read kernel
 
     # ------------------------------------------------------------------ run
@@ -312,6 +349,8 @@ class Service:
             self._start_thread("camera", lambda: self.cam_thread.run(self.stop_event))
             if self.stage is not None:
                 self._start_thread("telemetry", lambda: self.stage.run(self.stop_event))
+            if self.viewing is not None:
+                self._start_thread("viewing", lambda: self.viewing.run(self.stop_event))
             self._start_thread("frames", lambda: self.frames.run(self.stop_event))
             self._supervise()
             return self.exit_code
@@ -393,6 +432,8 @@ class Service:
         self.notify.stopping()
         if self.stage is not None:
             self.stage.wake()
+        if self.viewing is not None:
+            self.viewing.wake()
         if self.camera is not None:  # a grab() that hangs returns once the camera is stopped
             bounded("camera stop", self.camera.stop, SHUTDOWN_S)
         t_end = time.monotonic() + JOIN_S
@@ -409,8 +450,11 @@ class Service:
         if self.driver is not None:
             bounded("driver shutdown", self._shutdown_driver, SHUTDOWN_S)
         # the optimizer process gets SHUTDOWN_S to leave, then SIGKILL and up to KILL_WAIT_S to go:
-        # waiting less would log it "left behind" while it is being killed
+        # waiting less would log it "left behind" while it is being killed. The viewing before the
+        # telemetry: its ROS 2 node lives on the telemetry's session; its viewer process finishes
+        # run.mcap (VIEWING_STOP_S; past it, the process finishes it alone when our socket closes)
         for name, part, how, limit_s in (("optimizer", self.worker, "stop", SHUTDOWN_S + KILL_WAIT_S + 0.2),
+                                         ("viewing", self.viewing, "close", VIEWING_STOP_S),
                                          ("telemetry", self.telemetry, "close", SHUTDOWN_S)):
             if part is not None:
                 t = time.monotonic()

@@ -283,14 +283,22 @@ def test_real_clock_and_threads_smoke(planar):
 
     t = threading.Thread(target=reader)
     t.start()
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.05:
+    before_first = time.monotonic()
+    d.write([0.5, 0, 0, 0])
+    after_first = time.monotonic()
+    while time.monotonic() - after_first < 0.05:
         d.write([0.5, 0, 0, 0])
     stop.set()
     t.join()
+    before_last = time.monotonic()
     s = d.read()
+    after_last = time.monotonic()
     assert not errors and s.state is Lifecycle.ACTIVE
-    assert 0.02 < s.q_rad[0] < 0.5  # about 0.5 rad/s x 0.05 s; loose
+    # 0.5 rad/s on the real clock from the first write to the last read, whatever the machine's
+    # stalls: the sim's interval lies within [before_first, after_last] and contains
+    # [after_first, before_last]
+    assert 0.5 * (before_last - after_first) - 1e-9 <= s.q_rad[0] <= 0.5 * (after_last - before_first) + 1e-9
+    assert s.q_rad[1:] == pytest.approx(0.0)
     d.shutdown()
 
 

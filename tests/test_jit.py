@@ -44,3 +44,12 @@ def test_the_set_up_warms_again_when_a_kernel_source_changes():
     block = text.split("KERNELS :=", 1)[1].split("\n$(VENV)/.warm", 1)[0]
     listed = {w.removeprefix("amsipd/") for w in block.replace("\\", " ").split()}
     assert listed == set(jit.KERNEL_SOURCES)
+
+
+def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
+    """The daemon says 'compiling the kernels before READY' only when nothing is cached yet."""
+    monkeypatch.setattr(jit, "CACHE_DIR", str(tmp_path))
+    assert jit.cache_is_cold()
+    (tmp_path / "core_x").mkdir()
+    (tmp_path / "core_x" / "kernels.band-12.py311.nbi").write_bytes(b"")
+    assert not jit.cache_is_cold()

@@ -61,3 +61,11 @@ def _use_cache_dir() -> str | None:
 
 
 CACHE_DIR = _use_cache_dir()  # None: numba's default (next to the sources)
+
+
+def cache_is_cold() -> bool:
+    """No compiled kernel in this sources' cache yet: the first start compiles them (tens of s)."""
+    return CACHE_DIR is not None and not any(Path(CACHE_DIR).rglob("*.nbi"))
+
+
+COLD_AT_IMPORT = cache_is_cold()  # before any kernel of ours was compiled in this process

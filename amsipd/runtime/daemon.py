@@ -25,6 +25,7 @@ from hal import ArmDriver, CameraDriver, Clocked, HalError, Lifecycle, Placeable
 
 from ..core.checks import path_problems
 from ..core.index import evaluate
+from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
 from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
@@ -330,6 +331,9 @@ class Service:
         cfg = self.cfg
         self._install_signals()
         apply_process_settings(cfg.realtime)
+        if COLD_AT_IMPORT:  # say why READY takes a while, once, before the long silence
+            log.info("numba cache %s is empty: compiling the kernels before READY (about 25 s on "
+                     "2 cores; `amsipd warm-up --config FILE` builds it ahead)", CACHE_DIR)
         try:
             code = self._start_parts()
             if code is not None or self.stop_event.is_set():

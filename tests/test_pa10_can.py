@@ -301,8 +301,12 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)
         lbus = can.Bus(**bus.config())
         logger = (can.Notifier(lbus, [can.Logger(str(log))], timeout=0.1), lbus)
+    # 20 cycles (200 ms) without a status before a fault, not 3: this test is about the rate, the
+    # counters and the limits on the bus, and this shared VM stalls for 50-100 ms by itself
+    # (a 3-cycle CommunicationTimeout failed it once in a loaded .ci/run); the 3-cycle fault
+    # has tests of its own below
     d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": rate, "configure_timeout_s": 3.0,
-                            "rx_priority": RT_PRIORITY})
+                            "rx_priority": RT_PRIORITY, "status_missing_cycles": 20})
     try:
         d.configure()
         d.activate()

@@ -552,15 +552,16 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
         if grant == "rlimit":
             assert rt_limit == rtprio
 
-        # the control thread at its priority, the frame loop one below (it starts just after
-        # READY), the rest normal
+        # the control thread at its priority, the frame loop one below and the telemetry thread
+        # three below (they start just after READY), the rest normal
+        want = [prio - 3, prio - 1, prio]
         t_end = time.monotonic() + 5
         while True:
             fifo = sorted(p for pol, p in threads_sched(pid) if pol == os.SCHED_FIFO)
-            if fifo == [prio - 1, prio] or time.monotonic() > t_end:
+            if fifo == want or time.monotonic() > t_end:
                 break
             time.sleep(0.05)
-        assert fifo == [prio - 1, prio], f"SCHED_FIFO threads {fifo}\n{''.join(err)}"
+        assert fifo == want, f"SCHED_FIFO threads {fifo}\n{''.join(err)}"
         assert f"control thread runs SCHED_FIFO priority {prio}" in "".join(err)
 
         # the optimizer's process shares the anonymous memfd, nothing in /dev/shm

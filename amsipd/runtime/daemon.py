@@ -38,7 +38,7 @@ from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
 from .payloads import frame_payloads
 from .perception import Perception
-from .realtime import apply_process_settings, freeze_garbage_collector
+from .realtime import apply_process_settings, freeze_garbage_collector, sched_fifo
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
 from .telemetry import TelemetryStage
@@ -350,9 +350,12 @@ class Service:
             log.info("ready: %s, driver %s active, control %g Hz, frames %g Hz, optimizer in a %s",
                      cfg.robot_id, cfg.driver.name, cfg.loop.control_rate_hz,
                      cfg.loop.frame_rate_hz, cfg.optimizer.isolation)
+            # the camera thread stays under the normal scheduler: OpenCV's worker threads inherit
+            # its policy, and at SCHED_FIFO they starved the GIL holders below them (bench_camera:
+            # control p99 1.1-1.2 ms -> 1.7-2.5 ms)
             self._start_thread("camera", lambda: self.cam_thread.run(self.stop_event))
             if self.stage is not None:
-                self._start_thread("telemetry", lambda: self.stage.run(self.stop_event))
+                self._start_thread("telemetry", lambda: self._below_loops("telemetry", 3, self.stage.run))
             if self.viewing is not None:
                 self._start_thread("viewing", lambda: self.viewing.run(self.stop_event))
             self._start_thread("frames", lambda: self.frames.run(self.stop_event))
@@ -360,6 +363,12 @@ class Service:
             return self.exit_code
         finally:
             self._stop_everything()
+
+    def _below_loops(self, which: str, below: int, run) -> None:
+        """A thread that takes the GIL for its Python work at SCHED_FIFO below the loops, so that
+        no ordinary process preempts it while it holds the GIL the control thread waits for."""
+        sched_fifo(self.cfg.realtime, which, below=below)
+        run(self.stop_event)
 
     def _start_thread(self, name: str, target) -> None:
         t = threading.Thread(target=target, name=name, daemon=True)

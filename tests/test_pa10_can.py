@@ -384,7 +384,9 @@ def test_an_alarm_on_an_axis_faults_naming_it(fault_bus, rig_factory):
 
 
 def test_an_angle_limit_is_a_limit_fault_naming_the_joint(fault_bus, rig_factory, arm):
-    rig = rig_factory(fault_bus)
+    # 20 missing cycles, not 3: this test is about the limit alarm, and a machine stall over
+    # 30 ms (this VM has them) made it a CommunicationTimeout once in a full run
+    rig = rig_factory(fault_bus, status_missing_cycles=20)
     toward = np.zeros(7)
     toward[1] = 1.0  # S2 from 0.4 rad to its limit 91 deg (1.588 rad): about 1.2 s
     n, err = cycle(rig.driver, 150, toward, RATE_HZ)

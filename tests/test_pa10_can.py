@@ -69,9 +69,10 @@ def fault_bus(request):
 class Rig:
     """Servo simulator, driver and monitor on one bus; activated."""
 
-    def __init__(self, bus: BusEnv, arm, activate=True, **driver_config):
+    def __init__(self, bus: BusEnv, arm, activate=True, watchdog_cycles=3, **driver_config):
         self.bus = bus
-        self.sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)
+        self.sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0,
+                                           watchdog_cycles=watchdog_cycles).start)
         self.monitor = Monitor(bus.config())
         cfg = {"bus": bus.config(), "control_rate_hz": RATE_HZ, "rx_priority": RT_PRIORITY, **driver_config}
         self.driver = Pa10CanDriver(arm, cfg)
@@ -109,6 +110,13 @@ class Rig:
         for a in p.AXES:
             last = [f for f in frames if f[2] == f"PA10_Cmd_{a}"][-1][3]
             assert last["SpeedCmd"] == 0 and last["BrakeRelease"] == 0 and last["DeadMan"] == 0, (a, last)
+
+
+# For tests that are not about the 3-cycle watchdogs: this VM stalls for 30-100 ms by itself, and
+# at 100 Hz a 3-cycle watchdog (the servo's or the driver's) then trips in a test about something
+# else (seen in full runs: the lifecycle, the rate and the angle-limit tests, once each). The
+# watchdog tests keep the real 3 cycles.
+STALL_TOLERANT = {"watchdog_cycles": 20, "status_missing_cycles": 20}
 
 
 @pytest.fixture
@@ -228,7 +236,7 @@ def test_shipped_configs_are_valid_and_start_on_the_path(arm, pa10):
 
 
 def test_lifecycle_state_and_commands(bus, rig_factory, arm):
-    rig = rig_factory(bus, activate=False)
+    rig = rig_factory(bus, activate=False, **STALL_TOLERANT)
     d = rig.driver
     s = d.read()  # INACTIVE: readable, the servo's angles, servo off
     assert s.state is Lifecycle.INACTIVE and s.status & p.ST_SERVO_OFF
@@ -253,7 +261,7 @@ def test_lifecycle_state_and_commands(bus, rig_factory, arm):
 
 
 def test_deactivate_brakes_and_stop_then_write_moves_again(bus, rig_factory):
-    rig = rig_factory(bus)
+    rig = rig_factory(bus, **STALL_TOLERANT)
     d = rig.driver
     assert cycle(d, 10, MOVE, RATE_HZ)[1] is None
     d.stop()  # zero speed, brakes engaged, still ACTIVE
@@ -344,7 +352,7 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
 
 
 def test_one_dropped_status_frame_is_no_fault(fault_bus, rig_factory):
-    rig = rig_factory(fault_bus)
+    rig = rig_factory(fault_bus)  # the real 3-cycle limits: one dropped frame stays under them
     n, err = cycle(rig.driver, 30, MOVE, RATE_HZ,
                    lambda k: rig.sim.drop_status(1, axes=[3]) if k == 10 else None)
     assert err is None and n == 30, err
@@ -386,7 +394,7 @@ def test_an_alarm_on_an_axis_faults_naming_it(fault_bus, rig_factory):
 def test_an_angle_limit_is_a_limit_fault_naming_the_joint(fault_bus, rig_factory, arm):
     # 20 missing cycles, not 3: this test is about the limit alarm, and a machine stall over
     # 30 ms (this VM has them) made it a CommunicationTimeout once in a full run
-    rig = rig_factory(fault_bus, status_missing_cycles=20)
+    rig = rig_factory(fault_bus, **STALL_TOLERANT)
     toward = np.zeros(7)
     toward[1] = 1.0  # S2 from 0.4 rad to its limit 91 deg (1.588 rad): about 1.2 s
     n, err = cycle(rig.driver, 150, toward, RATE_HZ)
@@ -426,7 +434,7 @@ def test_random_and_malformed_frames_on_a_live_bus_are_counted_not_obeyed(bus, r
     """Garbage from a third client while the driver cycles: unknown ids, wrong lengths, remote
     and extended frames, statuses out of range or with an echo of no recent sync, replayed
     (stale) commands. The driver stays active, the servo obeys none of it, both count it."""
-    rig = rig_factory(bus)
+    rig = rig_factory(bus, **STALL_TOLERANT)
     rnd = np.random.default_rng(11)
     inject = can.Bus(**bus.config())
     try:
@@ -505,7 +513,7 @@ def test_servo_sim_exits_cleanly_on_sigint(module_hub, tmp_path):
 
 def test_bus_log_file_is_python_cans_own_and_decodes_with_the_dbc(arm, tmp_path, rig_factory):
     log = tmp_path / "bus.blf"
-    rig = rig_factory(BusEnv("virtual"), log=str(log))
+    rig = rig_factory(BusEnv("virtual"), log=str(log), **STALL_TOLERANT)
     assert cycle(rig.driver, 10, MOVE, RATE_HZ)[1] is None
     rig.driver.shutdown()
     db = cantools.database.load_file(str(DBC))
@@ -516,7 +524,7 @@ def test_bus_log_file_is_python_cans_own_and_decodes_with_the_dbc(arm, tmp_path,
 
 def test_a_frame_the_log_writer_refuses_is_counted_and_logging_goes_on(arm, tmp_path, rig_factory):
     log = tmp_path / "bus.blf"
-    rig = rig_factory(BusEnv("virtual", channel="bus-123456789"), log=str(log))  # no uint16 channel
+    rig = rig_factory(BusEnv("virtual", channel="bus-123456789"), log=str(log), **STALL_TOLERANT)  # no uint16 channel
     assert cycle(rig.driver, 5, MOVE, RATE_HZ)[1] is None
     rig.driver.shutdown()
     assert rig.driver._bus_log.errors > 0  # the received frames, on channel 123456789

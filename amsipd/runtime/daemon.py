@@ -351,8 +351,8 @@ class Service:
                      cfg.robot_id, cfg.driver.name, cfg.loop.control_rate_hz,
                      cfg.loop.frame_rate_hz, cfg.optimizer.isolation)
             # the camera thread stays under the normal scheduler: OpenCV's worker threads inherit
-            # its policy, and at SCHED_FIFO they starved the GIL holders below them (bench_camera:
-            # control p99 1.1-1.2 ms -> 1.7-2.5 ms)
+            # its policy, and with it at SCHED_FIFO bench_camera's control p99 rose from 0.9-1.1 ms
+            # to 1.7-2.5 ms (our reading: they take the CPUs from GIL holders of normal priority)
             self._start_thread("camera", lambda: self.cam_thread.run(self.stop_event))
             if self.stage is not None:
                 self._start_thread("telemetry", lambda: self._below_loops("telemetry", 3, self.stage.run))

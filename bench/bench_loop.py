@@ -76,17 +76,28 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     out = {"exit_code": code, "wall_s": time.monotonic() - t0}
     probe_out = json.loads(probe.communicate()[0])
     counted_from = d.t_ready + WARMUP_S
-    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
-    # the probe's max over the counted window (its events are every wake-up >= 1 ms late)
-    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
-        min(probe_out["lateness_max_ms"], 1.0)
-    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
-                    "stalls_over_5ms": int((p_ev[:, 1] >= 5.0).sum()),
-                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+    p_ev, out["probe"] = probe_window(probe_out, counted_from)
     out["counted_from_monotonic_s"] = counted_from
     out["stall_events"] = {"probe": p_ev.tolist()}
-    for name, st, rate in (("frame", d.frame_stats, cfg.loop.frame_rate_hz),
-                           ("control", d.control_stats, control_hz)):
+    loop_windows(out, d, cfg.loop.frame_rate_hz, control_hz, counted_from)
+    score(out)
+    return out
+
+
+def probe_window(probe_out: dict, counted_from: float) -> tuple[np.ndarray, dict]:
+    """The probe's stall events (monotonic s, ms) from ``counted_from`` on, and its summary over
+    that window (its events are every wake-up >= 1 ms late)."""
+    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
+    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
+        min(probe_out["lateness_max_ms"], 1.0)
+    return p_ev, {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
+                  "stalls_over_5ms": int((p_ev[:, 1] >= 5.0).sum()),
+                  "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+
+
+def loop_windows(out: dict, d, frame_hz: float, control_hz: float, counted_from: float) -> None:
+    """``out["frame"]``, ``out["control"]`` and their stall events after the warm-up window."""
+    for name, st, rate in (("frame", d.frame_stats, frame_hz), ("control", d.control_stats, control_hz)):
         late, work, missed = st.window()
         skip = int(WARMUP_S * rate)
         out[name] = stats(late[skip:], work[skip:], missed[skip:], 1.0 / rate)
@@ -94,8 +105,6 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
         dl, lt = st.events()
         keep = dl / 1e9 >= counted_from
         out["stall_events"][name] = np.c_[dl[keep] / 1e9, lt[keep] * 1e3].tolist()
-    score(out)
-    return out
 
 
 def coincides(deadline_s: float, late_s: float, probe_events: np.ndarray) -> bool:

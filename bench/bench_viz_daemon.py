@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_loop import STALL_S, WARMUP_S, free_port, score, stats  # noqa: E402
+from bench_loop import STALL_S, WARMUP_S, free_port, loop_windows, probe_window, score, stats  # noqa: E402
 
 from amsipd.runtime.daemon import Service  # noqa: E402
 from amsipd.runtime.telemetry import open_telemetry  # noqa: E402
@@ -124,21 +124,9 @@ def measure(mode: str, seconds: float, control_hz: float, config: Path, extra: l
     out = {"mode": mode, "exit_code": int(code), "wall_s": wall, "overrides": sets}
     probe_out = json.loads(probe_text)
     counted_from = d.t_ready + WARMUP_S
-    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
-    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
-        min(probe_out["lateness_max_ms"], 1.0)
-    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
-                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+    p_ev, out["probe"] = probe_window(probe_out, counted_from)
     out["stall_events"] = {"probe": p_ev.tolist()}
-    for name, st, rate in (("frame", d.frame_stats, cfg.loop.frame_rate_hz),
-                           ("control", d.control_stats, control_hz)):
-        late, work, missed = st.window()
-        skip = int(WARMUP_S * rate)
-        out[name] = stats(late[skip:], work[skip:], missed[skip:], 1.0 / rate)
-        out[name]["overruns_including_start_up"] = st.overruns
-        dl, lt = st.events()
-        keep = dl / 1e9 >= counted_from
-        out["stall_events"][name] = np.c_[dl[keep] / 1e9, lt[keep] * 1e3].tolist()
+    loop_windows(out, d, cfg.loop.frame_rate_hz, control_hz, counted_from)
     score(out)
     skip = int(WARMUP_S * cfg.loop.frame_rate_hz)
     out["stages"] = {f"frame_loop.{k}": stage_summary(st, skip)
@@ -252,11 +240,7 @@ def measure_interleaved(seconds: float, window_s: float, control_hz: float, conf
            "overrides": sets, "windows": len(marks["time"]) + 1}
     probe_out = json.loads(probe_text)
     counted_from = d.t_ready + WARMUP_S
-    p_ev = np.array([e for e in probe_out.pop("events") if e[0] >= counted_from]).reshape(-1, 2)
-    probe_out["lateness_max_ms"] = float(p_ev[:, 1].max()) if len(p_ev) else \
-        min(probe_out["lateness_max_ms"], 1.0)
-    out["probe"] = {**probe_out, "stalls_over_2ms": int((p_ev[:, 1] >= 2.0).sum()),
-                    "stalls_over_10ms": int((p_ev[:, 1] >= 10.0).sum())}
+    p_ev, out["probe"] = probe_window(probe_out, counted_from)
 
     def state_at_time(ts: np.ndarray) -> np.ndarray:
         on = np.ones(ts.shape, bool)

@@ -21,9 +21,7 @@ import argparse
 import json
 import os
 import random
-import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,12 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
+from faultlib import (DETECTED, INJECTED, alive, children_of, dt, first_stop, free_port,
+                      notify_socket, shm_names, shm_orphans, stamp, wait_ready)
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 CYCLE_S = 0.01  # the shipped control rate, 100 Hz
 SLACK_S = 0.005
-DETECTED = re.compile(r"\(detected at monotonic ([0-9.]+) s\)")
-INJECTED = re.compile(r"fault injection: .* at monotonic ([0-9.]+) s")
 
 KINDS = {
     "optimizer SIGKILL": dict(code=4),
@@ -52,87 +51,18 @@ KINDS = {
 }
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def children_of(pid: int) -> list[int]:
-    """Every live process whose parent is ``pid``."""
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d.name))
-    return out
-
-
-def alive(pid: int) -> bool:
-    """Running (a zombie is gone for our purpose)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def shm_names() -> set[str]:
-    try:
-        return set(os.listdir("/dev/shm"))
-    except FileNotFoundError:
-        return set()
-
-
-def shm_orphans() -> set[str]:
-    """/dev/shm entries that no live process maps or holds open: what a process left behind.
-    (The directory is shared with every other process on the machine.)"""
-    names = shm_names()
-    used = set()
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            used.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in
-                        (d / "maps").read_text().splitlines() if "/dev/shm/" in line)
-            used.update(os.readlink(f).rsplit("/dev/shm/", 1)[1] for f in (d / "fd").iterdir()
-                        if "/dev/shm/" in os.readlink(f))
-        except OSError:
-            continue
-    return {n for n in names if n not in used}
-
-
-def notify_socket(path: Path) -> socket.socket:
-    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    s.bind(str(path))
-    s.settimeout(0.1)
-    return s
-
-
-def wait_ready(sock: socket.socket, proc: subprocess.Popen, timeout_s: float) -> float | None:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and proc.poll() is None:
-        try:
-            if b"READY=1" in sock.recv(4096):
-                return time.monotonic()
-        except socket.timeout:
-            continue
-    return None
-
-
-def first_stop(log: Path, after: float) -> float | None:
-    for line in log.read_text().splitlines() if log.exists() else []:
-        t, kind, _ = line.split(",")
-        if kind == "stop" and float(t) >= after:
-            return float(t)
-    return None
+# Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
+# rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
+# them all alike.
+PLUGINS: list[dict] = []
+for _plugin in PLUGINS:
+    KINDS.update(_plugin)
 
 
 def trial(kind: str, rng: random.Random) -> dict:
     spec = KINDS[kind]
+    if "trial" in spec:
+        return spec["trial"](kind, rng)
     delay = rng.uniform(1.0, 2.0)
     with tempfile.TemporaryDirectory(prefix="amsipd-fault-") as tmp:
         tmp = Path(tmp)
@@ -163,8 +93,8 @@ def trial(kind: str, rng: random.Random) -> dict:
                 rc = f"hung ({rc})"
             t_exit = time.monotonic()
             text = err_file.read_text()
-            t_fault = t_fault if t_fault is not None else _stamp(INJECTED, text)
-            t_detect = _stamp(DETECTED, text)
+            t_fault = t_fault if t_fault is not None else stamp(INJECTED, text)
+            t_detect = stamp(DETECTED, text)
             if spec["code"] in (0,) or kind == "SIGKILL of the daemon":
                 t_detect = t_fault  # a request, not a fault to detect
             t_zero = first_stop(log, t_detect) if t_detect is not None else None
@@ -172,9 +102,9 @@ def trial(kind: str, rng: random.Random) -> dict:
             left_procs = [p for p in kids if alive(p)]
             left_shm = sorted(shm_orphans() - shm_before)
             return {"kind": kind, "exit_code": rc, "expected_code": spec["code"],
-                    "fault_to_detection_s": _dt(t_fault, t_detect),
-                    "detection_to_zero_s": _dt(t_detect, t_zero),
-                    "fault_to_exit_s": _dt(t_fault, t_exit),
+                    "fault_to_detection_s": dt(t_fault, t_detect),
+                    "detection_to_zero_s": dt(t_detect, t_zero),
+                    "fault_to_exit_s": dt(t_fault, t_exit),
                     "left_processes": left_procs, "left_shm": left_shm,
                     "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
         finally:
@@ -204,15 +134,6 @@ def act(kind: str, proc: subprocess.Popen, kids: list[int]) -> float | None:
     else:
         return None  # injected by the daemon's own knobs; it logs the time
     return t
-
-
-def _stamp(pattern, text: str) -> float | None:
-    m = pattern.search(text)
-    return float(m.group(1)) if m else None
-
-
-def _dt(a, b):
-    return None if a is None or b is None else b - a
 
 
 def verdict(r: dict) -> list[str]:

@@ -22,7 +22,7 @@ from test_daemon import (CONFIG, ROOT, NotifySocket, assert_stopped_in_one_cycle
                          in_process, read_command_log, wait_for)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
-from bench_faults import alive, children_of, shm_names, shm_orphans  # noqa: E402
+from faultlib import alive, children_of, shm_names, shm_orphans  # noqa: E402
 
 
 class Daemon:

@@ -80,10 +80,10 @@ def test_the_safety_layer_keeps_the_hand_link_out_of_a_thin_obstacle(planar):
     q_t = q0 + np.array([0.0, 0.0, 0.6, -0.6])
     worst = np.inf
     q = q0.copy()
-    refused = 0
+    refused = 0  # commands the safety layer cut, turned into an escape, or refused
     for _ in range(200):
         cmd = ctl.command(q, r, np.zeros(2), q_t, 0.01)
-        refused += not cmd.safe
+        refused += (not cmd.safe) or cmd.repulsing or cmd.null_scale < 1.0
         q = q + (cmd.qdot if cmd.safe else 0.0) * 0.01
         worst = min(worst, float(clearance(arm, scene, q[None])[1][0]))
     free = PreviewController(arm, scene, ControlConfig(), safety=False)

@@ -85,8 +85,11 @@ class CycleStats:
 
 class Metronome:
     """Absolute deadlines t0 + k / rate on the monotonic clock. ``wait()`` sleeps until the next
-    one and returns the lateness (s); a deadline already missed by a whole period counts as an
-    overrun and the schedule skips ahead (it never bursts to catch up)."""
+    one and returns the lateness (s). A cycle never runs in a burst to make up for lost time:
+    however late a wake-up is (a long cycle, or a stall while the loop slept), it serves the
+    latest deadline already passed, the ones before it are skipped and counted as overruns, and
+    the following deadline is one at least half a period away (a deadline closer than that is
+    skipped too)."""
 
     def __init__(self, rate_hz: float, stats: CycleStats, t0_ns: int | None = None):
         self.period_ns = int(round(1e9 / rate_hz))
@@ -97,20 +100,20 @@ class Metronome:
     def wait(self, stop=None) -> float:
         """Sleep until the next deadline (``stop``: an Event that skips the sleep once set)."""
         now = time.monotonic_ns()
-        if self.work_start_ns:
-            work = (now - self.work_start_ns) / 1e9
-        else:
-            work = 0.0
-        missed = 0
-        if now > self.next_ns + self.period_ns:  # missed a whole cycle: skip, do not burst
-            missed = int((now - self.next_ns) // self.period_ns)
-            self.next_ns += missed * self.period_ns
+        work = (now - self.work_start_ns) / 1e9 if self.work_start_ns else 0.0
         delay = self.next_ns - now
         if delay > 0 and not (stop is not None and stop.is_set()):
             time.sleep(delay / 1e9)  # clock_nanosleep: tighter wake-ups than Event.wait
         woke = time.monotonic_ns()
-        late = max(0.0, (woke - self.next_ns) / 1e9)
-        self.stats.add(late, work, missed, self.next_ns)
-        self.next_ns += self.period_ns
+        period = self.period_ns
+        missed = max(0, (woke - self.next_ns) // period)  # whole periods passed: skipped
+        served = self.next_ns + missed * period  # the latest deadline at or before the wake-up
+        following = served + period
+        if following - woke < period // 2:  # too close to run after this cycle: skipped too
+            following += period
+            missed += 1
+        late = max(0.0, (woke - served) / 1e9)
+        self.stats.add(late, work, int(missed), served)
+        self.next_ns = following
         self.work_start_ns = woke
         return late

@@ -241,6 +241,13 @@ def cmd_run(args) -> int:
         write_run_report(service.world, rec.arrays(), service.frame_stats.summary(),
                          service.control_stats.summary(), service.cfg, Path(args.out),
                          rec.views, rec.maps)
+    if service.left_behind:  # a thread inside a device call (a camera read that does not
+        # return): Python's finalization would free the device under it (a segfault); leave now
+        log.info("leaving with %s still running: exit %d", ", ".join(service.left_behind), int(code))
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(int(code))
     return int(code)
 
 

@@ -56,7 +56,10 @@ class CameraDriver(abc.ABC):
     Parameters: ``config`` one mapping of driver options, kept read-only as ``self.config``;
     ``name`` the device name used in every message (default the class name).
     Threads: start() and stop() hold one lock; grab() is for one grabbing thread and does not
-    hold it (see grab()).
+    hold it during the hook (see grab()). The device is released (``_release``) by whichever
+    side comes last: stop() when no grab is under way, else the grabbing thread as its grab
+    returns. A device is never freed under a read in flight (OpenCV's ``VideoCapture.release``
+    during a ``read`` in another thread is a segmentation fault).
     """
 
     def __init__(self, config: Mapping[str, Any], name: str | None = None):
@@ -65,6 +68,8 @@ class CameraDriver(abc.ABC):
             raise DriverConfigError(self.name, f"config is a {type(config).__name__} (allowed: a mapping)")
         self.config = types.MappingProxyType(dict(config))
         self._started = False
+        self._grabbing = False  # a grab() hook is under way (in the grabbing thread)
+        self._released = True  # nothing to release before start()
         self._lock = threading.RLock()
 
     @property
@@ -78,26 +83,52 @@ class CameraDriver(abc.ABC):
             if not self._started:
                 self._guarded("start", self._start)
                 self._started = True
+                self._released = False
 
     def grab(self, hint: ViewHint | None = None) -> Frame | None:
         """The next frame (``_grab``), or None when the camera has none to give now (a dropped
         frame, the end of a recording); a driver may block until its next frame, but should not
         for longer than a few frame periods. One thread grabs; the lock is not held during the
-        hook, so stop() from another thread never waits for a grab that hangs (``_stop`` must
-        make a blocked ``_grab`` return).
+        hook, so stop() from another thread never waits for a grab that hangs (``_stop`` may
+        make a blocked ``_grab`` return where the device allows it). A grab that returns after
+        stop() releases the device (``_release``) before it returns.
 
         Raises: NotActiveError before start() or after stop(); the hook's DriverFault.
         """
-        if not self._started:
-            raise NotActiveError(self.name, "grab() before start()", "call start() first")
-        return self._guarded("grab", lambda: self._grab(hint))
+        with self._lock:
+            if not self._started:
+                raise NotActiveError(self.name, "grab() before start()", "call start() first")
+            self._grabbing = True
+        try:
+            return self._guarded("grab", lambda: self._grab(hint))
+        finally:
+            with self._lock:
+                self._grabbing = False
+                if not self._started:  # stopped while this grab was under way: ours to free
+                    self._release_once()
 
     def stop(self) -> None:
-        """Stop streaming (``_stop``); a no-op when not started. Raises: the hook's DriverFault."""
+        """Stop streaming (``_stop``), and release the device (``_release``) unless a grab is
+        under way in another thread, which then releases it when it returns; a no-op when not
+        started. Never waits for a grab. Raises: the hooks' DriverFault."""
         with self._lock:
             if self._started:
                 self._started = False
-                self._guarded("stop", self._stop)
+                try:
+                    self._guarded("stop", self._stop)
+                finally:
+                    if not self._grabbing:
+                        self._release_once()
+
+    @property
+    def grabbing(self) -> bool:
+        """Whether a grab() is under way (after stop(): the device is not released yet)."""
+        return self._grabbing
+
+    def _release_once(self) -> None:
+        if not self._released:
+            self._released = True
+            self._guarded("release", self._release)
 
     def _start(self) -> None:
         """Hook: open the device and start streaming."""
@@ -107,7 +138,12 @@ class CameraDriver(abc.ABC):
         """Hook: the next frame, or None for none now (``hint``: see :class:`ViewHint`)."""
 
     def _stop(self) -> None:
-        """Hook: stop streaming, release the device."""
+        """Hook: stop streaming; may run while ``_grab`` is under way in another thread, so it
+        must not free what a grab uses (that is ``_release``'s)."""
+
+    def _release(self) -> None:
+        """Hook: release the device; never while a ``_grab`` is under way (the base class
+        calls it from the last of stop() and a grab in flight)."""
 
     def _guarded(self, verb: str, hook: Callable[[], Any]) -> Any:
         try:

@@ -267,3 +267,35 @@ def test_the_daemon_on_the_spatial_scene_never_thinks_its_camera_is_gone(caplog)
                 telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)
     assert d.run() == Exit.OK
     assert "no usable frame" not in caplog.text and d.frames.degraded is False
+
+
+def test_a_stalled_camera_read_ends_in_exit_6_with_the_report_and_no_crash(tmp_path):
+    """An opencv_camera video of 8000 x 6000 frames: each read() takes longer than
+    supervisor.camera_s, the supervisor stops the arm and the daemon shuts down while the camera
+    thread is still inside cap.read(). Exit 6 with the report written; before issue 22 (item 2)
+    the stop released the capture under the read: a segfault, exit 139, no report."""
+    import subprocess
+    import socket
+    import sys
+
+    video = tmp_path / "big.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 33, (8000, 6000))
+    img = np.full((6000, 8000, 3), 128, np.uint8)
+    cv2.rectangle(img, (1000, 1000), (5000, 4000), (40, 40, 40), -1)
+    for _ in range(4):
+        w.write(img)
+    w.release()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG), "--duration", "20",
+           "--out", str(out), "--set", "camera.name=opencv_camera",
+           "--set", f"camera.config={{source: {video}, loop: true}}",
+           "--set", "supervisor.camera_s=0.1", "--set", "optimizer.isolation=thread",
+           "--set", f"telemetry.listen=[tcp/127.0.0.1:{port}]"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == Exit.CAMERA, (r.returncode, r.stderr[-2000:])
+    assert "camera failed: the camera's grab() has not returned" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert (out / "summary.json").exists() and (out / "log.csv").exists()

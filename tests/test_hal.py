@@ -5,6 +5,7 @@ import importlib.metadata
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -254,6 +255,48 @@ def test_camera_hook_error_is_a_driver_fault():
     c.start()
     with pytest.raises(DriverFault, match=r"cam: grab\(\) failed: OSError: unplugged"):
         c.grab()
+
+
+class BlockingCamera(CameraDriver):
+    """A device whose read blocks until told (a huge frame being decoded); it records which
+    thread released it and whether a read was under way then."""
+
+    def __init__(self):
+        super().__init__({}, name="cam")
+        self.go, self.inside = threading.Event(), threading.Event()
+        self.released_by, self.released_during_read = None, None
+        self._reading = False
+
+    def _grab(self, hint=None):
+        self._reading = True
+        self.inside.set()
+        self.go.wait(5.0)
+        self._reading = False
+        return Frame(1.0, 1)
+
+    def _release(self):
+        self.released_by = threading.current_thread().name
+        self.released_during_read = self._reading
+
+
+def test_a_camera_is_never_released_under_a_read_in_flight():
+    """stop() from another thread while grab() is inside the device: the device is released by
+    the grabbing thread when its read returns, not by stop() (issue 22, item 2: OpenCV's
+    release() under a read() in another thread is a segfault)."""
+    c = BlockingCamera()
+    c.start()
+    t = threading.Thread(target=c.grab, name="grabber")
+    t.start()
+    assert c.inside.wait(5.0)
+    c.stop()  # returns at once, the read still blocked
+    assert c.released_by is None and c.grabbing
+    c.go.set()
+    t.join(5.0)
+    assert c.released_by == "grabber" and c.released_during_read is False
+    idle = BlockingCamera()
+    idle.start()
+    idle.stop()  # no grab under way: released by stop() itself
+    assert idle.released_by == threading.current_thread().name
 
 
 # --------------------------------------------------------------------------- registry

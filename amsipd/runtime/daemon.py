@@ -174,6 +174,10 @@ class Service:
         self.reloader = Reloader(self.config_file, self.sets, lambda: self.cfg, self.apply_live,
                                  self.notify, self.summary_line)
         self._threads: dict[str, threading.Thread] = {}
+        # threads still running after the stop (a camera thread inside a device read that does
+        # not return): the process must then leave without Python's finalization, which would
+        # free the device under the read (the CLI does, after the report)
+        self.left_behind: list[str] = []
         self._payloads_lock = threading.Lock()
         self._payloads_last: tuple | None = None
 
@@ -453,6 +457,11 @@ class Service:
         for t in self._threads.values():
             t.join(max(0.0, t_end - time.monotonic()))
         log.debug("stop: threads joined %.3f s after the stop", time.monotonic() - t_end + JOIN_S)
+        self.left_behind = [name for name, t in self._threads.items() if t.is_alive()]
+        if "camera" in self.left_behind and self.camera is not None and self.camera.grabbing:
+            log.error("camera %s: its thread is still inside grab() after the stop; the device is "
+                      "released by that thread when the read returns, never under it",
+                      self.cfg.camera.name)
         if self.driver is not None and (self.control is None or self.control.stopped_at is None):
             if self.control is not None and self.control.first_cycle.is_set():
                 log.error("the control thread did not stop the arm: stopping it from the main thread")

@@ -75,7 +75,9 @@ class OpenCVCamera(CameraDriver):
             cap.set(cv2.CAP_PROP_FPS, self.fps)
         self._cap = cap
 
-    def _stop(self) -> None:
+    def _release(self) -> None:
+        # the base class calls this from the thread that read last (never under a read in
+        # flight: VideoCapture.release during read() in another thread is a segfault)
         cap, self._cap = self._cap, None
         if cap is not None:
             cap.release()

@@ -28,6 +28,13 @@ camera:
     size_m: [4.5, 4.0]
     cell_m: 0.005
     margin_m: 0.05
+    # What the site knows to be free: the map outside the workpiece's envelope (everything
+    # at or above 1.30 m, and the block's box x 0.75..1.70 m down to 0.55 m). Inside the
+    # envelope only what the camera has seen is free: the safety layer keeps the arm out of the
+    # rest, and the arm stands still while any point of it is there (docs: camera).
+    known_free_m:
+      - [[-1.0, -0.5], [3.5, -0.5], [3.5, 1.30], [1.70, 1.30], [1.70, 0.55], [0.75, 0.55],
+         [0.75, 1.30], [-1.0, 1.30]]
 control:
   clearance_margin_m: 0.01    # the map's distances are good to about half a cell (5 mm cells):
   hand_clearance_m: 0.004     # margins for that, on the body and on the hand link

@@ -199,6 +199,10 @@ STATUS = {"black": "all_black", "white": "all_white", "empty": "empty", "wrong_s
           "wrong_type": "wrong_type", "drop": "no_frame"}
 FOR_S = 1.5
 HOLD_S = 0.4
+# supervisor bounds a loaded 2-core machine's stalls cannot trip: these tests are about the
+# camera hold and the protective stop, not the supervisor (tests/test_faults.py has those)
+PATIENT = ["supervisor.optimizer_s=2", "supervisor.camera_s=2", "supervisor.frames_s=2",
+           "supervisor.control_s=2"]
 
 
 def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
@@ -208,7 +212,7 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     on when frames return; never a fault, S of the actual arm > 0 against the true polygon."""
     caplog.set_level(logging.INFO, "amsipd")
     bad = "[" + ", ".join(f"{{kind: {k}, from_s: {t}, for_s: {FOR_S}}}" for k, t in WINDOWS) + "]"
-    sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0", f"camera.hold_s={HOLD_S}",
+    sets = ["realtime.sched_fifo_priority=0", f"camera.hold_s={HOLD_S}", *PATIENT,
             f"camera.config.bad_frames={bad}", "camera.config.drop_after_s=18", f"camera.config.drop_for_s={FOR_S}"]
     cfg = load_daemon_config(CONFIG, sets)
     rec = {}
@@ -231,7 +235,7 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     assert caplog.text.count("camera: no usable frame") == len(WINDOWS) + 1
     assert caplog.text.count("camera: frames again") == len(WINDOWS) + 1
     # the arm stood still at the end of each window, and moved again after it
-    t0 = d.camera.t_start_s  # the windows count from the camera's start
+    t0 = d.camera.t_start_s  # the windows count from the camera's first grab
     commands = [(t - t0, np.abs(qd).max()) for t, kind, qd in d.driver.commands if kind == "write"]
     for _, start in WINDOWS + [("drop", 18.0)]:
         still = [v for t, v in commands if start + HOLD_S + 0.6 <= t <= start + FOR_S - 0.05]
@@ -242,6 +246,92 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     tr = daemon_trace(d.world, r["t"], r["q"], r["E"], r["U"], r["S"], r["S_ga"], r["q_target"])
     assert tr.S.min() > 0 and (tr.hand_clear_m >= 0).all() and (tr.body_clear_m >= 0).all()
     assert path_distance_m(d.world.scene.path.vertices_m, tr.x).max() < 0.003
+
+
+@pytest.fixture
+def positions(monkeypatch):
+    """The simulated arm's (monotonic s, q rad) at every command it takes."""
+    from drivers.pa10_sim import SimArm
+
+    seen = []
+    write = SimArm._write
+
+    def spy(self, qdot):
+        seen.append((self._clock(), self._q.copy()))
+        write(self, qdot)
+
+    monkeypatch.setattr(SimArm, "_write", spy)
+    return seen
+
+
+def _moved_rad(positions, until_s: float) -> float:
+    """How far (rad, the largest joint) the simulated arm went from its first shape before the
+    monotonic time ``until_s``: still means the hand held at its point (feedback and the servo
+    model's lead only, a few mrad/s at most), no shape and no path motion."""
+    qs = [q for t, q in positions if t < until_s]
+    return float(np.max(np.abs(np.array(qs) - qs[0]))) if qs else 0.0
+
+
+@pytest.mark.parametrize("start", ["no frames", "1 x 1 frames"])
+def test_the_arm_never_moves_before_the_first_usable_frame(caplog, start, positions):
+    """No usable frame for the first 3 s (the camera delivers none, or frames of 1 x 1 px): the
+    arm stands still, shape and path, until the first usable frame; then the run goes on and
+    never enters the workpiece (issue 22, item 1: before, "never seen counts as free" let the
+    optimizer re-shape the arm over an empty map until camera.hold_s ran out)."""
+    caplog.set_level(logging.INFO, "amsipd")
+    blind_s = 3.0  # from the camera's first grab
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+            "camera.config.drop_after_s=0" if start == "no frames" else
+            f"camera.config.bad_frames=[{{kind: tiny, from_s: 0, for_s: {blind_s}}}]"]
+    if start == "no frames":
+        sets.append(f"camera.config.drop_for_s={blind_s}")
+    cfg = load_daemon_config(CONFIG, sets)
+    d = Service(cfg, CONFIG, sets, duration_s=blind_s + 2.0, keep_records=True, install_signals=False)
+    assert d.run() == Exit.OK and d.fault is None
+    t_first = d.perception.first_usable_t_s
+    assert t_first is not None and t_first - d.camera.t_start_s >= blind_s - 0.05
+    before = [t for t, kind, _ in d.driver.commands if kind == "write" and t < t_first]
+    assert len(before) > 100, len(before)  # the loops ran blind for a while
+    assert _moved_rad(positions, t_first) < 2e-3  # and the arm stood still: no shape, no path motion
+    assert "holding the arm still: waiting for the first usable camera frame" in caplog.text
+    r = d.records.arrays()
+    assert r["t"].max() > 0.05  # the path went on after the first usable frame
+    tr = daemon_trace(d.world, r["t"], r["q"], r["E"], r["U"], r["S"], r["S_ga"], r["q_target"])
+    assert tr.S.min() > 0 and (tr.body_clear_m >= 0).all() and (tr.hand_clear_m >= 0).all()
+
+
+def test_an_arm_in_space_the_camera_never_saw_holds_still(caplog, positions):
+    """Without the declared-free space of the shipped camera configuration, the lower links
+    stand where the hand camera never looks: the arm holds still, shape and path, and says why
+    (the docs say how a site declares space free)."""
+    caplog.set_level(logging.INFO, "amsipd")
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+            "camera.map.known_free_m=[]"]
+    cfg = load_daemon_config(CONFIG, sets)
+    d = Service(cfg, CONFIG, sets, duration_s=4.0, keep_records=True, install_signals=False)
+    assert d.run() == Exit.OK and d.fault is None
+    assert "holding the arm still: a point of the arm is in space the camera has not seen" in caplog.text
+    assert d.perception.usable_frames > 50  # the camera worked all along
+    assert _moved_rad(positions, np.inf) < 2e-3
+    assert d.records.arrays()["t"].max() < 0.01  # the path clock never started
+
+
+def test_the_arm_in_collision_by_the_daemons_judgement_is_a_protective_stop(caplog):
+    """The workpiece the daemon sees moves onto the arm (the scene camera's outline shifted
+    0.6 m down: a workpiece that moved, a view out of step with the arm): S of the actual arm
+    goes below 0, the arm is stopped at the next control cycle, and the daemon exits 9."""
+    caplog.set_level(logging.INFO, "amsipd")
+    config = ROOT / "config" / "planar4_sim.yaml"
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+            "camera.config.shift_after_s=2.0", "camera.config.shift_m=[0.0, -0.6]"]
+    cfg = load_daemon_config(config, sets)
+    d = Service(cfg, config, sets, duration_s=10.0, install_signals=False)
+    assert d.run() == Exit.PROTECTIVE_STOP
+    assert "protective stop: the actual arm is in collision" in d.fault
+    writes = [(t, np.abs(qd).max()) for t, kind, qd in d.driver.commands if kind in ("write", "stop")]
+    stops = [t for t, kind, _ in d.driver.commands if kind == "stop" and t >= d.fault_t]
+    assert stops and stops[0] - d.fault_t <= 1.0 / cfg.loop.control_rate_hz + 0.005
+    assert all(v == 0.0 for t, v in writes if t > stops[0])  # nothing moved after the stop
 
 
 def test_the_outline_camera_of_a_spatial_scene_keeps_the_scenes_boxes(pa10):

@@ -1,9 +1,11 @@
-"""The object map (amsipd.perception.objectmap): what was seen accumulates, never seen is free,
-an obstacle that appears changes the map and its version, and the band codes (eqs. 9-10) agree
+"""The object map (amsipd.perception.objectmap): what was seen accumulates, never seen is not
+free to the safety layer (its own field) and free to the index, an obstacle that appears changes the map and its version, and the band codes (eqs. 9-10) agree
 with the exact distance to the true polygon away from band boundaries; the grid works in the
 index as a Workpiece's."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -65,6 +67,72 @@ def test_seen_stays_known_and_unseen_is_free():
     i, j = cell(m, (2.2, 2.5))  # deep inside the true workpiece, never in view
     assert not m.known[i, j] and not m.object[i, j] and m.grid[i, j] == CFG.nk + 1
     assert m.sdf_m[i, j] == pytest.approx(CFG.clamp_m)
+
+
+def test_never_seen_is_not_free_to_the_safety_field_unless_declared():
+    """The safety field (what the safety layer's clearance reads) counts never-seen cells as
+    not free: negative there, and the distance to them outside; a declared-free polygon is known
+    from the start; what a frame shows as free becomes free there once the field catches up
+    (at most SAFE_EVERY updates later), an object at once (issue 22, item 1)."""
+    from amsipd.perception.objectmap import SAFE_EVERY
+
+    free = ((-0.8, 0.2), (2.8, 0.2), (2.8, 0.6), (-0.8, 0.6))  # a strip along the map's bottom
+    m = ObjectMap(MapConfig(origin_m=CFG.origin_m, size_m=CFG.size_m, cell_m=CFG.cell_m,
+                            dh_m=CFG.dh_m, nk=CFG.nk, known_free_m=(free,)))
+    low, high = cell(m, (1.0, 0.3)), cell(m, (1.2, 0.9))
+    assert m.known[low] and not m.known[high]
+    assert m.safe_sdf_m[low] > 0 and m.safe_sdf_m[high] < 0  # declared free; never seen
+    # in the strip 0.1 m under its top: 0.1 m from the never-seen (half a cell either way)
+    assert m.safe_sdf_m[cell(m, (1.0, 0.5))] == pytest.approx(0.1, abs=CFG.cell_m)
+    assert m.sdf_m[high] == pytest.approx(CFG.clamp_m) and m.grid[high] == CFG.nk + 1  # the index: free
+    calib = camera()
+    P = pose_matrix(1.22, 0.6, 0.1)  # over the block's underside and the free space under it
+    for k in range(SAFE_EVERY):
+        see(m, calib, P, [workpiece_polygon()], seed=k)
+    seen_free = cell(m, (1.22, 0.45))
+    seen_obj = cell(m, (1.22, 0.75))
+    assert m.known[seen_free] and not m.object[seen_free] and m.safe_sdf_m[seen_free] > 0
+    assert m.object[seen_obj] and m.safe_sdf_m[seen_obj] < 0
+    snap = m.snapshot()
+    wp = snap.workpiece(np.zeros((1, 2)))
+    assert wp.sdf_m is snap.safe_sdf_m and wp.grid is snap.grid  # the safety layer's, the index's
+
+
+def test_the_safety_layer_keeps_the_arm_out_of_never_seen_space():
+    """A map that knows only a strip under the arm: the null space may not pull a body point
+    out of the known strip, as it may not into an object."""
+    from amsipd.core.index import clearance
+    from amsipd.core.kinematics import frames
+    from amsipd.preview.control import PreviewController
+    from amsipd.schema.models import ControlConfig
+
+    world = load_world("paper-planar4")
+    arm = world.arm
+    q0 = np.array([0.3, 0.4, -0.6, 0.3])
+    o = frames(arm, q0)
+    top = float(o[:-1, 1].max()) + 0.02  # known up to 2 cm above the body's highest joint
+    free = ((-4.0, -4.0), (4.0, -4.0), (4.0, top), (-4.0, top))
+    m = ObjectMap(MapConfig(origin_m=(-4.0, -4.0), size_m=(8.0, 8.0), cell_m=0.01, dh_m=0.1,
+                            nk=3, known_free_m=(free,)))
+    scene = world.scene.with_workpiece(m.snapshot().workpiece(np.zeros((1, 2))))
+    # the judge: the map's safety field itself, whatever the workpiece hands the controller
+    judge = world.scene.with_workpiece(dataclasses.replace(scene.workpiece, sdf_m=m.safe_sdf_m.copy()))
+    ctl = PreviewController(arm, scene, ControlConfig(clearance_m=0.0, clearance_margin_m=0.0,
+                                                      hand_clearance_m=0.0))
+    r = o[-1]
+    q_t = q0 + np.array([0.0, 0.0, 0.6, -0.6])  # a shape that lifts the third joint
+    q, worst = q0.copy(), np.inf
+    for _ in range(150):
+        cmd = ctl.command(q, r, np.zeros(2), q_t, 0.01)
+        q = q + (cmd.qdot if cmd.safe else 0.0) * 0.01
+        worst = min(worst, float(clearance(arm, judge, q[None])[0][0]))
+    free_ctl = PreviewController(arm, scene, ControlConfig(), safety=False)
+    qf, lifted = q0.copy(), np.inf
+    for _ in range(150):
+        qf = qf + free_ctl.command(qf, r, np.zeros(2), q_t, 0.01).qdot * 0.01
+        lifted = min(lifted, float(clearance(arm, judge, qf[None])[0][0]))
+    assert lifted < -0.02  # without the safety layer the body goes into never-seen space
+    assert worst >= -1e-9
 
 
 def test_same_view_again_changes_little_and_nothing_unseen():

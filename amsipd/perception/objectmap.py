@@ -34,6 +34,8 @@ import numpy as np
 from ..core.model import Workpiece
 from .geometry import polygon_coverage
 
+SAFE_EVERY = 4  # updates between two rebuilds of the safety field for newly seen free space
+
 
 @dataclass(frozen=True)
 class MapConfig:
@@ -42,7 +44,8 @@ class MapConfig:
     ``origin_m`` the work-plane corner (x, y) of cell [0, 0]; ``size_m`` (width, height) m;
     ``cell_m`` the cell side (m); ``dh_m`` and ``nk`` the bands of eq. 9 (the scene's
     ``potential.dh_m`` and ``len(potential.v)``); ``margin_m`` the distance field is exact to
-    nk dh + margin and clamped beyond.
+    nk dh + margin and clamped beyond; ``known_free_m`` polygons (each (k, 2) work-plane m)
+    declared free: known from the start (module docstring).
     """
 
     origin_m: tuple[float, float] = (-1.0, 0.0)
@@ -51,6 +54,7 @@ class MapConfig:
     dh_m: float = 0.1
     nk: int = 3
     margin_m: float = 0.02
+    known_free_m: tuple = ()
 
     def __post_init__(self):
         if not (self.cell_m > 0 and self.dh_m > 0 and self.nk >= 1 and self.margin_m >= 0
@@ -74,9 +78,9 @@ class MapConfig:
 class MapSnapshot:
     """An immutable copy of the map for another thread or process.
 
-    ``grid`` (nx, ny) int8 band codes; ``sdf_m`` (nx, ny) float32 signed distance (m), or None
-    when not asked for; ``known`` (nx, ny) bool; ``grid_origin_m``, ``grid_h_m`` as a
-    Workpiece's; ``version``.
+    ``grid`` (nx, ny) int8 band codes; ``sdf_m`` (nx, ny) float32 signed distance (m) to what
+    was seen as object, and ``safe_sdf_m`` to that or never seen, each None when not asked for;
+    ``known`` (nx, ny) bool; ``grid_origin_m``, ``grid_h_m`` as a Workpiece's; ``version``.
     """
 
     grid: np.ndarray
@@ -86,13 +90,16 @@ class MapSnapshot:
     grid_h_m: float
     version: int
     sdf_far_m: float = 0.0
+    safe_sdf_m: np.ndarray | None = None
 
     def workpiece(self, polygon_m, version: int | None = None) -> Workpiece:
         """The :class:`Workpiece` the index and the safety layer read: this grid (never -1, so
-        the index never falls back to exact distances), the distance field (the clearance
-        samples it) and ``polygon_m`` (P, 2), kept for consumers that want a polygon;
-        ``version`` (default the map's)."""
-        sdf = np.zeros((1, 1), np.float32) if self.sdf_m is None else self.sdf_m
+        the index never falls back to exact distances; the index and the optimizer judge what
+        was seen), the safety distance field (the clearance samples it: never seen is not
+        free) and ``polygon_m`` (P, 2), kept for consumers that want a polygon; ``version``
+        (default the map's)."""
+        field = self.safe_sdf_m if self.safe_sdf_m is not None else self.sdf_m
+        sdf = np.zeros((1, 1), np.float32) if field is None else field
         return Workpiece(np.ascontiguousarray(polygon_m, dtype=float), np.zeros((1, 2, 3)), self.grid,
                          self.grid_origin_m, self.grid_h_m,
                          self.version if version is None else version, sdf, self.sdf_far_m)
@@ -121,9 +128,15 @@ class ObjectMap:
         c = np.float32(config.clamp_m)
         self._sdf = np.full((nx, ny), c, np.float32)
         self._grid = np.full((nx, ny), config.nk + 1, np.int8)
+        self._unseen_sdf = np.full((nx, ny), c, np.float32)  # to the never-seen cells (<0 inside)
+        self._safe = np.full((nx, ny), c, np.float32)  # min of the two: the safety layer's
+        self._pending: tuple[int, int, int, int] | None = None  # newly known, not yet in _safe
+        self._updates_since_safe = 0
         self.version = 0
-        self.last_update = {"seen": 0, "changed": 0, "recomputed": 0}
+        self.last_update = {"seen": 0, "changed": 0, "recomputed": 0, "newly_known": 0}
         polygon_coverage([np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])], 3, 3)  # load the kernel now
+        self._declare_free(config.known_free_m)
+        self._rebuild_unseen(0, nx, 0, ny)
 
     # ---------------------------------------------------------------- views
 
@@ -149,6 +162,11 @@ class ObjectMap:
         return self._view(self._grid)
 
     @property
+    def safe_sdf_m(self) -> np.ndarray:
+        """Signed distance (m) to what was seen as object or never seen: the safety layer's."""
+        return self._view(self._safe)
+
+    @property
     def grid_origin_m(self) -> tuple[float, float]:
         return (float(self.config.origin_m[0]), float(self.config.origin_m[1]))
 
@@ -169,11 +187,12 @@ class ObjectMap:
         g = self._grid.copy()
         k = self._known.copy()
         d = self._sdf.copy() if sdf else None
+        safe = self._safe.copy() if sdf else None
         # copies, to be treated as immutable, but not flagged read-only: a read-only array is
         # another type to the compiled kernels, which would load a second specialization in a
         # timed loop
         return MapSnapshot(g, d, k, self.grid_origin_m, float(self.config.cell_m), self.version,
-                           float(self.config.clamp_m))
+                           float(self.config.clamp_m), safe)
 
     # ---------------------------------------------------------------- update
 
@@ -201,7 +220,7 @@ class ObjectMap:
         hi = self.cells_of(fp.max(axis=0)) + 2
         ix0, iy0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
         ix1, iy1 = min(int(hi[0]), nx), min(int(hi[1]), ny)
-        self.last_update = {"seen": 0, "changed": 0, "recomputed": 0}
+        self.last_update = {"seen": 0, "changed": 0, "recomputed": 0, "newly_known": 0}
         if ix1 <= ix0 or iy1 <= iy0:
             return False
         rw, rh = iy1 - iy0, ix1 - ix0  # the ROI as an image: columns iy, rows ix
@@ -215,34 +234,97 @@ class ObjectMap:
         old = self._obj[roi]
         new = np.where(seen, inside, old.view(np.bool_))
         changed = new != old.view(np.bool_)
+        newly = seen & ~self._known[roi]
         self._known[roi] |= seen
         self.last_update["seen"] = int(np.count_nonzero(seen))
-        if not changed.any():
+        if newly.any():
+            self._pending = _union(self._pending, _box(newly, ix0, iy0))
+            self.last_update["newly_known"] = int(np.count_nonzero(newly))
+        self._updates_since_safe += 1
+        # newly seen free space goes into the safety field every SAFE_EVERY updates (until then
+        # the field errs on the safe side: that space still counts as never seen); an object
+        # seen goes in at once
+        late = self._pending is not None and self._updates_since_safe >= SAFE_EVERY
+        if not changed.any() and not late:
             return False
-        self._obj[roi] = new
-        rows = np.nonzero(changed.any(axis=1))[0]
-        cols = np.nonzero(changed.any(axis=0))[0]
-        self._rebuild(ix0 + int(rows[0]), ix0 + int(rows[-1]) + 1, iy0 + int(cols[0]), iy0 + int(cols[-1]) + 1)
-        self.last_update["changed"] = int(np.count_nonzero(changed))
+        if changed.any():
+            self._obj[roi] = new
+            box = _box(changed, ix0, iy0)
+            self._rebuild(*box)
+            self._merge_safe(*box)
+            self.last_update["changed"] = int(np.count_nonzero(changed))
+        if late:
+            self._rebuild_unseen(*self._pending)
+            self._pending, self._updates_since_safe = None, 0
         self.version += 1
         return True
+
+    def _declare_free(self, polygons_m) -> None:
+        """Cells at least half inside the declared-free polygons are known (and free)."""
+        polys = [np.asarray(p, float) for p in polygons_m]
+        for p in polys:
+            if p.ndim != 2 or p.shape[0] < 3 or p.shape[1] != 2 or not np.all(np.isfinite(p)):
+                raise ValueError(f"known_free_m: a polygon of shape {p.shape} (allowed: (k >= 3, 2) "
+                                 "finite work-plane metres)")
+        if polys:
+            nx, ny = self.config.shape
+            cov = polygon_coverage([self._cell_coords(p, 0, 0) for p in polys], ny, nx)
+            self._known |= cov >= 0.5
+
+    def _window(self, cx0: int, cx1: int, cy0: int, cy1: int):
+        """The cells within the fields' reach of the box [cx0, cx1) x [cy0, cy1) (a), and the
+        window one reach wider the distance transform runs on (b), as (x0, x1, y0, y1)."""
+        cfg = self.config
+        nx, ny = cfg.shape
+        R = int(math.ceil(cfg.clamp_m / cfg.cell_m)) + 1
+        a = (max(cx0 - R, 0), min(cx1 + R, nx), max(cy0 - R, 0), min(cy1 + R, ny))
+        b = (max(a[0] - R, 0), min(a[1] + R, nx), max(a[2] - R, 0), min(a[3] + R, ny))
+        return a, b
+
+    def _signed(self, inside: np.ndarray, a, b) -> np.ndarray:
+        """The clamped signed distance (m, float32) on window ``a`` to the cells ``inside``
+        (uint8 on window ``b``): exact Euclidean outside, the 5 x 5 chamfer inside."""
+        cfg = self.config
+        d_out = cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        d_in = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_5)
+        w = (slice(a[0] - b[0], a[1] - b[0]), slice(a[2] - b[2], a[3] - b[2]))
+        h, c = np.float32(cfg.cell_m), np.float32(cfg.clamp_m)
+        sdf = np.where(inside[w] > 0, -(d_in[w] - 0.5), d_out[w] - 0.5) * h
+        return np.clip(sdf, -c, c).astype(np.float32)
+
+    def _rebuild_unseen(self, cx0: int, cx1: int, cy0: int, cy1: int) -> None:
+        """The distance to the never-seen cells near the box whose cells became known, and the
+        safety field there."""
+        a, b = self._window(cx0, cx1, cy0, cy1)
+        unseen = (~self._known[b[0]:b[1], b[2]:b[3]]).astype(np.uint8)
+        self._unseen_sdf[a[0]:a[1], a[2]:a[3]] = self._signed(unseen, a, b)
+        self._merge_safe(cx0, cx1, cy0, cy1)
+
+    def _merge_safe(self, cx0: int, cx1: int, cy0: int, cy1: int) -> None:
+        """The safety field near the box: the nearer of the object and the never seen (the
+        signed distance to their union outside both, negative inside either)."""
+        a, _ = self._window(cx0, cx1, cy0, cy1)
+        w = (slice(a[0], a[1]), slice(a[2], a[3]))
+        np.minimum(self._sdf[w], self._unseen_sdf[w], out=self._safe[w])
 
     def _rebuild(self, cx0: int, cx1: int, cy0: int, cy1: int) -> None:
         """The distance field and band codes on the cells within the reach of the changed box
         [cx0, cx1) x [cy0, cy1), from a window one reach wider."""
-        cfg = self.config
-        nx, ny = cfg.shape
-        R = int(math.ceil(cfg.clamp_m / cfg.cell_m)) + 1
-        ax0, ax1, ay0, ay1 = max(cx0 - R, 0), min(cx1 + R, nx), max(cy0 - R, 0), min(cy1 + R, ny)
-        bx0, bx1, by0, by1 = max(ax0 - R, 0), min(ax1 + R, nx), max(ay0 - R, 0), min(ay1 + R, ny)
-        obj = self._obj[bx0:bx1, by0:by1]
-        d_out = cv2.distanceTransform(1 - obj, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # free cells: to an object cell
-        d_in = cv2.distanceTransform(obj, cv2.DIST_L2, cv2.DIST_MASK_5)  # object cells: to a free one
-        a = (slice(ax0 - bx0, ax1 - bx0), slice(ay0 - by0, ay1 - by0))
-        h = np.float32(cfg.cell_m)
-        c = np.float32(cfg.clamp_m)
-        sdf = np.where(obj[a] > 0, -(d_in[a] - 0.5), d_out[a] - 0.5) * h
-        sdf = np.clip(sdf, -c, c).astype(np.float32)
-        self._sdf[ax0:ax1, ay0:ay1] = sdf
-        self._grid[ax0:ax1, ay0:ay1] = band_codes(sdf, cfg.dh_m, cfg.nk)
+        a, b = self._window(cx0, cx1, cy0, cy1)
+        sdf = self._signed(self._obj[b[0]:b[1], b[2]:b[3]], a, b)
+        self._sdf[a[0]:a[1], a[2]:a[3]] = sdf
+        self._grid[a[0]:a[1], a[2]:a[3]] = band_codes(sdf, self.config.dh_m, self.config.nk)
         self.last_update["recomputed"] = int(sdf.size)
+
+
+def _union(a, b):
+    if a is None:
+        return b
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
+def _box(mask: np.ndarray, ix0: int, iy0: int) -> tuple[int, int, int, int]:
+    """The bounding box [x0, x1) x [y0, y1) of a mask's true cells, offset by (ix0, iy0)."""
+    rows = np.nonzero(mask.any(axis=1))[0]
+    cols = np.nonzero(mask.any(axis=0))[0]
+    return ix0 + int(rows[0]), ix0 + int(rows[-1]) + 1, iy0 + int(cols[0]), iy0 + int(cols[-1]) + 1

@@ -146,8 +146,11 @@ class ControlLoop:
             qdot = self._zero
             self.unsafe_cycles += 1
             if self.unsafe_cycles == 1 or self.unsafe_cycles % 100 == 0:
-                log.warning("safety layer: no safe command at t = %.2f s (%d cycles so far): "
-                            "holding the arm still", clk.t_s, self.unsafe_cycles)
+                # while the frame loop holds the arm (no frame yet, never-seen space) that is
+                # expected, and said by its own line
+                log.log(logging.DEBUG if self.hold_shape else logging.WARNING,
+                        "safety layer: no safe command at t = %.2f s (%d cycles so far): "
+                        "holding the arm still", clk.t_s, self.unsafe_cycles)
         if self.stop.is_set():  # a stop came during the cycle: no new motion, the zero follows
             return False
         self.driver.write(qdot)

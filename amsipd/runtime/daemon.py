@@ -24,7 +24,7 @@ import numpy as np
 from hal import ArmDriver, CameraDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
 
 from ..core.checks import path_problems
-from ..core.index import evaluate
+from ..core.index import clearance, evaluate
 from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
 from ..core.kinematics import hand
 from ..core.world import load_world
@@ -74,6 +74,7 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
     path.position(np.zeros(2))
     evaluate(arm, world.scene, q)
+    clearance(arm, world.scene, q)
     hand(arm, q)
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
@@ -282,8 +283,6 @@ class Service:
                                    self.controller(), cfg.loop, cfg.realtime, cfg.tracking,
                                    self.worker.latest, self.notify, self.control_stats, self.fail,
                                    self.stop_event)
-        if self.perception.surface is not None:
-            self.control.clock.cap = 0.0  # the hand waits for the camera's first path
         self.cam_thread = CameraThread(self.camera, self.perception, self.arm,
                                        self.world.scene.path, cfg.loop.frame_rate_hz,
                                        cfg.supervisor.camera_s, cfg.camera.lookahead_s,
@@ -295,7 +294,7 @@ class Service:
                                 self.worker, self.control, self.frame_stats, self.stage,
                                 self.records, lambda: self.fault, lambda: self.driver.state.value,
                                 lambda t, path: frame_targets(path, t, preview_s),
-                                viewing=self.viewing)
+                                viewing=self.viewing, fail=self.fail)
 
     def _payloads(self, view) -> dict[str, dict]:
         """The frame's payloads, built once for the telemetry and the viewing stage (whichever
@@ -324,6 +323,7 @@ class Service:
         path.position(np.zeros(2))
         evaluate(self.arm, self.world.scene, q)
         evaluate(self.arm, ctl.scene, q)
+        clearance(self.arm, ctl.scene, q)  # the frame loop's never-seen check
         hand(self.arm, q)
         if self.viewing is not None:
             self.viewing.warm(q)

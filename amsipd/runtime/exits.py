@@ -14,3 +14,4 @@ class Exit(enum.IntEnum):
     CAMERA = 6  # the camera failed or its grab() stalled
     LOOP = 7  # a loop of the daemon (control, frames, telemetry) raised or stalled
     PATH = 8  # the arm could not follow the path (path tolerance; a joint limit ahead)
+    PROTECTIVE_STOP = 9  # the daemon's own judgement: the actual arm is in collision (S < 0)

@@ -15,11 +15,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.index import evaluate
+from ..core.index import clearance, evaluate
 from ..core.model import ArmModel, SceneModel
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
 from .control_loop import ControlLoop
+from .exits import Exit
 from .payloads import FrameView
 from .realtime import sched_fifo, tight_timer_slack
 from .telemetry import TelemetryStage
@@ -66,14 +67,23 @@ class FrameLoop:
     """The frame thread's body (:meth:`run`). ``cfg`` is read every frame, so a reload of its
     live fields (telemetry.every_n_frames) takes effect at the next frame. The camera's thread
     delivers perception results into ``camera.latest``; the telemetry stage publishes from its
-    own thread."""
+    own thread.
+
+    The arm never moves blind: the frame loop holds the shape and the path clock (the arm stands
+    still, tracking its hand) until the camera has delivered a usable frame, while it has none
+    for ``camera.hold_s``, and while any point of the arm is in space the object map has never
+    seen (the safety layer's field, :class:`amsipd.perception.objectmap.ObjectMap`). And it
+    makes the protective stop: the moment the daemon's own judgement of the actual arm says it is
+    in collision (S < 0 by eq. 19: a body point inside the object or deep in its bands), it
+    calls ``fail(Exit.PROTECTIVE_STOP, ...)``, whatever the cause.
+    """
 
     def __init__(self, get_cfg: Callable[[], DaemonConfig], arm: ArmModel, scene: SceneModel,
                  camera: CameraThread, worker: OptimizerWorker, control: ControlLoop,
                  frame_stats: CycleStats, telemetry: TelemetryStage | None = None,
                  records: FrameRecords | None = None, fault: Callable[[], str | None] = lambda: None,
                  lifecycle: Callable[[], str] = lambda: "?", targets: Callable | None = None,
-                 viewing=None):
+                 viewing=None, fail: Callable[[int, str], None] | None = None):
         self.get_cfg, self.arm, self.scene = get_cfg, arm, scene
         self.camera, self.worker, self.control = camera, worker, control
         self.frame_stats = frame_stats
@@ -87,6 +97,13 @@ class FrameLoop:
         self.workpiece = camera.perception.workpiece
         self.path_version = 0
         self.degraded = False  # perception has no usable frame for camera.hold_s
+        self.fail = fail
+        # why the arm is held still (None: it may move); held from before the control loop's
+        # first cycle until the first frame has judged it
+        self.hold_reason: str | None = "starting"
+        control.hold_shape, control.clock.cap = True, 0.0
+        self.blind = False  # a point of the arm is in never-seen space
+        self.protective_stop: str | None = None
 
     def run(self, stop: threading.Event) -> None:
         self.heartbeat_s = time.monotonic()
@@ -117,31 +134,69 @@ class FrameLoop:
 
     def _perceive(self) -> None:
         """Take the newest perception result: a new workpiece to the safety layer, a new path
-        to the control loop; without a usable frame for camera.hold_s the arm slows to a stop
-        (the path clock's cap), and it resumes when frames return."""
+        to the control loop; then hold the arm still (:meth:`_hold`) before the first usable
+        frame, without one for camera.hold_s, or while the arm is in never-seen space, and let
+        it go when none of those holds."""
         res = self.camera.latest
         if res is not None:
             if res.workpiece.version != self.workpiece.version:
                 self.workpiece = res.workpiece
                 self.control.controller.use_workpiece(res.workpiece)
             if res.path is not None and res.path_version != self.path_version:
-                first = self.path_version == 0
                 self.path_version = res.path_version
                 self.control.use_path(res.path)
-                if first and not self.degraded:
-                    self.control.clock.cap = 1.0  # the camera's first path: the hand may go
         p = self.camera.perception
         hold_s = self.get_cfg().camera.hold_s
-        degraded = time.monotonic() - p.good_t_s > hold_s
+        degraded = p.usable_frames > 0 and time.monotonic() - p.good_t_s > hold_s
         if degraded != self.degraded:
             self.degraded = degraded
-            self.control.hold_shape = degraded
-            self.control.clock.cap = 0.0 if degraded else 1.0
             if degraded:
                 log.warning("camera: no usable frame for %.1f s (%s: %s): the map is held and the "
                             "arm slows to a stop", hold_s, p.status, p.message)
             else:
                 log.info("camera: frames again (%s): the arm resumes", p.status)
+        if p.usable_frames == 0:
+            reason = f"waiting for the first usable camera frame ({p.status}: {p.message})"
+        elif degraded:
+            reason = f"no usable camera frame ({p.status})"
+        elif self.blind:
+            reason = "a point of the arm is in space the camera has not seen"
+        elif p.surface is not None and self.path_version == 0:
+            reason = "waiting for the camera's first path"
+        else:
+            reason = None
+        self._hold(reason)
+
+    def _hold(self, reason: str | None) -> None:
+        """Hold the arm still (the shape held, the path clock capped at 0) for ``reason``, or
+        let it go (None); a line at each change."""
+        if reason == self.hold_reason:
+            return
+        was, self.hold_reason = self.hold_reason, reason
+        self.control.hold_shape = reason is not None
+        self.control.clock.cap = 0.0 if reason is not None else 1.0
+        quiet = ("starting", "no usable camera frame", "waiting for")  # said elsewhere, or routine
+        if reason is not None and not reason.startswith(quiet):
+            log.warning("holding the arm still: %s", reason)
+        elif reason is not None and reason.startswith("waiting for"):
+            log.info("holding the arm still: %s", reason)
+        elif reason is None and was is not None and not was.startswith(quiet[:2]):
+            log.info("the arm may move: %s no longer holds", was)
+
+    def _judge(self, s, idx) -> None:
+        """The protective stop (S of the actual arm < 0: in collision by the daemon's own
+        geometry), and whether the arm is in never-seen space (the safety layer's field)."""
+        if float(idx.S) < 0.0 and self.protective_stop is None:
+            self.protective_stop = (
+                f"protective stop: the actual arm is in collision by the daemon's own judgement "
+                f"(S = {float(idx.S):.4g}, E = {float(idx.E):.4g}, U = {float(idx.U):.4g} at path "
+                f"time {s.t_path:.2f} s, workpiece version {self.workpiece.version}); the arm is "
+                "stopped")
+            if self.fail is not None:
+                self.fail(Exit.PROTECTIVE_STOP, self.protective_stop)
+        if self.camera.perception.map is not None:
+            body, hand_link = clearance(self.arm, self.control.controller.scene, s.q)
+            self.blind = bool(float(body) < 0.0 or float(hand_link) < 0.0)
 
     def step(self, k: int) -> None:
         s = self.control.sample
@@ -155,6 +210,7 @@ class FrameLoop:
         self.worker.request(s.t_path, s.q, self.workpiece, targets)
         res = self.worker.last
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
+        self._judge(s, idx)
         t2 = clock()
         cfg = self.get_cfg()
         publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
@@ -166,7 +222,8 @@ class FrameLoop:
                              self.workpiece.version, self.camera.perception.status,
                              self.degraded, self.camera.perception.message,
                              self.camera.latest, self.workpiece, self.control.path,
-                             self.path_version)
+                             self.path_version,
+                             hold_reason=self.hold_reason)
             if publish:
                 self.telemetry.offer(view)
             if viewing:  # its own thread and slot: never waited for

@@ -34,6 +34,7 @@ class FrameView:
     workpiece: Any = None
     path: HandPath | None = None
     path_version: int = 0
+    hold_reason: str | None = None  # why the frame loop holds the arm still (None: it may move)
 
 
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
@@ -73,6 +74,10 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
         "control": c_sum, "frame": f_sum}
     if v.camera_degraded:
         message = f"no usable camera frame ({v.camera_status}): the arm slows to a stop"
+    elif v.hold_reason is not None and v.hold_reason.startswith("waiting for the first usable"):
+        message = f"no usable camera frame yet ({v.camera_status}): the arm holds still"
+    elif v.hold_reason is not None:
+        message = f"holding the arm still: {v.hold_reason}"
     elif s.held:
         message = "holding the shape (optimizer result stale)"
     else:

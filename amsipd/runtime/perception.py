@@ -59,6 +59,8 @@ class Perception:
         self.path: HandPath | None = None
         self.path_version = 0
         self.good_t_s = time.monotonic()  # the last usable frame (monotonic s)
+        self.usable_frames = 0  # usable frames so far (0: the arm has not been let go yet)
+        self.first_usable_t_s: float | None = None  # monotonic s of the first usable frame
         self.status, self.message = "waiting", "no frame yet"
         if self.images:
             self._set_up_images(calibration_dir)
@@ -73,7 +75,8 @@ class Perception:
         self.calib = Calibration.load(path if path.is_absolute() else calibration_dir / path)
         sc, m = self.scene, self.cfg.map
         self.map = ObjectMap(MapConfig(tuple(m.origin_m), tuple(m.size_m), m.cell_m, sc.dh_m,
-                                       len(sc.v), m.margin_m))
+                                       len(sc.v), m.margin_m,
+                                       tuple(tuple(map(tuple, poly)) for poly in m.known_free_m)))
         self.extract_cfg = extract.ExtractConfig(uniform_level=self.cfg.uniform_level)
         self.workpiece = self.map.snapshot().workpiece(np.zeros((1, 2)), version=self.workpiece.version + 1)
         if self.cfg.path_from_camera:
@@ -90,7 +93,7 @@ class Perception:
         if not self.images:  # the outline camera: its outline is the workpiece; a spatial
             if frame.outlines_m:  # scene's frames carry none, and the scene's boxes stay
                 self._take_outline(np.asarray(frame.outlines_m[0], float))
-            self.good_t_s = time.monotonic()
+            self._usable()
             return self._result(frame, "ok", "")
         return self._take_image(frame, s_now_m)
 
@@ -114,8 +117,14 @@ class Perception:
         map_ms = 1e3 * (time.perf_counter() - t0)
         if self.surface is not None and self.surface.update(ex.polylines_m, ex.closed, s_now_m):
             self.path, self.path_version = self.surface.path, self.surface.version
-        self.good_t_s = time.monotonic()
+        self._usable()
         return self._result(frame, "ok", "", ex.time_ms, map_ms, ex.polylines_m, ex.polylines_px)
+
+    def _usable(self) -> None:
+        self.good_t_s = time.monotonic()
+        if self.usable_frames == 0:
+            self.first_usable_t_s = self.good_t_s
+        self.usable_frames += 1
 
     def _result(self, frame, status: str, message: str, extract_ms: float = 0.0,
                 map_ms: float = 0.0, polylines=(), polylines_px=()) -> PerceptionResult:

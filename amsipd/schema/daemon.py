@@ -13,7 +13,7 @@ from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
 from .loading import parse_yaml, read_yaml, validate
-from .models import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number
+from .models import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number, polygon_problem
 from .network import ALLOWED_ENDPOINTS, ALLOWED_HOSTPORTS, endpoint_problem, hostport_problem
 
 
@@ -29,6 +29,21 @@ class MapSection(Strict):
     size_m: Vec2 = (4.5, 4.0)
     cell_m: number(ge=0.001, le=0.1) = 0.005
     margin_m: number(ge=0.02, le=1) = 0.05  # the distance field is exact this far beyond the bands
+    # space the site knows to hold nothing (the arm's work cell outside the workpiece's
+    # envelope), as work-plane polygons (m): known from the start. The rest of the map counts as
+    # not free to the safety layer until the camera has seen it (docs: camera, "Never seen is
+    # not free"); what the camera later sees in a declared polygon still counts.
+    known_free_m: list[Annotated[list[Vec2], Field(min_length=3, max_length=1000)]] = \
+        Field(default=[], max_length=100)
+
+    @field_validator("known_free_m")
+    @classmethod
+    def _simple(cls, v):
+        for i, poly in enumerate(v):
+            why = polygon_problem(poly)
+            if why is not None:
+                raise ValueError(f"polygon {i}: {why} (allowed: simple polygons of work-plane m)")
+        return v
 
 
 class CameraSection(DriverSection):

@@ -18,11 +18,14 @@ from hal import CameraDriver, DriverConfigError, Frame
 
 ALLOWED = {
     "scene": "a scene name or path (e.g. paper-planar4)",
-    "stall_after_s": "a number >= 0 (s) after start, or null: grab() then blocks until stop() "
+    "stall_after_s": "a number >= 0 (s) after the first grab, or null: grab() then blocks until stop() "
                      "(a camera that hangs); default null",
-    "drop_after_s": "a number >= 0 (s) after start, or null: grab() then returns no frame for "
+    "drop_after_s": "a number >= 0 (s) after the first grab, or null: grab() then returns no frame for "
                     "drop_for_s (a camera that stops delivering); default null",
     "drop_for_s": "a number > 0 (s); default 1e9 (for good)",
+    "shift_after_s": "a number >= 0 (s) after the first grab, or null: the outline then moves by shift_m "
+                     "(a workpiece that moved, or a view out of step with the arm); default null",
+    "shift_m": "[dx, dy] m, finite; default [0, 0]",
 }
 log = logging.getLogger("amsipd.drivers.pa10_sim")
 
@@ -60,6 +63,12 @@ class SceneCamera(CameraDriver):
         self.stall_after_s = self._seconds("stall_after_s")
         self.drop_after_s = self._seconds("drop_after_s")
         self.drop_for_s = self._seconds("drop_for_s", 1e9)
+        self.shift_after_s = self._seconds("shift_after_s")
+        shift = self.config.get("shift_m", [0.0, 0.0])
+        if not (isinstance(shift, (list, tuple)) and len(shift) == 2 and all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in shift)):
+            raise DriverConfigError(self.name, f"shift_m: {shift!r} is not valid (allowed: {ALLOWED['shift_m']})")
+        self.shifted = None if self.outlines is None else (self.outlines[0] + np.asarray(shift, float),)
         self._t_start: float | None = None
         self._stopped = threading.Event()
         self._told = set()
@@ -73,7 +82,7 @@ class SceneCamera(CameraDriver):
         return float(v)
 
     def _start(self) -> None:
-        self._t_start = self._clock()
+        self._t_start = None  # the first grab(): fault injections count from it
         self._stopped.clear()
 
     def _stop(self) -> None:
@@ -89,6 +98,8 @@ class SceneCamera(CameraDriver):
 
     def _grab(self, hint=None) -> Frame | None:
         now = float(self._clock())
+        if self._t_start is None:
+            self._t_start = now
         if self._injected("hangs in grab()", self.stall_after_s, now):
             while not self._stopped.wait(0.05):
                 pass
@@ -96,6 +107,8 @@ class SceneCamera(CameraDriver):
         if self._injected("stops delivering", self.drop_after_s, now) and \
                 now < self._t_start + self.drop_after_s + self.drop_for_s:
             return None
-        frame = Frame(t_s=now, seq=self._seq, outlines_m=self.outlines)
+        outlines = self.shifted if self._injected("moves its outline", self.shift_after_s, now) \
+            else self.outlines
+        frame = Frame(t_s=now, seq=self._seq, outlines_m=outlines)
         self._seq += 1
         return frame

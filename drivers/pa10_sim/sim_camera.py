@@ -24,7 +24,7 @@ from hal import CameraDriver, DriverConfigError, Frame, ViewHint
 
 log = logging.getLogger("amsipd.drivers.pa10_sim")
 
-BAD_KINDS = ("black", "white", "empty", "wrong_size", "wrong_type", "noise")
+BAD_KINDS = ("black", "white", "empty", "tiny", "wrong_size", "wrong_type", "noise")
 ALLOWED = {
     "scene": "a scene name or path (e.g. paper-planar4); the daemon gives its own",
     "view_w_m": "a number > 0 (m): the width of the work plane the image spans; default 1.6",
@@ -40,9 +40,9 @@ ALLOWED = {
     "object_level": "a grey level 0..255 of the objects; default 60",
     "background": "a grey level 0..255 of free space; default 200",
     "drop_fraction": "a number 0..1: frames dropped at random; default 0",
-    "bad_frames": f"a list of {{kind: {' | '.join(BAD_KINDS)}, from_s: s after start, for_s: s}}",
-    "stall_after_s": "a number >= 0 (s) after start, or null: grab() then blocks until stop()",
-    "drop_after_s": "a number >= 0 (s) after start, or null: no frame then for drop_for_s",
+    "bad_frames": f"a list of {{kind: {' | '.join(BAD_KINDS)}, from_s: s after the first grab, for_s: s}}",
+    "stall_after_s": "a number >= 0 (s) after the first grab, or null: grab() then blocks until stop()",
+    "drop_after_s": "a number >= 0 (s) after the first grab, or null: no frame then for drop_for_s",
     "drop_for_s": "a number > 0 (s); default 1e9 (for good)",
 }
 
@@ -101,14 +101,16 @@ class SimCamera(CameraDriver):
         self._clock = clock
         self._seq = 0
         self._pose = np.eye(3)
-        self.t_start_s = 0.0  # monotonic s of start(): fault injections count from it
+        # monotonic s of the first grab() after start(): fault injections count from it (not from
+        # start(), which comes before the daemon's start-up, whose length varies)
+        self.t_start_s: float | None = None
         self._stopped = False
         self._told: set[str] = set()
 
     # ------------------------------------------------------------------ hooks
 
     def _start(self) -> None:
-        self.t_start_s = self._clock()
+        self.t_start_s = None
         self._stopped = False
 
     def _stop(self) -> None:
@@ -116,6 +118,8 @@ class SimCamera(CameraDriver):
 
     def _grab(self, hint: ViewHint | None) -> Frame | None:
         now = float(self._clock())
+        if self.t_start_s is None:
+            self.t_start_s = now
         if self._injected("hangs in grab()", self.stall_after_s, now):
             while not self._stopped:
                 time.sleep(0.05)
@@ -148,7 +152,7 @@ class SimCamera(CameraDriver):
         return True
 
     def _bad_image(self, since_start_s: float):
-        """The bad frame asked for this long after start (s; wall time, not path time: the path
+        """The bad frame asked for this long after the first grab (s; wall time, not path time: the path
         clock waits while the frames are bad), or None for a good one."""
         for kind, t0, dt in self.bad_frames:
             if t0 <= since_start_s < t0 + dt:
@@ -156,6 +160,7 @@ class SimCamera(CameraDriver):
                 return {"black": lambda: np.zeros((h, w), np.uint8),
                         "white": lambda: np.full((h, w), 255, np.uint8),
                         "empty": lambda: np.zeros((0, 0), np.uint8),
+                        "tiny": lambda: np.full((1, 1), 128, np.uint8),
                         "wrong_size": lambda: np.full((h // 2, w // 2), 128, np.uint8),
                         "wrong_type": lambda: np.full((h, w), 0.5, np.float32),
                         "noise": lambda: self._rng.integers(0, 256, (h, w), dtype=np.uint8)}[kind]()

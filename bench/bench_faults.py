@@ -13,6 +13,16 @@ log), the exit (waitpid). Left behind: child processes alive 0.5 s after the exi
 entries new since the start that no process uses. Prints a table and a JSON report.
 Criteria: detected within 0.5 s, zero command within one control cycle (10 ms) of detection,
 exit within 1 s, nothing left.
+
+A kind is a dict: ``code`` the exit expected; ``sets``/``env`` for the daemon (``DELAY``: the
+trial's delay plus the start-up's 3 s, for knobs counted from the start; ``GRAB_DELAY``: the
+delay alone, for the simulated cameras' knobs, counted from their first grab after READY);
+optional ``config`` (default planar4_sim), ``duration`` (``--duration``), ``out`` (``--out`` a
+temporary directory), ``prepare(tmp) -> [sets]``, ``fault_at`` ("ready": the fault is the
+first thing after READY, e.g. a camera read that stalls from the start), ``judge`` ("run": a
+condition to live through, not a fault: only the exit code, ``check`` and nothing left count),
+``check(text, tmp, result) -> [failures]`` for what else must hold, or ``trial`` for a kind that
+runs itself (``faults_*.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+import faults_camera
 from faultlib import (DETECTED, INJECTED, alive, children_of, dt, first_stop, free_port,
                       notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -42,7 +53,7 @@ KINDS = {
     "optimizer SIGKILL": dict(code=4),
     "optimizer SIGSTOP 2 s": dict(code=4),
     "optimizer exception": dict(code=4, env={"AMSIPD_INJECT_OPTIMIZER_RAISE_S": "DELAY"}),
-    "camera hangs": dict(code=6, sets=["camera.config.stall_after_s=DELAY"]),
+    "camera hangs": dict(code=6, sets=["camera.config.stall_after_s=GRAB_DELAY"]),
     "driver stops answering": dict(code=5, sets=["driver.config.stall_after_s=DELAY"]),
     "SIGTERM to the PID": dict(code=0),
     "SIGTERM to the group": dict(code=0),
@@ -54,7 +65,7 @@ KINDS = {
 # Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
 # rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
 # them all alike.
-PLUGINS: list[dict] = []
+PLUGINS: list[dict] = [faults_camera.KINDS]
 for _plugin in PLUGINS:
     KINDS.update(_plugin)
 
@@ -69,13 +80,17 @@ def trial(kind: str, rng: random.Random) -> dict:
         sock = notify_socket(tmp / "notify")
         log, err_file = tmp / "commands.csv", tmp / "stderr.txt"
         sets = [f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", f"driver.config.command_log={log}"]
-        sets += [s.replace("DELAY", f"{delay + 3.0:.3f}") for s in spec.get("sets", [])]  # from start-up
+        sets += [s.replace("GRAB_DELAY", f"{delay:.3f}").replace("DELAY", f"{delay + 3.0:.3f}")
+                 for s in spec.get("sets", [])]
+        sets += spec["prepare"](tmp) if "prepare" in spec else []
         env = dict(os.environ, NOTIFY_SOCKET=str(tmp / "notify"), PYTHONUNBUFFERED="1")
         env.update({k: v.replace("DELAY", f"{delay:.3f}") for k, v in spec.get("env", {}).items()})
         shm_before = shm_names()
+        args = (["--duration", str(spec["duration"])] if "duration" in spec else []) + \
+            (["--out", str(tmp / "out")] if spec.get("out") else [])
         with open(err_file, "w") as err:
-            cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG),
-                   *sum((["--set", s] for s in sets), [])]
+            cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(spec.get("config", CONFIG)),
+                   *args, *sum((["--set", s] for s in sets), [])]
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err, cwd=ROOT,
                                     start_new_session=True)
         try:
@@ -83,10 +98,10 @@ def trial(kind: str, rng: random.Random) -> dict:
             if t_ready is None:
                 return {"kind": kind, "error": "no READY", "stderr": err_file.read_text()[-2000:]}
             kids = children_of(proc.pid)
-            time.sleep(delay)
-            t_fault = act(kind, proc, kids)
+            time.sleep(0.0 if spec.get("fault_at") == "ready" else delay)
+            t_fault = t_ready if spec.get("fault_at") == "ready" else act(kind, proc, kids)
             try:
-                rc = proc.wait(10.0)
+                rc = proc.wait(10.0 + spec.get("duration", 0.0))
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 rc = proc.wait(5.0)
@@ -101,12 +116,17 @@ def trial(kind: str, rng: random.Random) -> dict:
             time.sleep(0.5)
             left_procs = [p for p in kids if alive(p)]
             left_shm = sorted(shm_orphans() - shm_before)
-            return {"kind": kind, "exit_code": rc, "expected_code": spec["code"],
-                    "fault_to_detection_s": dt(t_fault, t_detect),
-                    "detection_to_zero_s": dt(t_detect, t_zero),
-                    "fault_to_exit_s": dt(t_fault, t_exit),
-                    "left_processes": left_procs, "left_shm": left_shm,
-                    "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
+            result = {"kind": kind, "exit_code": rc, "expected_code": spec["code"],
+                      "fault_to_detection_s": dt(t_fault, t_detect),
+                      "detection_to_zero_s": dt(t_detect, t_zero),
+                      "fault_to_exit_s": dt(t_fault, t_exit),
+                      "left_processes": left_procs, "left_shm": left_shm,
+                      "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
+            if "check" in spec:
+                result["failed_extra"] = spec["check"](text, tmp, result)
+            if verdict(result):  # what the daemon said, for the report of a trial that failed
+                result["stderr_tail"] = text[-3000:]
+            return result
         finally:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
@@ -143,6 +163,11 @@ def verdict(r: dict) -> list[str]:
         return [r["error"]]
     if r["exit_code"] != r["expected_code"]:
         bad.append(f"exit {r['exit_code']} (expected {r['expected_code']})")
+    bad += r.get("failed_extra", [])
+    if KINDS.get(r["kind"], {}).get("judge") == "run":  # a condition lived through, no fault
+        if r["left_processes"] or r["left_shm"]:
+            bad.append(f"left {r['left_processes']} {r['left_shm']}")
+        return bad
     if r["kind"] != "SIGKILL of the daemon":
         if r["expected_code"] != 0 and not (r["fault_to_detection_s"] is not None
                                             and r["fault_to_detection_s"] <= 0.5):
@@ -161,7 +186,7 @@ def verdict(r: dict) -> list[str]:
 
 
 def table(results: list[dict]) -> str:
-    rows = [f"{'kind':24} {'trials':>6} {'exit codes':>12} {'detect max':>10} {'zero max':>9} "
+    rows = [f"{'kind':32} {'trials':>6} {'exit codes':>12} {'detect max':>10} {'zero max':>9} "
             f"{'exit max':>9} {'left':>5} {'failed':>6}"]
 
     def mx(vals, scale=1e3, unit="ms"):
@@ -172,11 +197,13 @@ def table(results: list[dict]) -> str:
         rs = [r for r in results if r["kind"] == kind]
         codes = ",".join(sorted({str(r.get("exit_code")) for r in rs}))
         det = mx([r.get("fault_to_detection_s") for r in rs]) if KINDS[kind]["code"] > 0 else "request"
-        zero = mx([r.get("detection_to_zero_s") for r in rs]) if kind != "SIGKILL of the daemon" else "n/a"
+        lived = KINDS[kind].get("judge") == "run"  # a condition lived through: no fault to time
+        zero = mx([r.get("detection_to_zero_s") for r in rs]) if kind != "SIGKILL of the daemon" \
+            and not lived else "n/a"
         left = sum(bool(r.get("left_processes") or r.get("left_shm")) for r in rs)
         failed = sum(bool(verdict(r)) for r in rs)
-        rows.append(f"{kind:24} {len(rs):6d} {codes:>12} {det:>10} {zero:>9} "
-                    f"{mx([r.get('fault_to_exit_s') for r in rs]):>9} {left:5d} {failed:6d}")
+        rows.append(f"{kind:32} {len(rs):6d} {codes:>12} {det:>10} {zero:>9} "
+                    f"{'n/a' if lived else mx([r.get('fault_to_exit_s') for r in rs]):>9} {left:5d} {failed:6d}")
     return "\n".join(rows)
 
 

@@ -102,6 +102,7 @@ class FrameLoop:
         # first cycle until the first frame has judged it
         self.hold_reason: str | None = "starting"
         control.hold_shape, control.clock.cap = True, 0.0
+        control.clock.rate = 0.0  # from rest: not even the slew down from 1 moves the path
         self.blind = False  # a point of the arm is in never-seen space
         self.protective_stop: str | None = None
 
@@ -177,11 +178,11 @@ class FrameLoop:
         self.control.clock.cap = 0.0 if reason is not None else 1.0
         quiet = ("starting", "no usable camera frame", "waiting for")  # said elsewhere, or routine
         if reason is not None and not reason.startswith(quiet):
-            log.warning("holding the arm still: %s", reason)
+            log.warning("holding the arm still: %s (at monotonic %.6f s)", reason, time.monotonic())
         elif reason is not None and reason.startswith("waiting for"):
-            log.info("holding the arm still: %s", reason)
+            log.info("holding the arm still: %s (at monotonic %.6f s)", reason, time.monotonic())
         elif reason is None and was is not None and not was.startswith(quiet[:2]):
-            log.info("the arm may move: %s no longer holds", was)
+            log.info("the arm may move (at monotonic %.6f s): %s no longer holds", time.monotonic(), was)
 
     def _judge(self, s, idx) -> None:
         """The protective stop (S of the actual arm < 0: in collision by the daemon's own

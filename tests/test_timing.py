@@ -71,7 +71,7 @@ def test_a_long_cycle_skips_deadlines_and_never_bursts(clock):
 @pytest.mark.parametrize("late_ms", [10.5, 15.0, 19.9, 25.0, 34.0])
 def test_a_late_wake_up_never_runs_the_missed_cycle_back_to_back(clock, late_ms):
     """A sleep that wakes one to several periods late (a machine stall while the loop slept):
-    the cycles that follow keep at least half a period apart and stay on the grid t0 + k P; the
+    the cycles that follow keep at least a quarter period apart and stay on the grid t0 + k P; the
     deadlines passed are skipped and counted, never run in a burst (issue 22, item 8: three
     syncs within 5.3 ms on the bus log)."""
     st = CycleStats(64)
@@ -88,7 +88,7 @@ def test_a_late_wake_up_never_runs_the_missed_cycle_back_to_back(clock, late_ms)
         m.wait()
         starts.append(m.work_start_ns)
     gaps = np.diff(starts)
-    assert gaps.min() >= 5 * MS, gaps / MS  # never closer than half a period
+    assert gaps.min() >= 2.5 * MS, gaps / MS  # never closer than a quarter period
     assert all((s - t0) % (10 * MS) == 0 for s in starts[1:]), [(s - t0) / MS for s in starts]
     assert st.overruns >= int(late_ms // 10)  # the passed deadlines were counted as missed
 

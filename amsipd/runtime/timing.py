@@ -88,8 +88,8 @@ class Metronome:
     one and returns the lateness (s). A cycle never runs in a burst to make up for lost time:
     however late a wake-up is (a long cycle, or a stall while the loop slept), it serves the
     latest deadline already passed, the ones before it are skipped and counted as overruns, and
-    the following deadline is one at least half a period away (a deadline closer than that is
-    skipped too)."""
+    the following deadline is one at least a quarter period away (a deadline closer than that
+    is skipped too): two cycles never run closer than P / 4, three never within a period."""
 
     def __init__(self, rate_hz: float, stats: CycleStats, t0_ns: int | None = None):
         self.period_ns = int(round(1e9 / rate_hz))
@@ -109,7 +109,7 @@ class Metronome:
         missed = max(0, (woke - self.next_ns) // period)  # whole periods passed: skipped
         served = self.next_ns + missed * period  # the latest deadline at or before the wake-up
         following = served + period
-        if following - woke < period // 2:  # too close to run after this cycle: skipped too
+        if following - woke < period // 4:  # too close to run after this cycle: skipped too
             following += period
             missed += 1
         late = max(0.0, (woke - served) / 1e9)

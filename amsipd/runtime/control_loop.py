@@ -59,7 +59,8 @@ class ControlLoop:
     def __init__(self, driver: ArmDriver, driver_name: str, path: HandPath,
                  controller: PreviewController, loop: LoopSection, realtime: RealtimeSection,
                  tracking: TrackingSection, latest_result: Callable, notify: Notifier,
-                 stats: CycleStats, fail: Callable[[int, str], None], stop: threading.Event):
+                 stats: CycleStats, fail: Callable[[int, str], None], stop: threading.Event,
+                 cpu: bool = False):
         self.driver, self.driver_name, self.path = driver, driver_name, path
         self.controller = controller
         self.loop, self.realtime = loop, realtime
@@ -68,6 +69,7 @@ class ControlLoop:
         self.fail, self.stop = fail, stop
         dt = 1.0 / loop.control_rate_hz
         self.clock = PathClock(tracking, path.duration_s, path)
+        self.clock.rate = 0.0  # the arm starts from rest: the clock slews up once let go
         self.servo = ServoLead(tracking.servo_time_constant_s, dt, driver.arm.vmax_rad_s,
                                tracking.servo_lead_gain)
         self.sample: ArmSample | None = None
@@ -84,22 +86,32 @@ class ControlLoop:
         self.hold_shape = False  # set by the frame loop while perception is degraded
         self._last_now: float | None = None
         self._ts = np.empty(2)  # the two path times of a cycle (s)
+        self.cpu = cpu  # measure each cycle's CPU time (the control process does)
+        # hooks of the control process (amsipd.runtime.control_process): the daemon's inputs
+        # before a cycle, the sample out after it
+        self.before_cycle: Callable[[], None] | None = None
+        self.after_cycle: Callable[[], None] | None = None
 
     def run(self) -> None:
         sched_fifo(self.realtime, "control")
         tight_timer_slack()
         dt = 1.0 / self.loop.control_rate_hz
-        metro = Metronome(self.loop.control_rate_hz, self.stats)
+        metro = Metronome(self.loop.control_rate_hz, self.stats, cpu=self.cpu)
         last_ping = 0.0
+        before, after = self.before_cycle, self.after_cycle
         try:
             while True:
                 metro.wait(self.stop)
+                if before is not None:
+                    before()
                 if self.stop.is_set():
                     break
                 now = time.monotonic()
                 self.heartbeat_s = now
                 if not self._cycle(now, dt):
                     break
+                if after is not None:
+                    after()
                 wd = self.notify.watchdog_s
                 if wd and now - last_ping >= wd / 2:
                     self.notify.watchdog()  # only from here: only while this loop is healthy
@@ -163,6 +175,34 @@ class ControlLoop:
         """Follow ``path`` from the next cycle on (a new path from the camera)."""
         self.clock.use_path(path)
         self.path = path
+
+    def use_workpiece(self, workpiece) -> None:
+        """The safety layer judges around ``workpiece`` from the next cycle on."""
+        self.controller.use_workpiece(workpiece)
+
+    def hold(self, held: bool) -> None:
+        """Hold the arm still (the shape held, the path clock capped at 0), or let it go."""
+        self.hold_shape = bool(held)
+        self.clock.cap = 0.0 if held else 1.0
+
+    def offer_target(self, res) -> None:
+        """The thread reads the optimizer's newest result itself, every cycle."""
+
+    def set_controller(self, controller: PreviewController) -> None:
+        """A reload's control law: the next cycle uses it (one attribute assignment)."""
+        self.controller = controller
+
+    @property
+    def lifecycle(self) -> str:
+        return self.driver.state.value
+
+    def warm(self, q) -> None:
+        """Call every compiled kernel a cycle calls, with the array types it will meet, before
+        the first timed cycle (a first call loads or compiles it)."""
+        q = np.asarray(q)
+        ctl = self.controller
+        ctl.command(q, self.path.position(0.0), np.zeros(self._arm.m), q, 0.01)
+        self.path.position(np.zeros(2))
 
     def _filtered_target(self, q_target: np.ndarray, q: np.ndarray) -> np.ndarray:
         """The target after the first-order filter (tracking.target_filter_s), the short way

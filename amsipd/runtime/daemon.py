@@ -34,6 +34,7 @@ from ..preview.pipeline import frame_targets, start_configuration
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
 from .control_loop import ControlLoop
+from .control_process import ControlProcess
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
 from .payloads import frame_payloads
@@ -53,6 +54,7 @@ JOIN_S = 0.3  # how long the loop threads may take, together, to end after a sto
 SHUTDOWN_S = 0.5  # how long each part's shutdown may take (s); the optimizer's is bounded itself
 KILL_WAIT_S = 1.0  # how long a SIGKILLed optimizer process may take to go (s)
 VIEWING_STOP_S = 1.5  # how long the viewer process may take to finish its MCAP file (s)
+CONTROL_STOP_S = 3.0  # the control process's driver shutdown (1.5 s), then SIGKILL and its wait
 FIRST_CYCLE_S = 5.0
 
 
@@ -184,14 +186,20 @@ class Service:
 
     # ------------------------------------------------------------------ faults and stops
 
-    def fail(self, code: int, message: str) -> None:
-        """Record the first fault (its message, exit code and monotonic time) and ask every part
-        to stop: the control thread commands zero velocity at its next cycle."""
+    def fail(self, code: int, message: str, detected_s: float | None = None) -> None:
+        """Record the first fault (its message, exit code and monotonic time: ``detected_s``
+        where another process detected it) and ask every part to stop: the control loop
+        commands zero velocity at its next cycle."""
         if self.fault is None:
-            self.fault_t = time.monotonic()
+            self.fault_t = time.monotonic() if detected_s is None else detected_s
             self.fault, self.exit_code = message, Exit(code)
             log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
         self.stop_event.set()
+
+    @property
+    def control_in_process(self) -> bool:
+        """``loop.control_isolation: process``: the control loop and the driver in a child."""
+        return self.cfg.loop.control_isolation == "process"
 
     def request_stop(self, reason: str) -> None:
         """A clean stop (SIGTERM, SIGINT): the same path as a fault, with exit code 0."""
@@ -220,6 +228,23 @@ class Service:
         self.driver.configure()
         self.driver.activate()
 
+    def _start_control_process(self) -> int | None:
+        """The control process: it configures and activates the driver and arms; an exit code
+        if it did not."""
+        cfg = self.cfg
+        q0 = start_configuration(self.world, 0)
+        self.control = ControlProcess(cfg, self.world, self.controller(), q0,
+                                      self.control_stats.late.shape[0], str(self.config_file))
+        self.control_stats = self.control.stats
+        try:
+            self.control.start(self.stop_event, cfg.supervisor.start_timeout_s)
+        except AmsipError as e:
+            code = getattr(e, "code", Exit.LOOP)
+            if code != Exit.OK:
+                log.error("%s", e)
+            return code
+        return None
+
     def _start_camera(self) -> None:
         cam = self.cfg.camera
         self.perception = Perception(self.world.scene, cam, self.config_file.parent)
@@ -230,11 +255,16 @@ class Service:
     def _start_parts(self) -> int | None:
         """Driver, camera, optimizer, telemetry in that order; an exit code if one failed."""
         cfg = self.cfg
-        try:
-            self._start_driver()
-        except (HalError, AmsipError) as e:
-            log.error("driver %s did not start: %s", cfg.driver.name, e)
-            return Exit.DRIVER_START
+        if self.control_in_process:
+            code = self._start_control_process()
+            if code is not None:
+                return code
+        else:
+            try:
+                self._start_driver()
+            except (HalError, AmsipError) as e:
+                log.error("driver %s did not start: %s", cfg.driver.name, e)
+                return Exit.DRIVER_START
         try:
             self._start_camera()
         except (HalError, AmsipError) as e:
@@ -279,10 +309,14 @@ class Service:
 
     def _build_loops(self) -> None:
         cfg = self.cfg
-        self.control = ControlLoop(self.driver, cfg.driver.name, self.world.scene.path,
-                                   self.controller(), cfg.loop, cfg.realtime, cfg.tracking,
-                                   self.worker.latest, self.notify, self.control_stats, self.fail,
-                                   self.stop_event)
+        if self.control_in_process:  # started first (it armed the driver): the camera's workpiece now
+            self.control.set_controller(self.controller())
+            self.control.use_workpiece(self.perception.workpiece)
+        else:
+            self.control = ControlLoop(self.driver, cfg.driver.name, self.world.scene.path,
+                                       self.controller(), cfg.loop, cfg.realtime, cfg.tracking,
+                                       self.worker.latest, self.notify, self.control_stats,
+                                       self.fail, self.stop_event)
         self.cam_thread = CameraThread(self.camera, self.perception, self.arm,
                                        self.world.scene.path, cfg.loop.frame_rate_hz,
                                        cfg.supervisor.camera_s, cfg.camera.lookahead_s,
@@ -292,9 +326,10 @@ class Service:
         preview_s = self.world.scene.preview_s
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
-                                self.records, lambda: self.fault, lambda: self.driver.state.value,
+                                self.records, lambda: self.fault, lambda: self.control.lifecycle,
                                 lambda t, path: frame_targets(path, t, preview_s),
-                                viewing=self.viewing, fail=self.fail)
+                                viewing=self.viewing, fail=self.fail,
+                                poll_optimizer=self.control_in_process)
 
     def _payloads(self, view) -> dict[str, dict]:
         """The frame's payloads, built once for the telemetry and the viewing stage (whichever
@@ -316,7 +351,7 @@ class Service:
         law, the path, the index, the telemetry's hand and the process worker's slot reads; the
         optimizer warms up its own (in its own process) before it reports ready.
         tests/test_daemon.py checks that no kernel signature is first compiled later."""
-        q = self.driver.read().q_rad
+        q = self.control.armed_q() if self.control_in_process else self.driver.read().q_rad
         path = self.world.scene.path
         ctl = self.control.controller  # around the perception's first workpiece (an object map)
         ctl.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
@@ -328,6 +363,8 @@ class Service:
         if self.viewing is not None:
             self.viewing.warm(q)
         self.worker.latest()  # a process worker's seqlock read kernel
+        if self.control_in_process:
+            self.control.sample  # the arm slot's read  # noqa: B018
 
     # ------------------------------------------------------------------ run
 
@@ -346,14 +383,17 @@ class Service:
             self._warm_up()
             if cfg.realtime.gc_freeze:
                 freeze_garbage_collector()
-            self._start_thread("control", self.control.run)
+            if self.control_in_process:
+                self.control.go()
+            else:
+                self._start_thread("control", self.control.run)
             if not self._wait_first_cycle(FIRST_CYCLE_S):
                 return self.exit_code
             self.t_ready = time.monotonic()
             self.notify.ready(f"running {cfg.robot_id} on {cfg.driver.name}")
-            log.info("ready: %s, driver %s active, control %g Hz, frames %g Hz, optimizer in a %s",
-                     cfg.robot_id, cfg.driver.name, cfg.loop.control_rate_hz,
-                     cfg.loop.frame_rate_hz, cfg.optimizer.isolation)
+            log.info("ready: %s, driver %s active, control %g Hz in a %s, frames %g Hz, optimizer "
+                     "in a %s", cfg.robot_id, cfg.driver.name, cfg.loop.control_rate_hz,
+                     cfg.loop.control_isolation, cfg.loop.frame_rate_hz, cfg.optimizer.isolation)
             # the camera thread stays under the normal scheduler: OpenCV's worker threads inherit
             # its policy, and with it at SCHED_FIFO bench_camera's control p99 rose from 0.9-1.1 ms
             # to 1.7-2.5 ms (our reading: they take the CPUs from GIL holders of normal priority)
@@ -384,6 +424,13 @@ class Service:
         while not self.control.first_cycle.is_set():
             if self.stop_event.is_set():
                 return False
+            if self.control_in_process:  # it may fault (its driver) or die before its first cycle
+                failed = self.control.failure()
+                why = None if failed is not None else self.control.health(time.monotonic(), timeout_s)
+                if failed is not None or why is not None:
+                    self.fail(*failed) if failed is not None else \
+                        self.fail(Exit.LOOP, f"control loop failed: {why}; stopping the arm")
+                    return False
             if time.monotonic() > t_end:
                 self.fail(Exit.LOOP, f"the control loop did not complete a cycle in {timeout_s:g} s")
                 return False
@@ -395,9 +442,15 @@ class Service:
         parts' health, the progress and stats lines, and --duration (counted from READY)."""
         next_stats = self.t_ready + self.cfg.loop.stats_interval_s
         next_progress = self.t_ready
+        last_ping = 0.0
         while not self.stop_event.wait(SUPERVISE_S):
             now = time.monotonic()
             self._check_health(now)
+            wd = self.notify.watchdog_s
+            if wd and self.control_in_process and now - last_ping >= wd / 2 and \
+                    self.control.healthy(now, self.cfg.supervisor.control_s):
+                self.notify.watchdog()  # only while the control process cycles
+                last_ping = now
             if self.reload_flag.is_set():
                 self.reload_flag.clear()
                 self.reloader.request()
@@ -418,6 +471,15 @@ class Service:
         """The supervisor's rule: the first part that is dead, failed or stalled past its bound
         stops the arm and names itself."""
         sup = self.cfg.supervisor
+        if self.control_in_process:
+            failed = self.control.failure()
+            if failed is not None:  # the control process's own line, with its detection time
+                self.fail(*failed)
+                return
+            by_signal = self.control.stopped_by_signal()
+            if by_signal:
+                self.request_stop(by_signal)
+                return
         parts = [("optimizer", lambda: self.worker.health(now), Exit.OPTIMIZER),
                  ("camera", lambda: self.cam_thread.health(now), Exit.CAMERA),
                  ("frame loop", lambda: self.frames.health(now, sup.frames_s), Exit.LOOP),
@@ -428,7 +490,7 @@ class Service:
             why = health()
             if why is not None:
                 self.fail(code, f"{name} failed: {why}; stopping the arm")
-                if name == "control loop":  # it cannot stop the arm itself: do it from here
+                if name == "control loop" and not self.control_in_process:  # it cannot stop the arm itself
                     threading.Thread(target=self._emergency_stop, name="stop", daemon=True).start()
                 return
 
@@ -451,6 +513,8 @@ class Service:
             self.stage.wake()
         if self.viewing is not None:
             self.viewing.wake()
+        if self.control_in_process and self.control is not None:
+            self.control.request_stop()  # zero velocity at the control process's next cycle
         if self.camera is not None:  # a grab() that hangs returns once the camera is stopped
             bounded("camera stop", self.camera.stop, SHUTDOWN_S)
         t_end = time.monotonic() + JOIN_S
@@ -462,6 +526,13 @@ class Service:
             log.error("camera %s: its thread is still inside grab() after the stop; the device is "
                       "released by that thread when the read returns, never under it",
                       self.cfg.camera.name)
+        if self.control_in_process and self.control is not None:
+            if self.control.first_cycle.is_set() and not self.control.wait_stopped(JOIN_S):
+                log.error("the control process did not report the arm stopped within %.1f s",
+                          JOIN_S)
+            t = time.monotonic()
+            bounded("control process shutdown", self.control.stop, CONTROL_STOP_S)
+            log.debug("stop: control process shut down in %.3f s", time.monotonic() - t)
         if self.driver is not None and (self.control is None or self.control.stopped_at is None):
             if self.control is not None and self.control.first_cycle.is_set():
                 log.error("the control thread did not stop the arm: stopping it from the main thread")
@@ -511,7 +582,7 @@ class Service:
         refused: dict[str, str] = {}
         self.cfg = live_config(self.cfg, new)
         if any(k.startswith("control") for k in live) and self.control is not None:
-            self.control.controller = self.controller()  # the next control cycle uses it
+            self.control.set_controller(self.controller())  # the next control cycle uses it
         if any(k.startswith("optimizer.ga") for k in live) and new.optimizer.ga is not None:
             try:
                 self.worker.retune(new.optimizer.ga)

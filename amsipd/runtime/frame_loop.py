@@ -83,7 +83,8 @@ class FrameLoop:
                  frame_stats: CycleStats, telemetry: TelemetryStage | None = None,
                  records: FrameRecords | None = None, fault: Callable[[], str | None] = lambda: None,
                  lifecycle: Callable[[], str] = lambda: "?", targets: Callable | None = None,
-                 viewing=None, fail: Callable[[int, str], None] | None = None):
+                 viewing=None, fail: Callable[[int, str], None] | None = None,
+                 poll_optimizer: bool = False):
         self.get_cfg, self.arm, self.scene = get_cfg, arm, scene
         self.camera, self.worker, self.control = camera, worker, control
         self.frame_stats = frame_stats
@@ -98,11 +99,13 @@ class FrameLoop:
         self.path_version = 0
         self.degraded = False  # perception has no usable frame for camera.hold_s
         self.fail = fail
+        # the control loop in a process of its own: the frame loop polls the optimizer and hands
+        # each new result over (the thread polls it itself, every cycle)
+        self.poll_optimizer = poll_optimizer
         # why the arm is held still (None: it may move); held from before the control loop's
         # first cycle until the first frame has judged it
         self.hold_reason: str | None = "starting"
-        control.hold_shape, control.clock.cap = True, 0.0
-        control.clock.rate = 0.0  # from rest: not even the slew down from 1 moves the path
+        control.hold(True)
         self.blind = False  # a point of the arm is in never-seen space
         self.protective_stop: str | None = None
 
@@ -142,7 +145,7 @@ class FrameLoop:
         if res is not None:
             if res.workpiece.version != self.workpiece.version:
                 self.workpiece = res.workpiece
-                self.control.controller.use_workpiece(res.workpiece)
+                self.control.use_workpiece(res.workpiece)
             if res.path is not None and res.path_version != self.path_version:
                 self.path_version = res.path_version
                 self.control.use_path(res.path)
@@ -174,8 +177,7 @@ class FrameLoop:
         if reason == self.hold_reason:
             return
         was, self.hold_reason = self.hold_reason, reason
-        self.control.hold_shape = reason is not None
-        self.control.clock.cap = 0.0 if reason is not None else 1.0
+        self.control.hold(reason is not None)
         quiet = ("starting", "no usable camera frame", "waiting for")  # said elsewhere, or routine
         if reason is not None and not reason.startswith(quiet):
             log.warning("holding the arm still: %s (at monotonic %.6f s)", reason, time.monotonic())
@@ -209,7 +211,8 @@ class FrameLoop:
         t1 = clock()
         targets = None if self.targets is None else self.targets(s.t_path, self.control.path)
         self.worker.request(s.t_path, s.q, self.workpiece, targets)
-        res = self.worker.last
+        res = self.worker.latest() if self.poll_optimizer else self.worker.last
+        self.control.offer_target(res)
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
         self._judge(s, idx)
         t2 = clock()

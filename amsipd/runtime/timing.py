@@ -13,37 +13,78 @@ import numpy as np
 
 
 class CycleStats:
-    """Ring buffers of wake-up lateness and work time (s), and counters.
+    """Ring buffers of wake-up lateness, work time and the work's CPU time (s), and counters.
 
     Wake-ups later than ``event_s`` are also kept with their deadline (monotonic ns) in a small
-    ring of stall events, so a stall can be lined up with other loops or a machine probe."""
+    ring of stall events, so a stall can be lined up with other loops or a machine probe.
 
-    def __init__(self, capacity: int = 8192, event_s: float = 2e-3, event_capacity: int = 4096):
-        self.late = np.zeros(capacity)
-        self.work = np.zeros(capacity)
-        self.missed = np.zeros(capacity, np.int32)  # deadlines skipped before this cycle
-        self.n = 0
-        self.overruns = 0
-        self.max_late = 0.0
+    ``buffer`` (a writable uint8 array of at least :meth:`nbytes`, e.g. a slice of a shared
+    memory region) holds everything, counters included, so that another process can read the
+    statistics of a loop it does not run (the control process's, issue 23); the reader's copy
+    may be a cycle behind, never wrong by more than that one cycle."""
+
+    def __init__(self, capacity: int = 8192, event_s: float = 2e-3, event_capacity: int = 4096,
+                 buffer: np.ndarray | None = None):
         self.event_s = event_s
-        self.event_deadline_ns = np.zeros(event_capacity, np.int64)
-        self.event_late = np.zeros(event_capacity)
-        self.n_events = 0
+        mem = np.zeros(self.nbytes(capacity, event_capacity), np.uint8) if buffer is None else buffer
+        at, arrays = 0, {}
+        for name, (dtype, count) in self._layout(capacity, event_capacity):
+            nbytes = count * np.dtype(dtype).itemsize
+            arrays[name] = mem[at: at + nbytes].view(dtype)
+            at += nbytes
+        self._h = arrays["counters"]  # n, overruns, n_events (int64)
+        self._f = arrays["max_late"]  # (1,) float64
+        self.late, self.work, self.cpu = arrays["late"], arrays["work"], arrays["cpu"]
+        self.missed = arrays["missed"]  # deadlines skipped before this cycle
+        self.event_deadline_ns, self.event_late = arrays["event_deadline_ns"], arrays["event_late"]
 
-    def add(self, late_s: float, work_s: float, missed: int = 0, deadline_ns: int = 0) -> None:
-        i = self.n % self.late.shape[0]
+    @staticmethod
+    def _layout(capacity: int, event_capacity: int) -> list:
+        return [("counters", ("i8", 3)), ("max_late", ("f8", 1)), ("late", ("f8", capacity)),
+                ("work", ("f8", capacity)), ("cpu", ("f8", capacity)),
+                ("event_deadline_ns", ("i8", event_capacity)), ("event_late", ("f8", event_capacity)),
+                ("missed", ("i4", capacity))]
+
+    @classmethod
+    def nbytes(cls, capacity: int = 8192, event_capacity: int = 4096) -> int:
+        """The bytes a ``buffer`` must have."""
+        return sum(count * np.dtype(dtype).itemsize for _, (dtype, count) in cls._layout(capacity, event_capacity))
+
+    @property
+    def n(self) -> int:
+        return int(self._h[0])
+
+    @property
+    def overruns(self) -> int:
+        return int(self._h[1])
+
+    @property
+    def n_events(self) -> int:
+        return int(self._h[2])
+
+    @property
+    def max_late(self) -> float:
+        return float(self._f[0])
+
+    def add(self, late_s: float, work_s: float, missed: int = 0, deadline_ns: int = 0,
+            cpu_s: float = 0.0) -> None:
+        h = self._h
+        n = int(h[0])
+        i = n % self.late.shape[0]
         self.late[i] = late_s
         self.work[i] = work_s
+        self.cpu[i] = cpu_s
         self.missed[i] = missed
-        self.overruns += missed
-        self.n += 1
-        if late_s > self.max_late:
-            self.max_late = late_s
+        h[1] += missed
+        if late_s > self._f[0]:
+            self._f[0] = late_s
         if late_s >= self.event_s:
-            j = self.n_events % self.event_late.shape[0]
+            ne = int(h[2])
+            j = ne % self.event_late.shape[0]
             self.event_deadline_ns[j] = deadline_ns
             self.event_late[j] = late_s
-            self.n_events += 1
+            h[2] = ne + 1
+        h[0] = n + 1  # last: a reader in another process sees a complete sample or none
 
     def events(self) -> tuple[np.ndarray, np.ndarray]:
         """(deadline monotonic ns, lateness s) of the kept stall events, oldest first."""
@@ -80,7 +121,17 @@ class CycleStats:
             "work_p50_s": float(np.percentile(work, 50)),
             "work_p99_s": float(np.percentile(work, 99)),
             "work_max_s": float(work.max()),
+            **self._cpu_summary(last),
         }
+
+    def _cpu_summary(self, last: int | None) -> dict:
+        """CPU time of the work (thread time), where the loop measures it."""
+        k = min(self.n, self.cpu.shape[0]) if last is None else min(last, self.n, self.cpu.shape[0])
+        cpu = self.cpu[(self.n - k + np.arange(k)) % self.cpu.shape[0]]
+        if not k or not cpu.any():
+            return {}
+        return {"cpu_p50_s": float(np.percentile(cpu, 50)), "cpu_p99_s": float(np.percentile(cpu, 99)),
+                "cpu_mean_s": float(cpu.mean())}
 
 
 class Metronome:
@@ -91,16 +142,20 @@ class Metronome:
     the following deadline is one at least a quarter period away (a deadline closer than that
     is skipped too): two cycles never run closer than P / 4, three never within a period."""
 
-    def __init__(self, rate_hz: float, stats: CycleStats, t0_ns: int | None = None):
+    def __init__(self, rate_hz: float, stats: CycleStats, t0_ns: int | None = None,
+                 cpu: bool = False):
         self.period_ns = int(round(1e9 / rate_hz))
         self.next_ns = (time.monotonic_ns() if t0_ns is None else t0_ns) + self.period_ns
         self.stats = stats
         self.work_start_ns = 0
+        self.cpu = cpu  # also the calling thread's CPU time of each cycle's work
+        self._cpu_start_ns = 0
 
     def wait(self, stop=None) -> float:
         """Sleep until the next deadline (``stop``: an Event that skips the sleep once set)."""
         now = time.monotonic_ns()
         work = (now - self.work_start_ns) / 1e9 if self.work_start_ns else 0.0
+        cpu = (time.thread_time_ns() - self._cpu_start_ns) / 1e9 if self.cpu and self.work_start_ns else 0.0
         delay = self.next_ns - now
         if delay > 0 and not (stop is not None and stop.is_set()):
             time.sleep(delay / 1e9)  # clock_nanosleep: tighter wake-ups than Event.wait
@@ -113,7 +168,9 @@ class Metronome:
             following += period
             missed += 1
         late = max(0.0, (woke - served) / 1e9)
-        self.stats.add(late, work, int(missed), served)
+        self.stats.add(late, work, int(missed), served, cpu)
         self.next_ns = following
         self.work_start_ns = woke
+        if self.cpu:
+            self._cpu_start_ns = time.thread_time_ns()
         return late

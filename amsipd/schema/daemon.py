@@ -72,6 +72,10 @@ class LoopSection(Strict):
     optimizer_stale_s: number(gt=0, le=10) = 0.5  # older optimizer result: hold the shape
     state_stale_s: number(gt=0, le=1) = 0.1  # older arm state: stop the arm
     stats_interval_s: number(gt=0, le=3600) = 10.0
+    # process: the control loop and the driver in a child process that shares no interpreter
+    # lock with the frame loop, perception, telemetry and the viewing (the shipped configs);
+    # thread: in the daemon (the tests that read the driver's record)
+    control_isolation: Literal["thread", "process"] = "thread"
 
     @model_validator(mode="after")
     def _consistent(self) -> "LoopSection":

@@ -41,8 +41,8 @@ from pathlib import Path
 import numpy as np
 
 import faults_camera
-from faultlib import (DETECTED, INJECTED, alive, children_of, dt, first_stop, free_port,
-                      notify_socket, shm_names, shm_orphans, stamp, wait_ready)
+from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, first_stop,
+                      free_port, notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
@@ -59,6 +59,14 @@ KINDS = {
     "SIGTERM to the group": dict(code=0),
     "SIGINT to the group": dict(code=0),
     "SIGKILL of the daemon": dict(code=-9),
+    # the control process (issue 23): the simulated arm lives in it, so a killed or stopped one
+    # takes its arm along (the CAN kinds of faults_can.py show a servo's own watchdog braking);
+    # what must hold here is that nothing commands the arm after it (never resumes), the exit
+    # and nothing left; a control process that cycles without telling takes the zero at its
+    # next cycle like any fault
+    "control process SIGKILL": dict(code=7, zero="gone"),
+    "control process SIGSTOP 2 s": dict(code=7, zero="gone"),
+    "control process silent": dict(code=7, env={"AMSIPD_INJECT_CONTROL_SILENT_S": "DELAY"}),
 }
 
 
@@ -113,6 +121,7 @@ def trial(kind: str, rng: random.Random) -> dict:
             if spec["code"] in (0,) or kind == "SIGKILL of the daemon":
                 t_detect = t_fault  # a request, not a fault to detect
             t_zero = first_stop(log, t_detect) if t_detect is not None else None
+
             time.sleep(0.5)
             left_procs = [p for p in kids if alive(p)]
             left_shm = sorted(shm_orphans() - shm_before)
@@ -122,8 +131,12 @@ def trial(kind: str, rng: random.Random) -> dict:
                       "fault_to_exit_s": dt(t_fault, t_exit),
                       "left_processes": left_procs, "left_shm": left_shm,
                       "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
+            if spec.get("zero") == "gone":  # its arm went with it: nothing may command it later
+                after = last_command(log) - (t_fault if t_fault is not None else float("inf"))
+                result["last_command_after_fault_s"] = after
+                result["failed_extra"] = [] if after <= CYCLE_S else [f"a command {after:.3f} s after the fault"]
             if "check" in spec:
-                result["failed_extra"] = spec["check"](text, tmp, result)
+                result["failed_extra"] = result.get("failed_extra", []) + spec["check"](text, tmp, result)
             if verdict(result):  # what the daemon said, for the report of a trial that failed
                 result["stderr_tail"] = text[-3000:]
             return result
@@ -137,12 +150,14 @@ def trial(kind: str, rng: random.Random) -> dict:
 def act(kind: str, proc: subprocess.Popen, kids: list[int]) -> float | None:
     """Do what the kind says now; the monotonic time of it (None: the daemon logs it)."""
     t = time.monotonic()
-    if kind.startswith("optimizer SIG"):
-        os.kill(kids[0], signal.SIGKILL if "KILL" in kind else signal.SIGSTOP)
-        if "STOP" in kind:  # continued after 2 s, if still there
-            subprocess.Popen([sys.executable, "-c", f"import os,signal,time; time.sleep(2.0)\n"
-                              f"try: os.kill({kids[0]}, signal.SIGCONT)\nexcept OSError: pass"])
-        return t
+    for part in ("optimizer", "control"):
+        if kind.startswith(f"{part} SIG") or kind.startswith(f"{part} process SIG"):
+            child = child_of_kind(proc.pid, part)
+            os.kill(child, signal.SIGKILL if "KILL" in kind else signal.SIGSTOP)
+            if "STOP" in kind:  # continued after 2 s, if still there
+                subprocess.Popen([sys.executable, "-c", f"import os,signal,time; time.sleep(2.0)\n"
+                                  f"try: os.kill({child}, signal.SIGCONT)\nexcept OSError: pass"])
+            return t
     if kind == "SIGTERM to the PID":
         proc.send_signal(signal.SIGTERM)
     elif kind == "SIGTERM to the group":
@@ -154,6 +169,12 @@ def act(kind: str, proc: subprocess.Popen, kids: list[int]) -> float | None:
     else:
         return None  # injected by the daemon's own knobs; it logs the time
     return t
+
+
+def last_command(log: Path) -> float:
+    """The time of the simulated arm's last command (write or stop) in its command log."""
+    lines = log.read_text().splitlines() if log.exists() else []
+    return float(lines[-1].split(",")[0]) if lines else float("-inf")
 
 
 def verdict(r: dict) -> list[str]:
@@ -173,7 +194,7 @@ def verdict(r: dict) -> list[str]:
                                             and r["fault_to_detection_s"] <= 0.5):
             bad.append(f"detection {r['fault_to_detection_s']}")
         z = r["detection_to_zero_s"]
-        if z is None or z > CYCLE_S + SLACK_S:
+        if KINDS.get(r["kind"], {}).get("zero") != "gone" and (z is None or z > CYCLE_S + SLACK_S):
             bad.append(f"zero command {z}")
     e = r["fault_to_exit_s"]
     if e is None or e > 1.0 + (r["fault_to_detection_s"] or 0.0):
@@ -198,8 +219,8 @@ def table(results: list[dict]) -> str:
         codes = ",".join(sorted({str(r.get("exit_code")) for r in rs}))
         det = mx([r.get("fault_to_detection_s") for r in rs]) if KINDS[kind]["code"] > 0 else "request"
         lived = KINDS[kind].get("judge") == "run"  # a condition lived through: no fault to time
-        zero = mx([r.get("detection_to_zero_s") for r in rs]) if kind != "SIGKILL of the daemon" \
-            and not lived else "n/a"
+        zero = "n/a" if kind == "SIGKILL of the daemon" or lived else \
+            "gone" if KINDS[kind].get("zero") == "gone" else mx([r.get("detection_to_zero_s") for r in rs])
         left = sum(bool(r.get("left_processes") or r.get("left_shm")) for r in rs)
         failed = sum(bool(verdict(r)) for r in rs)
         rows.append(f"{kind:32} {len(rs):6d} {codes:>12} {det:>10} {zero:>9} "

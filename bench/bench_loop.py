@@ -1,14 +1,19 @@
 """Timing of the daemon's loops on this machine: the 33 Hz frame clock (camera, one GA
-generation, telemetry) and the control thread (default 500 Hz), with the optimizer in a thread
-and in a separate process, measured in the same run.
+generation, telemetry) and the control loop (default 500 Hz), as a thread of the daemon and as a
+process of its own (``loop.control_isolation``, issue 23), measured in the same run.
 
     python bench/bench_loop.py --minutes M [--control-hz 500] [--json] [--isolation thread,process]
+                               [--optimizer-isolation process] [--config FILE]
                                [--set DOTTED.KEY=VALUE ...] [--plot FILE.png]
     python bench/bench_loop.py --report SAVED_OUTPUT [--plot FILE.png]
 
-Each isolation runs the daemon in this process for M minutes on config/planar4_sim.yaml with
-the simulated arm and telemetry on a free loopback port; the first 5 s (start-up) are not
-counted. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
+``--isolation`` is the control loop's (the optimizer's is ``--optimizer-isolation``, in a
+process as shipped). Each runs the daemon in this process for M minutes on
+config/planar4_sim.yaml (or ``--config``) with the simulated arm and telemetry on a free loopback
+port; the first 5 s (start-up) are not counted. Besides the lateness, each run reports the
+control cycle's own CPU time (thread time) and a GIL probe: a thread beside the control loop (in
+its process, or in the daemon for the thread) that wakes every millisecond; how much later than
+the machine's probe it wakes is how long it waited for the interpreter lock. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
 1 ms, SCHED_FIFO above the daemon) measures the machine itself: a daemon stall (a wake-up
 >= 2 ms late) that overlaps a probe stall is the machine's (hypervisor, kernel), not the daemon's
 code; the largest that overlaps none is the loop's "own max". Prints tables and a JSON report
@@ -60,9 +65,13 @@ def stats(late: np.ndarray, work: np.ndarray, missed: np.ndarray, period_s: floa
 
 
 def measure(isolation: str, minutes: float, control_hz: float, config: Path,
-            extra: list[str]) -> dict:
-    sets = [f"optimizer.isolation={isolation}", f"loop.control_rate_hz={control_hz}",
-            f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", "loop.stats_interval_s=60", *extra]
+            extra: list[str], optimizer_isolation: str = "process") -> dict:
+    from amsipd.runtime.control_process import GIL_PROBE_ENV
+
+    os.environ[GIL_PROBE_ENV] = "1"
+    sets = [f"loop.control_isolation={isolation}", f"optimizer.isolation={optimizer_isolation}",
+            f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]",
+            "loop.stats_interval_s=60", *extra]
     cfg = load_daemon_config(config, sets)
     duration = minutes * 60 + WARMUP_S
     d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
@@ -81,7 +90,24 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     out["stall_events"] = {"probe": p_ev.tolist()}
     loop_windows(out, d, cfg.loop.frame_rate_hz, control_hz, counted_from)
     score(out)
+    gil_and_cpu(out, d, control_hz)
     return out
+
+
+def gil_and_cpu(out: dict, d, control_hz: float) -> None:
+    """The control cycle's CPU time and the GIL probe's lateness, after the warm-up window."""
+    st = d.control_stats
+    k = min(st.n, st.cpu.shape[0])
+    cpu = st.cpu[(st.n - k + np.arange(k)) % st.cpu.shape[0]][int(WARMUP_S * control_hz):]
+    out["control"]["cpu_p50_ms"] = float(np.percentile(cpu, 50) * 1e3) if cpu.size else None
+    out["control"]["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3) if cpu.size else None
+    out["control"]["cpu_mean_ms"] = float(cpu.mean() * 1e3) if cpu.size else None
+    g = d.gil_stats
+    late = g.window()[0][int(WARMUP_S * 1000):] if g is not None and g.n else np.zeros(0)
+    out["gil_probe"] = {"wakeups": int(late.size),
+                        "lateness_p50_ms": float(np.percentile(late, 50) * 1e3) if late.size else None,
+                        "lateness_p99_ms": float(np.percentile(late, 99) * 1e3) if late.size else None,
+                        "lateness_max_ms": float(late.max() * 1e3) if late.size else None}
 
 
 def probe_window(probe_out: dict, counted_from: float) -> tuple[np.ndarray, dict]:
@@ -151,7 +177,7 @@ def plot(report: dict, path: Path) -> None:
         ax.axhline(10, c="k", lw=0.8, ls="--")
         ax.set_yscale("log")
         ax.set_ylabel("wake-up lateness (ms)")
-        ax.set_title(f"optimizer.isolation={iso}: stalls >= 2 ms "
+        ax.set_title(f"loop.control_isolation={iso}: stalls >= 2 ms "
                      f"(frame max {r['frame']['lateness_max_ms']:.1f} ms, "
                      f"probe max {r['probe']['lateness_max_ms']:.1f} ms)")
         ax.legend(loc="upper right", fontsize=8)
@@ -172,6 +198,18 @@ def print_tables(report: dict) -> None:
                   f"{s['lateness_p99_ms']:8.3f}m {s['lateness_max_ms']:8.3f}m {s['overruns']:8d} "
                   f"{s['work_p99_ms']:8.3f}m")
     print("(m = milliseconds)")
+    print(f"{'isolation':10} {'control cpu p50':>15} {'p99':>8} {'mean':>8}   "
+          f"{'GIL probe p50':>13} {'p99':>8} {'max':>8}   {'probe p99':>9}")
+    for iso, r in report["runs"].items():
+        c, g, p = r["control"], r.get("gil_probe", {}), r["probe"]
+
+        def ms(v):
+            return f"{v:7.3f}m" if isinstance(v, (int, float)) else "      -"
+
+        print(f"{iso:10} {ms(c.get('cpu_p50_ms')):>15} {ms(c.get('cpu_p99_ms')):>8} "
+              f"{ms(c.get('cpu_mean_ms')):>8}   {ms(g.get('lateness_p50_ms')):>13} "
+              f"{ms(g.get('lateness_p99_ms')):>8} {ms(g.get('lateness_max_ms')):>8}   "
+              f"{ms(p.get('lateness_p99_ms')):>9}")
     print("stalls >= 2 ms: the daemon's, how many overlap a machine stall (probe), the largest "
           "that does not; the probe's")
     print(f"{'isolation':10} {'loop':8} {'stalls':>7} {'machine':>8} {'own max':>9}   "
@@ -190,7 +228,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=1.0)
     ap.add_argument("--control-hz", type=float, default=500.0)
-    ap.add_argument("--isolation", default="thread,process")
+    ap.add_argument("--isolation", default="thread,process",
+                    help="the control loop's (loop.control_isolation), comma-separated")
+    ap.add_argument("--optimizer-isolation", default="process", choices=["thread", "process"])
     ap.add_argument("--config", type=Path, default=ROOT / "config" / "planar4_sim.yaml")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
     ap.add_argument("--set", action="append", default=[], metavar="DOTTED.KEY=VALUE",
@@ -213,9 +253,10 @@ def main() -> None:
                   "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version()},
                   "runs": {}}
         for iso in args.isolation.split(","):
-            print(f"measuring optimizer.isolation={iso} for {args.minutes:g} min ...",
+            print(f"measuring loop.control_isolation={iso} for {args.minutes:g} min ...",
                   file=sys.stderr)
-            report["runs"][iso] = measure(iso, args.minutes, args.control_hz, args.config, args.set)
+            report["runs"][iso] = measure(iso, args.minutes, args.control_hz, args.config, args.set,
+                                          args.optimizer_isolation)
     if not args.json:
         print_tables(report)
     if args.plot:

@@ -101,3 +101,22 @@ def stamp(pattern, text: str) -> float | None:
 
 def dt(a, b):
     return None if a is None or b is None else b - a
+
+
+def kind_of(pid: int) -> str:
+    """"control", "optimizer" or "viewer": which of the daemon's child processes ``pid`` is, by
+    its command line ("gone" when it is not there, "other" for anything else)."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return "gone"
+    for kind in ("control", "optimizer", "viewer"):
+        if f"amsipd.runtime.{kind}_process" in cmd:
+            return kind
+    return "other"
+
+
+def child_of_kind(pid: int, kind: str) -> int | None:
+    """The daemon ``pid``'s child process of ``kind`` (None: it has none)."""
+    kids = [k for k in children_of(pid) if kind_of(k) == kind]
+    return kids[0] if kids else None

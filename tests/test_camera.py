@@ -203,6 +203,7 @@ HOLD_S = 0.4
 # camera hold and the protective stop, not the supervisor (tests/test_faults.py has those)
 PATIENT = ["supervisor.optimizer_s=2", "supervisor.camera_s=2", "supervisor.frames_s=2",
            "supervisor.control_s=2"]
+THREAD = "loop.control_isolation=thread"  # these tests read the simulated driver in-process
 
 
 def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
@@ -212,7 +213,7 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     on when frames return; never a fault, S of the actual arm > 0 against the true polygon."""
     caplog.set_level(logging.INFO, "amsipd")
     bad = "[" + ", ".join(f"{{kind: {k}, from_s: {t}, for_s: {FOR_S}}}" for k, t in WINDOWS) + "]"
-    sets = ["realtime.sched_fifo_priority=0", f"camera.hold_s={HOLD_S}", *PATIENT,
+    sets = ["realtime.sched_fifo_priority=0", f"camera.hold_s={HOLD_S}", *PATIENT, THREAD,
             f"camera.config.bad_frames={bad}", "camera.config.drop_after_s=18", f"camera.config.drop_for_s={FOR_S}"]
     cfg = load_daemon_config(CONFIG, sets)
     rec = {}
@@ -280,7 +281,7 @@ def test_the_arm_never_moves_before_the_first_usable_frame(caplog, start, positi
     optimizer re-shape the arm over an empty map until camera.hold_s ran out)."""
     caplog.set_level(logging.INFO, "amsipd")
     blind_s = 3.0  # from the camera's first grab
-    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT, THREAD,
             "camera.config.drop_after_s=0" if start == "no frames" else
             f"camera.config.bad_frames=[{{kind: tiny, from_s: 0, for_s: {blind_s}}}]"]
     if start == "no frames":
@@ -305,7 +306,7 @@ def test_an_arm_in_space_the_camera_never_saw_holds_still(caplog, positions):
     stand where the hand camera never looks: the arm holds still, shape and path, and says why
     (the docs say how a site declares space free)."""
     caplog.set_level(logging.INFO, "amsipd")
-    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT, THREAD,
             "camera.map.known_free_m=[]"]
     cfg = load_daemon_config(CONFIG, sets)
     d = Service(cfg, CONFIG, sets, duration_s=4.0, keep_records=True, install_signals=False)
@@ -322,7 +323,7 @@ def test_the_arm_in_collision_by_the_daemons_judgement_is_a_protective_stop(capl
     goes below 0, the arm is stopped at the next control cycle, and the daemon exits 9."""
     caplog.set_level(logging.INFO, "amsipd")
     config = ROOT / "config" / "planar4_sim.yaml"
-    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT,
+    sets = ["realtime.sched_fifo_priority=0", "telemetry.enabled=false", *PATIENT, THREAD,
             "camera.config.shift_after_s=2.0", "camera.config.shift_m=[0.0, -0.6]"]
     cfg = load_daemon_config(config, sets)
     d = Service(cfg, config, sets, duration_s=10.0, install_signals=False)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import signal
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,27 +22,15 @@ from amsipd.schema.daemon import load_daemon_config
 
 from test_daemon import CONFIG, assert_stopped_in_one_cycle, read_command_log, wait_for
 from test_faults import Daemon  # noqa: F401  (the fixture below builds on it)
-from faultlib import alive, children_of
+from faultlib import alive, child_of_kind, children_of, kind_of
 
 PROCESS = "loop.control_isolation=process"
 
 
-def kind_of(pid: int) -> str:
-    """"control", "optimizer" or "viewer": which child process ``pid`` is, by its command line."""
-    try:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
-    except OSError:
-        return "gone"
-    for kind in ("control", "optimizer", "viewer"):
-        if f"amsipd.runtime.{kind}_process" in cmd:
-            return kind
-    return "other"
-
-
 def control_child(d) -> int:
-    kids = [p for p in children_of(d.proc.pid) if kind_of(p) == "control"]
-    assert len(kids) == 1, [(p, kind_of(p)) for p in children_of(d.proc.pid)]
-    return kids[0]
+    child = child_of_kind(d.proc.pid, "control")
+    assert child is not None, [(p, kind_of(p)) for p in children_of(d.proc.pid)]
+    return child
 
 
 @pytest.fixture

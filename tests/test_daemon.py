@@ -242,7 +242,10 @@ def test_bad_config_file_and_bad_set(tmp_path):
 
 def in_process(*sets: str, duration_s: float = 3.0, isolation: str = "thread",
                keep_records: bool = False) -> Service:
-    sets = [f"optimizer.isolation={isolation}", "realtime.sched_fifo_priority=0", *sets]
+    # the control loop as a thread: these tests read the simulated driver's record in-process
+    # (tests/test_control_process.py runs the process)
+    sets = [f"optimizer.isolation={isolation}", "realtime.sched_fifo_priority=0",
+            "loop.control_isolation=thread", *sets]
     cfg = load_daemon_config(CONFIG, list(sets))
     return Service(cfg, CONFIG, list(sets), duration_s=duration_s, keep_records=keep_records,
                    telemetry_factory=lambda c, e: NullTelemetry(), install_signals=False)

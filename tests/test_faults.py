@@ -22,7 +22,7 @@ from test_daemon import (CONFIG, ROOT, NotifySocket, assert_stopped_in_one_cycle
                          in_process, read_command_log, wait_for)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
-from faultlib import alive, children_of, shm_names, shm_orphans  # noqa: E402
+from faultlib import alive, child_of_kind, children_of, shm_names, shm_orphans  # noqa: E402
 
 
 class Daemon:
@@ -99,7 +99,7 @@ def test_a_stop_signal_ends_in_exit_0_within_1_s_with_nothing_left(daemon, how):
 
 def test_sigkill_of_the_daemon_takes_the_optimizer_with_it(daemon):
     d = daemon()
-    child = d.children[0]
+    child = child_of_kind(d.proc.pid, "optimizer")
     os.kill(d.proc.pid, signal.SIGKILL)
     d.proc.wait(5)
     assert wait_for(lambda: not alive(child), 1.0), "the optimizer outlived its daemon"
@@ -111,7 +111,7 @@ def test_sigkill_of_the_daemon_takes_the_optimizer_with_it(daemon):
 
 def test_sigstop_of_the_optimizer_stops_the_arm_and_never_freezes_the_frames(daemon):
     d = daemon()
-    child = d.children[0]
+    child = child_of_kind(d.proc.pid, "optimizer")
     t = time.monotonic()
     os.kill(child, signal.SIGSTOP)
     rc, took, err = d.wait(5.0)

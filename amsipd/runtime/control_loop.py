@@ -60,7 +60,7 @@ class ControlLoop:
                  controller: PreviewController, loop: LoopSection, realtime: RealtimeSection,
                  tracking: TrackingSection, latest_result: Callable, notify: Notifier,
                  stats: CycleStats, fail: Callable[[int, str], None], stop: threading.Event,
-                 cpu: bool = False):
+                 cpu: bool = True):
         self.driver, self.driver_name, self.path = driver, driver_name, path
         self.controller = controller
         self.loop, self.realtime = loop, realtime

@@ -13,6 +13,7 @@ part's code (:class:`Exit`) in bounded time. No wait anywhere without a timeout.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 import threading
@@ -34,7 +35,7 @@ from ..preview.pipeline import frame_targets, start_configuration
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
 from .control_loop import ControlLoop
-from .control_process import ControlProcess
+from .control_process import GIL_PROBE_ENV, ControlProcess
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
 from .payloads import frame_payloads
@@ -44,7 +45,7 @@ from .reload import Reloader, live_config
 from .sdnotify import Notifier
 from .telemetry import TelemetryStage
 from .viewing import ViewingStage
-from .timing import CycleStats
+from .timing import CycleStats, Metronome
 from .worker import make_worker
 
 log = logging.getLogger("amsipd")
@@ -161,6 +162,7 @@ class Service:
         self.arm = self.world.arm
         self.control_stats = CycleStats(int(cfg.loop.control_rate_hz * keep_samples_s))
         self.frame_stats = CycleStats(int(cfg.loop.frame_rate_hz * keep_samples_s))
+        self.gil_stats: CycleStats | None = None  # the bench's GIL probe (GIL_PROBE_ENV)
         self.records = FrameRecords() if keep_records else None
         self.driver: ArmDriver | None = None
         self.camera: CameraDriver | None = None
@@ -236,6 +238,7 @@ class Service:
         self.control = ControlProcess(cfg, self.world, self.controller(), q0,
                                       self.control_stats.late.shape[0], str(self.config_file))
         self.control_stats = self.control.stats
+        self.gil_stats = self.control.gil_stats
         try:
             self.control.start(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
@@ -387,6 +390,9 @@ class Service:
                 self.control.go()
             else:
                 self._start_thread("control", self.control.run)
+                if os.environ.get(GIL_PROBE_ENV):
+                    self.gil_stats = CycleStats(int(1000 * 600))
+                    self._start_thread("gil-probe", self._gil_probe)
             if not self._wait_first_cycle(FIRST_CYCLE_S):
                 return self.exit_code
             self.t_ready = time.monotonic()
@@ -407,6 +413,16 @@ class Service:
             return self.exit_code
         finally:
             self._stop_everything()
+
+    def _gil_probe(self) -> None:
+        """The bench's GIL probe beside the control thread (as the control process has one)."""
+        from .realtime import tight_timer_slack
+
+        sched_fifo(self.cfg.realtime, "GIL probe", below=1)
+        tight_timer_slack()
+        metro = Metronome(1000.0, self.gil_stats)
+        while not self.stop_event.is_set():
+            metro.wait(self.stop_event)
 
     def _below_loops(self, which: str, below: int, run) -> None:
         """A thread that takes the GIL for its Python work at SCHED_FIFO below the loops, so that

@@ -18,8 +18,12 @@ from pathlib import Path
 import can
 import cantools
 import numpy as np
+import pytest
 
+from drivers.pa10_can import Pa10CanDriver, ServoSim
+from drivers.pa10_can import protocol as p
 from drivers.pa10_can.protocol import close_bus, open_bus
+from hal import ArmInfo
 
 ROOT = Path(__file__).resolve().parent.parent
 DBC = ROOT / "drivers" / "pa10_can" / "pa10.dbc"
@@ -112,11 +116,11 @@ class BusEnv:
 
 class Monitor(can.Listener):
     """An independent client of the bus: every frame with its receive time (monotonic),
-    decoded with its own cantools database (physical values: rad, rad/s)."""
+    decoded with its own cantools database (physical values: rad, rad/s), and its data."""
 
     def __init__(self, bus_config: dict):
         self.db = cantools.database.load_file(str(DBC))
-        self.frames: list[tuple[float, int, str | None, dict]] = []
+        self.frames: list[tuple[float, int, str | None, dict, bytes]] = []
         self.error: Exception | None = None
         self.bus = open_bus(bus_config)
         self.notifier = can.Notifier(self.bus, [self], timeout=0.1)
@@ -125,9 +129,9 @@ class Monitor(can.Listener):
         try:
             msg = self.db.get_message_by_frame_id(m.arbitration_id)
             self.frames.append((time.monotonic(), m.arbitration_id, msg.name,
-                                msg.decode(bytes(m.data), decode_choices=False)))
+                                msg.decode(bytes(m.data), decode_choices=False), bytes(m.data)))
         except Exception:  # noqa: BLE001 - not ours or malformed: kept undecoded
-            self.frames.append((time.monotonic(), m.arbitration_id, None, {}))
+            self.frames.append((time.monotonic(), m.arbitration_id, None, {}, bytes(m.data)))
 
     def on_error(self, exc: Exception) -> None:
         self.error = exc
@@ -180,3 +184,202 @@ def sim_process(config: Path, *options: str) -> subprocess.Popen:
         proc.kill()
         raise RuntimeError(f"pa10-servo-sim did not start: {line!r}")
     return proc
+
+
+# --------------------------------------------------------------------------- the rig
+
+RATE_HZ = 50.0  # test cycles: 3 missed cycles = 60 ms, clear of this shared machine's hiccups
+Q0 = np.array([0.1, 0.4, -0.2, 0.8, 0.0, -0.5, 0.3])
+MOVE = np.array([0.2, -0.1, 0.15, 0.0, 0.3, 0.0, -0.4])  # rad/s, inside every limit
+
+
+@pytest.fixture(scope="module")
+def arm(pa10):
+    return ArmInfo.of(pa10.arm)
+
+
+@pytest.fixture(scope="module")
+def module_hub():
+    hub = Hub()
+    yield hub
+    hub.kill()
+
+
+@pytest.fixture(params=["virtual", "remote", "socketcan"])
+def bus(request):
+    if request.param == "socketcan" and not HAS_VCAN:
+        pytest.skip(NO_VCAN)
+    if request.param == "remote":
+        return BusEnv("remote", request.getfixturevalue("module_hub"))
+    return BusEnv(request.param)
+
+
+@pytest.fixture(params=["virtual", "remote"])
+def fault_bus(request):
+    """The fault tests run on the virtual and the remote bus; "the hub goes away" kills a hub of
+    the test's own."""
+    if request.param == "remote":
+        hub = Hub()
+        yield BusEnv("remote", hub)
+        hub.kill()
+    else:
+        yield BusEnv("virtual")
+
+
+class Rig:
+    """Servo simulator, driver and monitor on one bus; activated."""
+
+    def __init__(self, bus: BusEnv, arm, activate=True, watchdog_cycles=3, **driver_config):
+        self.bus = bus
+        self.sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0,
+                                           watchdog_cycles=watchdog_cycles).start)
+        self.monitor = Monitor(bus.config())
+        cfg = {"bus": bus.config(), "control_rate_hz": RATE_HZ, "rx_priority": RT_PRIORITY, **driver_config}
+        self.driver = Pa10CanDriver(arm, cfg)
+        self.driver.configure()
+        if activate:
+            self.driver.activate()
+
+    def close(self):
+        for f in (self.driver.shutdown, self.sim.close, self.monitor.close):
+            try:
+                f()
+            except Exception:  # noqa: BLE001 - a bus taken away by the test
+                pass
+
+    def settle(self, s=0.15):
+        time.sleep(s)
+
+    def assert_nothing_moves(self, bus_up=True, ignore=frozenset()):
+        """The servo is braked and at rest; on the bus, a STOP after the last moving command
+        and every axis's last command at zero speed with its brake engaged (frames in
+        ``ignore``, (id, data) pairs, are left out: a rogue's)."""
+        t_end = time.monotonic() + 1.0
+        while not self.sim.snapshot()["braked"] and time.monotonic() < t_end:
+            time.sleep(0.01)
+        snap = self.sim.snapshot()
+        assert snap["braked"], snap
+        assert not any(snap["qdot"]), snap["qdot"]
+        if not bus_up:
+            return
+        frames = [f for f in self.monitor.frames if (f[1], f[4]) not in ignore]
+        moving = [i for i, f in enumerate(frames) if f[2] and f[2].startswith("PA10_Cmd")
+                  and (f[3]["SpeedCmd"] != 0 or f[3]["BrakeRelease"])]
+        stops = [i for i, f in enumerate(frames) if f[2] == "PA10_Control"
+                 and f[3]["ControlCommand"] == p.CTRL_STOP]
+        assert stops and (not moving or stops[-1] > moving[-1]), "no STOP after the last motion"
+        for a in p.AXES:
+            last = [f for f in frames if f[2] == f"PA10_Cmd_{a}"][-1][3]
+            assert last["SpeedCmd"] == 0 and last["BrakeRelease"] == 0 and last["DeadMan"] == 0, (a, last)
+
+
+# For tests that are not about the 3-cycle watchdogs: this VM stalls for 30-100 ms by itself, and
+# at 100 Hz a 3-cycle watchdog (the servo's or the driver's) then trips in a test about something
+# else (seen in full runs: the lifecycle, the rate and the angle-limit tests, once each). The
+# watchdog tests keep the real 3 cycles.
+STALL_TOLERANT = {"watchdog_cycles": 20, "status_missing_cycles": 20}
+
+
+@pytest.fixture
+def rig_factory(arm):
+    rigs = []
+
+    def make(bus, **kw):
+        rigs.append(Rig(bus, arm, **kw))
+        return rigs[-1]
+    yield make
+    for r in rigs:
+        r.close()
+
+
+# --------------------------------------------------------------------------- a second node
+
+ROGUE_SPEED_COUNTS = 2750  # 0.55 rad/s on every axis: inside every limit, never what MOVE commands
+ROGUE_KINDS = ("statuses", "commands", "commands_own_session", "sync", "control")
+
+
+class Rogue(can.Listener):
+    """A second node on the bus, on a connection of its own, built from the documented byte
+    layout (PROTOCOL.md), not from the driver's codec. Passive until :meth:`start`, then by
+    ``kind``:
+
+    - ``statuses``: answers every sync with a forged status per axis (the servo's last status
+      word, its angle + 0.1 rad, zero speed, the sync's counter);
+    - ``commands``: copies every command of the controller one alive step ahead at
+      ROGUE_SPEED_COUNTS, session byte and all; ``commands_own_session``: the same with a
+      session byte of its own (a second controller);
+    - ``sync``: one sync with the counter the controller sends next;
+    - ``control``: one ENTER_CONTROL with a session of its own.
+
+    ``sent``: (monotonic s, id, data) of every frame it sent; ``first_t`` the first one's time."""
+
+    def __init__(self, bus_config: dict, kind: str):
+        assert kind in ROGUE_KINDS, kind
+        self.kind = kind
+        self.active = False
+        self.sent: list[tuple[float, int, bytes]] = []
+        self.last_status: list[bytes | None] = [None] * p.N_AXES
+        self.last_sync = -1
+        self.their_session = 0
+        self.errors = 0
+        self.bus = open_bus(bus_config)
+        self.notifier = can.Notifier(self.bus, [self], timeout=0.1)
+
+    @property
+    def first_t(self) -> float | None:
+        return self.sent[0][0] if self.sent else None
+
+    @property
+    def own_session(self) -> int:
+        return 0xA5 if self.their_session != 0xA5 else 0x5A
+
+    def frames(self) -> frozenset:
+        """Its frames as (id, data) pairs (for Rig.assert_nothing_moves)."""
+        return frozenset((i, d) for _, i, d in self.sent)
+
+    def start(self) -> None:
+        self.active = True
+        if self.kind == "sync":
+            period = 200  # 20 ms in 100 us units
+            self._send(0x080, bytes([(self.last_sync + 1) & 0xFF, period & 0xFF, period >> 8]))
+        elif self.kind == "control":
+            self._send(0x010, bytes([1, 0x7F, self.own_session]))  # ENTER_CONTROL, all axes
+
+    def on_message_received(self, m: can.Message) -> None:
+        if m.is_error_frame or m.is_extended_id:
+            return
+        i, d = m.arbitration_id, bytes(m.data)
+        if 0x181 <= i <= 0x187 and len(d) == 8:
+            self.last_status[i - 0x181] = d
+        elif 0x101 <= i <= 0x107 and len(d) == 8:
+            self.their_session = d[3]
+        elif i == 0x080 and d:
+            self.last_sync = d[0]
+        if not self.active:
+            return
+        if self.kind == "statuses" and i == 0x080 and d:
+            for j, base in enumerate(self.last_status):
+                if base is not None:
+                    angle = int.from_bytes(base[2:5], "little", signed=True) + 13038  # + 0.1 rad
+                    self._send(0x181 + j, base[0:2] + angle.to_bytes(3, "little", signed=True)
+                               + bytes([0, 0, d[0]]))
+        elif self.kind.startswith("commands") and 0x101 <= i <= 0x107 and len(d) == 8:
+            session = d[3] if self.kind == "commands" else self.own_session
+            self._send(i, d[0:2] + bytes([(d[2] + 1) & 0xFF, session])
+                       + ROGUE_SPEED_COUNTS.to_bytes(2, "little", signed=True) + d[6:8])
+
+    def on_error(self, exc: Exception) -> None:
+        self.errors += 1
+        time.sleep(0.05)
+
+    def _send(self, i: int, data: bytes) -> None:
+        try:
+            self.bus.send(can.Message(arbitration_id=i, data=data, is_extended_id=False), timeout=0.01)
+            self.sent.append((time.monotonic(), i, data))
+        except Exception:  # noqa: BLE001 - a bus that went away: counted
+            self.errors += 1
+
+    def close(self) -> None:
+        self.active = False
+        self.notifier.stop(1.0)
+        close_bus(self.bus)

@@ -20,116 +20,14 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from can_rig import (DBC, HAS_VCAN, NO_VCAN, ROOT, RT_PRIORITY, BusEnv, Hub, Monitor, cycle,
-                     in_fifo_thread, sim_process)
+from can_rig import (DBC, MOVE, Q0, RATE_HZ, ROOT, RT_PRIORITY, STALL_TOLERANT, BusEnv, Monitor,
+                     arm, bus, cycle, fault_bus, in_fifo_thread, module_hub, rig_factory,
+                     sim_process)
 
 from drivers.pa10_can import Pa10CanDriver, ServoSim
 from drivers.pa10_can import protocol as p
 from drivers.pa10_can.driver import StatusListener
-from hal import ArmInfo, CommunicationTimeout, DriverConfigError, DriverFault, Lifecycle, LimitFault
-
-RATE_HZ = 50.0  # test cycles: 3 missed cycles = 60 ms, clear of this shared machine's hiccups
-Q0 = np.array([0.1, 0.4, -0.2, 0.8, 0.0, -0.5, 0.3])
-MOVE = np.array([0.2, -0.1, 0.15, 0.0, 0.3, 0.0, -0.4])  # rad/s, inside every limit
-
-
-@pytest.fixture(scope="module")
-def arm(pa10):
-    return ArmInfo.of(pa10.arm)
-
-
-@pytest.fixture(scope="module")
-def module_hub():
-    hub = Hub()
-    yield hub
-    hub.kill()
-
-
-@pytest.fixture(params=["virtual", "remote", "socketcan"])
-def bus(request):
-    if request.param == "socketcan" and not HAS_VCAN:
-        pytest.skip(NO_VCAN)
-    if request.param == "remote":
-        return BusEnv("remote", request.getfixturevalue("module_hub"))
-    return BusEnv(request.param)
-
-
-@pytest.fixture(params=["virtual", "remote"])
-def fault_bus(request):
-    """The fault tests run on the virtual and the remote bus; "the hub goes away" kills a hub of
-    the test's own."""
-    if request.param == "remote":
-        hub = Hub()
-        yield BusEnv("remote", hub)
-        hub.kill()
-    else:
-        yield BusEnv("virtual")
-
-
-class Rig:
-    """Servo simulator, driver and monitor on one bus; activated."""
-
-    def __init__(self, bus: BusEnv, arm, activate=True, watchdog_cycles=3, **driver_config):
-        self.bus = bus
-        self.sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0,
-                                           watchdog_cycles=watchdog_cycles).start)
-        self.monitor = Monitor(bus.config())
-        cfg = {"bus": bus.config(), "control_rate_hz": RATE_HZ, "rx_priority": RT_PRIORITY, **driver_config}
-        self.driver = Pa10CanDriver(arm, cfg)
-        self.driver.configure()
-        if activate:
-            self.driver.activate()
-
-    def close(self):
-        for f in (self.driver.shutdown, self.sim.close, self.monitor.close):
-            try:
-                f()
-            except Exception:  # noqa: BLE001 - a bus taken away by the test
-                pass
-
-    def settle(self, s=0.15):
-        time.sleep(s)
-
-    def assert_nothing_moves(self, bus_up=True):
-        """The servo is braked and at rest; on the bus, a STOP after the last moving command
-        and every axis's last command at zero speed with its brake engaged."""
-        t_end = time.monotonic() + 1.0
-        while not self.sim.snapshot()["braked"] and time.monotonic() < t_end:
-            time.sleep(0.01)
-        snap = self.sim.snapshot()
-        assert snap["braked"], snap
-        assert not any(snap["qdot"]), snap["qdot"]
-        if not bus_up:
-            return
-        frames = self.monitor.frames
-        moving = [i for i, f in enumerate(frames) if f[2] and f[2].startswith("PA10_Cmd")
-                  and (f[3]["SpeedCmd"] != 0 or f[3]["BrakeRelease"])]
-        stops = [i for i, f in enumerate(frames) if f[2] == "PA10_Control"
-                 and f[3]["ControlCommand"] == p.CTRL_STOP]
-        assert stops and (not moving or stops[-1] > moving[-1]), "no STOP after the last motion"
-        for a in p.AXES:
-            last = [f for f in frames if f[2] == f"PA10_Cmd_{a}"][-1][3]
-            assert last["SpeedCmd"] == 0 and last["BrakeRelease"] == 0 and last["DeadMan"] == 0, (a, last)
-
-
-# For tests that are not about the 3-cycle watchdogs: this VM stalls for 30-100 ms by itself, and
-# at 100 Hz a 3-cycle watchdog (the servo's or the driver's) then trips in a test about something
-# else (seen in full runs: the lifecycle, the rate and the angle-limit tests, once each). The
-# watchdog tests keep the real 3 cycles.
-STALL_TOLERANT = {"watchdog_cycles": 20, "status_missing_cycles": 20}
-
-
-@pytest.fixture
-def rig_factory(arm):
-    rigs = []
-
-    def make(bus, **kw):
-        rigs.append(Rig(bus, arm, **kw))
-        return rigs[-1]
-    yield make
-    for r in rigs:
-        r.close()
-
+from hal import CommunicationTimeout, DriverConfigError, DriverFault, Lifecycle, LimitFault
 
 # --------------------------------------------------------------------------- protocol
 
@@ -140,11 +38,16 @@ def test_dbc_loads_and_carries_the_pa10_words_and_units():
     assert ids == {p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS, *p.STATUS_IDS}
     c = p.codec()
     # 0.5 rad/s is 2500 PA10 speed counts; an independent decode gives both views
-    f = c.command(2, p.MODE_RUN, 7, p.speed_counts(0.5))
+    f = c.command(2, p.MODE_RUN, 7, p.speed_counts(0.5), 0x5A)
     raw = db.decode_message(f.arbitration_id, f.data, scaling=False, decode_choices=False)
     phys = db.decode_message(f.arbitration_id, f.data, decode_choices=False)
     assert raw["SpeedCmd"] == 2500 and phys["SpeedCmd"] == pytest.approx(0.5)
+    assert raw["Session"] == 0x5A == f.data[3] and raw["AliveCounter"] == 7
     assert f.data[0] | f.data[1] << 8 == p.MODE_RUN  # bytes 0-1: the PA10 command word
+    # the control frame carries the session that ENTER_CONTROL binds
+    ctl = c.control_frame(p.CTRL_ENTER_CONTROL, 0xC3, 0x05)
+    v = db.decode_message(ctl.arbitration_id, ctl.data)
+    assert len(ctl.data) == 3 and v == {"ControlCommand": "ENTER_CONTROL", "AxisMask": 5, "Session": 0xC3}
     # a quarter turn is 204800 angle counts; the status word 0x0FF0 is "communication timeout"
     st = c.status_frame(4, p.Status(0x0FF0 | p.ST_BRAKE, p.angle_counts(math.pi / 2), -5000, 9))
     v = db.decode_message(st.arbitration_id, st.data)
@@ -380,6 +283,86 @@ def test_three_missed_cycles_brake_the_servo_and_the_driver_reports_within_two(f
     rig.assert_nothing_moves()
 
 
+class FakeClock:
+    """The driver's and the simulator's clock in the stepped tests: time moves when told."""
+
+    def __init__(self, t: float = 1024.0):
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+STEP_HZ = 64.0  # a period of 1/64 s: exact in binary, the fake times add up exactly
+P = 1.0 / STEP_HZ
+
+
+@pytest.fixture
+def stepped(arm):
+    """Driver and simulator on a virtual bus, both on one FakeClock; ``step(dt, answered)``
+    moves the clock by dt, then read() and write() as the control loop does, and with
+    ``answered`` waits until every axis answered that cycle's sync (no timing: the clock only
+    moves when told, and what a check sees is which answers came)."""
+    clock = FakeClock()
+    bus = BusEnv("virtual")
+    sim = ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0, clock=clock).start()
+    d = Pa10CanDriver(arm, {"bus": bus.config(), "control_rate_hz": STEP_HZ}, clock=clock)
+
+    def step(dt: float, answered: bool = True) -> None:
+        clock.t += dt
+        d.read()
+        d.write(MOVE)
+        k = (d._sync - 1) & 0xFF
+        if answered:
+            assert d._listener.wait(lambda latest: all(r and r[1].echo == k for r in latest), 5.0), k
+    try:
+        d.configure()
+        d.activate()
+        yield d, sim, clock, step
+    finally:
+        d.shutdown()
+        sim.close()
+
+
+def test_a_stall_of_the_driver_itself_is_not_blamed_on_the_servo(stepped):
+    """The driver stalls 5 periods, then sends a late sync and one right after it, and the
+    servo's answers to those and the next are lost: 3 syncs unanswered, but only the on-time
+    ones a period old count (2), so no fault; with the next answer all is well again. (The rule
+    of 'the last 3 syncs sent' faulted here.)"""
+    d, sim, clock, step = stepped
+    for _ in range(5):
+        step(P)
+    clock.t += 5 * P  # the driver's stall
+    sim.drop_status(3)
+    step(0.0, answered=False)  # late: 6 periods after the previous sync
+    step(0.05 * P, answered=False)  # the catch-up, at once
+    step(P, answered=False)
+    step(P)  # k+1 late, k+2 and k+3 on time and a period old: 2 of 3
+    for _ in range(5):
+        step(P)
+    assert d.state is Lifecycle.ACTIVE and sim.counters["status_dropped"] == 3 * 7
+
+
+@pytest.mark.parametrize("last_dt, faults_at", [(P, 4), (0.5 * P, 5)])
+def test_a_servo_that_stops_answering_faults_after_three_syncs_sent_on_time(stepped, last_dt, faults_at):
+    """Syncs on time and unanswered: the 3rd one a period old faults. At the 4th cycle after the
+    last answer when the cycles come a period apart (the 3 cycles of the limit); one cycle
+    later when the 4th comes half a period after the 3rd (the 3rd is then not a period old)."""
+    d, sim, clock, step = stepped
+    for _ in range(5):
+        step(P)
+    sim.mute()
+    err = None
+    for n in range(1, 8):
+        try:
+            step(last_dt if n >= 4 else P, answered=False)
+        except CommunicationTimeout as e:
+            err = e
+            break
+    assert err is not None and n == faults_at, (n, err)
+    assert "no status from axis S1 (3 syncs sent on time unanswered" in str(err) and d.state is Lifecycle.ERROR
+
+
 def test_an_alarm_on_an_axis_faults_naming_it(fault_bus, rig_factory):
     rig = rig_factory(fault_bus)
     n, err = cycle(rig.driver, 40, MOVE, RATE_HZ,
@@ -431,43 +414,39 @@ def test_the_bus_going_away_faults_the_driver_and_the_servo_brakes(fault_bus, ri
 
 
 def test_random_and_malformed_frames_on_a_live_bus_are_counted_not_obeyed(bus, rig_factory):
-    """Garbage from a third client while the driver cycles: unknown ids, wrong lengths, remote
-    and extended frames, statuses out of range or with an echo of no recent sync, replayed
-    (stale) commands. The driver stays active, the servo obeys none of it, both count it."""
+    """Garbage from a third client while the driver cycles, on ids that are not the protocol's:
+    unknown ids of any length, extended frames (our ids' numbers too), remote frames, error
+    frames. The driver stays active, the servo obeys none of it, both count it. (A frame on the
+    protocol's own ids is a second node: tests/test_pa10_can_rogue.py.)"""
     rig = rig_factory(bus, **STALL_TOLERANT)
     rnd = np.random.default_rng(11)
     inject = can.Bus(**bus.config())
+    ours = {p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS, *p.STATUS_IDS}
+    others = [i for i in (0x7FF, 0x200, 0x181 + 9, 0x100, 0x108, 0x180, 0x188, 0x011, 0x081) if i not in ours]
     try:
         def junk(k):
-            if k < 2:
-                return  # the servo has taken a command: a replay is older than it
             for _ in range(20):
-                kind = int(rnd.integers(0, 6))
+                kind = int(rnd.integers(0, 4))
+                data = bytes(rnd.integers(0, 256, int(rnd.integers(0, 9))).tolist())
                 if kind == 0:
-                    m = can.Message(arbitration_id=int(rnd.choice([0x7FF, 0x200, 0x181 + 9])),
-                                    data=bytes(rnd.integers(0, 256, 8).tolist()), is_extended_id=False)
+                    m = can.Message(arbitration_id=int(rnd.choice(others)), data=data, is_extended_id=False)
                 elif kind == 1:
-                    i = int(rnd.choice([*p.CMD_IDS, *p.STATUS_IDS, p.SYNC_ID, p.CONTROL_ID]))
-                    m = can.Message(arbitration_id=i, data=bytes(rnd.integers(0, 256, int(rnd.choice([0, 1, 5, 7]))).tolist()),
-                                    is_extended_id=False)
+                    m = can.Message(arbitration_id=int(rnd.choice(sorted(ours))), data=bytes(8), is_extended_id=True)
                 elif kind == 2:
-                    m = can.Message(arbitration_id=p.CMD_IDS[0], data=bytes(8), is_extended_id=True)
-                elif kind == 3:  # an angle far outside the joint's range
-                    m = p.codec().status_frame(2, p.Status(p.ST_CONTROL, p.ANGLE_COUNTS_MAX, 0, rig.driver._sync))
-                elif kind == 4:  # an echo of no recent sync
-                    m = p.codec().status_frame(1, p.Status(p.ST_CONTROL, 0, 0, (rig.driver._sync + 64) & 0xFF))
-                else:  # a command with an old alive counter (a replay)
-                    m = p.codec().command(0, p.MODE_RUN, (rig.driver._alive - 3) & 0xFF, 30000)
+                    m = can.Message(arbitration_id=int(rnd.choice(others)), is_remote_frame=True, dlc=8,
+                                    is_extended_id=False)
+                else:
+                    m = can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False)
                 inject.send(m)
         n, err = cycle(rig.driver, 40, MOVE, RATE_HZ, junk)
         assert err is None and n == 40, err
     finally:
         inject.shutdown()
     c, s = rig.driver.counters, rig.sim.counters
-    assert c["out_of_range"] > 0 and c["stale"] > 0 and c["unknown_id"] > 0 and c["bad_frame"] > 0
-    assert c["bad_length"] > 0 and c["foreign_controller"] > 0
-    assert s["stale_alive"] > 0 and s["bad_length"] > 0 and s["bad_frame"] > 0
-    assert max(abs(v) for v in rig.sim.snapshot()["qdot"]) <= 0.4 + 1e-9  # never the 30000 counts
+    assert c["unknown_id"] > 0 and c["bad_frame"] > 0 and rig.driver._listener.intrusion is None
+    assert c["foreign_controller"] == c["foreign_status"] == 0
+    assert s["unknown_id"] > 0 and s["bad_frame"] > 0
+    assert max(abs(v) for v in rig.sim.snapshot()["qdot"]) <= 0.4 + 1e-9
 
 
 # --------------------------------------------------------------------------- processes
@@ -560,43 +539,63 @@ status_frames = st.builds(
 @settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(batch=st.lists(st.one_of(frames, status_frames), min_size=1, max_size=4))
 def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(arm, batch):
-    """Any frame, malformed or not: the listener never raises, counts it exactly once, and a
-    status it keeps is plausible, answers a recent sync and is newer than the one before."""
+    """Any frame, malformed or not: the listener never raises and counts it exactly once; a
+    status it keeps is plausible, answers a sync it was told of (98, 99 or 100), is the first of
+    its axis for that sync and newer than the one before; a frame only a second node sends (any
+    on the controller's ids; on a status id, anything else but an unrecorded answer, plausible or
+    not) is recorded as an intrusion, naming its id in bounded, printable text."""
     lo = [p.angle_counts(v - 0.1) for v in arm.lower_rad]
     hi = [p.angle_counts(v + 0.1) for v in arm.upper_rad]
     smax = [p.speed_counts(2 * v) for v in arm.vmax_rad_s]
     L = StatusListener(lo, hi, smax)
-    L.expect(100)
+    for k in (98, 99, 100):
+        L.expect(k)
+    answered = set()
     for m in batch:
         before = dict(L.counts)
         prev = list(L.latest)
         L.on_message_received(m)
         changed = {k for k in L.counts if L.counts[k] != before[k]}
         assert len(changed) == 1 and sum(L.counts.values()) == sum(before.values()) + 1
-        if changed == {"status"}:
-            j = m.arbitration_id - p.STATUS_BASE_ID
+        (kind,) = changed
+        std = not (m.is_extended_id or m.is_error_frame)
+        j = m.arbitration_id - p.STATUS_BASE_ID
+        status = std and 0 <= j < 7 and not (m.is_remote_frame or m.is_fd) and m.dlc == len(m.data) == 8
+        echo = m.data[7] if status else None
+        if std and m.arbitration_id in (p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS):
+            assert kind == "foreign_controller"
+        elif std and 0 <= j < 7 and (not status or echo not in (98, 99, 100) or (j, echo) in answered):
+            assert kind == "foreign_status"
+        else:
+            assert kind in ("status", "out_of_range", "stale", "unknown_id", "bad_frame"), kind
+        if kind.startswith("foreign"):
+            assert L.intrusion is not None and L.intrusion.startswith("a second node is on the bus")
+            assert L.intrusion.isprintable() and len(L.intrusion) < 400
+        if status and kind not in ("foreign_status", "decode_error"):
+            answered.add((j, echo))
+        if kind == "status":
             st_ = L.latest[j][1]
             assert lo[j] <= st_.angle <= hi[j] and abs(st_.speed) <= smax[j]
-            assert (100 - st_.echo) & 0xFF < 128
             if prev[j] is not None:
                 assert (100 - st_.echo) & 0xFF < (100 - prev[j][1].echo) & 0xFF
         else:
             assert L.latest == prev
+    assert (L.intrusion is None) == (L.counts["foreign_controller"] + L.counts["foreign_status"] == 0)
 
 
 command_frames = st.builds(
-    lambda j, mode, alive, speed, torque: can.Message(
+    lambda j, mode, alive, speed, torque, session: can.Message(
         arbitration_id=p.CMD_IDS[j], is_extended_id=False,
         data=p.codec().cmd[j].encode({"ServoOn": mode & 1, "BrakeRelease": mode >> 1 & 1,
                                       "TorqueMode": mode >> 2 & 1, "DeadMan": mode >> 3 & 1,
                                       "ModeReserved": mode >> 4 & 0xFFF, "AliveCounter": alive,
-                                      "CmdReserved": 0, "SpeedCmd": speed, "TorqueCmd": torque},
+                                      "Session": session, "SpeedCmd": speed, "TorqueCmd": torque},
                                      scaling=False, strict=False)),
     st.integers(0, 6), st.integers(0, 0xFFFF), st.integers(0, 255), st.integers(-32768, 32767),
-    st.integers(-32768, 32767) | st.just(0))
-control_frames = st.builds(lambda c, m: can.Message(arbitration_id=p.CONTROL_ID, data=bytes([c, m]),
-                                                    is_extended_id=False),
-                           st.integers(0, 255), st.integers(0, 255))
+    st.integers(-32768, 32767) | st.just(0), st.sampled_from([0, 1, 0x5A, 255]))
+control_frames = st.builds(lambda c, m, s: can.Message(arbitration_id=p.CONTROL_ID, data=bytes([c, m, s]),
+                                                       is_extended_id=False),
+                           st.integers(0, 255), st.integers(0, 255), st.sampled_from([0, 1, 0x5A, 255]))
 sync_frames = st.builds(lambda k, per: p.codec().sync_frame(k, per), st.integers(0, 255),
                         st.floats(0, 7, allow_nan=False))
 
@@ -633,13 +632,13 @@ def test_the_simulator_counts_every_frame_and_never_exceeds_its_limits(lone_sim,
 def test_a_stale_alive_counter_is_ignored_and_counted(lone_sim):
     sim = lone_sim
     c = p.codec()
-    for f in (c.control_frame(p.CTRL_CLEAR_ALARMS), c.control_frame(p.CTRL_ENTER_CONTROL),
-              c.control_frame(p.CTRL_BRAKE_RELEASE), c.command(0, p.MODE_RUN, 10, 1000),
-              c.sync_frame(1, 0.02)):
+    for f in (c.control_frame(p.CTRL_STOP, 1), c.control_frame(p.CTRL_CLEAR_ALARMS, 1),
+              c.control_frame(p.CTRL_ENTER_CONTROL, 1), c.control_frame(p.CTRL_BRAKE_RELEASE, 1),
+              c.command(0, p.MODE_RUN, 10, 1000, 1), c.sync_frame(1, 0.02)):
         sim.on_message_received(f)
     stale = sim.counters["stale_alive"]
     for alive in (10, 9, 200):  # repeated, older, far older
-        sim.on_message_received(c.command(0, p.MODE_RUN, alive, 4000))
+        sim.on_message_received(c.command(0, p.MODE_RUN, alive, 4000, 1))
     sim.on_message_received(c.sync_frame(2, 0.02))
     assert sim.counters["stale_alive"] == stale + 3
     assert sim.snapshot()["cmd"][0] == pytest.approx(0.2)  # the stale 0.8 rad/s was not taken
@@ -650,9 +649,9 @@ def test_an_over_speed_command_alarms_the_servo_and_brakes_every_axis(arm):
                    arm.vmax_rad_s, Q0).start()
     c = p.codec()
     try:
-        for f in (c.control_frame(p.CTRL_ENTER_CONTROL), c.control_frame(p.CTRL_BRAKE_RELEASE),
-                  c.command(1, p.MODE_RUN, 1, 100), c.sync_frame(1, 0.02),
-                  c.command(0, p.MODE_RUN, 1, p.speed_counts(1.2 * arm.vmax_rad_s[0])), c.sync_frame(2, 0.02)):
+        for f in (c.control_frame(p.CTRL_ENTER_CONTROL, 7), c.control_frame(p.CTRL_BRAKE_RELEASE, 7),
+                  c.command(1, p.MODE_RUN, 1, 100, 7), c.sync_frame(1, 0.02),
+                  c.command(0, p.MODE_RUN, 1, p.speed_counts(1.2 * arm.vmax_rad_s[0]), 7), c.sync_frame(2, 0.02)):
             sim.on_message_received(f)
         snap = sim.snapshot()
         assert snap["words"][0] & p.ST_OVER_SPEED and snap["braked"] and not any(snap["cmd"])

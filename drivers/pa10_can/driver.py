@@ -13,7 +13,7 @@ import queue
 import threading
 import time
 import urllib.parse
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -39,9 +39,13 @@ VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's limit faults; belo
 ANGLE_MARGIN_RAD = math.radians(5.0)  # a status angle further past a limit is implausible
 SPEED_PLAUSIBLE = 2.0  # a status speed above 2 x the limit is implausible
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
-REJECTS = ("bad_frame", "unknown_id", "bad_length", "out_of_range", "stale", "foreign_controller",
+REJECTS = ("bad_frame", "unknown_id", "out_of_range", "stale", "foreign_controller", "foreign_status",
            "decode_error")
 HUB_SHUTDOWN_S = 2.0  # the longest shutdown() waits for the bus to close
+ON_TIME_PERIODS = 1.5  # a cycle's sync sent within 1.5 periods of the previous one was on time
+CONTROLLER_IDS = frozenset(p.CONTROLLER_IDS)
+SECOND_NODE_ADVICE = ("find and remove the second node: this driver must be the only controller "
+                      "on the bus and the servo the only node sending statuses")
 
 ALLOWED = {
     "bus": "a mapping for can.Bus(**bus): interface (virtual, remote, socketcan, ...; not "
@@ -70,7 +74,13 @@ ALLOWED = {
 class StatusListener(can.Listener):
     """The Notifier's listener: the newest valid status of each axis with its receive time
     (``latest[j] = (monotonic s, Status)``, replaced whole: safe to read from any thread), and a
-    count of every frame by what became of it (``counts``). It never blocks and never raises."""
+    count of every frame by what became of it (``counts``). It never blocks and never raises.
+
+    A frame that only a second node can have sent is recorded in ``intrusion`` (the first one,
+    in words: its id and data in hex, the axis, the cycle) for the driver to raise: any frame on
+    the controller's ids (a python-can bus never gives a node its own frames), and on a status id
+    a frame that is not a classic 8-byte data frame, a status answering a sync this driver has not
+    sent, or a second status of one axis answering the same sync."""
 
     def __init__(self, lower_counts, upper_counts, speed_max_counts, sink=None):
         self.codec = p.codec()
@@ -80,8 +90,14 @@ class StatusListener(can.Listener):
         self.error: BaseException | None = None
         self.sync_sent = -1  # the counter of the last sync sent (expect() before sending it)
         self.sink = sink  # a bus log's queue, or None
+        self.session = 0  # the driver's session (for the intrusion message)
+        self.cycle = 0  # the driver's write() cycles since activation (for the intrusion message)
+        self.intrusion: str | None = None  # the first frame of a second node, in words
+        self.intrusion_cycle: int | None = None  # ``cycle`` when it came
         self._cv = threading.Condition()
-        self._answers = [0] * 256  # statuses kept per sync counter (zeroed when it is sent)
+        self._asked = bytearray(256)  # 1: this driver has sent a sync with this counter
+        self._answered = bytearray(256)  # per sync counter, bit j: axis j answered it
+        self._first = bytearray(256 * p.N_AXES * 8)  # that answer's data (for the message)
 
     def on_message_received(self, msg: can.Message) -> None:
         if self.sink is not None:
@@ -100,39 +116,73 @@ class StatusListener(can.Listener):
         time.sleep(0.05)
 
     def _take(self, msg: can.Message) -> str:
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
-            return "bad_frame"
-        j = msg.arbitration_id - p.STATUS_BASE_ID
+        if msg.is_error_frame or msg.is_extended_id:
+            return "bad_frame"  # a bus error, or an id space this protocol does not use
+        i = msg.arbitration_id
+        if i in CONTROLLER_IDS:
+            return self._intruder("foreign_controller", msg, self._command_why(msg))
+        j = i - p.STATUS_BASE_ID
         if not 0 <= j < p.N_AXES:
-            known = msg.arbitration_id in (p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS)
-            return "foreign_controller" if known else "unknown_id"
-        if msg.dlc != 8 or len(msg.data) != 8:
-            return "bad_length"
+            return "unknown_id"
+        if msg.is_remote_frame or msg.is_fd or msg.dlc != 8 or len(msg.data) != 8:
+            return self._intruder("foreign_status", msg, "a status the servo never sends (it sends "
+                                  "classic data frames of 8 bytes)")
         st = self.codec.decode_status(j, msg.data)
+        e, bit = st.echo, 1 << j
+        if not self._asked[e]:
+            return self._intruder("foreign_status", msg, f"axis {p.AXES[j]} answering sync "
+                                  f"0x{e:02X}, which this driver has not sent")
+        at = (e * p.N_AXES + j) * 8
+        if self._answered[e] & bit:
+            first = " ".join(f"{b:02X}" for b in self._first[at:at + 8])
+            return self._intruder("foreign_status", msg, f"a second status of axis {p.AXES[j]} "
+                                  f"answering sync 0x{e:02X} (the first: {first})")
+        self._answered[e] |= bit
+        self._first[at:at + 8] = msg.data
         if not self.lo[j] <= st.angle <= self.hi[j] or abs(st.speed) > self.smax[j]:
             return "out_of_range"
         sent = self.sync_sent
-        age = (sent - st.echo) & 0xFF
+        age = (sent - e) & 0xFF
         prev = self.latest[j]
-        if sent < 0 or age >= 128 or (prev is not None and age >= (sent - prev[1].echo) & 0xFF):
-            return "stale"  # answers no sync of ours, or no newer one than the status kept
+        if age >= 128 or (prev is not None and age >= (sent - prev[1].echo) & 0xFF):
+            return "stale"  # answers no recent sync of ours, or no newer one than the status kept
         with self._cv:
-            first = prev is None
             self.latest[j] = (time.monotonic(), st)
-            self._answers[st.echo] += 1
-            if first or self._answers[st.echo] == p.N_AXES:  # wake a waiter when it may be done
+            if prev is None or self._answered[e] == p.ALL_AXES_MASK:  # a waiter may be done
                 self._cv.notify_all()
         return "status"
 
+    def _command_why(self, msg: can.Message) -> str:
+        data = msg.data or b""
+        if msg.arbitration_id in p.CMD_IDS and len(data) >= 4:
+            return (f"a command to axis {p.AXES[msg.arbitration_id - p.CMD_BASE_ID]} (alive "
+                    f"{data[2]}, session 0x{data[3]:02X}; ours 0x{self.session:02X}) that this "
+                    "driver did not send")
+        return "a controller's frame that this driver did not send"
+
+    def _intruder(self, kind: str, msg: can.Message, why: str) -> str:
+        """Record the first frame of a second node (built once: the rest are counted only)."""
+        if self.intrusion is None:
+            self.intrusion_cycle = self.cycle
+            sync = f"sync 0x{self.sync_sent:02X}" if self.sync_sent >= 0 else "no sync"
+            self.intrusion = (f"a second node is on the bus: it sent {p.frame_text(msg)}: {why} "
+                              f"(in cycle {self.cycle} after activation, after {sync} of ours)")
+            with self._cv:
+                self._cv.notify_all()
+        return kind
+
     def expect(self, k: int) -> None:
-        """Sync ``k`` is about to be sent: its answers count from zero."""
-        self._answers[k] = 0
+        """Sync ``k`` is about to be sent: no axis has answered it yet."""
+        self._answered[k] = 0
+        self._asked[k] = 1
         self.sync_sent = k
 
     def wait(self, done, timeout_s: float) -> bool:
-        """Wait until ``done(latest)`` holds, at most ``timeout_s``."""
+        """Wait until ``done(latest)`` holds, at most ``timeout_s`` (and no longer once a second
+        node was seen: the caller raises it)."""
         with self._cv:
-            return self._cv.wait_for(lambda: done(self.latest), timeout_s)
+            return self._cv.wait_for(lambda: self.intrusion is not None or done(self.latest),
+                                     timeout_s) and self.intrusion is None
 
 
 class Pa10CanDriver(ArmDriver):
@@ -142,7 +192,8 @@ class Pa10CanDriver(ArmDriver):
     (at most ``configure_timeout_s``). activate(): clear alarms, enter control mode, release the
     brakes, and wait until every axis reports it. write(qdot): one cycle (7 commands with the
     alive counter advanced, then the sync); a speed above 1.05 x its limit faults, one below is
-    clamped to the limit. read(): the newest status of each axis with its receive time
+    clamped to the limit. Every command carries the session drawn at configure, which
+    ENTER_CONTROL binds at the servo. read(): the newest status of each axis with its receive time
     (``axis_t_s``; ``t_s`` the oldest); while write() is not cycling (INACTIVE, before the first
     write, after stop()) it first sends a sync and waits up to ``status_wait_s`` for the answers.
     Once write() cycles, read() never waits: a late cycle is not made later.
@@ -152,15 +203,19 @@ class Pa10CanDriver(ArmDriver):
     an alarm in an axis's status (LimitFault for the angle and speed limits,
     CommunicationTimeout for the servo watchdog, DriverFault otherwise), an axis that left
     control mode or lost servo power, an axis without a status for ``status_missing_cycles``
-    cycles (CommunicationTimeout), and a bus error (sending failed, or the bus failed under the
-    Notifier). Each names the axis and the cause.
+    syncs sent on time (CommunicationTimeout; :meth:`_missing`), a second node on the bus (a
+    frame on the controller's ids, or a status this driver did not ask for or already has:
+    DriverFault naming the frame, at the first read() or write() after it came), and a bus error
+    (sending failed, or the bus failed under the Notifier). Each names the axis and the cause.
 
-    Parameters: ``arm`` (7 joints), ``config`` (keys in :data:`ALLOWED`), ``name``.
+    Parameters: ``arm`` (7 joints), ``config`` (keys in :data:`ALLOWED`), ``name``; ``clock``
+    the monotonic clock (s) the syncs' send times are taken on (tests give a fake one).
     Raises: DriverConfigError naming the key and the allowed values, and for a control rate whose
     bus load exceeds ``load_limit``.
     """
 
-    def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None):
+    def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None,
+                 clock: Callable[[], float] = time.monotonic):
         super().__init__(arm, config, name or f"pa10_can[{getattr(arm, 'name', '?')}]")
         unknown = sorted(set(self.config) - set(ALLOWED))
         if unknown:
@@ -193,10 +248,14 @@ class Pa10CanDriver(ArmDriver):
         self._listener = StatusListener(lo, hi, smax, self._bus_log.queue if self._bus_log else None)
         self._bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
+        self._clock = clock
         self._sync = 0  # the next sync counter
         self._alive = 0
+        self.session = 0  # drawn at configure (p.new_session), 1 .. 255
         self._cycles = 0  # write() cycles since activation
         self._last_sync_t = -math.inf
+        self._sync_t = [-math.inf] * 256  # per sync counter: when it was last sent (clock s)
+        self._sync_on_time = bytearray(256)  # per sync counter: 1 when it counts towards a miss
         self._braked = False  # stop() engaged the brakes while ACTIVE: release before moving
         self.sent = {"frames": 0, "commands": 0, "send_errors": 0, "idle_syncs": 0}
 
@@ -241,13 +300,16 @@ class Pa10CanDriver(ArmDriver):
                               "that the interface (or the can_remote hub) is up") from e
         if self._bus_log is not None:
             self._bus_log.start()
+        self.session = self._listener.session = p.new_session()
         self._notifier = self._start_notifier()
-        log.info("%s: %s on %s", self.name, self.load.line(), self._bus_text())
+        log.info("%s: %s on %s; session 0x%02X", self.name, self.load.line(), self._bus_text(),
+                 self.session)
         deadline = time.monotonic() + self.configure_timeout_s
         while True:
             self._send_sync()
             if self._listener.wait(lambda latest: all(latest), min(0.05, self.configure_timeout_s)):
                 return
+            self._check_intrusion()
             if time.monotonic() > deadline:
                 raise CommunicationTimeout(
                     self.name, f"no status from axis {self._axes_without_status()} within "
@@ -273,25 +335,35 @@ class Pa10CanDriver(ArmDriver):
         return box[0]
 
     def _on_activate(self) -> None:
+        self._check_intrusion()
         for command in (p.CTRL_CLEAR_ALARMS, p.CTRL_ENTER_CONTROL, p.CTRL_BRAKE_RELEASE):
-            self._send(self._codec.control_frame(command))
+            self._send(self._codec.control_frame(command, self.session))
         deadline = time.monotonic() + self.configure_timeout_s
         while True:
             k = self._send_sync()
             if self._listener.wait(lambda latest: all(r and r[1].echo == k and _ready(r[1].word)
                                                       for r in latest), 0.05):
                 break
+            self._check_intrusion()
             if time.monotonic() > deadline:
+                latest = self._listener.latest
                 bad = [f"{p.AXES[j]} {p.describe_word(r[1].word) if r else 'no status'}"
-                       for j, r in enumerate(self._listener.latest) if not (r and _ready(r[1].word))]
+                       for j, r in enumerate(latest) if not (r and _ready(r[1].word))]
+                held = any(r and r[1].word & p.ST_CONTROL and r[1].word & p.ST_BRAKE for r in latest)
                 raise DriverFault(self.name, f"activation: axis {', '.join(bad) or '?'} not in "
                                   f"control mode with the brake released after "
-                                  f"{self.configure_timeout_s:g} s", "clear the cause of the alarm "
-                                  "(a limit, the amplifier), then activate again")
+                                  f"{self.configure_timeout_s:g} s" + (
+                                      " (in control mode with the brake engaged: the servo did "
+                                      f"not take session 0x{self.session:02X}; another controller "
+                                      "holds it)" if held else ""),
+                                  "stop the other controller (its STOP releases the servo) or "
+                                  "clear the cause of the alarm (a limit, the amplifier), then "
+                                  "activate again")
         self._cycles, self._braked = 0, False
+        self._listener.cycle = 0
 
     def _on_deactivate(self) -> None:
-        self._send(self._codec.control_frame(p.CTRL_STOP))
+        self._send(self._codec.control_frame(p.CTRL_STOP, self.session))
 
     def _on_shutdown(self) -> None:
         """Stop the Notifier, then close the bus in a helper thread so that a hub that hangs
@@ -311,9 +383,11 @@ class Pa10CanDriver(ArmDriver):
     # ------------------------------------------------------------------ I/O hooks
 
     def _read(self):
+        if self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE):
+            self._check_intrusion()
         cycling = self._state is Lifecycle.ACTIVE and self._cycles and not self._braked
         if self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE) and not cycling and \
-                time.monotonic() - self._last_sync_t > 1.5 * self.period_s:
+                self._clock() - self._last_sync_t > ON_TIME_PERIODS * self.period_s:
             k = self._send_sync()  # write() is not cycling: ask for a fresh status
             self.sent["idle_syncs"] += 1
             self._listener.wait(lambda latest: all(r and r[1].echo == k for r in latest),
@@ -342,11 +416,13 @@ class Pa10CanDriver(ArmDriver):
                              f"{names}; the arm was stopped", joint=self.arm.joint_names[j],
                              status=STATUS_VELOCITY_LIMIT)
         if self._braked:  # stop() engaged the brakes: release them before moving again
-            self._send(self._codec.control_frame(p.CTRL_BRAKE_RELEASE))
+            self._send(self._codec.control_frame(p.CTRL_BRAKE_RELEASE, self.session))
             self._braked = False
         self._send_cycle(p.MODE_RUN, [p.speed_counts(min(max(v, -m), m)) for v, m in
-                                      zip(qdot_rad_s.tolist(), self.vmax_rad_s.tolist())])
+                                      zip(qdot_rad_s.tolist(), self.vmax_rad_s.tolist())],
+                         cycle=True)
         self._cycles += 1
+        self._listener.cycle = self._cycles
 
     def _stop(self) -> None:
         """STOP first when the driver faulted (the servo leaves control mode), then one cycle of
@@ -356,7 +432,7 @@ class Pa10CanDriver(ArmDriver):
             return
         try:
             if self._state is not Lifecycle.ACTIVE:
-                self._send(self._codec.control_frame(p.CTRL_STOP))
+                self._send(self._codec.control_frame(p.CTRL_STOP, self.session))
             self._send_cycle(p.MODE_HOLD, [0] * p.N_AXES)
             self._braked = True
         except DriverFault:
@@ -365,19 +441,25 @@ class Pa10CanDriver(ArmDriver):
 
     # ------------------------------------------------------------------ the cycle
 
-    def _send_cycle(self, mode: int, speeds: list[int]) -> None:
+    def _send_cycle(self, mode: int, speeds: list[int], cycle: bool = False) -> None:
         self._alive = (self._alive + 1) & 0xFF
         for j, c in enumerate(speeds):
-            self._send(self._codec.command(j, mode, self._alive, c))
+            self._send(self._codec.command(j, mode, self._alive, c, self.session))
             self.sent["commands"] += 1
-        self._send_sync()
+        self._send_sync(cycle)
 
-    def _send_sync(self) -> int:
+    def _send_sync(self, cycle: bool = False) -> int:
+        """Send the next sync; ``cycle``: write()'s, which counts towards a missing status only
+        when it was sent on time (within ON_TIME_PERIODS periods of the previous sync). The
+        others (configure, activate, read() while not cycling) are paced by the driver itself
+        and always count."""
         k = self._sync
         self._listener.expect(k)
         self._send(self._codec.sync_frame(k, self.period_s))
         self._sync = (k + 1) & 0xFF
-        self._last_sync_t = time.monotonic()
+        t = self._clock()
+        self._sync_on_time[k] = not cycle or t - self._last_sync_t <= ON_TIME_PERIODS * self.period_s
+        self._sync_t[k] = self._last_sync_t = t
         return k
 
     def _send(self, msg: can.Message) -> None:
@@ -393,9 +475,16 @@ class Pa10CanDriver(ArmDriver):
             msg.timestamp = time.time()
             self._bus_log.queue.put(msg)
 
+    def _check_intrusion(self) -> None:
+        """Raise the first frame of a second node, if one came."""
+        text = self._listener.intrusion
+        if text is not None:
+            raise DriverFault(self.name, f"{text}; the arm was stopped", SECOND_NODE_ADVICE)
+
     def _check(self) -> None:
         """Raise the fault the newest statuses or the bus show, if any."""
         L = self._listener
+        self._check_intrusion()
         if L.error is not None:
             raise DriverFault(self.name, f"bus error: {type(L.error).__name__}: {L.error} on "
                               f"{self._bus_text()}; the arm was stopped",
@@ -419,13 +508,33 @@ class Pa10CanDriver(ArmDriver):
         if off:
             raise DriverFault(self.name, "; ".join(off) + "; the arm was stopped")
         if self._cycles:
-            last = (self._sync - 1) & 0xFF
-            late = [f"{p.AXES[j]} ({(last - r[1].echo) & 0xFF} cycles)" for j, r in enumerate(L.latest)
-                    if (last - r[1].echo) & 0xFF >= self.status_missing_cycles]
-            if late:
-                raise CommunicationTimeout(self.name, f"no status from axis {', '.join(late)} "
-                                           f"(limit status_missing_cycles = "
-                                           f"{self.status_missing_cycles}); the arm was stopped")
+            now, limit = self._clock(), self.status_missing_cycles
+            for r in L.latest:
+                if self._missing(r[1].echo, now) >= limit:
+                    late = [f"{p.AXES[j]} ({self._missing(q[1].echo, now)} syncs sent on time "
+                            f"unanswered, {(self._sync - 1 - q[1].echo) & 0xFF} since its last "
+                            "status)" for j, q in enumerate(L.latest)
+                            if self._missing(q[1].echo, now) >= limit]
+                    raise CommunicationTimeout(self.name, f"no status from axis {', '.join(late)} "
+                                               f"(limit status_missing_cycles = {limit}); the arm "
+                                               "was stopped")
+
+    def _missing(self, echo: int, now: float) -> int:
+        """How many syncs sent after sync ``echo`` (an axis's newest status answers it) count as
+        missed: those sent on time (see :meth:`_send_sync`) at least one period before ``now``,
+        so that the answer had time to come. A stall of the driver itself (its syncs late, or
+        sent in a burst after it) is not blamed on the servo. Stops counting at the limit."""
+        n = (self._sync - 1 - echo) & 0xFF
+        if n < self.status_missing_cycles:
+            return n  # fewer syncs than the limit: cannot reach it (no loop on the hot path)
+        count, due = 0, now - self.period_s
+        for d in range(n):
+            k = (self._sync - 1 - d) & 0xFF
+            if self._sync_on_time[k] and self._sync_t[k] <= due:
+                count += 1
+                if count >= self.status_missing_cycles:
+                    break
+        return count
 
     # ------------------------------------------------------------------ config
 
@@ -452,6 +561,10 @@ class Pa10CanDriver(ArmDriver):
                 "channel" not in bus:
             raise self._bad("bus", bus)
         bus = dict(bus)
+        if bus.get("receive_own_messages"):
+            raise DriverConfigError(self.name, "bus.receive_own_messages: true is not allowed (the "
+                                    "driver takes any controller frame it receives for a second "
+                                    "node's; allowed: false, or leave it out)")
         if bus["interface"] == "udp_multicast":
             raise DriverConfigError(self.name, "bus.interface: udp_multicast is not allowed (no "
                                     "multicast here; allowed: virtual, remote, socketcan, ...)")

@@ -12,6 +12,7 @@ import logging
 import math
 import os
 import random
+import secrets
 import socket
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +33,9 @@ CMD_BASE_ID = 0x101  # controller -> axis j: 0x101 + j
 STATUS_BASE_ID = 0x181  # axis j -> controller: 0x181 + j
 CMD_IDS = tuple(CMD_BASE_ID + j for j in range(N_AXES))
 STATUS_IDS = tuple(STATUS_BASE_ID + j for j in range(N_AXES))
+ID_NAMES = {CONTROL_ID: "PA10_Control", SYNC_ID: "PA10_Sync",
+            **{i: f"PA10_Cmd_{a}" for i, a in zip(CMD_IDS, AXES)},
+            **{i: f"PA10_Status_{a}" for i, a in zip(STATUS_IDS, AXES)}}
 
 # PA10 units on the wire (SPEC section 5)
 ANGLE_COUNTS_PER_REV = 819200
@@ -64,8 +68,10 @@ ST_SERVO_OFF = 0x8000  # servo power off
 ST_ALARMS = ST_LIMIT_POS | ST_LIMIT_NEG | ST_OVER_SPEED | ST_ALARM_CODE
 
 ALARM_COMM_TIMEOUT = 0xFF
+ALARM_SECOND_CONTROLLER = 0x05  # ours: two commands for one axis in one cycle
 ALARM_NAMES = {0x01: "servo amplifier", 0x02: "over-current", 0x03: "encoder",
-               0x04: "over-temperature", ALARM_COMM_TIMEOUT: "communication timeout"}
+               0x04: "over-temperature", ALARM_SECOND_CONTROLLER: "second controller",
+               ALARM_COMM_TIMEOUT: "communication timeout"}
 
 # control requests (PA10_Control.ControlCommand)
 CTRL_ENTER_CONTROL = 1
@@ -74,6 +80,8 @@ CTRL_BRAKE_RELEASE = 3
 CTRL_CLEAR_ALARMS = 4
 CONTROL_NAMES = {CTRL_ENTER_CONTROL: "ENTER_CONTROL", CTRL_STOP: "STOP",
                  CTRL_BRAKE_RELEASE: "BRAKE_RELEASE", CTRL_CLEAR_ALARMS: "CLEAR_ALARMS"}
+CONTROLLER_IDS = (CONTROL_ID, SYNC_ID, *CMD_IDS)  # the frames only the controller sends
+HEX_BYTES_SHOWN = 8  # a foreign frame's data in a message: at most this many bytes, in hex
 
 
 def alarm_code(word: int) -> int:
@@ -91,6 +99,19 @@ def describe_word(word: int) -> str:
     if code:
         parts.append(ALARM_NAMES.get(code, f"alarm code 0x{code:02X}"))
     return f"0x{word:04X}" + (f" ({', '.join(parts)})" if parts else "")
+
+
+def frame_text(msg: can.Message) -> str:
+    """A frame for a message, bounded and printable whatever it holds: ``0x101 [8] 0B 00 ...``
+    (its name in the DBC when it has one, at most HEX_BYTES_SHOWN data bytes in hex)."""
+    data = bytes(msg.data or b"")
+    shown = " ".join(f"{b:02X}" for b in data[:HEX_BYTES_SHOWN])
+    more = f" ... ({len(data)} bytes)" if len(data) > HEX_BYTES_SHOWN else ""
+    kind = "".join(k for k, on in ((" remote", msg.is_remote_frame), (" FD", msg.is_fd)) if on)
+    name = "" if msg.is_extended_id else ID_NAMES.get(msg.arbitration_id, "")
+    ident = f"0x{msg.arbitration_id:08X} extended" if msg.is_extended_id else f"0x{msg.arbitration_id:03X}"
+    return (f"{name + ' ' if name else ''}{ident}{kind} [{msg.dlc}]"
+            f"{' ' + shown if shown else ''}{more}")
 
 
 @dataclass(frozen=True)
@@ -124,10 +145,10 @@ class Codec:
 
     # ------------------------------------------------------------------ controller -> servo
 
-    def command(self, axis: int, mode: int, alive: int, speed_counts: int,
+    def command(self, axis: int, mode: int, alive: int, speed_counts: int, session: int,
                 torque_counts: int = 0) -> can.Message:
         values = {name: (mode >> start) & mask for name, start, mask in self._cmd_word}
-        values.update(AliveCounter=alive & 0xFF, CmdReserved=0, SpeedCmd=speed_counts,
+        values.update(AliveCounter=alive & 0xFF, Session=session & 0xFF, SpeedCmd=speed_counts,
                       TorqueCmd=torque_counts)
         return _frame(CMD_IDS[axis], self.cmd[axis].encode(values, scaling=False, strict=False))
 
@@ -136,27 +157,27 @@ class Codec:
         return _frame(SYNC_ID, self.sync.encode({"SyncCounter": counter & 0xFF, "CyclePeriod": units},
                                                 scaling=False))
 
-    def control_frame(self, command: int, mask: int = ALL_AXES_MASK) -> can.Message:
-        return _frame(CONTROL_ID, self.control.encode({"ControlCommand": command, "AxisMask": mask},
-                                                      scaling=False))
+    def control_frame(self, command: int, session: int, mask: int = ALL_AXES_MASK) -> can.Message:
+        return _frame(CONTROL_ID, self.control.encode({"ControlCommand": command, "AxisMask": mask,
+                                                       "Session": session & 0xFF}, scaling=False))
 
-    def decode_command(self, axis: int, data: bytes) -> tuple[int, int, int, int]:
-        """(mode word, alive counter, speed counts, torque counts); mode includes reserved bits."""
+    def decode_command(self, axis: int, data: bytes) -> tuple[int, int, int, int, int]:
+        """(mode word, alive counter, speed counts, torque counts, session); mode includes
+        reserved bits."""
         v = self.cmd[axis].decode(bytes(data), decode_choices=False, scaling=False)
         mode = sum(int(v[name]) << start for name, start, _ in self._cmd_word)
-        if v["CmdReserved"]:
-            mode |= 0x10000  # a reserved byte that is not zero: never a valid word
-        return mode, int(v["AliveCounter"]), int(v["SpeedCmd"]), int(v["TorqueCmd"])
+        return (mode, int(v["AliveCounter"]), int(v["SpeedCmd"]), int(v["TorqueCmd"]),
+                int(v["Session"]))
 
     def decode_sync(self, data: bytes) -> tuple[int, float]:
         """(counter, cycle period s)."""
         v = self.sync.decode(bytes(data), decode_choices=False, scaling=False)
         return int(v["SyncCounter"]), int(v["CyclePeriod"]) * SYNC_PERIOD_UNIT_S
 
-    def decode_control(self, data: bytes) -> tuple[int, int]:
-        """(command, axis mask)."""
+    def decode_control(self, data: bytes) -> tuple[int, int, int]:
+        """(command, axis mask, session)."""
         v = self.control.decode(bytes(data), decode_choices=False, scaling=False)
-        return int(v["ControlCommand"]), int(v["AxisMask"])
+        return int(v["ControlCommand"]), int(v["AxisMask"]), int(v["Session"])
 
     # ------------------------------------------------------------------ servo -> controller
 
@@ -221,6 +242,11 @@ def angle_counts(q_rad: float) -> int:
     """rad -> PA10 angle counts (rounded, saturated to int24)."""
     c = round(q_rad / RAD_PER_ANGLE_COUNT)
     return max(-ANGLE_COUNTS_MAX, min(ANGLE_COUNTS_MAX, c))
+
+
+def new_session() -> int:
+    """A controller's session byte: random, 1 .. 255 (0 is no session)."""
+    return secrets.randbelow(255) + 1
 
 
 # --------------------------------------------------------------------------- bus load

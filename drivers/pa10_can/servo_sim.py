@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import TextIO
 
 import can
 import numpy as np
@@ -30,7 +31,9 @@ SHUTDOWN_S = 2.0  # the longest close() waits for the bus to close
 
 COUNTERS = ("command", "sync", "control", "status_sent", "bad_frame", "unknown_id", "bad_length",
             "out_of_range", "stale_alive", "not_in_control", "unsupported", "refused", "foreign",
-            "decode_error", "lost_by_request", "status_dropped", "send_errors")
+            "foreign_session", "conflict", "decode_error", "lost_by_request", "status_dropped",
+            "send_errors")
+REPORT_S = 1.0  # pa10-servo-sim prints at most one line per REPORT_S about a second controller
 
 
 class ServoSim(can.Listener):
@@ -53,19 +56,31 @@ class ServoSim(can.Listener):
     The silence watchdog runs on the simulator's own tick count (at most 2 ticks per wake-up):
     a pause of the simulator's process is not taken for the controller's silence.
 
+    One controller at a time: ENTER_CONTROL binds the axes it addresses to the session byte it
+    carries; commands, BRAKE_RELEASE and CLEAR_ALARMS are taken only with that session, and an
+    ENTER_CONTROL with another one is refused while the axes are in control mode. A refused
+    frame (``foreign_session``) is counted and reported (:attr:`second_controller`,
+    :meth:`take_report`). STOP is taken from anyone (a stop is always obeyed) and ends the
+    binding. Two commands for one axis between two syncs (``conflict``: a second controller that
+    copies the session) are both refused and alarm every axis (code 0x05, second controller).
+
     Faults on request (any thread): :meth:`drop_status`, :meth:`delay_status`,
     :meth:`drop_commands`, :meth:`raise_alarm`, :meth:`mute`. :attr:`counters` counts every
     frame by what became of it; :meth:`snapshot` is the servos' state.
 
     Parameters: ``bus`` a mapping for ``can.Bus(**bus)`` or an open bus; position limits
     ``lower_rad``/``upper_rad`` and ``vmax_rad_s`` (7,) (default: the PA10's); ``initial_q_rad``;
-    ``time_constant_s``; ``watchdog_cycles``.
+    ``time_constant_s``; ``watchdog_cycles``; ``clock``; ``record`` a text file that gets one
+    CSV line per sync: ``monotonic s,sync counter,zero mask,applied`` (zero mask: bit j when axis
+    j received a zero-speed command since the previous sync; applied: ``j:DATA HEX`` of each
+    command that took effect at this sync, ``;``-separated).
     """
 
     def __init__(self, bus, lower_rad: Sequence[float] | None = None,
                  upper_rad: Sequence[float] | None = None, vmax_rad_s: Sequence[float] | None = None,
                  initial_q_rad: Sequence[float] | None = None, time_constant_s: float = 0.01,
-                 watchdog_cycles: int = 3, clock: Callable[[], float] = time.monotonic):
+                 watchdog_cycles: int = 3, clock: Callable[[], float] = time.monotonic,
+                 record: TextIO | None = None):
         n = p.N_AXES
         limits = np.radians(PA10_LIMITS_DEG)
         self.lower = np.array(-limits if lower_rad is None else lower_rad, dtype=float)
@@ -96,6 +111,14 @@ class ServoSim(can.Listener):
         self.alarm_code = np.zeros(n, int)
         self.missed = np.zeros(n, int)
         self._pending: list[tuple[int, int] | None] = [None] * n  # (mode, speed counts) since the last sync
+        self._pending_raw: list[bytes] = [b""] * n  # that command's data (for the record)
+        self.session = np.zeros(n, int)  # the session bound by ENTER_CONTROL (0: none)
+        self.second_controller = {"refused": 0, "conflicts": 0, "foreign_stops": 0,
+                                  "sessions": [], "first": None}  # frames of another controller
+        self._report = {"refused": 0, "conflicts": 0, "foreign_stops": 0, "sessions": set(),
+                        "first": None}  # the same since the last take_report()
+        self._record = record
+        self._zero_rx = 0  # bit j: axis j received a zero-speed command since the last sync
         self._last_alive: list[int | None] = [None] * n
         self._last_fresh_wd = np.zeros(n)  # watchdog clock of the last fresh command
         self.period_s = 0.01  # the controller's cycle period, from its syncs
@@ -106,6 +129,7 @@ class ServoSim(can.Listener):
                         "mute": False}
         self._delayed: list[tuple[float, list[can.Message]]] = []
         self._sync_arrivals: list[float] = []  # clock times of the syncs that came while moving
+        self._stop_from: int | None = None  # a STOP's session, while it is noted
 
     # ------------------------------------------------------------------ running
 
@@ -175,7 +199,10 @@ class ServoSim(can.Listener):
             return {"q": self.q.tolist(), "qdot": self.qdot.tolist(), "cmd": self.cmd.tolist(),
                     "words": words, "braked": bool(self.brake.all() and not self.qdot.any()),
                     "trips": list(self.trips), "counters": dict(self.counters),
-                    "received": dict(self.received)}
+                    "received": dict(self.received),
+                    "second_controller": {**self.second_controller,
+                                          "sessions": list(self.second_controller["sessions"])},
+                    "session": self.session.tolist()}
 
     def sync_jitter(self) -> dict:
         """How regular the controller's syncs came while the axes moved: the deviation of each
@@ -222,46 +249,103 @@ class ServoSim(can.Listener):
             k, period = self._codec.decode_sync(data)
             return "sync", self._on_sync(k, period)
         if i == p.CONTROL_ID:
-            if len(data) != 2:
+            if len(data) != 3:
                 return "bad_length", []
-            return self._on_control(*self._codec.decode_control(data)), []
-        if i in p.CMD_IDS:
+            command, mask, session = self._codec.decode_control(data)
+            kind = self._on_control(command, mask, session)
+        elif i in p.CMD_IDS:
             if len(data) != 8:
                 return "bad_length", []
-            return self._on_command(i - p.CMD_BASE_ID, *self._codec.decode_command(i - p.CMD_BASE_ID, data)), []
-        return ("foreign" if i in p.STATUS_IDS else "unknown_id"), []
+            j = i - p.CMD_BASE_ID
+            mode, alive, speed, torque, session = self._codec.decode_command(j, data)
+            if speed == 0:
+                self._zero_rx |= 1 << j
+            kind = self._on_command(j, mode, alive, speed, torque, session)
+            if kind == "command" and self._record is not None:
+                self._pending_raw[j] = data
+        else:
+            return ("foreign" if i in p.STATUS_IDS else "unknown_id"), []
+        if kind in ("foreign_session", "conflict") or kind == "control" and self._stop_from is not None:
+            self._note_second(kind, msg, session)
+        return kind, []
 
-    def _on_control(self, command: int, mask: int) -> str:
+    def _note_second(self, kind: str, msg: can.Message, session: int) -> None:
+        """Count a frame of another controller for the summary and the next report."""
+        key = {"foreign_session": "refused", "conflict": "conflicts"}.get(kind, "foreign_stops")
+        self._stop_from = None
+        for rec in (self.second_controller, self._report):
+            rec[key] += 1
+            if rec["first"] is None:
+                rec["first"] = p.frame_text(msg)
+        if session not in self.second_controller["sessions"]:
+            self.second_controller["sessions"].append(session)
+        self._report["sessions"].add(session)
+
+    def take_report(self) -> str | None:
+        """One line about the frames of another controller since the last call, or None."""
+        with self._lock:
+            r = self._report
+            if not (r["refused"] or r["conflicts"] or r["foreign_stops"]):
+                return None
+            bound = sorted({int(v) for v in self.session if v}) or ["none"]
+            line = (f"a second controller on the bus: {r['refused']} frame(s) refused (another "
+                    f"session), {r['conflicts']} conflict(s) (two commands for an axis in one "
+                    f"cycle), {r['foreign_stops']} STOP(s) obeyed from another session; sessions "
+                    f"{', '.join(f'0x{v:02X}' for v in sorted(r['sessions']))}, bound "
+                    f"{', '.join(v if isinstance(v, str) else f'0x{v:02X}' for v in bound)}; "
+                    f"first: {r['first']}")
+            self._report = {"refused": 0, "conflicts": 0, "foreign_stops": 0, "sessions": set(),
+                            "first": None}
+            return line
+
+    def _on_control(self, command: int, mask: int, session: int) -> str:
         axes = np.array([(mask >> j) & 1 for j in range(p.N_AXES)], bool)
         if command not in p.CONTROL_NAMES or not axes.any() or mask > p.ALL_AXES_MASK:
             return "out_of_range"
         self._advance()
+        held = axes & self.control  # the addressed axes a controller holds
+        other = bool((held & (self.session != session)).any())
+        if command == p.CTRL_STOP:  # from anyone: a stop is always obeyed
+            self._stop_from = session if other else None
+            self._brake(axes)
+            self.control[axes] = self.servo_on[axes] = False
+            self.session[axes] = 0
+            return "control"
+        if other or session == 0:
+            return "foreign_session"  # another controller holds these axes, or no session at all
         if command == p.CTRL_ENTER_CONTROL:
             if (self.alarm_code | self.alarm_bits).any():
                 return "refused"  # alarms first: CLEAR_ALARMS
             self.control[axes] = self.servo_on[axes] = True
+            self.session[axes] = session
             self._brake(axes)
             for j in np.flatnonzero(axes):
                 self._last_alive[j] = None  # the controller's counter may start anywhere
-        elif command == p.CTRL_STOP:
-            self._brake(axes)
-            self.control[axes] = self.servo_on[axes] = False
         elif command == p.CTRL_BRAKE_RELEASE:
             self.brake[axes & self.control] = False
         else:  # CLEAR_ALARMS
             self.alarm_code[axes] = self.alarm_bits[axes] = self.missed[axes] = 0
         return "control"
 
-    def _on_command(self, j: int, mode: int, alive: int, speed: int, torque: int) -> str:
+    def _on_command(self, j: int, mode: int, alive: int, speed: int, torque: int,
+                    session: int) -> str:
         if self._faults["drop_commands"] > 0:
             return "lost_by_request"
-        if mode & (p.MODE_RESERVED | 0x10000) or torque and not mode & p.MODE_TORQUE:
+        if mode & p.MODE_RESERVED or torque and not mode & p.MODE_TORQUE:
             return "out_of_range"
+        if not self.control[j]:
+            return "not_in_control"
+        if session != self.session[j]:
+            return "foreign_session"  # not the controller that entered control mode
+        if self._pending[j] is not None:  # a second command for this axis in one cycle
+            self._pending[j] = None
+            self.alarm_code[j] = p.ALARM_SECOND_CONTROLLER
+            self._brake_all(f"second controller: two commands for {p.AXES[j]} in one cycle "
+                            f"(session 0x{session:02X})")
+            return "conflict"
         last = self._last_alive[j]
         if last is not None and not 0 < (alive - last) & 0xFF < 128:
             return "stale_alive"  # repeated, or older than the last one taken
-        if not self.control[j]:
-            return "not_in_control"
         self._last_alive[j] = alive
         if mode & p.MODE_TORQUE:
             return "unsupported"  # speed mode only
@@ -282,10 +366,13 @@ class ServoSim(can.Listener):
         lost = self._faults["drop_commands"] > 0
         if lost:
             self._faults["drop_commands"] -= 1
+        applied = []
         for j in range(p.N_AXES):
             pend, self._pending[j] = self._pending[j], None
             if pend is not None and self.control[j]:
                 self._apply(j, *pend)
+                if self._record is not None:
+                    applied.append(f"{j}:{self._pending_raw[j].hex(' ').upper()}")
             elif self.armed[j]:
                 self.missed[j] += 1
                 if self.missed[j] >= self.watchdog_cycles:
@@ -294,12 +381,16 @@ class ServoSim(can.Listener):
                                     f"{p.AXES[j]}", k)
         if self.armed.any():  # moving on: the controller's cycle as the servo sees it
             self._sync_arrivals.append(t_arrival)
+        if self._record is not None:
+            self._record.write(f"{t_arrival:.6f},{k},{self._zero_rx},{';'.join(applied)}\n")
+        self._zero_rx = 0
         return self._status_frames(k)
 
     def _apply(self, j: int, mode: int, speed: int) -> None:
         if not mode & p.MODE_SERVO_ON:
             self._brake(np.arange(p.N_AXES) == j)
             self.control[j] = self.servo_on[j] = False
+            self.session[j] = 0
             return
         self.missed[j] = 0
         if not (mode & p.MODE_BRAKE_RELEASE and mode & p.MODE_DEAD_MAN) or self.brake[j]:
@@ -409,6 +500,8 @@ class ServoSim(can.Listener):
         """Any alarm: every axis brakes at once and leaves control mode."""
         self._brake(np.ones(p.N_AXES, bool))
         self.control[:] = self.servo_on[:] = False
+        self.session[:] = 0
+        self._pending[:] = [None] * p.N_AXES
         self.trips.append((self._clock(), self.last_sync if sync is None else sync, why))
 
 
@@ -440,6 +533,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s (default: run until SIGTERM)")
     ap.add_argument("--priority", type=int, default=0, metavar="N",
                     help="SCHED_FIFO priority N, as a servo controller runs (0: the normal scheduler)")
+    ap.add_argument("--record", type=Path, metavar="FILE",
+                    help="one CSV line per sync: monotonic s, sync counter, the mask of axes that "
+                         "received a zero-speed command since the previous sync, the commands "
+                         "that took effect (axis:data hex)")
     return ap
 
 
@@ -452,6 +549,12 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
         print(f"pa10-servo-sim: {args.config}: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
+    if args.record is not None:
+        try:
+            sim._record = args.record.open("w")
+        except OSError as e:
+            print(f"pa10-servo-sim: --record {args.record}: {type(e).__name__}: {e}", file=sys.stderr)
+            return 2
     sys.setswitchinterval(1e-4)  # hand the GIL to a waking receive thread within 0.1 ms, as the daemon
     if args.priority > 0:
         try:
@@ -471,21 +574,36 @@ def main(argv: list[str] | None = None) -> int:
           f"{sim._bus_spec.get('channel')}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     plan = _fault_plan(args, sim)
+    reported = t0
     while not done.wait(0.005):
-        now = time.monotonic() - t0
+        t = time.monotonic()
+        now = t - t0
         for item in list(plan):
             if item[0](now):
                 item[1]()
                 plan.remove(item)
+        if t - reported >= REPORT_S:
+            reported = t
+            _report(sim)
         if args.duration is not None and now >= args.duration:
             break
     sim.close()
+    _report(sim)
+    if sim._record is not None:
+        sim._record.close()
     snap = sim.snapshot()
     print(json.dumps({"counters": snap["counters"], "received": snap["received"],
                       "sync_jitter": sim.sync_jitter(),
                       "trips": snap["trips"], "braked": snap["braked"],
+                      "second_controller": snap["second_controller"],
                       "q": snap["q"], "words": snap["words"]}), flush=True)
     return 0
+
+
+def _report(sim: ServoSim) -> None:
+    line = sim.take_report()
+    if line is not None:
+        print(f"pa10-servo-sim: {line}", file=sys.stderr, flush=True)
 
 
 def _from_config(args) -> ServoSim:

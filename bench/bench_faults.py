@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 import faults_camera
+import faults_can
 from faultlib import (DETECTED, INJECTED, alive, children_of, dt, first_stop, free_port,
                       notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -65,7 +66,7 @@ KINDS = {
 # Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
 # rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
 # them all alike.
-PLUGINS: list[dict] = [faults_camera.KINDS]
+PLUGINS: list[dict] = [faults_camera.KINDS, faults_can.KINDS]
 for _plugin in PLUGINS:
     KINDS.update(_plugin)
 

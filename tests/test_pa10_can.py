@@ -529,26 +529,28 @@ def _status_data(word, angle, speed, echo) -> bytes:
     return bytes(p.codec().status_frame(0, p.Status(word, angle, speed, echo)).data)
 
 
+SENT = (200, 98, 99, 100)  # the syncs the listener is told of, in this order: 200 long ago (156 back)
 status_frames = st.builds(
     lambda j, word, angle, speed, echo: can.Message(
         arbitration_id=p.STATUS_IDS[j], data=_status_data(word, angle, speed, echo), is_extended_id=False),
     st.integers(0, 6), st.integers(0, 0xFFFF), st.integers(-p.ANGLE_COUNTS_MAX, p.ANGLE_COUNTS_MAX),
-    st.integers(-32767, 32767), st.integers(0, 255))
+    st.integers(-32767, 32767), st.sampled_from(SENT) | st.integers(0, 255))
 
 
 @settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(batch=st.lists(st.one_of(frames, status_frames), min_size=1, max_size=4))
 def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(arm, batch):
     """Any frame, malformed or not: the listener never raises and counts it exactly once; a
-    status it keeps is plausible, answers a sync it was told of (98, 99 or 100), is the first of
-    its axis for that sync and newer than the one before; a frame only a second node sends (any
+    status it keeps is plausible, answers a recent sync it was told of (98, 99 or 100; not 200,
+    long ago), is the first of its axis for that sync and newer than the one before; a frame only
+    a second node sends (any
     on the controller's ids; on a status id, anything else but an unrecorded answer, plausible or
     not) is recorded as an intrusion, naming its id in bounded, printable text."""
     lo = [p.angle_counts(v - 0.1) for v in arm.lower_rad]
     hi = [p.angle_counts(v + 0.1) for v in arm.upper_rad]
     smax = [p.speed_counts(2 * v) for v in arm.vmax_rad_s]
     L = StatusListener(lo, hi, smax)
-    for k in (98, 99, 100):
+    for k in SENT:
         L.expect(k)
     answered = set()
     for m in batch:
@@ -564,7 +566,7 @@ def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(ar
         echo = m.data[7] if status else None
         if std and m.arbitration_id in (p.CONTROL_ID, p.SYNC_ID, *p.CMD_IDS):
             assert kind == "foreign_controller"
-        elif std and 0 <= j < 7 and (not status or echo not in (98, 99, 100) or (j, echo) in answered):
+        elif std and 0 <= j < 7 and (not status or echo not in SENT or (j, echo) in answered):
             assert kind == "foreign_status"
         else:
             assert kind in ("status", "out_of_range", "stale", "unknown_id", "bad_frame"), kind
@@ -576,6 +578,7 @@ def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(ar
         if kind == "status":
             st_ = L.latest[j][1]
             assert lo[j] <= st_.angle <= hi[j] and abs(st_.speed) <= smax[j]
+            assert st_.echo in (98, 99, 100)
             if prev[j] is not None:
                 assert (100 - st_.echo) & 0xFF < (100 - prev[j][1].echo) & 0xFF
         else:

@@ -50,7 +50,9 @@ SECOND_NODE_ADVICE = ("find and remove the second node: this driver must be the 
 ALLOWED = {
     "bus": "a mapping for can.Bus(**bus): interface (virtual, remote, socketcan, ...; not "
            "udp_multicast), channel (remote: ws://127.0.0.1:PORT/), optional bitrate in bit/s "
-           "(default 1000000, used for the bus load) and the interface's own keyword arguments",
+           "(default 1000000, used for the bus load) and the interface's own keyword arguments "
+           "(not receive_own_messages: the driver takes every controller frame it receives for "
+           "a second node's)",
     "control_rate_hz": "a number > 0 (Hz): the rate write() is called at; the daemon gives its "
                        "loop.control_rate_hz (hal.Clocked), so leave it out there or give the "
                        "same; default 100",
@@ -58,8 +60,8 @@ ALLOWED = {
                   "default 0.7",
     "configure_timeout_s": "a number > 0 (s): how long configure() and activate() wait for every "
                            "axis; default 1.0",
-    "status_missing_cycles": "an integer >= 1: cycles without an axis's status before the driver "
-                             "faults; default 3",
+    "status_missing_cycles": "an integer >= 1: syncs sent on time and a period old without an "
+                             "axis's status before the driver faults (PROTOCOL.md); default 3",
     "status_wait_s": "a number >= 0 (s): how long read() waits for fresh statuses when write() "
                      "is not cycling; default 0.02",
     "send_timeout_s": "a number > 0 (s): the longest a frame may wait to be sent; default 0.005",

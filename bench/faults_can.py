@@ -23,7 +23,9 @@ detection before which every axis received a zero-speed command, from the servo'
 driver's), the exit waitpid. Beside bench_faults' fields a trial returns what the servo did with
 the rogue's frames: the commands that took effect whose bytes are ones the rogue sent (from the
 record and the rogue's log: none means the arm never moved on them), the frames it refused and the
-conflicts it alarmed on (its JSON summary), and the daemon's fault line.
+conflicts it alarmed on (its JSON summary), and the daemon's fault line; ``failed_extra`` (judged
+by bench_faults' verdict) says when the servo took a rogue command or the fault was not the
+driver's "a second node is on the bus".
 """
 
 from __future__ import annotations
@@ -204,6 +206,10 @@ def trial(kind: str, rng) -> dict:
             taken = [(t, j, h) for t, _, _, cmds in rec for j, h in cmds if (j, h) in sent]
             servo = _summary(files["servo_out"])
             fault_line = next((line for line in text.splitlines() if "(detected at monotonic" in line), "")
+            extra = [f"the servo took {len(taken)} of the rogue's commands"] if taken else []
+            if "a second node is on the bus" not in fault_line:
+                extra.append("the fault is not the second node" + ("" if frames else " (the rogue "
+                             "had not sent anything yet)"))
             return {"kind": kind, "exit_code": rc, "expected_code": spec["code"],
                     "fault_to_detection_s": dt(t_fault, t_detect),
                     "detection_to_zero_s": dt(t_detect, t_zero),
@@ -218,9 +224,10 @@ def trial(kind: str, rng) -> dict:
                     "servo_refused": servo.get("counters", {}).get("foreign_session"),
                     "servo_conflicts": servo.get("counters", {}).get("conflict"),
                     "servo_trips": [tr[2] for tr in servo.get("trips", [])][:3],
-                    "second_node_line": "a second node is on the bus" in fault_line,
                     "fault_line": fault_line[-400:],
-                    "zero_source": "pa10-servo-sim --record (the servo's own record)"}
+                    "zero_source": "pa10-servo-sim --record (the servo's own record)",
+                    "failed_extra": extra,  # judged by bench_faults.verdict
+                    **({"stderr_tail": text[-3000:]} if extra or rc != spec["code"] else {})}
         finally:
             keep = os.environ.get("FAULTS_CAN_KEEP")  # a folder: this trial's files are copied there
             if keep:

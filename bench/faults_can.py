@@ -224,7 +224,7 @@ def trial(kind: str, rng) -> dict:
                     "servo_refused": servo.get("counters", {}).get("foreign_session"),
                     "servo_conflicts": servo.get("counters", {}).get("conflict"),
                     "servo_trips": [tr[2] for tr in servo.get("trips", [])][:3],
-                    "fault_line": fault_line[-400:],
+                    "fault_line": fault_line[:600],
                     "zero_source": "pa10-servo-sim --record (the servo's own record)",
                     "failed_extra": extra,  # judged by bench_faults.verdict
                     **({"stderr_tail": text[-3000:]} if extra or rc != spec["code"] else {})}

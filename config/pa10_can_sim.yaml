@@ -39,6 +39,7 @@ loop:
   optimizer_stale_s: 0.5      # older optimizer result: hold the shape, keep tracking the hand
   state_stale_s: 0.1          # older arm state: stop the arm
   stats_interval_s: 10
+  control_isolation: process  # the control loop and the driver in a process of their own (docs: daemon)
 supervisor:                   # how long a part may show no life before the arm is stopped (s)
   control_s: 0.2
   frames_s: 0.3

@@ -35,6 +35,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+from faultlib import kind_of  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATE = ROOT / "config" / "amsipd@.service"
 INSTANCE = "pa10"
@@ -552,27 +555,29 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
         if grant == "rlimit":
             assert rt_limit == rtprio
 
-        # the control thread at its priority, the frame loop one below and the telemetry thread
-        # three below (they start just after READY), the rest normal
-        want = [prio - 3, prio - 1, prio]
+        # the control process's control thread at its priority; in the daemon the frame loop
+        # one below and the telemetry thread three below (they start just after READY), the rest
+        # normal
+        kids = {kind_of(k): k for k in children(pid)}
+        assert set(kids) == {"control", "optimizer"}, kids
+        want = {pid: [prio - 3, prio - 1], kids["control"]: [prio]}
         t_end = time.monotonic() + 5
         while True:
-            fifo = sorted(p for pol, p in threads_sched(pid) if pol == os.SCHED_FIFO)
+            fifo = {p: sorted(pr for pol, pr in threads_sched(p) if pol == os.SCHED_FIFO) for p in want}
             if fifo == want or time.monotonic() > t_end:
                 break
             time.sleep(0.05)
         assert fifo == want, f"SCHED_FIFO threads {fifo}\n{''.join(err)}"
         assert f"control thread runs SCHED_FIFO priority {prio}" in "".join(err)
 
-        # the optimizer's process shares the anonymous memfd, nothing in /dev/shm
-        kids = children(pid)
-        assert len(kids) == 1, kids
+        # the children share the daemon's anonymous memfds, nothing in /dev/shm
         memfd = [l.split()[4] for l in Path(f"/proc/{pid}/maps").read_text().splitlines()
                  if "/memfd:amsipd" in l]
-        kid_memfd = [l.split()[4] for l in Path(f"/proc/{kids[0]}/maps").read_text().splitlines()
-                     if "/memfd:amsipd" in l]
-        assert memfd and set(memfd) & set(kid_memfd), "the optimizer does not map the memfd"
-        assert status_field(kids[0], "Uid").split()[0] == str(NOBODY)
+        for kind, kid in kids.items():
+            kid_memfd = [l.split()[4] for l in Path(f"/proc/{kid}/maps").read_text().splitlines()
+                         if "/memfd:amsipd" in l]
+            assert memfd and set(memfd) & set(kid_memfd), f"the {kind} process does not map a memfd"
+            assert status_field(kid, "Uid").split()[0] == str(NOBODY)
         wd_t = ready[0] + 2 * seconds(one(box.svc, "WatchdogSec"))
         while time.monotonic() < wd_t and not any(
                 m[3] == "WATCHDOG=1" and m[0] > ready[0] for m in notify.messages):

@@ -88,6 +88,9 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     p_ev, out["probe"] = probe_window(probe_out, counted_from)
     out["counted_from_monotonic_s"] = counted_from
     out["stall_events"] = {"probe": p_ev.tolist()}
+    if code != 0 or d.t_ready is None or time.monotonic() - d.t_ready < WARMUP_S + 1.0:
+        sys.exit(f"the daemon ended with exit {int(code)} before the run was long enough to "
+                 f"measure: {d.fault}")
     loop_windows(out, d, cfg.loop.frame_rate_hz, control_hz, counted_from)
     score(out)
     gil_and_cpu(out, d, control_hz)

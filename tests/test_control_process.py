@@ -169,3 +169,36 @@ def test_sigkill_of_the_daemon_takes_the_control_process_with_it_and_stops_the_a
     stops = [tt for tt, kind, _ in read_command_log(d.log) if kind == "stop" and tt >= t]
     assert stops and stops[0] - t < 0.2, stops[:1]  # PDEATHSIG or the lifeline: it stopped the arm
     d.assert_nothing_left()
+
+
+def test_a_reload_puts_the_new_gain_in_effect_in_the_control_process(tmp_path):
+    import subprocess
+    import sys
+
+    import yaml
+
+    from test_daemon import ROOT, NotifySocket, free_port
+
+    cfg = yaml.safe_load(CONFIG.read_text())
+    path = tmp_path / "site.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    notify = NotifySocket(tmp_path / "notify")
+    proc = subprocess.Popen([sys.executable, "-m", "amsipd.cli", "run", "--config", str(path),
+                             "--set", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]"],
+                            env=dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify")),
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=ROOT)
+    try:
+        assert wait_for(lambda: notify.lines("READY=1"), 60)
+        cfg["control"] = {"kv_per_s": 1.5}
+        path.write_text(yaml.safe_dump(cfg))
+        proc.send_signal(signal.SIGHUP)
+        assert wait_for(lambda: len(notify.lines("READY=1")) >= 2, 10)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(5) == 0
+        err = proc.stderr.read()
+        assert "the reloaded control law is in effect (kp 30 /s, kv 1.5 /s)" in err, err[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        notify.close()

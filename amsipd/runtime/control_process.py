@@ -777,6 +777,8 @@ class _Child:
             from ..preview.control import PreviewController
 
             loop.controller = PreviewController(world.arm, loop.controller.scene, cc)
+            log.info("control process: the reloaded control law is in effect (kp %g /s, kv %g /s)",
+                     cc.kp_per_s, cc.kv_per_s)
 
     def _publish(self) -> None:
         """After each cycle: the sample and the heartbeat, for the frame loop and the supervisor."""

@@ -313,7 +313,6 @@ class Service:
     def _build_loops(self) -> None:
         cfg = self.cfg
         if self.control_in_process:  # started first (it armed the driver): the camera's workpiece now
-            self.control.set_controller(self.controller())
             self.control.use_workpiece(self.perception.workpiece)
         else:
             self.control = ControlLoop(self.driver, cfg.driver.name, self.world.scene.path,

@@ -46,6 +46,7 @@ from ..core.model import HandPath, Workpiece
 from ..errors import AmsipError
 from . import shm
 from .control_loop import ArmSample
+from .realtime import apply_process_settings, freeze_garbage_collector
 from .exits import Exit
 from .timing import CycleStats
 
@@ -729,6 +730,9 @@ class _Child:
         self.loop.after_cycle = self._publish
         q = self.driver.read().q_rad
         self.loop.warm(q)  # every kernel the cycle calls, before the first timed one
+        apply_process_settings(cfg.realtime)  # the switch interval, mlockall where configured
+        if cfg.realtime.gc_freeze:
+            freeze_garbage_collector()  # no full collection while the loop runs
         self._publish_state(q)
         inbox.thread.start()
         if os.environ.get(GIL_PROBE_ENV):

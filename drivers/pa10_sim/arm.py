@@ -4,7 +4,6 @@ demand), and a record of every command received with its time."""
 
 from __future__ import annotations
 
-import collections
 import logging
 import math
 import time
@@ -42,7 +41,43 @@ ALLOWED = {
                      "answering (read() repeats its last sample, the arm runs on); default null",
 }
 log = logging.getLogger("amsipd.drivers.pa10_sim")
-COMMANDS_KEPT = 100_000  # the in-memory record of commands (see SimArm.commands)
+COMMANDS_KEPT = 1 << 15  # the in-memory record of commands: 5.5 min at 100 Hz (SimArm.commands)
+KINDS = ("write", "stop", "halt", "brake")
+
+
+class CommandRecord:
+    """The newest ``capacity`` commands as ``(clock time s, kind, qdot copy)``, oldest first: a
+    ring of preallocated arrays, written in place (resident from the start, so a run of days
+    holds the same memory as a run of minutes). A sequence: ``len``, iteration, indexing;
+    read it after the run or under the driver's lock."""
+
+    def __init__(self, n: int, capacity: int = COMMANDS_KEPT):
+        self.t_s = np.full(capacity, np.nan)  # np.full writes every page: no growth later
+        self.kind = np.full(capacity, -1, np.int8)
+        self.qdot_rad_s = np.full((capacity, n), np.nan)
+        self.count = 0  # every command ever recorded
+
+    def append(self, t_s: float, kind: str, qdot: np.ndarray) -> None:
+        i = self.count % self.t_s.shape[0]
+        self.t_s[i] = t_s
+        self.kind[i] = KINDS.index(kind)
+        self.qdot_rad_s[i] = qdot
+        self.count += 1
+
+    def __len__(self) -> int:
+        return min(self.count, self.t_s.shape[0])
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        n = len(self)
+        if not -n <= k < n:
+            raise IndexError(f"command {k} of {n}")
+        i = (self.count - n + (k % n)) % self.t_s.shape[0]
+        return float(self.t_s[i]), KINDS[self.kind[i]], self.qdot_rad_s[i].copy()
+
+    def __iter__(self):
+        return (self[k] for k in range(len(self)))
 
 
 class SimArm(ArmDriver):
@@ -59,11 +94,13 @@ class SimArm(ArmDriver):
     STATUS_VELOCITY_LIMIT); ``fault_after_s`` after activation (DriverFault). A fault brakes the arm
     (command and velocity zero at once), as does stop(). Alarm bits stay latched.
 
-    ``commands`` keeps the last COMMANDS_KEPT commands as ``(clock time s, kind, qdot copy)``,
-    kind "write" (a command), "stop" (stop() called), "halt" (the base class stopped the arm on
-    its own: deactivate, shutdown, a rejected command) or "brake" (the servo braked on a fault),
-    so a test can see when and by whom the arm was told to stop; ``command_log`` writes the same
-    to a file for tests in another process.
+    ``commands`` keeps the last COMMANDS_KEPT commands as ``(clock time s, kind, qdot copy)``
+    (:class:`CommandRecord`, a fixed ring), kind "write" (a command), "stop" (stop() called),
+    "halt" (the base class stopped the arm on its own: deactivate, shutdown, a rejected command)
+    or "brake" (the servo braked on a fault), so a test can see when and by whom the arm was told
+    to stop; ``command_log`` writes every one to a file (the complete record, and for tests in
+    another process). A command_log that cannot be written (a full disk) stops with one error
+    line; the commands still reach the arm.
 
     Parameters: ``arm``, ``config`` (keys in :data:`ALLOWED`), ``name``, ``clock``.
     Raises: DriverConfigError naming the key and the allowed values for a bad config.
@@ -92,11 +129,12 @@ class SimArm(ArmDriver):
         self._rng = np.random.default_rng(seed)
         self._clock = clock
         self._cont = angles.continuous(arm.lower_rad, arm.upper_rad)
-        self.commands: collections.deque = collections.deque(maxlen=COMMANDS_KEPT)
+        self.commands = CommandRecord(arm.n)
         self._stop_kind = "halt"
         log = self.config.get("command_log")
         if log is not None and not isinstance(log, str):
             raise self._bad("command_log", log)
+        self._log_path = log
         self._log = open(log, "a", buffering=1, encoding="utf-8") if log else None
         n = arm.n
         self._q = self._checked_q(self.config.get("initial_q_rad", [0.0] * n), "initial_q_rad")
@@ -187,7 +225,10 @@ class SimArm(ArmDriver):
 
     def _on_shutdown(self) -> None:
         if self._log is not None:
-            self._log.close()
+            try:
+                self._log.close()
+            except OSError as e:  # its last line did not fit: the log stops here
+                self._log_failed(e, self._clock())
             self._log = None
 
     # ------------------------------------------------------------------ the simulation
@@ -253,9 +294,25 @@ class SimArm(ArmDriver):
 
     def _record(self, kind: str, qdot: np.ndarray) -> None:
         t = self._clock()
-        self.commands.append((t, kind, qdot.copy()))
+        self.commands.append(t, kind, qdot)
         if self._log is not None:
-            self._log.write(f"{t:.6f},{kind},{float(np.max(np.abs(qdot))) if qdot.size else 0.0:.6g}\n")
+            try:
+                self._log.write(f"{t:.6f},{kind},{float(np.max(np.abs(qdot))) if qdot.size else 0.0:.6g}\n")
+            except OSError as e:  # a full disk: the command reaches the arm, the log stops
+                self._log_failed(e, t)
+
+    def _log_failed(self, e: OSError, t: float) -> None:
+        """The command_log could not be written: one line, the file closed, no write tried
+        again (the arm goes on; ``commands`` keeps the newest)."""
+        fh, self._log = self._log, None
+        log.error("output stopped: %s: %s at monotonic %.6f s: the command_log ends there, the arm "
+                  "goes on (the driver's in-memory record keeps the newest %d commands)",
+                  self._log_path, e.strerror or e, t, COMMANDS_KEPT)
+        if fh is not None:
+            try:
+                fh.close()
+            except OSError:
+                pass  # the same failure, its unwritten line dropped
 
     def _brake(self) -> None:
         """Command and velocity zero at once (the brakes)."""

@@ -1,11 +1,14 @@
 """What a run leaves behind, the offline simulator's and the service's alike: the per-frame
 :class:`Trace`, its summary (tracking error, S of the actual arm, collisions, GA / max),
-``log.csv`` and, for a daemon run, the same files written from its frame records."""
+``log.csv`` and, for a daemon run, the same files from its frame records: :class:`RunLog`
+writes log.csv as the run goes and counts every row into the summary, in bounded memory."""
 
 from __future__ import annotations
 
 import csv
 import json
+import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +16,10 @@ import numpy as np
 
 from ..core.kinematics import hand
 from ..core.world import World
+
+log = logging.getLogger("amsipd")
+ROW = ("t", "q", "E", "U", "S", "S_ga", "q_target", "q_best")  # a daemon run's frame record
+TRUTH_CHUNK = 256  # records judged on the true geometry at a time (its arrays grow with it)
 
 
 @dataclass
@@ -60,38 +67,50 @@ def summarize(tr: Trace, seed: int, wall_time_s: float) -> dict:
     }
 
 
-def write_log(tr: Trace, path: Path, m: int, with_q_d: bool = False) -> None:
-    """log.csv: one row per frame; ``with_q_d`` adds a daemon run's q_d (what the actual arm is
-    pulled towards), columns qd1..qdn, and the GA's best at t* (the imaginary arm), qga1..qgan."""
-    n = tr.q.shape[1]
+def log_header(n: int, m: int, with_q_d: bool = False) -> list[str]:
+    """log.csv's columns: t, q1..qn, the hand and r_d, E, U, S, S_ga, S_max; ``with_q_d`` adds a
+    daemon run's q_d (what the actual arm is pulled towards), columns qd1..qdn, and the GA's best
+    at t* (the imaginary arm), qga1..qgan."""
     axes = "xyz"[:m]
-    header = (["t"] + [f"q{i + 1}" for i in range(n)] + list(axes) + [a + "d" for a in axes]
-              + ["E", "U", "S", "S_ga", "S_max"]
-              + ([f"qd{i + 1}" for i in range(n)] + [f"qga{i + 1}" for i in range(n)] if with_q_d else []))
+    return (["t"] + [f"q{i + 1}" for i in range(n)] + list(axes) + [a + "d" for a in axes]
+            + ["E", "U", "S", "S_ga", "S_max"]
+            + ([f"qd{i + 1}" for i in range(n)] + [f"qga{i + 1}" for i in range(n)] if with_q_d else []))
+
+
+def log_rows(tr: Trace, with_q_d: bool = False):
+    """log.csv's rows of ``tr``, one per frame (:func:`log_header`'s columns)."""
+    for f in range(len(tr.t)):
+        smax = "" if not np.isfinite(tr.S_max[f]) else repr(float(tr.S_max[f]))
+        yield [f"{tr.t[f]:.6f}", *(repr(float(v)) for v in tr.q[f]),
+               *(repr(float(v)) for v in tr.x[f]), *(repr(float(v)) for v in tr.xd[f]),
+               repr(float(tr.E[f])), repr(float(tr.U[f])), repr(float(tr.S[f])),
+               repr(float(tr.S_ga[f])), smax,
+               *((repr(float(v)) for v in (*tr.q_ga[f], *tr.q_best[f])) if with_q_d else ())]
+
+
+def write_log(tr: Trace, path: Path, m: int, with_q_d: bool = False) -> None:
+    """log.csv: one row per frame (:func:`log_header`)."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(header)
-        for f in range(len(tr.t)):
-            smax = "" if not np.isfinite(tr.S_max[f]) else repr(float(tr.S_max[f]))
-            w.writerow([f"{tr.t[f]:.6f}", *(repr(float(v)) for v in tr.q[f]),
-                        *(repr(float(v)) for v in tr.x[f]), *(repr(float(v)) for v in tr.xd[f]),
-                        repr(float(tr.E[f])), repr(float(tr.U[f])), repr(float(tr.S[f])),
-                        repr(float(tr.S_ga[f])), smax,
-                        *((repr(float(v)) for v in (*tr.q_ga[f], *tr.q_best[f])) if with_q_d else ())])
+        w.writerow(log_header(tr.q.shape[1], m, with_q_d))
+        w.writerows(log_rows(tr, with_q_d))
 
 
 def daemon_trace(world: World, t, q, E, U, S, S_ga, q_target, q_best=None) -> Trace:
     """The trace of a daemon run from its frame records (path time (s), the actual q (rad), its
     E, U, S as the daemon saw them, the imaginary arm's S and q_d). E, U, S and the clearances
     of the trace are the ground truth (:func:`amsipd.offline.truth.true_index`: the scene file's
-    object and obstacles), not what the daemon computed on its own (perhaps camera-made)
-    workpiece; the reference S_max and the safety-layer columns, which a real-time run does not
-    record, are NaN."""
-    from .truth import true_index
+    object and obstacles, judged :data:`TRUTH_CHUNK` records at a time: 8,192 at once took 1.3
+    GB), not what the daemon computed on its own (perhaps camera-made) workpiece; the reference
+    S_max and the safety-layer columns, which a real-time run does not record, are NaN."""
+    from .truth import TrueIndex, true_index
 
     arm, sc = world.arm, world.scene
     t, q = np.asarray(t, float), np.asarray(q, float)
-    truth = true_index(world, t, q)
+    parts = [true_index(world, t[k:k + TRUTH_CHUNK], q[k:k + TRUTH_CHUNK])
+             for k in range(0, len(t), TRUTH_CHUNK)] or [true_index(world, t, q)]
+    truth = TrueIndex(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                        ("E", "U", "S", "body_clear_m", "hand_clear_m")))
     nan = np.full(len(t), np.nan)
     q_target = np.asarray(q_target, float)
     return Trace(t, q, hand(arm, q), sc.path.position(t), truth.E, truth.U, truth.S,
@@ -111,16 +130,133 @@ def path_distance_m(path_vertices_m: np.ndarray, x_m: np.ndarray) -> np.ndarray:
 
 
 def write_summary(summary: dict, path: Path) -> None:
-    Path(path).write_text(json.dumps(summary, indent=2) + "\n")
+    """summary.json; an OSError names the file (a failed write() does not)."""
+    try:
+        Path(path).write_text(json.dumps(summary, indent=2) + "\n")
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
+
+
+class RunTotals:
+    """:func:`summarize`'s figures of a daemon run (no reference S_max, no safety-layer columns:
+    NaN in :func:`daemon_trace`) with the hand's error across the path and the daemon's own S,
+    counted batch by batch: the same numbers as over the whole trace, in constant memory."""
+
+    def __init__(self, path_vertices_m: np.ndarray):
+        self.vertices = np.asarray(path_vertices_m, float)
+        self.frames = self.collisions = 0
+        self.err2 = self.across2 = self.S_sum = 0.0
+        self.err_max = self.across_max = -np.inf
+        self.S_min = self.body_min = self.seen_min = np.inf
+        self.t_last = float("nan")
+
+    def add(self, tr: Trace, seen_S) -> None:
+        if not len(tr.t):
+            return
+        err = np.linalg.norm(tr.x - tr.xd, axis=1)
+        across = path_distance_m(self.vertices, tr.x)
+        self.frames += len(tr.t)
+        self.err2 += float(np.sum(err ** 2))
+        self.err_max = max(self.err_max, float(np.max(err)))
+        self.across2 += float(np.sum(across ** 2))
+        self.across_max = max(self.across_max, float(np.max(across)))
+        self.S_min = min(self.S_min, float(np.min(tr.S)))
+        self.S_sum += float(np.sum(tr.S))
+        self.collisions += int(np.count_nonzero((tr.body_clear_m < 0) | (tr.hand_clear_m < 0)))
+        self.body_min = min(self.body_min, float(np.min(tr.body_clear_m)))
+        self.seen_min = min(self.seen_min, float(np.min(seen_S)))
+        self.t_last = float(tr.t[-1])
+
+    def summary(self) -> dict:
+        n = max(self.frames, 1)
+        return {"frames": self.frames, "tracking_error_rms_m": float(np.sqrt(self.err2 / n)),
+                "tracking_error_max_m": self.err_max, "S_actual_min": self.S_min,
+                "S_actual_mean": self.S_sum / n, "collisions": self.collisions,
+                "ga_over_max_mean": None, "ga_over_max_p05": None, "ga_over_max_frames": 0,
+                "min_body_clearance_m": self.body_min, "safety_frames_null_reduced": 0,
+                "safety_frames_repulsing": 0, "wall_time_s": self.t_last, "seed": 0,
+                "path_error_max_m": self.across_max,
+                "path_error_rms_m": float(np.sqrt(self.across2 / n)),
+                "S_seen_min": self.seen_min}  # the daemon's own S on its workpiece
+
+
+class RunLog:
+    """A daemon run's DIR/log.csv, written as the run goes: the sink of
+    :class:`amsipd.runtime.records.FrameRecords`, called from its thread with batches of frame
+    records (tuples in :data:`ROW` order). Each batch is judged on the true geometry
+    (:func:`daemon_trace`), written and flushed (the file is at most a batch behind the run),
+    and counted into :attr:`totals`, which so cover every frame, however long the run.
+
+    A write that fails (a full disk) raises OSError once, naming the file, with ``t_fail_s``
+    (monotonic s): the file is closed, no write is tried again, and the later batches are still
+    counted, not written (``failed``). Opening raises OSError like ``open``."""
+
+    def __init__(self, world: World, path: Path):
+        self.world, self.path = world, Path(path)
+        self.totals = RunTotals(world.scene.path.vertices_m)
+        self.failed: OSError | None = None
+        self.rows = 0  # rows written
+        self.fh = open(self.path, "w", newline="", buffering=1 << 16)
+        self.csv = csv.writer(self.fh)
+        self.csv.writerow(log_header(world.arm.n, world.arm.m, with_q_d=True))
+
+    def warm(self, q: np.ndarray) -> None:
+        """Judge two records at ``q`` once (the truth's kernels with a batch's array types,
+        loaded now rather than in the writer thread while the loops run); counts nothing."""
+        qq = np.repeat(np.asarray(q, float)[None], 2, axis=0)
+        t = np.zeros(2)
+        daemon_trace(self.world, t, qq, t, t, t, t, qq, qq)
+
+    def add(self, rows: list) -> None:
+        """One batch of frame records: judged, written (unless the file failed), counted."""
+        cols = {c: np.array([r[i] for r in rows]) for i, c in enumerate(ROW)}
+        tr = daemon_trace(self.world, cols["t"], cols["q"], cols["E"], cols["U"], cols["S"],
+                          cols["S_ga"], cols["q_target"], cols["q_best"])
+        self.totals.add(tr, cols["S"])
+        if self.fh is None:
+            return
+        try:
+            self.csv.writerows(log_rows(tr, with_q_d=True))
+            self.fh.flush()
+            self.rows += len(rows)
+        except OSError as e:
+            self._fail(e)
+            raise self.failed from None
+
+    def _fail(self, e: OSError) -> None:
+        self.failed = OSError(e.errno, e.strerror, str(self.path))
+        self.failed.t_fail_s = time.monotonic()
+        fh, self.fh = self.fh, None
+        raw = fh.buffer.raw  # closed first: the buffered bytes (they would not fit) are not
+        for f in (raw, fh):  # tried again by the text layer's close
+            try:
+                f.close()
+            except (OSError, ValueError):
+                pass
+
+    def close(self) -> None:
+        if self.fh is not None:
+            try:
+                self.fh.close()
+            except OSError as e:
+                self.fh = None
+                self._fail(e)
+                raise self.failed from None
+            self.fh = None
 
 
 def write_run_report(world: World, records: dict, frame_summary: dict, control_summary: dict,
-                     cfg, out: Path, views=(), maps=()) -> dict:
+                     cfg, out: Path, views=(), maps=(), run_log: RunLog | None = None) -> dict:
     """``amsipd run --out DIR``: DIR/log.csv, summary.json, fig_tracking.png and fig_shapes.png
     from the daemon's frame records, and the timing summary on stdout; with a camera's images
     also fig_camera.png (``views``: what it saw) and fig_map.png (``maps``: the object map over
     time); with the scene's timed obstacles fig_obstacle.png and the summary's "obstacles" (how
-    the arms responded, :func:`amsipd.offline.truth.obstacle_response`). Returns the summary."""
+    the arms responded, :func:`amsipd.offline.truth.obstacle_response`). Returns the summary.
+
+    ``records`` are the frame records' arrays (:data:`ROW`); with ``run_log`` (the RunLog that
+    wrote DIR/log.csv during the run) the summary is its totals, over every frame, and
+    ``records`` (the records' bounded decimated copy) only make the figures and the obstacle
+    response. A file that cannot be written raises OSError after the summary is printed."""
     from . import figures
     from .truth import obstacle_response
 
@@ -128,23 +264,32 @@ def write_run_report(world: World, records: dict, frame_summary: dict, control_s
     out.mkdir(parents=True, exist_ok=True)
     tr = daemon_trace(world, records["t"], records["q"], records["E"], records["U"], records["S"],
                       records["S_ga"], records["q_target"], records.get("q_best"))
-    write_log(tr, out / "log.csv", world.arm.m, with_q_d=True)
-    summary = summarize(tr, 0, float(tr.t[-1]))
-    across = path_distance_m(world.scene.path.vertices_m, tr.x)
-    seen_S = np.asarray(records["S"], float)
-    summary.update({"path_error_max_m": float(across.max()),
-                    "path_error_rms_m": float(np.sqrt(np.mean(across ** 2))),
-                    "S_seen_min": float(np.min(seen_S)),  # the daemon's own S on its workpiece
-                    "frame": frame_summary, "control": control_summary})
+    if run_log is None:
+        totals = RunTotals(world.scene.path.vertices_m)
+        totals.add(tr, np.asarray(records["S"], float))
+    else:
+        totals = run_log.totals
+    summary = totals.summary()
+    summary.update({"frame": frame_summary, "control": control_summary})
     if world.scene.obstacles:
         cam = getattr(cfg, "camera", None)
         tol = cam.map.cell_m / 2 if cam is not None and cam.calibration is not None else 0.0
         summary["obstacles"] = obstacle_response(world, tr.t, tr.q, tr.q_best, tol)
+    _print_summary(world, cfg, summary, frame_summary, control_summary)
+    if run_log is None:
+        write_log(tr, out / "log.csv", world.arm.m, with_q_d=True)
     write_summary(summary, out / "summary.json")
     written = [figures.fig_tracking(world, tr, out), figures.fig_shapes(world, tr, out),
                figures.fig_camera(list(views), out), figures.fig_map(world, list(maps), out),
                figures.fig_obstacle(world, tr, out)]
-    print(f"run of {cfg.robot_id} ({world.scene.name}), {tr.t[-1]:.1f} s: S of the actual "
+    names = ", ".join(f.name for f in written if f is not None)
+    print(f"  wrote {out}/log.csv, summary.json, {names}")
+    return summary
+
+
+def _print_summary(world: World, cfg, summary: dict, frame_summary: dict,
+                   control_summary: dict) -> None:
+    print(f"run of {cfg.robot_id} ({world.scene.name}), {summary['wall_time_s']:.1f} s: S of the actual "
           f"arm min {summary['S_actual_min']:.3f}, collisions {summary['collisions']}, "
           f"tracking error max {1e3 * summary['tracking_error_max_m']:.2f} mm, across the "
           f"path max {1e3 * summary['path_error_max_m']:.2f} mm rms "
@@ -160,9 +305,6 @@ def write_run_report(world: World, records: dict, frame_summary: dict, control_s
               f"closest {1e3 * ob['imaginary_min_clearance_m']:.1f} mm), the actual arm changes shape "
               f"after {_secs(ob['actual_shape_change_after_s'])} and comes within "
               f"{1e3 * ob['actual_min_clearance_m']:.1f} mm of it")
-    names = ", ".join(f.name for f in written if f is not None)
-    print(f"  wrote {out}/log.csv, summary.json, {names}")
-    return summary
 
 
 def _secs(v) -> str:

@@ -1,4 +1,5 @@
-"""The daemon's exit codes, one place (README, "Failure rules")."""
+"""The daemon's exit codes, one place (README, "Failure rules"). A fault's code wins over
+OUTPUT: a run that lost an output and then faulted exits with the fault's."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import enum
 
 class Exit(enum.IntEnum):
     OK = 0  # a clean stop: --duration reached, SIGTERM or SIGINT
+    OUTPUT = 1  # an output of the run (--out: run.mcap, log.csv, the report) could not be
+    #             written, e.g. a full disk: one line when it stopped; the run went on to its end
+    #             or its stop, the arm unaffected (amsipd.cli.cmd_run decides it)
     CONFIG = 2  # bad configuration: file, --set, or a telemetry endpoint that cannot open
     DRIVER_START = 3  # the driver did not configure or activate
     OPTIMIZER = 4  # the optimizer failed, died or stalled

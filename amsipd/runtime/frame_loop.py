@@ -11,9 +11,6 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-
-import numpy as np
 
 from ..core.index import clearance, evaluate
 from ..core.model import ArmModel, SceneModel
@@ -23,44 +20,13 @@ from .control_loop import ControlLoop
 from .exits import Exit
 from .payloads import FrameView
 from .realtime import sched_fifo, tight_timer_slack
+from .records import FrameRecords
 from .telemetry import TelemetryStage
 from .timing import CycleStats, Metronome
 from .worker import OptimizerWorker
 
 STAGES = ("perception", "optimizer_io", "telemetry")
 log = logging.getLogger("amsipd")
-
-
-@dataclass
-class FrameRecords:
-    """Per-frame records of a run (for ``amsipd run --out``): path time (s), the actual q (rad),
-    its E, U, S, the imaginary arm's S, the q_d the actual arm is pulled towards (rad) and the
-    GA's best at t* (rad)."""
-
-    rows: list = field(default_factory=list)
-    views: list = field(default_factory=list)  # (t_path, image, polylines_px) now and then
-    maps: list = field(default_factory=list)  # (t_path, band grid, known, origin_m, cell_m) now and then
-    every_s: float = 2.0  # how often a camera view and the map are kept (path time s)
-
-    def add(self, t_path, q, idx, res, perceived=None, known=None) -> None:
-        """One frame; ``perceived`` the newest perception result and ``known`` a callable giving
-        the map's known cells, kept every ``every_s`` of path time for the report's figures."""
-        nan = np.full(q.shape, np.nan)
-        self.rows.append((t_path, q.copy(), float(idx.E), float(idx.U), float(idx.S),
-                          float("nan") if res is None else res.S,
-                          q.copy() if res is None else res.q_target.copy(),
-                          nan if res is None or res.q_best is None else res.q_best.copy()))
-        if perceived is not None and perceived.frame is not None and \
-                perceived.frame.image is not None and \
-                (not self.views or t_path - self.views[-1][0] >= self.every_s):
-            self.views.append((t_path, perceived.frame.image, perceived.polylines_px))
-            wp = perceived.workpiece
-            self.maps.append((t_path, wp.grid.copy(), None if known is None else known(),
-                              wp.grid_origin_m, wp.grid_h_m))
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        cols = ("t", "q", "E", "U", "S", "S_ga", "q_target", "q_best")
-        return {c: np.array([r[i] for r in self.rows]) for i, c in enumerate(cols)}
 
 
 class FrameLoop:

@@ -16,12 +16,16 @@ memory left in /dev/shm): the parent sends pickled tuples
     ("log", [(created, levelno, name, message, path, line), ...])
     ("stop",)                          -> ("stats", {stage: [seconds, ...]}, counters)
 
-and the child exits on "stop" or when the parent's end closes (the daemon died).
+and the child exits on "stop" or when the parent's end closes (the daemon died). The child
+sends ("output_failed", path, strerror, errno, t_fail_s) once when its MCAP file stops (a full
+disk, :class:`amsipd.runtime.records.GuardedFile`): the recording ends there, the live view
+goes on, and the daemon logs the one line.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import logging
 import os
 import pickle
@@ -35,20 +39,25 @@ import numpy as np
 log = logging.getLogger("amsipd.viewer")
 MAX_MESSAGE = 4 << 20
 NICE = 10
+TIMES_KEPT = 8192  # per stage, the newest: the timing record is a ring, not a list of every frame
 
 
 def serve(sock: socket.socket) -> int:
     from ..core.world import load_world
     from .foxglove_view import FoxgloveView, viz_frame
+    from .records import GuardedFile
 
     kind, settings = pickle.loads(sock.recv(MAX_MESSAGE))
     assert kind == "start"
+    mcap = None
     try:
         world = load_world(settings["scene"])
+        if settings["mcap_path"] is not None:  # ours, so that a full disk stops it quietly
+            mcap = GuardedFile(settings["mcap_path"])
         view = FoxgloveView(settings["joint_names"], settings["viz"], listen=settings["listen"],
-                            mcap_path=settings["mcap_path"],
-                            mcap_compression=settings["compression"], name=settings["name"],
-                            backlog=settings["backlog"], allow_overwrite=True)
+                            mcap_path=mcap, mcap_compression=settings["compression"],
+                            name=settings["name"], backlog=settings["backlog"],
+                            allow_overwrite=True)
         q = np.zeros(world.arm.n)
         viz_frame(world.arm, world.scene, q, q, q, 0.0, q_target=q, viz=settings["viz"])
     except Exception as e:
@@ -57,10 +66,28 @@ def serve(sock: socket.socket) -> int:
     sock.send(pickle.dumps(("ready", view.port)))
     arm, scene = world.arm, world.scene
     viz, path = settings["viz"], None
-    times: dict[str, list] = {"arrays": [], "build": [], "live": [], "mcap": [], "image": []}
+    times = {k: collections.deque(maxlen=TIMES_KEPT) for k in ("arrays", "build", "live", "mcap",
+                                                               "image")}
     logger = logging.getLogger("amsipd.viewer.lines")
     logger.propagate = False
     logger.addHandler(view.log_queue)
+    told = False  # the daemon was told the MCAP file stopped
+
+    def mcap_stopped() -> bool:
+        """Once the MCAP file failed: its output off the view (no message more goes to it), the
+        daemon told once."""
+        nonlocal told
+        if told or mcap is None or mcap.failure is None:
+            return told
+        view.outputs = [o for o in view.outputs if o.name != "mcap"]
+        e = mcap.failure
+        try:
+            sock.send(pickle.dumps(("output_failed", mcap.path, e.strerror, e.errno, e.t_fail_s)))
+        except OSError:
+            pass  # the daemon is gone
+        told = True
+        return told
+
     try:
         while True:
             data = sock.recv(MAX_MESSAGE)
@@ -95,15 +122,19 @@ def serve(sock: socket.socket) -> int:
                     r = logging.LogRecord(name, levelno, pathname, lineno, message, None, None)
                     r.created = created
                     view.log_queue.emit(r)
+            mcap_stopped()
     finally:
+        view.close()  # the MCAP file finished first: a failure of its last writes is reported
+        if mcap is not None:
+            mcap.close()
+            mcap_stopped()
         c = view.counters
         try:
-            sock.send(pickle.dumps(("stats", times, {
+            sock.send(pickle.dumps(("stats", {k: list(v) for k, v in times.items()}, {
                 "frames": c.frames, "skipped": c.skipped, "images": c.images, "errors": c.errors,
                 "log_lines": c.log_lines, "last_error": c.last_error})))
         except OSError:
             pass
-        view.close()
     return 0
 
 

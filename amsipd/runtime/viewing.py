@@ -13,6 +13,8 @@ and publishes ROS 2 on the daemon's own Zenoh session.
 - Never raising into the daemon: every sink counts its errors and logs at most one line per
   10 s; an exception in this thread ends the stage with an error line, and the arm goes on (the
   viewing is not a safety function, so the supervisor does not stop the arm for it: README).
+  The MCAP file on a full disk stops with one line (the viewer process says so once, this thread
+  logs it, ``output_failures`` keeps it: the run exits 1 at its end); the live view goes on.
 - Timing: ``stats[stage]`` per call in the daemon: ``payloads`` (the JSON payloads, stamped as
   the Zenoh telemetry stamps them), ``send`` (pickle and send a frame), ``jpeg`` (downscale and
   encode the camera's frame), ``ros2`` (CDR, attachment, put); ``child_times[stage]`` in the
@@ -40,6 +42,7 @@ from ..schema.daemon import DaemonConfig
 from .foxglove_view import LogQueue, encode_jpeg, viz_frame, viz_scene
 from .payloads import FrameView
 from .realtime import sched_fifo
+from .records import output_stopped
 from .telemetry import Stamper
 from .timing import CycleStats
 
@@ -73,6 +76,7 @@ class ViewingStage:
         self.child_times: dict[str, list] = {}
         self.child_counters: dict = {}
         self.send_dropped = 0
+        self.output_failures: list[str] = []  # the line of each output that stopped (run.mcap)
         self.ros2 = None
         self._view = None
         self._wake = threading.Event()
@@ -172,6 +176,7 @@ class ViewingStage:
                 if view is not None:
                     self.taken += 1
                     self.step(view)
+                self._from_child()
         except Exception as e:  # the viewing ends; the arm goes on
             self.error = f"{type(e).__name__}: {e}"
             log.error("viewing stopped: %s (the arm goes on; Foxglove, MCAP and ROS 2 are "
@@ -225,6 +230,26 @@ class ViewingStage:
             self.sock.close()
             self.sock = None
 
+    def _from_child(self) -> None:
+        """What the viewer process said (never waits): an output that stopped."""
+        while self.sock is not None:
+            try:
+                data = self.sock.recv(1 << 16)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return  # gone: the next _send says so
+            if not data:
+                return
+            self._child_message(pickle.loads(data))
+
+    def _child_message(self, msg) -> None:
+        if msg[0] == "output_failed":
+            path, strerror, errno_, t_fail_s = msg[1:5]
+            line = output_stopped(path, OSError(errno_, strerror), "the MCAP recording", t_fail_s)
+            self.output_failures.append(line)
+            log.error("%s", line)
+
     def _refresh_scene(self, v: FrameView) -> None:
         """A new workpiece or path is redrawn, at most every SCENE_REFRESH_S (an object map
         changes with every frame; drawing its bands takes milliseconds)."""
@@ -266,6 +291,7 @@ class ViewingStage:
                     if msg[0] == "stats":
                         self.child_times, self.child_counters = msg[1], msg[2]
                         break
+                    self._child_message(msg)
             except (OSError, socket.timeout, pickle.UnpicklingError) as e:
                 log.warning("viewing: the viewer process did not report: %s", e)
             finally:

@@ -308,11 +308,12 @@ class SimArm(ArmDriver):
         log.error("output stopped: %s: %s at monotonic %.6f s: the command_log ends there, the arm "
                   "goes on (the driver's in-memory record keeps the newest %d commands)",
                   self._log_path, e.strerror or e, t, COMMANDS_KEPT)
-        if fh is not None:
-            try:
-                fh.close()
-            except OSError:
-                pass  # the same failure, its unwritten line dropped
+        if fh is not None:  # the raw file closed first: its unwritten line is not tried again
+            for f in (fh.buffer.raw, fh):
+                try:
+                    f.close()
+                except (OSError, ValueError):
+                    pass
 
     def _brake(self) -> None:
         """Command and velocity zero at once (the brakes)."""

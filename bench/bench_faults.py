@@ -6,7 +6,8 @@ and what followed measured from outside.
 
 Kinds: optimizer SIGKILL, optimizer SIGSTOP (2 s), optimizer exception, a camera that hangs in
 grab(), a driver that stops answering, SIGTERM to the PID, SIGTERM to the group, SIGINT to the
-group, SIGKILL of the daemon. Times on the system's monotonic clock, shared by all processes:
+group, SIGKILL of the daemon; a full disk under --out (faults_disk.py: its own trial and
+criteria). Times on the system's monotonic clock, shared by all processes:
 the fault (when the bench acted, or the injection's own log line), its detection (the daemon's
 "(detected at monotonic T s)" line), the first zero command after it (the simulated arm's command
 log), the exit (waitpid). Left behind: child processes alive 0.5 s after the exit, /dev/shm
@@ -42,6 +43,7 @@ import numpy as np
 
 import faults_camera
 import faults_can
+import faults_disk
 from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, first_stop,
                       free_port, notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -74,7 +76,7 @@ KINDS = {
 # Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
 # rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
 # them all alike.
-PLUGINS: list[dict] = [faults_camera.KINDS, faults_can.KINDS]
+PLUGINS: list[dict] = [faults_camera.KINDS, faults_can.KINDS, faults_disk.KINDS]
 for _plugin in PLUGINS:
     KINDS.update(_plugin)
 
@@ -190,15 +192,22 @@ def verdict(r: dict) -> list[str]:
         if r["left_processes"] or r["left_shm"]:
             bad.append(f"left {r['left_processes']} {r['left_shm']}")
         return bad
+    rides = "arm_went_on" in r  # a fault the arm rides through (faults_disk): no stop for it
     if r["kind"] != "SIGKILL of the daemon":
         if r["expected_code"] != 0 and not (r["fault_to_detection_s"] is not None
                                             and r["fault_to_detection_s"] <= 0.5):
             bad.append(f"detection {r['fault_to_detection_s']}")
         z = r["detection_to_zero_s"]
-        if KINDS.get(r["kind"], {}).get("zero") != "gone" and (z is None or z > CYCLE_S + SLACK_S):
+        if not rides and KINDS.get(r["kind"], {}).get("zero") != "gone" and \
+                (z is None or z > CYCLE_S + SLACK_S):
             bad.append(f"zero command {z}")
+    if rides and not r["arm_went_on"]:
+        bad.append("the arm stopped before the end")
+    many = {k: n for k, n in r.get("output_lines", {}).items() if n > 1}
+    if many:  # one line per output that stops
+        bad.append(f"lines {many}")
     e = r["fault_to_exit_s"]
-    if e is None or e > 1.0 + (r["fault_to_detection_s"] or 0.0):
+    if not rides and (e is None or e > 1.0 + (r["fault_to_detection_s"] or 0.0)):
         bad.append(f"exit after {e}")
     if r["left_processes"] or r["left_shm"]:
         bad.append(f"left {r['left_processes']} {r['left_shm']}")

@@ -311,10 +311,11 @@ def cmd_record(args) -> int:
     from .clients.record import record
 
     outs = [Path(o) for o in args.out]
+    failures: list[str] = []
     n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
-               zid=args.zid, compression=args.compression)
+               zid=args.zid, compression=args.compression, failures=failures)
     print(f"recorded {n} samples to {', '.join(map(str, outs))}")
-    return 0
+    return 1 if failures else 0  # a file that stopped (a full disk) said so in its one line
 
 
 def cmd_show_config(args) -> int:

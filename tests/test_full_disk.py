@@ -1,7 +1,7 @@
 """Issue 22, item 7: a full disk under a run's outputs. Each output that stops (the run's MCAP
-file, the report's log.csv, the simulated arm's command_log) says so in one line when its first
-write fails and writes no more; the arm and the loops go on; the run ends at its --duration or
-its stop and then exits 1 (README, exit codes).
+file, the report's log.csv, the simulated arm's command_log, ``amsipd record``'s JSON lines and
+MCAP files) says so in one line when its first write fails and writes no more; the arm and the
+loops go on; the run ends at its --duration or its stop and then exits 1 (README, exit codes).
 
 The disk is an injected writer (:class:`FullDisk`: ENOSPC once N bytes are written, a short
 write first, as a real file system does); one test mounts a real 512 kB tmpfs and skips where
@@ -171,7 +171,7 @@ def test_the_daemon_with_a_full_command_log_runs_to_its_end(tmp_path, monkeypatc
     monkeypatch.setattr(builtins, "open", disks.open)
     caplog.set_level(logging.INFO)
     sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0",
-            "supervisor.optimizer_s=2.0",  # not this test's: the machine is shared
+            "supervisor.optimizer_s=2.0", "supervisor.camera_s=2.0",  # a shared machine's stalls
             f"driver.config.command_log={tmp_path / 'commands.csv'}"]
     cfg = load_daemon_config(CONFIG, sets)
     d = Service(cfg, CONFIG, sets, duration_s=3.0, install_signals=False,
@@ -197,7 +197,8 @@ def test_a_full_log_csv_is_one_line_the_run_goes_on_and_exits_1(tmp_path, monkey
     out = tmp_path / "run"
     code = main(["run", "--config", str(CONFIG), "--duration", "4", "--out", str(out),
                  "--set", "telemetry.enabled=false", "--set", "optimizer.isolation=thread",
-                 "--set", "realtime.sched_fifo_priority=0", "--set", "supervisor.optimizer_s=2.0"])
+                 "--set", "realtime.sched_fifo_priority=0", "--set", "supervisor.optimizer_s=2.0",
+                 "--set", "supervisor.camera_s=2.0"])  # a shared machine's stalls are not this test's
     assert code == 1
     lines = lines_about(caplog, "log.csv")
     assert len(lines) == 1 and ENOSPC_TEXT in lines[0], lines
@@ -274,6 +275,33 @@ def test_a_full_mcap_is_one_message_and_no_sdk_error_lines(tmp_path, monkeypatch
     assert len(failed) == 1, got[:-1]
     assert failed[0][1].endswith("run.mcap") and ENOSPC_TEXT in failed[0][2]
     assert disk.tries_after == 0
+    sdk = [r.getMessage() for r in caplog.records if r.name.startswith("foxglove")]
+    assert not sdk, sdk[:3]
+
+
+# --------------------------------------------------------------------------- amsipd record
+def test_a_full_disk_under_amsipd_record_is_one_line_per_file(tmp_path, monkeypatch, caplog):
+    """``amsipd record --out r.jsonl --out r.mcap`` on a full disk: each file stops with one
+    line (the other goes on) and writes no more; no SDK error line."""
+    pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
+    from amsipd.clients.record import JsonlSink, McapSink
+
+    disks = Disks(r_jsonl=3000, r_mcap=3000)
+    monkeypatch.setattr(builtins, "open", disks.open)
+    sinks = [JsonlSink(tmp_path / "r.jsonl"), McapSink(tmp_path / "r.mcap", "none")]
+    for k in range(3000):
+        for sk in sinks:
+            sk.write("amsip/x/state", 1.0 + 0.03 * k, {"t": 0.03 * k, "q": [0.1] * 4, "pad": "x" * 200})
+        if k % 50 == 0:
+            for sk in sinks:
+                sk.flush()
+    for sk in sinks:
+        sk.close()
+    for name, sk in zip(("r.jsonl", "r.mcap"), sinks):
+        disk = disks.disks[name]
+        assert disk.failed_at is not None and disk.tries_after == 0, name
+        lines = lines_about(caplog, name)
+        assert len(lines) == 1 and ENOSPC_TEXT in lines[0] and sk.failed == lines[0], lines
     sdk = [r.getMessage() for r in caplog.records if r.name.startswith("foxglove")]
     assert not sdk, sdk[:3]
 

@@ -157,8 +157,8 @@ def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
     result = {}
     argv = ["run", "--config", str(CONFIG), "--duration", "6", "--out", str(out),
             "--set", "telemetry.enabled=false", "--set", "optimizer.isolation=thread",
-            "--set", "realtime.sched_fifo_priority=0",
-            "--set", "supervisor.optimizer_s=2.0"]  # not this test's: the machine is shared
+            "--set", "realtime.sched_fifo_priority=0",  # and a shared machine's stalls are not
+            "--set", "supervisor.optimizer_s=2.0", "--set", "supervisor.camera_s=2.0"]  # this test's
     t = threading.Thread(target=lambda: result.setdefault("code", main(argv)), daemon=True)
     t.start()
     seen = 0

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import AmsipError
+from ..runtime.records import GuardedFile, close_dropping, output_stopped
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import topic_of
 from .session import Follower, Rates, alive_of, query_config, subscription, until_stopped
@@ -27,22 +28,46 @@ from .session import Follower, Rates, alive_of, query_config, subscription, unti
 log = logging.getLogger("amsipd.record")
 
 
+GOES_ON = "the other outputs go on and amsipd record exits 1 at its end"
+
+
 class JsonlSink:
-    """``{"key", "received_t", "payload"}`` per line."""
+    """``{"key", "received_t", "payload"}`` per line. A write that fails (a full disk) stops
+    this file with one line (``failed``); the recording goes on in the others."""
 
     def __init__(self, out: Path):
         self.out = out
         self.fh = open(out, "w", encoding="utf-8")
+        self.failed: str | None = None
 
     def write(self, k: str, rt: float, payload: dict) -> None:
-        self.fh.write(json.dumps({"key": k, "received_t": rt, "payload": payload},
-                                 separators=(",", ":")) + "\n")
+        if self.fh is not None:
+            self._do(self.fh.write, json.dumps({"key": k, "received_t": rt, "payload": payload},
+                                               separators=(",", ":")) + "\n")
 
     def flush(self) -> None:
-        self.fh.flush()
+        if self.fh is not None:
+            self._do(self.fh.flush)
 
     def close(self) -> None:
-        self.fh.close()
+        if self.fh is not None:
+            fh, self.fh = self.fh, None
+            try:
+                fh.close()
+            except OSError as e:
+                self._stop(e, fh)
+
+    def _do(self, fn, *a) -> None:
+        try:
+            fn(*a)
+        except OSError as e:
+            fh, self.fh = self.fh, None
+            self._stop(e, fh)
+
+    def _stop(self, e: OSError, fh) -> None:
+        self.failed = output_stopped(self.out, e, "the JSON lines recording", goes_on=GOES_ON)
+        log.error("%s", self.failed)
+        close_dropping(fh)
 
 
 class McapSink:
@@ -56,14 +81,18 @@ class McapSink:
         self.world = None
         self.q_target = None
         self.frames = 0
+        self.failed: str | None = None  # the file stopped (a full disk): one line, no more writes
+        self.file = None
         self.open_view(None)
 
     def open_view(self, world) -> None:
         from ..runtime.foxglove_view import FoxgloveView, viz_scene
 
         if world is None:
-            # JSON channels first; the scene and joints once the configuration is known
-            self.view = FoxgloveView([], _placeholder_scene(), listen=None, mcap_path=str(self.out),
+            # JSON channels first; the scene and joints once the configuration is known; the file
+            # is ours (GuardedFile), so that a full disk stops it with one line, not one a message
+            self.file = GuardedFile(self.out)
+            self.view = FoxgloveView([], _placeholder_scene(), listen=None, mcap_path=self.file,
                                      mcap_compression=self.compression, allow_overwrite=True)
             return
         self.world = world
@@ -71,8 +100,19 @@ class McapSink:
         self.view.set_scene(viz_scene(world.scene))
 
     def write(self, k: str, rt: float, payload: dict) -> None:
-        if alive_of(k) is not None:
+        if alive_of(k) is not None or self.failed is not None:
             return
+        self._write(k, rt, payload)
+        self._check()
+
+    def _check(self) -> None:
+        e = self.file.failure
+        if e is not None and self.failed is None:
+            self.view.outputs = []  # nothing more goes to the file
+            self.failed = output_stopped(self.out, e, "the MCAP recording", e.t_fail_s, GOES_ON)
+            log.error("%s", self.failed)
+
+    def _write(self, k: str, rt: float, payload: dict) -> None:
         topic = topic_of(k)[1]
         now = int(round(rt * 1e9))
         if topic == "optimizer" and isinstance(payload.get("q_target"), list):
@@ -107,6 +147,8 @@ class McapSink:
 
     def close(self) -> None:
         self.view.close()
+        self.file.close()
+        self._check()
 
 
 def _placeholder_scene():
@@ -129,7 +171,7 @@ def _world_of(session, robot: str, zid: str):
 def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetry.jsonl"),
            duration_s: float | None = None, stop_event: threading.Event | None = None, *,
            mode: str = "client", progress: TextIO | None = None, zid: str | None = None,
-           compression: str = "lz4") -> int:
+           compression: str = "lz4", failures: list | None = None) -> int:
     """Write the samples of one daemon per robot under ``amsip/<robot>/**`` (and its liveliness
     changes, payload ``{"alive": bool}``) to ``out`` as JSON lines ``{"key", "received_t",
     "payload"}`` until ``duration_s`` passes, ``stop_event`` is set or Ctrl-C; returns the number
@@ -139,7 +181,8 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
     that is a terminal.
 
     ``out`` is a path or a list of paths: one ending in ``.mcap`` gets MCAP (``compression``
-    "lz4" or "none"), any other JSON lines; each gets every sample."""
+    "lz4" or "none"), any other JSON lines; each gets every sample. A file that stops (a full
+    disk) is one line; the others go on; its line is appended to ``failures``."""
     outs = [Path(o) for o in (out if isinstance(out, (list, tuple)) else [out])]
     out = outs[0]
     progress = sys.stderr if progress is None else progress
@@ -210,6 +253,8 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
     finally:
         for sk in sinks:
             sk.close()
+        if failures is not None:
+            failures += [sk.failed for sk in sinks if sk.failed is not None]
         if show:
             progress.write(f"\rrecorded {n} samples to {out}\x1b[K\n")
         if follow.note():

@@ -44,14 +44,17 @@ def close_dropping(fh) -> None:
             pass
 
 
-def output_stopped(path, err: OSError, what: str, t_fail_s: float | None = None) -> str:
+RUN_GOES_ON = "the arm goes on and the run exits 1 at its end"
+
+
+def output_stopped(path, err: OSError, what: str, t_fail_s: float | None = None,
+                   goes_on: str = RUN_GOES_ON) -> str:
     """The line an output that stops logs, once: the file, the reason, when the write failed
     and when it was noticed (monotonic s), what ends and what goes on."""
     now = time.monotonic()
     t = now if t_fail_s is None else t_fail_s
     return (f"output stopped: {path}: {err.strerror or err} (errno {err.errno}) at monotonic "
-            f"{t:.6f} s: {what} ends there; the arm goes on and the run exits 1 at its end "
-            f"(detected at monotonic {now:.6f} s)")
+            f"{t:.6f} s: {what} ends there; {goes_on} (detected at monotonic {now:.6f} s)")
 
 
 class FrameRecords:
@@ -90,6 +93,7 @@ class FrameRecords:
         self.pending_max, self.write_every_s = pending_max, write_every_s
         self._wake = threading.Event()
         self._closing = False
+        self._told_dropped = False
         self._thread: threading.Thread | None = None
         if sink is not None:
             self._thread = threading.Thread(target=self._run, name="records", daemon=True)
@@ -166,6 +170,11 @@ class FrameRecords:
                 batch.append(self._pending.popleft())
             if batch:
                 self._feed(batch)
+            if self.dropped and not self._told_dropped:
+                self._told_dropped = True
+                log.warning("report: the frame records' writer fell %d rows behind: rows are "
+                            "dropped from log.csv and the summary (counted: %d so far)",
+                            self.pending_max, self.dropped)
             if closing and not self._pending:
                 break
         try:

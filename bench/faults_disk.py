@@ -1,7 +1,8 @@
 """The fault bench's "a full disk" (issue 22, item 7), a kind with its own trial (bench_faults.py
 imports :data:`KINDS`): ``amsipd run --out DIR`` with DIR on a real tmpfs of 256 kB to 1 MB (the
 size drawn per trial) that the run's MCAP file and log.csv fill within seconds, the daemon in its
-own process group as systemd runs it, ``--duration 15``.
+own process group as systemd runs it, ``--duration 15``, the supervisor's optimizer and camera
+bounds at 2 s (:data:`SHARED_MACHINE`).
 
 The fault is the first failed write (the earliest "at monotonic T s" of the daemon's
 "output stopped" lines; the bench also watches the file system's free blocks every 5 ms,
@@ -35,6 +36,10 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 DURATION_S = 15.0
 SIZES_KB = (256, 512, 768, 1024)
+# this kind is about the disk: on this shared 2-core machine the other sessions' load stalled the
+# optimizer past the shipped 0.3 s (exit 4 in a first run's trial), and 15 s runs meet more of it
+SHARED_MACHINE = ("supervisor.optimizer_s=2.0", "supervisor.camera_s=2.0")
+READY_S = 300.0  # a cold numba cache compiles before READY, slower under load
 FAILED = re.compile(r"output stopped: .* at monotonic ([0-9.]+) s")
 DETECTED = re.compile(r"output stopped: .*\(detected at monotonic ([0-9.]+) s\)")
 
@@ -86,7 +91,8 @@ def trial(kind: str, rng: random.Random) -> dict:
             return {"kind": kind, "error": f"cannot mount a tmpfs ({why}): this kind needs root"}
         sock = notify_socket(tmp / "notify")
         log, err_file = tmp / "commands.csv", tmp / "stderr.txt"
-        sets = [f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", f"driver.config.command_log={log}"]
+        sets = [f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", f"driver.config.command_log={log}",
+                *SHARED_MACHINE]
         env = dict(os.environ, NOTIFY_SOCKET=str(tmp / "notify"), PYTHONUNBUFFERED="1")
         shm_before = shm_names()
         watch_stop, full = threading.Event(), {}
@@ -99,7 +105,7 @@ def trial(kind: str, rng: random.Random) -> dict:
             proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err, cwd=ROOT,
                                     start_new_session=True)
         try:
-            t_ready = wait_ready(sock, proc, 120)
+            t_ready = wait_ready(sock, proc, READY_S)
             if t_ready is None:
                 return {"kind": kind, "error": "no READY", "stderr": err_file.read_text()[-2000:]}
             kids = children_of(proc.pid)

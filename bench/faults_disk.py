@@ -40,7 +40,7 @@ SIZES_KB = (256, 512, 768, 1024)
 # optimizer past the shipped 0.3 s (exit 4 in a first run's trial), and 15 s runs meet more of it
 SHARED_MACHINE = ("supervisor.optimizer_s=2.0", "supervisor.camera_s=2.0")
 READY_S = 300.0  # a cold numba cache compiles before READY, slower under load
-FAILED = re.compile(r"output stopped: .* at monotonic ([0-9.]+) s")
+FAILED = re.compile(r"output stopped: .*? at monotonic ([0-9.]+) s: ")  # the failed write's time
 DETECTED = re.compile(r"output stopped: .*\(detected at monotonic ([0-9.]+) s\)")
 
 

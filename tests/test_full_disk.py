@@ -335,7 +335,8 @@ def test_amsipd_run_out_on_a_small_tmpfs(tmpfs):
     cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG), "--duration", "20",
            "--out", str(out), "--set", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]",
            "--set", "realtime.sched_fifo_priority=0",
-           "--set", "supervisor.optimizer_s=2.0", "--set", "supervisor.camera_s=2.0",  # a shared machine
+           "--set", "supervisor.optimizer_s=2.0", "--set", "supervisor.camera_s=2.0",  # a shared
+           "--set", "supervisor.telemetry_s=2.0",  # machine's stalls (exit 4, 6, 7) are not this test's
            "--set", f"driver.config.command_log={tmpfs / 'commands.csv'}"]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("NOTIFY_SOCKET", None)

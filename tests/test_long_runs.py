@@ -112,38 +112,41 @@ def test_frame_records_stay_bounded_over_a_long_run():
     assert rec.views[0][0] == 0.0 and rec.views[-1][0] > 0.9 * 99_999 / 33
 
 
-class SlowSink:
-    """A report sink whose every batch takes 0.3 s (a slow disk)."""
+class StuckSink:
+    """A report sink whose batches wait until the test lets them go (a disk that hangs)."""
 
     def __init__(self):
+        self.release = threading.Event()
         self.rows = 0
         self.closed = False
+        self.caller = threading.current_thread()  # the test's: the frame loop's stand-in
 
     def add(self, rows):
-        time.sleep(0.3)
+        assert threading.current_thread() is not self.caller, "the frame loop called the sink"
+        self.release.wait(30.0)
         self.rows += len(rows)
 
     def close(self):
         self.closed = True
 
 
-def test_a_slow_sink_never_holds_up_the_frame_loop():
-    """The frame loop's add() is a slot write even when the sink is slow; rows that find the
-    queue full are dropped and counted, never waited for."""
+def test_a_stuck_sink_never_holds_up_the_frame_loop():
+    """The frame loop's add() is a queue append even while the sink hangs: 3,000 frames go in
+    with the sink stuck in its first batch; rows that find the queue full are dropped and
+    counted, never waited for; the rest reach the sink once it is let go."""
     from amsipd.runtime.records import FrameRecords
 
-    sink = SlowSink()
-    rec = FrameRecords(sink, pending_max=500)
-    worst = 0.0
+    sink = StuckSink()
+    rec = FrameRecords(sink, pending_max=500, write_every_s=0.01)
     for k in range(3000):
         t, q, idx, res, p = fake_frame(k, k / 33.0, image=False)
-        t0 = time.perf_counter()
         rec.add(t, q, idx, res, p)
-        worst = max(worst, time.perf_counter() - t0)
+    assert sink.rows == 0 and not sink.release.is_set()  # all 3,000 in while the sink hung
+    sink.release.set()
     rec.close()
     assert sink.closed and rec.error is None
     assert sink.rows + rec.dropped == 3000 and rec.dropped > 0
-    assert worst < 0.05, f"add() took {1e3 * worst:.1f} ms"  # far from the sink's 300 ms
+    assert sink.rows <= 2 * 500  # the batch it hung in and the queue, no more
 
 
 def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):

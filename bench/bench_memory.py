@@ -59,7 +59,8 @@ def role(pid: int) -> str:
     except OSError:
         return f"pid {pid}"
     text = " ".join(c.decode(errors="replace") for c in cmd)
-    for module, name in (("optimizer_process", "optimizer"), ("viewer_process", "viewer")):
+    for module, name in (("optimizer_process", "optimizer"), ("viewer_process", "viewer"),
+                         ("control_process", "control")):
         if module in text:
             return name
     return text[:40]

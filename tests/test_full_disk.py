@@ -171,6 +171,7 @@ def test_the_daemon_with_a_full_command_log_runs_to_its_end(tmp_path, monkeypatc
     monkeypatch.setattr(builtins, "open", disks.open)
     caplog.set_level(logging.INFO)
     sets = ["optimizer.isolation=thread", "realtime.sched_fifo_priority=0",
+            "loop.control_isolation=thread",  # the driver (and its command_log) in this process
             "supervisor.optimizer_s=2.0", "supervisor.camera_s=2.0",  # a shared machine's stalls
             f"driver.config.command_log={tmp_path / 'commands.csv'}"]
     cfg = load_daemon_config(CONFIG, sets)
@@ -197,7 +198,8 @@ def test_a_full_log_csv_is_one_line_the_run_goes_on_and_exits_1(tmp_path, monkey
     out = tmp_path / "run"
     code = main(["run", "--config", str(CONFIG), "--duration", "4", "--out", str(out),
                  "--set", "telemetry.enabled=false", "--set", "optimizer.isolation=thread",
-                 "--set", "realtime.sched_fifo_priority=0", "--set", "supervisor.optimizer_s=2.0",
+                 "--set", "realtime.sched_fifo_priority=0", "--set", "loop.control_isolation=thread",
+                 "--set", "supervisor.optimizer_s=2.0",
                  "--set", "supervisor.camera_s=2.0"])  # a shared machine's stalls are not this test's
     assert code == 1
     lines = lines_about(caplog, "log.csv")

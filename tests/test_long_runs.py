@@ -160,8 +160,9 @@ def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
     result = {}
     argv = ["run", "--config", str(CONFIG), "--duration", "6", "--out", str(out),
             "--set", "telemetry.enabled=false", "--set", "optimizer.isolation=thread",
-            "--set", "realtime.sched_fifo_priority=0",  # and a shared machine's stalls are not
-            "--set", "supervisor.optimizer_s=2.0", "--set", "supervisor.camera_s=2.0"]  # this test's
+            "--set", "realtime.sched_fifo_priority=0", "--set", "loop.control_isolation=thread",
+            # and a shared machine's stalls are not this test's:
+            "--set", "supervisor.optimizer_s=2.0", "--set", "supervisor.camera_s=2.0"]
     t = threading.Thread(target=lambda: result.setdefault("code", main(argv)), daemon=True)
     t.start()
     seen = 0

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hal import HalError
+from hal.text import escape, log_to_stderr
 
 from .errors import AmsipError, ConfigError
 
@@ -201,11 +201,10 @@ def cmd_simulate(args) -> int:
 
 
 def setup_logging(level: str = "INFO") -> None:
-    """Log to stderr, one line per event; journald adds its own timestamps."""
-    fmt = "%(levelname)s %(name)s: %(message)s" if os.environ.get("JOURNAL_STREAM") else \
-        "%(asctime)s %(levelname)s %(name)s: %(message)s"
-    logging.basicConfig(stream=sys.stderr, level=getattr(logging, level.upper(), logging.INFO),
-                        format=fmt)
+    """Log to stderr, one line per event (journald adds its own timestamps), every record's
+    control characters escaped (:class:`hal.text.OneLineFormatter`): nothing a record carries,
+    a client's text included, can start a line that looks like one of ours."""
+    log_to_stderr(level)
 
 
 def cmd_run(args) -> int:
@@ -433,15 +432,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return args.func(args)
-    except ConfigError as e:
+    except ConfigError as e:  # a problem line may quote a value or a name from outside
         for line in e.problems:
-            print(line, file=sys.stderr)
+            print(escape(line), file=sys.stderr)
         return EXIT_USAGE
     except (AmsipError, HalError) as e:
-        print(f"amsipd: {e}", file=sys.stderr)
+        print(escape(f"amsipd: {e}"), file=sys.stderr)
         return 1
     except OSError as e:  # an output that cannot be written (disk full, a file vanished)
-        print(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}", file=sys.stderr)
+        print(escape(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}"),
+              file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

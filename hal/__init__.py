@@ -1,6 +1,8 @@
 """The hardware abstraction: the arm description a driver is given, the arm and camera driver
 contracts, joint-state and frame snapshots, the HAL's own faults and the driver registry
-(entry-point group ``amsipd.drivers``).
+(entry-point group ``amsipd.drivers``); what every layer needs against hostile input: foreign
+text made fit for one log line (:mod:`hal.text`) and an image's size read from its header
+before it is decoded (:mod:`hal.image_size`).
 
 Standard library and numpy only: a driver package depends on this and on nothing of amsipd's.
 """
@@ -28,12 +30,15 @@ from .faults import (
     LimitFault,
     NotActiveError,
 )
+from .image_size import MAX_FILE_BYTES, MAX_PIXELS, ImageHeader, ImageRefused, check_image_file, read_header
 from .registry import GROUP, available, load_driver
+from .text import OneLineFormatter, foreign, log_to_stderr
 
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
     "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "Clocked", "JointState", "Lifecycle",
     "Placeable", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
-    "load_driver",
+    "load_driver", "MAX_FILE_BYTES", "MAX_PIXELS", "ImageHeader", "ImageRefused", "check_image_file",
+    "read_header", "OneLineFormatter", "foreign", "log_to_stderr",
 ]

@@ -13,17 +13,25 @@ channels of :mod:`amsipd.schema.viz`, logged from one call the frame loop makes 
 - A slow viewer loses data, not the daemon's time: each client has a bounded queue
   (``backlog``) from which the oldest data message is dropped when it is full.
 - The MCAP writer uses lz4 chunks or none (zstd chunk writes stalled up to 3 ms).
+- What a client sends is foreign: foxglove-sdk logs each bad message with its text. While a
+  server runs, :data:`CLIENT_ERRORS` (a filter on the SDK's WebSocket loggers) escapes and cuts
+  that text and lets through at most one line per client per ``CLIENT_ERROR_INTERVAL_S``, with
+  the count; what it held back is reported in one line per interval (:meth:`ClientErrors.flush`).
 """
 
 from __future__ import annotations
 
 import collections
 import logging
+import re
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
+
+from hal.text import foreign
 
 from ..errors import AmsipError, ConfigError
 from ..schema import viz as V
@@ -35,6 +43,12 @@ log = logging.getLogger("amsipd.foxglove")
 DEFAULT_LISTEN = "127.0.0.1:8765"
 MCAP_COMPRESSIONS = ("lz4", "none")
 ERROR_LOG_INTERVAL_S = 10.0
+CLIENT_ERROR_INTERVAL_S = 10.0  # at most one line per client per interval about its messages
+# the loggers foxglove-sdk (0.30, through pyo3-log) logs its WebSocket clients' doings on
+SDK_WEBSOCKET_LOGGERS = ("foxglove.websocket.server", "foxglove.websocket.connected_client",
+                         "foxglove.websocket.connected_client.poller",
+                         "foxglove.websocket.connected_client.send_lossy",
+                         "foxglove.websocket.advertise")
 
 
 # -- geometry (numpy, no Foxglove types) ---------------------------------------------------------
@@ -384,6 +398,97 @@ class LogQueue(logging.Handler):
         self.records.append(record)
 
 
+_CLIENT = re.compile(r"(?<![\w.:])(\d{1,3}(?:\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]):\d{1,5}(?![\w.])")
+
+
+class _Client:
+    __slots__ = ("total", "held", "line_t")
+
+    def __init__(self):
+        self.total = self.held = 0
+        self.line_t = -float("inf")
+
+
+class ClientErrors(logging.Filter):
+    """What foxglove-sdk logs about its clients' messages (WARNING and above on its WebSocket
+    loggers), made safe: the text (which carries what the client sent) escaped and cut
+    (:func:`hal.text.foreign`), and at most one line per client (its address in the text; one
+    bucket for lines that name none) per ``interval_s``, carrying the client's count; at most
+    ``max_lines`` such lines per interval for all clients together. What is held back is counted
+    and reported by :meth:`flush` in one line. Records below WARNING pass untouched (the
+    formatter still escapes them). Thread-safe: the SDK logs from its own threads."""
+
+    def __init__(self, interval_s: float = CLIENT_ERROR_INTERVAL_S, max_lines: int = 10,
+                 max_clients: int = 1024, clock=time.monotonic):
+        super().__init__()
+        self.interval_s, self.max_lines, self.max_clients = interval_s, max_lines, max_clients
+        self.clock = clock
+        self.lock = threading.Lock()
+        self.clients: dict[str, _Client] = {}
+        self.total = 0
+        self._window_t = -float("inf")
+        self._window_lines = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno < logging.WARNING:
+            return True
+        try:
+            text = record.getMessage()
+        except Exception:  # a record whose arguments do not fit its format: still one line
+            text = f"{record.msg!r} % {record.args!r}"
+        m = _CLIENT.search(text)
+        who = m.group(0) if m else "a client"
+        now = self.clock()
+        with self.lock:
+            self.total += 1
+            c = self.clients.get(who)
+            if c is None:
+                if len(self.clients) >= self.max_clients:
+                    who = "other clients"
+                c = self.clients.setdefault(who, _Client())
+            c.total += 1
+            if now - self._window_t >= self.interval_s:
+                self._window_t, self._window_lines = now, 0
+            if now - c.line_t < self.interval_s or self._window_lines >= self.max_lines:
+                c.held += 1
+                return False
+            since, c.held, c.line_t = c.held + 1, 0, now
+            self._window_lines += 1
+            total = c.total
+        record.msg = "%s (client %s: %d bad message(s) since its last line, %d in all; at most one line per %g s)"
+        record.args = (foreign(text, 300), who, since, total, self.interval_s)
+        return True
+
+    def flush(self, force: bool = False) -> None:
+        """One line for the messages held back from clients whose interval is over (every
+        client with ``force``), and forget clients that said nothing for an interval."""
+        now = self.clock()
+        held = []
+        with self.lock:
+            for who, c in list(self.clients.items()):
+                if now - c.line_t < self.interval_s and not force:
+                    continue
+                if c.held:
+                    held.append((who, c.held, c.total))
+                    c.held, c.line_t = 0, now
+                else:
+                    del self.clients[who]
+        if held:
+            held.sort(key=lambda h: -h[1])
+            shown = "; ".join(f"{w}: {n} ({t} in all)" for w, n, t in held[:5])
+            more = f"; and {len(held) - 5} more clients" if len(held) > 5 else ""
+            log.warning("foxglove: bad client messages not logged (at most one line per client "
+                        "per %g s): %s%s", self.interval_s, shown, more)
+
+    def install(self) -> None:
+        """Put the filter on the SDK's WebSocket loggers (idempotent)."""
+        for name in SDK_WEBSOCKET_LOGGERS:
+            logging.getLogger(name).addFilter(self)
+
+
+CLIENT_ERRORS = ClientErrors()  # one per process: the SDK's loggers are the process's
+
+
 _LEVELS = {logging.DEBUG: "Debug", logging.INFO: "Info", logging.WARNING: "Warning",
            logging.ERROR: "Error", logging.CRITICAL: "Fatal"}
 
@@ -461,6 +566,7 @@ class FoxgloveView:
         self.counters = ViewCounters()
         self.log_queue = LogQueue()
         self._last_error_log = -float("inf")
+        self._next_flush = 0.0
         self._static_due = True
         self._static: tuple = (None, [])
         self.closed = False
@@ -475,6 +581,7 @@ class FoxgloveView:
                 self.outputs.append(out)
             if hostport is not None:
                 out = _Output("live")
+                CLIENT_ERRORS.install()  # before a client can connect
                 self.server = foxglove.start_server(name=name, host=hostport[0], port=hostport[1],
                                                     context=out.context,
                                                     message_backlog_size=int(backlog))
@@ -514,6 +621,7 @@ class FoxgloveView:
         lines. Never raises."""
         if self.closed:
             return
+        self._flush_client_errors()
         try:
             outs = [o for o in self.outputs if o.wants_frame()]
             now = time.time_ns() if log_time_ns is None else int(log_time_ns)
@@ -569,6 +677,7 @@ class FoxgloveView:
 
     def skip(self, log_time_ns: int | None = None) -> None:
         """A frame nobody wants (no subscribed viewer, no file): counted, log lines kept."""
+        self._flush_client_errors()
         self.counters.skipped += 1
         now = time.time_ns() if log_time_ns is None else int(log_time_ns)
         for o in self.outputs:
@@ -649,6 +758,12 @@ class FoxgloveView:
                 log_time=now_ns)
             self.counters.log_lines += 1
 
+    def _flush_client_errors(self) -> None:
+        """The clients' held-back bad messages, reported at most once a second (a dict walk)."""
+        if self.server is not None and time.monotonic() >= self._next_flush:
+            self._next_flush = time.monotonic() + 1.0
+            CLIENT_ERRORS.flush()
+
     def _error(self, what: str) -> None:
         self.counters.errors += 1
         self.counters.last_error = what
@@ -668,6 +783,8 @@ class FoxgloveView:
                     getattr(obj, method)()
                 except Exception as e:
                     log.warning("foxglove: closing the %s: %s", what, e)
+        if self.server is not None:
+            CLIENT_ERRORS.flush(force=True)  # the counts of the last interval
         self.server = self.mcap = None
 
     def __enter__(self):

@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from hal.text import log_to_stderr
+
 log = logging.getLogger("amsipd.viewer")
 MAX_MESSAGE = 4 << 20
 NICE = 10
@@ -116,6 +118,11 @@ def main(argv: list[str]) -> int:
     # with "stop", so that the MCAP file is finished; should the daemon die, the socket closes
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
+    # the daemon's stderr, one line per record like the daemon's own (what a Foxglove client
+    # sends reaches the SDK's log lines: foxglove_view.ClientErrors); the SDK's INFO lines
+    # (every client's connect and disconnect) stay out, as before
+    log_to_stderr("INFO")
+    logging.getLogger("foxglove").setLevel(logging.WARNING)
     try:
         # best effort: on a busy machine this process yields the CPU to the daemon's threads
         # (one of which may hold the daemon's GIL that the control thread waits for)

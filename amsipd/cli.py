@@ -259,6 +259,7 @@ def cmd_warm_up(args) -> int:
 def cmd_watch(args) -> int:
     from .clients.watch import watch
 
+    setup_logging("WARNING")
     watch(connect=args.connect, robot=args.robot, duration_s=args.duration, zid=args.zid)
     return 0
 
@@ -266,6 +267,7 @@ def cmd_watch(args) -> int:
 def cmd_record(args) -> int:
     from .clients.record import record
 
+    setup_logging("WARNING")
     outs = [Path(o) for o in args.out]
     n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
                zid=args.zid, compression=args.compression)
@@ -276,6 +278,7 @@ def cmd_record(args) -> int:
 def cmd_show_config(args) -> int:
     from .clients.session import check_robot, open_client, query_config
 
+    setup_logging("WARNING")
     check_robot(args.robot)
     session = open_client(args.connect)
     try:
@@ -375,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
         c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S")
         c.add_argument("--zid", default=None, metavar="ZENOH_ID",
-                       help="follow the daemon with this Zenoh id (default: the first one seen)")
+                       help="follow the daemon with this Zenoh id (default: the one whose config "
+                            "queryable answers for the robot; when several do: exit 2, name them)")
         if name == "record":
             c.add_argument("--out", required=True, action="append", metavar="FILE.jsonl|FILE.mcap",
                            help="JSON lines, or MCAP for a name ending in .mcap (repeatable: "

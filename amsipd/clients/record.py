@@ -22,7 +22,9 @@ from typing import TextIO
 from ..errors import AmsipError
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import topic_of
-from .session import Follower, Rates, alive_of, query_config, subscription, until_stopped
+from hal.text import foreign
+
+from .session import Follower, Rates, alive_of, follower, query_config, subscription, until_stopped
 
 log = logging.getLogger("amsipd.record")
 
@@ -133,16 +135,26 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
     """Write the samples of one daemon per robot under ``amsip/<robot>/**`` (and its liveliness
     changes, payload ``{"alive": bool}``) to ``out`` as JSON lines ``{"key", "received_t",
     "payload"}`` until ``duration_s`` passes, ``stop_event`` is set or Ctrl-C; returns the number
-    of lines written. The daemon followed is the one with Zenoh id ``zid``, or the first seen
-    (:class:`Follower`); what others publish there is counted and reported, not written. A
-    progress line (count, rate per topic) goes to stderr (or ``progress``) every second when
-    that is a terminal.
+    of lines written. The daemon followed is the one with Zenoh id ``zid``, or the one whose
+    config queryable answers (:func:`~.session.follower`: ConfigError before any file is made
+    when several answer for a robot); what others publish there is counted and reported, not
+    written. A progress line (count, rate per topic) goes to stderr (or ``progress``) every
+    second when that is a terminal.
 
     ``out`` is a path or a list of paths: one ending in ``.mcap`` gets MCAP (``compression``
     "lz4" or "none"), any other JSON lines; each gets every sample."""
     outs = [Path(o) for o in (out if isinstance(out, (list, tuple)) else [out])]
-    out = outs[0]
     progress = sys.stderr if progress is None else progress
+    with subscription(connect, robot, mode) as col:
+        # which daemon, before a file is made: several answering is a ConfigError
+        follow = follower(col.session, robot, zid)
+        return _record(col, follow, outs, duration_s, stop_event, progress, compression)
+
+
+def _record(col, follow: Follower, outs: list[Path], duration_s, stop_event, progress,
+            compression: str) -> int:
+    """:func:`record`'s body once the session is open and the daemon chosen."""
+    out = outs[0]
     show = bool(getattr(progress, "isatty", lambda: False)())
     sinks: list = []
     try:
@@ -160,7 +172,6 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
     mcaps = [sk for sk in sinks if isinstance(sk, McapSink)]
     n = 0
     rates = Rates()
-    follow = Follower(zid)
 
     def write_pending(col) -> None:
         nonlocal n
@@ -186,27 +197,26 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
             world = _world_of(col.session, robot_id, follow.zids[robot_id])
         except Exception as e:  # the JSON channels are still written
             progress.write(f"amsipd record: no scene in the MCAP file: the daemon's configuration "
-                           f"could not be had ({e})\n")
+                           f"could not be had ({foreign(e)})\n")
             return
         for sk in mcaps:
             sk.open_view(world)
 
     try:
-        with subscription(connect, robot, mode) as col:
-            last_flush = last_progress = time.monotonic()
-            for now in until_stopped(duration_s, stop_event, 0.02):
-                write_pending(col)
-                if now - last_flush >= 0.5:
-                    for sk in sinks:
-                        sk.flush()
-                    last_flush = now
-                if show and now - last_progress >= 1.0:
-                    r = rates.rates(time.time())
-                    per = "  ".join(f"{t} {v:.1f} Hz" for t, v in sorted(r.items()))
-                    progress.write(f"\rrecorded {n} samples  {per}\x1b[K")
-                    progress.flush()
-                    last_progress = now
-            write_pending(col)  # what arrived before the undeclare
+        last_flush = last_progress = time.monotonic()
+        for now in until_stopped(duration_s, stop_event, 0.02):
+            write_pending(col)
+            if now - last_flush >= 0.5:
+                for sk in sinks:
+                    sk.flush()
+                last_flush = now
+            if show and now - last_progress >= 1.0:
+                r = rates.rates(time.time())
+                per = "  ".join(f"{t} {v:.1f} Hz" for t, v in sorted(r.items()))
+                progress.write(f"\rrecorded {n} samples  {per}\x1b[K")
+                progress.flush()
+                last_progress = now
+        write_pending(col)  # what arrived before the undeclare
     finally:
         for sk in sinks:
             sk.close()

@@ -9,6 +9,8 @@ import json
 import time
 from typing import Any
 
+from hal.text import foreign
+
 from ..errors import AmsipError, ConfigError
 from ..schema.network import DEFAULT_ENDPOINT, check_endpoints, session_config
 from ..schema.telemetry import ALIVE, CONFIG, KEY_PREFIX, SCHEMA, key, payload_problem, topic_of
@@ -103,22 +105,47 @@ def alive_of(key_expr: str) -> tuple[str, str] | None:
 
 class Follower:
     """Keeps a client to one daemon per robot id: the one with Zenoh id ``zid`` when given, else
-    the first one seen (its liveliness token, or its first valid sample). Samples that are not of
-    our schema (``invalid``) or come from another session (``foreign``) are dropped and counted;
-    ``others`` keeps the other zids seen per robot."""
+    the one :func:`answering` names (its config queryable's replier id, set by Zenoh): decided
+    for the robots found at the start by :func:`follower`, and for a robot seen later by
+    ``resolve(robot) -> zid | None`` (None: no daemon answers for it yet; asked again after
+    ``retry_s``; it raises ConfigError when several answer). Without ``resolve`` (a view fed by
+    hand) the first one seen is followed. Samples that are not of our schema (``invalid``),
+    come from another session (``foreign``) or from a robot no daemon answered for yet
+    (``unconfirmed``) are dropped and counted; ``others`` keeps the other zids seen per robot."""
 
-    def __init__(self, zid: str | None = None):
+    def __init__(self, zid: str | None = None, resolve=None, retry_s: float = 2.0):
         self.want = zid
+        self.resolve = resolve
+        self.retry_s = retry_s
         self.zids: dict[str, str] = {}
         self.others: dict[str, set[str]] = collections.defaultdict(set)
         self.invalid = 0
         self.foreign = 0
+        self.unconfirmed = 0
+        self._ask_after: dict[str, float] = {}
+
+    def _decide(self, robot: str, zid: str) -> None:
+        if self.want is not None or self.resolve is None:
+            if self.want is None or zid == self.want:
+                self.zids[robot] = zid
+            return
+        now = time.monotonic()
+        if now >= self._ask_after.get(robot, -float("inf")):
+            self._ask_after[robot] = now + self.retry_s
+            found = self.resolve(robot)
+            if found is not None:
+                self.zids[robot] = found
 
     def _follows(self, robot: str, zid: str) -> bool:
-        if robot not in self.zids and (self.want is None or zid == self.want):
-            self.zids[robot] = zid
-        if self.zids.get(robot) == zid:
+        if robot not in self.zids:
+            self._decide(robot, zid)
+        followed = self.zids.get(robot)
+        if followed == zid:
             return True
+        if followed is None and self.want is None:
+            self.unconfirmed += 1
+            self.others[robot].add(zid)
+            return False
         self.others[robot].add(zid)
         self.foreign += 1
         return False
@@ -134,41 +161,95 @@ class Follower:
         return self._follows(topic_of(key_expr)[0], payload["zid"])
 
     def note(self) -> str:
-        """What was dropped, for the end of a run ('' when nothing)."""
+        """What was dropped, for the end of a run ('' when nothing); the zids as they came
+        (a payload's zid is foreign text), escaped and cut."""
         parts = []
-        if self.foreign:
-            who = "; ".join(f"{r}: {', '.join(sorted(z))}" for r, z in self.others.items())
-            parts.append(f"{self.foreign} samples of other sessions ({who})")
+        if self.foreign or self.unconfirmed:
+            who = "; ".join(f"{foreign(r, 40)}: {', '.join(foreign(z, 40) for z in sorted(zs)[:5])}"
+                            f"{' ...' if len(zs) > 5 else ''}" for r, zs in list(self.others.items())[:5])
+            if self.foreign:
+                parts.append(f"{self.foreign} samples of other sessions")
+            if self.unconfirmed:
+                parts.append(f"{self.unconfirmed} samples of sessions no daemon's config "
+                             f"queryable vouched for")
+            parts[-1] += f" ({who})"
         if self.invalid:
             parts.append(f"{self.invalid} samples not of schema {SCHEMA}")
         return "ignored " + " and ".join(parts) if parts else ""
 
 
-def query_config(session, robot: str, zid: str | None = None, timeout_s: float = 3.0) -> tuple[str, dict]:
-    """(zid, effective configuration) of the daemon of ``robot``: the reply of the session whose
-    Zenoh id is ``zid`` (a reply's replier id is set by Zenoh, not by the replier's payload), or
-    the only one. AmsipError when none answers, or several do and no zid was given."""
+def answering(session, robot: str, timeout_s: float = 3.0) -> dict[str, dict[str, Any]]:
+    """``{robot_id: {zid: effective configuration}}`` of every session whose config queryable
+    answers under ``amsip/<robot>/config`` (``robot`` may be ``*``), by the reply's replier id:
+    set by Zenoh, not by the replier's payload. Every queryable is asked (the default target
+    asks only the "best" one, which may be a forger); a reply that is not JSON is no answer."""
     import zenoh
 
-    replies = {}
-    # every queryable answers (the default target asks only the "best" one, which may be a forger)
+    found: dict[str, dict[str, Any]] = {}
     for r in session.get(key(robot, CONFIG), target=zenoh.QueryTarget.ALL,
                          consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout_s):
         if r.ok is None or r.replier_id is None:
             continue
+        rid, topic = topic_of(str(r.ok.key_expr))
+        if topic != CONFIG or (robot != "*" and rid != robot):
+            continue
         try:
-            replies[str(r.replier_id.zid)] = json.loads(r.ok.payload.to_string())
+            found.setdefault(rid, {})[str(r.replier_id.zid)] = json.loads(r.ok.payload.to_string())
         except ValueError:
             continue
+    return found
+
+
+def choose(robot: str, replies: dict[str, Any], zid: str | None = None) -> str:
+    """The zid to follow for ``robot`` among the sessions that answer for it (``replies``, of
+    :func:`answering`): ``zid`` if given and among them, else the only one. ConfigError (exit 2)
+    when several answer and no zid was given, naming them all; AmsipError when none does or
+    ``zid`` is not among them."""
+    names = ", ".join(sorted(replies)) or "none"
     if zid is not None:
         if zid not in replies:
-            raise AmsipError(f"no answer from the daemon {zid} of robot {robot} (answered: "
-                             f"{', '.join(replies) or 'none'})")
-        return zid, replies[zid]
-    if len(replies) != 1:
-        raise AmsipError(f"{len(replies)} sessions answer for robot {robot} "
-                         f"({', '.join(replies) or 'none'}): give --zid to choose one")
-    return next(iter(replies.items()))
+            raise AmsipError(f"no answer from the daemon {zid} of robot {robot} (answered: {names})")
+        return zid
+    if len(replies) > 1:
+        raise ConfigError([f"--robot {robot}: {len(replies)} sessions answer for robot {robot} "
+                           f"({names}): give --zid to choose one (allowed: "
+                           f"{' | '.join('--zid ' + z for z in sorted(replies))})"])
+    if not replies:
+        raise AmsipError(f"no daemon answers for robot {robot} (is amsipd running with telemetry "
+                         f"enabled? is --robot its robot_id?)")
+    return next(iter(replies))
+
+
+def query_config(session, robot: str, zid: str | None = None, timeout_s: float = 3.0) -> tuple[str, dict]:
+    """(zid, effective configuration) of the daemon of ``robot``: the reply of the session whose
+    Zenoh id is ``zid``, or the only one (:func:`answering`, :func:`choose`)."""
+    replies = {z: c for per in answering(session, robot, timeout_s).values() for z, c in per.items()}
+    zid = choose(robot, replies, zid)
+    return zid, replies[zid]
+
+
+def follower(session, robot: str, zid: str | None = None, timeout_s: float = 3.0) -> Follower:
+    """The :class:`Follower` of ``watch`` and ``record``: to ``zid`` when given; else to the one
+    daemon that answers for each robot now, and for a robot that appears later the one that
+    answers then. ConfigError naming them all when several answer for a robot (nothing shown or
+    written: the caller asks before it shows anything)."""
+    if zid is not None:
+        return Follower(zid)
+
+    def resolve(robot_id: str) -> str | None:
+        replies = answering(session, robot_id, min(timeout_s, 1.0)).get(robot_id, {})
+        return choose(robot_id, replies) if replies else None
+
+    f = Follower(resolve=resolve)
+    problems = []
+    for robot_id, replies in sorted(answering(session, robot, timeout_s).items()):
+        try:
+            f.zids[robot_id] = choose(robot_id, replies)
+        except ConfigError as e:
+            problems += e.problems
+    if problems:
+        raise ConfigError(problems)
+    return f
 
 
 class Rates:

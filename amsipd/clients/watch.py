@@ -10,7 +10,9 @@ from typing import Any, TextIO
 
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import ALIVE, TOPICS, topic_of
-from .session import RATE_WINDOW_S, Follower, Rates, alive_of, subscription, until_stopped
+from hal.text import foreign
+
+from .session import RATE_WINDOW_S, Follower, Rates, alive_of, follower, subscription, until_stopped
 
 
 def _pct(values: list[float], p: float) -> float:
@@ -84,7 +86,7 @@ class WatchView:
         faults = st.get("faults") or []
         if not isinstance(faults, list):
             faults = [faults]
-        return str(st.get("lifecycle", "-")), ", ".join(map(str, faults)) or "none"
+        return foreign(st.get("lifecycle", "-"), 40), foreign(", ".join(map(str, faults)) or "none")
 
     def lines(self, now: float) -> list[str]:
         """The terminal page."""
@@ -94,23 +96,24 @@ class WatchView:
         for robot, v in sorted(self.robots.items()):
             alive = {True: "alive", False: "GONE", None: "?"}[v.alive]
             lifecycle, faults = self._status(v)
-            out.append(f"robot {robot} [{alive}] zid {v.zid or '?'}  lifecycle {lifecycle}  "
-                       f"faults {faults}")
+            out.append(f"robot {foreign(robot, 60)} [{alive}] zid {foreign(v.zid or '?', 60)}  "
+                       f"lifecycle {lifecycle}  faults {faults}")
             msg = v.latest.get("status", {}).get("message")
             if msg:
-                out.append(f"  message: {msg}")
+                out.append(f"  message: {foreign(msg)}")
             r = v.rates.rates(now)
             out.append("  rates:  " + "  ".join(f"{t} {r.get(t, 0.0):6.1f} Hz" for t in TOPICS))
             p99, mx = self._lateness(v, now)
             tm = v.latest.get("timing", {})
             out.append(f"  timing: period {self._ms(tm.get('period_s'))}  lateness p99 "
-                       f"{self._ms(p99)}  max {self._ms(mx)}  overruns {tm.get('overruns', '-')}")
+                       f"{self._ms(p99)}  max {self._ms(mx)}  overruns "
+                       f"{foreign(tm.get('overruns', '-'), 20)}")
             ix = v.latest.get("index", {})
             out.append(f"  index:  actual {self._eus(ix.get('actual'))}   imaginary "
                        f"{self._eus(ix.get('imaginary'))}")
             op = v.latest.get("optimizer")
             if op:
-                out.append(f"  optimizer: generation {op.get('generation', '-')}  best "
+                out.append(f"  optimizer: generation {foreign(op.get('generation', '-'), 20)}  best "
                            f"{_num(op.get('best'))}  mean {_num(op.get('mean'))}  eval "
                            f"{self._ms(op.get('eval_time_s'))}")
         return out
@@ -128,23 +131,27 @@ class WatchView:
             act = ix.get("actual") if isinstance(ix.get("actual"), dict) else {}
             im = ix.get("imaginary") if isinstance(ix.get("imaginary"), dict) else {}
             rates = " ".join(f"{t}={r.get(t, 0.0):.1f}Hz" for t in TOPICS)
-            out.append(f"{time.strftime('%H:%M:%S')} {robot} {lifecycle} faults={faults} "
+            out.append(f"{time.strftime('%H:%M:%S')} {foreign(robot, 60)} {lifecycle} faults={faults} "
                        f"{rates} late_p99={self._ms(p99)} late_max={self._ms(mx)} "
                        f"S_act={_num(act.get('S'))} S_im={_num(im.get('S'))} "
-                       f"E_act={_num(act.get('E'))} E_im={_num(im.get('E'))}")
+                       f"E_act={_num(act.get('E'))} E_im={_num(im.get('E'))} "
+                       f"zid={foreign(v.zid or '?', 60)}")
         return out
 
 
 def watch(connect: str = DEFAULT_ENDPOINT, robot: str = "*", duration_s: float | None = None,
-          stream: TextIO = sys.stdout, stop_event: threading.Event | None = None, *,
+          stream: TextIO | None = None, stop_event: threading.Event | None = None, *,
           mode: str = "client", zid: str | None = None) -> None:
-    """A live view of one daemon per robot under ``amsip/<robot>/**`` (the one with Zenoh id
-    ``zid``, or the first seen): redrawn at 2 Hz on a terminal, one summary line per robot per
-    second otherwise. Stops after ``duration_s``, on ``stop_event`` or Ctrl-C."""
+    """A live view of one daemon per robot under ``amsip/<robot>/**``: the one with Zenoh id
+    ``zid``, or the one whose config queryable answers (:func:`~.session.follower`; ConfigError
+    before anything is shown when several answer for a robot), its zid on every page and line;
+    redrawn at 2 Hz on a terminal, one summary line per robot per second otherwise. Stops after
+    ``duration_s``, on ``stop_event`` or Ctrl-C."""
+    stream = sys.stdout if stream is None else stream  # the one of the call, not of the import
     tty = bool(getattr(stream, "isatty", lambda: False)())
     interval = 0.5 if tty else 1.0
-    view = WatchView(follower=Follower(zid))
     with subscription(connect, robot, mode) as col:
+        view = WatchView(follower=follower(col.session, robot, zid))
         last = time.monotonic() - interval
         for now in until_stopped(duration_s, stop_event, 0.05):
             for k, rt, payload in col.drain():

@@ -11,6 +11,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from hal.text import foreign
+
 from ..errors import AmsipError, ConfigError
 from ..schema.daemon import DaemonConfig
 from ..schema.network import DEFAULT_ENDPOINT, zenoh_config
@@ -101,7 +103,8 @@ class Telemetry(_Base):
             if others:
                 log.warning("telemetry: another session already announces robot %s (zid %s): two "
                             "daemons with one robot_id, or a peer posing as this one; subscribers "
-                            "keep to this daemon's zid %s", robot_id, ", ".join(others), self.zid)
+                            "keep to this daemon's zid %s", robot_id,
+                            ", ".join(foreign(z, 60) for z in others[:5]), self.zid)  # their keys
             self._token = self.session.liveliness().declare_token(alive_key(robot_id, self.zid))
             self._queryable = self.session.declare_queryable(key(robot_id, CONFIG),
                                                              self._on_query)

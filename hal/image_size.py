@@ -66,6 +66,26 @@ def read_header(data: bytes) -> ImageHeader:
     raise ImageRefused(f"not an image format sized before decoding (allowed: {SIZED})")
 
 
+# what else cv2.imread and cv2.VideoCapture's image-sequence backend would decode
+_UNSIZED_MAGIC = (b"\x00\x00\x00\x0cjP  \r\n\x87\n", b"\xffO\xffQ",  # JPEG 2000 (JP2, J2K)
+                  b"v/1\x01", b"GIF87a", b"GIF89a", b"#?RADIANCE", b"#?RGBE",  # OpenEXR, GIF, HDR
+                  b"\x59\xa6\x6a\x95", b"P7\n")  # Sun raster, PAM
+
+
+def is_image(data: bytes) -> bool:
+    """Whether ``data`` starts like an image file OpenCV decodes (sized here or not), as
+    opposed to a video or anything else: what a camera driver checks before it opens a file."""
+    if any(data.startswith(m) for m in _UNSIZED_MAGIC):
+        return True
+    if data[4:8] == b"ftyp" and data[8:12] in (b"avif", b"avis"):  # AVIF, not an MP4
+        return True
+    try:
+        read_header(data)
+    except ImageRefused as e:
+        return not str(e).startswith("not an image format")
+    return True
+
+
 def _sized(fmt: str, w: int, h: int) -> ImageHeader:
     if w <= 0 or h <= 0:
         raise ImageRefused(f"{fmt} header says {w} x {h} px")

@@ -446,3 +446,160 @@ def test_record_follows_the_daemon_not_an_impostor_that_came_first(endpoint, ses
     recs = [json.loads(ln) for ln in out_file.read_text().splitlines()]
     assert recs and all(r["payload"].get("zid") == daemon.zid or r["key"].endswith(daemon.zid) for r in recs)
     assert impostor.zid in "".join(note.parts)  # counted and named, not written
+
+
+# -- item 6: image bombs -------------------------------------------------------------------------
+def _png(width: int, height: int, idat: bytes) -> bytes:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)  # 8-bit grey
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+@pytest.fixture(scope="module")
+def bombs(tmp_path_factory):
+    """A PNG whose header claims 40000 x 40000 px with a body of a few bytes, and a real
+    20000 x 20000 grey PNG (every row there, all zero) compressed to a few hundred KB."""
+    import zlib
+
+    tmp = tmp_path_factory.mktemp("bombs")
+    claim = tmp / "claims_40000.png"
+    claim.write_bytes(_png(40000, 40000, zlib.compress(b"\x00" * 64)))
+    z, row, parts = zlib.compressobj(9), bytes(20001), []
+    for _ in range(20000):
+        parts.append(z.compress(row))
+    parts.append(z.flush())
+    real = tmp / "real_20000.png"
+    real.write_bytes(_png(20000, 20000, b"".join(parts)))
+    assert real.stat().st_size < 1 << 20
+    return {"claims 40000 x 40000": claim, "real 20000 x 20000": real}
+
+
+MEASURED = """
+import json, resource, subprocess, sys
+p = subprocess.run([sys.executable, "-m", "amsipd.cli", *sys.argv[1:]], capture_output=True, text=True)
+print(json.dumps({"rc": p.returncode, "stdout": p.stdout, "stderr": p.stderr,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+"""
+
+
+def measured(*argv: str) -> dict:
+    """``amsipd ARGV`` in a child of a child: its exit code, output and peak resident memory
+    (getrusage of the waiting process's children: that one command)."""
+    r = subprocess.run([sys.executable, "-c", MEASURED, *argv], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("bomb", ["claims 40000 x 40000", "real 20000 x 20000"])
+@pytest.mark.parametrize("command", ["surface", "calibrate"])
+def test_an_image_bomb_is_refused_from_its_header(bombs, command, bomb, tmp_path):
+    path = bombs[bomb]
+    extra = ["--calib", str(ROOT / "config" / "cameras" / "sim_camera.yaml")] if command == "surface" \
+        else ["--pattern", "chessboard:9x6:0.025", "--out", str(tmp_path / "cal.yaml")]
+    r = measured(command, str(path), *extra)
+    lines = [ln for ln in r["stderr"].splitlines() if ln.strip()]
+    assert r["rc"] == 2 and len(lines) == 1 and "Traceback" not in r["stderr"], r
+    assert lines[0].startswith(f"{path}: image: ") and "above the limit of 50 megapixels" in lines[0], lines
+    assert r["peak_mb"] < 200, r["peak_mb"]
+    assert not (tmp_path / "cal.yaml").exists()
+
+
+def test_images_within_the_limit_and_other_formats(tmp_path, capsys):
+    """A good image still goes through; a format that is not sized before decoding (JPEG 2000
+    here) is one line and exit 2; so is a file over the byte limit, refused before it is read."""
+    import cv2
+    import numpy as np
+
+    from amsipd.cli import main
+    from hal import MAX_FILE_BYTES
+
+    calib = str(ROOT / "config" / "cameras" / "sim_camera.yaml")
+    board = ROOT / "config" / "cameras" / "sim_camera_chessboard.png"
+    assert main(["calibrate", str(board), "--pattern", "chessboard:9x6:0.025", "--out",
+                 str(tmp_path / "c.yaml")]) in (0, 2)  # the image is read; the board is another matter
+    assert "megapixels" not in capsys.readouterr().err
+    jp2 = tmp_path / "x.jp2"
+    cv2.imwrite(str(jp2), np.full((480, 640), 100, np.uint8))
+    assert main(["surface", str(jp2), "--calib", calib]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"{jp2}: image: not an image format sized before decoding (allowed: PNG, JPEG"), err
+    big = tmp_path / "big.png"
+    with open(big, "wb") as fh:
+        fh.write(_png(640, 480, b""))
+        fh.truncate(MAX_FILE_BYTES + 1)
+    assert main(["surface", str(big), "--calib", calib]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "above the limit of 64 MiB" in err and len(err.splitlines()) == 1, err
+
+
+def test_the_opencv_camera_sizes_an_image_source_before_it_opens_it(bombs):
+    """The daemon's one image reader: a camera whose source is an image file (OpenCV opens it
+    as a one-frame sequence) does not start on a bomb, and says why; a good image still plays."""
+    pytest.importorskip("cv2")
+    from drivers.opencv_camera import OpenCVCamera
+    from hal import DriverConfigError, DriverFault
+
+    for path in bombs.values():
+        cam = OpenCVCamera({"source": str(path)})
+        with pytest.raises(DriverFault, match="above the limit of 50 megapixels") as e:
+            cam.start()
+        assert len(str(e.value).splitlines()) == 1
+    good = OpenCVCamera({"source": str(ROOT / "config" / "cameras" / "sim_camera_chessboard.png")})
+    good.start()
+    try:
+        assert good.grab(None).image.shape[:2] == (480, 640)
+    finally:
+        good.stop()
+    with pytest.raises(DriverConfigError, match="megapixels"):
+        OpenCVCamera({"source": 0, "size": [20000, 20000]})
+
+
+@pytest.mark.parametrize("ext, params", [(".png", []), (".jpg", []), (".jpg", ["progressive"]),
+                                         (".bmp", []), (".pgm", []), (".ppm", []), (".pbm", []),
+                                         (".pfm", []), (".webp", []), (".webp", ["lossless"]),
+                                         (".tiff", [])])
+def test_headers_give_the_size_opencv_decodes(ext, params):
+    cv2 = pytest.importorskip("cv2")
+    import numpy as np
+
+    from hal.image_size import is_image, read_header
+
+    img = (np.random.default_rng(1).random((37, 53, 3)) * 255).astype(np.uint8)
+    if ext in (".pgm", ".pbm"):
+        img = img[:, :, 0]
+    if ext == ".pfm":
+        img = img.astype(np.float32) / 255
+    flags = {"progressive": [cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
+             "lossless": [cv2.IMWRITE_WEBP_QUALITY, 101]}.get(params[0] if params else "", [])
+    ok, buf = cv2.imencode(ext, img, flags)
+    data = buf.tobytes()
+    h = read_header(data)
+    assert (h.width, h.height) == (53, 37) == cv2.imdecode(buf, cv2.IMREAD_UNCHANGED).shape[1::-1]
+    assert is_image(data[:64])
+
+
+def test_formats_not_sized_are_refused_and_videos_are_not_images(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    import numpy as np
+
+    from hal.image_size import ImageRefused, is_image, read_header
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    for ext in (".jp2", ".ras", ".pam", ".gif"):
+        ok, buf = cv2.imencode(ext, img)
+        assert ok and is_image(buf.tobytes()[:64]), ext
+        with pytest.raises(ImageRefused, match="not an image format sized before decoding"):
+            read_header(buf.tobytes())
+    video = tmp_path / "v.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 64))
+    for _ in range(3):
+        w.write(img)
+    w.release()
+    assert not is_image(video.read_bytes()[:64])
+    with pytest.raises(ImageRefused, match="JPEG cut short"):
+        read_header(b"\xff\xd8\xff\xe0\x00\x10JFIF")

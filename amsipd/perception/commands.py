@@ -9,6 +9,8 @@ import re
 
 import numpy as np
 
+from hal.image_size import MAX_FILE_BYTES, MAX_PIXELS, SIZED, ImageRefused, check_image_file
+
 from ..errors import ConfigError
 from .calibration import Calibration, calibrate_chessboard
 from .extract import extract_surface, load_image, warm_up
@@ -16,11 +18,25 @@ from .extract import extract_surface, load_image, warm_up
 PATTERN = "chessboard:COLSxROWS:SQUARE_M, e.g. chessboard:9x6:0.025 (inner corners, square side in m)"
 
 
+IMAGES = (f"a complete image file of at most {MAX_PIXELS / 1e6:g} megapixels and {MAX_FILE_BYTES >> 20} "
+          f"MiB: {SIZED}")
+
+
 def _image(path: str) -> np.ndarray:
+    """The image file as grey, its size read from its header first (hal.image_size): a file
+    whose header claims more than MAX_PIXELS, or longer than MAX_FILE_BYTES, or of a format
+    not sized before decoding, is refused without being decoded."""
+    try:
+        check_image_file(path)
+    except ImageRefused as e:
+        why = str(e) if "(allowed:" in str(e) else f"{e} (allowed: {IMAGES})"
+        raise ConfigError([f"{path}: image: {why}"]) from None
+    except OSError:
+        pass  # load_image says what
     img, status, message = load_image(path)
     if img is None:
-        raise ConfigError([f"{path}: image: {message.removeprefix(f'{path}: ')} ({status.value}; allowed: a "
-                           "complete PNG, JPEG or other image file OpenCV reads)"])
+        raise ConfigError([f"{path}: image: {message.removeprefix(f'{path}: ')} ({status.value}; "
+                           f"allowed: {IMAGES})"])
     return img
 
 

@@ -6,6 +6,7 @@ only delivers images, stamped with the monotonic time of the read and the pose t
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -13,10 +14,13 @@ from typing import Any
 import cv2
 
 from hal import CameraDriver, DriverConfigError, DriverFault, Frame, ViewHint
+from hal.image_size import MAX_PIXELS, ImageRefused, check_image_file, is_image
+from hal.text import foreign
 
 ALLOWED = {
     "source": "a device index (an integer >= 0), a video file path or a stream URL",
-    "size": "[width, height] px to ask the device for, or null (its own); default null",
+    "size": f"[width, height] px to ask the device for (at most {MAX_PIXELS / 1e6:g} megapixels), "
+            "or null (its own); default null",
     "fps": "frames per second to ask the device for (a number > 0), or null; default null",
     "loop": "true | false: a video file starts again at its end; default false",
 }
@@ -45,7 +49,8 @@ class OpenCVCamera(CameraDriver):
         self.source = src
         size = self.config.get("size")
         if size is not None and not (isinstance(size, (list, tuple)) and len(size) == 2 and
-                                     all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+                                     all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)
+                                     and size[0] * size[1] <= MAX_PIXELS):
             raise self._bad("size", size)
         fps = self.config.get("fps")
         if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float))
@@ -61,13 +66,37 @@ class OpenCVCamera(CameraDriver):
         self.reads_failed = 0
 
     def _bad(self, key: str, value) -> DriverConfigError:
-        return DriverConfigError(self.name, f"{key}: {value!r} is not valid (allowed: {ALLOWED[key]})")
+        return DriverConfigError(self.name, f"{key}: {foreign(repr(value), 120)} is not valid "
+                                 f"(allowed: {ALLOWED[key]})")
+
+    def _check_still_image(self) -> None:
+        """A source that is an image file (OpenCV opens one as a one-frame sequence, decoding
+        it at once) is sized from its header first: over the limits, the driver does not start."""
+        if not (isinstance(self.source, str) and os.path.isfile(self.source)):
+            return
+        try:
+            with open(self.source, "rb") as f:
+                head = f.read(64)
+            if is_image(head):
+                check_image_file(self.source)
+        except ImageRefused as e:
+            raise DriverFault(self.name, f"source {foreign(self.source)}: {e}",
+                              "give a smaller image, a video file or a device") from None
+        except OSError:
+            pass  # VideoCapture says it did not open
 
     def _start(self) -> None:
+        self._check_still_image()
         cap = cv2.VideoCapture(self.source)
         if not cap.isOpened():
-            raise DriverFault(self.name, f"cv2.VideoCapture({self.source!r}) did not open",
+            raise DriverFault(self.name, f"cv2.VideoCapture({foreign(repr(self.source))}) did not open",
                               "check the device index, the file path or the URL")
+        w, h = cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)
+        if w * h > MAX_PIXELS:  # a video whose frames each exceed the limit
+            cap.release()
+            raise DriverFault(self.name, f"source {foreign(self.source)}: frames of {w:.0f} x {h:.0f} px "
+                              f"are above the limit of {MAX_PIXELS / 1e6:g} megapixels",
+                              "give a smaller video or ask the device for a smaller size")
         if self.size is not None:
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[0])
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[1])

@@ -414,11 +414,12 @@ class ClientErrors(logging.Filter):
     loggers), made safe: the text (which carries what the client sent) escaped and cut
     (:func:`hal.text.foreign`), and at most one line per client (its address in the text; one
     bucket for lines that name none) per ``interval_s``, carrying the client's count; at most
-    ``max_lines`` such lines per interval for all clients together. What is held back is counted
+    ``max_lines`` such lines per interval for all clients together (a client that connects
+    again has a new address: a flood of connections still gets no more). What is held back is counted
     and reported by :meth:`flush` in one line. Records below WARNING pass untouched (the
     formatter still escapes them). Thread-safe: the SDK logs from its own threads."""
 
-    def __init__(self, interval_s: float = CLIENT_ERROR_INTERVAL_S, max_lines: int = 10,
+    def __init__(self, interval_s: float = CLIENT_ERROR_INTERVAL_S, max_lines: int = 3,
                  max_clients: int = 1024, clock=time.monotonic):
         super().__init__()
         self.interval_s, self.max_lines, self.max_clients = interval_s, max_lines, max_clients

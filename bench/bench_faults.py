@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+import faults_input
 from faultlib import (DETECTED, INJECTED, alive, children_of, dt, first_stop, free_port,
                       notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -54,7 +55,7 @@ KINDS = {
 # Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
 # rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
 # them all alike.
-PLUGINS: list[dict] = []
+PLUGINS: list[dict] = [faults_input.KINDS]
 for _plugin in PLUGINS:
     KINDS.update(_plugin)
 
@@ -141,6 +142,7 @@ def verdict(r: dict) -> list[str]:
     bad = []
     if "error" in r:
         return [r["error"]]
+    bad += r.get("failed_extra", [])  # a kind's own criteria (faults_*.py)
     if r["exit_code"] != r["expected_code"]:
         bad.append(f"exit {r['exit_code']} (expected {r['expected_code']})")
     if r["kind"] != "SIGKILL of the daemon":

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hal import HalError
-from hal.text import escape, log_to_stderr
+from hal.text import log_to_stderr, one_line
 
 from .errors import AmsipError, ConfigError
 
@@ -121,7 +121,7 @@ def cmd_check_config(args) -> int:
         print(json.dumps({"ok": not problems, "problems": problems}))
     else:
         for p in problems:
-            print(p, file=sys.stderr)
+            print(one_line(p), file=sys.stderr)
         if not problems:
             print(f"{len(args.files)} file(s) valid")
     return EXIT_USAGE if problems else 0
@@ -438,13 +438,13 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ConfigError as e:  # a problem line may quote a value or a name from outside
         for line in e.problems:
-            print(escape(line), file=sys.stderr)
+            print(one_line(line), file=sys.stderr)
         return EXIT_USAGE
     except (AmsipError, HalError) as e:
-        print(escape(f"amsipd: {e}"), file=sys.stderr)
+        print(one_line(f"amsipd: {e}"), file=sys.stderr)
         return 1
     except OSError as e:  # an output that cannot be written (disk full, a file vanished)
-        print(escape(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}"),
+        print(one_line(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}"),
               file=sys.stderr)
         return 1
     except KeyboardInterrupt:

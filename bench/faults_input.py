@@ -85,6 +85,9 @@ def _drain(ws) -> None:
 
 def _flood(port: int, seconds: float) -> tuple[int, float, float]:
     """(messages sent, wall time at the start and at the end)."""
+    import logging
+
+    logging.getLogger("websockets").setLevel(logging.CRITICAL)  # a dropped client's traceback
     url = f"ws://127.0.0.1:{port}"
     stamp = time.strftime("%Y-%m-%d %H:%M:%S") + ",123"
     until = time.monotonic() + seconds
@@ -224,6 +227,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--control", action="store_true", help="the same runs without a flood")
+    ap.add_argument("--both", action="store_true",
+                    help="a run with the flood and one without, in turn (the same machine load)")
     ap.add_argument("--table", type=Path, help="only print the table of this bench_faults report")
     ap.add_argument("--out", type=Path, help="also write the JSON report here")
     args = ap.parse_args()
@@ -231,13 +236,18 @@ def main() -> None:
         print(report(json.loads(args.table.read_text())["results"]))
         return
     rng = random.Random(args.seed)
+    modes = [True, False] if args.both else [not args.control]
     results = []
     for i in range(args.trials):
-        r = trial("a client flood", rng, flood=not args.control)
-        results.append(r)
-        print(f"#{i + 1}: exit {r.get('exit_code')} {r.get('failed_extra') or ''}", file=sys.stderr)
-    print(report(results))
-    text = json.dumps({"control": args.control, "results": results})
+        for flood in modes:
+            r = dict(trial("a client flood", rng, flood=flood), flood=flood)
+            results.append(r)
+            print(f"#{i + 1} {'flood' if flood else 'control'}: exit {r.get('exit_code')} "
+                  f"{r.get('failed_extra') or ''}", file=sys.stderr)
+    for flood in modes:
+        print("with the flood" if flood else "without a flood (control)")
+        print(report([r for r in results if r["flood"] == flood]))
+    text = json.dumps({"results": results})
     if args.out:
         args.out.write_text(text + "\n")
 

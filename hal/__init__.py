@@ -32,7 +32,7 @@ from .faults import (
 )
 from .image_size import MAX_FILE_BYTES, MAX_PIXELS, ImageHeader, ImageRefused, check_image_file, read_header
 from .registry import GROUP, available, load_driver
-from .text import OneLineFormatter, foreign, log_to_stderr
+from .text import OneLineFormatter, foreign, log_to_stderr, one_line
 
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
@@ -40,5 +40,5 @@ __all__ = [
     "Placeable", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver", "MAX_FILE_BYTES", "MAX_PIXELS", "ImageHeader", "ImageRefused", "check_image_file",
-    "read_header", "OneLineFormatter", "foreign", "log_to_stderr",
+    "read_header", "OneLineFormatter", "foreign", "log_to_stderr", "one_line",
 ]

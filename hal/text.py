@@ -20,6 +20,7 @@ import sys
 import unicodedata
 
 FOREIGN_LIMIT = 200  # characters of foreign text kept in one message (after escaping)
+LINE_LIMIT = 4000  # characters of one log or error line (a config value quoted whole, say)
 _UNSAFE = ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")
 _SHORT = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
 
@@ -44,6 +45,13 @@ def escape(text: str) -> str:
     if text.isascii() and text.isprintable():
         return text
     return "".join(_escape_char(c) if _unsafe(c) else c for c in text)
+
+
+def one_line(text: str, limit: int = LINE_LIMIT) -> str:
+    """:func:`escape`, cut after ``limit`` characters with ``...(N chars)``: a line of ours
+    that may quote something long."""
+    text = escape(text)
+    return text if len(text) <= limit else f"{text[:limit]}...({len(text)} chars)"
 
 
 def foreign(value, limit: int = FOREIGN_LIMIT) -> str:
@@ -75,12 +83,13 @@ def foreign(value, limit: int = FOREIGN_LIMIT) -> str:
 
 class OneLineFormatter(logging.Formatter):
     """A :class:`logging.Formatter` whose every line is one record: the formatted message
-    (arguments included, whatever they carry) has its control characters escaped; a traceback
+    (arguments included, whatever they carry) has its control characters escaped and is cut
+    after :data:`LINE_LIMIT` characters (:func:`one_line`); a traceback
     or stack, multi-line by nature, follows on lines of its own that start with ``  | `` (and
     are escaped too), so that none of them can pass for a record of its own."""
 
     def formatMessage(self, record: logging.LogRecord) -> str:
-        return escape(super().formatMessage(record))
+        return one_line(super().formatMessage(record))
 
     def formatException(self, ei) -> str:
         return _continued(super().formatException(ei))

@@ -44,6 +44,7 @@ DEFAULT_LISTEN = "127.0.0.1:8765"
 MCAP_COMPRESSIONS = ("lz4", "none")
 ERROR_LOG_INTERVAL_S = 10.0
 CLIENT_ERROR_INTERVAL_S = 10.0  # at most one line per client per interval about its messages
+SERVER_STOP_S = 0.5  # close() waits this long for the server's stop
 # the loggers foxglove-sdk (0.30, through pyo3-log) logs its WebSocket clients' doings on
 SDK_WEBSOCKET_LOGGERS = ("foxglove.websocket.server", "foxglove.websocket.connected_client",
                          "foxglove.websocket.connected_client.poller",
@@ -774,16 +775,24 @@ class FoxgloveView:
             self._last_error_log = now
 
     def close(self) -> None:
-        """Stop the server and finish the MCAP file; idempotent."""
+        """Finish the MCAP file and stop the server; idempotent. The server's stop is waited for
+        at most ``SERVER_STOP_S``: after a flood it first works through every message a client
+        left queued (measured: 13,000 a second, for seconds), and the stop must not wait for a
+        client (the rest ends with the process)."""
         if self.closed:
             return
         self.closed = True
-        for what, obj, method in (("server", self.server, "stop"), ("mcap", self.mcap, "close")):
-            if obj is not None:
-                try:
-                    getattr(obj, method)()
-                except Exception as e:
-                    log.warning("foxglove: closing the %s: %s", what, e)
+        for what, obj, method in (("mcap", self.mcap, "close"), ("server", self.server, "stop")):
+            if obj is None:
+                continue
+            try:
+                if what == "server":
+                    _bounded(obj.stop, SERVER_STOP_S, "foxglove: the server did not stop within "
+                             f"{SERVER_STOP_S:g} s (clients' queued messages); left to the process's end")
+                else:
+                    obj.close()
+            except Exception as e:
+                log.warning("foxglove: closing the %s: %s", what, e)
         if self.server is not None:
             CLIENT_ERRORS.flush(force=True)  # the counts of the last interval
         self.server = self.mcap = None
@@ -793,6 +802,26 @@ class FoxgloveView:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _bounded(call, timeout_s: float, late: str) -> None:
+    """``call()`` in a thread of its own, waited for at most ``timeout_s`` (then ``late`` is
+    logged and the thread left running: it is a daemon thread)."""
+    errors: list = []
+
+    def run() -> None:
+        try:
+            call()
+        except Exception as e:
+            errors.append(e)
+
+    th = threading.Thread(target=run, name="foxglove-stop", daemon=True)
+    th.start()
+    th.join(timeout_s)
+    if th.is_alive():
+        log.warning("%s", late)
+    elif errors:
+        raise errors[0]
 
 
 def encode_jpeg(image: np.ndarray, width_px: int = 320, quality: int = 80) -> tuple[bytes, float]:

@@ -137,4 +137,10 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    code = main(sys.argv[1:])
+    # the server's threads may still be working through what a flooding client queued
+    # (FoxgloveView.close waits for them a bounded time): end without waiting for them
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -228,6 +228,24 @@ def test_the_cli_installs_the_formatter(capfd):
     assert len(lines) == 1 and lines[0].endswith("ERROR amsipd: x a\\nERROR amsipd: FORGED\\x1b[2J"), r.stderr
 
 
+def test_a_long_value_quoted_in_an_error_is_one_bounded_line(tmp_path, capsys):
+    """A configuration value of 100,000 characters with line separators in it, quoted by the
+    schema's error: one line of at most LINE_LIMIT characters and the length it had."""
+    import yaml
+
+    from amsipd.cli import main
+    from hal.text import LINE_LIMIT
+
+    data = yaml.safe_load(CONFIG.read_text())
+    data["robot_id"] = "x\u2028" * 50_000 + "\n"
+    bad = tmp_path / "long.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    assert main(["check-config", str(bad)]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and len(lines[0]) <= LINE_LIMIT + 32 and lines[0].endswith(" chars)"), lines[0][-80:]
+    assert "robot_id" in lines[0] and "\u2028" not in lines[0]
+
+
 def test_client_errors_let_one_line_per_client_per_interval_through():
     """The filter on foxglove-sdk's loggers, with a clock of our own: 20,000 bad messages of one
     client in 25 s give three lines (t = 0, 10, 20 s) and the rest at the flush; each carries the

@@ -13,8 +13,10 @@ again). Then SIGTERM to the group. Besides the fields of ``bench_faults.trial`` 
 ``flood_sent`` (messages sent), ``flood_reported`` (the bad messages the daemon's lines count),
 ``flood_lines`` (the daemon's log lines about the flood), ``forged_lines`` (lines that start like
 a daemon line the client forged), the control loop's lateness and overruns in the stats lines
-before and during the flood (``loop.stats_interval_s`` 1 s), and ``failed_extra``: a forged line
-that got through, or more than ``FEW_LINES`` lines about the flood.
+before and during the flood (``loop.stats_interval_s`` 1 s), the CPU seconds the flooding clients
+(this process), the viewer process and the optimizer process used during it, and
+``failed_extra``: a forged line that got through, or more than ``FEW_LINES`` lines about the
+flood.
 """
 
 from __future__ import annotations
@@ -102,6 +104,29 @@ def _flood(port: int, seconds: float) -> tuple[int, float, float]:
     return sent[0], t0, time.time()
 
 
+def _roles(kids: list[int]) -> dict[str, int]:
+    """The daemon's children by what they are: ``viewer``, ``optimizer``."""
+    out = {}
+    for pid in kids:
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue
+        for role in ("viewer", "optimizer"):
+            if f"amsipd.runtime.{role}_process".encode() in cmd:
+                out[role] = pid
+    return out
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system) of a process so far; nan once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _wall(stamp: str) -> float:
     return datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp()
 
@@ -161,12 +186,16 @@ def trial(kind: str, rng, flood: bool = True) -> dict:
                 return {"kind": kind, "error": "no READY", "stderr": err_file.read_text()[-2000:]}
             kids = children_of(proc.pid)
             time.sleep(delay)
+            cpu0 = {k: _cpu_s(p) for k, p in _roles(kids).items()}
+            own0 = time.process_time()
             if flood:
                 sent, t0, t1 = _flood(ws_port, FLOOD_S)
             else:
                 t0 = time.time()
                 time.sleep(FLOOD_S)
                 sent, t1 = 0, time.time()
+            cpu = {f"{k}_cpu_s": _cpu_s(p) - cpu0[k] for k, p in _roles(kids).items()}
+            cpu["clients_cpu_s"] = time.process_time() - own0
             time.sleep(1.2)  # a stats line after the flood
             t_stop = time.monotonic()
             os.killpg(proc.pid, signal.SIGTERM)
@@ -184,8 +213,8 @@ def trial(kind: str, rng, flood: bool = True) -> dict:
                       "fault_to_exit_s": dt(t_stop, t_exit),
                       "left_processes": [p for p in kids if alive(p)],
                       "left_shm": sorted(shm_orphans() - shm_before),
-                      "traceback": "Traceback" in text, "flood_sent": sent,
-                      **judge_log(text, t0, t1)}
+                      "traceback": "Traceback" in text, "flood_sent": sent, "flood_s": t1 - t0,
+                      **cpu, **judge_log(text, t0, t1)}
             extra = []
             if result["forged_lines"]:
                 extra.append(f"{result['forged_lines']} forged line(s) got through")
@@ -208,14 +237,18 @@ KINDS = {"a client flood": dict(code=0, trial=trial)}
 def report(results: list[dict]) -> str:
     """A table of the flood's own figures, per trial (the control loop's from the stats lines
     of the daemon, every 1 s: the worst window before the flood and during it)."""
+    nan = float("nan")
     rows = [f"{'#':>3} {'exit':>5} {'sent':>7} {'reported':>8} {'lines':>5} {'forged':>6} "
-            f"{'ctl p99 before':>14} {'ctl p99 during':>14} {'ctl max during':>14} {'overruns':>8}"]
+            f"{'ctl p99 before':>14} {'ctl p99 during':>14} {'ctl max during':>14} {'overruns':>8} "
+            f"{'cpu s: clients':>14} {'viewer':>6} {'optim.':>6}"]
     for i, r in enumerate(r for r in results if r.get("kind") in KINDS):
         b, d = r.get("control_before", {}), r.get("control_during", {})
         rows.append(f"{i + 1:3d} {str(r.get('exit_code')):>5} {r.get('flood_sent', 0):7d} "
                     f"{r.get('flood_reported', 0):8d} {r.get('flood_lines', 0):5d} {r.get('forged_lines', 0):6d} "
-                    f"{b.get('late_p99_ms_max', float('nan')):12.2f}ms {d.get('late_p99_ms_max', float('nan')):12.2f}ms "
-                    f"{d.get('late_max_ms', float('nan')):12.2f}ms {d.get('overruns', 0):8d}")
+                    f"{b.get('late_p99_ms_max', nan):12.2f}ms {d.get('late_p99_ms_max', nan):12.2f}ms "
+                    f"{d.get('late_max_ms', nan):12.2f}ms {d.get('overruns', 0):8d} "
+                    f"{r.get('clients_cpu_s', nan):14.2f} {r.get('viewer_cpu_s', nan):6.2f} "
+                    f"{r.get('optimizer_cpu_s', nan):6.2f}")
     return "\n".join(rows)
 
 

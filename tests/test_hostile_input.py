@@ -159,12 +159,15 @@ def test_a_flood_of_bad_messages_gives_a_few_lines_with_the_count(attacked):
     text, rc, flooder, took_s = attacked
     from amsipd.runtime.foxglove_view import CLIENT_ERROR_INTERVAL_S
 
-    lines = [ln for ln in text.splitlines() if flooder in ln]
+    lines = [ln for ln in text.splitlines() if flooder in ln or "more from clients" in ln]
     # the first message's line, then at most one per interval while it lasts, and the rest at
     # the end (the flood takes 10-40 s here: the client reads each reply)
     assert 1 <= len(lines) <= 2 + int(took_s // CLIENT_ERROR_INTERVAL_S) + 1, (took_s, lines)
-    counts = [int(n) for ln in lines for n in re.findall(r"(\d+) in all", ln)]
-    assert max(counts, default=0) == FLOOD, lines
+    # every message counted: the flooder's own (its records), and those counted while the
+    # SDK's records were off (only the flooder was sending then)
+    own = [int(n) for ln in lines for n in re.findall(re.escape(flooder) + r":? [^;]*?(\d+) in all", ln)]
+    apart = [int(n) for ln in lines for n in re.findall(r"(\d+) more from clients", ln)]
+    assert max(own, default=0) + sum(apart) == FLOOD, lines
 
 
 UNSAFE_CATEGORIES = {"Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"}
@@ -273,6 +276,30 @@ def test_client_errors_let_one_line_per_client_per_interval_through():
         f.flush()
         f.flush()  # nothing more to say
     assert len(got) == 1 and "127.0.0.1:40000: 3999 (20000 in all)" in got[0], got
+
+
+def test_a_flood_turns_the_sdk_records_off_and_still_counts_them():
+    """Past ``flood_messages`` in an interval the SDK's loggers say they are off for its
+    records (pyo3-log then builds none: 50 us a message saved), each such question counted;
+    the flush at the interval's end reports the count and turns them on again."""
+    from amsipd.runtime.foxglove_view import ClientErrors
+
+    now = [0.0]
+    f = ClientErrors(interval_s=10.0, flood_messages=100, clock=lambda: now[0])
+    lg = logging.getLogger("test_hostile_input.sdk")
+    for _ in range(100):
+        f.filter(logging.LogRecord(lg.name, logging.ERROR, "", 0, "Invalid message from 127.0.0.1:1: x", None, None))
+    assert f.flooding
+    assert not any(f.is_enabled_for(lg, logging.ERROR) for _ in range(900))
+    assert f.is_enabled_for(lg, logging.INFO) == lg.isEnabledFor(logging.INFO)
+    with _records("amsipd.foxglove") as got:
+        now[0] = 5.0
+        f.flush()  # the flood's interval is not over
+        assert not got and f.flooding
+        now[0] = 10.5
+        f.flush()
+    assert len(got) == 1 and "127.0.0.1:1: 99 (100 in all); and 900 more from clients" in got[0], got
+    assert not f.flooding and f.is_enabled_for(lg, logging.ERROR) == lg.isEnabledFor(logging.ERROR)
 
 
 class _records:

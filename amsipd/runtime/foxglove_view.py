@@ -22,6 +22,7 @@ channels of :mod:`amsipd.schema.viz`, logged from one call the frame loop makes 
 from __future__ import annotations
 
 import collections
+import functools
 import logging
 import re
 import threading
@@ -416,20 +417,31 @@ class ClientErrors(logging.Filter):
     (:func:`hal.text.foreign`), and at most one line per client (its address in the text; one
     bucket for lines that name none) per ``interval_s``, carrying the client's count; at most
     ``max_lines`` such lines per interval for all clients together (a client that connects
-    again has a new address: a flood of connections still gets no more). What is held back is counted
-    and reported by :meth:`flush` in one line. Records below WARNING pass untouched (the
-    formatter still escapes them). Thread-safe: the SDK logs from its own threads."""
+    again has a new address: a flood of connections gets no more). What is held back is
+    counted and reported by :meth:`flush` in one line per interval. Records below WARNING pass
+    untouched (the formatter still escapes them). Thread-safe: the SDK logs from its threads.
+
+    A flood: building each record costs the process about 50 us of Python (pyo3-log), twice the
+    SDK's own work on a bad message (measured: 74 and 23 us a message; in the flood bench the
+    viewer process used 3.2 s of CPU in 5 s, 0.7 s without the records). So after
+    ``flood_messages`` in an interval the SDK's per-message records are turned off for the rest
+    of it: pyo3-log asks the logger's ``isEnabledFor`` before it builds a record, and the
+    answer is no (counted, not told apart by client) until :meth:`flush` turns them on again."""
 
     def __init__(self, interval_s: float = CLIENT_ERROR_INTERVAL_S, max_lines: int = 3,
-                 max_clients: int = 1024, clock=time.monotonic):
+                 max_clients: int = 1024, flood_messages: int = 100, clock=time.monotonic):
         super().__init__()
         self.interval_s, self.max_lines, self.max_clients = interval_s, max_lines, max_clients
+        self.flood_messages = flood_messages
         self.clock = clock
         self.lock = threading.Lock()
         self.clients: dict[str, _Client] = {}
         self.total = 0
+        self.flooding = False
+        self.unattributed = 0  # records not built while flooding
+        self._flood_t = -float("inf")
         self._window_t = -float("inf")
-        self._window_lines = 0
+        self._window_lines = self._window_count = 0
 
     def filter(self, record: logging.LogRecord) -> bool:
         if record.levelno < logging.WARNING:
@@ -450,7 +462,10 @@ class ClientErrors(logging.Filter):
                 c = self.clients.setdefault(who, _Client())
             c.total += 1
             if now - self._window_t >= self.interval_s:
-                self._window_t, self._window_lines = now, 0
+                self._window_t, self._window_lines, self._window_count = now, 0, 0
+            self._window_count += 1
+            if self._window_count >= self.flood_messages and not self.flooding:
+                self.flooding, self._flood_t = True, now
             if now - c.line_t < self.interval_s or self._window_lines >= self.max_lines:
                 c.held += 1
                 return False
@@ -461,9 +476,21 @@ class ClientErrors(logging.Filter):
         record.args = (foreign(text, 300), who, since, total, self.interval_s)
         return True
 
+    def is_enabled_for(self, logger: logging.Logger, level: int) -> bool:
+        """The SDK loggers' ``isEnabledFor`` (:meth:`install`): no, and counted, for a record
+        of WARNING and above while flooding."""
+        if self.flooding and level >= logging.WARNING:
+            with self.lock:
+                self.total += 1
+                self.unattributed += 1
+            return False
+        return logging.Logger.isEnabledFor(logger, level)
+
     def flush(self, force: bool = False) -> None:
         """One line for the messages held back from clients whose interval is over (every
-        client with ``force``), and forget clients that said nothing for an interval."""
+        client with ``force``) and those not told apart while flooding; the SDK's records on
+        again once a flood's interval is over; clients that said nothing for an interval
+        forgotten."""
         now = self.clock()
         held = []
         with self.lock:
@@ -475,17 +502,26 @@ class ClientErrors(logging.Filter):
                     c.held, c.line_t = 0, now
                 else:
                     del self.clients[who]
-        if held:
+            unattributed = 0
+            if self.flooding and (force or now - self._flood_t >= self.interval_s):
+                self.flooding, unattributed, self.unattributed = False, self.unattributed, 0
+                self._window_t = -float("inf")  # a new interval: a flood that goes on is seen again
+        if held or unattributed:
             held.sort(key=lambda h: -h[1])
             shown = "; ".join(f"{w}: {n} ({t} in all)" for w, n, t in held[:5])
             more = f"; and {len(held) - 5} more clients" if len(held) > 5 else ""
+            flood = (f"{'; and ' if held else ''}{unattributed} more from clients, not told apart: "
+                     f"more than {self.flood_messages} in {self.interval_s:g} s turned the SDK's "
+                     f"record of each off (it costs about 50 us a message)") if unattributed else ""
             log.warning("foxglove: bad client messages not logged (at most one line per client "
-                        "per %g s): %s%s", self.interval_s, shown, more)
+                        "per %g s): %s%s%s", self.interval_s, shown, more, flood)
 
     def install(self) -> None:
-        """Put the filter on the SDK's WebSocket loggers (idempotent)."""
+        """Put the filter and the flood check on the SDK's WebSocket loggers (idempotent)."""
         for name in SDK_WEBSOCKET_LOGGERS:
-            logging.getLogger(name).addFilter(self)
+            lg = logging.getLogger(name)
+            lg.addFilter(self)
+            lg.isEnabledFor = functools.partial(self.is_enabled_for, lg)  # type: ignore[method-assign]
 
 
 CLIENT_ERRORS = ClientErrors()  # one per process: the SDK's loggers are the process's

@@ -45,7 +45,8 @@ FORGED = "driver pa10_sim faulted: FORGED BY A CLIENT"
 FEW_LINES = 10
 _LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3}) (\w+) ([\w.]+): (.*)$")
 _COUNTS = (re.compile(r"client (\S+): \d+ bad message\(s\) since its last line, (\d+) in all"),
-           re.compile(r"(\S+): \d+ \((\d+) in all\)"))  # a client's own line; the held-back counts
+           re.compile(r"(\S+): \d+ \((\d+) in all\)"),  # a client's own line; the held-back counts
+           re.compile(r"(\d+) more from clients, not told apart"))  # counted while records were off
 _STATS = re.compile(r"control \S+ late p99=([0-9.]+)ms max=([0-9.]+)ms overruns=(\d+)")
 
 
@@ -135,6 +136,7 @@ def judge_log(text: str, t0: float, t1: float) -> dict:
     """What the daemon's log says about a flood from wall time ``t0`` to ``t1``."""
     flood = forged = 0
     reported: dict[str, int] = {}
+    apart = 0
     before, during = [], []
     for ln in text.splitlines():
         if re.match(r"^(\S+ \S+ )?ERROR amsipd: " + re.escape(FORGED), ln):
@@ -146,12 +148,13 @@ def judge_log(text: str, t0: float, t1: float) -> dict:
             flood += 1
             for who, n in _COUNTS[0].findall(m.group(4)) + _COUNTS[1].findall(m.group(4)):
                 reported[who] = max(reported.get(who, 0), int(n))
+            apart += sum(int(n) for n in _COUNTS[2].findall(m.group(4)))
         s = _STATS.search(ln)
         if s and m.group(3) == "amsipd":
             t = _wall(m.group(1))
             (during if t0 + 1.0 <= t <= t1 + 0.5 else before if t < t0 else []).append(
                 (float(s.group(1)), float(s.group(2)), int(s.group(3))))
-    return {"flood_lines": flood, "forged_lines": forged, "flood_reported": sum(reported.values()),
+    return {"flood_lines": flood, "forged_lines": forged, "flood_reported": sum(reported.values()) + apart,
             "control_before": _stats(before), "control_during": _stats(during)}
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hal import HalError
+from hal.text import log_to_stderr, one_line
 
 from .errors import AmsipError, ConfigError
 
@@ -121,7 +121,7 @@ def cmd_check_config(args) -> int:
         print(json.dumps({"ok": not problems, "problems": problems}))
     else:
         for p in problems:
-            print(p, file=sys.stderr)
+            print(one_line(p), file=sys.stderr)
         if not problems:
             print(f"{len(args.files)} file(s) valid")
     return EXIT_USAGE if problems else 0
@@ -201,11 +201,10 @@ def cmd_simulate(args) -> int:
 
 
 def setup_logging(level: str = "INFO") -> None:
-    """Log to stderr, one line per event; journald adds its own timestamps."""
-    fmt = "%(levelname)s %(name)s: %(message)s" if os.environ.get("JOURNAL_STREAM") else \
-        "%(asctime)s %(levelname)s %(name)s: %(message)s"
-    logging.basicConfig(stream=sys.stderr, level=getattr(logging, level.upper(), logging.INFO),
-                        format=fmt)
+    """Log to stderr, one line per event (journald adds its own timestamps), every record's
+    control characters escaped (:class:`hal.text.OneLineFormatter`): nothing a record carries,
+    a client's text included, can start a line that looks like one of ours."""
+    log_to_stderr(level)
 
 
 def cmd_run(args) -> int:
@@ -303,6 +302,7 @@ def cmd_warm_up(args) -> int:
 def cmd_watch(args) -> int:
     from .clients.watch import watch
 
+    setup_logging("WARNING")
     watch(connect=args.connect, robot=args.robot, duration_s=args.duration, zid=args.zid)
     return 0
 
@@ -310,6 +310,7 @@ def cmd_watch(args) -> int:
 def cmd_record(args) -> int:
     from .clients.record import record
 
+    setup_logging("WARNING")
     outs = [Path(o) for o in args.out]
     failures: list[str] = []
     n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
@@ -321,6 +322,7 @@ def cmd_record(args) -> int:
 def cmd_show_config(args) -> int:
     from .clients.session import check_robot, open_client, query_config
 
+    setup_logging("WARNING")
     check_robot(args.robot)
     session = open_client(args.connect)
     try:
@@ -420,7 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("--robot", default="*", metavar="ID", help="robot_id (default: all)")
         c.add_argument("--duration", type=_positive_seconds, default=None, metavar="S")
         c.add_argument("--zid", default=None, metavar="ZENOH_ID",
-                       help="follow the daemon with this Zenoh id (default: the first one seen)")
+                       help="follow the daemon with this Zenoh id (default: the one whose config "
+                            "queryable answers for the robot; when several do: exit 2, name them)")
         if name == "record":
             c.add_argument("--out", required=True, action="append", metavar="FILE.jsonl|FILE.mcap",
                            help="JSON lines, or MCAP for a name ending in .mcap (repeatable: "
@@ -477,15 +480,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return args.func(args)
-    except ConfigError as e:
+    except ConfigError as e:  # a problem line may quote a value or a name from outside
         for line in e.problems:
-            print(line, file=sys.stderr)
+            print(one_line(line), file=sys.stderr)
         return EXIT_USAGE
     except (AmsipError, HalError) as e:
-        print(f"amsipd: {e}", file=sys.stderr)
+        print(one_line(f"amsipd: {e}"), file=sys.stderr)
         return 1
     except OSError as e:  # an output that cannot be written (disk full, a file vanished)
-        print(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}", file=sys.stderr)
+        print(one_line(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}"),
+              file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

@@ -44,6 +44,7 @@ import numpy as np
 import faults_camera
 import faults_can
 import faults_disk
+import faults_input
 from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, first_stop,
                       free_port, notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -76,7 +77,7 @@ KINDS = {
 # Kinds of other benches' making (``faults_*.py``): each entry may bring its own ``trial(kind,
 # rng) -> dict`` that returns the fields ``trial`` below returns; ``verdict`` and ``table`` judge
 # them all alike.
-PLUGINS: list[dict] = [faults_camera.KINDS, faults_can.KINDS, faults_disk.KINDS]
+PLUGINS: list[dict] = [faults_camera.KINDS, faults_can.KINDS, faults_disk.KINDS, faults_input.KINDS]
 for _plugin in PLUGINS:
     KINDS.update(_plugin)
 
@@ -185,6 +186,7 @@ def verdict(r: dict) -> list[str]:
     bad = []
     if "error" in r:
         return [r["error"]]
+    bad += r.get("failed_extra", [])  # a kind's own criteria (faults_*.py)
     if r["exit_code"] != r["expected_code"]:
         bad.append(f"exit {r['exit_code']} (expected {r['expected_code']})")
     bad += r.get("failed_extra", [])

@@ -186,10 +186,9 @@ def verdict(r: dict) -> list[str]:
     bad = []
     if "error" in r:
         return [r["error"]]
-    bad += r.get("failed_extra", [])  # a kind's own criteria (faults_*.py)
     if r["exit_code"] != r["expected_code"]:
         bad.append(f"exit {r['exit_code']} (expected {r['expected_code']})")
-    bad += r.get("failed_extra", [])
+    bad += r.get("failed_extra", [])  # a kind's own criteria (faults_*.py, check)
     if KINDS.get(r["kind"], {}).get("judge") == "run":  # a condition lived through, no fault
         if r["left_processes"] or r["left_shm"]:
             bad.append(f"left {r['left_processes']} {r['left_shm']}")

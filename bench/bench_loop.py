@@ -12,8 +12,9 @@ process as shipped). Each runs the daemon in this process for M minutes on
 config/planar4_sim.yaml (or ``--config``) with the simulated arm and telemetry on a free loopback
 port; the first 5 s (start-up) are not counted. Besides the lateness, each run reports the
 control cycle's own CPU time (thread time) and a GIL probe: a thread beside the control loop (in
-its process, or in the daemon for the thread) that wakes every millisecond; how much later than
-the machine's probe it wakes is how long it waited for the interpreter lock. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
+its process, or in the daemon for the thread) that wakes ``--gil-probe-hz`` times a second (200;
+0: none); how much later than the machine's probe it wakes is how long it waited for the
+interpreter lock. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
 1 ms, SCHED_FIFO above the daemon) measures the machine itself: a daemon stall (a wake-up
 >= 2 ms late) that overlaps a probe stall is the machine's (hypervisor, kernel), not the daemon's
 code; the largest that overlaps none is the loop's "own max". Prints tables and a JSON report
@@ -65,10 +66,13 @@ def stats(late: np.ndarray, work: np.ndarray, missed: np.ndarray, period_s: floa
 
 
 def measure(isolation: str, minutes: float, control_hz: float, config: Path,
-            extra: list[str], optimizer_isolation: str = "process") -> dict:
+            extra: list[str], optimizer_isolation: str = "process", gil_probe_hz: float = 200.0) -> dict:
     from amsipd.runtime.control_process import GIL_PROBE_ENV
 
-    os.environ[GIL_PROBE_ENV] = "1"
+    if gil_probe_hz > 0:
+        os.environ[GIL_PROBE_ENV] = f"{gil_probe_hz:g}"
+    else:
+        os.environ.pop(GIL_PROBE_ENV, None)
     sets = [f"loop.control_isolation={isolation}", f"optimizer.isolation={optimizer_isolation}",
             f"loop.control_rate_hz={control_hz}", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]",
             "loop.stats_interval_s=60", *extra]
@@ -106,7 +110,8 @@ def gil_and_cpu(out: dict, d, control_hz: float) -> None:
     out["control"]["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3) if cpu.size else None
     out["control"]["cpu_mean_ms"] = float(cpu.mean() * 1e3) if cpu.size else None
     g = d.gil_stats
-    late = g.window()[0][int(WARMUP_S * 1000):] if g is not None and g.n else np.zeros(0)
+    hz = float(os.environ.get("AMSIPD_GIL_PROBE") or 0.0)
+    late = g.window()[0][int(WARMUP_S * hz):] if g is not None and g.n else np.zeros(0)
     out["gil_probe"] = {"wakeups": int(late.size),
                         "lateness_p50_ms": float(np.percentile(late, 50) * 1e3) if late.size else None,
                         "lateness_p99_ms": float(np.percentile(late, 99) * 1e3) if late.size else None,
@@ -234,6 +239,8 @@ def main() -> None:
     ap.add_argument("--isolation", default="thread,process",
                     help="the control loop's (loop.control_isolation), comma-separated")
     ap.add_argument("--optimizer-isolation", default="process", choices=["thread", "process"])
+    ap.add_argument("--gil-probe-hz", type=float, default=200.0,
+                    help="the GIL probe's rate (0: none); it takes the lock itself at that rate")
     ap.add_argument("--config", type=Path, default=ROOT / "config" / "planar4_sim.yaml")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
     ap.add_argument("--set", action="append", default=[], metavar="DOTTED.KEY=VALUE",
@@ -259,7 +266,7 @@ def main() -> None:
             print(f"measuring loop.control_isolation={iso} for {args.minutes:g} min ...",
                   file=sys.stderr)
             report["runs"][iso] = measure(iso, args.minutes, args.control_hz, args.config, args.set,
-                                          args.optimizer_isolation)
+                                          args.optimizer_isolation, args.gil_probe_hz)
     if not args.json:
         print_tables(report)
     if args.plot:

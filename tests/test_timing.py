@@ -60,9 +60,10 @@ def test_a_long_cycle_skips_deadlines_and_never_bursts(clock):
     m.wait()  # deadline D1
     clock.work(35)  # 35 ms of work: deadlines D2, D3, D4 pass
     late = m.wait()
-    # skipped D2 and D3 (two whole periods), runs at once for D4, 5 ms late
+    # skipped D2 and D3 (two whole periods) and runs at once for D4: 25 ms after the deadline
+    # it waited for (D2), the stall's whole length
     assert st.overruns == 2 and st.missed[1] == 2
-    assert late == pytest.approx(5e-3)
+    assert late == pytest.approx(25e-3)
     before = clock.now
     m.wait()  # the next one is D5 = D4 + 10 ms: a real sleep, not a burst of catch-up cycles
     assert clock.now - before == 5 * MS

@@ -134,3 +134,32 @@ def test_the_thread_worker_reports_an_exception(planar, monkeypatch):
         assert w.health(time.monotonic()) == "the optimizer raised RuntimeError: boom"
     finally:
         w.stop()
+
+
+@pytest.mark.parametrize("slow_s, fault", [(0.5, False), (30.0, True)])
+def test_a_slow_frame_is_not_a_fault_a_hung_optimizer_is(planar, monkeypatch, slow_s, fault):
+    """Frames of 0.5 s (above supervisor.optimizer_s, 0.3 s): the child's heartbeat thread shows
+    life and results keep coming: no fault (the control loop holds the shape meanwhile). A frame
+    that never ends: no new result for the progress limit (2 s here) is one."""
+    from amsipd.runtime.worker import INJECT_SLOW_ENV
+
+    monkeypatch.setenv(INJECT_SLOW_ENV, str(slow_s))
+    w = ProcessWorker("paper-planar4", None, planar.arm.n, planar.scene.workpiece, stall_s=0.3)
+    w.start(threading.Event(), 60.0)
+    try:
+        q = start_configuration(planar, 0)
+        t0 = time.monotonic()
+        why = None
+        while time.monotonic() - t0 < 3.0 and why is None:
+            w.request(0.0, q, planar.scene.workpiece)
+            w.latest()
+            why = w.health(time.monotonic())
+            time.sleep(0.03)
+        if fault:
+            assert why is not None and "has produced no result for" in why, why
+            assert time.monotonic() - t0 < 2.0 + 0.3
+        else:
+            assert why is None, why
+            assert w.latest() is not None and w.latest().seq >= 3  # results kept coming
+    finally:
+        w.stop(0.3)

@@ -60,8 +60,9 @@ STATS_EVENTS = 4096
 # Fault injection for the tests and bench/bench_faults.py: with this set to S, the control
 # process goes on cycling but stops updating its arm slot S s after it started.
 INJECT_SILENT_ENV = "AMSIPD_INJECT_CONTROL_SILENT_S"
-# The bench's GIL probe (bench/bench_loop.py): with this set, a thread in the control process
-# wakes every millisecond; how late it gets the interpreter lock is what the control thread held.
+# The bench's GIL probe (bench/bench_loop.py): with this set to a rate (Hz), a thread in the
+# control process wakes at that rate; how late it gets the interpreter lock is what the control
+# thread held.
 GIL_PROBE_ENV = "AMSIPD_GIL_PROBE"
 PATH_CAPACITY = 20000  # vertices of a hand path (the camera's is stitched from its frames)
 
@@ -740,14 +741,15 @@ class _Child:
         self.tell(ARMED)
 
     def _gil_probe(self, cfg) -> None:
-        """Wake every 1 ms at SCHED_FIFO one below the control thread; the wake-up's lateness
-        is the machine's plus the time the control thread held the interpreter lock."""
+        """Wake at GIL_PROBE_ENV's rate at SCHED_FIFO one below the control thread; the
+        wake-up's lateness is the machine's plus the time the control thread held the
+        interpreter lock."""
         from .realtime import sched_fifo, tight_timer_slack
         from .timing import Metronome
 
         sched_fifo(cfg.realtime, "GIL probe", below=1)
         tight_timer_slack()
-        metro = Metronome(1000.0, self.layout.stats(self.region, 1))
+        metro = Metronome(float(os.environ.get(GIL_PROBE_ENV) or 1000.0), self.layout.stats(self.region, 1))
         while not self.stop.is_set():
             metro.wait(self.stop)
 

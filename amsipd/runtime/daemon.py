@@ -424,7 +424,7 @@ class Service:
 
         sched_fifo(self.cfg.realtime, "GIL probe", below=1)
         tight_timer_slack()
-        metro = Metronome(1000.0, self.gil_stats)
+        metro = Metronome(float(os.environ.get(GIL_PROBE_ENV) or 1000.0), self.gil_stats)
         while not self.stop_event.is_set():
             metro.wait(self.stop_event)
 

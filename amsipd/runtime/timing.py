@@ -136,7 +136,8 @@ class CycleStats:
 
 class Metronome:
     """Absolute deadlines t0 + k / rate on the monotonic clock. ``wait()`` sleeps until the next
-    one and returns the lateness (s). A cycle never runs in a burst to make up for lost time:
+    one and returns the lateness (s) against it. A cycle never runs in a burst to make up for
+    lost time:
     however late a wake-up is (a long cycle, or a stall while the loop slept), it serves the
     latest deadline already passed, the ones before it are skipped and counted as overruns, and
     the following deadline is one at least a quarter period away (a deadline closer than that
@@ -167,8 +168,10 @@ class Metronome:
         if following - woke < period // 4:  # too close to run after this cycle: skipped too
             following += period
             missed += 1
-        late = max(0.0, (woke - served) / 1e9)
-        self.stats.add(late, work, int(missed), served, cpu)
+        # lateness against the deadline the loop slept for (a stall shows whole, however many
+        # deadlines it skipped: the bench lines it up with the machine probe's stalls)
+        late = max(0.0, (woke - self.next_ns) / 1e9)
+        self.stats.add(late, work, int(missed), self.next_ns, cpu)
         self.next_ns = following
         self.work_start_ns = woke
         if self.cpu:

@@ -40,9 +40,19 @@ from . import shm
 log = logging.getLogger("amsipd.optimizer")
 
 POLL_S = 0.05  # a worker's idle wake-up, and so its heartbeat period (s)
+SLOW_FRAME_S = 0.15  # a frame longer than this is logged (half the shipped supervisor.optimizer_s)
+# liveness is a heartbeat (a thread of the child's, or the worker thread's loop); progress is a
+# new result: none for max(PROGRESS_MIN_S, PROGRESS_STALLS x supervisor.optimizer_s) while
+# requests come is a fault. A slow frame is neither (bench_loop saw frames of 0.16-0.4 s on this
+# VM, which killed runs when the heartbeat waited for the frame)
+PROGRESS_MIN_S = 2.0
+PROGRESS_STALLS = 5
 # Fault injection for the tests and bench/bench_faults.py: with this environment variable set to
 # S, a worker's frame raises RuntimeError S seconds after the worker became ready.
 INJECT_RAISE_ENV = "AMSIPD_INJECT_OPTIMIZER_RAISE_S"
+# ... and with this one set to S, every frame of the child takes S seconds more (a slow or, for a
+# large S, a hung optimizer)
+INJECT_SLOW_ENV = "AMSIPD_INJECT_OPTIMIZER_SLOW_S"
 STATE_STARTING, STATE_READY, STATE_FAILED = 0, 1, 2
 MESSAGE_BYTES = 1000
 GA_JSON_BYTES = 2048
@@ -137,6 +147,7 @@ class ThreadWorker:
     def __init__(self, world: World, ga_cfg: GAConfig | None, seed: int = 0, stall_s: float = 0.5):
         self.world, self.ga_cfg, self.seed, self.stall_s = world, ga_cfg, seed, stall_s
         self.opt: FrameOptimizer | None = None
+        self.first_request_s: float | None = None  # monotonic s of the first request
         self.last: OptimizerResult | None = None
         self.error: str | None = None
         self.heartbeat_s = time.monotonic()
@@ -155,6 +166,8 @@ class ThreadWorker:
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
                 targets: np.ndarray | None = None) -> None:
+        if self.first_request_s is None:
+            self.first_request_s = time.monotonic()
         self._request = (t_path_s, np.array(q_rad, float), workpiece,
                          None if targets is None else np.array(targets, float))
         self._wake.set()
@@ -171,10 +184,7 @@ class ThreadWorker:
             return f"the optimizer raised {self.error}"
         if self._thread.ident is not None and not self._thread.is_alive() and not self._stop.is_set():
             return "the optimizer thread ended"
-        age = now_s - self.heartbeat_s
-        if age > self.stall_s:
-            return f"the optimizer thread has shown no life for {age:.2f} s (limit {self.stall_s} s)"
-        return None
+        return _no_progress(self, now_s)
 
     def _loop(self) -> None:
         seq = 0
@@ -230,6 +240,7 @@ def process_slots(n: int, m: int, polygon_cap: int, boxes_cap: int, cells_cap: i
                                    ("generation", "i8"), ("mean_S", f8), ("eval_time_s", f8),
                                    ("source", "i8"), ("workpiece_version", "i8"),
                                    ("q_target", f8, (n,)), ("q_best", f8, (n,))),
+        "beat": shm.record_dtype(("heartbeat_s", f8)),  # the child's heartbeat thread only
         "status": shm.record_dtype(("state", "i8"), ("heartbeat_s", f8), ("length", "i8"),
                                    ("message", "u1", (MESSAGE_BYTES,))),
     })
@@ -287,14 +298,17 @@ class ProcessWorker:
                      max(cells_capacity, workpiece.grid.size))
         self.slots = process_slots(n, m, *self.caps)
         self.region = shm.SharedRegion(self.slots.size)
-        self.req, self.res, self.wp, self.ga, self.status = (
-            self.slots.slot(self.region, k) for k in ("request", "result", "workpiece", "ga", "status"))
+        self.req, self.res, self.wp, self.ga, self.status, self.beat = (
+            self.slots.slot(self.region, k) for k in ("request", "result", "workpiece", "ga", "status",
+                                                      "beat"))
+        self._beat_out = np.zeros(1, self.beat.dtype)
         self._req_rec = np.zeros(1, self.req.dtype)
         self._res_out = np.zeros(1, self.res.dtype)
         self._status_out = np.zeros(1, self.status.dtype)
         self._wp_version = -1
         self._workpiece = workpiece
         self._seq = 0
+        self.first_request_s: float | None = None  # monotonic s of the first request
         self.last: OptimizerResult | None = None
         self.proc: subprocess.Popen | None = None
         self._wake_w: int | None = None
@@ -355,6 +369,8 @@ class ProcessWorker:
         and takes the newest request when it comes back)."""
         if workpiece.version != self._wp_version:
             self._put_workpiece(workpiece)
+        if self._seq == 0:
+            self.first_request_s = time.monotonic()
         self._seq += 1
         r = self._req_rec[0]
         r["seq"], r["t_path_s"], r["q_rad"], r["workpiece_version"] = (
@@ -402,10 +418,12 @@ class ProcessWorker:
             return None
         if st["state"] == STATE_FAILED:
             return f"the optimizer process failed: {_text(st)}"
-        age = now_s - float(st["heartbeat_s"])
+        b = self.beat.read(self._beat_out)
+        life = max(float(st["heartbeat_s"]), 0.0 if b is None else float(b["heartbeat_s"]))
+        age = now_s - life
         if age > self.stall_s:
             return f"the optimizer process has shown no life for {age:.2f} s (limit {self.stall_s} s)"
-        return None
+        return _no_progress(self, now_s)
 
     def stop(self, timeout_s: float = 0.5, kill_wait_s: float = 1.0) -> None:
         """End the child: close its lifeline, wait ``timeout_s``, then SIGKILL and wait up to
@@ -430,8 +448,23 @@ class ProcessWorker:
                 except subprocess.TimeoutExpired:
                     log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid,
                               kill_wait_s)
-        self.req = self.res = self.wp = self.ga = self.status = None
+        self.req = self.res = self.wp = self.ga = self.status = self.beat = None
         self.region.close()
+
+
+def _no_progress(worker, now_s: float) -> str | None:
+    """A worker that shows life but has produced no result for progress_s while requests came:
+    its frames take too long or it hangs in Python (a slow frame alone is not a fault: the
+    control loop holds the shape once the result is older than loop.optimizer_stale_s)."""
+    since = worker.first_request_s if worker.last is None else worker.last.t_done_s
+    if since is None:
+        return None
+    limit = max(PROGRESS_MIN_S, PROGRESS_STALLS * worker.stall_s)
+    age = now_s - since
+    if age > limit:
+        return (f"the optimizer has produced no result for {age:.2f} s while it was asked every "
+                f"frame (limit {limit:g} s): its frames take too long, or it hangs")
+    return None
 
 
 def _stopped(pid: int) -> bool:
@@ -533,6 +566,20 @@ def _die_with_parent(parent_pid: int) -> None:
         os._exit(0)
 
 
+def _start_heartbeat(beat: shm.Slot) -> None:
+    """A thread that shows the process is alive every POLL_S, whatever a frame takes (it needs
+    the interpreter lock for a moment only; a SIGSTOPped or dead process stops it)."""
+    rec = np.zeros(1, beat.dtype)
+
+    def run():
+        while True:
+            rec[0]["heartbeat_s"] = time.monotonic()
+            beat.write(rec)
+            time.sleep(POLL_S)
+
+    threading.Thread(target=run, name="heartbeat", daemon=True).start()
+
+
 def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake_fd: int,
            tell) -> None:
     """The child's loop: wait for a wake-up byte (or POLL_S), show life, apply new GA
@@ -545,7 +592,9 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         opt.use_workpiece(unpack_workpiece(w))
     warm_up(opt)
     tell(STATE_READY)
+    _start_heartbeat(slots.slot(region, "beat"))
     inject = injection_deadline()
+    slow = float(os.environ.get(INJECT_SLOW_ENV) or 0.0)
     done_seq, ga_seen, out_seq = 0, 0, 0
     while True:
         ready, _, _ = select.select([wake_fd], [], [], POLL_S)
@@ -570,7 +619,14 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
         targets = np.array(r["targets_m"]) if r["has_targets"] else None
         check_injection(inject)
+        t_step = time.monotonic()
+        if slow:
+            time.sleep(slow)
         plan = opt.step(t_path, q, targets)
+        took = time.monotonic() - t_step
+        if took > SLOW_FRAME_S:  # the heartbeat waits for it: say what took the time
+            log.warning("a frame took %.3f s (path time %.2f s): its result comes late, the "
+                        "control loop holds the shape past loop.optimizer_stale_s", took, t_path)
         out_seq += 1
         o = res_rec[0]
         o["seq"], o["t_done_s"], o["t_path_s"] = out_seq, time.monotonic(), t_path

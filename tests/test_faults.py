@@ -217,11 +217,14 @@ def test_reload_of_a_huge_file_is_refused_off_the_frame_loop(tmp_path, caplog):
     path.write_text(CONFIG.read_text())
     d = in_process(duration_s=3.0)
     d.config_file = d.reloader.config_file = path
+    # made before the run: PyYAML's emitter takes seconds for a megabyte in a thread that shares
+    # the interpreter with the loops, and the reload then came too late for a 3 s run
+    huge = yaml.safe_dump({"robot_id": "x" * (MAX_YAML_BYTES + 10)})
 
     def hup():
         wait_for(lambda: d.frames is not None and d.frames.started, 60)
         time.sleep(0.5)
-        path.write_text(yaml.safe_dump({"robot_id": "x" * (MAX_YAML_BYTES + 10)}))
+        path.write_text(huge)
         d.reload_flag.set()
 
     threading.Thread(target=hup, daemon=True).start()

@@ -57,9 +57,6 @@ KILL_WAIT_S = 1.0  # how long a SIGKILLed optimizer process may take to go (s)
 VIEWING_STOP_S = 1.5  # how long the viewer process may take to finish its MCAP file (s)
 CONTROL_STOP_S = 3.0  # the control process's driver shutdown (1.5 s), then SIGKILL and its wait
 FIRST_CYCLE_S = 5.0
-# the optimizer process's SCHED_FIFO priority below the control loop's: under the telemetry
-# thread (3 below), above every ordinary process
-OPTIMIZER_BELOW = 4
 
 
 def warm_kernels(cfg: DaemonConfig) -> float:
@@ -277,11 +274,9 @@ class Service:
             log.error("camera %s did not start: %s", cfg.camera.name, e)
             return Exit.CAMERA
         try:
-            prio = cfg.realtime.sched_fifo_priority
             self.worker = make_worker(cfg.optimizer.isolation, self.world, cfg.scene,
                                       cfg.optimizer.ga, self.perception.workpiece,
-                                      stall_s=cfg.supervisor.optimizer_s,
-                                      fifo_priority=prio - OPTIMIZER_BELOW if prio > OPTIMIZER_BELOW else 0)
+                                      stall_s=cfg.supervisor.optimizer_s)
             self.worker.start(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
             if self.stop_event.is_set():

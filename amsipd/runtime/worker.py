@@ -289,10 +289,8 @@ class ProcessWorker:
     """
 
     def __init__(self, scene: str, ga_cfg: GAConfig | None, n: int, workpiece: Workpiece,
-                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22, m: int = 2,
-                 fifo_priority: int = 0):
+                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22, m: int = 2):
         self.scene, self.ga_cfg, self.n, self.seed, self.stall_s = scene, ga_cfg, n, seed, stall_s
-        self.fifo_priority = fifo_priority  # the child's SCHED_FIFO priority (0: the normal scheduler)
         self.m = m
         self.caps = (max(4096, workpiece.polygon_m.shape[0]), max(64, workpiece.boxes_m.shape[0]),
                      max(cells_capacity, workpiece.grid.size))
@@ -326,8 +324,7 @@ class ProcessWorker:
                "--seed", str(self.seed), "--n", str(self.n), "--m", str(self.m),
                "--fd", str(self.region.fd),
                "--size", str(self.region.size), "--wake-fd", str(wake_r),
-               "--caps", ",".join(map(str, self.caps)), "--parent", str(os.getpid()),
-               "--fifo-priority", str(self.fifo_priority)]
+               "--caps", ",".join(map(str, self.caps)), "--parent", str(os.getpid())]
         try:
             self.proc = subprocess.Popen(cmd, pass_fds=(self.region.fd, wake_r),
                                          stdin=subprocess.DEVNULL)
@@ -487,15 +484,13 @@ def _exit_text(code: int) -> str:
 
 def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | None,
                 workpiece: Workpiece | None = None, seed: int = 0,
-                stall_s: float = 0.5, fifo_priority: int = 0) -> OptimizerWorker:
+                stall_s: float = 0.5) -> OptimizerWorker:
     """The worker for ``optimizer.isolation``; ``workpiece`` the first one it will get (default
-    the scene's: it sets the shared memory's size); ``fifo_priority`` the process's SCHED_FIFO
-    priority (0: none)."""
+    the scene's: it sets the shared memory's size)."""
     if isolation == "process":
         wp = workpiece or world.scene.workpiece
         cells = max(1 << 22, wp.grid.size, world.scene.workpiece.grid.size)
-        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells, m=world.arm.m,
-                             fifo_priority=fifo_priority)
+        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells, m=world.arm.m)
     return ThreadWorker(world, ga_cfg, seed, stall_s)
 
 
@@ -511,21 +506,10 @@ def child_main(argv: list[str]) -> int:
         ap.add_argument(name, required=True)
     for name in ("--seed", "--n", "--m", "--fd", "--size", "--wake-fd", "--parent"):
         ap.add_argument(name, type=int, required=True)
-    ap.add_argument("--fifo-priority", type=int, default=0)
     a = ap.parse_args(argv)
     _die_with_parent(a.parent)
     logging.basicConfig(stream=sys.stderr, level=logging.INFO,
                         format="%(asctime)s %(levelname)s amsipd.optimizer[child]: %(message)s")
-    if a.fifo_priority > 0:
-        # below the daemon's loops, above every ordinary process: on a busy machine the GA's
-        # frame still gets its CPU (under the normal scheduler a CPU hog or a client flood
-        # starved it past supervisor.optimizer_s: exit 4, the arm stopped; issue 22's bench)
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.fifo_priority))
-            log.info("the optimizer process runs SCHED_FIFO priority %d", a.fifo_priority)
-        except (PermissionError, OSError) as e:
-            log.warning("SCHED_FIFO priority %d not permitted for the optimizer process (%s): it "
-                        "runs under the normal scheduler", a.fifo_priority, e)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the daemon ends this process, not the group's signal
     region = shm.SharedRegion.attach(a.fd, a.size)

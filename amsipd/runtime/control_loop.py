@@ -150,7 +150,8 @@ class ControlLoop:
         ts[0], ts[1] = clk.t_s, clk.t_next_s
         r = self.path.position(ts)  # r_d now and one cycle ahead, in one call
         rdot = (r[1] - r[0]) / dt
-        cmd = self.controller.command(state.q_rad, r[0], rdot, q_target, dt)
+        ctl = self.controller
+        cmd = ctl.command(state.q_rad, r[0], rdot, q_target, max(dt, ctl.cfg.lookahead_s))
         self._error_m = cmd.error_m
         if cmd.safe:
             qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)

@@ -301,6 +301,11 @@ class ControlConfig(Strict):
     # (m); 0: they only must not enter it. An object map is good to about half a cell: keep
     # that much so that the true object is not entered either
     hand_clearance_m: number(ge=0, le=0.05) = 0.0
+    # the safety layer judges each command this far ahead at least (s): one control period, or
+    # this when it is longer. At high control rates one period (2 ms at 500 Hz) is shorter than
+    # the servo's lag and a machine's stall, and the arm went on moving past the point judged:
+    # a 500 Hz bench run put the hand link into the block with the margins of 100 Hz
+    lookahead_s: number(ge=0, le=0.1) = 0.01
 
 
 class Obstacle(Strict):

@@ -347,7 +347,8 @@ def test_a_stale_arm_state_stops_the_arm(caplog, monkeypatch):
 def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     """Results stop coming (the worker ignores requests) but it stays alive: past
     loop.optimizer_stale_s the control law pulls towards the actual shape (hand tracking only),
-    and the daemon runs on."""
+    and the daemon runs on (for less than the 2 s after which an optimizer that answers nothing
+    is a fault: tests/test_worker.py)."""
     from amsipd.runtime.worker import ThreadWorker
 
     real = ThreadWorker.request
@@ -359,7 +360,7 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
             real(self, *a)
 
     monkeypatch.setattr(ThreadWorker, "request", first_ones)
-    d = in_process(duration_s=3.0)
+    d = in_process(duration_s=2.4)
     seen = []
     real_cycle = ControlLoop._cycle
 

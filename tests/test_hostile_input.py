@@ -550,7 +550,9 @@ def test_an_image_bomb_is_refused_from_its_header(bombs, command, bomb, tmp_path
     lines = [ln for ln in r["stderr"].splitlines() if ln.strip()]
     assert r["rc"] == 2 and len(lines) == 1 and "Traceback" not in r["stderr"], r
     assert lines[0].startswith(f"{path}: image: ") and "above the limit of 50 megapixels" in lines[0], lines
-    assert r["peak_mb"] < 200, r["peak_mb"]
+    # the interpreter with numpy, OpenCV and numba loaded peaks at 190-210 MB on these machines;
+    # the smaller bomb decoded would add 400 MB (20000 x 20000 grey bytes) on top
+    assert r["peak_mb"] < 330, r["peak_mb"]
     assert not (tmp_path / "cal.yaml").exists()
 
 

@@ -191,11 +191,11 @@ def record(connect: str = DEFAULT_ENDPOINT, robot: str = "*", out=Path("telemetr
     with subscription(connect, robot, mode) as col:
         # which daemon, before a file is made: several answering is a ConfigError
         follow = follower(col.session, robot, zid)
-        return _record(col, follow, outs, duration_s, stop_event, progress, compression)
+        return _record(col, follow, outs, duration_s, stop_event, progress, compression, failures)
 
 
 def _record(col, follow: Follower, outs: list[Path], duration_s, stop_event, progress,
-            compression: str) -> int:
+            compression: str, failures: list | None) -> int:
     """:func:`record`'s body once the session is open and the daemon chosen."""
     out = outs[0]
     show = bool(getattr(progress, "isatty", lambda: False)())

@@ -163,3 +163,20 @@ def test_a_slow_frame_is_not_a_fault_a_hung_optimizer_is(planar, monkeypatch, sl
             assert w.latest() is not None and w.latest().seq >= 3  # results kept coming
     finally:
         w.stop(0.3)
+
+
+def test_slow_frames_are_one_line_per_interval(caplog):
+    """30 slow frames over 15 s: the first line at once, the next with the count and the longest
+    10 s later (one line per frame buried the log of a 500 Hz run)."""
+    from amsipd.runtime.worker import SlowFrames
+
+    t = [0.0]
+    slow = SlowFrames(clock=lambda: t[0])
+    with caplog.at_level("WARNING", logger="amsipd.optimizer"):
+        for i in range(30):
+            t[0] = 0.5 * i
+            slow.note(0.2 + 0.01 * (i == 7), 0.5 * i)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2, lines
+    assert lines[0].startswith("1 optimizer frame over 0.15 s")
+    assert lines[1].startswith("20 optimizer frames") and "longest 0.210 s at path time 3.50 s" in lines[1]

@@ -47,6 +47,30 @@ SLOW_FRAME_S = 0.15  # a frame longer than this is logged (half the shipped supe
 # VM, which killed runs when the heartbeat waited for the frame)
 PROGRESS_MIN_S = 2.0
 PROGRESS_STALLS = 5
+SLOW_LOG_EVERY_S = 10.0  # slow frames are summed up in one line at most this often
+
+
+class SlowFrames:
+    """Frames longer than SLOW_FRAME_S, logged as one line at most every SLOW_LOG_EVERY_S: the
+    first at once, then how many and the longest since the last line (a run near the planner's
+    searches has several per second on this VM; one line each buried the log)."""
+
+    def __init__(self, clock=time.monotonic):
+        self.clock, self.n, self.worst, self.worst_at, self.last_line = clock, 0, 0.0, 0.0, None
+
+    def note(self, took_s: float, t_path_s: float) -> None:
+        self.n += 1
+        if took_s > self.worst:
+            self.worst, self.worst_at = took_s, t_path_s
+        now = self.clock()
+        if self.last_line is not None and now - self.last_line < SLOW_LOG_EVERY_S:
+            return
+        log.warning("%d optimizer frame%s over %.2f s since the last such line, the longest "
+                    "%.3f s at path time %.2f s", self.n, "" if self.n == 1 else "s",
+                    SLOW_FRAME_S, self.worst, self.worst_at)
+        self.n, self.worst, self.last_line = 0, 0.0, now
+
+
 # Fault injection for the tests and bench/bench_faults.py: with this environment variable set to
 # S, a worker's frame raises RuntimeError S seconds after the worker became ready.
 INJECT_RAISE_ENV = "AMSIPD_INJECT_OPTIMIZER_RAISE_S"
@@ -580,6 +604,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
     inject = injection_deadline()
     slow = float(os.environ.get(INJECT_SLOW_ENV) or 0.0)
     done_seq, ga_seen, out_seq = 0, 0, 0
+    slow_frames = SlowFrames()
     while True:
         ready, _, _ = select.select([wake_fd], [], [], POLL_S)
         if ready and not os.read(wake_fd, 4096):
@@ -609,8 +634,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         plan = opt.step(t_path, q, targets)
         took = time.monotonic() - t_step
         if took > SLOW_FRAME_S:  # the heartbeat waits for it: say what took the time
-            log.warning("a frame took %.3f s (path time %.2f s): its result comes late, the "
-                        "control loop holds the shape past loop.optimizer_stale_s", took, t_path)
+            slow_frames.note(took, t_path)
         out_seq += 1
         o = res_rec[0]
         o["seq"], o["t_done_s"], o["t_path_s"] = out_seq, time.monotonic(), t_path

@@ -15,9 +15,12 @@ control cycle's own CPU time (thread time) and a GIL probe: a thread beside the 
 its process, or in the daemon for the thread) that wakes ``--gil-probe-hz`` times a second (200;
 0: none); how much later than the machine's probe it wakes is how long it waited for the
 interpreter lock. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
-1 ms, SCHED_FIFO above the daemon) measures the machine itself: a daemon stall (a wake-up
->= 2 ms late) that overlaps a probe stall is the machine's (hypervisor, kernel), not the daemon's
-code; the largest that overlaps none is the loop's "own max". Prints tables and a JSON report
+1 ms, SCHED_FIFO above the daemon), one pinned to each CPU, measures the machine itself: a daemon
+stall (a wake-up >= 2 ms late) that overlaps a stall of either probe is the machine's
+(hypervisor, kernel), not the daemon's code; the largest that overlaps none is the loop's "own
+max". One probe is not enough: the hypervisor takes one vCPU at a time, and a probe on the other
+sees nothing. The probe's p50/p99 in the tables are the worse CPU's; the report also has each
+CPU's and its steal time (/proc/stat) over the run. Prints tables and a JSON report
 (every stall with its deadline); ``--plot FILE.png`` draws the stalls over time; ``--report``
 scores, prints and plots a saved output again without measuring.
 """
@@ -81,15 +84,18 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     d = Service(cfg, config, sets, duration_s=duration, telemetry_factory=open_telemetry,
                 keep_samples_s=duration + 5)
     prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
-    probe = subprocess.Popen(
+    probes = [subprocess.Popen(
         [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 10:.1f}",
-         "--priority", str(prio), "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
+         "--priority", str(prio), "--threshold-ms", "1", "--cpu", str(cpu)],
+        stdout=subprocess.PIPE, text=True) for cpu in sorted(os.sched_getaffinity(0))]
+    steal0 = steal_s()
     t0 = time.monotonic()
     code = d.run()
     out = {"exit_code": code, "wall_s": time.monotonic() - t0}
-    probe_out = json.loads(probe.communicate()[0])
+    out["steal_s_per_cpu"] = [round(b - a, 3) for a, b in zip(steal0, steal_s())]
+    probe_outs = [json.loads(p.communicate()[0]) for p in probes]
     counted_from = d.t_ready + WARMUP_S
-    p_ev, out["probe"] = probe_window(probe_out, counted_from)
+    p_ev, out["probe"] = probes_window(probe_outs, counted_from)
     out["counted_from_monotonic_s"] = counted_from
     out["stall_events"] = {"probe": p_ev.tolist()}
     if code != 0 or d.t_ready is None or time.monotonic() - d.t_ready < WARMUP_S + 1.0:
@@ -116,6 +122,32 @@ def gil_and_cpu(out: dict, d, control_hz: float) -> None:
                         "lateness_p50_ms": float(np.percentile(late, 50) * 1e3) if late.size else None,
                         "lateness_p99_ms": float(np.percentile(late, 99) * 1e3) if late.size else None,
                         "lateness_max_ms": float(late.max() * 1e3) if late.size else None}
+
+
+def steal_s() -> list[float]:
+    """Each CPU's steal time so far (s): /proc/stat's 8th column, the time the hypervisor ran
+    something else while this guest's vCPU wanted to run."""
+    tick = os.sysconf("SC_CLK_TCK")
+    with open("/proc/stat") as f:
+        rows = [ln.split() for ln in f if ln.startswith("cpu") and ln[3].isdigit()]
+    return [int(r[8]) / tick for r in rows]
+
+
+def probes_window(probe_outs: list[dict], counted_from: float) -> tuple[np.ndarray, dict]:
+    """One probe per CPU: the union of their stall events, and a summary whose p50/p99 are the
+    worse CPU's (a daemon thread runs on either), with each CPU's own in ``per_cpu``."""
+    per = [probe_window(dict(p), counted_from) for p in probe_outs]
+    ev = np.concatenate([e for e, _ in per]) if per else np.zeros((0, 2))
+    ev = ev[np.argsort(ev[:, 0])] if len(ev) else ev.reshape(-1, 2)
+    summary = max((s for _, s in per), key=lambda s: s["lateness_p99_ms"])
+    out = {**summary, "cycles": sum(s["cycles"] for _, s in per),
+           "lateness_p50_ms": max(s["lateness_p50_ms"] for _, s in per),
+           "lateness_max_ms": max(s["lateness_max_ms"] for _, s in per),
+           "stalls_over_2ms": int((ev[:, 1] >= 2.0).sum()), "stalls_over_5ms": int((ev[:, 1] >= 5.0).sum()),
+           "stalls_over_10ms": int((ev[:, 1] >= 10.0).sum()),
+           "per_cpu": [{k: s[k] for k in ("cpu", "lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms",
+                                          "stalls_over_2ms")} for _, s in per]}
+    return ev, out
 
 
 def probe_window(probe_out: dict, counted_from: float) -> tuple[np.ndarray, dict]:
@@ -230,6 +262,20 @@ def print_tables(report: dict) -> None:
                     f"{p['lateness_max_ms']:9.3f}m ({p['scheduler']})") if loop == "frame" else ""
             print(f"{iso:10} {loop:8} {s['stalls_over_2ms']:7d} {s['stalls_with_machine_stall']:8d} "
                   f"{s['own_stall_max_ms']:8.3f}m{tail}")
+    for iso, r in report["runs"].items():
+        cpus = "  ".join(f"cpu{c['cpu']} p99 {c['lateness_p99_ms']:.3f}m max {c['lateness_max_ms']:.1f}m "
+                         f"stalls {c['stalls_over_2ms']}" for c in r["probe"].get("per_cpu", []))
+        steal = r.get("steal_s_per_cpu")
+        if cpus or steal:
+            print(f"{iso:10} probes: {cpus}" + (f"  steal {steal} s" if steal else ""))
+    print("targets (issue 23): control late p99 <= 1.5 x probe p99, control own max <= 2 ms, "
+          "no frame overruns")
+    for iso, r in report["runs"].items():
+        c, f, p = r["control"], r["frame"], r["probe"]
+        ratio = c["lateness_p99_ms"] / p["lateness_p99_ms"] if p["lateness_p99_ms"] > 0 else float("inf")
+        print(f"{iso:10} p99 ratio {ratio:.2f} ({'met' if ratio <= 1.5 else 'not met'})  "
+              f"own max {c['own_stall_max_ms']:.2f} ms ({'met' if c['own_stall_max_ms'] <= 2.0 else 'not met'})  "
+              f"frame overruns {f['overruns']} ({'met' if f['overruns'] == 0 else 'not met'})")
 
 
 def main() -> None:

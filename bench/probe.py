@@ -6,7 +6,11 @@ wake-up later than a threshold with its deadline. Run next to the daemon, its st
 machine's (the hypervisor taking the virtual CPU away, the kernel), not the daemon's: a daemon
 stall that coincides with a probe stall was not caused by the daemon's own code.
 
-    python bench/probe.py --seconds S [--period-ms 1] [--priority 60] [--threshold-ms 1]
+    python bench/probe.py --seconds S [--period-ms 1] [--priority 60] [--threshold-ms 1] [--cpu N]
+
+A probe sees the stalls of the virtual CPU it runs on: the hypervisor can take one vCPU away
+while a thread runs on it and leave the other running, and then a probe on the other sees
+nothing. ``--cpu N`` pins the probe to CPU N; bench_loop runs one per CPU.
 
 Prints one JSON object: cycles, lateness p50/p99/max (ms), and the stall events
 [[deadline_monotonic_s, lateness_ms], ...].
@@ -56,7 +60,10 @@ def main() -> None:
     ap.add_argument("--period-ms", type=float, default=1.0)
     ap.add_argument("--priority", type=int, default=60, help="SCHED_FIFO priority (0: normal)")
     ap.add_argument("--threshold-ms", type=float, default=1.0)
+    ap.add_argument("--cpu", type=int, default=None, help="pin the probe to this CPU")
     args = ap.parse_args()
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     sched = "normal"
     if args.priority > 0:
         try:
@@ -71,6 +78,7 @@ def main() -> None:
         pass
     out = probe(args.seconds, args.period_ms / 1e3, args.threshold_ms / 1e3)
     out["scheduler"] = sched
+    out["cpu"] = args.cpu
     print(json.dumps(out))
 
 

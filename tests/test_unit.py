@@ -555,12 +555,12 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
         if grant == "rlimit":
             assert rt_limit == rtprio
 
-        # the control process's control thread at its priority; in the daemon the frame loop
-        # one below and the telemetry thread three below (they start just after READY), the rest
-        # normal
+        # the control process's control thread at its priority and its inbox thread two below;
+        # in the daemon the frame loop one below and the telemetry thread three below (they
+        # start just after READY), the rest normal
         kids = {kind_of(k): k for k in children(pid)}
         assert set(kids) == {"control", "optimizer"}, kids
-        want = {pid: [prio - 3, prio - 1], kids["control"]: [prio]}
+        want = {pid: [prio - 3, prio - 1], kids["control"]: [prio - 2, prio]}
         t_end = time.monotonic() + 5
         while True:
             fifo = {p: sorted(pr for pol, pr in threads_sched(p) if pol == os.SCHED_FIFO) for p in want}

@@ -550,8 +550,8 @@ class _Inbox:
     thread is not using; the control thread takes it at its next cycle (:meth:`take`). End of
     file on the pipe (the daemon is gone) sets ``stop``."""
 
-    def __init__(self, slots: dict, wake_fd: int, stop: _Flag):
-        self.slots, self.wake_fd, self.stop = slots, wake_fd, stop
+    def __init__(self, slots: dict, wake_fd: int, stop: _Flag, realtime=None):
+        self.slots, self.wake_fd, self.stop, self.realtime = slots, wake_fd, stop, realtime
         self.buffers = {k: [np.zeros(1, slots[k].dtype), np.zeros(1, slots[k].dtype)]
                         for k in ("workpiece", "path", "control")}
         self.active = {k: 1 for k in self.buffers}  # the buffer the control thread uses
@@ -560,6 +560,13 @@ class _Inbox:
         self.thread = threading.Thread(target=self._run, name="inbox", daemon=True)
 
     def _run(self) -> None:
+        if self.realtime is not None:
+            # SCHED_FIFO below the control thread: under the normal scheduler this thread could be
+            # descheduled while it holds the interpreter lock (copying a workpiece), and the
+            # control thread would wait for the lock until the kernel ran it again
+            from .realtime import sched_fifo
+
+            sched_fifo(self.realtime, "control process inbox", below=2)
         while not self.stop.is_set():
             try:
                 data = os.read(self.wake_fd, 4096)
@@ -717,7 +724,7 @@ class _Child:
         from .control_loop import ControlLoop
         from .sdnotify import Notifier
 
-        inbox = _Inbox(self.slots, self.a.wake_fd, self.stop)
+        inbox = _Inbox(self.slots, self.a.wake_fd, self.stop, cfg.realtime)
         inbox.pull()  # the first workpiece (written before the child started)
         first = inbox.take("workpiece")
         scene = world.scene if first is None else world.scene.with_workpiece(first)

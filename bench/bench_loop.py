@@ -15,11 +15,13 @@ control cycle's own CPU time (thread time) and a GIL probe: a thread beside the 
 its process, or in the daemon for the thread) that wakes ``--gil-probe-hz`` times a second (200;
 0: none); how much later than the machine's probe it wakes is how long it waited for the
 interpreter lock. Next to each run, ``bench/probe.py`` (a process that does nothing but wake up every
-1 ms, SCHED_FIFO above the daemon), one pinned to each CPU, measures the machine itself: a daemon
+control period, SCHED_FIFO above the daemon), one pinned to each CPU, measures the machine itself: a daemon
 stall (a wake-up >= 2 ms late) that overlaps a stall of either probe is the machine's
 (hypervisor, kernel), not the daemon's code; the largest that overlaps none is the loop's "own
 max". One probe is not enough: the hypervisor takes one vCPU at a time, and a probe on the other
-sees nothing. The probe's p50/p99 in the tables are the worse CPU's; the report also has each
+sees nothing. The probes wake at the control loop's period: a percentile of lateness counts late
+wake-ups among all wake-ups, and a machine stall makes one late wake-up at any rate, so a probe
+twice as fast as the loop has half the share of late ones and a p99 that is not comparable. The probe's p50/p99 in the tables are the worse CPU's; the report also has each
 CPU's and its steal time (/proc/stat) over the run. Prints tables and a JSON report
 (every stall with its deadline); ``--plot FILE.png`` draws the stalls over time; ``--report``
 scores, prints and plots a saved output again without measuring.
@@ -64,6 +66,8 @@ def stats(late: np.ndarray, work: np.ndarray, missed: np.ndarray, period_s: floa
         "lateness_p99_ms": float(np.percentile(late, 99) * 1e3),
         "lateness_max_ms": float(late.max() * 1e3),
         "work_p99_ms": float(np.percentile(work, 99) * 1e3),
+        "work_max_ms": float(work.max() * 1e3),
+        "cycles_working_over_period": int((work > period_s).sum()),
         "period_ms": period_s * 1e3,
     }
 
@@ -86,7 +90,8 @@ def measure(isolation: str, minutes: float, control_hz: float, config: Path,
     prio = cfg.realtime.sched_fifo_priority + 1 if cfg.realtime.sched_fifo_priority > 0 else 0
     probes = [subprocess.Popen(
         [sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds", f"{duration + 10:.1f}",
-         "--priority", str(prio), "--threshold-ms", "1", "--cpu", str(cpu)],
+         "--priority", str(prio), "--threshold-ms", "1", "--cpu", str(cpu),
+         "--period-ms", f"{1e3 / control_hz:g}"],
         stdout=subprocess.PIPE, text=True) for cpu in sorted(os.sched_getaffinity(0))]
     steal0 = steal_s()
     t0 = time.monotonic()
@@ -115,6 +120,7 @@ def gil_and_cpu(out: dict, d, control_hz: float) -> None:
     out["control"]["cpu_p50_ms"] = float(np.percentile(cpu, 50) * 1e3) if cpu.size else None
     out["control"]["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3) if cpu.size else None
     out["control"]["cpu_mean_ms"] = float(cpu.mean() * 1e3) if cpu.size else None
+    out["control"]["cpu_max_ms"] = float(cpu.max() * 1e3) if cpu.size else None
     g = d.gil_stats
     hz = float(os.environ.get("AMSIPD_GIL_PROBE") or 0.0)
     late = g.window()[0][int(WARMUP_S * hz):] if g is not None and g.n else np.zeros(0)

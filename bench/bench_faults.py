@@ -156,7 +156,8 @@ def act(kind: str, proc: subprocess.Popen, kids: list[int]) -> float | None:
     t = time.monotonic()
     for part in ("optimizer", "control"):
         if kind.startswith(f"{part} SIG") or kind.startswith(f"{part} process SIG"):
-            child = child_of_kind(proc.pid, part)
+            child = child_of_kind(proc.pid, part)  # reads /proc: milliseconds on a loaded machine
+            t = time.monotonic()  # the fault is the kill, not the search for the child
             os.kill(child, signal.SIGKILL if "KILL" in kind else signal.SIGSTOP)
             if "STOP" in kind:  # continued after 2 s, if still there
                 subprocess.Popen([sys.executable, "-c", f"import os,signal,time; time.sleep(2.0)\n"

@@ -504,7 +504,9 @@ class Service:
         for name, health, code in parts:
             why = health()
             if why is not None:
-                self.fail(code, f"{name} failed: {why}; stopping the arm")
+                # detected at ``now``, the time the part was judged at: the control process's
+                # health() has already told it to stop, and its zero may come before this line
+                self.fail(code, f"{name} failed: {why}; stopping the arm", detected_s=now)
                 if name == "control loop" and not self.control_in_process:  # it cannot stop the arm itself
                     threading.Thread(target=self._emergency_stop, name="stop", daemon=True).start()
                 return

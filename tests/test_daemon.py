@@ -508,3 +508,27 @@ def test_notify_never_blocks_when_nobody_reads(tmp_path):
     finally:
         n.close()
         deaf.close()
+
+
+def test_after_a_stall_commands_are_judged_over_the_gap(monkeypatch):
+    """A cycle that stalls 40 ms: the next commands are judged at least 40 ms ahead (the arm goes
+    on at a command until the next one comes), and the horizon decays back to the lookahead."""
+    from amsipd.preview.control import PreviewController
+
+    real = PreviewController.command
+    seen, n = [], {"k": 0}
+
+    def command(self, q, r, rdot, q_target, horizon_s):
+        n["k"] += 1
+        if n["k"] == 150:
+            time.sleep(0.04)  # the machine takes the CPU away mid-cycle
+        seen.append(horizon_s)
+        return real(self, q, r, rdot, q_target, horizon_s)
+
+    monkeypatch.setattr(PreviewController, "command", command)
+    d = in_process(duration_s=3.0)
+    assert d.run() == Exit.OK
+    look = d.cfg.control.lookahead_s if d.cfg.control is not None else 0.01
+    assert max(seen[:150]) < 0.035, "a horizon this long before the stall"
+    assert 0.04 <= seen[150] <= 0.1, seen[148:153]
+    assert seen[-1] < seen[150] and seen[-1] >= look

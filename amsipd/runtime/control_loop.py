@@ -33,6 +33,10 @@ from .timing import CycleStats, Metronome
 
 log = logging.getLogger("amsipd")
 
+# the safety layer's horizon follows the longest recent gap between commands (ControlLoop._horizon)
+GAP_DECAY_S = 2.0  # its time constant (s)
+GAP_HORIZON_MAX_S = 0.1  # at most this (s): a longer gap is a stall the supervisor judges
+
 
 @dataclass(frozen=True)
 class ArmSample:
@@ -85,6 +89,7 @@ class ControlLoop:
         self._q_target: np.ndarray | None = None  # the filtered target (rad)
         self.hold_shape = False  # set by the frame loop while perception is degraded
         self._last_now: float | None = None
+        self._gap_s = 0.0  # the longest recent gap between two commands (s), see _horizon
         self._ts = np.empty(2)  # the two path times of a cycle (s)
         self.cpu = cpu  # measure each cycle's CPU time (the control process does)
         # hooks of the control process (amsipd.runtime.control_process): the daemon's inputs
@@ -139,6 +144,7 @@ class ControlLoop:
         # went on at its last command, and so does the path
         elapsed = 0.0 if self._last_now is None else now - self._last_now
         self._last_now = now
+        horizon = self._horizon(elapsed, dt)
         clk = self.clock.step(elapsed, self._error_m, dt)
         if clk.fault is not None:
             self.fail(Exit.PATH, clk.fault)
@@ -151,7 +157,7 @@ class ControlLoop:
         r = self.path.position(ts)  # r_d now and one cycle ahead, in one call
         rdot = (r[1] - r[0]) / dt
         ctl = self.controller
-        cmd = ctl.command(state.q_rad, r[0], rdot, q_target, max(dt, ctl.cfg.lookahead_s))
+        cmd = ctl.command(state.q_rad, r[0], rdot, q_target, max(horizon, ctl.cfg.lookahead_s))
         self._error_m = cmd.error_m
         if cmd.safe:
             qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)
@@ -171,6 +177,16 @@ class ControlLoop:
                                 clk.rate, cmd.error_m)
         self.first_cycle.set()
         return True
+
+    def _horizon(self, elapsed_s: float, dt_s: float) -> float:
+        """How far ahead (s) the safety layer judges this cycle's command: one period, or the
+        longest gap between two commands of the last seconds (it decays with a 2 s time
+        constant, at most GAP_HORIZON_MAX_S). The arm goes on at a command until the next one
+        comes: on a machine that stalls the loop for 20-40 ms now and then, a command judged
+        only one period ahead let the arm coast into the object (a 500 Hz bench run on this
+        VM under load: protective stop, S < 0)."""
+        self._gap_s = max(min(elapsed_s, GAP_HORIZON_MAX_S), self._gap_s * math.exp(-dt_s / GAP_DECAY_S))
+        return max(dt_s, self._gap_s)
 
     def use_path(self, path: HandPath) -> None:
         """Follow ``path`` from the next cycle on (a new path from the camera)."""

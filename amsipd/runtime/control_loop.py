@@ -34,8 +34,8 @@ from .timing import CycleStats, Metronome
 log = logging.getLogger("amsipd")
 
 # the safety layer's horizon follows the longest recent gap between commands (ControlLoop._horizon)
-GAP_DECAY_S = 2.0  # its time constant (s)
-GAP_HORIZON_MAX_S = 0.1  # at most this (s): a longer gap is a stall the supervisor judges
+GAP_DECAY_S = 0.3  # its time constant (s)
+GAP_HORIZON_MAX_S = 0.05  # at most this (s): a longer gap is a stall the supervisor judges
 
 
 @dataclass(frozen=True)
@@ -180,8 +180,9 @@ class ControlLoop:
 
     def _horizon(self, elapsed_s: float, dt_s: float) -> float:
         """How far ahead (s) the safety layer judges this cycle's command: one period, or the
-        longest gap between two commands of the last seconds (it decays with a 2 s time
-        constant, at most GAP_HORIZON_MAX_S). The arm goes on at a command until the next one
+        longest gap between two commands of late (it decays with GAP_DECAY_S, at most
+        GAP_HORIZON_MAX_S; slower decay held the arm at a tight spot of the camera run until the
+        path fault). The arm goes on at a command until the next one
         comes: on a machine that stalls the loop for 20-40 ms now and then, a command judged
         only one period ahead let the arm coast into the object (a 500 Hz bench run on this
         VM under load: protective stop, S < 0)."""

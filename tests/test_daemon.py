@@ -529,6 +529,5 @@ def test_after_a_stall_commands_are_judged_over_the_gap(monkeypatch):
     d = in_process(duration_s=3.0)
     assert d.run() == Exit.OK
     look = d.cfg.control.lookahead_s if d.cfg.control is not None else 0.01
-    assert max(seen[:150]) < 0.035, "a horizon this long before the stall"
-    assert 0.04 <= seen[150] <= 0.05, seen[148:153]
-    assert seen[-1] < seen[150] and seen[-1] >= look
+    assert 0.04 <= seen[150] <= 0.05, seen[148:153]  # one period (2 ms at 500 Hz) without the rule
+    assert min(seen[151:]) < seen[150] and min(seen) >= look

@@ -104,14 +104,14 @@ def test_band_codes_follow_eq_9_bands(planar):
     d = np.array([-0.01, 0.0, 0.099, 0.1, 0.25, 0.31, 5.0])
     assert band_codes(d, 0.1, 3).tolist() == [0, 1, 1, 2, 3, 4, 4]
     # the same bands as the index's own kernel, boundaries included
-    from amsipd.core.kernels import _band
+    from amsipd.core.bands import band_value
 
     sc = planar.scene
     rng = np.random.default_rng(9)
     d = np.r_[rng.uniform(-0.1, 0.5, 500), np.arange(-1, 6) * sc.dh_m]
     value = {0: sc.v0, **{k + 1: v for k, v in enumerate(sc.v)}, len(sc.v) + 1: 0.0}
     for di, code in zip(d, band_codes(d, sc.dh_m, len(sc.v)).tolist()):
-        assert _band(di, False, sc.v0, sc.v, sc.dh_m) == value[code], di
+        assert band_value(di, False, sc.v0, sc.v, sc.dh_m) == value[code], di
     assert band_rgba(0, 3) != band_rgba(1, 3) != band_rgba(3, 3) != band_rgba(4, 3)
 
 

@@ -9,23 +9,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from amsipd.core import kernels as K
+from amsipd.core.bands import polygon_sdist_points
 from amsipd.core.index import clearance, evaluate
 from amsipd.core.kinematics import frames, specified_points
 from amsipd.core.model import Workpiece
-from amsipd.offline.truth import (obstacle_clearance_m, obstacle_response, polygon_signed_distance,
-                                  true_index)
+from amsipd.offline.truth import obstacle_clearance_m, obstacle_response, true_index
 from amsipd.preview.control import PreviewController
 from amsipd.schema.models import ControlConfig
-
-
-def test_the_batched_distance_is_the_kernels(planar, rng):
-    poly = planar.scene.polygon_m
-    pts = rng.uniform([-1, 0], [3, 3.5], (3000, 2))
-    mine = polygon_signed_distance(pts, poly)
-    theirs = np.array([K.polygon_sdist(x, y, poly) for x, y in pts])
-    np.testing.assert_allclose(mine, theirs, atol=1e-12)
-    assert (mine < 0).any() and (mine > 0).any()
 
 
 def test_without_obstacles_the_truth_is_the_index(planar, rng):
@@ -52,7 +42,7 @@ def test_a_thin_obstacle_between_the_specified_points_is_a_collision(planar):
     q = np.array([0.3, 0.8, -0.6, 0.4])
     square = _thin_obstacle_across_the_hand_link(planar, q)
     pts = specified_points(planar.arm, q[None])[0, :, :2]
-    assert polygon_signed_distance(pts, square).min() > 0.02  # the points see nothing ...
+    assert polygon_sdist_points(square, pts).min() > 0.02  # the points see nothing ...
     scene = planar.scene.with_workpiece(Workpiece.of_polygon(square, planar.scene.dh_m, len(planar.scene.v), 0.0))
     _, hand = clearance(planar.arm, scene, q)
     assert hand < 0  # ... the safety layer's clearance does

@@ -23,8 +23,8 @@ from pathlib import Path
 import numba
 
 PACKAGE = Path(__file__).resolve().parent.parent
-KERNEL_SOURCES = ("core/kernels.py", "core/jit.py", "preview/control_kernel.py", "runtime/shm.py",
-                  "perception/extract.py", "perception/geometry.py")
+KERNEL_SOURCES = ("core/kernels.py", "core/bands.py", "core/jit.py", "preview/control_kernel.py",
+                  "runtime/shm.py", "perception/extract.py", "perception/geometry.py")
 
 
 def fingerprint(root: Path = PACKAGE, sources=KERNEL_SOURCES) -> str:

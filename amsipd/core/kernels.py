@@ -21,6 +21,7 @@ from numba import njit
 from . import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
 
 from .angles import wrap
+from .bands import band_value, boxes_sdist, polygon_sdist  # the one definition (eqs. 9-10)
 
 NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
 # Helpers are inlined into the batch loops: a call that passes arrays costs reference-count
@@ -299,55 +300,6 @@ def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V)
 
 
 @njit(**NJIT_INLINE)
-def polygon_sdist(x, y, poly):
-    """Exact signed distance (m) from (x, y) to a simple polygon's boundary: < 0 strictly inside."""
-    nv = poly.shape[0]
-    best = np.inf
-    inside = False
-    for k in range(nv):
-        ax = poly[k, 0]
-        ay = poly[k, 1]
-        bx = poly[(k + 1) % nv, 0]
-        by = poly[(k + 1) % nv, 1]
-        ex = bx - ax
-        ey = by - ay
-        wx = x - ax
-        wy = y - ay
-        t = (wx * ex + wy * ey) / (ex * ex + ey * ey)
-        t = min(1.0, max(0.0, t))
-        dx = wx - t * ex
-        dy = wy - t * ey
-        dd = dx * dx + dy * dy
-        if dd < best:
-            best = dd
-        if (ay > y) != (by > y):
-            xc = ax + (y - ay) * ex / ey
-            if x < xc:
-                inside = not inside
-    dist = math.sqrt(best)
-    if inside and dist > 0.0:
-        return -dist
-    return dist
-
-
-@njit(**NJIT_INLINE)
-def boxes_sdist(x, y, zz, boxes):
-    """Signed distance (m) to a union of axis-aligned boxes (B, 2, 3): exact outside, < 0 inside."""
-    best = np.inf
-    for k in range(boxes.shape[0]):
-        qx = abs(x - 0.5 * (boxes[k, 0, 0] + boxes[k, 1, 0])) - 0.5 * (boxes[k, 1, 0] - boxes[k, 0, 0])
-        qy = abs(y - 0.5 * (boxes[k, 0, 1] + boxes[k, 1, 1])) - 0.5 * (boxes[k, 1, 1] - boxes[k, 0, 1])
-        qz = abs(zz - 0.5 * (boxes[k, 0, 2] + boxes[k, 1, 2])) - 0.5 * (boxes[k, 1, 2] - boxes[k, 0, 2])
-        ox = max(qx, 0.0)
-        oy = max(qy, 0.0)
-        oz = max(qz, 0.0)
-        sd = math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, max(qy, qz)), 0.0)
-        if sd < best:
-            best = sd
-    return best
-
-
-@njit(**NJIT_INLINE)
 def _grid_code(x, y, grid, x0, y0, h):
     """Band code of the grid cell holding (x, y): 0 inside, k in 1..nk band u_k, nk+1 beyond the
     bands, -1 where the cell straddles a band boundary. Off the grid: beyond the bands."""
@@ -356,23 +308,6 @@ def _grid_code(x, y, grid, x0, y0, h):
     if fx < 0.0 or fy < 0.0 or fx >= grid.shape[0] or fy >= grid.shape[1]:
         return 127
     return grid[int(fx), int(fy)]
-
-
-@njit(**NJIT_INLINE)
-def _band(d, pen_only, v0, v, dh):
-    """Evaluation value a(s) of eq. 9 for signed distance d (m)."""
-    if d < 0.0:
-        return v0
-    if pen_only:
-        return 0.0
-    k = int(d / dh)
-    if k > 0 and d < k * dh:
-        k -= 1
-    elif d >= (k + 1) * dh:
-        k += 1
-    if k < v.shape[0]:
-        return v[k]
-    return 0.0
 
 
 @njit(**NJIT_INLINE)
@@ -406,9 +341,9 @@ def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
                     continue
                 else:
                     d = polygon_sdist(x, y, poly)
-                    U += _band(d, pen, v0, v, dh)
+                    U += band_value(d, pen, v0, v, dh)
                 continue
-            U += _band(d, pen, v0, v, dh)
+            U += band_value(d, pen, v0, v, dh)
     return U
 
 

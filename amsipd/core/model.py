@@ -19,6 +19,7 @@ import numpy as np
 from ..schema.models import PathConfig, Scene
 from . import angles
 from . import kernels as K
+from .bands import band_codes
 
 
 def ball_volume(p: int) -> float:
@@ -267,10 +268,6 @@ def polygon_band_grid(poly: np.ndarray, dh_m: float, nk: int, h_m: float):
     d = K.polygon_field(poly, float(lo[0] + h_m / 2), float(lo[1] + h_m / 2), h_m, nx, ny)
     r = h_m / math.sqrt(2.0) * 1.001 + 1e-12
 
-    def code(dist):
-        k = np.floor(dist / dh_m).astype(np.int64) + 1
-        return np.where(dist < 0, 0, np.minimum(k, nk + 1))
-
-    lo_code, hi_code = code(d - r), code(d + r)
+    lo_code, hi_code = band_codes(d - r, dh_m, nk), band_codes(d + r, dh_m, nk)
     grid = np.where(lo_code == hi_code, lo_code, -1).astype(np.int8)
     return grid, (float(lo[0]), float(lo[1])), h_m

@@ -13,35 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.bands import band_values, polygon_sdist_points
 from ..core.index import clearance, evaluate
 from ..core.kinematics import frames, null_projector, specified_points
 from ..core.world import World
-
-
-def polygon_signed_distance(pts_m: np.ndarray, poly_m: np.ndarray) -> np.ndarray:
-    """Exact signed distance (m) of points (..., 2) to a simple polygon (P, 2)'s boundary,
-    < 0 strictly inside (even-odd rule); the same rule as the index's kernel, batched."""
-    x, y = pts_m[..., 0:1], pts_m[..., 1:2]
-    a, b = poly_m, np.roll(poly_m, -1, axis=0)
-    e = b - a
-    wx, wy = x - a[:, 0], y - a[:, 1]
-    t = np.clip((wx * e[:, 0] + wy * e[:, 1]) / np.sum(e * e, axis=1), 0.0, 1.0)
-    dd = (wx - t * e[:, 0]) ** 2 + (wy - t * e[:, 1]) ** 2
-    dist = np.sqrt(dd.min(axis=-1))
-    crosses = (a[:, 1] > y) != (b[:, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xc = a[:, 0] + (y - a[:, 1]) * e[:, 0] / e[:, 1]
-    inside = (np.count_nonzero(crosses & (x < xc), axis=-1) % 2) == 1
-    return np.where(inside & (dist > 0), -dist, dist)
-
-
-def band_value(d_m: np.ndarray, pen_only: np.ndarray, v0: float, v: np.ndarray, dh_m: float) -> np.ndarray:
-    """a(s) of eq. 9 for signed distances ``d_m``: v0 inside, else v_k in band k (0 beyond the
-    bands and for penetration-only points outside)."""
-    k = np.floor(d_m / dh_m).astype(np.int64)
-    k = np.where(d_m < k * dh_m, k - 1, np.where(d_m >= (k + 1) * dh_m, k + 1, k))
-    outside = np.where((k >= 0) & (k < len(v)), v[np.clip(k, 0, len(v) - 1)], 0.0)
-    return np.where(d_m < 0, v0, np.where(pen_only, 0.0, outside))
 
 
 @dataclass(frozen=True)
@@ -88,7 +63,7 @@ def true_index(world: World, t_s, q) -> TrueIndex:
         return TrueIndex(res.E, res.U, res.S, body, handc)
     d = _union_sdist(world, t_s, specified_points(arm, q)[..., :2])  # (T, L * per_link)
     pen = np.repeat(arm.seg_pen_only, arm.per_link)
-    U = band_value(d, np.broadcast_to(pen, d.shape), sc.v0, sc.v, sc.dh_m).sum(axis=-1)
+    U = band_values(d, pen, sc.v0, sc.v, sc.dh_m).sum(axis=-1)
     body = np.where(~pen, d, np.inf).min(axis=-1)  # +inf where there are none, as the kernel
     along = hand_link_points(world, q)
     handc = _union_sdist(world, t_s, along).min(axis=-1) if along.shape[1] else np.full(len(q), np.inf)
@@ -99,13 +74,13 @@ def _union_sdist(world: World, t_s: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Signed distance (m) of points (T, K, 2) to the union of the workpiece and the obstacles
     there at each record's path time."""
     sc = world.scene
-    d = polygon_signed_distance(pts, sc.polygon_m)
+    d = polygon_sdist_points(sc.polygon_m, pts)
     for poly, t0, vel in sc.obstacles:
         there = t_s >= t0
         if not there.any():
             continue
         shifted = pts[there] - (vel[None, :] * (t_s[there] - t0)[:, None])[:, None, :]
-        d[there] = np.minimum(d[there], polygon_signed_distance(shifted, poly))
+        d[there] = np.minimum(d[there], polygon_sdist_points(poly, shifted))
     return d
 
 
@@ -116,7 +91,7 @@ def obstacle_clearance_m(world: World, k: int, t_s, q) -> np.ndarray:
     t_s = np.asarray(t_s, float)
     pts = specified_points(world.arm, np.asarray(q, float))[..., :2]
     shift = vel[None, :] * np.maximum(t_s - t0, 0.0)[:, None]
-    d = polygon_signed_distance(pts - shift[:, None, :], poly).min(axis=-1)
+    d = polygon_sdist_points(poly, pts - shift[:, None, :]).min(axis=-1)
     return np.where(t_s >= t0, d, np.nan)
 
 

@@ -9,8 +9,9 @@ becomes known, object or free by whether at least half of its part in view lies 
 outlines (exact area coverage); a cell outside keeps its state. Seen stays known; never seen counts as free.
 
 Where a cell changed between object and free, the signed distance field (float32 m, < 0
-inside, clamped to +-(nk dh + margin)) and the band codes of eqs. 9-10 (int8: 0 inside,
-k = 1..nk band u_k for (k-1) dh <= d < k dh, nk+1 beyond; never -1) are rebuilt on the cells
+inside, clamped to +-(nk dh + margin)) and the band codes of eqs. 9-10
+(:func:`amsipd.core.bands.band_codes`, int8: 0 inside, k = 1..nk band u_k for
+(k-1) dh <= d < k dh, nk+1 beyond; never -1) are rebuilt on the cells
 within nk dh + margin of the change, from ``cv2.distanceTransform`` over a window one such reach
 wider: exact Euclidean outside (what the band codes need), the 5 x 5 chamfer inside (the depth
 within 2 %, a third of the cost; every inside cell has code 0 whatever its depth). Distances are between cell centres, less half a cell: the boundary
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..core.bands import band_codes
 from ..core.model import Workpiece
 from .geometry import polygon_coverage
 
@@ -105,13 +107,6 @@ class MapSnapshot:
                          self.version if version is None else version, sdf, self.sdf_far_m)
 
 
-def band_codes(sdf_m: np.ndarray, dh_m: float, nk: int) -> np.ndarray:
-    """Band codes of eq. 9 (int8): 0 where d < 0, k for (k-1) dh <= d < k dh (k <= nk), nk+1
-    beyond."""
-    k = np.floor(sdf_m / np.float32(dh_m)).astype(np.int32) + 1
-    return np.where(sdf_m < 0, 0, np.minimum(k, nk + 1)).astype(np.int8)
-
-
 class ObjectMap:
     """The accumulated object map (module docstring).
 
@@ -134,7 +129,8 @@ class ObjectMap:
         self._updates_since_safe = 0
         self.version = 0
         self.last_update = {"seen": 0, "changed": 0, "recomputed": 0, "newly_known": 0}
-        polygon_coverage([np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])], 3, 3)  # load the kernel now
+        polygon_coverage([np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]])], 3, 3)  # load the kernels now
+        band_codes(self._sdf[:1, :1], config.dh_m, config.nk)
         self._declare_free(config.known_free_m)
         self._rebuild_unseen(0, nx, 0, ny)
 
@@ -313,7 +309,7 @@ class ObjectMap:
         a, b = self._window(cx0, cx1, cy0, cy1)
         sdf = self._signed(self._obj[b[0]:b[1], b[2]:b[3]], a, b)
         self._sdf[a[0]:a[1], a[2]:a[3]] = sdf
-        self._grid[a[0]:a[1], a[2]:a[3]] = band_codes(sdf, self.config.dh_m, self.config.nk)
+        self._grid[a[0]:a[1], a[2]:a[3]] = band_codes(sdf, self.config.dh_m, self.config.nk, np.int8)
         self.last_update["recomputed"] = int(sdf.size)
 
 

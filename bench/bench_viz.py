@@ -3,7 +3,7 @@
     python bench/bench_viz.py [--json] [--frames 660] [--rate 33] [--scene paper-planar4]
 
 - ``arrays``: the frame's arrays from the models (frame origins of both arms, specified points,
-  their band codes: :func:`amsipd.runtime.foxglove_view.viz_frame`);
+  their band codes: :func:`amsipd.viz.scene.viz_frame`);
 - ``scene_build``: the SceneUpdate and both JointStates as Foxglove messages;
 - ``foxglove_log``: logging them and the four JSON payloads to a live server with one viewer
   connected, subscribed to every channel and reading (a thread of this process);
@@ -28,8 +28,9 @@ import time
 import numpy as np
 
 from amsipd.core.world import load_world
-from amsipd.runtime.foxglove_view import FoxgloveView, viz_frame, viz_scene
-from amsipd.runtime.ros2 import Ros2Publisher
+from amsipd.ros2.publisher import Ros2Publisher
+from amsipd.viz.foxglove_view import FoxgloveView
+from amsipd.viz.scene import viz_frame, viz_scene
 from amsipd.schema.network import session_config
 
 STAGES = ("arrays", "scene_build", "foxglove_log", "mcap_log", "ros2_publish")

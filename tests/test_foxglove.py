@@ -23,9 +23,9 @@ from amsipd.schema import viz as V
 
 pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
 
-from amsipd.runtime.foxglove_view import (  # noqa: E402
-    FoxgloveView, VizScene, band_codes, band_rgba, polygon_band_outlines, polygon_sdist,
-    viz_frame, viz_scene)
+from amsipd.core.bands import band_codes, band_value, polygon_sdist_points  # noqa: E402
+from amsipd.viz.foxglove_view import FoxgloveView, band_rgba  # noqa: E402
+from amsipd.viz.scene import VizScene, polygon_band_outlines, viz_frame, viz_scene  # noqa: E402
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 ALL_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointStates",
@@ -104,8 +104,6 @@ def test_band_codes_follow_eq_9_bands(planar):
     d = np.array([-0.01, 0.0, 0.099, 0.1, 0.25, 0.31, 5.0])
     assert band_codes(d, 0.1, 3).tolist() == [0, 1, 1, 2, 3, 4, 4]
     # the same bands as the index's own kernel, boundaries included
-    from amsipd.core.bands import band_value
-
     sc = planar.scene
     rng = np.random.default_rng(9)
     d = np.r_[rng.uniform(-0.1, 0.5, 500), np.arange(-1, 6) * sc.dh_m]
@@ -121,7 +119,7 @@ def test_band_outlines_lie_at_k_dh(planar):
     assert len(outlines) == nk
     for k, segs in enumerate(outlines, start=1):
         assert segs.shape[1:] == (2, 2) and len(segs) > 50
-        d = polygon_sdist(poly, segs.reshape(-1, 2))
+        d = polygon_sdist_points(poly, segs.reshape(-1, 2))
         # linear interpolation on cells of dh / 5: within a small fraction of a cell
         assert np.abs(d - k * dh).max() < 0.01 * dh
 

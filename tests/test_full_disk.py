@@ -217,11 +217,11 @@ def test_a_full_log_csv_is_one_line_the_run_goes_on_and_exits_1(tmp_path, monkey
 
 # --------------------------------------------------------------------------- run.mcap
 def viewer(tmp_path):
-    """The viewer process's loop (:func:`amsipd.runtime.viewer_process.serve`) in a thread, its
+    """The viewer process's loop (:func:`amsipd.viz.viewer_process.serve`) in a thread, its
     MCAP file in tmp_path; returns (parent socket, thread, settings)."""
     from amsipd.core.world import load_world
-    from amsipd.runtime.foxglove_view import viz_scene
-    from amsipd.runtime.viewer_process import serve
+    from amsipd.viz.scene import viz_scene
+    from amsipd.viz.viewer_process import serve
 
     world = load_world("paper-planar4")
     parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)

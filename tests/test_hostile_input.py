@@ -157,7 +157,7 @@ def test_a_forged_daemon_line_from_a_foxglove_client_never_starts_a_line(attacke
 
 def test_a_flood_of_bad_messages_gives_a_few_lines_with_the_count(attacked):
     text, rc, flooder, took_s = attacked
-    from amsipd.runtime.foxglove_view import CLIENT_ERROR_INTERVAL_S
+    from amsipd.viz.client_errors import CLIENT_ERROR_INTERVAL_S
 
     lines = [ln for ln in text.splitlines() if flooder in ln or "more from clients" in ln]
     # the first message's line, then at most one per interval while it lasts, and the rest at
@@ -253,7 +253,7 @@ def test_client_errors_let_one_line_per_client_per_interval_through():
     """The filter on foxglove-sdk's loggers, with a clock of our own: 20,000 bad messages of one
     client in 25 s give three lines (t = 0, 10, 20 s) and the rest at the flush; each carries the
     client's count; another client has lines of its own; the text is escaped."""
-    from amsipd.runtime.foxglove_view import ClientErrors
+    from amsipd.viz.client_errors import ClientErrors
 
     now = [0.0]
     f = ClientErrors(interval_s=10.0, clock=lambda: now[0])
@@ -282,7 +282,7 @@ def test_a_flood_turns_the_sdk_records_off_and_still_counts_them():
     """Past ``flood_messages`` in an interval the SDK's loggers say they are off for its
     records (pyo3-log then builds none: 50 us a message saved), each such question counted;
     the flush at the interval's end reports the count and turns them on again."""
-    from amsipd.runtime.foxglove_view import ClientErrors
+    from amsipd.viz.client_errors import ClientErrors
 
     now = [0.0]
     f = ClientErrors(interval_s=10.0, flood_messages=100, clock=lambda: now[0])

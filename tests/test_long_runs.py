@@ -207,7 +207,7 @@ def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
 # --------------------------------------------------------------------------- the viewer process
 def test_the_viewer_keeps_a_bounded_timing_record(tmp_path, monkeypatch):
     pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
-    from amsipd.runtime import viewer_process
+    from amsipd.viz import viewer_process
     from test_full_disk import frame_message, stop_viewer, viewer
 
     monkeypatch.setattr(viewer_process, "TIMES_KEPT", 50, raising=False)

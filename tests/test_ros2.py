@@ -15,8 +15,9 @@ import time
 import numpy as np
 import pytest
 
+import ros2_zenoh as R
 from amsipd.errors import ConfigError
-from amsipd.schema import ros2 as R
+from amsipd.ros2 import topics
 
 # docs/design.md, "Topic and Service name mapping to Zenoh key expressions" and "Graph Cache"
 DOC_STRING_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
@@ -58,7 +59,7 @@ def test_rihs01_matches_rosbags():
 def test_rihs01_changes_with_the_description(monkeypatch):
     fields = dict(R.TYPE_FIELDS)
     fields[R.TIME] = (("sec", R.FIELD_INT32, ""), ("nanosec", R.FIELD_INT32, ""))
-    monkeypatch.setattr(R, "TYPE_FIELDS", fields)
+    monkeypatch.setattr(R.typehash, "TYPE_FIELDS", fields)  # where rihs01 reads it
     assert R.rihs01(R.TIME) != "RIHS01_" + GENERATED_HASHES[R.TIME]
     assert R.rihs01(R.JOINT_STATE) != "RIHS01_" + GENERATED_HASHES[R.JOINT_STATE]
 
@@ -67,7 +68,7 @@ def test_data_keyexpr_matches_docs():
     assert R.topic_keyexpr(0, "/chatter", R.STRING) == DOC_CHATTER
     assert R.topic_keyexpr(0, "chatter", R.STRING) == DOC_CHATTER
     assert R.topic_keyexpr(0, "/robot1/chatter", R.STRING) == DOC_CHATTER_NS
-    assert R.topic_keyexpr(3, R.joint_states_topic("planar4-sim"), R.JOINT_STATE) == (
+    assert R.topic_keyexpr(3, topics.joint_states_topic("planar4-sim"), R.JOINT_STATE) == (
         "3/amsip/planar4_sim/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_"
         + GENERATED_HASHES[R.JOINT_STATE])
     assert R.dds_type_name("example_interfaces/srv/AddTwoInts") == (
@@ -92,9 +93,11 @@ def test_qos_keyexpr_writes_only_what_differs_from_rmw_zenoh_defaults():
 
 
 def test_names_are_ros_names():
-    assert R.joint_states_topic("pa10-sim") == "/amsip/pa10_sim/joint_states"
-    assert R.hand_pose_topic("7arm") == "/amsip/_7arm/hand_pose"
-    with pytest.raises(ConfigError):
+    assert topics.joint_states_topic("pa10-sim") == "/amsip/pa10_sim/joint_states"
+    assert topics.hand_pose_topic("7arm") == "/amsip/_7arm/hand_pose"
+    with pytest.raises(ConfigError, match="telemetry.ros2"):
+        topics.ros_token("a.b")
+    with pytest.raises(ValueError):
         R.ros_token("a.b")
     assert R.mangle("/amsip/x/joint_states") == "%amsip%x%joint_states"
 
@@ -106,7 +109,7 @@ def test_gid_layout_low_then_high_little_endian():
     h = xxhash.xxh3_128_intdigest(b"")
     assert h == 0x99AA06D3014798D86001C324468D497F
     assert R.gid_from_xxh3_128(h) == bytes.fromhex("7f498d4624c30160" "d8984701d306aa99")
-    from amsipd.runtime.ros2 import entity_gid
+    from ros2_zenoh import entity_gid
     assert entity_gid(DOC_TALKER_PUB) == xxhash.xxh3_128_digest(DOC_TALKER_PUB.encode())[::-1]
 
 
@@ -193,7 +196,8 @@ def test_second_session_sees_tokens_and_every_sample(typestore):
     pytest.importorskip("xxhash", reason="xxhash (extra viz) not installed")
     import zenoh
 
-    from amsipd.runtime.ros2 import Ros2Publisher, entity_gid
+    from amsipd.ros2.publisher import Ros2Publisher
+    from ros2_zenoh import entity_gid
     from amsipd.schema.network import session_config
 
     ep = f"tcp/127.0.0.1:{free_port()}"

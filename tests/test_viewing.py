@@ -32,7 +32,8 @@ pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
 sync_client = pytest.importorskip("websockets.sync.client", reason="websockets (extra viz)")
 mcap_reader = pytest.importorskip("mcap.reader", reason="mcap (extra viz) not installed")
 
-from amsipd.schema import ros2 as R  # noqa: E402
+import ros2_zenoh as R  # noqa: E402
+from amsipd.ros2 import topics  # noqa: E402
 from amsipd.schema import viz as V  # noqa: E402
 from amsipd.schema.network import session_config  # noqa: E402
 
@@ -210,7 +211,7 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
     import zenoh
     from rosbags.typesys import Stores, get_typestore
 
-    from amsipd.runtime.ros2 import entity_gid
+    from ros2_zenoh import entity_gid
 
     typestore = get_typestore(Stores.ROS2_JAZZY)
     session = zenoh.open(session_config("peer", [], [f"tcp/127.0.0.1:{daemon.zenoh_port}"]))
@@ -242,8 +243,8 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
             got = list(samples)
     finally:
         session.close()
-    js_key = R.topic_keyexpr(daemon.domain, R.joint_states_topic("planar4-sim"), R.JOINT_STATE)
-    hp_key = R.topic_keyexpr(daemon.domain, R.hand_pose_topic("planar4-sim"), R.POSE_STAMPED)
+    js_key = R.topic_keyexpr(daemon.domain, topics.joint_states_topic("planar4-sim"), R.JOINT_STATE)
+    hp_key = R.topic_keyexpr(daemon.domain, topics.hand_pose_topic("planar4-sim"), R.POSE_STAMPED)
     gid_of = {js_key: entity_gid(next(t for t in pubs if "joint_states" in t)),
               hp_key: entity_gid(next(t for t in pubs if "hand_pose" in t))}
     for key, type_name in ((js_key, R.JOINT_STATE), (hp_key, R.POSE_STAMPED)):

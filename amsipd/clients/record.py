@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import AmsipError
-from ..runtime.records import GuardedFile, close_dropping, output_stopped
+from ..viz.mcap import GuardedFile, close_dropping, output_stopped
 from ..schema.network import DEFAULT_ENDPOINT
 from ..schema.telemetry import topic_of
 from hal.text import foreign
@@ -88,7 +88,8 @@ class McapSink:
         self.open_view(None)
 
     def open_view(self, world) -> None:
-        from ..runtime.foxglove_view import FoxgloveView, viz_scene
+        from ..viz.foxglove_view import FoxgloveView
+        from ..viz.scene import viz_scene
 
         if world is None:
             # JSON channels first; the scene and joints once the configuration is known; the file
@@ -126,7 +127,7 @@ class McapSink:
     def _frame(self, p: dict, now_ns: int) -> None:
         import numpy as np
 
-        from ..runtime.foxglove_view import viz_frame
+        from ..viz.scene import viz_frame
 
         arm, scene = self.world.arm, self.world.scene
         try:
@@ -156,7 +157,7 @@ class McapSink:
 def _placeholder_scene():
     import numpy as np
 
-    from ..runtime.foxglove_view import VizScene
+    from ..viz.scene import VizScene
 
     return VizScene(path_m=np.zeros((2, 2)), dh_m=0.1, nk=1, polygon_m=np.array(
         [[0.0, 0.0], [1e-3, 0.0], [0.0, 1e-3]]))

@@ -1,7 +1,7 @@
 """The viewing stage: the live Foxglove view, the daemon's MCAP file and the ROS 2 topics, fed
 by the frame loop through a latest-value slot (:meth:`offer`, the same rule as
 :class:`amsipd.runtime.telemetry.TelemetryStage`) into a thread of their own. The Foxglove view
-and the MCAP writer run in a child process (:mod:`amsipd.runtime.viewer_process`): this thread
+and the MCAP writer run in a child process (:mod:`amsipd.viz.viewer_process`): this thread
 only stamps the payloads, pickles the frame's arrays and sends them without blocking (a full
 socket drops the frame: ``send_dropped``), encodes the camera's JPEG (OpenCV, the GIL released)
 and publishes ROS 2 on the daemon's own Zenoh session.
@@ -39,10 +39,11 @@ from ..core.kinematics import hand
 from ..core.model import ArmModel, SceneModel
 from ..errors import AmsipError
 from ..schema.daemon import DaemonConfig
-from .foxglove_view import LogQueue, encode_jpeg, viz_frame, viz_scene
+from ..viz.foxglove_view import LogQueue, encode_jpeg
+from ..viz.mcap import output_stopped
+from ..viz.scene import viz_scene
 from .payloads import FrameView
 from .realtime import sched_fifo
-from .records import output_stopped
 from .telemetry import Stamper
 from .timing import CycleStats
 
@@ -99,7 +100,7 @@ class ViewingStage:
                 if session is None:
                     raise AmsipError("telemetry.ros2 needs the daemon's Zenoh session "
                                      "(telemetry.enabled: true)")
-                from .ros2 import Ros2Publisher
+                from ..ros2.publisher import Ros2Publisher
 
                 self.ros2 = Ros2Publisher(session, cfg.robot_id, self.joint_names,
                                           domain_id=t.ros2.domain_id, node_name=t.ros2.node_name)
@@ -119,7 +120,7 @@ class ViewingStage:
         self.sock = parent
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "amsipd.runtime.viewer_process", "--fd", str(child.fileno())],
+                [sys.executable, "-m", "amsipd.viz.viewer_process", "--fd", str(child.fileno())],
                 pass_fds=(child.fileno(),))
         finally:
             child.close()

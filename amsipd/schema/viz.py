@@ -22,7 +22,7 @@ The JSON channels carry the Zenoh telemetry's payloads as they are (with its ``s
 same figures (``amsipd plot``).
 
 Band codes of specified points: 0 inside the object, k = 1..nk in band u_k (eqs. 9-10), nk + 1
-beyond the bands (as ``amsipd.core.model.polygon_band_grid``).
+beyond the bands (:func:`amsipd.core.bands.band_code`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """ROS 2 topics over rmw_zenoh from an open Zenoh session: a node, a ``sensor_msgs/msg/JointState``
 publisher on ``/amsip/<robot>/joint_states`` and a ``geometry_msgs/msg/PoseStamped`` publisher on
-``/amsip/<robot>/hand_pose``, in the wire form of :mod:`amsipd.schema.ros2` (key expressions,
-liveliness tokens, CDR and the attachment rmw_zenoh subscribers require).
+``/amsip/<robot>/hand_pose`` (:mod:`.topics`), in the wire form of :mod:`ros2_zenoh` (key
+expressions, liveliness tokens, CDR and the attachment rmw_zenoh subscribers require).
 
 The session is the caller's (the daemon shares its telemetry session, which follows
 :mod:`amsipd.schema.network`); :meth:`Ros2Publisher.close` undeclares what this object declared
@@ -19,19 +19,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
+import ros2_zenoh as R
+from ros2_zenoh import entity_gid
+
 from ..errors import AmsipError, ConfigError
-from ..schema import ros2 as R
+from .topics import hand_pose_topic, joint_states_topic
 
 log = logging.getLogger("amsipd.ros2")
 
 ERROR_LOG_INTERVAL_S = 10.0
-
-
-def entity_gid(token_keyexpr: str) -> bytes:
-    """The GID rmw_zenoh derives from an entity's liveliness key expression (XXH3-128)."""
-    import xxhash
-
-    return R.gid_from_xxh3_128(xxhash.xxh3_128_intdigest(token_keyexpr.encode("utf-8")))
 
 
 @dataclass(frozen=True)
@@ -85,8 +81,8 @@ class Ros2Publisher:
         self.topics: dict[str, Ros2Topic] = {}
         self._decl: list[Any] = []
         self._pubs: dict[str, Any] = {}
-        specs = {"joint_states": (R.joint_states_topic(robot_id), R.JOINT_STATE),
-                 "hand_pose": (R.hand_pose_topic(robot_id), R.POSE_STAMPED)}
+        specs = {"joint_states": (joint_states_topic(robot_id), R.JOINT_STATE),
+                 "hand_pose": (hand_pose_topic(robot_id), R.POSE_STAMPED)}
         try:
             self._decl.append(session.liveliness().declare_token(self.node_token))
             for k, (name, (topic, type_name)) in enumerate(specs.items(), start=1):

@@ -1,30 +1,22 @@
 """The Foxglove view: a live WebSocket server (``foxglove-sdk``) and/or an MCAP file with the
-channels of :mod:`amsipd.schema.viz`, logged from one call the frame loop makes per frame.
+channels of :mod:`amsipd.schema.viz`, logged from one call per frame.
 
-- :class:`VizScene` is what changes only with the workpiece (object, bands, desired path);
-  :class:`VizFrame` is one frame's arrays (both arms' frame origins, r_d(t), r_d(t*), the
-  specified points and their band codes, q, qdot, the command). Planar arms (m = 2) are drawn in
-  the x-y plane at z = 0; spatial arms (m = 3) in 3D with the object's boxes.
-- :meth:`FoxgloveView.log_frame` builds the ``SceneUpdate`` and the two ``JointStates``, logs
-  them and the JSON payloads, and flushes the queued log lines; it never raises (errors are
-  counted). The daemon calls it in its viewer process (:mod:`amsipd.runtime.viewer_process`,
-  fed by :mod:`amsipd.runtime.viewing`), never from the control thread; ``amsipd record``
-  calls it in its own process.
+- :meth:`FoxgloveView.log_frame` builds the ``SceneUpdate`` (from :class:`.scene.VizScene` and
+  :class:`.scene.VizFrame`) and the two ``JointStates``, logs them and the JSON payloads, and
+  flushes the queued log lines; it never raises (errors are counted). The daemon calls it in its
+  viewer process (:mod:`amsipd.viz.viewer_process`, fed by :mod:`amsipd.runtime.viewing`), never
+  from the control thread; ``amsipd record`` calls it in its own process.
 - A slow viewer loses data, not the daemon's time: each client has a bounded queue
   (``backlog``) from which the oldest data message is dropped when it is full.
-- The MCAP writer uses lz4 chunks or none (zstd chunk writes stalled up to 3 ms).
-- What a client sends is foreign: foxglove-sdk logs each bad message with its text. While a
-  server runs, :data:`CLIENT_ERRORS` (a filter on the SDK's WebSocket loggers) escapes and cuts
-  that text and lets through at most one line per client per ``CLIENT_ERROR_INTERVAL_S``, with
-  the count; what it held back is reported in one line per interval (:meth:`ClientErrors.flush`).
+- The MCAP writer uses lz4 chunks or none (zstd chunk writes stalled up to 3 ms; :mod:`.mcap`).
+- What a client sends is foreign: the SDK's lines about it go through
+  :data:`.client_errors.CLIENT_ERRORS` while a server runs.
 """
 
 from __future__ import annotations
 
 import collections
-import functools
 import logging
-import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -32,107 +24,19 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hal.text import foreign
-
 from ..errors import AmsipError, ConfigError
 from ..schema import viz as V
 from ..schema.network import loopback_hostport
 from ..schema.telemetry import dumps
+from .client_errors import CLIENT_ERRORS
+from .mcap import MCAP_COMPRESSIONS, mcap_options
+from .scene import VizFrame, VizScene, contour_segments, polygon_band_outlines
 
 log = logging.getLogger("amsipd.foxglove")
 
 DEFAULT_LISTEN = "127.0.0.1:8765"
-MCAP_COMPRESSIONS = ("lz4", "none")
 ERROR_LOG_INTERVAL_S = 10.0
-CLIENT_ERROR_INTERVAL_S = 10.0  # at most one line per client per interval about its messages
 SERVER_STOP_S = 0.5  # close() waits this long for the server's stop
-# the loggers foxglove-sdk (0.30, through pyo3-log) logs its WebSocket clients' doings on
-SDK_WEBSOCKET_LOGGERS = ("foxglove.websocket.server", "foxglove.websocket.connected_client",
-                         "foxglove.websocket.connected_client.poller",
-                         "foxglove.websocket.connected_client.send_lossy",
-                         "foxglove.websocket.advertise")
-
-
-# -- geometry (numpy, no Foxglove types) ---------------------------------------------------------
-def band_codes(dist_m, dh_m: float, nk: int) -> np.ndarray:
-    """Band code per signed distance: 0 inside, k = 1..nk in band u_k, nk + 1 beyond."""
-    d = np.asarray(dist_m, float)
-    k = np.floor(d / dh_m).astype(np.int64)
-    # the quotient can round across a boundary (0.3 / 0.1 < 3): decide by the products, as the
-    # index's kernel does (amsipd.core.kernels._band)
-    k = np.where(d >= (k + 1) * dh_m, k + 1, np.where((k > 0) & (d < k * dh_m), k - 1, k))
-    return np.where(d < 0, 0, np.minimum(k + 1, nk + 1))
-
-
-def polygon_sdist(poly_m, pts_m) -> np.ndarray:
-    """Exact signed distance (m) of points (..., 2) to a simple polygon (k, 2): < 0 inside."""
-    poly = np.asarray(poly_m, float)
-    p = np.asarray(pts_m, float)[..., None, :]
-    a, b = poly, np.roll(poly, -1, axis=0)
-    e = b - a
-    w = p - a
-    t = np.clip((w * e).sum(-1) / (e * e).sum(-1), 0.0, 1.0)
-    d = np.sqrt(((w - t[..., None] * e) ** 2).sum(-1)).min(-1)
-    ay, by = a[:, 1], b[:, 1]
-    y, x = p[..., 1], p[..., 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xc = a[:, 0] + (y - ay) * e[:, 0] / e[:, 1]
-    crosses = ((ay > y) != (by > y)) & (x < xc)
-    inside = crosses.sum(-1) % 2 == 1
-    return np.where(inside, -d, d)
-
-
-def boxes_sdist(boxes_m, pts_m) -> np.ndarray:
-    """Signed distance (m) of points (..., 3) to a union of axis-aligned boxes (B, 2, 3)."""
-    b = np.asarray(boxes_m, float)
-    p = np.asarray(pts_m, float)[..., None, :]
-    q = np.abs(p - b[:, :, :].mean(axis=1)) - (b[:, 1] - b[:, 0]) / 2
-    outside = np.sqrt((np.maximum(q, 0.0) ** 2).sum(-1))
-    return (outside + np.minimum(q.max(-1), 0.0)).min(-1)
-
-
-def contour_segments(x: np.ndarray, y: np.ndarray, f: np.ndarray, level: float) -> np.ndarray:
-    """Marching squares: the segments (S, 2, 2) where ``f`` (nx, ny) on the grid ``x`` (nx,) x
-    ``y`` (ny,) crosses ``level``, linearly interpolated along the cell edges."""
-    below = f < level
-    X, Y = np.meshgrid(x, y, indexing="ij")
-
-    def cross(i0, j0, i1, j1):  # crossing point and mask along the edge (i0,j0)-(i1,j1)
-        f0, f1 = f[i0, j0], f[i1, j1]
-        m = below[i0, j0] != below[i1, j1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(m, (level - f0) / (f1 - f0), 0.0)
-        pt = np.stack([X[i0, j0] + t * (X[i1, j1] - X[i0, j0]),
-                       Y[i0, j0] + t * (Y[i1, j1] - Y[i0, j0])], axis=-1)
-        return pt, m
-
-    s0, s1 = slice(0, -1), slice(1, None)
-    edges = [cross(s0, s0, s1, s0), cross(s0, s1, s1, s1),   # bottom, top
-             cross(s0, s0, s0, s1), cross(s1, s0, s1, s1)]   # left, right
-    pts = np.stack([e[0] for e in edges], axis=-2).reshape(-1, 4, 2)
-    mask = np.stack([e[1] for e in edges], axis=-1).reshape(-1, 4)
-    n = mask.sum(-1)
-    two = n == 2
-    order = np.argsort(~mask[two], axis=-1, kind="stable")[:, :2]
-    segs = [np.take_along_axis(pts[two], order[..., None], axis=1)]
-    four = n == 4
-    if four.any():  # saddle: bottom-left and top-right
-        segs += [pts[four][:, [0, 2]], pts[four][:, [1, 3]]]
-    return np.concatenate(segs, axis=0)
-
-
-def polygon_band_outlines(poly_m, dh_m: float, nk: int, cell_m: float | None = None) -> list:
-    """The outer boundaries of the bands u_1..u_nk of a polygon (at d = k dh), as segments
-    (S, 2, 2) per band, from the signed distance on a grid of ``cell_m`` (default dh / 5)."""
-    poly = np.asarray(poly_m, float)
-    h = dh_m / 5.0 if cell_m is None else cell_m
-    margin = nk * dh_m + 2 * h
-    lo, hi = poly.min(0) - margin, poly.max(0) + margin
-    x = np.arange(lo[0], hi[0] + h, h)
-    y = np.arange(lo[1], hi[1] + h, h)
-    X, Y = np.meshgrid(x, y, indexing="ij")
-    f = polygon_sdist(poly, np.stack([X, Y], -1))
-    return [contour_segments(x, y, f, k * dh_m) for k in range(1, nk + 1)]
 
 
 def _xyz(a) -> np.ndarray:
@@ -142,115 +46,6 @@ def _xyz(a) -> np.ndarray:
         return a
     return np.concatenate([a, np.zeros(a.shape[:-1] + (1,))], axis=-1)
 
-
-# -- what the caller passes ----------------------------------------------------------------------
-@dataclass(frozen=True)
-class VizScene:
-    """What changes only with the workpiece: ``polygon_m`` (k, 2) or ``boxes_m`` (B, 2, 3)
-    (min, max corners), the band width ``dh_m`` and count ``nk`` (eqs. 9-10), the desired path's
-    vertices ``path_m`` (p, m) and a ``version`` (the workpiece's)."""
-
-    path_m: np.ndarray
-    dh_m: float
-    nk: int
-    polygon_m: np.ndarray | None = None
-    boxes_m: np.ndarray | None = None
-    version: int = 0
-    # an object map instead (planar): its signed distance (nx, ny) m (< 0 inside) on cells of
-    # ``sdf_h_m`` from ``sdf_origin_m``, values off the map at ``sdf_far_m``
-    sdf_m: np.ndarray | None = None
-    sdf_origin_m: tuple = (0.0, 0.0)
-    sdf_h_m: float = 0.0
-    sdf_far_m: float = 0.0
-
-    def __post_init__(self):
-        if sum(a is not None for a in (self.polygon_m, self.boxes_m, self.sdf_m)) != 1:
-            raise ValueError("give exactly one of polygon_m, boxes_m, sdf_m")
-
-    @property
-    def planar(self) -> bool:
-        return self.boxes_m is None
-
-    def sdist(self, pts_m) -> np.ndarray:
-        """Signed distance (m) of points (..., m) to the object."""
-        if self.polygon_m is not None:
-            return polygon_sdist(self.polygon_m, pts_m)
-        if self.boxes_m is not None:
-            return boxes_sdist(self.boxes_m, pts_m)
-        p = np.asarray(pts_m, float)
-        ij = np.floor((p[..., :2] - np.asarray(self.sdf_origin_m)) / self.sdf_h_m).astype(np.int64)
-        nx, ny = self.sdf_m.shape
-        inside = (ij[..., 0] >= 0) & (ij[..., 0] < nx) & (ij[..., 1] >= 0) & (ij[..., 1] < ny)
-        d = self.sdf_m[np.clip(ij[..., 0], 0, nx - 1), np.clip(ij[..., 1], 0, ny - 1)]
-        return np.where(inside, d, self.sdf_far_m).astype(float)
-
-
-@dataclass(frozen=True)
-class VizFrame:
-    """One frame: frame origins (n+1, m) of the actual arm and of the imaginary arm at t* (or
-    None), r_d(t) and r_d(t*) (m,), the specified points (P, m) with their band codes (P,), the
-    actual q (rad) and qdot (rad/s), the command (rad/s) and q_d(t*) (rad) or None."""
-
-    actual_frames_m: np.ndarray
-    rd_t_m: np.ndarray
-    points_m: np.ndarray
-    point_bands: np.ndarray
-    q_rad: np.ndarray
-    qdot_rad_s: np.ndarray
-    command_rad_s: np.ndarray
-    imaginary_frames_m: np.ndarray | None = None
-    rd_tstar_m: np.ndarray | None = None
-    q_target_rad: np.ndarray | None = None
-
-
-MAP_DRAW_CELL_M = 0.02  # an object map is drawn (and its points' bands looked up) on this grid
-
-
-def viz_scene(scene, workpiece=None, path=None) -> VizScene:
-    """The :class:`VizScene` of an :class:`amsipd.core.model.SceneModel`, around ``workpiece``
-    (default: the scene's) along ``path`` (a HandPath; default: the scene's). An object map
-    (a workpiece with a sampled distance field) is drawn from its field subsampled to cells of
-    about ``MAP_DRAW_CELL_M``."""
-    wp = scene.workpiece if workpiece is None else workpiece
-    path = scene.path if path is None else path
-    planar = path.vertices_m.shape[1] == 2
-    common = dict(path_m=path.vertices_m, dh_m=float(scene.dh_m), nk=len(scene.v),
-                  version=wp.version)
-    if not planar:
-        return VizScene(boxes_m=wp.boxes_m, **common)
-    if wp.sdf_m.size > 1 and wp.grid_h_m > 0:
-        step = max(1, int(round(MAP_DRAW_CELL_M / wp.grid_h_m)))
-        sdf = np.asarray(wp.sdf_m[::step, ::step], float)
-        h = wp.grid_h_m * step
-        origin = (wp.grid_origin_m[0] + (step - 1) * wp.grid_h_m / 2,
-                  wp.grid_origin_m[1] + (step - 1) * wp.grid_h_m / 2)
-        return VizScene(sdf_m=sdf, sdf_origin_m=origin, sdf_h_m=h, sdf_far_m=float(wp.sdf_far_m),
-                        **common)
-    return VizScene(polygon_m=wp.polygon_m, **common)
-
-
-def viz_frame(arm, scene, q, qdot, command, t_s: float, q_target=None, viz: VizScene | None = None,
-              path=None) -> VizFrame:
-    """The :class:`VizFrame` of the actual arm at ``q`` and, with ``q_target``, the imaginary
-    arm at t* = t + preview (``arm``: an ArmModel, ``scene``: a SceneModel; the points' bands
-    against ``viz``'s object if given, else the scene's; r_d along ``path``, default the
-    scene's)."""
-    from ..core.kinematics import frames, specified_points
-
-    pts = specified_points(arm, q)
-    path = scene.path if path is None else path
-    if viz is not None:
-        d = viz.sdist(pts)
-    else:
-        wp = scene.workpiece
-        d = polygon_sdist(wp.polygon_m, pts) if arm.m == 2 else boxes_sdist(wp.boxes_m, pts)
-    return VizFrame(
-        actual_frames_m=frames(arm, q), rd_t_m=path.position(t_s), points_m=pts,
-        point_bands=band_codes(d, scene.dh_m, len(scene.v)), q_rad=np.asarray(q, float),
-        qdot_rad_s=np.asarray(qdot, float), command_rad_s=np.asarray(command, float),
-        imaginary_frames_m=None if q_target is None else frames(arm, q_target),
-        rd_tstar_m=path.position(t_s + scene.preview_s),
-        q_target_rad=None if q_target is None else np.asarray(q_target, float))
 
 
 # -- Foxglove messages ---------------------------------------------------------------------------
@@ -400,131 +195,6 @@ class LogQueue(logging.Handler):
         self.records.append(record)
 
 
-_CLIENT = re.compile(r"(?<![\w.:])(\d{1,3}(?:\.\d{1,3}){3}|\[[0-9A-Fa-f:.]+\]):\d{1,5}(?![\w.])")
-
-
-class _Client:
-    __slots__ = ("total", "held", "line_t")
-
-    def __init__(self):
-        self.total = self.held = 0
-        self.line_t = -float("inf")
-
-
-class ClientErrors(logging.Filter):
-    """What foxglove-sdk logs about its clients' messages (WARNING and above on its WebSocket
-    loggers), made safe: the text (which carries what the client sent) escaped and cut
-    (:func:`hal.text.foreign`), and at most one line per client (its address in the text; one
-    bucket for lines that name none) per ``interval_s``, carrying the client's count; at most
-    ``max_lines`` such lines per interval for all clients together (a client that connects
-    again has a new address: a flood of connections gets no more). What is held back is
-    counted and reported by :meth:`flush` in one line per interval. Records below WARNING pass
-    untouched (the formatter still escapes them). Thread-safe: the SDK logs from its threads.
-
-    A flood: building each record costs the process about 50 us of Python (pyo3-log), twice the
-    SDK's own work on a bad message (measured: 74 and 23 us a message; in the flood bench the
-    viewer process used 3.2 s of CPU in 5 s, 0.7 s without the records). So after
-    ``flood_messages`` in an interval the SDK's per-message records are turned off for the rest
-    of it: pyo3-log asks the logger's ``isEnabledFor`` before it builds a record, and the
-    answer is no (counted, not told apart by client) until :meth:`flush` turns them on again."""
-
-    def __init__(self, interval_s: float = CLIENT_ERROR_INTERVAL_S, max_lines: int = 3,
-                 max_clients: int = 1024, flood_messages: int = 100, clock=time.monotonic):
-        super().__init__()
-        self.interval_s, self.max_lines, self.max_clients = interval_s, max_lines, max_clients
-        self.flood_messages = flood_messages
-        self.clock = clock
-        self.lock = threading.Lock()
-        self.clients: dict[str, _Client] = {}
-        self.total = 0
-        self.flooding = False
-        self.unattributed = 0  # records not built while flooding
-        self._flood_t = -float("inf")
-        self._window_t = -float("inf")
-        self._window_lines = self._window_count = 0
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno < logging.WARNING:
-            return True
-        try:
-            text = record.getMessage()
-        except Exception:  # a record whose arguments do not fit its format: still one line
-            text = f"{record.msg!r} % {record.args!r}"
-        m = _CLIENT.search(text)
-        who = m.group(0) if m else "a client"
-        now = self.clock()
-        with self.lock:
-            self.total += 1
-            c = self.clients.get(who)
-            if c is None:
-                if len(self.clients) >= self.max_clients:
-                    who = "other clients"
-                c = self.clients.setdefault(who, _Client())
-            c.total += 1
-            if now - self._window_t >= self.interval_s:
-                self._window_t, self._window_lines, self._window_count = now, 0, 0
-            self._window_count += 1
-            if self._window_count >= self.flood_messages and not self.flooding:
-                self.flooding, self._flood_t = True, now
-            if now - c.line_t < self.interval_s or self._window_lines >= self.max_lines:
-                c.held += 1
-                return False
-            since, c.held, c.line_t = c.held + 1, 0, now
-            self._window_lines += 1
-            total = c.total
-        record.msg = "%s (client %s: %d bad message(s) since its last line, %d in all; at most one line per %g s)"
-        record.args = (foreign(text, 300), who, since, total, self.interval_s)
-        return True
-
-    def is_enabled_for(self, logger: logging.Logger, level: int) -> bool:
-        """The SDK loggers' ``isEnabledFor`` (:meth:`install`): no, and counted, for a record
-        of WARNING and above while flooding."""
-        if self.flooding and level >= logging.WARNING:
-            with self.lock:
-                self.total += 1
-                self.unattributed += 1
-            return False
-        return logging.Logger.isEnabledFor(logger, level)
-
-    def flush(self, force: bool = False) -> None:
-        """One line for the messages held back from clients whose interval is over (every
-        client with ``force``) and those not told apart while flooding; the SDK's records on
-        again once a flood's interval is over; clients that said nothing for an interval
-        forgotten."""
-        now = self.clock()
-        held = []
-        with self.lock:
-            for who, c in list(self.clients.items()):
-                if now - c.line_t < self.interval_s and not force:
-                    continue
-                if c.held:
-                    held.append((who, c.held, c.total))
-                    c.held, c.line_t = 0, now
-                else:
-                    del self.clients[who]
-            unattributed = 0
-            if self.flooding and (force or now - self._flood_t >= self.interval_s):
-                self.flooding, unattributed, self.unattributed = False, self.unattributed, 0
-                self._window_t = -float("inf")  # a new interval: a flood that goes on is seen again
-        if held or unattributed:
-            held.sort(key=lambda h: -h[1])
-            shown = "; ".join(f"{w}: {n} ({t} in all)" for w, n, t in held[:5])
-            more = f"; and {len(held) - 5} more clients" if len(held) > 5 else ""
-            flood = (f"{'; and ' if held else ''}{unattributed} more from clients, not told apart: "
-                     f"more than {self.flood_messages} in {self.interval_s:g} s turned the SDK's "
-                     f"record of each off (it costs about 50 us a message)") if unattributed else ""
-            log.warning("foxglove: bad client messages not logged (at most one line per client "
-                        "per %g s): %s%s%s", self.interval_s, shown, more, flood)
-
-    def install(self) -> None:
-        """Put the filter and the flood check on the SDK's WebSocket loggers (idempotent)."""
-        for name in SDK_WEBSOCKET_LOGGERS:
-            lg = logging.getLogger(name)
-            lg.addFilter(self)
-            lg.isEnabledFor = functools.partial(self.is_enabled_for, lg)  # type: ignore[method-assign]
-
-
-CLIENT_ERRORS = ClientErrors()  # one per process: the SDK's loggers are the process's
 
 
 _LEVELS = {logging.DEBUG: "Debug", logging.INFO: "Info", logging.WARNING: "Warning",
@@ -615,7 +285,7 @@ class FoxgloveView:
                 out = _Output("mcap")
                 self.mcap = foxglove.open_mcap(mcap_path, allow_overwrite=allow_overwrite,
                                                context=out.context,
-                                               writer_options=_mcap_options(mcap_compression))
+                                               writer_options=mcap_options(mcap_compression))
                 self.outputs.append(out)
             if hostport is not None:
                 out = _Output("live")
@@ -874,10 +544,3 @@ def encode_jpeg(image: np.ndarray, width_px: int = 320, quality: int = 80) -> tu
     if not ok:
         raise ValueError("JPEG encoding failed")
     return jpg.tobytes(), scale
-
-
-def _mcap_options(compression: str):
-    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-
-    return MCAPWriteOptions(compression=MCAPCompression.Lz4 if compression == "lz4" else None,
-                            profile="")

@@ -1,4 +1,4 @@
-"""The Foxglove view in a process of its own: ``python -m amsipd.runtime.viewer_process --fd N``
+"""The Foxglove view in a process of its own: ``python -m amsipd.viz.viewer_process --fd N``
 (started by :class:`amsipd.runtime.viewing.ViewingStage`, never by hand).
 
 Why a process: building a ``SceneUpdate`` in Python takes about a millisecond of the GIL per
@@ -18,7 +18,7 @@ memory left in /dev/shm): the parent sends pickled tuples
 
 and the child exits on "stop" or when the parent's end closes (the daemon died). The child
 sends ("output_failed", path, strerror, errno, t_fail_s) once when its MCAP file stops (a full
-disk, :class:`amsipd.runtime.records.GuardedFile`): the recording ends there, the live view
+disk, :class:`amsipd.viz.mcap.GuardedFile`): the recording ends there, the live view
 goes on, and the daemon logs the one line.
 """
 
@@ -46,8 +46,9 @@ TIMES_KEPT = 8192  # per stage, the newest: the timing record is a ring, not a l
 
 def serve(sock: socket.socket) -> int:
     from ..core.world import load_world
-    from .foxglove_view import FoxgloveView, viz_frame
-    from .records import GuardedFile
+    from .foxglove_view import FoxgloveView
+    from .mcap import GuardedFile
+    from .scene import viz_frame
 
     kind, settings = pickle.loads(sock.recv(MAX_MESSAGE))
     assert kind == "start"
@@ -150,7 +151,7 @@ def main(argv: list[str]) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)
     # the daemon's stderr, one line per record like the daemon's own (what a Foxglove client
-    # sends reaches the SDK's log lines: foxglove_view.ClientErrors); the SDK's INFO lines
+    # sends reaches the SDK's log lines: client_errors.ClientErrors); the SDK's INFO lines
     # (every client's connect and disconnect) stay out, as before
     log_to_stderr("INFO")
     logging.getLogger("foxglove").setLevel(logging.WARNING)

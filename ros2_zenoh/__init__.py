@@ -1,0 +1,26 @@
+"""rmw_zenoh's wire form, as pure functions (no I/O): what a process needs to publish or read ROS 2
+messages on a Zenoh session as rmw_zenoh nodes do, without ROS 2 installed. It stands alone as
+``hal`` does (the standard library, numpy and xxhash; nothing of amsipd), so that amsipd's
+publisher (:mod:`amsipd.ros2`) and a driver can both import it.
+
+- :mod:`.typehash`: REP-2011 type descriptions, RIHS01 hashes, DDS type names;
+- :mod:`.graph`: names, data key expressions, QoS strings, liveliness tokens;
+- :mod:`.attachment`: entity GIDs and the attachment every sample carries;
+- :mod:`.cdr`: CDR of the messages used (``sensor_msgs/msg/JointState``,
+  ``geometry_msgs/msg/PoseStamped``).
+
+Each module cites where rmw_zenoh fixes what it writes (rmw_zenoh_cpp 0.2.10, the Jazzy
+release; the same in 0.12.0, Rolling, for messages without ``rosidl::Buffer`` fields).
+"""
+
+from .attachment import (ATTACHMENT_SIZE, GID_SIZE, decode_attachment, encode_attachment,  # noqa: F401
+                         entity_gid, gid_from_xxh3_128)
+from .cdr import CDR_LE_HEADER, cdr_joint_state, cdr_pose_stamped, planar_orientation  # noqa: F401
+from .graph import (ADMIN_SPACE, CLIENT, DURABILITY_TRANSIENT_LOCAL, DURABILITY_VOLATILE,  # noqa: F401
+                    DURATION_INFINITE, HISTORY_KEEP_ALL, HISTORY_KEEP_LAST, LIVELINESS_AUTOMATIC,
+                    NODE, PUBLISHER, RELIABILITY_BEST_EFFORT, RELIABILITY_RELIABLE,
+                    RMW_ZENOH_DEFAULT_QOS, SERVICE, SUBSCRIPTION, NodeInfo, Qos, entity_token,
+                    is_ros_token, mangle, node_token, qos_keyexpr, ros_token, topic_keyexpr)
+from .typehash import (FIELD_DOUBLE, FIELD_INT32, FIELD_NESTED, FIELD_STRING, FIELD_UINT32,  # noqa: F401
+                       HEADER, JOINT_STATE, POINT, POSE, POSE_STAMPED, QUATERNION, STRING, TIME,
+                       TYPE_FIELDS, UNBOUNDED_SEQUENCE, dds_type_name, rihs01, type_description)

@@ -65,8 +65,10 @@ OPTIMIZER_BELOW = 4
 def warm_kernels(cfg: DaemonConfig) -> float:
     """Load (and on an empty cache compile) every kernel the daemon's processes call for ``cfg``:
     the control step, the path, the index, the hand, the frame optimizer's and the shared-memory
-    slots'. Returns the seconds it took. A set-up step can run it (``amsipd warm-up``) so that
-    the first start does not compile before READY."""
+    slots', the band codes and distances of the object map and the viewer. Returns the seconds
+    it took. A set-up step can run it (``amsipd warm-up``) so that the first start does not
+    compile before READY."""
+    from ..core import bands
     from ..preview.pipeline import FrameOptimizer
     from . import shm
     from .worker import warm_up
@@ -83,6 +85,7 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     clearance(arm, world.scene, q)
     hand(arm, q)
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
+    bands.warm()  # the object map's grid, the viewer process's points
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
     region = shm.SharedRegion(slots.size)
     slot = slots.slot(region, "x")

@@ -1,5 +1,6 @@
 """The ``amsipd`` command line. A user error prints one clear line per problem and exits 2; no
-traceback. Every command takes ``--json`` for machine-readable output."""
+traceback. Every command takes ``--json`` for machine-readable output. Exit codes are
+:class:`amsipd.runtime.exits.Exit`, with their meanings there."""
 
 from __future__ import annotations
 
@@ -16,8 +17,7 @@ from hal import HalError
 from hal.text import log_to_stderr, one_line
 
 from .errors import AmsipError, ConfigError
-
-EXIT_USAGE = 2
+from .runtime.exits import Exit
 
 
 # --------------------------------------------------------------------------- argument types
@@ -72,7 +72,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: ``amsipd COMMAND: what is wrong``, exit 2."""
 
     def error(self, message: str):
-        self.exit(EXIT_USAGE, f"{self.prog}: {message}\n")
+        self.exit(Exit.CONFIG, f"{self.prog}: {message}\n")
 
 
 def _writable_dir(path: str) -> Path:
@@ -124,7 +124,7 @@ def cmd_check_config(args) -> int:
             print(one_line(p), file=sys.stderr)
         if not problems:
             print(f"{len(args.files)} file(s) valid")
-    return EXIT_USAGE if problems else 0
+    return Exit.CONFIG if problems else Exit.OK
 
 
 def cmd_index(args) -> int:
@@ -144,7 +144,7 @@ def cmd_index(args) -> int:
         _print_table(["q (rad)", "E", "U", "S", "V"],
                      [[",".join(f"{x:g}" for x in q), r["E"], r["U"], r["S"],
                        ",".join(f"{v:.6g}" for v in r["V"])] for q, r in zip(args.q, rows)])
-    return 0
+    return Exit.OK
 
 
 def cmd_scan(args) -> int:
@@ -180,7 +180,7 @@ def cmd_scan(args) -> int:
         _print_table(["point", "s (m)", "target (m)", "S_max", "E", "U", "q (rad)", "time (s)"],
                      [[lab, s, ",".join(f"{x:.3f}" for x in r.target), r.S_max, r.E, r.U,
                        ",".join(f"{x:.3f}" for x in r.q), dt] for lab, s, r, dt in results])
-    return 0
+    return Exit.OK
 
 
 def cmd_simulate(args) -> int:
@@ -197,7 +197,7 @@ def cmd_simulate(args) -> int:
     else:
         _print_table(["summary", "value"], [[k, v if v is not None else "-"] for k, v in summary.items()])
         print(f"wrote {args.out}/log.csv, summary.json and fig_*.png")
-    return 0
+    return Exit.OK
 
 
 def setup_logging(level: str = "INFO") -> None:
@@ -215,7 +215,6 @@ def cmd_run(args) -> int:
     log.csv, the report at the end) is one line when it stops; the run goes on to its end or its
     stop, and then exits 1 (:attr:`Exit.OUTPUT`) unless a fault gave its own code."""
     from .runtime.daemon import Service
-    from .runtime.exits import Exit
     from .runtime.telemetry import open_telemetry
     from .schema.daemon import load_daemon_config
 
@@ -296,7 +295,7 @@ def cmd_warm_up(args) -> int:
     took = warm_kernels(load_daemon_config(args.config, args.set or []))
     print(f"kernels for {args.config} loaded in {took:.1f} s "
           f"(cache: {jit.CACHE_DIR or 'next to the sources'})")
-    return 0
+    return Exit.OK
 
 
 def cmd_watch(args) -> int:
@@ -304,7 +303,7 @@ def cmd_watch(args) -> int:
 
     setup_logging("WARNING")
     watch(connect=args.connect, robot=args.robot, duration_s=args.duration, zid=args.zid)
-    return 0
+    return Exit.OK
 
 
 def cmd_record(args) -> int:
@@ -316,7 +315,7 @@ def cmd_record(args) -> int:
     n = record(connect=args.connect, robot=args.robot, out=outs, duration_s=args.duration,
                zid=args.zid, compression=args.compression, failures=failures)
     print(f"recorded {n} samples to {', '.join(map(str, outs))}")
-    return 1 if failures else 0  # a file that stopped (a full disk) said so in its one line
+    return Exit.OUTPUT if failures else Exit.OK  # a file that stopped said so in its one line
 
 
 def cmd_show_config(args) -> int:
@@ -330,7 +329,7 @@ def cmd_show_config(args) -> int:
     finally:
         session.close()
     print(json.dumps({"zid": zid, "config": conf}, indent=None if args.json else 2))
-    return 0
+    return Exit.OK
 
 
 def cmd_plot(args) -> int:
@@ -338,19 +337,19 @@ def cmd_plot(args) -> int:
 
     for f in plot(Path(args.recording), Path(args.out)):
         print(f"wrote {f}")
-    return 0
+    return Exit.OK
 
 
 def cmd_surface(args) -> int:
     from .perception.commands import surface
 
-    return surface(args)
+    return Exit(surface(args))
 
 
 def cmd_calibrate(args) -> int:
     from .perception.commands import calibrate
 
-    return calibrate(args)
+    return Exit(calibrate(args))
 
 
 # --------------------------------------------------------------------------- parser
@@ -483,16 +482,16 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:  # a problem line may quote a value or a name from outside
         for line in e.problems:
             print(one_line(line), file=sys.stderr)
-        return EXIT_USAGE
+        return Exit.CONFIG
     except (AmsipError, HalError) as e:
         print(one_line(f"amsipd: {e}"), file=sys.stderr)
-        return 1
+        return Exit.OUTPUT
     except OSError as e:  # an output that cannot be written (disk full, a file vanished)
         print(one_line(f"amsipd: {getattr(e, 'filename', None) or 'output'}: {e.strerror or e}"),
               file=sys.stderr)
-        return 1
+        return Exit.OUTPUT
     except KeyboardInterrupt:
-        return 130
+        return Exit.INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ import threading
 import time
 from pathlib import Path
 
+import jsonschema
 import pytest
 import yaml
 import zenoh
@@ -24,6 +25,7 @@ from amsipd.runtime.daemon import Service
 from amsipd.runtime.exits import Exit
 from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
+from amsipd.schema.telemetry import PAYLOADS, json_schema
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
@@ -121,12 +123,16 @@ def assert_stopped_in_one_cycle(commands, t_detect: float, rate_hz: float, log: 
 
 
 def test_rates_notify_and_sigterm(tmp_path):
-    """state, index and timing at 33 +- 1 Hz to an independent subscriber; READY=1 then
-    WATCHDOG=1; SIGTERM: the zero command within one control cycle, exit 0 within 1 s."""
+    """state, index and timing at 33 +- 1 Hz to an independent subscriber; every sample of
+    every topic valid against its JSON schema from amsipd.schema.telemetry (no field it does
+    not name, none missing); READY=1 then WATCHDOG=1; SIGTERM: the zero command within one
+    control cycle, exit 0 within 1 s."""
+    validators = {t: jsonschema.Draft202012Validator(json_schema(t)) for t in PAYLOADS}
     port = free_port()
     notify = NotifySocket(tmp_path / "notify")
     proc = start_daemon(tmp_path, port)
     counts = {"state": [], "index": [], "timing": []}
+    samples = {t: [] for t in PAYLOADS}
     last_state = {}
     session = None
     try:
@@ -137,6 +143,8 @@ def test_rates_notify_and_sigterm(tmp_path):
             topic = str(sample.key_expr).rsplit("/", 1)[-1]
             if topic in counts:
                 counts[topic].append(time.monotonic())
+            if topic in samples:
+                samples[topic].append(sample.payload.to_string())
             if topic == "state":
                 last_state.update(json.loads(sample.payload.to_string()))
 
@@ -152,6 +160,11 @@ def test_rates_notify_and_sigterm(tmp_path):
         for topic, hz in rates.items():
             assert 32.0 <= hz <= 34.0, (topic, rates)
         assert last_state["schema"].startswith("amsipd.telemetry/")
+        assert all(samples.values()), {t: len(v) for t, v in samples.items()}
+        bad = [f"{t} seq {m.get('seq')}: {'.'.join(map(str, e.absolute_path))}: {e.message}"
+               for t, got in samples.items() for m in map(json.loads, got)
+               for e in validators[t].iter_errors(m)]
+        assert not bad, f"{len(bad)} problems, e.g. {bad[:5]}"
         ready_t = notify.lines("READY=1")[0][0]
         pings = [t for t, _ in notify.lines("WATCHDOG=1") if t > ready_t]
         assert len(pings) >= 5  # every 0.5 s (half of WATCHDOG_USEC) while healthy

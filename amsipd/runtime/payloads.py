@@ -1,5 +1,6 @@
-"""The telemetry payloads of one frame (the topics of :mod:`amsipd.schema.telemetry`), built
-from the frame's snapshots; no I/O here."""
+"""The telemetry payloads of one frame, built from the frame's snapshots as the types of
+:mod:`amsipd.schema.telemetry` declare them (every field there, none other: the test on a running
+daemon's samples holds them to the JSON schemas); no I/O here."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from typing import Any
 from ..core.index import IndexResult
 from ..core.kinematics import hand
 from ..core.model import ArmModel, HandPath
+from ..schema.telemetry import (EUS, Gains, Index, LoopSummary, Optimizer, Stages, State, Status,
+                                Timing)
 from .control_loop import ArmSample
 from .timing import CycleStats
 from .worker import OptimizerResult
@@ -47,31 +50,30 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
     """topic -> payload (without the stamp the publisher adds)."""
     s, res, idx = v.sample, v.result, v.index
     out = {
-        "state": {"t": s.t_path, "q": s.q.tolist(), "qdot": s.qdot.tolist(),
-                  "command": s.command.tolist(), "hand": hand(arm, s.q).tolist(),
-                  "hand_desired": path.position(s.t_path).tolist(), "held": s.held},
-        "index": {"t": s.t_path,
-                  "actual": {"E": float(idx.E), "U": float(idx.U), "S": float(idx.S)},
-                  "imaginary": {} if res is None else {"S": res.S, "E": res.E, "U": res.U}},
+        "state": State(t=s.t_path, q=s.q.tolist(), qdot=s.qdot.tolist(),
+                       command=s.command.tolist(), hand=hand(arm, s.q).tolist(),
+                       hand_desired=path.position(s.t_path).tolist(), held=s.held),
+        "index": Index(t=s.t_path, actual=EUS(E=float(idx.E), U=float(idx.U), S=float(idx.S)),
+                       imaginary={} if res is None else EUS(S=res.S, E=res.E, U=res.U)),
     }
     if res is not None:
-        out["optimizer"] = {"t": s.t_path, "generation": res.generation, "best": res.S,
-                            "mean": res.mean_S, "reachable": res.S_reachable,
-                            "q_target": res.q_target.tolist(), "eval_time_s": res.eval_time_s,
-                            "workpiece_version": res.workpiece_version}
+        out["optimizer"] = Optimizer(t=s.t_path, generation=res.generation, best=res.S,
+                                     mean=res.mean_S, reachable=res.S_reachable,
+                                     q_target=res.q_target.tolist(), eval_time_s=res.eval_time_s,
+                                     workpiece_version=res.workpiece_version)
     fs = frame_stats
     last = (fs.n - 1) % fs.late.shape[0]
     f_sum = recent(fs, frame_hz, 2.0)
     c_sum = recent(control_stats, control_hz, 2.0)
-    out["timing"] = {
-        "t": s.t_path, "period_s": 1.0 / frame_hz,
-        "lateness_s": float(fs.late[last]) if fs.n else 0.0,
-        "lateness_p99_s": f_sum.get("lateness_p99_s", 0.0),
-        "lateness_max_s": f_sum.get("lateness_max_s", 0.0), "overruns": fs.overruns,
-        "stage_s": {"frame_work": float(fs.work[last]) if fs.n else 0.0,
-                    "optimizer": None if res is None else res.eval_time_s,
-                    "control_work_p99": c_sum.get("work_p99_s", 0.0)},
-        "control": c_sum, "frame": f_sum}
+    out["timing"] = Timing(
+        t=s.t_path, period_s=1.0 / frame_hz,
+        lateness_s=float(fs.late[last]) if fs.n else 0.0,
+        lateness_p99_s=f_sum.get("lateness_p99_s", 0.0),
+        lateness_max_s=f_sum.get("lateness_max_s", 0.0), overruns=fs.overruns,
+        stage_s=Stages(frame_work=float(fs.work[last]) if fs.n else 0.0,
+                       optimizer=None if res is None else res.eval_time_s,
+                       control_work_p99=c_sum.get("work_p99_s", 0.0)),
+        control=LoopSummary(**c_sum), frame=LoopSummary(**f_sum))
     if v.camera_degraded:
         message = f"no usable camera frame ({v.camera_status}): the arm slows to a stop"
     elif v.hold_reason is not None and v.hold_reason.startswith("waiting for the first usable"):
@@ -82,9 +84,9 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
         message = "holding the shape (optimizer result stale)"
     else:
         message = "running"
-    out["status"] = {"t": s.t_path, "lifecycle": v.lifecycle,
-                     "faults": [] if v.fault is None else [v.fault], "message": message,
-                     "gains": v.gains, "workpiece_version": v.workpiece_version,
-                     "camera": v.camera_status, "camera_message": v.camera_message,
-                     "path_rate": s.rate, "tracking_error_m": s.error_m}
+    out["status"] = Status(t=s.t_path, lifecycle=v.lifecycle,
+                           faults=[] if v.fault is None else [v.fault], message=message,
+                           gains=Gains(**v.gains), workpiece_version=v.workpiece_version,
+                           camera=v.camera_status, camera_message=v.camera_message,
+                           path_rate=s.rate, tracking_error_m=s.error_m)
     return out

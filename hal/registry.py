@@ -38,8 +38,12 @@ def load_driver(name: str, kind: type) -> type:
     try:
         obj = eps[name].load()
     except (ImportError, AttributeError) as e:
+        extras = list(getattr(eps[name], "extras", []))  # the entry point's [extra]: what it needs
+        dist = getattr(eps[name].dist, "name", None) or "amsipd"
+        fix = (f"install its extra: pip install '{dist}[{','.join(extras)}]'" if extras
+               else REINSTALL)
         raise DriverConfigError(f"driver {name!r}", f"{ref} does not load: {type(e).__name__}: {e}",
-                                f"{REINSTALL}, or install the driver's extra") from e
+                                fix) from e
     if not (isinstance(obj, type) and issubclass(obj, kind)):
         raise DriverConfigError(f"driver {name!r}", f"{ref} is not a subclass of {kind.__name__}",
                                 f"allowed: the name of a {kind.__name__} from {', '.join(sorted(eps))}")

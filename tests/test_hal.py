@@ -345,6 +345,16 @@ def test_registry_rejects_the_wrong_kind_and_broken_references(monkeypatch):
         registry.load_driver("broken", ArmDriver)
 
 
+def test_a_driver_that_needs_an_extra_names_it(monkeypatch):
+    """A driver's entry point names its extra (pa10_can: ``[can]``, pyproject.toml); a driver
+    that does not load says to install it."""
+    _only_entry_points(monkeypatch, _ep("needs_can", "drivers.no_such_module:Arm [can]"))
+    with pytest.raises(DriverConfigError, match=r"does not load.*pip install 'amsipd\[can\]'"):
+        registry.load_driver("needs_can", ArmDriver)
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert 'pa10_can = "drivers.pa10_can:Pa10CanDriver [can]"' in pyproject
+
+
 # --------------------------------------------------------------------------- standing alone
 
 

@@ -1,32 +1,32 @@
-"""Every exit code of amsipd is one member of amsipd.runtime.exits.Exit with a one-line meaning,
-and the CLI returns those members, never a bare number."""
+"""Every exit code of amsipd is one member of amsipd.runtime.exits.Exit with its meaning as the
+member's comment (the docs' table is generated from those lines), and the CLI returns those
+members, never a bare number."""
 
 from __future__ import annotations
 
 import ast
-import subprocess
-import sys
+import io
+import tokenize
 from pathlib import Path
 
 import amsipd.cli as cli
-from amsipd.runtime.exits import MEANING, Exit, markdown_table
+import amsipd.runtime.exits as exits
+from amsipd.runtime.exits import Exit
 
 CLI = Path(cli.__file__)
 
 
-def test_every_code_has_a_one_line_meaning():
-    assert set(MEANING) == set(Exit)
+def test_every_code_has_a_meaning():
+    comments = {}
+    for tok in tokenize.generate_tokens(io.StringIO(Path(exits.__file__).read_text()).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string
+    lines = Path(exits.__file__).read_text().splitlines()
     for e in Exit:
-        assert e.meaning and "\n" not in e.meaning, e
+        (n,) = [i + 1 for i, line in enumerate(lines) if line.strip().startswith(f"{e.name} = ")]
+        assert lines[n - 1].split("#")[0].strip() == f"{e.name} = {int(e)}", e
+        assert len(comments.get(n, "#").lstrip("# ")) > 10, f"{e.name} has no meaning"
     assert (Exit.OK, Exit.OUTPUT, Exit.CONFIG, Exit.PROTECTIVE_STOP, Exit.INTERRUPTED) == (0, 1, 2, 9, 130)
-    table = markdown_table().splitlines()
-    assert len(table) == 2 + len(Exit) and all(f"`{e.name}`" in markdown_table() for e in Exit)
-
-
-def test_the_markdown_table_is_what_the_module_prints():
-    out = subprocess.run([sys.executable, "-m", "amsipd.runtime.exits", "--markdown"],
-                         capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0 and out.stdout == markdown_table()
 
 
 def _int_literal(node) -> bool:

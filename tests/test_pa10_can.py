@@ -179,7 +179,7 @@ def test_deactivate_brakes_and_stop_then_write_moves_again(bus, rig_factory):
 
 
 def test_configure_names_the_axes_that_do_not_answer(bus, arm):
-    sim = ServoSim(bus.config()).start()
+    sim = ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s).start()
     sim.drop_status(10_000, axes=[2, 5])
     d = Pa10CanDriver(arm, {"bus": bus.config(), "configure_timeout_s": 0.3})
     try:
@@ -488,6 +488,28 @@ def test_servo_sim_exits_cleanly_on_sigint(module_hub, tmp_path):
     out, errtext = proc.communicate(timeout=10)
     assert proc.returncode == 0 and "Traceback" not in errtext
     assert json.loads(out.strip().splitlines()[-1])["braked"]
+
+
+def test_servo_sim_takes_its_limits_from_a_robot_file_only(arm, tmp_path, monkeypatch, capsys):
+    """No built-in limits: without --robot the file is config/robots/pa10.yaml of the current
+    directory (where the daemon's robot names resolve), and a missing one is exit 2 with one
+    line naming the path, before any bus opens."""
+    from drivers.pa10_can import servo_sim
+
+    cfg = tmp_path / "daemon.yaml"
+    cfg.write_text(yaml.safe_dump({"driver": {"config": {"bus": {"interface": "virtual",
+                                                                 "channel": "no-robot"}}}}))
+    monkeypatch.chdir(tmp_path)
+    assert servo_sim.main(["--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(tmp_path / "config" / "robots" / "pa10.yaml") in err
+    assert "--robot FILE" in err
+    assert servo_sim.main(["--config", str(cfg), "--robot", str(tmp_path / "nope.yaml")]) == 2
+    assert str(tmp_path / "nope.yaml") in capsys.readouterr().err
+    monkeypatch.chdir(ROOT)
+    sim = servo_sim._from_config(servo_sim._parser().parse_args(["--config", str(cfg)]))
+    assert np.allclose(sim.lower, arm.lower_rad) and np.allclose(sim.upper, arm.upper_rad)
+    assert np.allclose(sim.vmax, arm.vmax_rad_s)
 
 
 def test_bus_log_file_is_python_cans_own_and_decodes_with_the_dbc(arm, tmp_path, rig_factory):

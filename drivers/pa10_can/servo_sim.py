@@ -24,8 +24,9 @@ import yaml
 
 from . import protocol as p
 
-PA10_LIMITS_DEG = (177.0, 91.0, 174.0, 137.0, 255.0, 165.0, 255.0)  # SPEC section 4
-PA10_VMAX_RAD_S = (1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0)  # SPEC section 5's defaults
+# the console script's robot file when --robot is not given: where the daemon's robot names
+# resolve (./config/robots of the current directory); the limits come from a robot file only
+DEFAULT_ROBOT = Path("config") / "robots" / "pa10.yaml"
 OVER_SPEED = 1.05  # a command above 1.05 x an axis's limit raises its over-speed alarm
 SHUTDOWN_S = 2.0  # the longest close() waits for the bus to close
 
@@ -69,23 +70,21 @@ class ServoSim(can.Listener):
     frame by what became of it; :meth:`snapshot` is the servos' state.
 
     Parameters: ``bus`` a mapping for ``can.Bus(**bus)`` or an open bus; position limits
-    ``lower_rad``/``upper_rad`` and ``vmax_rad_s`` (7,) (default: the PA10's); ``initial_q_rad``;
-    ``time_constant_s``; ``watchdog_cycles``; ``clock``; ``record`` a text file that gets one
+    ``lower_rad``/``upper_rad`` and ``vmax_rad_s`` (7,), from a robot file
+    (:func:`limits_from_robot`; no built-in ones); ``initial_q_rad``; ``time_constant_s``; ``watchdog_cycles``; ``clock``; ``record`` a text file that gets one
     CSV line per sync: ``monotonic s,sync counter,zero mask,applied`` (zero mask: bit j when axis
     j received a zero-speed command since the previous sync; applied: ``j:DATA HEX`` of each
     command that took effect at this sync, ``;``-separated).
     """
 
-    def __init__(self, bus, lower_rad: Sequence[float] | None = None,
-                 upper_rad: Sequence[float] | None = None, vmax_rad_s: Sequence[float] | None = None,
-                 initial_q_rad: Sequence[float] | None = None, time_constant_s: float = 0.01,
+    def __init__(self, bus, lower_rad: Sequence[float], upper_rad: Sequence[float],
+                 vmax_rad_s: Sequence[float], initial_q_rad: Sequence[float] | None = None, time_constant_s: float = 0.01,
                  watchdog_cycles: int = 3, clock: Callable[[], float] = time.monotonic,
                  record: TextIO | None = None):
         n = p.N_AXES
-        limits = np.radians(PA10_LIMITS_DEG)
-        self.lower = np.array(-limits if lower_rad is None else lower_rad, dtype=float)
-        self.upper = np.array(limits if upper_rad is None else upper_rad, dtype=float)
-        self.vmax = np.array(PA10_VMAX_RAD_S if vmax_rad_s is None else vmax_rad_s, dtype=float)
+        self.lower = np.array(lower_rad, dtype=float)
+        self.upper = np.array(upper_rad, dtype=float)
+        self.vmax = np.array(vmax_rad_s, dtype=float)
         self.tau = float(time_constant_s)
         self.watchdog_cycles = int(watchdog_cycles)
         self._bus_spec = bus
@@ -520,8 +519,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", required=True, type=Path,
                     help="the daemon YAML: the bus is driver.config.bus, the simulator's options "
                          "driver.config.sim (initial_q_rad, time_constant_s, velocity_limits_rad_s)")
-    ap.add_argument("--robot", type=Path, help="robot YAML for the limits (default: robots/pa10.yaml "
-                    "beside the config, else the PA10's built-in limits)")
+    ap.add_argument("--robot", type=Path,
+                    help=f"robot YAML for the joint limits (default: {DEFAULT_ROBOT} of the current "
+                         "directory, where the daemon's robot names resolve; a missing file is an "
+                         "error)")
     ap.add_argument("--drop-status-every", type=int, default=0, metavar="N",
                     help="drop one status frame (axis S1) every N syncs")
     ap.add_argument("--delay-status-ms", type=float, default=0.0, help="send every status late")
@@ -546,6 +547,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         sim = _from_config(args)
+    except NoRobotFile as e:
+        print(f"pa10-servo-sim: {e}", file=sys.stderr)
+        return 2
     except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as e:
         print(f"pa10-servo-sim: {args.config}: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
@@ -606,15 +610,22 @@ def _report(sim: ServoSim) -> None:
         print(f"pa10-servo-sim: {line}", file=sys.stderr, flush=True)
 
 
+class NoRobotFile(Exception):
+    """The robot file for the limits is missing: the simulator never guesses them."""
+
+
 def _from_config(args) -> ServoSim:
     cfg = yaml.safe_load(args.config.read_text())
     dcfg = cfg["driver"]["config"]
     bus = dict(dcfg["bus"])
     sim_cfg = dict(dcfg.get("sim") or {})
-    robot = args.robot or args.config.parent / "robots" / "pa10.yaml"
-    lower = upper = vmax = None
-    if robot.exists():
-        lower, upper, vmax = limits_from_robot(robot)
+    robot = args.robot or DEFAULT_ROBOT
+    if not robot.is_file():
+        raise NoRobotFile(f"{'--robot' if args.robot else 'the default robot file'}: no file "
+                          f"{robot.absolute()} (the PA10's joint limits; allowed: --robot FILE, "
+                          f"e.g. config/robots/pa10.yaml of amsipd, or run where "
+                          f"{DEFAULT_ROBOT} is)")
+    lower, upper, vmax = limits_from_robot(robot)
     if "velocity_limits_rad_s" in sim_cfg:
         vmax = np.array(sim_cfg["velocity_limits_rad_s"], dtype=float)
     q0 = sim_cfg.get("initial_q_rad")

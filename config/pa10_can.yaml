@@ -2,7 +2,7 @@
 # The paper's PA10 experiment (eq. 26) on a PA10 behind a CAN bus: SocketCAN vcan0 here (a real
 # adapter: change driver.config.bus only, e.g. channel can0). The servo controller (or a gateway
 # to its ARCNET link, or pa10-servo-sim on vcan0) answers on the same bus; bring the arm to the
-# start shape first (README, "The PA10 over CAN"). Telemetry on tcp/127.0.0.1:7447.
+# start shape first (drivers/pa10_can/README.md). Telemetry on tcp/127.0.0.1:7447.
 robot_id: pa10-can
 scene: paper-pa10
 driver:
@@ -35,8 +35,8 @@ supervisor:                   # how long a part may show no life before the arm 
   camera_s: 0.3
   telemetry_s: 0.4
   start_timeout_s: 120        # the optimizer loading (or, on a cold numba cache, compiling) its kernels
-tracking:                     # keeping the hand on the path (README, "Tracking")
-  servo_time_constant_s: 0.02  # the servo model for the feed-forward: measure the real PA10's (README, Tracking)
+tracking:                     # keeping the hand on the path (docs/daemon.md, "Tracking")
+  servo_time_constant_s: 0.02  # the servo model for the feed-forward: measure the real PA10's (docs/daemon.md, "Tracking")
   servo_lead_gain: 0.5        # half the deadbeat lead
   target_filter_s: 0.1        # the optimizer's target followed smoothly
   corner_accel_m_s2: 0.2      # the hand slows into corners and at the ends ...
@@ -45,7 +45,7 @@ tracking:                     # keeping the hand on the path (README, "Tracking"
   stop_error_m: 0.02          # ... and the arm is stopped at 20 mm (the path tolerance)
   held_limit_s: 2.0           # ... or when the clock has waited 2 s
 optimizer:
-  isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
+  isolation: process          # its own GIL: measured in bench/bench_loop.py (docs/notes.md)
 realtime:
   sched_fifo_priority: 50     # control thread (frame loop one below); a warning where not permitted
   mlockall: false

@@ -1,7 +1,7 @@
 # amsipd run --config config/pa10_can_sim.yaml
 # The paper's PA10 experiment (eq. 26) over CAN, with no hardware: the pa10_can driver on a
 # python-can-remote hub on the loopback, and the servo simulator on the same hub, each in its own
-# process. Start them in this order (README, "The PA10 over CAN"):
+# process. Start them in this order (drivers/pa10_can/README.md):
 #   python -m can_remote --interface=virtual --channel=0 -H 127.0.0.1 -p 54701
 #   pa10-servo-sim --config config/pa10_can_sim.yaml
 #   amsipd run --config config/pa10_can_sim.yaml
@@ -47,7 +47,7 @@ supervisor:                   # how long a part may show no life before the arm 
   camera_s: 0.3
   telemetry_s: 0.4
   start_timeout_s: 120        # the optimizer loading (or, on a cold numba cache, compiling) its kernels
-tracking:                     # keeping the hand on the path (README, "Tracking")
+tracking:                     # keeping the hand on the path (docs/daemon.md, "Tracking")
   servo_time_constant_s: 0.01  # the servo model for the feed-forward: the servo simulator's lag
   servo_lead_gain: 0.5        # half the deadbeat lead
   target_filter_s: 0.1        # the optimizer's target followed smoothly
@@ -57,7 +57,7 @@ tracking:                     # keeping the hand on the path (README, "Tracking"
   stop_error_m: 0.02          # ... and the arm is stopped at 20 mm (the path tolerance)
   held_limit_s: 2.0           # ... or when the clock has waited 2 s
 optimizer:
-  isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
+  isolation: process          # its own GIL: measured in bench/bench_loop.py (docs/notes.md)
 realtime:
   sched_fifo_priority: 50     # control thread (frame loop one below); a warning where not permitted
   mlockall: false

@@ -23,7 +23,7 @@ supervisor:                   # how long a part may show no life before the arm 
   camera_s: 0.3
   telemetry_s: 0.4
   start_timeout_s: 120        # the optimizer loading (or, on a cold numba cache, compiling) its kernels
-tracking:                     # keeping the hand on the path (README, "Tracking")
+tracking:                     # keeping the hand on the path (docs/daemon.md, "Tracking")
   servo_time_constant_s: 0.02 # the servo model for the feed-forward: the simulated servo's lag
   servo_lead_gain: 0.5        # half the deadbeat lead: 0.2 mm at the corners, noise x1.8
   target_filter_s: 0.1        # the optimizer's target followed smoothly
@@ -33,7 +33,7 @@ tracking:                     # keeping the hand on the path (README, "Tracking"
   stop_error_m: 0.02          # ... and the arm is stopped at 20 mm (the path tolerance)
   held_limit_s: 2.0           # ... or when the clock has waited 2 s
 optimizer:
-  isolation: process          # its own GIL: measured in bench/bench_loop.py (README)
+  isolation: process          # its own GIL: measured in bench/bench_loop.py (docs/notes.md)
 realtime:
   sched_fifo_priority: 50     # control thread (frame loop one below); a warning where not permitted
   mlockall: false

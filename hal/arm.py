@@ -27,7 +27,7 @@ import numpy as np
 
 from .faults import DriverConfigError, DriverFault, NotActiveError
 
-# Status bits of JointState.status: the PA10's own per-axis status words (SPEC section 5), OR-ed
+# Status bits of JointState.status: the PA10's own per-axis status words (docs/spec.md section 5), OR-ed
 # over the axes, plus one of ours.
 STATUS_LIMIT_POS = 0x0001  # a joint reached its positive angle limit
 STATUS_LIMIT_NEG = 0x0002  # a joint reached its negative angle limit

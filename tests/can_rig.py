@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DBC = ROOT / "drivers" / "pa10_can" / "pa10.dbc"
 HAS_VCAN = Path("/sys/class/net/vcan0").exists()
 RT_PRIORITY = 10  # SCHED_FIFO of the rig's cycle loop, receive threads and hub: above any load
-NO_VCAN = ("no vcan0 on this machine: its kernel has no SocketCAN (SPEC section 6); the same test "
+NO_VCAN = ("no vcan0 on this machine: its kernel has no SocketCAN (docs/spec.md section 6); the same test "
            "bodies run where `ip link add dev vcan0 type vcan && ip link set up vcan0` works")
 
 

@@ -1,7 +1,7 @@
 """Issue 22, item 7: a full disk under a run's outputs. Each output that stops (the run's MCAP
 file, the report's log.csv, the simulated arm's command_log, ``amsipd record``'s JSON lines and
 MCAP files) says so in one line when its first write fails and writes no more; the arm and the
-loops go on; the run ends at its --duration or its stop and then exits 1 (README, exit codes).
+loops go on; the run ends at its --duration or its stop and then exits 1 (docs/daemon.md, "Exit codes").
 
 The disk is an injected writer (:class:`FullDisk`: ENOSPC once N bytes are written, a short
 write first, as a real file system does); one test mounts a real 512 kB tmpfs and skips where

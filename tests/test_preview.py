@@ -1,4 +1,4 @@
-"""Preview control (SPEC section 2, eqs. 11-12), the 1-step GA (section 3) and the safety layer."""
+"""Preview control (docs/spec.md section 2, eqs. 11-12), the 1-step GA (section 3) and the safety layer."""
 
 import numpy as np
 import pytest

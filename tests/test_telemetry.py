@@ -1,4 +1,4 @@
-"""Telemetry over Zenoh on loopback only (SPEC section 6): free ports, multicast scouting off."""
+"""Telemetry over Zenoh on loopback only (docs/spec.md section 6): free ports, multicast scouting off."""
 
 from __future__ import annotations
 

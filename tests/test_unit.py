@@ -1,5 +1,5 @@
 """The systemd unit a lab installs (config/amsipd@.service): the template rendered for an instance
-holds the hardening the README promises, systemd's own tools accept it, and the daemon still
+holds the hardening docs/install.md promises, systemd's own tools accept it, and the daemon still
 works inside the sandbox the unit builds, as a user with no privilege but the real-time grant.
 
 This machine runs systemd's tools but is no booted systemd host, so the sandbox is built here
@@ -45,7 +45,7 @@ VENV_AMSIPD = Path(sys.executable).parent / "amsipd"
 SECCOMP_EXEC = Path(__file__).resolve().parent / "seccomp_exec.py"
 NOBODY = 65534
 MAX_EXPOSURE = 2.5  # the acceptance of issue 13
-COLD_COMPILE_S = 30  # numba's cold compile of every kernel (README, "Real-time measures")
+COLD_COMPILE_S = 30  # numba's cold compile of every kernel (docs/daemon.md, "Real-time measures")
 
 # systemd's directories for a system unit (systemd.unit(5), "Specifiers")
 SYSTEM_DIRS = {"C": "/var/cache", "S": "/var/lib", "L": "/var/log", "t": "/run", "E": "/etc"}
@@ -173,7 +173,7 @@ def test_template_rendered_for_an_instance_holds_the_hardening(tmp_path):
     svc = unit["Service"]
     conf = f"/etc/amsipd/{INSTANCE}.yaml"
 
-    # the service as the daemon needs it (README, "systemd")
+    # the service as the daemon needs it (docs/daemon.md, "systemd")
     assert one(svc, "Type") == "notify" and one(svc, "NotifyAccess") == "main"
     pre = [exec_line(v) for v in svc["ExecStartPre"]]
     assert pre[0][1:] == ["check-config", conf], "a bad file must fail the start first"
@@ -505,7 +505,7 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
     if grant == "rlimit" and (why := can_raise_rtprio(rtprio)):
         pytest.skip(why)
 
-    # /etc/amsipd/pa10.yaml with names resolved from /etc/amsipd/config (README, install)
+    # /etc/amsipd/pa10.yaml with names resolved from /etc/amsipd/config (docs/install.md, "The service")
     state = Path(box.dirs["S"]) / one(box.svc, "StateDirectory")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -1,4 +1,4 @@
-"""The AMSI / AMSIP index, batched (SPEC.md section 1; paper eqs. 6, 9-10, 13-19).
+"""The AMSI / AMSIP index, batched (docs/spec.md section 1; paper eqs. 6, 9-10, 13-19).
 
 ``evaluate(arm, scene, q)`` gives, for configurations q (..., n):
 V_i = c_p sigma_1 ... sigma_p of M_i = J_i N (eqs. 6, 13-15, p_i the structural rank),

@@ -470,9 +470,10 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
     (an object map, :func:`sdf_sample`) where ``sdf_geom[2]`` (its cell) is > 0.
 
     The hand link is judged along its length, not at its specified points only: from its joint
-    to its last specified point (the rest touches the surface by design, SPEC s. 1) every
-    PEN_SAMPLE_M at most, so that an object smaller than the points' spacing (a tenth of the
-    link) cannot slip between them. The body's bands (SPEC s. 1-2) keep it many spacings away."""
+    to its last specified point (the rest touches the surface by design, docs/spec.md section 1)
+    every PEN_SAMPLE_M at most, so that an object smaller than the points' spacing (a tenth of
+    the link) cannot slip between them. The body's bands (docs/spec.md sections 1-2) keep it many
+    spacings away."""
     N, n = q.shape
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))

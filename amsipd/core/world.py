@@ -16,7 +16,7 @@ from .model import ArmModel, SceneModel, ball_volume
 def build_arm(robot: Robot) -> ArmModel:
     """The :class:`ArmModel` of a validated robot: DH arrays (a planar chain: alpha = d = 0),
     limits in rad, and the AMSI points with their structural ranks p_i (points with p_i = 0
-    dropped, SPEC section 1)."""
+    dropped, docs/spec.md section 1)."""
     n = robot.n
     if robot.kind == "planar":
         alpha = np.zeros(n)

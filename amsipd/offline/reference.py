@@ -1,4 +1,4 @@
-"""Reference implementation of the AMSIP index, one configuration at a time (SPEC section 1).
+"""Reference implementation of the AMSIP index, one configuration at a time (docs/spec.md section 1).
 
 This module is deliberately plain: it is the oracle that the fast, batched implementation is
 tested against (to 1e-9 relative), and the "straightforward implementation" of the benchmark.
@@ -13,7 +13,7 @@ E and S without unit (a_i = 1 m^-p_i, eqs. 16-17), potentials v_k without unit (
 
 Judgement calls (documented so the fast implementation can agree or differ knowingly):
 
-* Structural rank p_i (SPEC section 1): the largest numerical rank of M_i over
+* Structural rank p_i (docs/spec.md section 1): the largest numerical rank of M_i over
   ``RANK_SAMPLES`` configurations drawn uniformly inside the joint limits with the fixed seed
   ``RANK_SEED``; a singular value counts when it exceeds ``RANK_RTOL`` times the arm's reach
   (sum of link lengths, or of |a| + |d| over the DH table). The tolerance is relative to the
@@ -183,7 +183,7 @@ _RANKS_BY_CONTENT: dict[str, tuple[int, ...]] = {}
 
 
 def structural_ranks(robot: Robot) -> tuple[int, ...]:
-    """Structural ranks p_i of M_i, one per AMSI point (SPEC section 1, eq. 8's p).
+    """Structural ranks p_i of M_i, one per AMSI point (docs/spec.md section 1, eq. 8's p).
 
     The rank of M_i at a generic configuration: the largest numerical rank over
     ``RANK_SAMPLES`` seeded random configurations inside the joint limits (singular values
@@ -268,7 +268,7 @@ def distance_to_object(obj: SceneObject, x) -> tuple[float, bool]:
 def point_potential(potential: Potential, d: float, inside: bool, penetration_only: bool = False) -> float:
     """a(s_ij) of eq. 9: v_0 inside; v_k if (k-1) dh <= d < k dh (k = 1..n_k); else 0.
 
-    With ``penetration_only`` (the hand link, SPEC section 1): v_0 inside, else 0.
+    With ``penetration_only`` (the hand link, docs/spec.md section 1): v_0 inside, else 0.
     """
     if inside:
         return float(potential.v0)

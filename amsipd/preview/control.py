@@ -1,4 +1,4 @@
-"""The preview control law (section 3, eqs. 11-12, SPEC.md section 2) and its safety layer.
+"""The preview control law (section 3, eqs. 11-12, docs/spec.md section 2) and its safety layer.
 
     qdot_d = J_n^+ (rdot_d + K_p (r_d - r)) + N K_v (q_d(t*) - q)
 
@@ -6,7 +6,7 @@ The first term tracks the hand (with task-space feedback, our addition to eq. 11
 drift does not accumulate); the second pulls the shape towards the imaginary arm's optimum
 q_d(t*) in the null space N = I - J_n^+ J_n, where it cannot move the hand. The null-space term is
 cut first where a joint would exceed its velocity limit; if the hand's own term exceeds one, the
-whole command is scaled uniformly (direction kept), as SPEC section 2 says.
+whole command is scaled uniformly (direction kept), as docs/spec.md section 2 says.
 
 Safety layer (ours, not the paper's): before a command goes out, the specified points are checked
 one step ahead. The null-space motion may never bring a body point nearer than ``clearance_m``

@@ -1,14 +1,15 @@
 """The preview control law and its safety layer as one compiled step (numba, GIL released).
 
 ``control_step`` computes exactly what :meth:`amsipd.preview.control.PreviewController.command_numpy`
-computes (eqs. 11-12 of the paper with the task-space feedback and the safety layer of SPEC
-section 2; see :mod:`amsipd.preview.control` for the law in readable numpy), for one configuration.
+computes (eqs. 11-12 of the paper with the task-space feedback and the safety layer of
+docs/spec.md section 2; see :mod:`amsipd.preview.control` for the law in readable numpy), for
+one configuration.
 
 Why a kernel: in the daemon the control thread wakes every 2 ms from a sleep with cold caches,
 where the numpy version's ~100 small-array calls cost 0.35 ms of CPU per cycle while holding
-the GIL most of that time (measured, see the README's loop timing section). The kernel does the
-same arithmetic in a few microseconds, with the GIL released, so the frame loop and the
-optimizer thread are not held up by the control thread.
+the GIL most of that time (measured: docs/notes.md, "The loop timing investigation"). The
+kernel does the same arithmetic in a few microseconds, with the GIL released, so the frame loop
+and the optimizer thread are not held up by the control thread.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """One frame of the method, the same in the offline simulator and in the service: one GA
 generation for the imaginary arm at r_d(t*) (section 6.2, eqs. 20-25), then the choice of the
 configuration q_d(t*) that the actual arm is pulled towards (eqs. 11-12), a peak the arm can reach
-(SPEC sections 2 and 4).
+(docs/spec.md sections 2 and 4).
 
 :class:`FrameOptimizer` is that frame. The simulator calls it in simulated time; the daemon's
 optimizer worker calls it in a thread or in its own process, each frame with the newest workpiece.
@@ -108,7 +108,7 @@ class FrameOptimizer:
     ``ga_cfg`` the GA's parameters (default: the scene's ``optimizer`` section); ``seed`` for
     every random choice; ``optimizer`` "ga" (the 1-step GA) or "scan" (a global exploration every
     frame, offline only); ``reachable_only`` follow a peak the actual arm can reach (the
-    selectors; our reading of SPEC section 4) rather than the optimum itself (the paper's law as
+    selectors; our reading of docs/spec.md section 4) rather than the optimum itself (the paper's law as
     written).
     """
 

@@ -2,7 +2,7 @@
 
 The 1-step GA finds the best shape for the imaginary arm at r_d(t*), but that peak may lie in a
 part of the redundant space the actual arm cannot reach without its links passing through the
-object (SPEC section 4). With the hand at r_d(t), the planner grids the redundant coordinates
+object (docs/spec.md section 4). With the hand at r_d(t), the planner grids the redundant coordinates
 (q1, q2) on the actual arm's elbow branch, marks the cells with S > floor (collision-free and out
 of the worst bands), takes the connected region that holds the actual arm's shape (on the torus
 where the joints are continuous), and picks in it the cell with the best S at r_d(t*): the peak
@@ -148,7 +148,7 @@ class ReachablePeakPlanner:
 class PlannedSelector:
     """Chooses q_d for a planar arm by following the planner's way to the best reachable peak:
     re-planned every ``every`` frames, followed at most ``reach_rad`` ahead of the actual shape,
-    with the hand closed onto r_d(t) so the pull is a pure change of shape (SPEC section 2)."""
+    with the hand closed onto r_d(t) so the pull is a pure change of shape (docs/spec.md section 2)."""
 
     def __init__(self, fitness, grid: int = 91, every: int = 10, reach_rad: float = 0.3,
                  floor: float = 0.0):

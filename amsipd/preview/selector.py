@@ -1,6 +1,6 @@
 """The target selector for chains (any arm without a planner): which configuration q_d the
-actual arm is pulled towards, moving the target only continuously along checked segments (SPEC
-sections 2 and 4: "the GA should follow a peak the arm can reach")."""
+actual arm is pulled towards, moving the target only continuously along checked segments
+(docs/spec.md sections 2 and 4: "the GA should follow a peak the arm can reach")."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from .ga import INFEASIBLE, ImaginaryArm, Ranked
 
 
 class TargetSelector:
-    """Chooses the configuration q_d that the actual arm is pulled towards (eqs. 11-12, SPEC
-    sections 2 and 4: "the GA should follow a peak the arm can reach").
+    """Chooses the configuration q_d that the actual arm is pulled towards (eqs. 11-12,
+    docs/spec.md sections 2 and 4: "the GA should follow a peak the arm can reach").
 
     The GA's best may sit on a peak the actual arm cannot reach without crossing the object or a
     joint limit (the optimum jumps between peaks). The selector therefore only ever moves the

@@ -12,7 +12,8 @@ and publishes ROS 2 on the daemon's own Zenoh session.
   for a slow one: a slow viewer loses messages, never frames.
 - Never raising into the daemon: every sink counts its errors and logs at most one line per
   10 s; an exception in this thread ends the stage with an error line, and the arm goes on (the
-  viewing is not a safety function, so the supervisor does not stop the arm for it: README).
+  viewing is not a safety function, so the supervisor does not stop the arm for it:
+  docs/viewing.md, "Where it runs").
   The MCAP file on a full disk stops with one line (the viewer process says so once, this thread
   logs it, ``output_failures`` keeps it: the run exits 1 at its end); the live view goes on.
 - Timing: ``stats[stage]`` per call in the daemon: ``payloads`` (the JSON payloads, stamped as

@@ -1,5 +1,5 @@
-# Mitsubishi PA10-7C, standard DH (SPEC.md section 4). Hand = origin of frame 7.
-# Velocity limits are not published reliably: conservative defaults (SPEC.md section 5).
+# Mitsubishi PA10-7C, standard DH (docs/spec.md section 4). Hand = origin of frame 7.
+# Velocity limits are not published reliably: conservative defaults (docs/spec.md section 5).
 name: pa10
 kind: dh
 dh:

@@ -1,4 +1,4 @@
-# Planar 4-link arm of the paper's simulation (section 6.3; SPEC.md section 4).
+# Planar 4-link arm of the paper's simulation (section 6.3; docs/spec.md section 4).
 # Frame k is the end of link k; frame 4 is the hand.
 name: planar4
 kind: planar
@@ -11,7 +11,7 @@ joints:
 # AMSI points: the ends of links 1..n-1 (structural ranks (1, 2, 1)).
 amsi_points: [1, 2, 3]
 # Specified points s_ij: per_link points at fractions (j - 0.5)/per_link along each link.
-# The hand link only counts penetration (SPEC.md section 1).
+# The hand link only counts penetration (docs/spec.md section 1).
 specified_points:
   per_link: 10
   links:

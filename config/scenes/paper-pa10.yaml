@@ -1,4 +1,4 @@
-# The paper's PA10 experiment (section 7, eq. 26), as reconstructed in SPEC.md section 4.
+# The paper's PA10 experiment (section 7, eq. 26), as reconstructed in docs/spec.md section 4.
 name: paper-pa10
 robot: pa10
 object:

@@ -1,4 +1,4 @@
-# The paper's planar simulation (sections 6.3-6.4), as reconstructed in SPEC.md section 4.
+# The paper's planar simulation (sections 6.3-6.4), as reconstructed in docs/spec.md section 4.
 name: paper-planar4
 robot: planar4
 object:

@@ -37,7 +37,7 @@ ID_NAMES = {CONTROL_ID: "PA10_Control", SYNC_ID: "PA10_Sync",
             **{i: f"PA10_Cmd_{a}" for i, a in zip(CMD_IDS, AXES)},
             **{i: f"PA10_Status_{a}" for i, a in zip(STATUS_IDS, AXES)}}
 
-# PA10 units on the wire (SPEC section 5)
+# PA10 units on the wire (docs/spec.md section 5)
 ANGLE_COUNTS_PER_REV = 819200
 SPEED_COUNTS_PER_RAD_S = 5000
 TORQUE_COUNTS_RATED = 4096

@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run test bench clean
+.PHONY: run test test-fast bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,9 +24,14 @@ $(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 run: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
+# the whole suite (what .ci/run runs); test-fast: the unit-level tests only, for the inner loop
+# (no daemon, CAN rig or unit sandbox: the `integration` marker), about a minute
 test: $(VENV)/.installed
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
+
+test-fast: $(VENV)/.installed
+	$(PY) -m pytest -m 'not slow and not integration'
 
 bench: $(VENV)/.installed
 	$(PY) bench/bench_index.py

@@ -47,9 +47,9 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from can_rig import HAS_VCAN, NO_VCAN, free_port  # noqa: E402
+from canlib import HAS_VCAN, NO_VCAN  # noqa: E402
+from faultlib import free_port  # noqa: E402
 
 from drivers.pa10_can import Pa10CanDriver, ServoSim  # noqa: E402
 from drivers.pa10_can import protocol as p  # noqa: E402

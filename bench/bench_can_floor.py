@@ -69,7 +69,7 @@ def breakdown(cycles: int, period_s: float) -> dict:
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent
-    sys.path[:0] = [str(root), str(root / "bench"), str(root / "tests")]
+    sys.path[:0] = [str(root), str(root / "bench")]
     import bench_can as B
     from drivers.pa10_can import Pa10CanDriver, ServoSim
 

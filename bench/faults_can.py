@@ -265,8 +265,7 @@ def rogue_main(kind: str, url: str, log: str) -> int:
     act from then on until SIGTERM (at most 30 s); then write every frame it sent to ``log``
     (monotonic s,id,data hex)."""
     sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "tests"))
-    from can_rig import Rogue
+    from canlib import Rogue
 
     done = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT):

@@ -14,7 +14,7 @@ simulated arm's command log, kept on the ordinary disk as the bench's instrument
 the end of --duration, no stop before it). ``fault_to_exit_s`` includes the rest of the run.
 
 Needs the right to mount (root here): where ``mount`` is refused, the trial reports an error
-rather than a result (the unit tests inject a writer instead: tests/test_full_disk.py).
+rather than a result (the unit tests inject a writer instead: tests/daemon/test_full_disk.py).
 """
 
 from __future__ import annotations

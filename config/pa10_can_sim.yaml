@@ -21,7 +21,7 @@ driver:
       # the start shape: the best shape at A of a seed-1 exploration, the shoulder turned back
       # (S1 +43 deg), from which the hand follows the whole path (the daemon places only a
       # simulated arm itself). A real arm is brought to such a shape before the run;
-      # tests/test_pa10_can.py checks that this one is on the path.
+      # tests/can/test_pa10_can.py checks that this one is on the path.
       initial_q_rad: [0.7550880707912315, -0.8861455055565529, 2.822451115901901,
                       0.6148182370643657, 0.6611886128546057, -0.9030738979860758,
                       -3.0041775789053142]

@@ -355,7 +355,7 @@ class Service:
         for a second or more on a cold cache), which must not land in a timed cycle. The control
         law, the path, the index, the telemetry's hand and the process worker's slot reads; the
         optimizer warms up its own (in its own process) before it reports ready.
-        tests/test_daemon.py checks that no kernel signature is first compiled later."""
+        tests/daemon/test_daemon.py checks that no kernel signature is first compiled later."""
         q = self.control.armed_q() if self.control_in_process else self.driver.read().q_rad
         path = self.world.scene.path
         ctl = self.control.controller  # around the perception's first workpiece (an object map)

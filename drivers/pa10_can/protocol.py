@@ -131,7 +131,7 @@ class Codec:
     Decoding raises ``ValueError`` (cantools' DecodeError is one) for a frame that does not fit
     its message; the callers count such frames. Encoding takes values the caller has put in range
     (``speed_counts``, ``angle_counts``, masked words and counters): cantools' range check
-    (``strict``) is left off on this hot path; tests/test_pa10_can.py decodes what it sends.
+    (``strict``) is left off on this hot path; tests/can/test_pa10_can.py decodes what it sends.
     """
 
     def __init__(self, path: Path = DBC_PATH):

@@ -28,6 +28,7 @@ from amsipd.cli import main
 from helpers import ROOT
 from helpers.net import free_port
 from helpers.viewer import frame_message, stop_viewer, viewer
+from helpers.clock import FakeClock
 
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 ENOSPC_TEXT = "No space left on device"
@@ -114,15 +115,6 @@ def lines_about(caplog, name: str) -> list[str]:
 
 
 # --------------------------------------------------------------------------- command_log
-class FakeClock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-    def step(self, dt):
-        self.t += dt
 
 
 def test_a_full_command_log_is_one_line_and_the_arm_goes_on(planar, tmp_path, monkeypatch, caplog):

@@ -20,19 +20,9 @@ import pytest
 
 from amsipd.cli import main
 from helpers import ROOT
+from helpers.clock import FakeClock
 
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
-
-
-class FakeClock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-    def step(self, dt):
-        self.t += dt
 
 
 def grown_bytes(fn) -> int:

@@ -20,17 +20,7 @@ from hal import (
     LimitFault,
     NotActiveError,
 )
-
-
-class FakeClock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-    def step(self, dt):
-        self.t += dt
+from helpers.clock import FakeClock
 
 
 @pytest.fixture

@@ -273,10 +273,15 @@ def tmpfs(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_amsipd_run_out_on_a_small_tmpfs(tmpfs):
     """The whole daemon, ``--out`` and the command_log on a 512 kB tmpfs: one line per output
-    that stops, no SDK error line, the arm commanded to the end of --duration, exit 1."""
+    that stops, no SDK error line, the arm commanded to the end of --duration, exit 1.
+
+    Evidence only, marked slow (``pytest -m slow``; 32 s): every rule here is checked by the
+    tests above on a disk that fills where they say (run.mcap, log.csv, commands.csv, the
+    recordings); this one shows a real full filesystem does the same."""
     out = tmpfs / "run"
     cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config", str(CONFIG), "--duration", "20",
            "--out", str(out), "--set", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]",

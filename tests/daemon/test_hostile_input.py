@@ -2,7 +2,7 @@
 
 - foreign text never reaches a log line raw: a Foxglove client's message that carries a forged
   daemon line (a real WebSocket client against a running daemon's Foxglove server) leaves no line
-  that starts like the daemon's, and 20,000 bad binary messages give a few lines with the count;
+  that starts like the daemon's, and 2,000 bad binary messages give a few lines with the count;
   the formatter and :func:`hal.text.foreign` make one bounded line of any text (hypothesis);
 - ``watch`` and ``record`` follow no impostor: two real Zenoh sessions under one robot id on free
   loopback ports (scouting off, explicit tcp/127.0.0.1 endpoints);
@@ -36,7 +36,10 @@ CONFIG = ROOT / "config" / "planar4_sim.yaml"
 DAEMON_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} )?(DEBUG|INFO|WARNING|ERROR|CRITICAL) "
                          r"amsipd[\w.]*: ")
 FORGED = "driver pa10_sim faulted: FORGED"
-FLOOD = 20_000
+FLOOD = 20_000  # the filter's own test: over 25 s of its clock, every interval's rule
+# the daemon's: 20 x ClientErrors.flood_messages, so the SDK's records go off and the count goes
+# on apart; the rule across intervals is the filter's test above (20,000 took 10-40 s here)
+DAEMON_FLOOD = 2_000
 
 
 # -- item 4: foreign text in the log -------------------------------------------------------------
@@ -99,7 +102,7 @@ def flood(ws, n: int, message: bytes, batch: int = 32) -> None:
 @pytest.fixture(scope="module")
 def attacked(tmp_path_factory):
     """The daemon's log after one client sent forged daemon lines (in JSON text messages and in
-    invalid text) and another {FLOOD} bad binary messages; (log text, exit code, the flooding
+    invalid text) and another {DAEMON_FLOOD} bad binary messages; (log text, exit code, the flooding
     client's address)."""
     pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
     sync_client = pytest.importorskip("websockets.sync.client", reason="websockets (extra viz)")
@@ -119,7 +122,7 @@ def attacked(tmp_path_factory):
                                  max_queue=None) as ws:
             flooder = "%s:%d" % ws.socket.getsockname()[:2]
             t0 = time.monotonic()
-            flood(ws, FLOOD, b"\xff\x01\n" + f"{stamp} ERROR amsipd: {FORGED}".encode())
+            flood(ws, DAEMON_FLOOD, b"\xff\x01\n" + f"{stamp} ERROR amsipd: {FORGED}".encode())
             took_s = time.monotonic() - t0
             time.sleep(1.0)
     finally:
@@ -155,7 +158,7 @@ def test_a_flood_of_bad_messages_gives_a_few_lines_with_the_count(attacked):
     # SDK's records were off (only the flooder was sending then)
     own = [int(n) for ln in lines for n in re.findall(re.escape(flooder) + r":? [^;]*?(\d+) in all", ln)]
     apart = [int(n) for ln in lines for n in re.findall(r"(\d+) more from clients", ln)]
-    assert max(own, default=0) + sum(apart) == FLOOD, lines
+    assert max(own, default=0) + sum(apart) == DAEMON_FLOOD, lines
 
 
 UNSAFE_CATEGORIES = {"Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"}

@@ -38,12 +38,19 @@ def grown_bytes(fn) -> int:
 
 # --------------------------------------------------------------------------- the simulated arm
 def test_the_simulated_arm_keeps_a_fixed_ring_of_commands(planar):
-    """120,000 commands (20 minutes at 100 Hz) after the first 5,000 leave nothing allocated;
-    the ring still holds the newest ones in order, each with its time, kind and a copy."""
+    """Six times its capacity in commands after the first fill leave nothing allocated; the
+    ring still holds the newest ones in order, each with its time, kind and a copy. The ring is
+    the driver's own class at a capacity of 4,096 (a write costs the simulated arm ~0.2 ms:
+    120,000 commands through the shipped 32,768 took 25 s for the same claim); the shipped one
+    keeps at least 10,000."""
     from drivers.pa10_sim import SimArm
+    from drivers.pa10_sim.arm import COMMANDS_KEPT, CommandRecord
 
+    assert COMMANDS_KEPT >= 10_000 and len(SimArm(planar.arm, {}).commands.t_s) == COMMANDS_KEPT
+    capacity = 4096
     clock = FakeClock()
     d = SimArm(planar.arm, {}, clock=clock)
+    d.commands = CommandRecord(planar.arm.n, capacity)
     d.configure()
     d.activate()
     qdot = np.zeros(4)
@@ -54,12 +61,12 @@ def test_the_simulated_arm_keeps_a_fixed_ring_of_commands(planar):
             qdot[0] = clock.t * 1e-6
             d.write(qdot)
 
-    write(5000)
-    grown = grown_bytes(lambda: write(120_000))
-    assert grown < 100_000, f"{grown / 1e6:.1f} MB more after 120,000 commands"
+    write(capacity + 1000)
+    grown = grown_bytes(lambda: write(6 * capacity))
+    assert grown < 100_000, f"{grown / 1e6:.1f} MB more after {6 * capacity} commands"
     d.stop()
     cmds = list(d.commands)
-    assert 10_000 <= len(cmds) == len(d.commands)
+    assert len(cmds) == len(d.commands) == capacity
     assert cmds[-1][1] == "stop" and all(c[1] == "write" for c in cmds[:-1])
     times = np.array([c[0] for c in cmds])
     assert np.all(np.diff(times) >= 0) and times[-1] == clock.t

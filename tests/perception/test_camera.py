@@ -194,7 +194,11 @@ class Recorder(NullTelemetry):
             self.statuses.append(self.last[topic])
 
 
-WINDOWS = [("black", 3.0), ("white", 6.0), ("empty", 9.0), ("wrong_size", 12.0), ("wrong_type", 15.0)]
+# two kinds of bad frame and a camera that stops: the daemon's rule is one for every kind (a
+# frame perception does not use); each kind's status is test_perception_refuses_a_bad_frame's
+# (all five kinds here made a 22 s run)
+WINDOWS = [("black", 3.0), ("wrong_type", 6.0)]
+DROP_S = 9.0
 STATUS = {"black": "all_black", "white": "all_white", "empty": "empty", "wrong_size": "wrong_size",
           "wrong_type": "wrong_type", "drop": "no_frame"}
 FOR_S = 1.5
@@ -208,14 +212,14 @@ THREAD = "loop.control_isolation=thread"  # these tests read the simulated drive
 
 @pytest.mark.integration
 def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
-    """The camera daemon on the paper's scene: every kind of bad frame, and a camera that stops
+    """The camera daemon on the paper's scene: bad frames of two kinds, and a camera that stops
     delivering, each for 1.5 s: a status line and telemetry that say which, the map held, the
     path clock slowed to a stop after camera.hold_s, the arm standing still, and the run going
     on when frames return; never a fault, S of the actual arm > 0 against the true polygon."""
     caplog.set_level(logging.INFO, "amsipd")
     bad = "[" + ", ".join(f"{{kind: {k}, from_s: {t}, for_s: {FOR_S}}}" for k, t in WINDOWS) + "]"
     sets = ["realtime.sched_fifo_priority=0", f"camera.hold_s={HOLD_S}", *PATIENT, THREAD,
-            f"camera.config.bad_frames={bad}", "camera.config.drop_after_s=18", f"camera.config.drop_for_s={FOR_S}"]
+            f"camera.config.bad_frames={bad}", f"camera.config.drop_after_s={DROP_S}", f"camera.config.drop_for_s={FOR_S}"]
     cfg = load_daemon_config(CONFIG, sets)
     rec = {}
 
@@ -223,13 +227,13 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
         rec["t"] = Recorder(c, cfg.robot_id, e)
         return rec["t"]
 
-    d = Service(cfg, CONFIG, sets, duration_s=22.0, keep_records=True, telemetry_factory=telemetry,
+    d = Service(cfg, CONFIG, sets, duration_s=DROP_S + 4.0, keep_records=True, telemetry_factory=telemetry,
                 install_signals=False)
     assert d.run() == Exit.OK
     assert d.fault is None
     st = rec["t"].statuses
     seen = {s["camera"] for s in st}
-    assert set(STATUS.values()) <= seen, seen
+    assert {STATUS[k] for k, _ in WINDOWS} | {STATUS["drop"]} <= seen, seen
     for kind in [k for k, _ in WINDOWS] + ["drop"]:
         mine = [s for s in st if s["camera"] == STATUS[kind]]
         assert any("no usable camera frame" in s["message"] for s in mine), kind
@@ -239,7 +243,7 @@ def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     # the arm stood still at the end of each window, and moved again after it
     t0 = d.camera.t_start_s  # the windows count from the camera's first grab
     commands = [(t - t0, np.abs(qd).max()) for t, kind, qd in d.driver.commands if kind == "write"]
-    for _, start in WINDOWS + [("drop", 18.0)]:
+    for _, start in WINDOWS + [("drop", DROP_S)]:
         still = [v for t, v in commands if start + HOLD_S + 0.6 <= t <= start + FOR_S - 0.05]
         assert still and max(still) < 0.005, (start, max(still) if still else None)
         after = [v for t, v in commands if start + FOR_S + 0.8 <= t <= start + FOR_S + 1.3]

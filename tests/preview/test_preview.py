@@ -114,18 +114,34 @@ def test_safety_keeps_body_out_of_band_1_under_a_bad_target(planar):
     assert worst >= min(body0, planar.scene.dh_m) - 1e-9
 
 
+MIN_STATES = 105  # one whole period of the kinds of state below (i % 3, i % 5, i % 7)
+
+
 @pytest.mark.parametrize("world", ["planar", "pa10"])
 @pytest.mark.parametrize("safety,hand_m", [(True, 0.0), (True, 0.02), (False, 0.0)])
 def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
     """command (the compiled step the control thread runs) gives what command_numpy gives, on
     random states that reach every branch: the optimizer's pull let through, cut, an escape
-    through the null space, and the closest-fallback; with and without a hand-link margin."""
+    through the null space, and the closest-fallback; with and without a hand-link margin.
+    The states run until each branch has been met (at least MIN_STATES of them, at most 600):
+    the numpy law takes ~50 ms a state, and 600 every time took 170 s for the six cases."""
     w = request.getfixturevalue(world)
     arm, sc = w.arm, w.scene
     ctl = PreviewController(arm, sc, ControlConfig(hand_clearance_m=hand_m), safety=safety)
     rng = np.random.default_rng(7)
     branches = {}
+
+    def every_branch_met() -> bool:
+        keys = set(branches)
+        met = any(k.startswith("scaled") for k in keys) and any("damped" in k for k in keys)
+        if safety:
+            met &= ({"null1.0", "null0.0"} <= keys and any("escape" in k for k in keys)
+                    and any(k.endswith("fallback") for k in keys))
+        return met
+
     for i in range(600):
+        if i >= MIN_STATES and every_branch_met():
+            break
         q = arm.random_q(rng, 1)[0]
         if i % 3 == 0:  # near the object: the safety layer has work to do
             q = start_configuration(w, 0) + rng.normal(0, 0.3, arm.n)

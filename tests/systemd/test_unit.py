@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import errno
 import grp
-import hashlib
 import json
 import os
 import re
@@ -367,18 +366,16 @@ def keep_interpreter(top: str) -> str:
 
 
 def seed_numba_cache(cache_dir: Path) -> None:
-    """Copy the kernels already compiled in the source tree into NUMBA_CACHE_DIR, in numba's
-    layout there (<dir name>_<sha1 of the dir>), so that the test does not compile for 30 s.
-    Should the layout change, the warm-up compiles: slower, not wrong."""
-    for pyc in [*ROOT.glob("amsipd/**/__pycache__"), *ROOT.glob("drivers/**/__pycache__")]:
-        files = [*pyc.glob("*.nbi"), *pyc.glob("*.nbc")]
-        if not files:
-            continue
-        src = pyc.parent.resolve()
-        dst = cache_dir / f"{src.name}_{hashlib.sha1(str(src).encode()).hexdigest()}"
-        dst.mkdir(parents=True, exist_ok=True)
-        for f in files:
-            shutil.copy2(f, dst / f.name)
+    """Copy the kernels this test process has compiled (amsipd.core.jit.CACHE_DIR: the
+    fingerprint of the kernel sources under the tests' own cache) into NUMBA_CACHE_DIR under the
+    same name, where the unit's daemon looks for them, so that its warm-up does not compile for
+    30 s. (This copied from next to the sources, where the cache no longer is: the warm-up
+    compiled every time.) Should the layout change, the warm-up compiles: slower, not wrong."""
+    from amsipd.core import jit
+
+    if jit.CACHE_DIR is None or not Path(jit.CACHE_DIR).is_dir():
+        return
+    shutil.copytree(jit.CACHE_DIR, cache_dir / Path(jit.CACHE_DIR).name, dirs_exist_ok=True)
 
 
 def threads_sched(pid: int) -> list[tuple[int, int]]:
@@ -532,6 +529,8 @@ def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant,
             r = subprocess.run(box.argv(pre), env=env, capture_output=True, text=True,
                                timeout=3 * COLD_COMPILE_S)
             assert r.returncode == 0, f"{pre}: exit {r.returncode}\n{r.stdout}{r.stderr}"
+            if " warm-up " in pre and numba_cache:  # the kernels go to the unit's cache directory
+                assert f"(cache: {Path(numba_cache)}/amsipd-" in r.stdout, r.stdout
 
         proc = subprocess.Popen(box.argv(one(box.svc, "ExecStart")), env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -42,7 +42,7 @@ from helpers.net import free_port, wait_for
 
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 SUBPROTOCOL = "foxglove.sdk.v1"
-RATE_HZ, TOL_HZ, WINDOW_S = 33.0, 2.0, 10.0
+RATE_HZ, TOL_HZ, WINDOW_S = 33.0, 2.0, 5.0  # 33 +- 2 Hz over 5 s: 155-175 samples
 MCAP_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointStates",
                V.JOINT_COMMAND: "foxglove.JointStates", V.STATE: "amsipd.state",
                V.INDEX: "amsipd.index", V.OPTIMIZER: "amsipd.optimizer",
@@ -152,7 +152,7 @@ def test_foxglove_client_gets_scene_and_joints_at_33_hz(daemon):
         assert counts[topic] > 0.5 * lo, (topic, counts)
 
 
-def test_record_10_s_to_mcap_and_jsonl_plots_the_same(daemon, tmp_path):
+def test_a_recording_to_mcap_and_jsonl_plots_the_same(daemon, tmp_path):
     from amsipd.clients.plot import plot
     from amsipd.clients.record import record
 

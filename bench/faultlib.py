@@ -103,6 +103,12 @@ def dt(a, b):
     return None if a is None or b is None else b - a
 
 
+# the daemon's child processes: each runs ``python -m MODULE``
+CHILD_MODULES = {"control": "amsipd.runtime.control_process",
+                 "optimizer": "amsipd.runtime.optimizer_process",
+                 "viewer": "amsipd.viz.viewer_process"}
+
+
 def kind_of(pid: int) -> str:
     """"control", "optimizer" or "viewer": which of the daemon's child processes ``pid`` is, by
     its command line ("gone" when it is not there, "other" for anything else)."""
@@ -110,8 +116,8 @@ def kind_of(pid: int) -> str:
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
     except OSError:
         return "gone"
-    for kind in ("control", "optimizer", "viewer"):
-        if f"amsipd.runtime.{kind}_process" in cmd:
+    for kind, module in CHILD_MODULES.items():
+        if module in cmd:
             return kind
     return "other"
 

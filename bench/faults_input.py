@@ -33,7 +33,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from faultlib import alive, children_of, dt, first_stop, free_port, notify_socket, shm_names, \
+from faultlib import alive, children_of, dt, first_stop, free_port, kind_of, notify_socket, shm_names, \
     shm_orphans, wait_ready
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -109,13 +109,9 @@ def _roles(kids: list[int]) -> dict[str, int]:
     """The daemon's children by what they are: ``viewer``, ``optimizer``."""
     out = {}
     for pid in kids:
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-        except OSError:
-            continue
-        for role in ("viewer", "optimizer"):
-            if f"amsipd.runtime.{role}_process".encode() in cmd:
-                out[role] = pid
+        role = kind_of(pid)
+        if role in ("viewer", "optimizer"):
+            out[role] = pid
     return out
 
 

@@ -5,10 +5,13 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from amsipd.cli import main
 from helpers import ROOT as REPO
+
+pytestmark = pytest.mark.integration  # the offline simulator end to end
 
 ROOT = REPO / "config"
 

@@ -74,6 +74,7 @@ def test_out_is_checked_before_the_run_starts():
     assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.integration
 def test_a_full_disk_while_writing_the_report_is_one_line(capsys, monkeypatch, tmp_path):
     import errno
 
@@ -146,6 +147,7 @@ def test_a_self_intersecting_polygon_is_refused(tmp_path, capsys):
     assert "object.polygon_m: edges 0 and 2 intersect" in one_line(capsys)
 
 
+@pytest.mark.integration
 def test_a_path_out_of_reach_is_reported_by_check_config_and_refused_by_the_daemon(tmp_path, capsys):
     data = yaml.safe_load((ROOT / "config" / "scenes" / "paper-planar4.yaml").read_text())
     pts = data["path"]["points_m"]

@@ -22,6 +22,8 @@ from amsipd.cli import main
 from helpers import ROOT
 from helpers.clock import FakeClock
 
+pytestmark = pytest.mark.integration  # long runs: the daemon, and memory over 100,000 frames
+
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 
 

@@ -14,6 +14,8 @@ import pytest
 from amsipd.runtime import shm
 from helpers import ROOT
 
+pytestmark = pytest.mark.integration  # the torn-read stress runs a writer process
+
 WIDTH = 64  # float64 fields per record: a copy long enough for a write to land inside it
 READS = 100_000
 

@@ -18,6 +18,8 @@ from amsipd.preview.pipeline import start_configuration
 from amsipd.runtime.worker import ProcessWorker, ThreadWorker
 from amsipd.schema.models import GAConfig
 
+pytestmark = pytest.mark.integration  # every test here runs the optimizer process
+
 
 @pytest.fixture
 def proc_worker(planar):

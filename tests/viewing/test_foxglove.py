@@ -358,9 +358,9 @@ def test_layout_opens_on_the_3d_view_and_plots_fields_that_exist():
     """config/foxglove/amsipd-layout.json is in the Foxglove app's export format (configById and a
     split tree of panel ids, as foxglove-sdk's example layouts): every plotted path names a field
     of our JSON schemas, so the layout cannot drift from the wire format."""
-    from pathlib import Path
+    from helpers import ROOT
 
-    path = Path(__file__).resolve().parents[1] / "config" / "foxglove" / "amsipd-layout.json"
+    path = ROOT / "config" / "foxglove" / "amsipd-layout.json"
     layout = json.loads(path.read_text())
     assert {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"} <= set(layout)
 

@@ -50,8 +50,8 @@ def sub_session(telemetry, endpoint):
 
 
 def state(i: int) -> dict:
-    return {"t": 0.01 * i, "q": [0.1 * i, 0.2], "qdot": [0.0, 0.0], "hand": [0.5, 0.1 * i],
-            "hand_desired": [0.5, 0.1 * i + 0.001]}
+    return {"t": 0.01 * i, "q": [0.1 * i, 0.2], "qdot": [0.0, 0.0], "command": [0.0, 0.0],
+            "hand": [0.5, 0.1 * i], "hand_desired": [0.5, 0.1 * i + 0.001], "held": False}
 
 
 # -- config -----------------------------------------------------------------------------------

@@ -62,8 +62,10 @@ FIRST_CYCLE_S = 5.0
 def warm_kernels(cfg: DaemonConfig) -> float:
     """Load (and on an empty cache compile) every kernel the daemon's processes call for ``cfg``:
     the control step, the path, the index, the hand, the frame optimizer's and the shared-memory
-    slots'. Returns the seconds it took. A set-up step can run it (``amsipd warm-up``) so that
-    the first start does not compile before READY."""
+    slots', the band codes and distances of the object map and the viewer. Returns the seconds
+    it took. A set-up step can run it (``amsipd warm-up``) so that the first start does not
+    compile before READY."""
+    from ..core import bands
     from ..preview.pipeline import FrameOptimizer
     from . import shm
     from .worker import warm_up
@@ -80,6 +82,7 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     clearance(arm, world.scene, q)
     hand(arm, q)
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
+    bands.warm()  # the object map's grid, the viewer process's points
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
     region = shm.SharedRegion(slots.size)
     slot = slots.slot(region, "x")
@@ -352,7 +355,7 @@ class Service:
         for a second or more on a cold cache), which must not land in a timed cycle. The control
         law, the path, the index, the telemetry's hand and the process worker's slot reads; the
         optimizer warms up its own (in its own process) before it reports ready.
-        tests/test_daemon.py checks that no kernel signature is first compiled later."""
+        tests/daemon/test_daemon.py checks that no kernel signature is first compiled later."""
         q = self.control.armed_q() if self.control_in_process else self.driver.read().q_rad
         path = self.world.scene.path
         ctl = self.control.controller  # around the perception's first workpiece (an object map)

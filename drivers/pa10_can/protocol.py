@@ -37,7 +37,7 @@ ID_NAMES = {CONTROL_ID: "PA10_Control", SYNC_ID: "PA10_Sync",
             **{i: f"PA10_Cmd_{a}" for i, a in zip(CMD_IDS, AXES)},
             **{i: f"PA10_Status_{a}" for i, a in zip(STATUS_IDS, AXES)}}
 
-# PA10 units on the wire (SPEC section 5)
+# PA10 units on the wire (docs/spec.md section 5)
 ANGLE_COUNTS_PER_REV = 819200
 SPEED_COUNTS_PER_RAD_S = 5000
 TORQUE_COUNTS_RATED = 4096
@@ -131,7 +131,7 @@ class Codec:
     Decoding raises ``ValueError`` (cantools' DecodeError is one) for a frame that does not fit
     its message; the callers count such frames. Encoding takes values the caller has put in range
     (``speed_counts``, ``angle_counts``, masked words and counters): cantools' range check
-    (``strict``) is left off on this hot path; tests/test_pa10_can.py decodes what it sends.
+    (``strict``) is left off on this hot path; tests/can/test_pa10_can.py decodes what it sends.
     """
 
     def __init__(self, path: Path = DBC_PATH):

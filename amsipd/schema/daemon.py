@@ -18,23 +18,28 @@ from .network import ALLOWED_ENDPOINTS, ALLOWED_HOSTPORTS, endpoint_problem, hos
 
 
 class DriverSection(Strict):
-    name: str
-    config: dict[str, Any] = {}
+    """The arm's driver, found by name in the entry-point group ``amsipd.drivers``."""
+
+    name: str = Field(description="the driver's entry point name (pa10_sim, pa10_can, ...)")
+    config: dict[str, Any] = Field({}, description="the driver's own options, checked by the "
+                                   "driver (its README lists them)")
 
 
 class MapSection(Strict):
     """The object map over the work plane (planar scenes): what the camera has seen."""
 
-    origin_m: Vec2 = (-1.0, -0.5)  # the work-plane corner of cell [0, 0]
-    size_m: Vec2 = (4.5, 4.0)
-    cell_m: number(ge=0.001, le=0.1) = 0.005
-    margin_m: number(ge=0.02, le=1) = 0.05  # the distance field is exact this far beyond the bands
-    # space the site knows to hold nothing (the arm's work cell outside the workpiece's
-    # envelope), as work-plane polygons (m): known from the start. The rest of the map counts as
-    # not free to the safety layer until the camera has seen it (docs: camera, "Never seen is
-    # not free"); what the camera later sees in a declared polygon still counts.
+    origin_m: Vec2 = Field((-1.0, -0.5), description="the work-plane corner of cell [0, 0]")
+    size_m: Vec2 = Field((4.5, 4.0), description="the map's extent on the work plane")
+    cell_m: number(ge=0.001, le=0.1) = Field(0.005, description="the side of one cell")
+    margin_m: number(ge=0.02, le=1) = Field(0.05, description="the distance field is exact this "
+                                            "far beyond the bands")
+    # The rest of the map counts as not free to the safety layer until the camera has seen it
+    # (docs/camera.md, "Never seen is not free"); what the camera later sees in a declared
+    # polygon still counts.
     known_free_m: list[Annotated[list[Vec2], Field(min_length=3, max_length=1000)]] = \
-        Field(default=[], max_length=100)
+        Field(default=[], max_length=100, description="space the site knows to hold nothing (the "
+              "work cell outside the workpiece's envelope), as work-plane polygons known from "
+              "the start; the rest counts as not free to the safety layer until seen")
 
     @field_validator("known_free_m")
     @classmethod
@@ -52,13 +57,18 @@ class CameraSection(DriverSection):
     daemon extracts the surface, keeps the object map and takes the hand path from the surface;
     without, the driver gives outlines (the scene camera)."""
 
-    name: str = "scene_camera"
-    calibration: str | None = None
-    lookahead_s: number(ge=0, le=600) = 5.0  # the view's centre follows the hand this far ahead
-    hold_s: number(gt=0, le=600) = 1.0  # no usable frame this long: the arm slows to a stop
-    path_from_camera: bool = True  # r_d(t) from the extracted surface (False: the scene's path)
-    uniform_level: number(ge=0, le=255) | None = None  # a frame with no edge: object below it
-    map: MapSection = MapSection()
+    name: str = Field("scene_camera", description="the camera driver's entry point name")
+    calibration: str | None = Field(None, description="a calibration YAML of amsipd calibrate, "
+                                    "relative to this file (null: the driver gives outlines)")
+    lookahead_s: number(ge=0, le=600) = Field(5.0, description="the view's centre follows the "
+                                              "hand this far ahead on the path")
+    hold_s: number(gt=0, le=600) = Field(1.0, description="no usable frame this long: the map is "
+                                         "held and the arm slows to a stop")
+    path_from_camera: bool = Field(True, description="r_d(t) from the extracted surface (false: "
+                                   "the scene's path)")
+    uniform_level: number(ge=0, le=255) | None = Field(None, description="a frame with no edge "
+                                                       "is object where darker than this level")
+    map: MapSection = Field(MapSection(), description="the object map")
 
 
 # The safety layer checks every command one control period ahead: below this rate a period is
@@ -67,15 +77,19 @@ MIN_CONTROL_RATE_HZ = 50.0
 
 
 class LoopSection(Strict):
-    frame_rate_hz: number(ge=1, le=200) = 33.0
-    control_rate_hz: number(ge=MIN_CONTROL_RATE_HZ, le=2000) = 100.0
-    optimizer_stale_s: number(gt=0, le=10) = 0.5  # older optimizer result: hold the shape
-    state_stale_s: number(gt=0, le=1) = 0.1  # older arm state: stop the arm
-    stats_interval_s: number(gt=0, le=3600) = 10.0
-    # process: the control loop and the driver in a child process that shares no interpreter
-    # lock with the frame loop, perception, telemetry and the viewing (the shipped configs);
-    # thread: in the daemon (the tests that read the driver's record)
-    control_isolation: Literal["thread", "process"] = "thread"
+    frame_rate_hz: number(ge=1, le=200) = Field(33.0, description="the master clock: "
+                                                "perception, one GA generation, telemetry")
+    control_rate_hz: number(ge=MIN_CONTROL_RATE_HZ, le=2000) = Field(
+        100.0, description="the control loop's rate, at least the frame rate")
+    optimizer_stale_s: number(gt=0, le=10) = Field(0.5, description="an optimizer result older "
+                                                   "than this: the shape is held")
+    state_stale_s: number(gt=0, le=1) = Field(0.1, description="an arm state older than this: "
+                                              "the arm is stopped (exit 5)")
+    stats_interval_s: number(gt=0, le=3600) = Field(10.0, description="how often the timing "
+                                                    "summary is logged and sent as STATUS=")
+    control_isolation: Literal["thread", "process"] = Field(
+        "thread", description="process: the control loop and the driver in a child process "
+        "sharing no interpreter lock with the rest (the shipped configs); thread: in the daemon")
 
     @model_validator(mode="after")
     def _consistent(self) -> "LoopSection":
@@ -91,30 +105,38 @@ class LoopSection(Strict):
 class SupervisorSection(Strict):
     """How long each part may show no life before the daemon stops the arm and exits (s)."""
 
-    control_s: number(gt=0, le=2) = 0.2
-    frames_s: number(gt=0, le=2) = 0.3
-    optimizer_s: number(gt=0, le=10) = 0.3
-    camera_s: number(gt=0, le=10) = 0.3
-    telemetry_s: number(gt=0, le=10) = 0.4
-    start_timeout_s: number(gt=0, le=3600) = 120.0  # the optimizer loading its kernels
+    control_s: number(gt=0, le=2) = Field(0.2, description="the control loop (exit 7)")
+    frames_s: number(gt=0, le=2) = Field(0.3, description="the frame loop (exit 7)")
+    optimizer_s: number(gt=0, le=10) = Field(0.3, description="the optimizer, thread or process "
+                                             "(exit 4)")
+    camera_s: number(gt=0, le=10) = Field(0.3, description="the camera's grab() (exit 6)")
+    telemetry_s: number(gt=0, le=10) = Field(0.4, description="the telemetry stage (exit 7)")
+    start_timeout_s: number(gt=0, le=3600) = Field(120.0, description="the optimizer's child "
+                                                   "loading its kernels before READY")
 
 
 class TrackingSection(Strict):
     """How the daemon keeps the hand on the path: the servo model's feed-forward, the path clock
     that waits for the arm, and the path tolerance (ros2_control's goal tolerances)."""
 
-    servo_time_constant_s: number(ge=0, le=1) = 0.0  # the servo's first-order lag (0: none)
-    servo_lead_gain: number(ge=0, le=1) = 1.0  # of the deadbeat lead (1: deadbeat, 0: none)
-    # the hand slows into each corner of the path and at its ends with this acceleration, to
-    # corner_speed_fraction of the path speed (0: corners at full speed); the geometry is kept
-    corner_accel_m_s2: number(ge=0, le=100) = 0.0
-    corner_speed_fraction: number(gt=0, le=1) = 0.05
-    # the optimizer's target q_d is followed through a first-order filter of this time constant,
-    # so that a new target is no joint-velocity step for the servo (0: no filter)
-    target_filter_s: number(ge=0, le=10) = 0.0
-    slow_error_m: number(gt=0, le=1) = 0.002  # tracking error where the path clock starts to slow
-    stop_error_m: number(gt=0, le=1) = 0.02  # ... where it stops; beyond it the arm is stopped
-    held_limit_s: number(gt=0, le=60) = 2.0  # the clock stopped this long: the path tolerance fault
+    servo_time_constant_s: number(ge=0, le=1) = Field(0.0, description="the servo's first-order "
+                                                      "lag, for the feed-forward (0: none)")
+    servo_lead_gain: number(ge=0, le=1) = Field(1.0, description="the fraction of the deadbeat "
+                                                "lead applied (1: deadbeat, 0: none)")
+    corner_accel_m_s2: number(ge=0, le=100) = Field(
+        0.0, description="the hand slows into each corner and at the path's ends with this "
+        "acceleration (0: corners at full speed); the geometry is kept")
+    corner_speed_fraction: number(gt=0, le=1) = Field(0.05, description="... down to this "
+                                                      "fraction of the path speed")
+    target_filter_s: number(ge=0, le=10) = Field(
+        0.0, description="the optimizer's target q_d is followed through a first-order filter "
+        "of this time constant, so that a new target is no velocity step (0: none)")
+    slow_error_m: number(gt=0, le=1) = Field(0.002, description="tracking error where the path "
+                                             "clock starts to slow")
+    stop_error_m: number(gt=0, le=1) = Field(0.02, description="... where it stops; beyond it "
+                                             "the arm is stopped (exit 8)")
+    held_limit_s: number(gt=0, le=60) = Field(2.0, description="the clock stopped this long: the "
+                                              "path tolerance fault (exit 8)")
 
     @model_validator(mode="after")
     def _ordered(self) -> "TrackingSection":
@@ -125,15 +147,21 @@ class TrackingSection(Strict):
 
 
 class OptimizerSection(Strict):
-    isolation: Literal["thread", "process"] = "thread"
-    ga: GAConfig | None = None  # overrides the scene's optimizer section
+    isolation: Literal["thread", "process"] = Field(
+        "thread", description="process: the GA and the planner in a child process, off the "
+        "control loop's interpreter lock (the shipped configs)")
+    ga: GAConfig | None = Field(None, description="overrides the scene's optimizer section")
 
 
 class RealtimeSection(Strict):
-    sched_fifo_priority: Annotated[int, Field(ge=0, le=99)] = 0  # 0: leave the scheduler alone
-    mlockall: bool = False
-    gc_freeze: bool = True
-    switch_interval_s: number(gt=0, le=0.1) = 0.0005
+    sched_fifo_priority: Annotated[int, Field(ge=0, le=99)] = Field(
+        0, description="SCHED_FIFO for the control loop; the frame loop, viewing and telemetry "
+        "threads run 1, 2 and 3 below (0: leave the scheduler alone)")
+    mlockall: bool = Field(False, description="lock the daemon's memory (mlockall)")
+    gc_freeze: bool = Field(True, description="one full garbage collection and gc.freeze() "
+                            "before the loops start; only young generations after")
+    switch_interval_s: number(gt=0, le=0.1) = Field(0.0005, description="the interpreter's "
+                                                    "switch interval (sys.setswitchinterval)")
 
 
 # rmw_zenohd, the router every ROS 2 host with rmw_zenoh runs, listens on port 7447 (on every
@@ -144,13 +172,17 @@ RMW_ZENOH_ROUTER = "tcp/127.0.0.1:7447"
 
 
 class FoxgloveSection(Strict):
-    """The live Foxglove view (foxglove-sdk's WebSocket server, README "Foxglove, MCAP and ROS 2")."""
+    """The live Foxglove view (foxglove-sdk's WebSocket server, docs/viewing.md)."""
 
-    enabled: bool = False
-    listen: str = "127.0.0.1:8765"  # HOST:PORT on the loopback (port 0: any free one)
-    backlog: Annotated[int, Field(ge=4, le=100000)] = 64  # per viewer; the oldest are dropped
-    image_every_n_frames: Annotated[int, Field(ge=1, le=1000)] = 3  # the camera image at 11 Hz
-    image_width_px: Annotated[int, Field(ge=16, le=4096)] = 320  # downscaled to this width
+    enabled: bool = Field(False, description="the live Foxglove WebSocket server")
+    listen: str = Field("127.0.0.1:8765", description="HOST:PORT on the loopback (127.0.0.1, "
+                        "localhost, [::1]; port 0: any free one)")
+    backlog: Annotated[int, Field(ge=4, le=100000)] = Field(
+        64, description="messages queued per viewer; a slow viewer loses the oldest")
+    image_every_n_frames: Annotated[int, Field(ge=1, le=1000)] = Field(
+        3, description="the camera image every n frames (3: 11 Hz)")
+    image_width_px: Annotated[int, Field(ge=16, le=4096)] = Field(
+        320, description="the image is downscaled to this width (JPEG)")
 
     @field_validator("listen")
     @classmethod
@@ -165,17 +197,20 @@ class McapSection(Strict):
     """The daemon's own MCAP recording of the Foxglove channels (``amsipd run --out DIR`` sets
     ``path`` to ``DIR/run.mcap``)."""
 
-    path: str | None = None
-    compression: Literal["lz4", "none"] = "lz4"  # zstd chunk writes stalled up to 3 ms
+    path: str | None = Field(None, description="the daemon's own MCAP file (null: none)")
+    compression: Literal["lz4", "none"] = Field("lz4", description="chunk compression (zstd is "
+                                                "not offered: its chunk writes stalled up to 3 ms)")
 
 
 class Ros2Section(Strict):
     """ROS 2 topics over rmw_zenoh on the daemon's own Zenoh session."""
 
-    enabled: bool = False
-    domain_id: Annotated[int, Field(ge=0, le=232)] = 0
-    node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = "amsipd"
-    router: str | None = RMW_ZENOH_ROUTER  # rmw_zenohd to connect to (null: none)
+    enabled: bool = Field(False, description="publish ROS 2 topics (needs telemetry.enabled)")
+    domain_id: Annotated[int, Field(ge=0, le=232)] = Field(0, description="ROS_DOMAIN_ID")
+    node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = Field(
+        "amsipd", description="the ROS node's name")
+    router: str | None = Field(RMW_ZENOH_ROUTER, description="the rmw_zenohd router to connect "
+                               "to, on the loopback (null: none)")
 
     @field_validator("router")
     @classmethod
@@ -187,14 +222,19 @@ class Ros2Section(Strict):
 
 
 class TelemetrySection(Strict):
-    enabled: bool = True
-    mode: Literal["peer", "client"] = "peer"
-    listen: list[str] = ["tcp/127.0.0.1:7447"]
-    connect: list[str] = []
-    every_n_frames: Annotated[int, Field(ge=1, le=1000)] = 1
-    foxglove: FoxgloveSection = FoxgloveSection()
-    mcap: McapSection = McapSection()
-    ros2: Ros2Section = Ros2Section()
+    """The Zenoh telemetry and the viewing beside it (docs/viewing.md)."""
+
+    enabled: bool = Field(True, description="the Zenoh session: telemetry, liveliness token, "
+                          "config queryable")
+    mode: Literal["peer", "client"] = Field("peer", description="the Zenoh session's mode")
+    listen: list[str] = Field(["tcp/127.0.0.1:7447"], description="endpoints to listen on, "
+                              "tcp/ on the loopback only")
+    connect: list[str] = Field([], description="endpoints to connect to, on the loopback only")
+    every_n_frames: Annotated[int, Field(ge=1, le=1000)] = Field(
+        1, description="publish every n-th frame")
+    foxglove: FoxgloveSection = Field(FoxgloveSection(), description="the live Foxglove view")
+    mcap: McapSection = Field(McapSection(), description="the daemon's MCAP recording")
+    ros2: Ros2Section = Field(Ros2Section(), description="ROS 2 over rmw_zenoh")
 
     @model_validator(mode="after")
     def _ros2_fits(self) -> "TelemetrySection":
@@ -226,17 +266,24 @@ class TelemetrySection(Strict):
 
 
 class DaemonConfig(Strict):
-    robot_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]+$")]
-    scene: str
-    driver: DriverSection
-    camera: CameraSection = CameraSection()
-    control: ControlConfig | None = None  # overrides the scene's control section
-    loop: LoopSection = LoopSection()
-    supervisor: SupervisorSection = SupervisorSection()
-    tracking: TrackingSection = TrackingSection()
-    optimizer: OptimizerSection = OptimizerSection()
-    realtime: RealtimeSection = RealtimeSection()
-    telemetry: TelemetrySection = TelemetrySection()
+    robot_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]+$")] = Field(
+        description="the robot's id: telemetry keys amsip/<robot_id>/..., the unit's instance")
+    scene: str = Field(description="a scene name (config/scenes/NAME.yaml) or a path")
+    driver: DriverSection = Field(description="the arm's driver")
+    camera: CameraSection = Field(CameraSection(), description="the camera and the object map")
+    control: ControlConfig | None = Field(None, description="overrides the scene's control "
+                                          "section")
+    loop: LoopSection = Field(LoopSection(), description="the clocks and the stale limits")
+    supervisor: SupervisorSection = Field(SupervisorSection(), description="each part's bound "
+                                          "for showing life")
+    tracking: TrackingSection = Field(TrackingSection(), description="keeping the hand on the "
+                                      "path: feed-forward, path clock, path tolerance")
+    optimizer: OptimizerSection = Field(OptimizerSection(), description="where the GA runs and "
+                                        "its parameters")
+    realtime: RealtimeSection = Field(RealtimeSection(), description="scheduling and memory "
+                                      "measures")
+    telemetry: TelemetrySection = Field(TelemetrySection(), description="Zenoh telemetry, "
+                                        "Foxglove, MCAP and ROS 2")
 
 
 # fields that SIGHUP may change while the arm moves; everything else needs a restart

@@ -45,9 +45,11 @@ class Strict(BaseModel):
 
 
 class Joint(Strict):
-    name: str
-    position_limits_deg: Vec2
-    velocity_limit_rad_s: PositiveFloat
+    name: str = Field(description="the joint's name (S1, E1, ...; the driver's and the telemetry's)")
+    position_limits_deg: Vec2 = Field(description="[low, high]: the joint's range; a span of "
+                                      "the whole circle makes the joint continuous")
+    velocity_limit_rad_s: PositiveFloat = Field(description="the joint's speed limit; a command "
+                                                "is scaled down uniformly to keep every joint within")
 
     @field_validator("position_limits_deg")
     @classmethod
@@ -60,23 +62,27 @@ class Joint(Strict):
 class DHLink(Strict):
     """One row of a standard Denavit-Hartenberg table: T = Rz(theta) Tz(d) Tx(a) Rx(alpha)."""
 
-    alpha_deg: FiniteFloat
-    a_m: FiniteFloat
-    d_m: FiniteFloat
-    theta_offset_deg: FiniteFloat = 0.0
+    alpha_deg: FiniteFloat = Field(description="link twist alpha (rotation about x)")
+    a_m: FiniteFloat = Field(description="link length a (along x)")
+    d_m: FiniteFloat = Field(description="link offset d (along z)")
+    theta_offset_deg: FiniteFloat = Field(0.0, description="added to the joint angle theta")
 
 
 class Segment(Strict):
     """A link carrying specified points s_ij: from the origin of one frame to that of another."""
 
-    from_frame: Annotated[int, Field(ge=0)]
-    to_frame: Annotated[int, Field(ge=0)]
-    penetration_only: bool = False
+    from_frame: Annotated[int, Field(ge=0)] = Field(description="the link starts at this frame's "
+                                                    "origin (0: the base)")
+    to_frame: Annotated[int, Field(ge=0)] = Field(description="... and ends at this frame's origin")
+    penetration_only: bool = Field(False, description="only entering the object counts (v_0), not "
+                                   "the bands: the hand link, which touches the surface by design")
 
 
 class SpecifiedPoints(Strict):
-    per_link: Annotated[int, Field(ge=1, le=1000)]
-    links: Annotated[list[Segment], Field(min_length=1)]
+    per_link: Annotated[int, Field(ge=1, le=1000)] = Field(
+        description="n_pts: points per link, at fractions (j - 0.5)/n_pts along it")
+    links: Annotated[list[Segment], Field(min_length=1)] = Field(
+        description="the links that carry specified points s_ij")
 
 
 class Robot(Strict):
@@ -86,13 +92,19 @@ class Robot(Strict):
     frame n the hand. ``amsi_points`` are frame indices (SPEC section 1).
     """
 
-    name: str
-    kind: Literal["planar", "dh"]
-    links_m: list[PositiveFloat] | None = None
-    dh: list[DHLink] | None = None
-    joints: Annotated[list[Joint], Field(min_length=2)]
-    amsi_points: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1)]
-    specified_points: SpecifiedPoints
+    name: str = Field(description="the robot's name")
+    kind: Literal["planar", "dh"] = Field(description="planar: a chain in the plane given by "
+                                          "links_m; dh: a spatial chain given by standard DH rows")
+    links_m: list[PositiveFloat] | None = Field(None, description="link lengths, base to hand "
+                                                "(kind planar only)")
+    dh: list[DHLink] | None = Field(None, description="one standard DH row per joint "
+                                    "(kind dh only)")
+    joints: Annotated[list[Joint], Field(min_length=2)] = Field(
+        description="one per link, base to hand; more joints than the hand's 2 or 3 coordinates")
+    amsi_points: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1)] = Field(
+        description="frames whose origins are the AMSI points r_i (eq. 6), not the hand")
+    specified_points: SpecifiedPoints = Field(
+        description="the points s_ij on the links where the potential U is summed (eqs. 9-10)")
 
     @model_validator(mode="after")
     def _consistent(self) -> "Robot":
@@ -142,8 +154,8 @@ class Robot(Strict):
 
 
 class Box(Strict):
-    min_m: Vec3
-    max_m: Vec3
+    min_m: Vec3 = Field(description="the box's lowest corner [x, y, z]")
+    max_m: Vec3 = Field(description="its highest corner, above min_m on every axis")
 
     @model_validator(mode="after")
     def _ordered(self) -> "Box":
@@ -186,8 +198,10 @@ def polygon_problem(points: list[tuple[float, float]]) -> str | None:
 class SceneObject(Strict):
     """The workpiece: a 2D polygon (planar scenes) or axis-aligned boxes (spatial scenes)."""
 
-    polygon_m: Annotated[list[Vec2], Field(min_length=3)] | None = None
-    boxes: Annotated[list[Box], Field(min_length=1)] | None = None
+    polygon_m: Annotated[list[Vec2], Field(min_length=3)] | None = Field(
+        None, description="a simple polygon [[x, y], ...] (planar scenes); give it or boxes")
+    boxes: Annotated[list[Box], Field(min_length=1)] | None = Field(
+        None, description="axis-aligned boxes (spatial scenes); give them or polygon_m")
 
     @model_validator(mode="after")
     def _one_kind(self) -> "SceneObject":
@@ -208,9 +222,10 @@ class SceneObject(Strict):
 class Potential(Strict):
     """Potential bands of eqs. 9-10: band u_0 is inside, u_k is (k-1) dh <= d < k dh."""
 
-    dh_m: PositiveFloat
-    v0: FiniteFloat
-    v: Annotated[list[FiniteFloat], Field(min_length=1)]
+    dh_m: PositiveFloat = Field(description="the width dh of each band")
+    v0: FiniteFloat = Field(description="a(x) inside the object (band u_0)")
+    v: Annotated[list[FiniteFloat], Field(min_length=1)] = Field(
+        description="v_1..v_nk, a(x) in bands u_1..u_nk: v0 < v1 < ... < vk < 0")
 
     @field_validator("v")
     @classmethod
@@ -227,12 +242,17 @@ class Potential(Strict):
 class PathConfig(Strict):
     """The hand path: a polyline at a constant speed, or a straight line (eq. 26)."""
 
-    kind: Literal["polyline", "line"]
-    points_m: Annotated[list[list[FiniteFloat]], Field(min_length=2)] | None = None
-    speed_m_s: PositiveFloat | None = None
-    start_m: list[FiniteFloat] | None = None
-    velocity_m_s: list[FiniteFloat] | None = None
-    duration_s: PositiveFloat | None = None
+    kind: Literal["polyline", "line"] = Field(description="polyline: points_m at speed_m_s; "
+                                              "line: start_m + velocity_m_s t for duration_s")
+    points_m: Annotated[list[list[FiniteFloat]], Field(min_length=2)] | None = Field(
+        None, description="the polyline's vertices, 2 or 3 coordinates each (kind polyline)")
+    speed_m_s: PositiveFloat | None = Field(None, description="the hand's speed along the "
+                                            "polyline (kind polyline)")
+    start_m: list[FiniteFloat] | None = Field(None, description="the line's start (kind line)")
+    velocity_m_s: list[FiniteFloat] | None = Field(None, description="the hand's velocity on the "
+                                                   "line, as many coordinates (kind line)")
+    duration_s: PositiveFloat | None = Field(None, description="how long the line runs "
+                                             "(kind line)")
 
     @model_validator(mode="after")
     def _fields_for_kind(self) -> "PathConfig":
@@ -263,20 +283,33 @@ class PathConfig(Strict):
 
 
 class GAConfig(Strict):
-    """The 1-step GA (section 6.2). Defaults chosen by measurement (README, "GA parameters")."""
+    """The 1-step GA (section 6.2). Defaults chosen by measurement (docs/method.md, "GA parameters")."""
 
-    population: Annotated[int, Field(ge=2, le=100000)] = 200
-    elite: Annotated[int, Field(ge=1)] = 4
-    tournament: Annotated[int, Field(ge=1, le=16)] = 2
-    crossover_rate: number(ge=0, le=1) = 0.7
-    blend_alpha: number(ge=0, le=2) = 0.25
-    mutation_rate: number(ge=0, le=1) = 0.5
-    mutation_sigma_rad: number(gt=0, le=3.2) = 0.02
-    mutation_sigma_large_rad: number(gt=0, le=6.3) = 0.5
-    large_mutation_fraction: number(ge=0, le=1) = 0.2
-    random_immigrants: Annotated[int, Field(ge=0)] = 20
-    actual_immigrant: bool = True
-    dls_iters: Annotated[int, Field(ge=1, le=100)] = 4
+    population: Annotated[int, Field(ge=2, le=100000)] = Field(
+        200, description="individuals, kept from frame to frame")
+    elite: Annotated[int, Field(ge=1)] = Field(4, description="the best individuals carried over "
+                                               "unchanged")
+    tournament: Annotated[int, Field(ge=1, le=16)] = Field(
+        2, description="individuals drawn per tournament selection")
+    crossover_rate: number(ge=0, le=1) = Field(0.7, description="fraction of children made by "
+                                               "blend crossover")
+    blend_alpha: number(ge=0, le=2) = Field(0.25, description="BLX-alpha: how far beyond its "
+                                            "parents a child's gene may fall")
+    mutation_rate: number(ge=0, le=1) = Field(0.5, description="probability that a child is "
+                                              "mutated")
+    mutation_sigma_rad: number(gt=0, le=3.2) = Field(0.02, description="the small mutation's "
+                                                     "standard deviation")
+    mutation_sigma_large_rad: number(gt=0, le=6.3) = Field(0.5, description="the large "
+                                                           "mutation's standard deviation")
+    large_mutation_fraction: number(ge=0, le=1) = Field(0.2, description="fraction of mutations "
+                                                        "at the large scale")
+    random_immigrants: Annotated[int, Field(ge=0)] = Field(
+        20, description="random individuals brought in each generation (they keep the GA "
+        "from sitting on a peak after the maximum moved)")
+    actual_immigrant: bool = Field(True, description="the actual arm's shape joins the "
+                                   "population each generation")
+    dls_iters: Annotated[int, Field(ge=1, le=100)] = Field(
+        4, description="damped-least-squares steps projecting a chain individual onto r_d(t*)")
 
     @model_validator(mode="after")
     def _fits(self) -> "GAConfig":
@@ -288,19 +321,25 @@ class GAConfig(Strict):
 
 
 class ControlConfig(Strict):
-    """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (SPEC s. 2)."""
+    """The preview control law (eqs. 11-12 plus task feedback) and the safety layer (docs/spec.md,
+    section 2)."""
 
-    kp_per_s: number(ge=0, le=1000) = 30.0
-    kv_per_s: number(ge=0, le=100) = 2.0
-    safety: bool = True
-    clearance_m: number(ge=0, le=10) | None = None  # default: outside all bands, n_k dh
-    # kept beyond clearance_m, so that the servo's lag and one control period cannot carry a
-    # body point into the outermost band (m)
-    clearance_margin_m: number(ge=0, le=0.1) = 0.005
-    # the hand link's specified points keep this far from the object as the controller sees it
-    # (m); 0: they only must not enter it. An object map is good to about half a cell: keep
-    # that much so that the true object is not entered either
-    hand_clearance_m: number(ge=0, le=0.05) = 0.0
+    kp_per_s: number(ge=0, le=1000) = Field(30.0, description="K_p: task-space feedback gain "
+                                            "on the hand's error")
+    kv_per_s: number(ge=0, le=100) = Field(2.0, description="K_v: null-space gain pulling the "
+                                           "joints towards the optimizer's q_d(t*) (eq. 12)")
+    safety: bool = Field(True, description="the safety layer (false: the paper's law as "
+                         "written, which can drag the arm through the object)")
+    clearance_m: number(ge=0, le=10) | None = Field(
+        None, description="no body point is brought nearer the object by the null-space motion "
+        "(null: outside all bands, n_k dh)")
+    clearance_margin_m: number(ge=0, le=0.1) = Field(
+        0.005, description="kept beyond clearance_m, so that the servo's lag and one control "
+        "period cannot carry a body point into the outermost band")
+    hand_clearance_m: number(ge=0, le=0.05) = Field(
+        0.0, description="the hand link's specified points keep this far from the object as the "
+        "controller sees it (0: they only must not enter it; with an object map keep about half "
+        "a cell)")
 
 
 class Obstacle(Strict):
@@ -309,9 +348,10 @@ class Obstacle(Strict):
     scenes). What a camera sees of it is the camera's business; the offline figures and the
     daemon's report judge the arm against it."""
 
-    polygon_m: Annotated[list[Vec2], Field(min_length=3)]
-    appear_at_s: number(ge=0, le=1e6) = 0.0
-    velocity_m_s: Vec2 = (0.0, 0.0)
+    polygon_m: Annotated[list[Vec2], Field(min_length=3)] = Field(
+        description="the obstacle's outline, a simple polygon")
+    appear_at_s: number(ge=0, le=1e6) = Field(0.0, description="path time from which it is there")
+    velocity_m_s: Vec2 = Field((0.0, 0.0), description="its velocity from then on")
 
     @model_validator(mode="after")
     def _simple(self) -> "Obstacle":
@@ -322,12 +362,16 @@ class Obstacle(Strict):
 
 
 class Scene(Strict):
-    name: str
-    robot: str
-    object: SceneObject
-    potential: Potential
-    path: PathConfig
-    preview_s: number(ge=0, le=3600)
-    optimizer: GAConfig = GAConfig()
-    control: ControlConfig = ControlConfig()
-    obstacles: list[Obstacle] = []
+    name: str = Field(description="the scene's name")
+    robot: str = Field(description="a robot name (config/robots/NAME.yaml, beside the scene "
+                       "first) or a path")
+    object: SceneObject = Field(description="the workpiece")
+    potential: Potential = Field(description="the potential bands around it (eqs. 9-10)")
+    path: PathConfig = Field(description="the hand path r_d(t)")
+    preview_s: number(ge=0, le=3600) = Field(description="t* - t: how far ahead the imaginary "
+                                             "arm sits on the path")
+    optimizer: GAConfig = Field(GAConfig(), description="the 1-step GA")
+    control: ControlConfig = Field(ControlConfig(), description="the control law and the "
+                                   "safety layer")
+    obstacles: list[Obstacle] = Field([], description="obstacles that appear on the way "
+                                      "(planar scenes; ground truth)")

@@ -340,6 +340,10 @@ class ControlConfig(Strict):
         0.0, description="the hand link's specified points keep this far from the object as the "
         "controller sees it (0: they only must not enter it; with an object map keep about half "
         "a cell)")
+    lookahead_s: number(ge=0, le=0.1) = Field(
+        0.01, description="the safety layer judges each command this far ahead at least: one "
+        "control period, or this when it is longer (at 500 Hz one period is shorter than the "
+        "servo's lag and a machine's stall)")
 
 
 class Obstacle(Strict):

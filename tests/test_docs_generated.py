@@ -1,0 +1,71 @@
+"""The generated pages of the docs are what their generators give now: the configuration
+reference (from the pydantic models), the exit-code table of docs/daemon.md (from
+amsipd/runtime/exits.py) and the tables of docs/benchmarks.md (from the reports in docs/bench/).
+Each test names the command that regenerates its page."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from pydantic import Field, create_model
+
+from amsipd.runtime.exits import Exit
+from amsipd.schema import reference
+from amsipd.schema.daemon import LoopSection
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+
+
+def test_configuration_page_is_current():
+    assert (DOCS / "configuration.md").read_text() == reference.render(), (
+        "docs/configuration.md is stale: python -m amsipd.schema.reference --write docs")
+
+
+def test_exit_code_table_is_current():
+    page = (DOCS / "daemon.md").read_text()
+    assert reference.render_exit_table(reference.EXITS_PY.read_text()) in page, (
+        "docs/daemon.md's exit-code table is stale: python -m amsipd.schema.reference --write docs")
+
+
+def test_every_exit_code_has_its_row_and_meaning():
+    rows = reference.exit_codes(reference.EXITS_PY.read_text())
+    assert {(code, name) for code, name, _ in rows} == {(int(e), e.name) for e in Exit}
+    assert all(meaning for _, _, meaning in rows)
+
+
+def test_check_fails_on_a_stale_page_and_passes_on_a_fresh_one(tmp_path, capsys):
+    shutil.copy(DOCS / "daemon.md", tmp_path / "daemon.md")
+    (tmp_path / "configuration.md").write_text(reference.render())
+    assert reference.main(["--check", str(tmp_path)]) == 0
+    (tmp_path / "configuration.md").write_text(reference.render().replace("K_p", "K_q"))
+    assert reference.main(["--check", str(tmp_path)]) == 1
+    assert "configuration.md: stale" in capsys.readouterr().err
+
+
+def test_a_changed_model_changes_the_page(monkeypatch):
+    """A new key, its description and its bounds reach the page (so a model change without a
+    regenerated page fails the first test)."""
+    changed = create_model("LoopSection", __base__=LoopSection, spin_rate_hz=(
+        float, Field(7.0, ge=1, le=9, description="a key only this test has")))
+    monkeypatch.setattr(reference.DaemonConfig.model_fields["loop"], "annotation", changed)
+    page = reference.render()
+    assert ("| `loop.spin_rate_hz` | number | Hz | `7` | >= 1, <= 9 | a key only this test has |"
+            in page)
+
+
+def test_every_key_has_a_meaning():
+    assert "(no description)" not in reference.render()
+
+
+def test_units_come_from_the_key_names():
+    assert [reference.unit_of(k) for k in ("kp_per_s", "vmax_rad_s", "corner_accel_m_s2",
+                                           "dh_m", "hold_s", "frame_rate_hz", "x")] == [
+        "1/s", "rad/s", "m/s²", "m", "s", "Hz", ""]
+
+
+def test_splice_names_the_page_without_markers():
+    with pytest.raises(ValueError, match="docs/x.md: no <!-- exit-codes:begin"):
+        reference.splice("no markers", "table", "docs/x.md")

@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+import reportlib  # noqa: E402
 from bench_loop import coincides, free_port  # noqa: E402
 
 from amsipd.offline.report import write_run_report  # noqa: E402
@@ -105,17 +106,23 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", default="planar4_camera,planar4_obstacle")
     ap.add_argument("--out", type=Path, default=None, help="where the runs' reports go (default: a temporary directory)")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
+    reportlib.add_argument(ap)
     args = ap.parse_args(argv)
+    run = reportlib.start(argv=None if argv is None else ["bench/bench_camera.py", *argv])
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_camera_"))
     runs = []
     for k in range(args.runs):
         for name in args.configs.split(","):
             print(f"run {k + 1}/{args.runs}: {name} ...", file=sys.stderr, flush=True)
             runs.append(one_run(ROOT / "config" / f"{name}.yaml", out / f"{name}-{k + 1}"))
-    report = {"runs": runs, "date": time.strftime("%Y-%m-%d")}
+    probes = [r["probe_max_ms"] for r in runs if r.get("probe_max_ms") is not None]
+    report = run.finish({"runs": runs, "date": time.strftime("%Y-%m-%d")},
+                        probe={"lateness_max_ms": max(probes), "of": "the runs' worst"}
+                        if probes else None)
+    reportlib.write(report, args.report)
     if not args.json:
         print(table(runs))
-    print(json.dumps(report, indent=1))
+    print(reportlib.dumps(report, indent=1))
     return 0
 
 

@@ -49,6 +49,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+import reportlib  # noqa: E402
 from can_rig import HAS_VCAN, NO_VCAN, free_port  # noqa: E402
 
 from drivers.pa10_can import Pa10CanDriver, ServoSim  # noqa: E402
@@ -272,8 +273,10 @@ def main() -> None:
     ap.add_argument("--long", action="append", default=[], metavar="BUS:RATE:SECONDS")
     ap.add_argument("--priority", type=int, default=50, help="SCHED_FIFO of the loop (0: normal)")
     ap.add_argument("--json", action="store_true", help="print the JSON report only")
-    ap.add_argument("--out", type=Path, help="also write the JSON report here")
+    ap.add_argument("--out", type=Path, help="also write the JSON report (with the common "
+                    "header of bench/reportlib.py) here")
     args = ap.parse_args()
+    run = reportlib.start()
     max_rate = math.floor(p.bus_load(1.0).max_rate_hz)
     rates = [max_rate if r == "max" else float(r) for r in args.rates.split(",")]
     longs = {(b, float(r)): float(s) for b, r, s in (x.split(":") for x in args.long)}
@@ -289,14 +292,15 @@ def main() -> None:
     report = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                           "cpus": os.cpu_count(), "python_can": can.__version__},
               "max_rate_hz": max_rate, "runs": runs}
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(report, indent=1))
-    if args.json:
-        print(json.dumps(report))
-    else:
+    probes = [r["probe"] for r in runs if r.get("probe")]
+    report = run.finish(report, probe={
+        "lateness_p99_ms": max(q["p99_ms"] for q in probes),
+        "lateness_max_ms": max(q["max_ms"] for q in probes), "of": "the runs' worst"}
+        if probes else None)
+    reportlib.write(report, args.out)
+    if not args.json:
         print(table(runs))
-        print(json.dumps(report))
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ wakes a thread that must take the GIL (switch interval 0.1 ms, as the daemon set
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import threading
@@ -20,6 +19,7 @@ import time
 
 import can
 import numpy as np
+import reportlib
 
 
 def run(cycles: int, period_s: float) -> np.ndarray:
@@ -127,24 +127,29 @@ def main(argv=None) -> int:
     ap.add_argument("--priority", type=int, default=0, help="SCHED_FIFO priority (0: none)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--breakdown", action="store_true", help="time the real driver and simulator's steps")
+    reportlib.add_argument(ap)
     args = ap.parse_args(argv)
+    run_ = reportlib.start(argv=None if argv is None else ["bench/bench_can_floor.py", *argv])
     sys.setswitchinterval(1e-4)
     if args.priority > 0:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
     if args.breakdown:
-        rep = breakdown(args.cycles, max(args.period_ms, 10.0) / 1e3)
+        rep = run_.finish({"breakdown": breakdown(args.cycles, max(args.period_ms, 10.0) / 1e3)})
+        reportlib.write(rep, args.report)
         if args.json:
-            print(json.dumps(rep))
+            print(reportlib.dumps(rep))
         print("| from the cycle's start | p50 | p99 |\n|---|---|---|")
-        for n, v in rep.items():
+        for n, v in rep["breakdown"].items():
             print(f"| {n} | {v['p50_ms']:.2f} ms | {v['p99_ms']:.2f} ms |")
         return 0
     ms = run(args.cycles, args.period_ms / 1e3) * 1e3
     rep = {"cycles": args.cycles, "priority": args.priority, "p50_ms": float(np.percentile(ms, 50)),
            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
            "python": sys.version.split()[0], "python_can": can.__version__}
+    rep = run_.finish(rep)
+    reportlib.write(rep, args.report)
     if args.json:
-        print(json.dumps(rep))
+        print(reportlib.dumps(rep))
     print("| virtual bus floor | cycles | p50 | p99 | max |\n|---|---|---|---|---|")
     print(f"| priority {args.priority} | {args.cycles} | {rep['p50_ms']:.2f} ms | {rep['p99_ms']:.2f} ms "
           f"| {rep['max_ms']:.2f} ms |")

@@ -29,7 +29,6 @@ runs itself (``faults_*.py``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
 import signal
@@ -39,12 +38,12 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 import faults_camera
 import faults_can
 import faults_disk
 import faults_input
+import reportlib
 from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, first_stop,
                       free_port, notify_socket, shm_names, shm_orphans, stamp, wait_ready)
 
@@ -245,8 +244,10 @@ def main() -> None:
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
-    ap.add_argument("--out", type=Path, help="also write the JSON report here")
+    ap.add_argument("--out", type=Path, help="also write the JSON report (with the common "
+                    "header of bench/reportlib.py) here")
     args = ap.parse_args()
+    run = reportlib.start()
     rng = random.Random(args.seed)
     results = []
     for kind in args.kinds.split(","):
@@ -260,10 +261,9 @@ def main() -> None:
     if not args.json:
         print(table(results))
         print(f"every criterion held in every trial: {report['all_held']}")
-    text = json.dumps(report, default=lambda o: o.item() if isinstance(o, np.generic) else str(o))
-    if args.out:
-        args.out.write_text(text + "\n")
-    print(text)
+    report = run.finish(report)
+    reportlib.write(report, args.out)
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 per-configuration implementation (amsipd.reference: a Python loop doing np.linalg.pinv and
 np.linalg.svd) measured in the same run.
 
-    python bench/bench_index.py [--json] [--n 200000] [--baseline 300]
+    python bench/bench_index.py [--json] [--n 200000] [--baseline 300] [--report FILE.json]
 
 Two populations per arm: configurations with the hand on the path (what the GA evaluates: the
 closure is applied before timing and is not counted) and uniformly random ones. The headline
@@ -17,11 +17,11 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
     os.environ[_v] = "1"  # one core, before numpy loads
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+import reportlib  # noqa: E402
 
 from amsipd.core.closure import dls_project, planar_close  # noqa: E402
 from amsipd.core.index import evaluate  # noqa: E402
@@ -73,7 +73,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=200_000, help="configurations per population")
     ap.add_argument("--baseline", type=int, default=300, help="configurations for the baseline")
     ap.add_argument("--seed", type=int, default=1)
+    reportlib.add_argument(ap)
     args = ap.parse_args()
+    run = reportlib.start()
     res = {arm: bench(scene, args.n, args.baseline, args.seed)
            for arm, scene in (("planar4", "paper-planar4"), ("pa10", "paper-pa10"))}
     report = {
@@ -82,13 +84,15 @@ def main() -> None:
         "detail": res, "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                                    "numpy": np.__version__, "threads": 1},
     }
+    report = run.finish(report)
+    reportlib.write(report, args.report)
     if not args.json:
         print(f"{'arm':8} {'on path /s':>12} {'random /s':>12} {'baseline /s':>12} {'speedup':>9}")
         for arm, r in res.items():
             print(f"{arm:8} {r['on_path_per_s']:12,.0f} {r['random_per_s']:12,.0f} "
                   f"{r['baseline_per_s']:12,.0f} {r['speedup']:8,.0f}x")
         print()
-    print(json.dumps(report))
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

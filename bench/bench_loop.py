@@ -249,7 +249,11 @@ def main() -> None:
     ap.add_argument("--report", type=Path, metavar="FILE",
                     help="do not measure: score, print and plot a saved report (the JSON line "
                          "of an earlier run's output)")
+    ap.add_argument("--out", type=Path, metavar="FILE.json",
+                    help="also write the JSON report, with the common header, here")
     args = ap.parse_args()
+    import reportlib  # bench/, beside this file (imported here: tests import this module)
+    run = reportlib.start()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
     if args.report:
         lines = [ln for ln in args.report.read_text().splitlines() if ln.startswith("{")]
@@ -272,7 +276,14 @@ def main() -> None:
     if args.plot:
         plot(report, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
-    print(json.dumps(report))
+    if not args.report:
+        probes = [r["probe"] for r in report["runs"].values() if r.get("probe")]
+        report = run.finish(report, probe={
+            "lateness_p99_ms": max(q["lateness_p99_ms"] for q in probes),
+            "lateness_max_ms": max(q["lateness_max_ms"] for q in probes),
+            "of": "the runs' worst"} if probes else None)
+        reportlib.write(report, args.out)
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

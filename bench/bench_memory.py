@@ -18,10 +18,8 @@ from another checkout (for a before/after comparison with the same venv).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import signal
 import subprocess
 import sys
@@ -32,6 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
+import reportlib  # noqa: E402
 from faultlib import alive, children_of, free_port  # noqa: E402
 
 ACCEPT_GROWTH_MB = 5.0
@@ -64,22 +63,6 @@ def role(pid: int) -> str:
         if module in text:
             return name
     return text[:40]
-
-
-def header(root: Path) -> dict:
-    def git(*a):
-        try:
-            return subprocess.run(["git", *a], cwd=root, capture_output=True, text=True,
-                                  timeout=10).stdout.strip()
-        except (OSError, subprocess.TimeoutExpired):
-            return ""
-
-    return {"bench": "bench_memory", "commit": git("rev-parse", "HEAD"),
-            "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "machine": {"host": platform.node(), "cpus": os.cpu_count(),
-                        "python": platform.python_version(), "kernel": platform.release()},
-            "loadavg_before": os.getloadavg()}
 
 
 def wait_for_line(path: Path, text: str, proc: subprocess.Popen, timeout_s: float) -> bool:
@@ -207,19 +190,20 @@ def main() -> None:
     ap.add_argument("--no-client", action="store_true", help="no Foxglove client")
     ap.add_argument("--root", default=str(ROOT), help="the checkout to run the daemon from")
     ap.add_argument("--json", action="store_true", help="print only the JSON report")
-    ap.add_argument("--out", type=Path, help="also write the JSON report here")
+    ap.add_argument("--out", type=Path, help="also write the JSON report (with the common "
+                    "header of bench/reportlib.py) here")
     args = ap.parse_args()
-    report = header(Path(args.root))
+    run_ = reportlib.start()
+    report = {"root": str(Path(args.root).resolve())}
     report["args"] = vars(args) | {"out": str(args.out) if args.out else None}
     result = run(args)
     report.update(result)
-    report["loadavg_after"] = os.getloadavg()
     if "samples" in result:
         report["processes"] = per_process(result["samples"])
         report["all_ok"] = all(p["growth_ok"] for p in report["processes"].values())
-    text = json.dumps(report)
-    if args.out:
-        args.out.write_text(text + "\n")
+    report = run_.finish(report)
+    reportlib.write(report, args.out)
+    text = reportlib.dumps(report)
     if not args.json and "processes" in report:
         print(table(report["processes"]))
         print(f"exit code {report['exit_code']}; every process grew < {ACCEPT_GROWTH_MB:g} MB "

@@ -1,6 +1,6 @@
 """The camera pipeline's cost and accuracy per 640 x 480 frame, on one core (issue 10, item 7).
 
-    python bench/bench_vision.py [--frames 300] [--json] [--plot FILE.png]
+    python bench/bench_vision.py [--frames 300] [--json] [--plot FILE.png] [--report FILE.json]
 
 Timing: a camera 0.6 m wide with a slight tilt follows the paper's hand path (look-ahead 0.1 m,
 a slow turn), noise, blur and uneven light on; an obstacle appears in view halfway. The frames
@@ -25,12 +25,12 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
     os.environ[_v] = "1"  # one core, before numpy loads
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+import reportlib  # noqa: E402
 
 from amsipd.core.world import load_world  # noqa: E402
 from amsipd.perception.accuracy import surface_accuracy  # noqa: E402
@@ -188,7 +188,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="seeds per view and condition (6 views)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--plot", metavar="FILE.png")
+    reportlib.add_argument(ap)
     args = ap.parse_args(argv)
+    run = reportlib.start(argv=None if argv is None else ["bench/bench_vision.py", *argv])
     poly = np.asarray(load_world("paper-planar4").scene.polygon_m, float)
     frames = sequence(poly, args.frames)
     load_before = os.getloadavg()
@@ -210,6 +212,9 @@ def main(argv=None) -> int:
                              "map_p99_le_5ms": report["map_update_ms"]["p99"] <= 5.0, "accuracy": ok_acc}
     if args.plot:
         plot(args.plot, example, m, t_ext, t_map, poly)
+        report["figure"] = args.plot
+    report = run.finish(report)
+    reportlib.write(report, args.report)
     if not args.json:
         la = ", ".join(f"{x:.2f}" for x in load_before)
         print(f"one core, {len(t_ext)} frames of 640 x 480 (load average before: {la}; "
@@ -228,7 +233,7 @@ def main(argv=None) -> int:
               "the mean px of Otsu's contour pixels)")
         if args.plot:
             print(f"figure: {args.plot}")
-    print(json.dumps(report))
+    print(reportlib.dumps(report))
     return 0
 
 

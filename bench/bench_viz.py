@@ -26,6 +26,7 @@ import threading
 import time
 
 import numpy as np
+import reportlib
 
 from amsipd.core.world import load_world
 from amsipd.runtime.foxglove_view import FoxgloveView, viz_frame, viz_scene
@@ -171,7 +172,9 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=33.0, help="frame rate (Hz)")
     ap.add_argument("--scene", action="append", help="scene(s); default both paper scenes")
     ap.add_argument("--mcap", default="/tmp/amsipd_bench_viz.mcap", help="scratch MCAP file")
+    reportlib.add_argument(ap)
     a = ap.parse_args()
+    run = reportlib.start()
     scenes = a.scene or ["paper-planar4", "paper-pa10"]
     report = {"python": platform.python_version(), "frames": a.frames, "rate_hz": a.rate,
               "scenes": {s: bench(s, a.frames, a.rate, a.mcap) for s in scenes}}
@@ -184,7 +187,9 @@ def main() -> None:
             print(f"{s:14} viewer got {r['viewer_messages']} messages, ROS 2 subscriber "
                   f"{r['ros2_samples_received']} samples, {r['errors']} errors")
         print()
-    print(json.dumps(report))
+    report = run.finish(report)
+    reportlib.write(report, a.report)
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

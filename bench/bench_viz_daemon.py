@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+import reportlib  # noqa: E402
 from bench_loop import STALL_S, WARMUP_S, free_port, loop_windows, probe_window, score, stats  # noqa: E402
 
 from amsipd.runtime.daemon import Service  # noqa: E402
@@ -359,7 +360,9 @@ def main() -> None:
                     "or parts joined by + (mcap, foxglove, ros2; the clients come with foxglove)")
     ap.add_argument("--clients-nice", type=int, default=0, metavar="N",
                     help="run the viewers' process at nice N (to see what their CPU costs)")
+    reportlib.add_argument(ap)
     args = ap.parse_args()
+    run = reportlib.start()
     global CLIENTS_NICE
     CLIENTS_NICE = args.clients_nice
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
@@ -394,9 +397,15 @@ def main() -> None:
         "lateness_met": bool(delta <= ACCEPT_LATENESS_DELTA_MS),
         "frame_overruns_on": on["frame"]["overruns"], "overruns_met": on["frame"]["overruns"] == 0}
     report["machine"]["loadavg_after"] = os.getloadavg()
+    probes = [r["probe"] for r in report["runs"].values() if r.get("probe")]
+    report = run.finish(report, probe={
+        "lateness_p99_ms": max(q["lateness_p99_ms"] for q in probes),
+        "lateness_max_ms": max(q["lateness_max_ms"] for q in probes),
+        "of": "the runs' worst"} if probes else None)
+    reportlib.write(report, args.report)
     if not args.json:
         print_tables(report)
-    print(json.dumps(report))
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ machine's (the hypervisor taking the virtual CPU away, the kernel), not the daem
 stall that coincides with a probe stall was not caused by the daemon's own code.
 
     python bench/probe.py --seconds S [--period-ms 1] [--priority 60] [--threshold-ms 1]
+                          [--report FILE.json]
 
 Prints one JSON object: cycles, lateness p50/p99/max (ms), and the stall events
 [[deadline_monotonic_s, lateness_ms], ...].
@@ -56,7 +57,11 @@ def main() -> None:
     ap.add_argument("--period-ms", type=float, default=1.0)
     ap.add_argument("--priority", type=int, default=60, help="SCHED_FIFO priority (0: normal)")
     ap.add_argument("--threshold-ms", type=float, default=1.0)
+    ap.add_argument("--report", metavar="FILE.json", default=None,
+                    help="also write the output, with the common header of bench/reportlib.py, "
+                         "to this file (the probe alone: the machine's own stalls)")
     args = ap.parse_args()
+    t0, load0 = time.time(), os.getloadavg()
     sched = "normal"
     if args.priority > 0:
         try:
@@ -71,6 +76,11 @@ def main() -> None:
         pass
     out = probe(args.seconds, args.period_ms / 1e3, args.threshold_ms / 1e3)
     out["scheduler"] = sched
+    if args.report:  # imported here: the probe's own start stays light
+        import reportlib
+        run = reportlib.start()
+        run.t0, run.load_before = t0, list(load0)
+        reportlib.write(run.finish(out, probe=out), args.report)
     print(json.dumps(out))
 
 

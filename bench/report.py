@@ -1,0 +1,537 @@
+"""Render the measured tables of the docs from the bench reports: ``docs/benchmarks.md`` and the
+status table of ``README.md``.
+
+    python bench/report.py --write     # regenerate both in place
+    python bench/report.py --check     # exit 1, naming the command, when one is stale
+    python bench/report.py             # docs/benchmarks.md on stdout
+
+The tables are read from the JSON reports kept in ``docs/bench/*.json`` (each with the common
+header of ``bench/reportlib.py``; for each bench the newest report by its header's date, for the
+fault bench the newest report of each fault kind) and from the offline scenes' summaries
+(``docs/<scene>/summary.json`` of ``amsipd simulate``). Nothing here is typed by hand: a
+figure that no report holds does not appear. ``tests/test_docs_generated.py`` fails when a page
+is stale. How to run the benches: ``bench/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH_DIR = ROOT / "docs" / "bench"
+PAGE = ROOT / "docs" / "benchmarks.md"
+README = ROOT / "README.md"
+BEGIN, END = "<!-- status:begin", "<!-- status:end -->"
+REGENERATE = "python bench/report.py --write"
+
+# the offline scenes: the directory of `amsipd simulate --out DIR` and its command
+SCENES = (("paper-planar4", "docs/planar4", ""), ("paper-pa10", "docs/pa10", ""),
+          ("paper-planar4", "docs/planar4-no-safety", " --no-safety"))
+
+
+# ---------------------------------------------------------------- reading the reports
+
+def load_reports(bench_dir: Path = BENCH_DIR) -> list[dict]:
+    """Every report in ``bench_dir`` (not its sub-folders: notes/ holds the runs notes.md
+    cites), each with ``_path`` set to its repository path."""
+    out = []
+    for path in sorted(bench_dir.glob("*.json")):
+        rep = json.loads(path.read_text())
+        if not isinstance(rep, dict) or "header" not in rep or "bench" not in rep["header"]:
+            raise ValueError(f"{path}: no report header (allowed: a report written through "
+                             "bench/reportlib.py)")
+        rep["_path"] = path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else str(path)
+        out.append(rep)
+    return out
+
+
+def newest(reports: list[dict], bench: str) -> dict | None:
+    mine = [r for r in reports if r["header"]["bench"] == bench]
+    return max(mine, key=lambda r: r["header"]["date"]) if mine else None
+
+
+def scene_summary(directory: str) -> dict | None:
+    path = ROOT / directory / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+# ---------------------------------------------------------------- formatting
+
+def f(x, digits: int = 2, unit: str = "") -> str:
+    if x is None:
+        return "-"
+    return f"{x:,.{digits}f}{(' ' + unit) if unit else ''}"
+
+
+def yes(ok: bool | None) -> str:
+    return "-" if ok is None else ("met" if ok else "**not met**")
+
+
+def table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return (["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+            + ["| " + " | ".join(str(c) for c in r) + " |" for r in rows] + [""])
+
+
+def made_by(rep: dict) -> list[str]:
+    """The line under each table: what made it."""
+    h = rep["header"]
+    bits = [f"`{h['command']}`", h["date"]]
+    bits.append(f"commit {h['commit']}{' (with changes)' if h.get('dirty') else ''}"
+                if h.get("commit") else "commit not recorded")
+    load = h.get("load_average") or {}
+    if load.get("before"):
+        bits.append("load average " + f(load["before"][0]) + " before, "
+                    + f((load.get("after") or [None])[0]) + " after")
+    pr = h.get("probe") or {}
+    if pr.get("lateness_max_ms") is not None:
+        bits.append(f"machine probe max {f(pr['lateness_max_ms'], 1)} ms"
+                    + (f", p99 {f(pr['lateness_p99_ms'])} ms" if pr.get("lateness_p99_ms") else "")
+                    + (f" ({pr['of']})" if pr.get("of") else ""))
+    lines = [f"Made by {'; '.join(bits)}. Report: [{rep['_path']}]({_rel(rep['_path'])})."]
+    if h.get("legacy"):
+        lines.append(f"*{h['legacy'][0].upper()}{h['legacy'][1:]}.*")
+    if h.get("note"):
+        lines.append(f"*{h['note'][0].upper()}{h['note'][1:]}.*")
+    return lines + [""]
+
+
+def _rel(repo_path: str) -> str:
+    """A repository path as a link from docs/benchmarks.md."""
+    return repo_path[len("docs/"):] if repo_path.startswith("docs/") else "../" + repo_path
+
+
+def missing(bench: str, command: str) -> list[str]:
+    return [f"!!! warning \"No report of {bench} yet\"", f"    Run `{command}` and then "
+            f"`{REGENERATE}`.", ""]
+
+
+# ---------------------------------------------------------------- the sections
+
+def sec_index(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_index")
+    out = ["## Index", "", "AMSIP evaluations per second, batched, one thread, against the "
+           "per-configuration pinv/SVD loop (`amsipd/offline/reference.py`) in the same run.", ""]
+    if rep is None:
+        return out + missing("bench_index", "python bench/bench_index.py --report docs/bench/bench_index.json"), []
+    rows, status = [], []
+    for arm, target in (("planar4", 1e6), ("pa10", 2e5)):
+        d = rep["detail"][arm]
+        rows.append([arm, f(d["on_path_per_s"], 0), f(d["random_per_s"], 0),
+                     f(d["baseline_per_s"], 0), f(d["speedup"], 0) + " x",
+                     f"{f(target, 0)}/s, 50 x", yes(d["per_s"] >= target and d["speedup"] >= 50)])
+        status.append((f"{arm} index evaluations", f">= {f(target, 0)}/s, >= 50 x the loop",
+                       f"{f(d['per_s'] / 1e6)} M/s, {f(d['speedup'], 0)} x",
+                       d["per_s"] >= target and d["speedup"] >= 50, "docs/benchmarks.md#index"))
+    out += table(["arm", "on path /s", "random /s", "per-configuration loop /s", "speed-up",
+                  "target", "met"], rows)
+    return out + made_by(rep), status
+
+
+def sec_offline(reps) -> tuple[list[str], list]:
+    out = ["## Offline scenes", "", "`amsipd simulate --scene S --out DIR --scan-every 33 --seed 1` "
+           "(simulated time, a kinematic arm); GA / max is the 1-step GA's S against the global "
+           "exploration's at t*, every 33rd frame.", ""]
+    rows, status = [], []
+    for scene, directory, extra in SCENES:
+        s = scene_summary(directory)
+        if s is None:
+            continue
+        ok = s["S_actual_min"] > 0 and s["collisions"] == 0 and s["ga_over_max_mean"] >= 0.95
+        rows.append([f"{scene}{extra}", f(s["S_actual_min"], 3), s["collisions"],
+                     f"{f(s['tracking_error_max_m'] * 1e3)} / {f(s['tracking_error_rms_m'] * 1e3)} mm",
+                     f"{f(s['ga_over_max_mean'], 3)} ({s['ga_over_max_frames']} frames)",
+                     f(s["ga_over_max_p05"], 3), f(s["wall_time_s"], 1, "s"),
+                     f"`amsipd simulate --scene {scene} --out {directory} --scan-every "
+                     f"{s['scan_every']} --seed {s['seed']}{extra}`",
+                     "the paper's law as written" if extra else yes(ok)])
+        if not extra:
+            status.append((f"{scene}: S > 0, no collision, GA near the maximum",
+                           "S min > 0, GA / max mean >= 0.95",
+                           f"S min {f(s['S_actual_min'], 3)}, GA / max {f(s['ga_over_max_mean'], 3)}",
+                           ok, "docs/method.md#the-offline-simulator"))
+    out += table(["scene", "S of the actual arm, min", "collisions", "tracking max / rms",
+                  "GA / max, mean", "GA / max, p05", "wall time (with the scans)", "made by",
+                  "acceptance"], rows)
+    return out, status
+
+
+def _loop_rows(runs: dict) -> list[list[str]]:
+    rows = []
+    for iso, r in runs.items():
+        for loop in ("frame", "control"):
+            x = r[loop]
+            rows.append([iso, f"{loop} {f(1e3 / x['period_ms'], 0)} Hz", f(x["cycles"], 0),
+                         f(x["lateness_p50_ms"]), f(x["lateness_p99_ms"]),
+                         f(x["lateness_max_ms"], 1), x["overruns"], f(x["work_p99_ms"]),
+                         f"{x['stalls_over_2ms']} ({x['stalls_with_machine_stall']})",
+                         f(x["own_stall_max_ms"], 1)])
+    return rows
+
+
+def sec_loop(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_loop")
+    out = ["## Loop timing", "", "`bench/bench_loop.py`: the daemon in-process on "
+           "`config/planar4_sim.yaml` with the control loop at the bench's rate (500 Hz by "
+           "default; the shipped file runs 100 Hz), the GA and planner running, beside the "
+           "machine probe. Lateness in ms; stalls are wake-ups 2 ms or more late, in brackets "
+           "those that overlap a probe stall (the machine's); own max is the largest that "
+           "overlaps none.", ""]
+    out += ["!!! note \"Slot: a run on the current code\"",
+            "    The table below is the newest report kept. The lead's run on the current code "
+            "(the control loop in its process, `control.lookahead_s`) goes to "
+            "`docs/bench/bench_loop.json`: `python bench/bench_loop.py --minutes 10 --out "
+            f"docs/bench/bench_loop.json --plot docs/bench/loop_stalls_10min.png`, then `{REGENERATE}`.", ""]
+    if rep is None:
+        return out + missing("bench_loop", "python bench/bench_loop.py --minutes 10 --out docs/bench/bench_loop.json"), []
+    runs = rep["runs"]
+    out += [f"{rep.get('minutes', '?'):g} minutes per mode, the control loop at "
+            f"{f(rep.get('control_hz'), 0)} Hz" + (f", overrides {', '.join(rep['overrides'])}"
+                                                   if rep.get("overrides") else "") + ".", ""]
+    out += table(["isolation", "loop", "cycles", "late p50", "late p99", "late max", "overruns",
+                  "work p99", "stalls >= 2 ms (machine's)", "own max"], _loop_rows(runs))
+    fig = rep["header"].get("figure")
+    if fig:
+        out += [f"![stalls over the run]({_rel(fig)})", ""]
+    p99 = max(r[lp]["lateness_p99_ms"] for r in runs.values() for lp in ("frame", "control"))
+    mx = max(r[lp]["lateness_max_ms"] for r in runs.values() for lp in ("frame", "control"))
+    fover = max(r["frame"]["overruns"] for r in runs.values())
+    status = [("loops' lateness p99", "<= 1 ms", f"{f(p99)} ms (worst loop and mode)", p99 <= 1.0,
+               "docs/benchmarks.md#loop-timing"),
+              ("frame loop overruns", "0", str(fover), fover == 0, "docs/benchmarks.md#loop-timing"),
+              ("loops' lateness max", "<= 10 ms", f"{f(mx, 1)} ms (the machine's stalls: "
+               "[notes](docs/notes.md#the-loop-timing-investigation))", mx <= 10.0,
+               "docs/benchmarks.md#loop-timing")]
+    return out + made_by(rep), status
+
+
+def sec_probe(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "probe")
+    out = ["## The machine alone", "", "`bench/probe.py` with nothing else running: a process "
+           "that only sleeps to 1 ms deadlines at SCHED_FIFO. Its stalls are the virtual "
+           "machine's.", ""]
+    if rep is None:
+        return out + missing("probe", "python bench/probe.py --seconds 600 --priority 51 --report docs/bench/probe.json"), []
+    ev = [e[1] for e in rep.get("events", [])]
+    rows = [[f(rep["cycles"], 0), f(rep["lateness_p50_ms"]), f(rep["lateness_p99_ms"]),
+             f(rep["lateness_max_ms"], 1), sum(e >= 2 for e in ev), sum(e >= 5 for e in ev),
+             sum(e >= 10 for e in ev), ", ".join(f(e, 1) for e in sorted(ev)[-5:])]]
+    out += table(["cycles", "p50 ms", "p99 ms", "max ms", "stalls >= 2 ms", ">= 5 ms", ">= 10 ms",
+                  "largest five (ms)"], rows)
+    return out + made_by(rep), []
+
+
+FAULT_TARGETS = {"a full disk": "exit 1, one line per output, the arm goes on"}
+
+
+def sec_faults(reps) -> tuple[list[str], list]:
+    mine = sorted((r for r in reps if r["header"]["bench"] == "bench_faults"),
+                  key=lambda r: r["header"]["date"])
+    out = ["## Faults", "", "`bench/bench_faults.py`: each kind of fault injected into a running "
+           "daemon, N trials each. Criteria per trial: the kind's exit code, the zero command "
+           "within one control cycle of the detection, no process and no `/dev/shm` entry left, "
+           "no traceback (a full disk: exit 1, one line per output, the arm commanded to the end). "
+           "Worst trial per kind, in ms.", ""]
+    if not mine:
+        return out + missing("bench_faults", "python bench/bench_faults.py --trials 10 --out docs/bench/bench_faults.json"), []
+    latest: dict[str, tuple[dict, list]] = {}
+    for rep in mine:  # oldest first: a newer report's kind replaces an older one's
+        for kind in dict.fromkeys(r["kind"] for r in rep["results"]):
+            latest[kind] = (rep, [r for r in rep["results"] if r["kind"] == kind])
+    rows, used, held_all = [], [], True
+
+    def worst(rs, key):
+        v = [r[key] for r in rs if r.get(key) is not None]
+        return f(max(v) * 1e3, 1) if v else "-"
+    for kind, (rep, rs) in latest.items():
+        held = sum(not r["failed"] for r in rs)
+        held_all &= held == len(rs)
+        rows.append([kind, len(rs), f"{held} / {len(rs)}", rs[0]["expected_code"],
+                     worst(rs, "fault_to_detection_s"), worst(rs, "detection_to_zero_s"),
+                     worst(rs, "fault_to_exit_s"), f"[{Path(rep['_path']).name}]({_rel(rep['_path'])})"])
+        if rep not in used:
+            used.append(rep)
+    out += table(["kind", "trials", "held", "exit", "fault to detection", "detection to zero "
+                  "command", "fault to exit", "report"], rows)
+    for rep in used:
+        out += made_by(rep)
+    status = [("faults: stopped, named, nothing left", "every criterion in every trial",
+               f"{sum(len(rs) for _, rs in latest.values())} trials, {len(latest)} kinds",
+               held_all, "docs/benchmarks.md#faults")]
+    return out, status
+
+
+def sec_camera(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_camera")
+    out = ["## Camera", "", "`bench/bench_camera.py`: the camera configurations in real time, "
+           "the arm judged against the scene file's truth, beside the machine probe. Acceptance: "
+           "S > 0, the hand within 3 mm (max) and 1 mm (rms) of the true path, the imaginary "
+           "arm clear of a sudden obstacle and the actual arm changing shape within 1 s.", ""]
+    if rep is None:
+        return out + missing("bench_camera", "python bench/bench_camera.py --report docs/bench/bench_camera.json"), []
+    rows, ok_all = [], True
+    for r in rep["runs"]:
+        ob = r.get("obstacles") or []
+        o = ob[0] if ob else None
+        ok = (r["exit_code"] == 0 and r["S_actual_min"] > 0 and r["collisions"] == 0
+              and r["path_error_max_mm"] <= 3 and r["path_error_rms_mm"] <= 1
+              and (o is None or (o["imaginary_clear_after_s"] is not None
+                                 and (o["actual_shape_change_after_s"] or 9) <= 1)))
+        ok_all &= ok
+        c = r["loops"]["control"]
+        rows.append([Path(r["config"]).stem, r["exit_code"], f(r["S_actual_min"], 3), r["collisions"],
+                     f"{f(r['path_error_max_mm'])} / {f(r['path_error_rms_mm'])} mm",
+                     f(r["tracking_error_max_mm"], 2, "mm"),
+                     f"{f(o['imaginary_clear_after_s'])} / {f(o['actual_shape_change_after_s'])} s"
+                     if o else "-",
+                     f"{f(c['lateness_p99_ms'])} / {f(c['lateness_max_ms'], 1)} ({f(c['own_stall_max_ms'], 1)}) ms",
+                     f(r["probe_max_ms"], 1, "ms"), yes(ok)])
+    out += table(["config", "exit", "S min (true)", "collisions", "across path max / rms",
+                  "to r_d(t) max", "obstacle: imaginary clear / actual changes",
+                  "control p99 / max (own)", "probe max", "acceptance"], rows)
+    status = [("the camera: S > 0, hand on the true path, obstacle avoided",
+               "S > 0; <= 3 mm max, <= 1 mm rms; reaction < 1 s",
+               f"{len(rep['runs'])} runs", ok_all, "docs/camera.md#judged-against-the-truth")]
+    return out + made_by(rep), status
+
+
+def sec_vision(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_vision")
+    out = ["## Vision", "", "`bench/bench_vision.py`: the extraction and the object map per "
+           "640 x 480 frame, one thread, and the sub-pixel accuracy on rendered images with a "
+           "known true boundary.", ""]
+    if rep is None:
+        return out + missing("bench_vision", "python bench/bench_vision.py --plot docs/bench/vision.png --report docs/bench/bench_vision.json"), []
+    e, m = rep["extract_ms"], rep["map_update_ms"]
+    out += table(["per frame", "median", "p99", "max", "target", "met"], [
+        ["extraction", f(e["median"], 2, "ms"), f(e["p99"], 2, "ms"), f(e.get("max"), 2, "ms"),
+         "median <= 3 ms", yes(e["median"] <= 3)],
+        ["map update", f(m["median"], 2, "ms"), f(m["p99"], 2, "ms"), f(m.get("max"), 2, "ms"),
+         "p99 <= 5 ms", yes(m["p99"] <= 5)]])
+    rows = []
+    for name, r in rep["accuracy"].items():
+        rows.append([name, r["images"], f(r["mean_px"], 3, "px"), f(r["max_px"], 2, "px"),
+                     f(100 * r["coverage_min"], 2, "%"), f(r["plain_threshold_mean_px"], 2, "px")])
+    out += table(["synthetic images", "images", "mean", "worst max", "worst coverage",
+                  "plain Otsu mean"], rows)
+    out += ["Targets: mean <= 0.5 px, max <= 2 px, coverage >= 98 %.", ""]
+    fig = rep["header"].get("figure") or rep.get("figure")
+    if fig:
+        out += [f"![extraction and map]({_rel(fig)})", ""]
+    acc = rep["targets_met"]["accuracy"]
+    status = [("vision: extraction and map update per frame", "median <= 3 ms; p99 <= 5 ms",
+               f"{f(e['median'])} ms; {f(m['p99'])} ms", e["median"] <= 3 and m["p99"] <= 5,
+               "docs/benchmarks.md#vision"),
+              ("vision: sub-pixel accuracy", "mean <= 0.5 px, max <= 2 px, coverage >= 98 %",
+               f"worst mean {f(max(r['mean_px'] for r in rep['accuracy'].values()), 3)} px", acc,
+               "docs/benchmarks.md#vision")]
+    return out + made_by(rep), status
+
+
+def sec_can(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_can")
+    out = ["## CAN bus", "", "`bench/bench_can.py`: the `pa10_can` driver against the servo "
+           "simulator per bus and rate, beside the machine probe. Round trip: from the cycle's "
+           "first command frame to the last status in the driver. Targets: round trip p99 <= 1 ms "
+           "on the in-process virtual bus, <= 5 ms on the remote hub; no frame lost.", ""]
+    if rep is None:
+        return out + missing("bench_can", "python bench/bench_can.py --out docs/bench/bench_can.json"), []
+    rows = []
+    for r in rep["runs"]:
+        if r.get("skipped"):
+            rows.append([r["bus"], f(r["rate_hz"], 0, "Hz"), "skipped: " + r["skipped"]] + [""] * 6)
+            continue
+        rt, lt, sj, lo, bl, pr = (r["round_trip_ms"], r["loop_lateness_ms"], r["sync_jitter_ms"],
+                                  r["lost"], r["bus_load"], r["probe"])
+        lost = (f"{lo['commands_sent'] - lo['commands_received']}, "
+                f"{lo['statuses_sent'] - lo['statuses_received']} / {lo['cycles_without_all_statuses']}")
+        rows.append([r["bus"], f"{f(r['rate_hz'], 0)} Hz, {f(r['seconds'], 0)} s"
+                     + (", fault" if r.get("fault") else ""), f(r["cycles"], 0),
+                     f"{f(rt['p50'])} / {f(rt['p99'])} / {f(rt['max'], 1)} ms",
+                     f"{f(lt['p99'])} / {f(lt['max'], 1)} ms", f"{f(sj['p99'])} / {f(sj['max'], 1)} ms",
+                     lost, f"{f(100 * bl['worst'], 1)} / {f(100 * bl['measured'], 1)} %",
+                     f"{f(pr['p99_ms'])} / {f(pr['max_ms'], 1)} ms"])
+    out += table(["bus", "rate", "cycles", "round trip p50 / p99 / max", "loop late p99 / max",
+                  "sync jitter p99 / max", "lost cmd, status / late cycles",
+                  "load worst / measured", "probe p99 / max"], rows)
+    faults = [f"- {r['bus']} at {f(r['rate_hz'], 0)} Hz ended by a fault: {r['fault']}"
+              for r in rep["runs"] if r.get("fault")]
+    out += faults + ([""] if faults else [])
+    status = []
+    for bus, target in (("virtual", 1.0), ("remote", 5.0)):
+        p99s = [r["round_trip_ms"]["p99"] for r in rep["runs"]
+                if r["bus"] == bus and not r.get("skipped") and not r.get("fault")]
+        if p99s:
+            status.append((f"CAN round trip, {bus} bus", f"p99 <= {f(target, 0)} ms",
+                           (f"{f(min(p99s))}-{f(max(p99s))} ms" if len(p99s) > 1
+                            else f"{f(p99s[0])} ms") + f" ({len(p99s)} run{'s' if len(p99s) > 1 else ''})",
+                           max(p99s) <= target, "drivers/pa10_can/README.md#measured"))
+    return out + made_by(rep), status
+
+
+def sec_can_floor(reps) -> tuple[list[str], list]:
+    mine = [r for r in reps if r["header"]["bench"] == "bench_can_floor"]
+    out = ["## CAN floor", "", "`bench/bench_can_floor.py`: python-can's virtual bus and two "
+           "Notifiers carrying the same 15 frames a cycle with no driver and no simulator work: "
+           "the floor under the CAN bus's round trip on this machine; `--breakdown`: where the "
+           "real driver's and simulator's cycle goes.", ""]
+    if not mine:
+        return out + missing("bench_can_floor", "python bench/bench_can_floor.py --report docs/bench/bench_can_floor.json"), []
+    for rep in sorted(mine, key=lambda r: r["header"]["date"]):
+        if "breakdown" in rep:
+            out += table(["from the cycle's start", "p50", "p99"],
+                         [[n, f(v["p50_ms"], 2, "ms"), f(v["p99_ms"], 2, "ms")]
+                          for n, v in rep["breakdown"].items()])
+        else:
+            out += table(["virtual bus floor", "cycles", "p50", "p99", "max"],
+                         [[f"SCHED_FIFO {rep['priority']}" if rep["priority"] else "normal scheduler",
+                           rep["cycles"], f(rep["p50_ms"], 2, "ms"), f(rep["p99_ms"], 2, "ms"),
+                           f(rep["max_ms"], 2, "ms")]])
+        out += made_by(rep)
+    return out, []
+
+
+def sec_viz_cost(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_viz_daemon")
+    out = ["## Viewing cost", "", "`bench/bench_viz_daemon.py`: the shipped planar4 simulation at "
+           "a 500 Hz control rate, the optimizer in its process; \"on\" is Foxglove with a client "
+           "reading every channel, the run's MCAP, ROS 2 and a Zenoh subscriber, the clients in a "
+           "process of their own on the same cores. Target: with everything on, the control "
+           "loop's lateness p99 within 0.1 ms of everything off, and no frame overrun.", ""]
+    if rep is None:
+        return out + missing("bench_viz_daemon", "python bench/bench_viz_daemon.py --seconds 80 --interleave 1 --report docs/bench/bench_viz_daemon.json"), []
+    rows = []
+    for mode, r in rep["runs"].items():
+        c, fr = r["control"], r["frame"]
+        rows.append([mode, f(c["lateness_p50_ms"], 3), f(c["lateness_p99_ms"], 3),
+                     f(fr["lateness_p99_ms"], 3), fr["overruns"],
+                     f"{fr['stalls_over_2ms']} ({fr['stalls_with_machine_stall']})"])
+    out += table(["viewing", "control late p50 ms", "control late p99 ms", "frame late p99 ms",
+                  "frame overruns", "frame stalls >= 2 ms (machine's)"], rows)
+    a = rep["acceptance"]
+    pw = (rep.get("interleaved") or {}).get("paired_windows")
+    out += [f"Control p99, on - off: pooled **{a['delta_ms']:+.3f} ms** ({yes(a['lateness_met'])})"
+            + (f"; the median of {pw['pairs']} paired 1 s windows {pw['median_delta_p99_ms']:+.3f} ms "
+               f"(quartiles {pw['q25_ms']:+.3f} / {pw['q75_ms']:+.3f} ms)" if pw else "")
+            + f". Frame overruns with everything on: {a['frame_overruns_on']} "
+            f"({yes(a['overruns_met'])}).", ""]
+    on = rep["runs"]["on"].get("stages") or {}
+    if on:
+        out += ["Per call with everything on (wall time, waits for the interpreter lock and the "
+                "CPU included), ms:", ""]
+        out += table(["stage", "calls", "p50", "p99"],
+                     [[n, v["calls"], f(v["p50_ms"], 3), f(v["p99_ms"], 3)] for n, v in on.items()])
+    status = [("viewing on: control p99 within 0.1 ms of off, no frame overrun",
+               "+0.1 ms; 0 overruns", f"{a['delta_ms']:+.3f} ms; {a['frame_overruns_on']}",
+               a["lateness_met"] and a["overruns_met"], "docs/viewing.md#what-it-costs")]
+    return out + made_by(rep), status
+
+
+def sec_viz_stages(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_viz")
+    out = ["## Viewing stages", "", "`bench/bench_viz.py`: the viewing's stages standalone per "
+           "scene, in ms per frame.", ""]
+    if rep is None:
+        return out + missing("bench_viz", "python bench/bench_viz.py --report docs/bench/bench_viz.json"), []
+    rows = []
+    for scene, s in rep["scenes"].items():
+        for stage, v in s.items():
+            if isinstance(v, dict) and "p50_ms" in v:
+                rows.append([scene, stage, f(v["p50_ms"], 3), f(v["p99_ms"], 3), f(v["max_ms"], 3)])
+    out += table(["scene", "stage", "p50", "p99", "max"], rows)
+    return out + made_by(rep), []
+
+
+def sec_memory(reps) -> tuple[list[str], list]:
+    rep = newest(reps, "bench_memory")
+    out = ["## Memory", "", "`bench/bench_memory.py`: resident memory of every process of a long "
+           "`amsipd run --out DIR` with a Foxglove client reading every channel. Target: under "
+           "2 MB of growth after the first minute, flat over the second half.", ""]
+    if rep is None:
+        return out + missing("bench_memory", "python bench/bench_memory.py --seconds 1800 --out docs/bench/bench_memory.json"), []
+    rows, ok_all = [], True
+    for name, p in rep["processes"].items():
+        ok_all &= bool(p["growth_ok"])
+        rows.append([name, f(p["rss_1min_mb"], 1, "MB"), f(p["rss_end_mb"], 1, "MB"),
+                     f"{p['growth_after_1min_mb']:+.2f} MB", f(p["growth_second_half_kb_s"], 2, "kB/s"),
+                     yes(p["growth_ok"])])
+    out += table(["process", "after 1 min", "at the end", "growth after 1 min",
+                  "growth over the second half", "met"], rows)
+    secs = rep.get("args", {}).get("seconds")
+    status = [("memory over a long run", "< 2 MB after the first minute",
+               f"{f(max(p['growth_after_1min_mb'] for p in rep['processes'].values()))} MB "
+               f"(worst process, {f(secs / 60, 0) if secs else '?'} min)", ok_all,
+               "docs/benchmarks.md#memory")]
+    return out + made_by(rep), status
+
+
+SECTIONS = (sec_index, sec_offline, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
+            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory)
+
+
+# ---------------------------------------------------------------- the pages
+
+def render(reports: list[dict] | None = None) -> tuple[str, str]:
+    """``(docs/benchmarks.md, the README's status block)``."""
+    reps = load_reports() if reports is None else reports
+    page = ["# Benchmarks", "",
+            f"<!-- Generated by `{REGENERATE}` from docs/bench/*.json and the offline scenes' "
+            "summary.json: do not edit by hand; tests/test_docs_generated.py fails when it is "
+            "stale. -->", "",
+            "The newest report of each bench kept in `docs/bench/`, each table with the command "
+            "that made it. The machine is this workplace's 2-core virtual machine, shared with "
+            "other sessions, whose virtual CPUs stall by themselves for up to about 80 ms "
+            "([the machine alone](#the-machine-alone)): timing maxima are the machine's as much as "
+            "the code's. How to run the benches: "
+            "[bench/README.md](../bench/README.md). Earlier runs and what they showed: "
+            "[notes](notes.md).", ""]
+    status = []
+    for sec in SECTIONS:
+        lines, st = sec(reps)
+        page += lines
+        status += st
+    block = [f"{BEGIN}: generated by `{REGENERATE}` from the bench reports; do not edit by hand -->",
+             ""]
+    block += table(["capability", "target", "latest measured", "met"],
+                   [[f"[{c}]({link})", t, m, yes(ok)] for c, t, m, ok, link in status])
+    block.append(END)
+    return "\n".join(page).rstrip() + "\n", "\n".join(block)
+
+
+def splice(text: str, block: str, where: str) -> str:
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        raise ValueError(f"{where}: no {BEGIN} ... {END} block (allowed: a page with both)")
+    return text[:start] + block + text[end + len(END):]
+
+
+def pages() -> dict[Path, str]:
+    page, block = render()
+    return {PAGE: page, README: splice(README.read_text(), block, "README.md")}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = ap.add_mutually_exclusive_group()
+    group.add_argument("--write", action="store_true", help="regenerate docs/benchmarks.md and "
+                       "the README's status table in place")
+    group.add_argument("--check", action="store_true", help="exit 1 when one is stale")
+    args = ap.parse_args(argv)
+    if not (args.write or args.check):
+        sys.stdout.write(render()[0])
+        return 0
+    stale = []
+    for path, text in pages().items():
+        if args.write:
+            path.write_text(text)
+        elif path.read_text() != text:
+            stale.append(path)
+    for path in stale:
+        print(f"{path.relative_to(ROOT)}: stale (regenerate: {REGENERATE})", file=sys.stderr)
+    return 1 if stale else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run test bench clean
+.PHONY: run test bench docs clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,14 +28,20 @@ test: $(VENV)/.installed
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
 
+# every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)
 bench: $(VENV)/.installed
-	$(PY) bench/bench_index.py
-	$(PY) bench/bench_vision.py --plot out/bench/vision.png
-	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png
-	$(PY) bench/bench_camera.py --out out/bench/camera
-	$(PY) bench/bench_can.py --seconds 30 --rates 33,100,max --long remote:33:300 --out out/bench/can.json
-	$(PY) bench/bench_viz.py
-	$(PY) bench/bench_viz_daemon.py --seconds 80 --interleave 1
+	$(PY) bench/bench_index.py --report out/bench/bench_index.json
+	$(PY) bench/bench_vision.py --plot out/bench/vision.png --report out/bench/bench_vision.json
+	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png --out out/bench/bench_loop.json
+	$(PY) bench/bench_camera.py --out out/bench/camera --report out/bench/bench_camera.json
+	$(PY) bench/bench_can.py --seconds 30 --rates 33,100,max --long remote:33:300 --out out/bench/bench_can.json
+	$(PY) bench/bench_can_floor.py --report out/bench/bench_can_floor.json
+	$(PY) bench/bench_viz.py --report out/bench/bench_viz.json
+	$(PY) bench/bench_viz_daemon.py --seconds 80 --interleave 1 --report out/bench/bench_viz_daemon.json
+
+# the documentation site (mkdocs.yml; the docs extra) into site/
+docs: $(VENV)/.installed
+	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 clean:
 	rm -rf $(VENV) build *.egg-info

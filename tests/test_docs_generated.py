@@ -69,3 +69,50 @@ def test_units_come_from_the_key_names():
 def test_splice_names_the_page_without_markers():
     with pytest.raises(ValueError, match="docs/x.md: no <!-- exit-codes:begin"):
         reference.splice("no markers", "table", "docs/x.md")
+
+
+# ---------------------------------------------------------------- docs/benchmarks.md
+
+def _bench_report_module():
+    """bench/report.py, loaded from its file (bench/ is scripts, not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_report", ROOT / "bench" / "report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmarks_page_and_readme_status_are_current():
+    report = _bench_report_module()
+    page, block = report.render()
+    assert (DOCS / "benchmarks.md").read_text() == page, (
+        "docs/benchmarks.md is stale: python bench/report.py --write")
+    assert block in (ROOT / "README.md").read_text(), (
+        "README.md's status table is stale: python bench/report.py --write")
+
+
+def _index_report(date: str, per_s: float) -> dict:
+    arm = {"on_path_per_s": per_s, "random_per_s": per_s, "baseline_per_s": 1000.0,
+           "per_s": per_s, "speedup": per_s / 1000.0}
+    return {"header": {"bench": "bench_index", "command": "python bench/bench_index.py",
+                       "commit": "abc", "date": date}, "detail": {"planar4": arm, "pa10": arm},
+            "_path": "docs/bench/x.json"}
+
+
+def test_the_newest_report_of_a_bench_is_the_one_shown():
+    report = _bench_report_module()
+    page, block = report.render([_index_report("2026-01-01T00:00:00Z", 2.0e6),
+                                 _index_report("2026-02-01T00:00:00Z", 1.5e5)])
+    assert "| planar4 | 150,000 |" in page and "2,000,000" not in page
+    assert ("| [pa10 index evaluations](docs/benchmarks.md#index) | >= 200,000/s, >= 50 x the "
+            "loop | 0.15 M/s, 150 x | **not met** |") in block
+    page, _ = report.render([])
+    assert 'No report of bench_index yet' in page
+
+
+def test_a_report_without_the_common_header_is_refused(tmp_path):
+    report = _bench_report_module()
+    (tmp_path / "old.json").write_text('{"runs": []}')
+    with pytest.raises(ValueError, match="old.json: no report header"):
+        report.load_reports(tmp_path)

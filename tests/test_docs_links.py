@@ -1,0 +1,210 @@
+"""The docs hold together: every relative link in the README, the docs and the READMEs beside
+the code resolves (the file, and the heading an anchor names); the README stays short and names
+only make targets and amsipd commands that exist; what code, configs and tests cite of the docs
+exists, and none of them cites a README section; the site builds with ``mkdocs build
+--strict``."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import unicodedata
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+PAGES = sorted({README, ROOT / "CHANGELOG.md", *ROOT.glob("docs/**/*.md"),
+                *ROOT.glob("drivers/*/*.md"), *ROOT.glob("config/*/README.md"),
+                ROOT / "bench" / "README.md"})
+# where code, configurations and tests live (what may cite the docs)
+CODE = sorted(p for pattern in ("amsipd/**/*.py", "hal/**/*.py", "drivers/**/*.py",
+                                "ros2_zenoh/**/*.py", "bench/*.py", "tests/**/*.py",
+                                "config/**/*.yaml", "config/*.service", ".ci/*")
+              for p in ROOT.glob(pattern) if p.is_file()) + [ROOT / "pyproject.toml",
+                                                            ROOT / "Makefile"]
+
+LINK = re.compile(r"(?<!\\)\[(?:[^\]\[]|\[[^\]]*\])*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)
+CODE_SPAN = re.compile(r"`[^`\n]*`")
+
+
+def text_of(page: Path) -> str:
+    """A page's Markdown without its code blocks and code spans (no links live there)."""
+    return CODE_SPAN.sub("", FENCE.sub("", page.read_text()))
+
+
+def slug(heading: str) -> str:
+    """The anchor of a heading, as Python-Markdown's toc (mkdocs) and GitHub make it."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading)  # a link's text
+    text = text.replace("`", "").replace("*", "")
+    text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
+    text = re.sub(r"[^\w\s-]", "", text).strip().lower()
+    return re.sub(r"[-\s]+", "-", text)
+
+
+def headings(page: Path) -> list[str]:
+    return [m.group(2).strip() for m in re.finditer(r"^(#{1,6})\s+(.+?)\s*#*$",
+                                                    FENCE.sub("", page.read_text()), re.M)]
+
+
+def anchors(page: Path) -> set[str]:
+    return {slug(h) for h in headings(page)}
+
+
+def links(page: Path) -> list[str]:
+    return [m.group(1) for m in LINK.finditer(text_of(page))]
+
+
+def broken(page: Path, target: str) -> str | None:
+    if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, mailto:, ...: not ours to check
+        return None
+    path, _, anchor = target.partition("#")
+    dest = (page.parent / path).resolve() if path else page
+    name = page.relative_to(ROOT) if page.is_relative_to(ROOT) else page
+    if not dest.exists():
+        return f"{name}: link {target}: no file {path}"
+    if path and page.is_relative_to(ROOT) and not dest.is_relative_to(ROOT):
+        return f"{name}: link {target}: outside the repository"
+    if anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+        return f"{name}: link {target}: {dest.name} has no heading #{anchor}"
+    return None
+
+
+def test_the_pages_are_found():
+    names = {p.relative_to(ROOT).as_posix() for p in PAGES}
+    for page in ("README.md", "CHANGELOG.md", "docs/index.md", "docs/architecture.md",
+                 "docs/method.md", "docs/spec.md", "docs/daemon.md", "docs/configuration.md",
+                 "docs/camera.md", "docs/viewing.md", "docs/telemetry.md", "docs/install.md",
+                 "docs/benchmarks.md", "docs/notes.md", "docs/writing-a-driver.md",
+                 "drivers/pa10_sim/README.md", "drivers/pa10_can/README.md",
+                 "drivers/opencv_camera/README.md", "bench/README.md"):
+        assert page in names
+
+
+def test_every_relative_link_resolves():
+    problems = [b for page in PAGES for t in links(page) if (b := broken(page, t))]
+    assert not problems, "\n".join(problems)
+
+
+def test_the_link_check_sees_a_broken_link(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text("# Top\n\n## A section\n\n[ok](#a-section) [bad](#no-such) [gone](missing.md)"
+                    " `[not a link](nowhere.md)`\n")
+    assert [t for t in links(page) if broken(page, t) is not None] == ["#no-such", "missing.md"]
+    assert slug("The CAN bus's round trip") == "the-can-buss-round-trip"
+    assert slug("`telemetry.foxglove`") == "telemetryfoxglove"
+    assert slug("2. Preview control (section 3, eqs. 11-12)") == "2-preview-control-section-3-eqs-11-12"
+
+
+def test_readme_is_short():
+    lines = README.read_text().count("\n")
+    assert lines <= 300, f"README.md has {lines} lines (allowed: at most 300; the rest: docs/)"
+
+
+def make_targets() -> set[str]:
+    return set(re.findall(r"^([A-Za-z][\w.-]*):", (ROOT / "Makefile").read_text(), re.M))
+
+
+def test_every_make_target_the_readme_names_exists():
+    named = set(re.findall(r"\bmake ([a-z][\w-]*)", README.read_text()))
+    assert named, "the README names no make target"
+    assert named <= make_targets(), f"not in the Makefile: {sorted(named - make_targets())}"
+
+
+def test_every_amsipd_command_the_readme_names_exists():
+    from amsipd.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
+    commands = set(sub.choices)
+    code = "\n".join(m.group(0) for m in (*FENCE.finditer(README.read_text()),
+                                         *CODE_SPAN.finditer(FENCE.sub("", README.read_text()))))
+    named = set(re.findall(r"\bamsipd ([a-z][a-z-]*)", code))
+    assert named <= commands, f"not amsipd commands: {sorted(named - commands)}"
+    assert commands <= named, f"commands the README's table leaves out: {sorted(commands - named)}"
+
+
+# ---------------------------------------------------------------- what the code cites
+
+CITE_PAGE = re.compile(r"\bdocs/([\w/-]+\.md)(#[\w-]+)?")
+CITE_QUOTED = re.compile(r"\bdocs/([\w/-]+\.md),\s*\"([^\"]+)\"")
+CITE_NUMBERED = re.compile(r"\bdocs/([\w/-]+\.md),\s*section\s+(\d+)")
+# a README named as a document (a driver's own, a file name) is fine; a README section is not
+README_OK = re.compile(r"README\.md|its README|driver's README|README's status|README lists|"
+                       r"README's test command")
+# docs pages of other projects that the code cites (rmw_zenoh's design document)
+EXTERNAL = {"design.md"}
+# the files that name the README as the file they write, or cite pages as examples
+OWN = {"test_docs_links.py", "test_docs_generated.py", "report.py"}
+
+
+def cited() -> list[tuple[Path, int, str]]:
+    out = []
+    for path in CODE:
+        for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            out.append((path, n, line))
+    return out
+
+
+def test_every_docs_page_and_section_the_code_cites_exists():
+    problems = []
+    for path, n, line in cited():
+        if path.name in OWN - {"report.py"}:
+            continue
+        where = f"{path.relative_to(ROOT)}:{n}"
+        for m in CITE_PAGE.finditer(line):
+            if m.group(1) in EXTERNAL:
+                continue
+            page = ROOT / "docs" / m.group(1)
+            if not page.exists():
+                problems.append(f"{where}: docs/{m.group(1)} does not exist")
+            elif m.group(2) and m.group(2)[1:] not in anchors(page):
+                problems.append(f"{where}: docs/{m.group(1)} has no heading {m.group(2)}")
+        for m in CITE_QUOTED.finditer(line):
+            page = ROOT / "docs" / m.group(1)
+            if page.exists() and slug(m.group(2)) not in anchors(page):
+                problems.append(f"{where}: docs/{m.group(1)} has no section \"{m.group(2)}\"")
+        for m in CITE_NUMBERED.finditer(line):
+            page = ROOT / "docs" / m.group(1)
+            if page.exists() and not any(h.startswith(f"{m.group(2)}.") for h in headings(page)):
+                problems.append(f"{where}: docs/{m.group(1)} has no section {m.group(2)}")
+    assert not problems, "\n".join(problems)
+
+
+def test_no_code_cites_a_readme_section():
+    """Code comments, configurations and tests cite the docs pages, never README sections
+    (the README is a short front page whose sections come and go)."""
+    problems = [f"{p.relative_to(ROOT)}:{n}: {line.strip()}" for p, n, line in cited()
+                if "README" in README_OK.sub("", line) and p.name not in OWN]
+    assert not problems, ("cite a docs page instead (docs/PAGE.md, \"Section\"):\n"
+                          + "\n".join(problems))
+
+
+def test_no_page_or_code_points_at_shared():
+    """The project's own reading of the paper is docs/spec.md: nothing points outside the
+    repository at ../shared."""
+    problems = [f"{p.relative_to(ROOT)}" for p in PAGES if "../shared" in p.read_text()]
+    problems += [f"{p.relative_to(ROOT)}:{n}" for p, n, line in cited()
+                 if "../shared" in line and p.name != "test_docs_links.py"]
+    assert not problems, "\n".join(problems)
+
+
+# ---------------------------------------------------------------- the site
+
+def test_the_site_builds_strict(tmp_path):
+    """mkdocs with the material theme (the docs and test extras); --strict fails on a broken
+    link or anchor and on a page left out of the navigation (mkdocs.yml's validation)."""
+    try:
+        import material  # noqa: F401
+        import mkdocs  # noqa: F401
+    except ImportError as e:
+        pytest.fail(f"{e.name} is not installed: the test extra has it (pip install -e '.[test]')")
+    out = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
+                          str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    assert out.returncode == 0, out.stderr[-4000:]
+    assert (tmp_path / "site" / "docs" / "configuration.html").exists()
+    assert (tmp_path / "site" / "drivers" / "pa10_can" / "index.html").exists()

@@ -7,7 +7,7 @@ command-to-status round trip, the cycle jitter, frames lost and the bus load.
 Each run drives the ``pa10_can`` driver from a SCHED_FIFO loop on absolute deadlines with a smooth
 command inside the joint limits. ``virtual``: the simulator in this process; ``remote``: a
 python-can-remote hub (127.0.0.1, a free port) and ``pa10-servo-sim`` each in its own process,
-both SCHED_FIFO as the units in the README ("The PA10 over CAN"); ``socketcan``: vcan0, skipped where
+both SCHED_FIFO as the units of drivers/pa10_can/README.md ("As systemd units"); ``socketcan``: vcan0, skipped where
 there is none. ``max`` is the highest rate the bus-load limit (70 % worst case at 1 Mbit/s)
 allows. ``--long BUS:RATE:SECONDS`` runs that one combination longer (the 5-minute run).
 

@@ -129,9 +129,10 @@ def test_every_amsipd_command_the_readme_names_exists():
 
 # ---------------------------------------------------------------- what the code cites
 
-CITE_PAGE = re.compile(r"\bdocs/([\w/-]+\.md)(#[\w-]+)?")
-CITE_QUOTED = re.compile(r"\bdocs/([\w/-]+\.md),\s*\"([^\"]+)\"")
-CITE_NUMBERED = re.compile(r"\bdocs/([\w/-]+\.md),\s*section\s+(\d+)")
+DOC = r"\b((?:docs/[\w/-]+|drivers/\w+/[\w-]+)\.md)"
+CITE_PAGE = re.compile(DOC + r"(#[\w-]+)?")
+CITE_QUOTED = re.compile(DOC + r",?\s*\(?\"([^\"]+)\"")
+CITE_NUMBERED = re.compile(DOC + r",\s*section\s+(\d+)")
 # a README named as a document (a driver's own, a file name) is fine; a README section is not
 README_OK = re.compile(r"README\.md|its README|driver's README|README's status|README lists|"
                        r"README's test command")
@@ -156,21 +157,21 @@ def test_every_docs_page_and_section_the_code_cites_exists():
             continue
         where = f"{path.relative_to(ROOT)}:{n}"
         for m in CITE_PAGE.finditer(line):
-            if m.group(1) in EXTERNAL:
+            if Path(m.group(1)).name in EXTERNAL:
                 continue
-            page = ROOT / "docs" / m.group(1)
+            page = ROOT / m.group(1)
             if not page.exists():
-                problems.append(f"{where}: docs/{m.group(1)} does not exist")
+                problems.append(f"{where}: {m.group(1)} does not exist")
             elif m.group(2) and m.group(2)[1:] not in anchors(page):
-                problems.append(f"{where}: docs/{m.group(1)} has no heading {m.group(2)}")
+                problems.append(f"{where}: {m.group(1)} has no heading {m.group(2)}")
         for m in CITE_QUOTED.finditer(line):
-            page = ROOT / "docs" / m.group(1)
+            page = ROOT / m.group(1)
             if page.exists() and slug(m.group(2)) not in anchors(page):
-                problems.append(f"{where}: docs/{m.group(1)} has no section \"{m.group(2)}\"")
+                problems.append(f"{where}: {m.group(1)} has no section \"{m.group(2)}\"")
         for m in CITE_NUMBERED.finditer(line):
-            page = ROOT / "docs" / m.group(1)
+            page = ROOT / m.group(1)
             if page.exists() and not any(h.startswith(f"{m.group(2)}.") for h in headings(page)):
-                problems.append(f"{where}: docs/{m.group(1)} has no section {m.group(2)}")
+                problems.append(f"{where}: {m.group(1)} has no section {m.group(2)}")
     assert not problems, "\n".join(problems)
 
 

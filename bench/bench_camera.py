@@ -115,10 +115,9 @@ def main(argv=None) -> int:
         for name in args.configs.split(","):
             print(f"run {k + 1}/{args.runs}: {name} ...", file=sys.stderr, flush=True)
             runs.append(one_run(ROOT / "config" / f"{name}.yaml", out / f"{name}-{k + 1}"))
-    probes = [r["probe_max_ms"] for r in runs if r.get("probe_max_ms") is not None]
     report = run.finish({"runs": runs, "date": time.strftime("%Y-%m-%d")},
-                        probe={"lateness_max_ms": max(probes), "of": "the runs' worst"}
-                        if probes else None)
+                        probe=reportlib.worst_probe([{"max_ms": r.get("probe_max_ms")}
+                                                     for r in runs]))
     reportlib.write(report, args.report)
     if not args.json:
         print(table(runs))

@@ -292,11 +292,7 @@ def main() -> None:
     report = {"machine": {"platform": platform.platform(), "python": platform.python_version(),
                           "cpus": os.cpu_count(), "python_can": can.__version__},
               "max_rate_hz": max_rate, "runs": runs}
-    probes = [r["probe"] for r in runs if r.get("probe")]
-    report = run.finish(report, probe={
-        "lateness_p99_ms": max(q["p99_ms"] for q in probes),
-        "lateness_max_ms": max(q["max_ms"] for q in probes), "of": "the runs' worst"}
-        if probes else None)
+    report = run.finish(report, probe=reportlib.worst_probe([r.get("probe") for r in runs]))
     reportlib.write(report, args.out)
     if not args.json:
         print(table(runs))

@@ -277,11 +277,8 @@ def main() -> None:
         plot(report, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
     if not args.report:
-        probes = [r["probe"] for r in report["runs"].values() if r.get("probe")]
-        report = run.finish(report, probe={
-            "lateness_p99_ms": max(q["lateness_p99_ms"] for q in probes),
-            "lateness_max_ms": max(q["lateness_max_ms"] for q in probes),
-            "of": "the runs' worst"} if probes else None)
+        report = run.finish(report, probe=reportlib.worst_probe(
+            [r.get("probe") for r in report["runs"].values()]))
         reportlib.write(report, args.out)
     print(reportlib.dumps(report))
 

@@ -397,11 +397,8 @@ def main() -> None:
         "lateness_met": bool(delta <= ACCEPT_LATENESS_DELTA_MS),
         "frame_overruns_on": on["frame"]["overruns"], "overruns_met": on["frame"]["overruns"] == 0}
     report["machine"]["loadavg_after"] = os.getloadavg()
-    probes = [r["probe"] for r in report["runs"].values() if r.get("probe")]
-    report = run.finish(report, probe={
-        "lateness_p99_ms": max(q["lateness_p99_ms"] for q in probes),
-        "lateness_max_ms": max(q["lateness_max_ms"] for q in probes),
-        "of": "the runs' worst"} if probes else None)
+    report = run.finish(report, probe=reportlib.worst_probe(
+        [r.get("probe") for r in report["runs"].values()]))
     reportlib.write(report, args.report)
     if not args.json:
         print_tables(report)

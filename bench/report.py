@@ -103,6 +103,13 @@ def _rel(repo_path: str) -> str:
     return repo_path[len("docs/"):] if repo_path.startswith("docs/") else "../" + repo_path
 
 
+def begin(reps: list[dict], bench: str, command: str, head: list[str]) -> tuple[list[str], dict | None]:
+    """A section's heading and introduction, and the bench's newest report; without one, a
+    marked slot saying which command makes it."""
+    rep = newest(reps, bench)
+    return head + ([] if rep is not None else missing(bench, command)), rep
+
+
 def missing(bench: str, command: str) -> list[str]:
     return [f"!!! warning \"No report of {bench} yet\"", f"    Run `{command}` and then "
             f"`{REGENERATE}`.", ""]
@@ -111,11 +118,11 @@ def missing(bench: str, command: str) -> list[str]:
 # ---------------------------------------------------------------- the sections
 
 def sec_index(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_index")
-    out = ["## Index", "", "AMSIP evaluations per second, batched, one thread, against the "
-           "per-configuration pinv/SVD loop (`amsipd/offline/reference.py`) in the same run.", ""]
+    out, rep = begin(reps, "bench_index", "python bench/bench_index.py --report docs/bench/bench_index.json",
+                     ["## Index", "", "AMSIP evaluations per second, batched, one thread, against the "
+                      "per-configuration pinv/SVD loop (`amsipd/offline/reference.py`) in the same run.", ""])
     if rep is None:
-        return out + missing("bench_index", "python bench/bench_index.py --report docs/bench/bench_index.json"), []
+        return out, []
     rows, status = [], []
     for arm, target in (("planar4", 1e6), ("pa10", 2e5)):
         d = rep["detail"][arm]
@@ -172,20 +179,21 @@ def _loop_rows(runs: dict) -> list[list[str]]:
 
 
 def sec_loop(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_loop")
-    out = ["## Loop timing", "", "`bench/bench_loop.py`: the daemon in-process on "
-           "`config/planar4_sim.yaml` with the control loop at the bench's rate (500 Hz by "
-           "default; the shipped file runs 100 Hz), the GA and planner running, beside the "
-           "machine probe. Lateness in ms; stalls are wake-ups 2 ms or more late, in brackets "
-           "those that overlap a probe stall (the machine's); own max is the largest that "
-           "overlaps none.", ""]
-    out += ["!!! note \"Slot: a run on the current code\"",
-            "    The table below is the newest report kept. The lead's run on the current code "
-            "(the control loop in its process, `control.lookahead_s`) goes to "
-            "`docs/bench/bench_loop.json`: `python bench/bench_loop.py --minutes 10 --out "
-            f"docs/bench/bench_loop.json --plot docs/bench/loop_stalls_10min.png`, then `{REGENERATE}`.", ""]
+    command = ("python bench/bench_loop.py --minutes 10 --out docs/bench/bench_loop.json "
+               "--plot docs/bench/loop_stalls_10min.png")
+    out, rep = begin(reps, "bench_loop", command, [
+        "## Loop timing", "", "`bench/bench_loop.py`: the daemon in-process on "
+        "`config/planar4_sim.yaml` with the control loop at the bench's rate (500 Hz by "
+        "default; the shipped file runs 100 Hz), the GA and planner running, beside the "
+        "machine probe. Lateness in ms; stalls are wake-ups 2 ms or more late, in brackets "
+        "those that overlap a probe stall (the machine's); own max is the largest that "
+        "overlaps none.", "",
+        "!!! note \"Slot: a run on the current code\"",
+        "    The table below is the newest report kept. The lead's run on the current code (the "
+        "control loop in its process, `control.lookahead_s`) goes to "
+        f"`docs/bench/bench_loop.json`: `{command}`, then `{REGENERATE}`.", ""])
     if rep is None:
-        return out + missing("bench_loop", "python bench/bench_loop.py --minutes 10 --out docs/bench/bench_loop.json"), []
+        return out, []
     runs = rep["runs"]
     out += [f"{rep.get('minutes', '?'):g} minutes per mode, the control loop at "
             f"{f(rep.get('control_hz'), 0)} Hz" + (f", overrides {', '.join(rep['overrides'])}"
@@ -208,12 +216,12 @@ def sec_loop(reps) -> tuple[list[str], list]:
 
 
 def sec_probe(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "probe")
-    out = ["## The machine alone", "", "`bench/probe.py` with nothing else running: a process "
-           "that only sleeps to 1 ms deadlines at SCHED_FIFO. Its stalls are the virtual "
-           "machine's.", ""]
+    out, rep = begin(reps, "probe", "python bench/probe.py --seconds 600 --priority 51 --report docs/bench/probe.json",
+                     ["## The machine alone", "", "`bench/probe.py` with nothing else running: a process "
+                      "that only sleeps to 1 ms deadlines at SCHED_FIFO. Its stalls are the virtual "
+                      "machine's.", ""])
     if rep is None:
-        return out + missing("probe", "python bench/probe.py --seconds 600 --priority 51 --report docs/bench/probe.json"), []
+        return out, []
     ev = [e[1] for e in rep.get("events", [])]
     rows = [[f(rep["cycles"], 0), f(rep["lateness_p50_ms"]), f(rep["lateness_p99_ms"]),
              f(rep["lateness_max_ms"], 1), sum(e >= 2 for e in ev), sum(e >= 5 for e in ev),
@@ -264,13 +272,13 @@ def sec_faults(reps) -> tuple[list[str], list]:
 
 
 def sec_camera(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_camera")
-    out = ["## Camera", "", "`bench/bench_camera.py`: the camera configurations in real time, "
-           "the arm judged against the scene file's truth, beside the machine probe. Acceptance: "
-           "S > 0, the hand within 3 mm (max) and 1 mm (rms) of the true path, the imaginary "
-           "arm clear of a sudden obstacle and the actual arm changing shape within 1 s.", ""]
+    out, rep = begin(reps, "bench_camera", "python bench/bench_camera.py --report docs/bench/bench_camera.json",
+                     ["## Camera", "", "`bench/bench_camera.py`: the camera configurations in real time, "
+                      "the arm judged against the scene file's truth, beside the machine probe. Acceptance: "
+                      "S > 0, the hand within 3 mm (max) and 1 mm (rms) of the true path, the imaginary "
+                      "arm clear of a sudden obstacle and the actual arm changing shape within 1 s.", ""])
     if rep is None:
-        return out + missing("bench_camera", "python bench/bench_camera.py --report docs/bench/bench_camera.json"), []
+        return out, []
     rows, ok_all = [], True
     for r in rep["runs"]:
         ob = r.get("obstacles") or []
@@ -298,12 +306,12 @@ def sec_camera(reps) -> tuple[list[str], list]:
 
 
 def sec_vision(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_vision")
-    out = ["## Vision", "", "`bench/bench_vision.py`: the extraction and the object map per "
-           "640 x 480 frame, one thread, and the sub-pixel accuracy on rendered images with a "
-           "known true boundary.", ""]
+    out, rep = begin(reps, "bench_vision", "python bench/bench_vision.py --plot docs/bench/vision.png --report docs/bench/bench_vision.json",
+                     ["## Vision", "", "`bench/bench_vision.py`: the extraction and the object map per "
+                      "640 x 480 frame, one thread, and the sub-pixel accuracy on rendered images with a "
+                      "known true boundary.", ""])
     if rep is None:
-        return out + missing("bench_vision", "python bench/bench_vision.py --plot docs/bench/vision.png --report docs/bench/bench_vision.json"), []
+        return out, []
     e, m = rep["extract_ms"], rep["map_update_ms"]
     out += table(["per frame", "median", "p99", "max", "target", "met"], [
         ["extraction", f(e["median"], 2, "ms"), f(e["p99"], 2, "ms"), f(e.get("max"), 2, "ms"),
@@ -331,13 +339,13 @@ def sec_vision(reps) -> tuple[list[str], list]:
 
 
 def sec_can(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_can")
-    out = ["## CAN bus", "", "`bench/bench_can.py`: the `pa10_can` driver against the servo "
-           "simulator per bus and rate, beside the machine probe. Round trip: from the cycle's "
-           "first command frame to the last status in the driver. Targets: round trip p99 <= 1 ms "
-           "on the in-process virtual bus, <= 5 ms on the remote hub; no frame lost.", ""]
+    out, rep = begin(reps, "bench_can", "python bench/bench_can.py --out docs/bench/bench_can.json",
+                     ["## CAN bus", "", "`bench/bench_can.py`: the `pa10_can` driver against the servo "
+                      "simulator per bus and rate, beside the machine probe. Round trip: from the cycle's "
+                      "first command frame to the last status in the driver. Targets: round trip p99 <= 1 ms "
+                      "on the in-process virtual bus, <= 5 ms on the remote hub; no frame lost.", ""])
     if rep is None:
-        return out + missing("bench_can", "python bench/bench_can.py --out docs/bench/bench_can.json"), []
+        return out, []
     rows = []
     for r in rep["runs"]:
         if r.get("skipped"):
@@ -394,14 +402,14 @@ def sec_can_floor(reps) -> tuple[list[str], list]:
 
 
 def sec_viz_cost(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_viz_daemon")
-    out = ["## Viewing cost", "", "`bench/bench_viz_daemon.py`: the shipped planar4 simulation at "
-           "a 500 Hz control rate, the optimizer in its process; \"on\" is Foxglove with a client "
-           "reading every channel, the run's MCAP, ROS 2 and a Zenoh subscriber, the clients in a "
-           "process of their own on the same cores. Target: with everything on, the control "
-           "loop's lateness p99 within 0.1 ms of everything off, and no frame overrun.", ""]
+    out, rep = begin(reps, "bench_viz_daemon", "python bench/bench_viz_daemon.py --seconds 80 --interleave 1 --report docs/bench/bench_viz_daemon.json",
+                     ["## Viewing cost", "", "`bench/bench_viz_daemon.py`: the shipped planar4 simulation at "
+                      "a 500 Hz control rate, the optimizer in its process; \"on\" is Foxglove with a client "
+                      "reading every channel, the run's MCAP, ROS 2 and a Zenoh subscriber, the clients in a "
+                      "process of their own on the same cores. Target: with everything on, the control "
+                      "loop's lateness p99 within 0.1 ms of everything off, and no frame overrun.", ""])
     if rep is None:
-        return out + missing("bench_viz_daemon", "python bench/bench_viz_daemon.py --seconds 80 --interleave 1 --report docs/bench/bench_viz_daemon.json"), []
+        return out, []
     rows = []
     for mode, r in rep["runs"].items():
         c, fr = r["control"], r["frame"]
@@ -430,11 +438,11 @@ def sec_viz_cost(reps) -> tuple[list[str], list]:
 
 
 def sec_viz_stages(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_viz")
-    out = ["## Viewing stages", "", "`bench/bench_viz.py`: the viewing's stages standalone per "
-           "scene, in ms per frame.", ""]
+    out, rep = begin(reps, "bench_viz", "python bench/bench_viz.py --report docs/bench/bench_viz.json",
+                     ["## Viewing stages", "", "`bench/bench_viz.py`: the viewing's stages standalone per "
+                      "scene, in ms per frame.", ""])
     if rep is None:
-        return out + missing("bench_viz", "python bench/bench_viz.py --report docs/bench/bench_viz.json"), []
+        return out, []
     rows = []
     for scene, s in rep["scenes"].items():
         for stage, v in s.items():
@@ -445,12 +453,12 @@ def sec_viz_stages(reps) -> tuple[list[str], list]:
 
 
 def sec_memory(reps) -> tuple[list[str], list]:
-    rep = newest(reps, "bench_memory")
-    out = ["## Memory", "", "`bench/bench_memory.py`: resident memory of every process of a long "
-           "`amsipd run --out DIR` with a Foxglove client reading every channel. Target: under "
-           "2 MB of growth after the first minute, flat over the second half.", ""]
+    out, rep = begin(reps, "bench_memory", "python bench/bench_memory.py --seconds 1800 --out docs/bench/bench_memory.json",
+                     ["## Memory", "", "`bench/bench_memory.py`: resident memory of every process of a long "
+                      "`amsipd run --out DIR` with a Foxglove client reading every channel. Target: under "
+                      "2 MB of growth after the first minute, flat over the second half.", ""])
     if rep is None:
-        return out + missing("bench_memory", "python bench/bench_memory.py --seconds 1800 --out docs/bench/bench_memory.json"), []
+        return out, []
     rows, ok_all = [], True
     for name, p in rep["processes"].items():
         ok_all &= bool(p["growth_ok"])

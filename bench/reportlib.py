@@ -81,6 +81,18 @@ def probe_summary(probe: dict | None) -> dict | None:
             "scheduler": probe.get("scheduler")}
 
 
+def worst_probe(probes: list[dict]) -> dict | None:
+    """For a bench of several runs, each beside its own probe: the worst p99 and max of them
+    (a run's probe as ``bench/probe.py`` gives it, or summarised as ``p99_ms`` / ``max_ms``)."""
+    probes = [p for p in probes if p]
+    if not probes:
+        return None
+    pick = {k: [p.get(k, p.get(k.replace("lateness_", ""))) for p in probes]
+            for k in ("lateness_p99_ms", "lateness_max_ms")}
+    return {k: max((v for v in vs if v is not None), default=None) for k, vs in pick.items()} | {
+        "of": "the runs' worst"}
+
+
 def command(argv: list[str] | None = None) -> str:
     """The command line that made the report, as a reader would type it from the repository."""
     argv = list(sys.argv if argv is None else argv)

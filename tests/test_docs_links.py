@@ -184,13 +184,18 @@ def test_no_code_cites_a_readme_section():
                           + "\n".join(problems))
 
 
+SHARED = re.compile(r"\.\./shared|\bshared/|\bSPEC\b")
+
+
 def test_no_page_or_code_points_at_shared():
-    """The project's own reading of the paper is docs/spec.md: nothing points outside the
-    repository at ../shared."""
-    problems = [f"{p.relative_to(ROOT)}" for p in PAGES if "../shared" in p.read_text()]
-    problems += [f"{p.relative_to(ROOT)}:{n}" for p, n, line in cited()
-                 if "../shared" in line and p.name != "test_docs_links.py"]
-    assert not problems, "\n".join(problems)
+    """The project's own reading of the paper is docs/spec.md (its sections numbered as the
+    citations were): nothing points outside the repository at ../shared or its SPEC.md."""
+    problems = [f"{p.relative_to(ROOT)}:{n}: {line.strip()}" for p in PAGES
+                for n, line in enumerate(p.read_text().splitlines(), 1) if SHARED.search(line)]
+    problems += [f"{p.relative_to(ROOT)}:{n}: {line.strip()}" for p, n, line in cited()
+                 if SHARED.search(line) and p.name not in OWN]
+    assert not problems, ("cite docs/spec.md instead (docs/spec.md, section N):\n"
+                          + "\n".join(problems))
 
 
 # ---------------------------------------------------------------- the site

@@ -89,7 +89,7 @@ class Robot(Strict):
     """A serial arm of revolute joints: a planar chain (link lengths) or a DH chain.
 
     Frame k is the end of link k (planar) or the origin of DH frame k; frame 0 is the base and
-    frame n the hand. ``amsi_points`` are frame indices (SPEC section 1).
+    frame n the hand. ``amsi_points`` are frame indices (docs/spec.md, section 1).
     """
 
     name: str = Field(description="the robot's name")

@@ -116,3 +116,48 @@ def test_a_report_without_the_common_header_is_refused(tmp_path):
     (tmp_path / "old.json").write_text('{"runs": []}')
     with pytest.raises(ValueError, match="old.json: no report header"):
         report.load_reports(tmp_path)
+
+
+def _load_bench(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "bench" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_report_gets_the_common_header(tmp_path):
+    reportlib = _load_bench("reportlib")
+    run = reportlib.start(argv=[str(ROOT / "bench" / "bench_x.py"), "--seconds", "2 5"])
+    probe = {"cycles": 10, "lateness_p50_ms": 0.1, "lateness_p99_ms": 0.2,
+             "lateness_max_ms": 9.0, "events": [[1.0, 2.5], [2.0, 1.5]], "scheduler": "normal"}
+    report = run.finish({"value": 1, "header": "dropped"}, probe=probe)
+    h = report["header"]
+    assert list(report) == ["header", "value"]
+    assert h["bench"] == "bench_x" and h["command"] == "python bench/bench_x.py --seconds '2 5'"
+    assert h["commit"] and h["date"].endswith("Z") and h["machine"]["cpus"]
+    assert len(h["load_average"]["before"]) == 3 and len(h["load_average"]["after"]) == 3
+    assert h["probe"]["stalls_ge_2ms"] == 1 and h["probe"]["lateness_max_ms"] == 9.0
+    reportlib.write(report, tmp_path / "sub" / "r.json")
+    assert (tmp_path / "sub" / "r.json").read_text().startswith('{\n "header"')
+
+
+def test_the_worst_probe_of_several_runs():
+    reportlib = _load_bench("reportlib")
+    assert reportlib.worst_probe([{"p99_ms": 0.2, "max_ms": 7.0},
+                                  {"lateness_p99_ms": 0.3, "lateness_max_ms": 5.0}, None]) == {
+        "lateness_p99_ms": 0.3, "lateness_max_ms": 7.0, "of": "the runs' worst"}
+    assert reportlib.worst_probe([None, {}]) is None
+
+
+def test_every_bench_writes_its_report_through_reportlib():
+    """Each bench script (not the helpers the fault bench takes its kinds from) calls the
+    common header and can write its report to a file."""
+    benches = sorted(p for p in (ROOT / "bench").glob("*.py")
+                     if p.stem.startswith("bench_") or p.stem == "probe")
+    assert len(benches) >= 10
+    for path in benches:
+        text = path.read_text()
+        assert "reportlib.start(" in text and ".finish(" in text and "reportlib.write(" in text, (
+            f"{path.relative_to(ROOT)}: its report does not go through bench/reportlib.py")

@@ -214,3 +214,42 @@ def test_the_site_builds_strict(tmp_path):
     assert out.returncode == 0, out.stderr[-4000:]
     assert (tmp_path / "site" / "docs" / "configuration.html").exists()
     assert (tmp_path / "site" / "drivers" / "pa10_can" / "index.html").exists()
+
+
+# ---------------------------------------------------------------- the command lines shown
+
+AMSIPD_LINE = re.compile(r"^(?:\$ )?(?:[\w./-]*/)?amsipd ([a-z].*)$")
+
+
+def shown_command_lines() -> list[tuple[Path, str]]:
+    """Every ``amsipd ...`` line in a fenced block of the README, the docs and the READMEs
+    beside the code (continuation lines joined, comments dropped)."""
+    out = []
+    for page in PAGES:
+        for block in FENCE.finditer(page.read_text()):
+            text = re.sub(r"\\\n\s*", " ", block.group(0))
+            for line in text.splitlines():
+                line = re.sub(r"\s+#\s.*$", "", line.strip())
+                m = AMSIPD_LINE.match(line)
+                if m and "$(" not in line:
+                    out.append((page, m.group(1)))
+    return out
+
+
+def test_every_amsipd_command_line_shown_parses(tmp_path, monkeypatch):
+    """The command lines the docs show are ones the CLI takes: the command, its options and
+    their values (parsed, not run; --out directories land in a scratch directory)."""
+    import shlex
+
+    from amsipd.cli import build_parser
+
+    monkeypatch.chdir(tmp_path)
+    shown = shown_command_lines()
+    assert len(shown) >= 10
+    problems = []
+    for page, line in shown:
+        try:
+            build_parser().parse_args(shlex.split(line))
+        except SystemExit as e:
+            problems.append(f"{page.relative_to(ROOT)}: amsipd {line} (exit {e.code})")
+    assert not problems, "\n".join(problems)

@@ -132,7 +132,7 @@ def test_every_amsipd_command_the_readme_names_exists():
 DOC = r"\b((?:docs/[\w/-]+|drivers/\w+/[\w-]+)\.md)"
 CITE_PAGE = re.compile(DOC + r"(#[\w-]+)?")
 CITE_QUOTED = re.compile(DOC + r",?\s*\(?\"([^\"]+)\"")
-CITE_NUMBERED = re.compile(DOC + r",\s*section\s+(\d+)")
+CITE_NUMBERED = re.compile(DOC + r",?\s*sections?\s+(\d+)")
 # a README named as a document (a driver's own, a file name) is fine; a README section is not
 README_OK = re.compile(r"README\.md|its README|driver's README|README's status|README lists|"
                        r"README's test command")
@@ -166,7 +166,8 @@ def test_every_docs_page_and_section_the_code_cites_exists():
                 problems.append(f"{where}: {m.group(1)} has no heading {m.group(2)}")
         for m in CITE_QUOTED.finditer(line):
             page = ROOT / m.group(1)
-            if page.exists() and slug(m.group(2)) not in anchors(page):
+            # a citation names a heading, or the start of one ("Start it by hand")
+            if page.exists() and not any(a.startswith(slug(m.group(2))) for a in anchors(page)):
                 problems.append(f"{where}: {m.group(1)} has no section \"{m.group(2)}\"")
         for m in CITE_NUMBERED.finditer(line):
             page = ROOT / m.group(1)

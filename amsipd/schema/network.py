@@ -1,4 +1,4 @@
-"""The network rules of docs/spec.md, section 6, written once: every Zenoh session amsipd opens (the
+"""The network rules of docs/spec.md section 6, written once: every Zenoh session amsipd opens (the
 daemon's, the subscribers', the tests') listens and connects on explicit loopback TCP endpoints
 only (``tcp/127.0.0.1:PORT``, ``tcp/localhost:PORT``, ``tcp/[::1]:PORT``), with multicast
 scouting and gossip off; an empty ``listen`` really means "listen nowhere" (Zenoh's own default

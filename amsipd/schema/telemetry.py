@@ -18,9 +18,8 @@ Every sample is a UTF-8 JSON object (encoding ``application/json``) with the top
 (a per-topic counter from 0, so a gap shows a lost sample). A subscriber keeps to one daemon:
 the zid of its liveliness token, or of its first valid sample (:func:`payload_problem`); a query
 keeps to the reply whose ``replier_id`` is that zid. Nothing here authenticates a peer: on the
-loopback any local process can publish under ``amsip/**`` (docs/daemon.md, "Telemetry trust").
-``t`` is the controller's clock in seconds; the fields listed are the schema's, extra fields are
-allowed and subscribers ignore what they do not know.
+loopback any local process can publish under ``amsip/**`` (README, "Telemetry trust"). ``t`` is the controller's clock in seconds; the fields listed are the schema's,
+extra fields are allowed and subscribers ignore what they do not know.
 """
 
 from __future__ import annotations

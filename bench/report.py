@@ -375,7 +375,7 @@ def sec_can(reps) -> tuple[list[str], list]:
             status.append((f"CAN round trip, {bus} bus", f"p99 <= {f(target, 0)} ms",
                            (f"{f(min(p99s))}-{f(max(p99s))} ms" if len(p99s) > 1
                             else f"{f(p99s[0])} ms") + f" ({len(p99s)} run{'s' if len(p99s) > 1 else ''})",
-                           max(p99s) <= target, "drivers/pa10_can/README.md#measured"))
+                           max(p99s) <= target, "docs/benchmarks.md#can-bus"))
     return out + made_by(rep), status
 
 

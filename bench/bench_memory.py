@@ -194,7 +194,7 @@ def main() -> None:
                     "header of bench/reportlib.py) here")
     args = ap.parse_args()
     run_ = reportlib.start()
-    report = {"root": str(Path(args.root).resolve())}
+    report = {"root": str(Path(args.root).resolve()), "root_commit": reportlib.commit_of(args.root)}
     report["args"] = vars(args) | {"out": str(args.out) if args.out else None}
     result = run(args)
     report.update(result)

@@ -30,13 +30,19 @@ ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = "amsipd.bench/1"
 
 
-def _git(*args: str) -> str | None:
+def _git(*args: str, root: Path = ROOT) -> str | None:
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True,
+        out = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
                              timeout=10)
     except (OSError, subprocess.TimeoutExpired):
         return None
     return out.stdout.strip() if out.returncode == 0 else None
+
+
+def commit_of(root: Path) -> str | None:
+    """The commit checked out at ``root`` (for a bench that runs the daemon of another
+    checkout)."""
+    return _git("rev-parse", "--short=12", "HEAD", root=Path(root))
 
 
 def _cpu_model() -> str | None:

@@ -15,7 +15,8 @@ from amsipd.runtime.exits import Exit
 from amsipd.schema import reference
 from amsipd.schema.daemon import LoopSection
 
-ROOT = Path(__file__).resolve().parents[1]
+# the repository: the folder above this file that holds pyproject.toml (tests/ may be grouped)
+ROOT = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").exists())
 DOCS = ROOT / "docs"
 
 

@@ -118,15 +118,18 @@ class Run:
         self.bench = bench or Path(self.argv[0]).stem
         self.t0 = time.time()
         self.load_before = list(os.getloadavg())
+        # the tree as the bench found it (what it writes itself, a figure or its report, is no
+        # change of the code that made the figures)
+        status = _git("status", "--porcelain", "--untracked-files=no")
+        self.dirty = bool(status) if status is not None else None
 
     def header(self, probe: dict | None = None) -> dict:
-        status = _git("status", "--porcelain", "--untracked-files=no")
         return {
             "schema": SCHEMA,
             "bench": self.bench,
             "command": command(self.argv),
             "commit": _git("rev-parse", "--short=12", "HEAD"),
-            "dirty": bool(status) if status is not None else None,
+            "dirty": self.dirty,
             "date": datetime.fromtimestamp(self.t0, timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "seconds": round(time.time() - self.t0, 1),
             "machine": machine(),

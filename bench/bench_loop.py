@@ -301,7 +301,11 @@ def main() -> None:
     ap.add_argument("--report", type=Path, metavar="FILE",
                     help="do not measure: score, print and plot a saved report (the JSON line "
                          "of an earlier run's output)")
+    ap.add_argument("--out", type=Path, metavar="FILE.json",
+                    help="also write the JSON report, with the common header, here")
     args = ap.parse_args()
+    import reportlib  # bench/, beside this file (imported here: tests import this module)
+    run = reportlib.start()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
     if args.report:
         lines = [ln for ln in args.report.read_text().splitlines() if ln.startswith("{")]
@@ -324,7 +328,11 @@ def main() -> None:
     if args.plot:
         plot(report, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
-    print(json.dumps(report))
+    if not args.report:
+        report = run.finish(report, probe=reportlib.worst_probe(
+            [r.get("probe") for r in report["runs"].values()]))
+        reportlib.write(report, args.out)
+    print(reportlib.dumps(report))
 
 
 if __name__ == "__main__":

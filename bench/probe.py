@@ -7,6 +7,7 @@ machine's (the hypervisor taking the virtual CPU away, the kernel), not the daem
 stall that coincides with a probe stall was not caused by the daemon's own code.
 
     python bench/probe.py --seconds S [--period-ms 1] [--priority 60] [--threshold-ms 1] [--cpu N]
+                          [--report FILE.json]
 
 A probe sees the stalls of the virtual CPU it runs on: the hypervisor can take one vCPU away
 while a thread runs on it and leave the other running, and then a probe on the other sees
@@ -61,7 +62,11 @@ def main() -> None:
     ap.add_argument("--priority", type=int, default=60, help="SCHED_FIFO priority (0: normal)")
     ap.add_argument("--threshold-ms", type=float, default=1.0)
     ap.add_argument("--cpu", type=int, default=None, help="pin the probe to this CPU")
+    ap.add_argument("--report", metavar="FILE.json", default=None,
+                    help="also write the output, with the common header of bench/reportlib.py, "
+                         "to this file (the probe alone: the machine's own stalls)")
     args = ap.parse_args()
+    t0, load0 = time.time(), os.getloadavg()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     sched = "normal"
@@ -79,6 +84,11 @@ def main() -> None:
     out = probe(args.seconds, args.period_ms / 1e3, args.threshold_ms / 1e3)
     out["scheduler"] = sched
     out["cpu"] = args.cpu
+    if args.report:  # imported here: the probe's own start stays light
+        import reportlib
+        run = reportlib.start()
+        run.t0, run.load_before = t0, list(load0)
+        reportlib.write(run.finish(out, probe=out), args.report)
     print(json.dumps(out))
 
 

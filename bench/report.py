@@ -188,10 +188,11 @@ def sec_loop(reps) -> tuple[list[str], list]:
         "machine probe. Lateness in ms; stalls are wake-ups 2 ms or more late, in brackets "
         "those that overlap a probe stall (the machine's); own max is the largest that "
         "overlaps none.", "",
-        "!!! note \"Slot: a run on the current code\"",
-        "    The table below is the newest report kept. The lead's run on the current code (the "
-        "control loop in its process, `control.lookahead_s`) goes to "
-        f"`docs/bench/bench_loop.json`: `{command}`, then `{REGENERATE}`.", ""])
+        "The probes: one pinned to each CPU, at the control loop's period (a probe sees only "
+        "its own vCPU's stalls). The newest report is below; the day's other runs (the thread "
+        "mode beside the process, the camera config, quieter minutes) are in "
+        "`docs/bench/notes/` and [notes.md](notes.md). To make a new one: "
+        f"`{command}`, then `{REGENERATE}`.", ""])
     if rep is None:
         return out, []
     runs = rep["runs"]

@@ -52,3 +52,22 @@ def decode_attachment(data: bytes) -> tuple[int, int, bytes]:
     if n != GID_SIZE:
         raise ValueError(f"the attachment's GID length is {n}, not {GID_SIZE}")
     return seq, ts, gid
+
+
+class AttachmentWriter:
+    """One publisher's attachment, built once: :meth:`next` writes the next sequence number and
+    the timestamp into :attr:`buf` in place (a publisher in a control loop allocates nothing)."""
+
+    __slots__ = ("buf", "seq")
+
+    def __init__(self, gid: bytes):
+        self.buf = bytearray(encode_attachment(0, 0, gid))
+        self.seq = 0
+
+    def next(self, source_timestamp_ns: int) -> bytearray:
+        self.seq += 1
+        _SEQ_TS.pack_into(self.buf, 0, self.seq, source_timestamp_ns)
+        return self.buf
+
+
+_SEQ_TS = struct.Struct("<qq")

@@ -29,6 +29,9 @@ QUATERNION = "geometry_msgs/msg/Quaternion"
 POSE = "geometry_msgs/msg/Pose"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
+MULTI_ARRAY_DIMENSION = "std_msgs/msg/MultiArrayDimension"
+MULTI_ARRAY_LAYOUT = "std_msgs/msg/MultiArrayLayout"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"  # a JointGroupVelocityController's command
 
 # type name -> fields (name, type_id, nested type name or "")
 TYPE_FIELDS: dict[str, tuple[tuple[str, int, str], ...]] = {
@@ -45,6 +48,12 @@ TYPE_FIELDS: dict[str, tuple[tuple[str, int, str], ...]] = {
                   ("position", FIELD_DOUBLE + UNBOUNDED_SEQUENCE, ""),
                   ("velocity", FIELD_DOUBLE + UNBOUNDED_SEQUENCE, ""),
                   ("effort", FIELD_DOUBLE + UNBOUNDED_SEQUENCE, "")),
+    MULTI_ARRAY_DIMENSION: (("label", FIELD_STRING, ""), ("size", FIELD_UINT32, ""),
+                            ("stride", FIELD_UINT32, "")),
+    MULTI_ARRAY_LAYOUT: (("dim", FIELD_NESTED + UNBOUNDED_SEQUENCE, MULTI_ARRAY_DIMENSION),
+                         ("data_offset", FIELD_UINT32, "")),
+    FLOAT64_MULTI_ARRAY: (("layout", FIELD_NESTED, MULTI_ARRAY_LAYOUT),
+                          ("data", FIELD_DOUBLE + UNBOUNDED_SEQUENCE, "")),
 }
 
 

@@ -3,10 +3,15 @@ publisher on ``/amsip/<robot>/joint_states`` and a ``geometry_msgs/msg/PoseStamp
 ``/amsip/<robot>/hand_pose`` (:mod:`.topics`), in the wire form of :mod:`ros2_zenoh` (key
 expressions, liveliness tokens, CDR and the attachment rmw_zenoh subscribers require).
 
-The session is the caller's (the daemon shares its telemetry session, which follows
-:mod:`amsipd.schema.network`); :meth:`Ros2Publisher.close` undeclares what this object declared
-and leaves the session open. Call :meth:`publish` from the frame loop, never from the control
-thread.
+Where it stands in the rmw_zenoh network (rmw_zenoh's docs/design.md, "Brief overview"): rmw_zenoh's
+nodes are peers that learn of each other through the router's gossip and then connect to each
+other directly; a peer with gossip off (as every amsipd session is, :mod:`amsipd.schema.network`)
+is never reached, though the router holds its tokens. With a ``router`` (rmw_zenohd) the
+publisher therefore opens a session of its own, a *client* of the router, which routes its
+samples and tokens to the ROS 2 nodes; the session connects to that one loopback endpoint only,
+listens nowhere, and is closed by :meth:`Ros2Publisher.close`. Without a router it declares on
+the caller's session (the daemon's telemetry session) and leaves it open. Call :meth:`publish`
+from the frame loop, never from the control thread.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import ros2_zenoh as R
 from ros2_zenoh import entity_gid
 
 from ..errors import AmsipError, ConfigError
+from ..schema.network import ALLOWED_ENDPOINTS, endpoint_problem, session_config
 from .topics import hand_pose_topic, joint_states_topic
 
 log = logging.getLogger("amsipd.ros2")
@@ -41,10 +47,28 @@ class Ros2Topic:
     gid: bytes
 
 
+def open_client_session(router: str):
+    """A Zenoh session in client mode of rmw_zenohd at ``router`` (a loopback endpoint; checked
+    here again: ConfigError naming ``telemetry.ros2.router``), multicast scouting and gossip off,
+    listening nowhere. Raises AmsipError when the router cannot be reached."""
+    import zenoh
+
+    why = endpoint_problem(router, listen=False)
+    if why is not None:
+        raise ConfigError([f"<telemetry.ros2>: router: {why} (allowed: {ALLOWED_ENDPOINTS})"])
+    try:
+        return zenoh.open(session_config("client", [], [router]))
+    except Exception as e:
+        raise AmsipError(f"ros2: cannot connect to rmw_zenohd at {router} (telemetry.ros2.router):"
+                         f" {e}; start the router first (docs/viewing.md, ROS 2)") from None
+
+
 class Ros2Publisher:
     """A ROS 2 node with the two publishers, on ``session`` (a :class:`zenoh.Session`).
 
-    :param session: an open Zenoh session (shared; not closed here).
+    :param session: an open Zenoh session (shared; not closed here), used when ``router`` is None.
+    :param router: rmw_zenohd's endpoint (``tcp/127.0.0.1:PORT``): the publisher's own client
+        session connects there (None: declare on ``session``).
     :param robot_id: the daemon's robot id (``-`` becomes ``_`` in the ROS names).
     :param joint_names: the arm's joint names, in order.
     :param domain_id: ``ROS_DOMAIN_ID`` (0..232).
@@ -59,7 +83,7 @@ class Ros2Publisher:
 
     def __init__(self, session: Any, robot_id: str, joint_names: Sequence[str], *,
                  domain_id: int = 0, node_name: str = "amsipd", frame_id: str = "world",
-                 qos: R.Qos = R.Qos(), node_id: int = 0):
+                 qos: R.Qos = R.Qos(), node_id: int = 0, router: str | None = None):
         import zenoh
 
         if not isinstance(domain_id, int) or not 0 <= domain_id <= 232:
@@ -68,6 +92,11 @@ class Ros2Publisher:
         if not isinstance(node_name, str) or not R.is_ros_token(node_name):
             raise ConfigError([f"<telemetry.ros2>: node_name: {node_name!r} is not a ROS node "
                                f"name (allowed: letters, digits and _, not starting with a digit)"])
+        self.own_session = None
+        if router is not None:
+            session = self.own_session = open_client_session(router)
+        elif session is None:
+            raise AmsipError("ros2: no Zenoh session and no telemetry.ros2.router to connect to")
         self.session = session
         self.joint_names = [str(j) for j in joint_names]
         self.frame_id = frame_id
@@ -141,6 +170,12 @@ class Ros2Publisher:
         for obj in reversed(decl):
             try:
                 obj.undeclare()
+            except Exception:
+                pass
+        own, self.own_session = self.own_session, None
+        if own is not None:
+            try:
+                own.close()
             except Exception:
                 pass
 

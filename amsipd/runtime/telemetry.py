@@ -229,10 +229,9 @@ class NullTelemetry(_Base):
 def open_telemetry(cfg: DaemonConfig, effective_config: dict) -> Telemetry:
     """The daemon's telemetry session from its ``telemetry`` section."""
     t = cfg.telemetry
-    connect = list(t.connect)
-    if t.ros2.enabled and t.ros2.router is not None and t.ros2.router not in connect:
-        connect.append(t.ros2.router)  # rmw_zenohd: ROS 2 tools see the topics through it
-    return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(connect),
+    # not to telemetry.ros2.router: a peer with gossip off is never reached by rmw_zenoh's
+    # nodes; the ROS 2 stage opens a client session of the router itself (amsipd.ros2.publisher)
+    return Telemetry(TelemetrySettings(mode=t.mode, listen=tuple(t.listen), connect=tuple(t.connect),
                                        every_n_frames=t.every_n_frames), cfg.robot_id, effective_config)
 
 

@@ -98,13 +98,15 @@ class ViewingStage:
                 logging.getLogger("amsipd").addHandler(self.log_queue)
                 self._handler_on = True
             if t.ros2.enabled:
-                if session is None:
+                if session is None and t.ros2.router is None:
                     raise AmsipError("telemetry.ros2 needs the daemon's Zenoh session "
-                                     "(telemetry.enabled: true)")
+                                     "(telemetry.enabled: true) or a telemetry.ros2.router")
                 from ..ros2.publisher import Ros2Publisher
 
+                # with a router, a client session of its own: rmw_zenoh's peers reach it
                 self.ros2 = Ros2Publisher(session, cfg.robot_id, self.joint_names,
-                                          domain_id=t.ros2.domain_id, node_name=t.ros2.node_name)
+                                          domain_id=t.ros2.domain_id, node_name=t.ros2.node_name,
+                                          router=t.ros2.router)
         except Exception:
             self.close()
             raise

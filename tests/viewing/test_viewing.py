@@ -369,29 +369,41 @@ def test_shipped_configs_keep_the_viewing_off():
         assert t.foxglove.listen == "127.0.0.1:8765"
 
 
-def test_with_ros2_on_the_session_connects_to_the_router():
-    """telemetry.ros2.router: the daemon's session connects to rmw_zenohd there (here a Zenoh
-    peer that listens on a free loopback port stands in for the router) and the router sees the
-    daemon's keys; the daemon's own listen port is another."""
+def test_with_ros2_on_a_client_session_of_the_router_carries_the_topics():
+    """telemetry.ros2.router: the ROS 2 stage opens a client session of rmw_zenohd there (here
+    amsipd-zenoh-router's configuration on a free loopback port stands in for it), which holds the
+    node's tokens; the telemetry session itself stays on its own endpoint and does not connect
+    to the router (a peer with gossip off is never reached by rmw_zenoh's nodes:
+    tests/ros2_driver/test_participant.py)."""
     import zenoh
 
+    from amsipd.ros2.publisher import Ros2Publisher
     from amsipd.runtime.telemetry import open_telemetry
     from amsipd.schema.daemon import load_daemon_config
+    from drivers.ros2_control.router import router_config
 
     router_port, own_port = free_port(), free_port()
-    router = zenoh.open(session_config("peer", [f"tcp/127.0.0.1:{router_port}"], []))
+    router = zenoh.open(router_config(f"tcp/127.0.0.1:{router_port}"))
     seen: list[str] = []
     try:
-        sub = router.liveliness().declare_subscriber("amsip/**", lambda s: seen.append(
-            str(s.key_expr)), history=True)
+        # two subscriptions: a wildcard never matches a chunk that starts with @
+        subs = [router.liveliness().declare_subscriber(k, lambda s: seen.append(
+            str(s.key_expr)), history=True) for k in ("@ros2_lv/**", "amsip/**")]
         cfg = load_daemon_config(CONFIG, [f"telemetry.listen=[tcp/127.0.0.1:{own_port}]",
                                           "telemetry.ros2.enabled=true",
                                           f"telemetry.ros2.router=tcp/127.0.0.1:{router_port}"])
         tel = open_telemetry(cfg, {})
+        pub = Ros2Publisher(tel.session, cfg.robot_id, ["j1"], router=cfg.telemetry.ros2.router)
         try:
-            assert wait_for(lambda: any(k.startswith("amsip/planar4-sim/alive/") for k in seen), 10)
+            assert wait_for(lambda: any(k.startswith("@ros2_lv/0/") and k.endswith("/NN/%/%/amsipd")
+                                        for k in seen), 10), seen
+            assert str(pub.session.zid()) != str(tel.session.zid())
+            time.sleep(0.3)
+            assert not any(k.startswith("amsip/") for k in seen), seen  # telemetry not here
         finally:
+            pub.close()
             tel.close()
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
     finally:
         router.close()

@@ -97,7 +97,9 @@ class Ros2ControlDriver(ArmDriver):
         self.vmax_rad_s = np.array(arm.vmax_rad_s, dtype=float)
         self._slots = np.array([self.command_joints.index(j) for j in arm.joint_names], dtype=np.intp)
         self._cmd = R.Float64MultiArrayWriter(len(self.command_joints))  # extra joints stay 0
-        self._clamped = np.zeros(arm.n)
+        self._vtol = VELOCITY_TOLERANCE * self.vmax_rad_s
+        self._clamped = np.zeros(arm.n)  # write()'s buffers: the control path allocates nothing
+        self._over = np.zeros(arm.n, dtype=bool)
         self._session = None
         self._pub = None
         self._attachment: R.AttachmentWriter | None = None
@@ -112,7 +114,7 @@ class Ros2ControlDriver(ArmDriver):
     # ------------------------------------------------------------------ config
 
     def _bad(self, key: str, what: str) -> DriverConfigError:
-        return DriverConfigError(self.name, f"driver.config.{key}: {what} (allowed: {ALLOWED[key]})")
+        return DriverConfigError(self.name, f"{key}: {what} (allowed: {ALLOWED[key]})")
 
     def _topic(self, key: str, default: str) -> str:
         name = self.config.get(key, default)
@@ -251,7 +253,7 @@ class Ros2ControlDriver(ArmDriver):
     # ------------------------------------------------------------------ commands
 
     def _write(self, qdot: np.ndarray) -> None:
-        over = np.abs(qdot) > VELOCITY_TOLERANCE * self.vmax_rad_s
+        over = np.greater(np.abs(qdot, out=self._clamped), self._vtol, out=self._over)
         if over.any():
             j = int(np.argmax(over))
             raise LimitFault(self.name, f"joint {self.arm.joint_names[j]}: command "

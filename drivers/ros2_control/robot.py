@@ -216,7 +216,8 @@ def from_config(config: Path, robot: Path, rate_hz: float) -> StandInRobot:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run until SIGTERM/SIGINT (exit 0) or --duration; SIGUSR1 mutes the joint states. Prints
+    """Run until SIGTERM/SIGINT (then ``--drain-s`` more; exit 0) or --duration; SIGUSR1 mutes
+    the joint states. Prints
     one JSON line on exit (commands taken and their rate, the last command, q). A bad config
     exits 2, a router that does not answer 3."""
     ap = argparse.ArgumentParser(prog="amsipd-ros2-robot", description=__doc__.splitlines()[0])
@@ -229,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=100.0, help="joint states per second (default 100)")
     ap.add_argument("--mute-after", type=float, metavar="S", help="stop publishing S s after start")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s")
+    ap.add_argument("--drain-s", type=float, default=0.5, metavar="S",
+                    help="after SIGTERM, go on taking commands for S s (default 0.5): the last "
+                         "zeros of a daemon stopped by the same signal are taken")
     ap.add_argument("--command-log", type=Path, metavar="FILE",
                     help="on exit, one CSV line per command taken: monotonic s, then the values")
     args = ap.parse_args(argv)
@@ -257,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
             robot.mute()
         if args.duration is not None and now >= args.duration:
             break
+    if done.is_set():
+        time.sleep(max(0.0, args.drain_s))
     robot.close()
     if args.command_log is not None:
         with args.command_log.open("w") as f:

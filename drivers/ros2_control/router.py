@@ -12,8 +12,11 @@ import json
 import signal
 import sys
 import threading
+import time
 
 from .link import DEFAULT_ROUTER, LOOPBACK_FORMS, router_problem
+
+DRAIN_S = 0.5
 
 
 def router_config(listen: str):
@@ -33,10 +36,15 @@ def router_config(listen: str):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run until SIGTERM/SIGINT (exit 0); a bad endpoint exits 2, one that cannot open 3."""
+    """Run until SIGTERM/SIGINT, then ``--drain-s`` more (exit 0); a bad endpoint exits 2, one
+    that cannot open 3."""
     ap = argparse.ArgumentParser(prog="amsipd-zenoh-router", description=__doc__.splitlines()[0])
     ap.add_argument("--listen", default=DEFAULT_ROUTER,
                     help=f"the endpoint to listen on ({LOOPBACK_FORMS}; default {DEFAULT_ROUTER})")
+    ap.add_argument("--drain-s", type=float, default=DRAIN_S, metavar="S",
+                    help="after SIGTERM, go on routing for S s before closing (default "
+                         f"{DRAIN_S:g}): the last zeros of a daemon stopped by the same signal "
+                         "(a process group, a shutdown) still reach the robot")
     args = ap.parse_args(argv)
     why = router_problem(args.listen)
     if why is not None:
@@ -56,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
           file=sys.stderr, flush=True)
     while not done.wait(0.2):
         pass
+    time.sleep(max(0.0, args.drain_s))
     session.close()
     return 0
 

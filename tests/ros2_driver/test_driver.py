@@ -219,7 +219,7 @@ def test_bad_config_is_one_line_naming_the_key(config, key, why):
     with pytest.raises(DriverConfigError) as e:
         Ros2ControlDriver(ARM, config)
     text = str(e.value)
-    assert f"driver.config.{key}: " in text and why in text and "(allowed: " in text, text
+    assert f"]: {key}: " in text and why in text and "(allowed: " in text, text
     assert "\n" not in text
 
 

@@ -44,13 +44,17 @@ def topic_problem(name) -> str | None:
 def client_config(router: str):
     """A :class:`zenoh.Config`: a client of ``router`` only, listening nowhere, multicast
     scouting and gossip off, no shared-memory transport (nothing in /dev/shm)."""
+    return zenoh_config("client", listen=[], connect=[router], gossip=False)
+
+
+def zenoh_config(mode: str, *, listen: list[str], connect: list[str], gossip: bool):
+    """A :class:`zenoh.Config` in ``mode`` on exactly these endpoints (checked by the caller),
+    multicast scouting off, gossip as given, no shared-memory transport."""
     import zenoh
 
     conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([router]))
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "false")
-    conf.insert_json5("transport/shared_memory/enabled", "false")
+    for key, value in (("mode", mode), ("listen/endpoints", listen), ("connect/endpoints", connect),
+                       ("scouting/multicast/enabled", False), ("scouting/gossip/enabled", gossip),
+                       ("transport/shared_memory/enabled", False)):
+        conf.insert_json5(key, json.dumps(value))
     return conf

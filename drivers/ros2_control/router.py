@@ -8,30 +8,21 @@ listens on the given loopback endpoint only and has multicast scouting off.
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
 import time
 
-from .link import DEFAULT_ROUTER, LOOPBACK_FORMS, router_problem
+from .link import DEFAULT_ROUTER, LOOPBACK_FORMS, router_problem, zenoh_config
 
 DRAIN_S = 0.5
 
 
 def router_config(listen: str):
     """The router's :class:`zenoh.Config` (``listen`` checked by the caller)."""
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([listen]))
-    conf.insert_json5("connect/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/gossip/enabled", "true")
+    conf = zenoh_config("router", listen=[listen], connect=[], gossip=True)
     conf.insert_json5("scouting/gossip/multihop", "false")
     conf.insert_json5("routing/router/peers_failover_brokering", "true")
-    conf.insert_json5("transport/shared_memory/enabled", "false")
     return conf
 
 

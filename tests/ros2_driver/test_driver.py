@@ -66,6 +66,14 @@ def last_command(bot):
     return bot.commands[-1][1] if bot.commands else None
 
 
+def moving(bot, d, speed: float):
+    """``d`` configured, active and commanding ``speed`` on every joint, which ``bot`` took."""
+    d.configure()
+    d.activate()
+    d.write(np.full(7, speed))
+    assert wait_for(lambda: last_command(bot) is not None and last_command(bot).any(), 2)
+
+
 # -- joint states by name, commands in the controller's order ------------------------------------
 def test_states_are_matched_by_name_and_commands_follow_the_controller_order(robot, driver):
     order = ["W2", "gripper_finger_joint", "S1", "S2", "S3", "E1", "E2", "W1"]  # one extra joint
@@ -120,10 +128,7 @@ def test_velocities_from_positions_when_the_robot_sends_none(robot, driver, monk
 def test_deactivate_and_shutdown_send_zeros(robot, driver):
     bot = robot()
     d = driver()
-    d.configure()
-    d.activate()
-    d.write(np.full(7, 0.3))
-    assert wait_for(lambda: last_command(bot) is not None and last_command(bot).any(), 2)
+    moving(bot, d, 0.3)
     d.deactivate()
     assert wait_for(lambda: not last_command(bot).any(), 2)
     n = len(bot.commands)
@@ -137,10 +142,7 @@ def test_deactivate_and_shutdown_send_zeros(robot, driver):
 def test_a_stale_state_is_a_fault_that_sends_zeros_first(robot, driver):
     bot = robot()
     d = driver(state_timeout_s=0.1)
-    d.configure()
-    d.activate()
-    d.write(np.full(7, 0.4))
-    assert wait_for(lambda: last_command(bot) is not None and last_command(bot).any(), 2)
+    moving(bot, d, 0.4)
     bot.mute()
     time.sleep(0.25)
     with pytest.raises(CommunicationTimeout, match=r"joint state on /joint_states is 0\.\d+ s old"):
@@ -152,14 +154,10 @@ def test_a_stale_state_is_a_fault_that_sends_zeros_first(robot, driver):
 def test_a_command_over_the_limit_faults_and_sends_zeros(robot, driver):
     bot = robot()
     d = driver()
-    d.configure()
-    d.activate()
-    d.write(np.full(7, 0.5))
-    assert wait_for(lambda: last_command(bot) is not None and last_command(bot).any(), 2)
+    moving(bot, d, 0.5)
     with pytest.raises(LimitFault, match="joint S2: command 1.200 rad/s above its limit 1 rad/s"):
         d.write(np.array([0.5, 1.2, 0, 0, 0, 0, 0]))
     assert wait_for(lambda: not last_command(bot).any(), 2)
-    d.write  # noqa: B018
     with pytest.raises(DriverFault):
         d.write(np.zeros(7))  # ERROR: nothing moves it again
 

@@ -27,6 +27,7 @@ from hal import (
     CommunicationTimeout,
     DriverConfigError,
     DriverFault,
+    Lifecycle,
     LimitFault,
 )
 
@@ -243,7 +244,7 @@ class Ros2ControlDriver(ArmDriver):
             raise CommunicationTimeout(self.name, f"no joint state on {self.joint_states_topic}")
         t, q, qdot = latest
         age = time.monotonic() - t
-        if age > self.state_timeout_s and self._session is not None:
+        if age > self.state_timeout_s and self._state in (Lifecycle.INACTIVE, Lifecycle.ACTIVE):
             raise CommunicationTimeout(
                 self.name, f"the newest joint state on {self.joint_states_topic} is {age:.3f} s "
                 f"old (state_timeout_s = {self.state_timeout_s:g} s); zeros were sent",

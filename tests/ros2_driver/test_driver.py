@@ -149,6 +149,8 @@ def test_a_stale_state_is_a_fault_that_sends_zeros_first(robot, driver):
         d.read()
     assert d.state is Lifecycle.ERROR
     assert wait_for(lambda: not last_command(bot).any(), 2)  # the controller holds zeros now
+    st = d.read()  # in ERROR: the last state, with the fault
+    assert st.state is Lifecycle.ERROR and "s old (state_timeout_s = 0.1 s)" in st.faults[0]
 
 
 def test_a_command_over_the_limit_faults_and_sends_zeros(robot, driver):

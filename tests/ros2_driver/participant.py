@@ -7,7 +7,8 @@ router at ``--router-port``; only its listen endpoint is set, to an explicit loo
 
 It lists the topics with their types (``ros2 topic list -t``), subscribes to ``--topic``
 ``NAME=TYPE`` for ``--seconds`` and prints one JSON line: the topics, and per subscribed topic
-the samples, their rate and the last one's fields.
+the samples, their count per second, their rate (from the median interval) and the last one's
+fields.
 
     python tests/ros2_driver/participant.py --router-port P --listen-port L --domain 0 \
         --topic /joint_states=sensor_msgs/msg/JointState --seconds 3
@@ -69,9 +70,11 @@ def main() -> int:
         s.close()
     report = {"topics": {k: sorted(v) for k, v in topics.items()}, "received": {}}
     for t, samples in got.items():
-        times = [x for x, _ in samples]
-        rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 else 0.0
-        report["received"][t] = {"n": len(samples), "rate_hz": rate,
+        times = sorted(x for x, _ in samples)
+        gaps = sorted(b - a for a, b in zip(times, times[1:]))
+        rate = 1.0 / gaps[len(gaps) // 2] if gaps and gaps[len(gaps) // 2] > 0 else 0.0
+        report["received"][t] = {"n": len(samples), "per_s": len(samples) / args.seconds,
+                                 "rate_hz": rate,  # from the median interval
                                  "last": _plain(samples[-1][1]) if samples else None}
     print(json.dumps(report), flush=True)
     sdk.ZenohSession.get_instance().session.close()

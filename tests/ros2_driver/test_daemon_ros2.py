@@ -50,18 +50,22 @@ class Ros2Host:
         self.shm_before = shm_names()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.env.pop("NOTIFY_SOCKET", None)
+        self.daemon = self.robot = self.notify = None
+        # a process group of its own in this session (the others join it: setpgid)
         self.router = self._start("router", [str(BIN / "amsipd-zenoh-router"), "--listen", ep],
-                                  start_new_session=True)
+                                  process_group=0)
         self.pgid = self.router.pid
-        assert wait_for(lambda: "listening on" in self.text("router"), 20), self.text("router")
-        self.commands = tmp / "commands.csv"
-        self.robot = self._start("robot", [str(BIN / "amsipd-ros2-robot"), "--config",
-                                           str(self.config), "--command-log", str(self.commands)]
-                                 + (["--robot", str(robot_file)] if robot_file else []),
-                                 process_group=self.pgid, stdout=subprocess.PIPE)
-        assert wait_for(lambda: "joints +" in self.text("robot"), 20), self.text("robot")
-        self.daemon = None
-        self.notify = None
+        try:
+            assert wait_for(lambda: "listening on" in self.text("router"), 20), self.text("router")
+            self.commands = tmp / "commands.csv"
+            self.robot = self._start("robot", [str(BIN / "amsipd-ros2-robot"), "--config",
+                                               str(self.config), "--command-log", str(self.commands)]
+                                     + (["--robot", str(robot_file)] if robot_file else []),
+                                     process_group=self.pgid, stdout=subprocess.PIPE)
+            assert wait_for(lambda: "joints +" in self.text("robot"), 20), self.text("robot")
+        except BaseException:
+            self.close()
+            raise
 
     def _start(self, name, cmd, **kw):
         f = open(self.tmp / f"{name}.log", "w")
@@ -162,7 +166,8 @@ def test_the_whole_path_through_the_ros2_control_driver(host):
                "command_rate_median_hz": median_rate(t[run]),
                "command_rate_mean_hz": (run.sum() - 1) / (t[run][-1] - t[run][0]),
                "commands": int(run.sum()), "last_command": cmd[-1].tolist(),
-               "participant": {k: (v["n"], round(v["rate_hz"], 1)) for k, v in rep["received"].items()},
+               "participant": {k: (v["n"], round(v["per_s"], 1), round(v["rate_hz"], 1))
+                               for k, v in rep["received"].items()},
                "topics": rep["topics"]}
     print("\nFIGURES", json.dumps(figures))
     assert figures["S_actual_min"] > 0
@@ -177,8 +182,9 @@ def test_the_whole_path_through_the_ros2_control_driver(host):
         assert topics.get(name) == [ty], topics
     got = rep["received"]
     for name in ("/amsip/pa10_ros2/joint_states", "/amsip/pa10_ros2/hand_pose"):
-        assert got[name]["n"] >= 30 and 20 < got[name]["rate_hz"] < 40, got  # the 33 Hz frames
-    assert got["/forward_velocity_controller/commands"]["n"] >= 150, got  # 100 Hz for 3 s
+        assert got[name]["per_s"] > 25 and 25 < got[name]["rate_hz"] < 45, got  # 33 Hz frames
+    cmds = got["/forward_velocity_controller/commands"]
+    assert cmds["per_s"] > 75 and 80 < cmds["rate_hz"] < 120, got  # 100 Hz commands
     host.router.send_signal(signal.SIGTERM)
     assert host.router.wait(10) == 0
     host.assert_nothing_left()

@@ -69,4 +69,4 @@ def test_the_participant_lists_and_receives_the_ros2_stage():
     assert js["last"]["name"] == ["S1", "S2"] and js["last"]["position"] == [0.25, -0.5]
     assert hp["last"]["position_xyz"] == [0.5, 0.1, 0.3]
     for r in (js, hp):  # 33 Hz published; a machine stall costs a few frames, not half
-        assert r["n"] >= 33 and 20 < r["rate_hz"] < 40, rep
+        assert r["per_s"] > 25 and 25 < r["rate_hz"] < 45, rep

@@ -75,13 +75,14 @@ class Ros2Host:
     def text(self, name: str) -> str:
         return (self.tmp / f"{name}.log").read_text()
 
-    def start_daemon(self, duration_s: float) -> float:
-        """The daemon; the monotonic time of its READY=1."""
+    def start_daemon(self, duration_s: float, out: bool = True) -> float:
+        """The daemon (with ``--out``: its report, figures included, written before it exits);
+        the monotonic time of its READY=1."""
         self.notify = NotifySocket(self.tmp / "notify")
         self.env["NOTIFY_SOCKET"] = str(self.tmp / "notify")
         self.daemon = self._start("daemon", [sys.executable, "-m", "amsipd.cli", "run", "--config",
-                                             str(self.config), "--duration", str(duration_s),
-                                             "--out", str(self.tmp / "out")],
+                                             str(self.config), "--duration", str(duration_s)]
+                                  + (["--out", str(self.tmp / "out")] if out else []),
                                   process_group=self.pgid)
         assert wait_for(lambda: self.notify.lines("READY=1") or self.daemon.poll() is not None,
                         150), self.text("daemon")[-3000:]
@@ -192,7 +193,7 @@ def test_the_whole_path_through_the_ros2_control_driver(host):
 
 @pytest.mark.parametrize("fault", ["robot stops publishing", "router dies", "SIGTERM to the group"])
 def test_faults_with_real_processes(host, fault):
-    host.start_daemon(duration_s=60)
+    host.start_daemon(duration_s=60, out=False)  # the exit is not held by a report
     time.sleep(3.0)
     t_fault = time.monotonic()
     if fault == "robot stops publishing":

@@ -37,8 +37,8 @@ def topic_problem(name) -> str | None:
     and ``_``, none starting with a digit, no empty token), or None."""
     if isinstance(name, str) and _TOPIC.match(name):
         return None
-    return (f"{name!r} is not a fully qualified ROS topic name (allowed: /name or /ns/name, "
-            "letters, digits and _, no token starting with a digit, no // or trailing /)")
+    return (f"{name!r} is not a fully qualified ROS topic name (/name or /ns/name: letters, "
+            "digits and _, no token starting with a digit, no // or trailing /)")
 
 
 def client_config(router: str):

@@ -45,6 +45,8 @@ class Ros2Host:
         cfg["driver"]["config"]["router"] = ep
         cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
         cfg["telemetry"]["ros2"]["router"] = ep
+        if robot_file is not None:  # a robot of other joints: each side's controller its own
+            del cfg["driver"]["config"]["command_joints"]
         self.config = tmp / "pa10_ros2.yaml"
         self.config.write_text(yaml.safe_dump(cfg))
         self.shm_before = shm_names()

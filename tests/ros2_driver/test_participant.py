@@ -19,6 +19,7 @@ import pytest
 from helpers.net import free_port
 
 pytest.importorskip("zenoh_ros2_sdk", reason="zenoh-ros2-sdk (extra test) not installed")
+pytestmark = pytest.mark.integration  # the participant runs in a process of its own
 pytest.importorskip("xxhash", reason="xxhash (extra ros2) not installed")
 
 PARTICIPANT = Path(__file__).with_name("participant.py")

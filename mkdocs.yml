@@ -64,6 +64,7 @@ nav:
       - The PA10 over CAN: drivers/pa10_can/README.md
       - The CAN protocol: drivers/pa10_can/PROTOCOL.md
       - The OpenCV camera: drivers/opencv_camera/README.md
+      - A ROS 2 robot (ros2_control): drivers/ros2_control/README.md
       - The Foxglove layout: config/foxglove/README.md
   - Measured:
       - Benchmarks: docs/benchmarks.md

@@ -25,7 +25,7 @@ from .runtime.exits import Exit
 # Each raises ArgumentTypeError with what is wrong and what is allowed; the parser prints it as
 # one line and exits 2.
 
-MAX_GRID = {"planar": 1001, "dh": 200_000}  # a larger exploration runs out of memory here
+MAX_GRID = {"planar": 1001, "dh": 200_000, "urdf": 200_000}  # a larger exploration runs out of memory here
 
 
 def _floats(text: str) -> list[float]:

@@ -56,5 +56,5 @@ def dls_project(arm: ArmModel, q0_rad, target_m, iters: int = 15, damping: float
     qb = qb.copy()
     tg = np.ascontiguousarray(np.broadcast_to(np.asarray(target_m, float), lead + (arm.m,)).reshape(-1, arm.m))
     err = np.empty(qb.shape[0])
-    K.dls_project(qb, tg, *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad, iters, damping, err)
+    K.dls_project(qb, tg, arm.chain, arm.m, arm.lower_rad, arm.upper_rad, iters, damping, err)
     return qb.reshape(lead + (arm.n,)), (err < tol_m).reshape(lead)

@@ -58,7 +58,7 @@ def evaluate(arm: ArmModel, scene: SceneModel, q, reachable=None) -> IndexResult
     E = np.empty(N)
     U = np.empty(N)
     V = np.empty((N, len(arm.amsi_frames)))
-    K.index_batch(qb, *arm.dh_arrays, arm.m, arm.amsi_frames, arm.ranks, arm.c_p,
+    K.index_batch(qb, arm.chain, arm.m, arm.amsi_frames, arm.ranks, arm.c_p,
                   arm.seg_from, arm.seg_to, arm.seg_pen_only, arm.per_link,
                   scene.polygon_m, scene.boxes_m, scene.grid, *scene.grid_origin_m,
                   scene.grid_h_m, scene.v0, scene.v, scene.dh_m, E, U, V)
@@ -95,7 +95,7 @@ def clearance(arm: ArmModel, scene: SceneModel, q) -> tuple[np.ndarray, np.ndarr
     qb, ok = _finite_rows(qall)
     body = np.empty(qb.shape[0])
     handc = np.empty(qb.shape[0])
-    K.clearance_batch(qb, *arm.dh_arrays, arm.m, arm.seg_from, arm.seg_to, arm.seg_pen_only,
+    K.clearance_batch(qb, arm.chain, arm.m, arm.seg_from, arm.seg_to, arm.seg_pen_only,
                       arm.per_link, scene.polygon_m, scene.boxes_m, scene.sdf_m, scene.sdf_geom,
                       body, handc)
     n_all = qall.shape[0]

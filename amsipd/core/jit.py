@@ -23,8 +23,16 @@ from pathlib import Path
 import numba
 
 PACKAGE = Path(__file__).resolve().parent.parent
-KERNEL_SOURCES = ("core/kernels.py", "core/bands.py", "core/jit.py", "preview/control_kernel.py",
-                  "runtime/shm.py", "perception/extract.py", "perception/geometry.py")
+KERNEL_SOURCES = ("core/kernels.py", "core/chain_kernels.py", "core/bands.py", "core/jit.py",
+                  "preview/control_kernel.py", "runtime/shm.py", "perception/extract.py",
+                  "perception/geometry.py")
+
+# The compile options of every kernel (here, below the kernel modules, so that both
+# core/kernels.py and core/chain_kernels.py take them without importing each other).
+NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
+# Helpers are inlined into the batch loops: a call that passes arrays costs reference-count
+# updates per array argument, which at ~1 us per configuration budget is measurable.
+NJIT_INLINE = dict(NJIT, inline="always")
 
 
 def fingerprint(root: Path = PACKAGE, sources=KERNEL_SOURCES) -> str:

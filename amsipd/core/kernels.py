@@ -6,9 +6,13 @@ millions of configurations a second. The public, documented API is in :mod:`amsi
 and :mod:`amsipd.core.index`; these functions take the plain arrays of :class:`amsipd.core.model.ArmModel`
 and :class:`amsipd.core.model.SceneModel`.
 
-Conventions: standard DH, ``T_k = Rz(theta_k) Tz(d_k) Tx(a_k) Rx(alpha_k)`` with
+Conventions: a chain is a tuple of arrays (``ArmModel.chain``). Standard DH, five arrays
+(cos alpha, sin alpha, a, d, offset): ``T_k = Rz(theta_k) Tz(d_k) Tx(a_k) Rx(alpha_k)`` with
 ``theta_k = q_k + offset_k`` (rad); frame 0 is the base; lengths in metres. A planar chain is the
-DH chain with alpha = d = offset = 0, read in x, y.
+DH chain with alpha = d = offset = 0, read in x, y. A general chain (a URDF's), three arrays
+(origin rotations, origin translations, offset): :mod:`amsipd.core.chain_kernels`. Both give
+frames where origin k lies on joint k+1's axis and origin n is the hand; :func:`frames_one`
+picks the code by the chain's type when a kernel is compiled, so a DH arm runs what it ran.
 """
 
 from __future__ import annotations
@@ -18,15 +22,15 @@ import math
 import numpy as np
 from numba import njit
 
-from . import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
+from numba import types
+from numba.extending import overload
+
+# numba's cache keyed by all the kernel sources (before any @njit), and the compile options
+from .jit import NJIT, NJIT_INLINE  # noqa: F401  (NJIT is imported from here by other kernels)
 
 from .angles import wrap
 from .bands import band_value, boxes_sdist, polygon_sdist  # the one definition (eqs. 9-10)
-
-NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
-# Helpers are inlined into the batch loops: a call that passes arrays costs reference-count
-# updates per array argument, which at ~1 us per configuration budget is measurable.
-NJIT_INLINE = dict(NJIT, inline="always")
+from .chain_kernels import general_frames_one
 
 wrap_one = njit(**NJIT_INLINE)(wrap)  # the angle rule of amsipd.core.angles, compiled
 
@@ -37,9 +41,28 @@ GRAM_RTOL = 1e-4
 GRAM_LOSS = 1e-4
 
 
+def frames_one(q, chain, o, z):
+    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames for one configuration
+    of ``chain`` (DH or general); compiled code only (the overload below)."""
+    raise NotImplementedError("frames_one runs inside compiled kernels only")
+
+
+@overload(frames_one, inline="always")
+def _frames_one(q, chain, o, z):
+    if isinstance(chain, types.BaseTuple) and len(chain) == 5:
+        def dh(q, chain, o, z):
+            dh_frames_one(q, chain[0], chain[1], chain[2], chain[3], chain[4], o, z)
+        return dh
+    if isinstance(chain, types.BaseTuple) and len(chain) == 3:
+        def general(q, chain, o, z):
+            general_frames_one(q, chain[0], chain[1], chain[2], o, z)
+        return general
+    return None
+
+
 @njit(**NJIT_INLINE)
-def frames_one(q, ca, sa, a, d, off, o, z):
-    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames for one configuration."""
+def dh_frames_one(q, ca, sa, a, d, off, o, z):
+    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames of a DH chain."""
     n = q.shape[0]
     r00, r01, r02 = 1.0, 0.0, 0.0
     r10, r11, r12 = 0.0, 1.0, 0.0
@@ -112,22 +135,22 @@ def jacobian_one(o, z, frame, m, J):
 
 
 @njit(**NJIT)
-def fk_batch(q, ca, sa, a, d, off, out_o):
+def fk_batch(q, chain, out_o):
     """Frame origins for a batch: q (N, n) -> out_o (N, n+1, 3)."""
     N, n = q.shape
     z = np.empty((n + 1, 3))
     for b in range(N):
-        frames_one(q[b], ca, sa, a, d, off, out_o[b], z)
+        frames_one(q[b], chain, out_o[b], z)
 
 
 @njit(**NJIT)
-def jac_batch(q, ca, sa, a, d, off, frame, m, out_J):
+def jac_batch(q, chain, frame, m, out_J):
     """Position Jacobians of one frame origin for a batch: q (N, n) -> out_J (N, m, n)."""
     N, n = q.shape
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))
     for b in range(N):
-        frames_one(q[b], ca, sa, a, d, off, o, z)
+        frames_one(q[b], chain, o, z)
         jacobian_one(o, z, frame, m, out_J[b])
 
 
@@ -348,7 +371,7 @@ def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
 
 
 @njit(**NJIT)
-def index_batch(q, ca, sa, a, d, off, m, pts, ranks, cp, seg_from, seg_to, seg_pen, per_link,
+def index_batch(q, chain, m, pts, ranks, cp, seg_from, seg_to, seg_pen, per_link,
                 poly, boxes, grid, gx0, gy0, gh, v0, v, dh, out_E, out_U, out_V):
     """E (eqs. 13-17), U (eqs. 9-10) and V_i for a batch q (N, n). E is NaN where J_n is
     singular (the caller recomputes those rows by SVD)."""
@@ -364,7 +387,7 @@ def index_batch(q, ca, sa, a, d, off, m, pts, ranks, cp, seg_from, seg_to, seg_p
     G = np.empty((m, m))
     Mw = np.empty((m, n))
     for b in range(N):
-        frames_one(q[b], ca, sa, a, d, off, o, z)
+        frames_one(q[b], chain, o, z)
         out_E[b] = _amsi_one(o, z, m, n, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V[b])
         out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
                                   gx0, gy0, gh, v0, v, dh)
@@ -381,7 +404,7 @@ def polygon_field(poly, x0, y0, h, nx, ny):
 
 
 @njit(**NJIT)
-def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_err):
+def dls_project(q, targets, chain, m, lo, hi, iters, damping, out_err):
     """Damped-least-squares projection of each q (N, n) onto f(q) = target (N, m), in place:
     q += J^T (J J^T + lambda^2 I)^-1 (target - f(q)), clamped to [lo, hi]. out_err (N,) gets the
     final hand error (m)."""
@@ -396,7 +419,7 @@ def dls_project(q, targets, ca, sa, a, d, off, m, lo, hi, iters, damping, out_er
     lam2 = damping * damping
     for b in range(N):
         for it in range(iters + 1):
-            frames_one(q[b], ca, sa, a, d, off, o, z)
+            frames_one(q[b], chain, o, z)
             err2 = 0.0
             for r in range(m):
                 e[r] = targets[b, r] - o[n, r]
@@ -462,7 +485,7 @@ def _object_sdist(x, y, zz, m, poly, boxes, sdf, sdf_geom):
 
 
 @njit(**NJIT)
-def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
+def clearance_batch(q, chain, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
                     sdf, sdf_geom, out_body, out_hand):
     """Smallest signed distance (m) to the object for a batch: out_body over the specified
     points of the segments that count bands, out_hand along the penetration-only (hand) link
@@ -479,7 +502,7 @@ def clearance_batch(q, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link
     z = np.empty((n + 1, 3))
     last = (per_link - 0.5) / per_link
     for b in range(N):
-        frames_one(q[b], ca, sa, a, d, off, o, z)
+        frames_one(q[b], chain, o, z)
         body = np.inf
         hand = np.inf
         for s in range(seg_from.shape[0]):

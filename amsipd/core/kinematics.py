@@ -25,7 +25,7 @@ def frames(arm: ArmModel, q) -> np.ndarray:
     """Origins of frames 0..n (eq. 1: r_i = f_i(q)), (..., n+1, m) in m."""
     qb, lead = as_batch(arm, q)
     out = np.empty((qb.shape[0], arm.n + 1, 3))
-    K.fk_batch(qb, *arm.dh_arrays, out)
+    K.fk_batch(qb, arm.chain, out)
     return out[..., : arm.m].reshape(*lead, arm.n + 1, arm.m)
 
 
@@ -40,7 +40,7 @@ def jacobian(arm: ArmModel, q, frame: int) -> np.ndarray:
         raise ValueError(f"frame {frame} not in 0..{arm.n}")
     qb, lead = as_batch(arm, q)
     out = np.empty((qb.shape[0], arm.m, arm.n))
-    K.jac_batch(qb, *arm.dh_arrays, frame, arm.m, out)
+    K.jac_batch(qb, arm.chain, frame, arm.m, out)
     return out.reshape(*lead, arm.m, arm.n)
 
 

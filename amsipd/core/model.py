@@ -29,13 +29,16 @@ def ball_volume(p: int) -> float:
 
 @dataclass(frozen=True, eq=False)
 class ArmModel:
-    """A serial arm of n revolute joints as DH arrays (a planar chain: alpha = d = 0).
+    """A serial arm of n revolute joints: DH arrays (a planar chain: alpha = d = 0), or a general
+    chain (a URDF's, :mod:`amsipd.core.chain`: ``origin_rot``/``origin_trans``; its DH arrays
+    are zeros).
 
-    Frame k = origin of DH frame k (planar: end of link k); frame 0 = base, frame n = hand.
+    Frame k = origin of DH frame k (planar: end of link k); frame 0 = base, frame n = hand. In a
+    general chain frame k (k < n) is the position of joint k+1, frame n the hand (tip_link).
     """
 
     name: str
-    kind: str  # "planar" | "dh"
+    kind: str  # "planar" | "dh" | "urdf"
     m: int  # task dimension (hand position only)
     cos_alpha: np.ndarray  # (n,)
     sin_alpha: np.ndarray  # (n,)
@@ -53,18 +56,29 @@ class ArmModel:
     seg_to: np.ndarray  # (L,) int64
     seg_pen_only: np.ndarray  # (L,) bool
     per_link: int
+    # a general chain: joint origins (n+1, 3, 3) rotations and (n+1, 3) translations (m), row n
+    # the tip; None for a DH or planar arm
+    origin_rot: np.ndarray | None = None
+    origin_trans: np.ndarray | None = None
+    frame_names: tuple[str, ...] = ()  # a name per frame 0..n (urdf: the links at each frame)
 
     @property
     def n(self) -> int:
-        return self.a_m.shape[0]
+        return self.lower_rad.shape[0]
 
     @property
-    def dh_arrays(self) -> tuple:
+    def chain(self) -> tuple:
+        """The kernels' chain arrays (amsipd.core.kernels): DH (cos alpha, sin alpha, a, d,
+        offset) or general (origin rotations, origin translations, offset)."""
+        if self.origin_rot is not None:
+            return (self.origin_rot, self.origin_trans, self.offset_rad)
         return (self.cos_alpha, self.sin_alpha, self.a_m, self.d_m, self.offset_rad)
 
     @property
     def reach_m(self) -> float:
         """An upper bound of the distance from the base to any frame (m)."""
+        if self.origin_trans is not None:
+            return float(np.sum(np.linalg.norm(self.origin_trans, axis=1)))
         return float(np.sum(np.hypot(self.a_m, self.d_m)))
 
     @functools.cached_property

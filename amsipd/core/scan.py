@@ -17,9 +17,9 @@ from .world import World
 
 # Sizes of a global exploration, by arm kind (an N x N grid over (q1, q2) with both elbow
 # branches for a planar arm, N random starts for a chain), each named once:
-REFERENCE_GRID = {"planar": 361, "dh": 20000}  # the paper's "maximum value": CLI scan, S_max
-START_GRID = {"planar": 181, "dh": 181}  # the start shape and the GA's first seed (quick)
-PER_FRAME_GRID = {"planar": 121, "dh": 2000}  # simulate --optimizer scan: every frame, near real time
+REFERENCE_GRID = {"planar": 361, "dh": 20000, "urdf": 20000}  # the paper's "maximum value": CLI scan, S_max
+START_GRID = {"planar": 181, "dh": 181, "urdf": 181}  # the start shape and the GA's first seed (quick)
+PER_FRAME_GRID = {"planar": 121, "dh": 2000, "urdf": 2000}  # simulate --optimizer scan: every frame, near real time
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,17 @@ import numpy as np
 
 from ..schema.loading import LoadedScene, load_scene
 from ..schema.models import Robot
+from .chain import chain_arrays, frame_names
 from .kinematics import jacobian
 from .model import ArmModel, SceneModel, ball_volume
 
 
 def build_arm(robot: Robot) -> ArmModel:
-    """The :class:`ArmModel` of a validated robot: DH arrays (a planar chain: alpha = d = 0),
-    limits in rad, and the AMSI points with their structural ranks p_i (points with p_i = 0
-    dropped, docs/spec.md section 1)."""
+    """The :class:`ArmModel` of a validated robot: DH arrays (a planar chain: alpha = d = 0) or
+    a URDF's general chain (:mod:`amsipd.core.chain`), limits in rad, and the AMSI points with
+    their structural ranks p_i (points with p_i = 0 dropped, docs/spec.md section 1)."""
+    if robot.kind == "urdf":
+        return _with_ranks(_urdf_arm(robot))
     n = robot.n
     if robot.kind == "planar":
         alpha = np.zeros(n)
@@ -46,13 +49,46 @@ def build_arm(robot: Robot) -> ArmModel:
         seg_to=np.array([s.to_frame for s in segs], np.int64),
         seg_pen_only=np.array([s.penetration_only for s in segs], bool),
         per_link=robot.specified_points.per_link,
+        frame_names=tuple(f"frame {k}" for k in range(n + 1)),
     )
+    return _with_ranks(base)
+
+
+def _urdf_arm(robot: Robot) -> ArmModel:
+    """The general chain of a urdf robot (its chain read by load_robot)."""
+    chain = robot.urdf_chain
+    n = chain.n
+    rot, trans = chain_arrays(chain)
+    zeros = np.zeros(n)
+    frame = chain.link_frames
+    segs = robot.specified_points.links
+    return ArmModel(
+        name=robot.name, kind="urdf", m=3,
+        cos_alpha=zeros, sin_alpha=zeros, a_m=zeros, d_m=zeros, offset_rad=zeros,
+        lower_rad=np.array([j.lower_rad for j in chain.joints]),
+        upper_rad=np.array([j.upper_rad for j in chain.joints]),
+        vmax_rad_s=np.array([j.velocity_rad_s for j in chain.joints]),
+        joint_names=tuple(j.name for j in chain.joints),
+        amsi_frames=np.array([frame[p] for p in robot.amsi_points], np.int64),
+        ranks=np.zeros(len(robot.amsi_points), np.int64),
+        c_p=np.zeros(len(robot.amsi_points)),
+        seg_from=np.array([frame[s.from_link] for s in segs], np.int64),
+        seg_to=np.array([frame[s.to_link] for s in segs], np.int64),
+        seg_pen_only=np.array([s.penetration_only for s in segs], bool),
+        per_link=robot.specified_points.per_link,
+        origin_rot=rot, origin_trans=trans, frame_names=frame_names(chain),
+    )
+
+
+def _with_ranks(base: ArmModel) -> ArmModel:
+    """The arm with its AMSI points' structural ranks (rank-0 points dropped), read-only."""
     ranks = structural_ranks(base)
     keep = ranks > 0
     object.__setattr__(base, "amsi_frames", base.amsi_frames[keep].copy())
     object.__setattr__(base, "ranks", ranks[keep].copy())
     object.__setattr__(base, "c_p", np.array([ball_volume(int(p)) for p in ranks[keep]]))
-    for arr in (ca, sa, a, d, off, base.lower_rad, base.upper_rad, base.vmax_rad_s):
+    for arr in (*base.chain, base.cos_alpha, base.sin_alpha, base.a_m, base.d_m,
+                base.lower_rad, base.upper_rad, base.vmax_rad_s):
         arr.setflags(write=False)
     return base
 

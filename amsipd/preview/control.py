@@ -97,7 +97,7 @@ class PreviewController:
         arm, config = self.arm, self.cfg
         return (
             float(config.kp_per_s), float(config.kv_per_s), bool(self.safety),
-            float(self.min_clear_m), float(config.hand_clearance_m), *arm.dh_arrays, arm.m, arm.lower_rad, arm.upper_rad,
+            float(self.min_clear_m), float(config.hand_clearance_m), arm.chain, arm.m, arm.lower_rad, arm.upper_rad,
             arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
             np.ascontiguousarray(scene.sdf_m, dtype=np.float32), scene.sdf_geom,

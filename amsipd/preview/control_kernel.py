@@ -97,7 +97,7 @@ def _null_direction(g, N, vmax, out):
 
 @njit(**NJIT)
 def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min_clear_m,
-                 min_hand_m, ca, sa, a, d, off, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
+                 min_hand_m, chain, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
                  poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad, limit_margin_rad,
                  limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max, out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
@@ -107,7 +107,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     n = q.shape[0]
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))
-    frames_one(q, ca, sa, a, d, off, o, z)
+    frames_one(q, chain, o, z)
     J = np.zeros((m, n))
     jacobian_one(o, z, n, m, J)
     s_min = np.linalg.svd(J)[1][-1]
@@ -149,7 +149,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     qb[0] = q
     body1 = np.empty(1)
     hand1 = np.empty(1)
-    clearance_batch(qb, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
+    clearance_batch(qb, chain, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
                     sdf, sdf_geom, body1, hand1)
     hand0 = hand1[0]
     need_body = min(body1[0], min_clear_m)
@@ -166,7 +166,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     def judge(k):  # closure: clearance one step ahead of candidate k; True if it is safe
         for j in range(n):
             qn[0, j] = q[j] + cands[k, j] * dt_s
-        clearance_batch(qn, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly,
+        clearance_batch(qn, chain, m, seg_from, seg_to, seg_pen, per_link, poly,
                         boxes, sdf, sdf_geom, body1, hand1)
         body[k] = body1[0]
         hand_ok[k] = hand1[0] >= need_hand - 1e-12
@@ -191,7 +191,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
         probes[n + i, i] -= eps
     pb = np.empty(2 * n)
     ph = np.empty(2 * n)
-    clearance_batch(probes, ca, sa, a, d, off, m, seg_from, seg_to, seg_pen, per_link, poly,
+    clearance_batch(probes, chain, m, seg_from, seg_to, seg_pen, per_link, poly,
                     boxes, sdf, sdf_geom, pb, ph)
     g = np.empty(n)
     dirs = np.empty((2, n))

@@ -6,11 +6,10 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from .daemon import DaemonConfig
-from .loading import load_scene, read_yaml, validate
-from .models import Robot
+from .loading import load_robot, load_scene, read_yaml, validate
 
 SCENE_KEYS = {"robot", "object", "potential", "path", "preview_s"}
-ROBOT_KEYS = {"kind", "joints", "links_m", "dh", "amsi_points", "specified_points"}
+ROBOT_KEYS = {"kind", "joints", "links_m", "dh", "urdf", "amsi_points", "specified_points"}
 
 
 def check_file(path: Path | str) -> list[str]:
@@ -24,7 +23,7 @@ def check_file(path: Path | str) -> list[str]:
         elif SCENE_KEYS & data.keys():
             load_scene(str(path))
         elif ROBOT_KEYS & data.keys():
-            validate(Robot, data, path)
+            load_robot(path)  # a urdf robot's URDF too
         else:
             return [
                 f"{path}: <document>: not a robot, scene or daemon file (allowed: a robot with "

@@ -133,8 +133,27 @@ def validate(model: type[BaseModel], data: Any, path: Path | str) -> Any:
 
 
 def load_robot(path: Path | str) -> Robot:
+    """A validated robot file; a urdf robot with its chain read from the URDF and its named
+    points checked against it (:mod:`amsipd.schema.urdf`)."""
     path = Path(path)
-    return validate(Robot, read_yaml(path), path)
+    robot = validate(Robot, read_yaml(path), path)
+    if robot.kind == "urdf":
+        from .urdf import load_chain
+
+        chain = load_chain(path, robot.urdf, robot.base_link, robot.tip_link, robot.limits)
+        for i, name in enumerate(robot.amsi_points):
+            if chain.frame_of(name, f"amsi_points.{i}", path) == chain.n:
+                raise ConfigError([f"{path}: amsi_points.{i}: {name!r} is the hand (tip_link) "
+                                   f"(allowed: a link of the chain before it)"])
+        for i, s in enumerate(robot.specified_points.links):
+            a = chain.frame_of(s.from_link, f"specified_points.links.{i}.from_link", path)
+            b = chain.frame_of(s.to_link, f"specified_points.links.{i}.to_link", path)
+            if not a < b:
+                raise ConfigError([f"{path}: specified_points.links.{i}: {s.from_link} -> "
+                                   f"{s.to_link} does not run towards the tip (allowed: from_link "
+                                   f"nearer base_link than to_link)"])
+        robot._chain = chain
+    return robot
 
 
 def load_scene(name: str) -> LoadedScene:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 # Every model is strict (Strict below): YAML's true/on/yes, 1 for true, or a quoted "1.0" is not a
 # number or a flag (an integer still is a number); and every number is finite unless said so.
@@ -67,10 +67,13 @@ class DHLink(Strict):
 
 
 class Segment(Strict):
-    """A link carrying specified points s_ij: from the origin of one frame to that of another."""
+    """A link carrying specified points s_ij: from the origin of one frame to that of another
+    (planar and dh robots: frame indices; urdf robots: link names, ``from_link``/``to_link``)."""
 
-    from_frame: Annotated[int, Field(ge=0)]
-    to_frame: Annotated[int, Field(ge=0)]
+    from_frame: Annotated[int, Field(ge=0)] | None = None
+    to_frame: Annotated[int, Field(ge=0)] | None = None
+    from_link: str | None = None
+    to_link: str | None = None
     penetration_only: bool = False
 
 
@@ -79,31 +82,64 @@ class SpecifiedPoints(Strict):
     links: Annotated[list[Segment], Field(min_length=1)]
 
 
+class JointLimits(Strict):
+    """A urdf robot's joint limits where the YAML overrides the URDF's ``<limit>``."""
+
+    position_limits_deg: Vec2 | None = None
+    velocity_limit_rad_s: PositiveFloat | None = None
+
+    @field_validator("position_limits_deg")
+    @classmethod
+    def _low_le_high(cls, v):
+        return Joint._low_le_high(v) if v is not None else v
+
+
+KINDS_FIELDS = {"planar": ("links_m", "joints"), "dh": ("dh", "joints"),
+                "urdf": ("urdf", "base_link", "tip_link")}
+KIND_ONLY = ("links_m", "dh", "joints", "urdf", "base_link", "tip_link", "limits")
+
+
 class Robot(Strict):
-    """A serial arm of revolute joints: a planar chain (link lengths) or a DH chain.
+    """A serial arm of revolute joints: a planar chain (link lengths), a DH chain, or the chain
+    of a URDF between two of its links (docs/robots.md).
 
     Frame k is the end of link k (planar) or the origin of DH frame k; frame 0 is the base and
-    frame n the hand. ``amsi_points`` are frame indices (SPEC section 1).
+    frame n the hand. ``amsi_points`` are frame indices (docs/spec.md section 1), link names for
+    a urdf robot. A urdf robot's chain is read by :func:`amsipd.schema.loading.load_robot`
+    (:mod:`amsipd.schema.urdf`); the model alone checks only the YAML.
     """
 
     name: str
-    kind: Literal["planar", "dh"]
+    kind: Literal["planar", "dh", "urdf"]
     links_m: list[PositiveFloat] | None = None
     dh: list[DHLink] | None = None
-    joints: Annotated[list[Joint], Field(min_length=2)]
-    amsi_points: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=1)]
+    joints: Annotated[list[Joint], Field(min_length=2)] | None = None
+    urdf: str | None = None  # the URDF file, relative to the robot's YAML file
+    base_link: str | None = None
+    tip_link: str | None = None  # the hand point: this link's origin
+    limits: dict[str, JointLimits] | None = None  # urdf: per joint name, over the URDF's limits
+    amsi_points: Annotated[list[Annotated[int, Field(ge=1)] | str], Field(min_length=1)]
     specified_points: SpecifiedPoints
+    _chain: Any = PrivateAttr(default=None)  # a urdf robot's UrdfChain, set by load_robot
 
     @model_validator(mode="after")
     def _consistent(self) -> "Robot":
-        if self.kind == "planar":
-            if self.links_m is None or self.dh is not None:
-                raise FieldProblem("links_m", "a planar robot needs links_m and no dh (allowed: links_m)")
-            n_links = len(self.links_m)
-        else:
-            if self.dh is None or self.links_m is not None:
-                raise FieldProblem("dh", "a dh robot needs dh and no links_m (allowed: dh)")
-            n_links = len(self.dh)
+        own = KINDS_FIELDS[self.kind] + (("limits",) if self.kind == "urdf" else ())
+        if self.kind == "planar" and (self.links_m is None or self.dh is not None):
+            raise FieldProblem("links_m", "a planar robot needs links_m and no dh (allowed: links_m)")
+        if self.kind == "dh" and (self.dh is None or self.links_m is not None):
+            raise FieldProblem("dh", "a dh robot needs dh and no links_m (allowed: dh)")
+        for f in KINDS_FIELDS[self.kind]:
+            if getattr(self, f) is None:
+                raise FieldProblem(f, f"required field is missing for a {self.kind} robot "
+                                   f"(allowed: {', '.join(KINDS_FIELDS[self.kind])})")
+        for f in KIND_ONLY:
+            if f not in own and getattr(self, f) is not None:
+                raise FieldProblem(f, f"does not belong to a {self.kind} robot (allowed: "
+                                   f"{', '.join(own)})")
+        if self.kind == "urdf":
+            return self._urdf_names()
+        n_links = len(self.links_m if self.kind == "planar" else self.dh)
         if len(self.joints) != n_links:
             raise FieldProblem(
                 "joints", f"{len(self.joints)} joints for {n_links} links (allowed: one joint per link)"
@@ -114,28 +150,65 @@ class Robot(Strict):
                 "joints", f"{n_links} joints: not redundant for a {m}D hand position (allowed: at "
                 f"least {m + 1} joints for a {self.kind} robot)")
         for i, k in enumerate(self.amsi_points):
+            if not isinstance(k, int):
+                raise FieldProblem(f"amsi_points.{i}", f"{k!r} is not a frame index (allowed: "
+                                   f"1..{n_links - 1}; link names are for urdf robots)")
             if k >= n_links:
                 raise FieldProblem(
                     f"amsi_points.{i}", f"frame {k} is the hand or beyond (allowed: 1..{n_links - 1})"
                 )
         for i, s in enumerate(self.specified_points.links):
+            where = f"specified_points.links.{i}"
+            if s.from_frame is None or s.to_frame is None or s.from_link or s.to_link:
+                raise FieldProblem(where, "a segment of a planar or dh robot is from_frame, "
+                                   "to_frame (allowed: from_frame, to_frame, penetration_only)")
             if not (s.from_frame < s.to_frame <= n_links):
                 raise FieldProblem(
-                    f"specified_points.links.{i}",
+                    where,
                     f"segment {s.from_frame}->{s.to_frame} "
                     f"(allowed: 0 <= from_frame < to_frame <= {n_links})",
                 )
         return self
 
+    def _urdf_names(self) -> "Robot":
+        """A urdf robot names links (whether they are links of the chain is the URDF's to say)."""
+        for i, k in enumerate(self.amsi_points):
+            if not isinstance(k, str):
+                raise FieldProblem(f"amsi_points.{i}", f"{k!r} is a frame index (allowed: link "
+                                   f"names of the chain from base_link to tip_link)")
+        for i, s in enumerate(self.specified_points.links):
+            if s.from_link is None or s.to_link is None or s.from_frame is not None \
+                    or s.to_frame is not None:
+                raise FieldProblem(f"specified_points.links.{i}", "a segment of a urdf robot is "
+                                   "from_link, to_link (allowed: from_link, to_link, penetration_only)")
+        return self
+
     @property
     def n(self) -> int:
         """Number of joints."""
+        if self.kind == "urdf":
+            return len(self.urdf_chain.joints)
         return len(self.joints)
 
     @property
     def m(self) -> int:
         """Task dimension: hand position only (2 planar, 3 spatial)."""
         return 2 if self.kind == "planar" else 3
+
+    @property
+    def urdf_chain(self):
+        """The chain read from the URDF (:class:`amsipd.schema.urdf.UrdfChain`), for a urdf
+        robot loaded by :func:`amsipd.schema.loading.load_robot`."""
+        chain = self._chain
+        if chain is None:
+            raise ValueError(f"robot {self.name}: its URDF was not read (load it with "
+                             "amsipd.schema.loading.load_robot)")
+        return chain
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [j.name for j in self.urdf_chain.joints] if self.kind == "urdf" else \
+            [j.name for j in self.joints]
 
 
 # --------------------------------------------------------------------------- scene

@@ -28,7 +28,7 @@ ROOT = REPO / "config"
 ROBOT_FILES = sorted((ROOT / "robots").glob("*.yaml"))
 SCENE_FILES = sorted((ROOT / "scenes").glob("*.yaml"))
 SHIPPED = {p.stem: yaml.safe_load(p.read_text()) for p in ROBOT_FILES + SCENE_FILES}
-ROBOTS = {"planar4", "pa10"}
+ROBOTS = {p.stem for p in ROBOT_FILES}
 RAW = object()  # base of a case whose file is raw text rather than a mutated shipped file
 MISSING = object()  # base of a case whose file does not exist
 
@@ -75,7 +75,7 @@ def workdir(tmp_path: Path) -> Path:
     """tmp/robots/ with the shipped robots, and an empty tmp/scenes/."""
     (tmp_path / "robots").mkdir(exist_ok=True)
     (tmp_path / "scenes").mkdir(exist_ok=True)
-    for p in ROBOT_FILES:
+    for p in ROBOT_FILES + sorted((ROOT / "robots").glob("*.urdf")):  # a urdf robot's URDF beside it
         shutil.copy(p, tmp_path / "robots" / p.name)
     return tmp_path
 

@@ -40,9 +40,6 @@ def chain_arrays(chain) -> tuple[np.ndarray, np.ndarray]:
     return rot, trans
 
 
-def frame_names(chain) -> tuple[str, ...]:
-    """A name for each frame 0..n: the chain's links at that frame, joined by '='."""
-    names = [[] for _ in range(chain.n + 1)]
-    for link, k in chain.link_frames.items():
-        names[k].append(link)
-    return tuple("=".join(v) if v else f"joint {chain.joints[k].name}" for k, v in enumerate(names))
+def named_frames(chain) -> tuple[tuple[str, int], ...]:
+    """(link, frame index) of each link of the chain at a frame, base first."""
+    return tuple((link, chain.link_frames[link]) for link in chain.links if link in chain.link_frames)

@@ -60,7 +60,9 @@ class ArmModel:
     # the tip; None for a DH or planar arm
     origin_rot: np.ndarray | None = None
     origin_trans: np.ndarray | None = None
-    frame_names: tuple[str, ...] = ()  # a name per frame 0..n (urdf: the links at each frame)
+    # (name, frame index) of every named point: the links of a URDF's chain at a frame, "frame k"
+    # for a DH or planar arm
+    named_frames: tuple[tuple[str, int], ...] = ()
 
     @property
     def n(self) -> int:

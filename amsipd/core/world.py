@@ -9,7 +9,7 @@ import numpy as np
 
 from ..schema.loading import LoadedScene, load_scene
 from ..schema.models import Robot
-from .chain import chain_arrays, frame_names
+from .chain import chain_arrays, named_frames
 from .kinematics import jacobian
 from .model import ArmModel, SceneModel, ball_volume
 
@@ -49,7 +49,7 @@ def build_arm(robot: Robot) -> ArmModel:
         seg_to=np.array([s.to_frame for s in segs], np.int64),
         seg_pen_only=np.array([s.penetration_only for s in segs], bool),
         per_link=robot.specified_points.per_link,
-        frame_names=tuple(f"frame {k}" for k in range(n + 1)),
+        named_frames=tuple((f"frame {k}", k) for k in range(n + 1)),
     )
     return _with_ranks(base)
 
@@ -76,7 +76,7 @@ def _urdf_arm(robot: Robot) -> ArmModel:
         seg_to=np.array([frame[s.to_link] for s in segs], np.int64),
         seg_pen_only=np.array([s.penetration_only for s in segs], bool),
         per_link=robot.specified_points.per_link,
-        origin_rot=rot, origin_trans=trans, frame_names=frame_names(chain),
+        origin_rot=rot, origin_trans=trans, named_frames=named_frames(chain),
     )
 
 

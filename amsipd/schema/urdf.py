@@ -75,6 +75,15 @@ def read_urdf(path: Path) -> "object":
         raise ConfigError([f"{path}: <file>: no such URDF file (allowed: a URDF file; urdf is "
                            "relative to the robot's YAML file)"])
     import yourdfpy  # here: it imports trimesh (about 2 s), which planar and dh robots never need
+    from lxml import etree
+
+    try:  # strictly first: yourdfpy would recover a broken file silently
+        etree.parse(str(path), etree.XMLParser(resolve_entities=False, no_network=True))
+    except etree.XMLSyntaxError as e:
+        raise ConfigError([f"{path}: <document>: not well-formed XML at line {e.lineno}: "
+                           f"{e.msg} (allowed: a URDF robot description)"]) from None
+    except OSError as e:
+        raise ConfigError([f"{path}: <file>: cannot read: {e} (allowed: a readable URDF file)"]) from None
 
     logging.getLogger("yourdfpy").setLevel(logging.CRITICAL)  # its own lines would repeat ours
     try:

@@ -17,6 +17,7 @@ KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.p
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
 $(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
+	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml  # a URDF arm's kernels (the general chain, docs/robots.md)
 	touch $@
 
 # the daemon on the simulated planar arm: the paper's whole path (50 s, 53 s with the slowing

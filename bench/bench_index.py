@@ -2,11 +2,14 @@
 per-configuration implementation (amsipd.reference: a Python loop doing np.linalg.pinv and
 np.linalg.svd) measured in the same run.
 
-    python bench/bench_index.py [--json] [--n 200000] [--baseline 300]
+    python bench/bench_index.py [--json] [--n 200000] [--baseline 300] [--arms pa10,panda]
 
 Two populations per arm: configurations with the hand on the path (what the GA evaluates: the
 closure is applied before timing and is not counted) and uniformly random ones. The headline
-figure ``<arm>_per_s`` is the lower of the two.
+figure ``<arm>_per_s`` is the lower of the two. The URDF arms (the Panda on panda-box, the LBR
+iiwa 14 on iiwa-shelf: general chains, docs/robots.md) have no baseline row: the straightforward
+implementation (amsipd.offline.reference) reads DH and planar tables only; issue 18 asks them
+for at least 0.5 M evaluations/s on one core.
 """
 
 from __future__ import annotations
@@ -27,6 +30,10 @@ from amsipd.core.closure import dls_project, planar_close  # noqa: E402
 from amsipd.core.index import evaluate  # noqa: E402
 from amsipd.core.world import load_world  # noqa: E402
 from amsipd.offline.reference import reference_index_many  # noqa: E402
+
+
+ARMS = {"planar4": "paper-planar4", "pa10": "paper-pa10", "panda": "panda-box",
+        "iiwa14": "iiwa-shelf"}  # arm -> the scene it is timed on
 
 
 def on_path(world, count, rng):
@@ -59,10 +66,13 @@ def bench(scene: str, n: int, n_base: int, seed: int) -> dict:
     out = {}
     for name, q in pops.items():
         out[name + "_per_s"] = rate(lambda: evaluate(w.arm, w.scene, q), len(q))
+    out["per_s"] = min(out["on_path_per_s"], out["random_per_s"])
+    if w.arm.kind == "urdf":
+        out["baseline_per_s"] = out["speedup"] = None
+        return out
     qb = pops["on_path"][:n_base]
     out["baseline_per_s"] = rate(lambda: reference_index_many(w.config.robot, w.config.scene, qb),
                                  len(qb), repeats=2)
-    out["per_s"] = min(out["on_path_per_s"], out["random_per_s"])
     out["speedup"] = out["per_s"] / out["baseline_per_s"]
     return out
 
@@ -73,20 +83,26 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=200_000, help="configurations per population")
     ap.add_argument("--baseline", type=int, default=300, help="configurations for the baseline")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--arms", default=",".join(ARMS), help=f"which arms (default: {','.join(ARMS)})")
     args = ap.parse_args()
-    res = {arm: bench(scene, args.n, args.baseline, args.seed)
-           for arm, scene in (("planar4", "paper-planar4"), ("pa10", "paper-pa10"))}
+    arms = [a for a in args.arms.split(",") if a]
+    unknown = sorted(set(arms) - set(ARMS))
+    if unknown:
+        ap.error(f"--arms: {', '.join(unknown)} (allowed: {', '.join(ARMS)})")
+    res = {arm: bench(ARMS[arm], args.n, args.baseline, args.seed) for arm in arms}
     report = {
-        "planar4_per_s": res["planar4"]["per_s"], "pa10_per_s": res["pa10"]["per_s"],
-        "planar4_speedup": res["planar4"]["speedup"], "pa10_speedup": res["pa10"]["speedup"],
+        **{f"{arm}_per_s": r["per_s"] for arm, r in res.items()},
+        **{f"{arm}_speedup": r["speedup"] for arm, r in res.items() if r["speedup"] is not None},
         "detail": res, "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
                                    "numpy": np.__version__, "threads": 1},
     }
     if not args.json:
         print(f"{'arm':8} {'on path /s':>12} {'random /s':>12} {'baseline /s':>12} {'speedup':>9}")
         for arm, r in res.items():
+            base = "-" if r["baseline_per_s"] is None else f"{r['baseline_per_s']:,.0f}"
+            speedup = "-" if r["speedup"] is None else f"{r['speedup']:,.0f}x"
             print(f"{arm:8} {r['on_path_per_s']:12,.0f} {r['random_per_s']:12,.0f} "
-                  f"{r['baseline_per_s']:12,.0f} {r['speedup']:8,.0f}x")
+                  f"{base:>12} {speedup:>9}")
         print()
     print(json.dumps(report))
 

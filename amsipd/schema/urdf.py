@@ -69,8 +69,8 @@ class UrdfChain:
                            f"{', '.join(self.link_frames)})"])
 
 
-def read_urdf(path: Path) -> "object":
-    """The URDF's robot (yourdfpy), or ConfigError naming the file."""
+def read_urdf(path: Path):
+    """The URDF's robot (a ``yourdfpy.Robot``), or ConfigError naming the file."""
     if not path.is_file():
         raise ConfigError([f"{path}: <file>: no such URDF file (allowed: a URDF file; urdf is "
                            "relative to the robot's YAML file)"])
@@ -90,8 +90,9 @@ def read_urdf(path: Path) -> "object":
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                   build_collision_scene_graph=False, load_collision_meshes=False)
     except Exception as e:  # noqa: BLE001 - lxml's, yourdfpy's and ValueError alike
-        raise ConfigError([f"{path}: <document>: not a readable URDF: {str(e).splitlines()[0] if str(e) else type(e).__name__} "
-                           "(allowed: a URDF robot description)"]) from None
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError([f"{path}: <document>: not a readable URDF: {why} (allowed: a URDF "
+                           "robot description)"]) from None
     if urdf.robot is None or not urdf.robot.links:
         raise ConfigError([f"{path}: <document>: no <link> in it (allowed: a URDF robot "
                            "description)"])

@@ -73,3 +73,20 @@ def test_pa10_urdf_is_the_dh_model(tmp_path, pa10):
     # and Pinocchio reads the same URDF as the DH model
     ref = PinArm(robot.urdf_chain.file)
     assert np.abs(ref.position("hand", q[:200]) - frames(dh, q[:200])[:, -1]).max() <= TOL
+
+
+def test_pa10_urdf_gives_the_dh_index_and_clearance(tmp_path, pa10):
+    """The whole index (E, U, S, V_i) and the safety layer's clearance run the general chain's
+    code for the URDF and the DH code for the table: the same numbers on the PA10's scene."""
+    from amsipd.core.index import clearance, evaluate
+
+    dh = pa10.arm
+    arm = build_arm(load_robot(pa10_urdf_yaml(tmp_path)))
+    q = dh.random_q(np.random.default_rng(27), 2000)
+    a, b = evaluate(arm, pa10.scene, q), evaluate(dh, pa10.scene, q)
+    for name in ("E", "U", "S"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-12,
+                                   err_msg=name)
+    assert np.any(b.U < 0) and np.any(b.U == 0)  # shapes in the bands and out of them
+    for x, y in zip(clearance(arm, pa10.scene, q), clearance(dh, pa10.scene, q)):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12)

@@ -5,9 +5,6 @@ scene: panda-box
 driver:
   name: pa10_sim
   config:
-    # the arm before the daemon places it at the scene's start shape: Franka's "ready" pose
-    # (joint 4's range is -3.0718 .. -0.0698 rad: zeros are outside it)
-    initial_q_rad: [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]
     time_constant_s: 0.02     # first-order servo lag
     noise_rad: 0.0
 camera:

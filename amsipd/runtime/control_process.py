@@ -256,10 +256,8 @@ class ControlProcess:
         wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
         os.set_blocking(self._wake_w, False)
         cmd = [sys.executable, "-m", "amsipd.runtime.control_process",
-               "--config-json", self.cfg.model_dump_json(), "--config-file", self.config_file,
-               "--q-start", ",".join(repr(float(v)) for v in self.q_start),
-               "--layout", self.layout.args(), "--fd", str(self.region.fd),
-               "--size", str(self.region.size), "--wake-fd", str(wake_r), "--parent", str(os.getpid())]
+               *child_argv(self.cfg.model_dump_json(), self.config_file, self.q_start,
+                           self.layout.args(), self.region.fd, self.region.size, wake_r, os.getpid())]
         try:
             self.proc = subprocess.Popen(cmd, pass_fds=(self.region.fd, wake_r), stdin=subprocess.DEVNULL)
         except OSError as e:
@@ -621,9 +619,19 @@ class _Target:
         return self
 
 
-def child_main(argv: list[str]) -> int:
-    """The control process (``python -m amsipd.runtime.control_process``, started by
-    :class:`ControlProcess`, never by hand)."""
+
+def child_argv(config_json: str, config_file: str, q_start, layout: str, fd: int, size: int,
+               wake_fd: int, parent: int) -> list[str]:
+    """The control process's arguments. Values go as ``--name=value``: a start shape whose first
+    angle is negative ("-0.5,...") would otherwise be read as an option, and the child would
+    not start (found with the LBR iiwa 14's start shape, issue 18)."""
+    return [f"--config-json={config_json}", f"--config-file={config_file}",
+            "--q-start=" + ",".join(repr(float(v)) for v in q_start), f"--layout={layout}",
+            f"--fd={fd}", f"--size={size}", f"--wake-fd={wake_fd}", f"--parent={parent}"]
+
+
+def parse_child_args(argv):
+    """The control process's arguments (:func:`child_argv`)."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="amsipd.runtime.control_process")
@@ -631,7 +639,13 @@ def child_main(argv: list[str]) -> int:
         ap.add_argument(name, required=True)
     for name in ("--fd", "--size", "--wake-fd", "--parent"):
         ap.add_argument(name, type=int, required=True)
-    a = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def child_main(argv: list[str]) -> int:
+    """The control process (``python -m amsipd.runtime.control_process``, started by
+    :class:`ControlProcess`, never by hand)."""
+    a = parse_child_args(argv)
     _die_with_parent(a.parent)
     logging.basicConfig(stream=sys.stderr, level=logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s[control]: %(message)s")

@@ -29,7 +29,8 @@ from hal import (
 VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's velocity limit faults the servo
 
 ALLOWED = {
-    "initial_q_rad": "a list of n numbers (rad) inside the joint limits; default zeros",
+    "initial_q_rad": "a list of n numbers (rad) inside the joint limits; default zeros (clipped "
+                     "into the limits)",
     "time_constant_s": "a number >= 0 (s), 0 = no lag; default 0.02",
     "noise_rad": "a number >= 0 (rad), Gaussian noise on the measured q; default 0",
     "noise_seed": "an integer or null; default null",
@@ -137,7 +138,9 @@ class SimArm(ArmDriver):
         self._log_path = log
         self._log = open(log, "a", buffering=1, encoding="utf-8") if log else None
         n = arm.n
-        self._q = self._checked_q(self.config.get("initial_q_rad", [0.0] * n), "initial_q_rad")
+        # by default zeros, clipped into the limits (the Panda's joint 4 has no zero)
+        default_q = np.clip(np.zeros(n), arm.lower_rad, arm.upper_rad)
+        self._q = self._checked_q(self.config.get("initial_q_rad", default_q), "initial_q_rad")
         self._qdot = np.zeros(n)
         self._cmd = np.zeros(n)
         self.last_command = np.zeros(n)  # a copy of the last command sent to the servos (rad/s)

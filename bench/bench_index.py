@@ -3,6 +3,7 @@ per-configuration implementation (amsipd.reference: a Python loop doing np.linal
 np.linalg.svd) measured in the same run.
 
     python bench/bench_index.py [--json] [--n 200000] [--baseline 300] [--arms pa10,panda]
+                                [--interleave ROUNDS]
 
 Two populations per arm: configurations with the hand on the path (what the GA evaluates: the
 closure is applied before timing and is not counted) and uniformly random ones. The headline
@@ -59,10 +60,32 @@ def _timed(fn):
     return time.perf_counter() - t
 
 
-def bench(scene: str, n: int, n_base: int, seed: int) -> dict:
+def populations(scene: str, n: int, seed: int):
     w = load_world(scene)
     rng = np.random.default_rng(seed)
-    pops = {"on_path": on_path(w, int(n * 1.6), rng)[:n], "random": w.arm.random_q(rng, n)}
+    return w, {"on_path": on_path(w, int(n * 1.6), rng)[:n], "random": w.arm.random_q(rng, n)}
+
+
+def interleaved(arms: list[str], n: int, seed: int, rounds: int) -> dict:
+    """Each arm's populations timed in turn, ``rounds`` times, the best of each: on a machine
+    that others share, a burst of their load hits every arm alike (baselines: none)."""
+    cases = {arm: populations(ARMS[arm], n, seed) for arm in arms}
+    best = {(arm, p): np.inf for arm in arms for p in ("on_path", "random")}
+    for _ in range(rounds + 1):  # the first round warms (numba's cache load)
+        for arm, (w, pops) in cases.items():
+            for p, q in pops.items():
+                best[arm, p] = min(best[arm, p], _timed(lambda: evaluate(w.arm, w.scene, q)) / len(q))
+    out = {}
+    for arm in arms:
+        r = {f"{p}_per_s": 1.0 / best[arm, p] for p in ("on_path", "random")}
+        r["per_s"] = min(r.values())
+        r["baseline_per_s"] = r["speedup"] = None
+        out[arm] = r
+    return out
+
+
+def bench(scene: str, n: int, n_base: int, seed: int) -> dict:
+    w, pops = populations(scene, n, seed)
     out = {}
     for name, q in pops.items():
         out[name + "_per_s"] = rate(lambda: evaluate(w.arm, w.scene, q), len(q))
@@ -84,12 +107,17 @@ def main() -> None:
     ap.add_argument("--baseline", type=int, default=300, help="configurations for the baseline")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--arms", default=",".join(ARMS), help=f"which arms (default: {','.join(ARMS)})")
+    ap.add_argument("--interleave", type=int, default=0, metavar="ROUNDS",
+                    help="time the arms in turn, ROUNDS times, the best of each (no baselines)")
     args = ap.parse_args()
     arms = [a for a in args.arms.split(",") if a]
     unknown = sorted(set(arms) - set(ARMS))
     if unknown:
         ap.error(f"--arms: {', '.join(unknown)} (allowed: {', '.join(ARMS)})")
-    res = {arm: bench(ARMS[arm], args.n, args.baseline, args.seed) for arm in arms}
+    if args.interleave:
+        res = interleaved(arms, args.n, args.seed, args.interleave)
+    else:
+        res = {arm: bench(ARMS[arm], args.n, args.baseline, args.seed) for arm in arms}
     report = {
         **{f"{arm}_per_s": r["per_s"] for arm, r in res.items()},
         **{f"{arm}_speedup": r["speedup"] for arm, r in res.items() if r["speedup"] is not None},

@@ -51,6 +51,7 @@ nav:
       - Install in a lab: docs/install.md
       - The daemon: docs/daemon.md
       - Configuration: docs/configuration.md
+      - Robots (DH, planar, URDF): docs/robots.md
       - The camera: docs/camera.md
       - "Viewing: Foxglove, MCAP, ROS 2": docs/viewing.md
       - Telemetry: docs/telemetry.md

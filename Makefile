@@ -17,6 +17,7 @@ KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.p
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
 $(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
+	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml  # the DH chain's
 	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml  # a URDF arm's kernels (the general chain, docs/robots.md)
 	touch $@
 
@@ -26,12 +27,14 @@ run: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 # the whole suite (what .ci/run runs); test-fast: the unit-level tests only, for the inner loop
-# (no daemon, CAN rig or unit sandbox: the `integration` marker), about a minute
-test: $(VENV)/.installed
+# (no daemon, CAN rig or unit sandbox: the `integration` marker). Both after the warm-up: the
+# first daemon of a run on a cold cache compiled for a minute inside a timed test (tests/can
+# come first since the tests were grouped)
+test: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest
 
-test-fast: $(VENV)/.installed
+test-fast: $(VENV)/.installed $(VENV)/.warm
 	$(PY) -m pytest -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)

@@ -104,6 +104,7 @@ def daemon(tmp_path_factory):
     try:
         assert wait_for(d.ready, 180), d.text()[-3000:]
         assert d.proc.poll() is None, d.text()[-3000:]
+        d.t_ready = time.monotonic()  # about READY: the module's tests keep it up some 15 s
         yield d
     finally:
         d.stop()
@@ -157,8 +158,10 @@ def test_a_recording_to_mcap_and_jsonl_plots_the_same(daemon, tmp_path):
     from amsipd.clients.record import record
 
     mcap, jsonl = tmp_path / "x.mcap", tmp_path / "x.jsonl"
+    t0 = time.monotonic()
     n = record(connect=f"tcp/127.0.0.1:{daemon.zenoh_port}", robot="planar4-sim",
                out=[mcap, jsonl], duration_s=WINDOW_S)
+    took_s = time.monotonic() - t0  # the window, and what came while record chose the daemon
     assert n > 0
     lines = [json.loads(line) for line in jsonl.read_text().splitlines()]
     per_topic: dict[str, int] = {}
@@ -175,7 +178,7 @@ def test_a_recording_to_mcap_and_jsonl_plots_the_same(daemon, tmp_path):
         for topic, schema_name in MCAP_TOPICS.items():
             assert summary.schemas[topics[topic].schema_id].name == schema_name, topic
         assert {c.compression for c in summary.chunk_indexes} == {"lz4"}
-    lo, hi = (RATE_HZ - TOL_HZ) * WINDOW_S, (RATE_HZ + TOL_HZ) * WINDOW_S
+    lo, hi = (RATE_HZ - TOL_HZ) * WINDOW_S, (RATE_HZ + TOL_HZ) * took_s
     for topic in (V.SCENE, V.JOINT_STATES, V.JOINT_COMMAND, V.STATE):
         # one frame per state sample, and every one of them
         assert counts[topic] == per_topic["state"], (topic, counts, per_topic)
@@ -252,6 +255,7 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
 
 def test_run_out_leaves_run_mcap(daemon):
     """Last in the module: stops the daemon and reads what it left."""
+    up_s = time.monotonic() - daemon.t_ready
     code = daemon.stop()
     assert code == 0, daemon.text()[-3000:]
     path = daemon.out / "run.mcap"
@@ -261,7 +265,9 @@ def test_run_out_leaves_run_mcap(daemon):
         topics = {c.topic: c for c in summary.channels.values()}
         counts = {t: summary.statistics.channel_message_counts[c.id] for t, c in topics.items()}
     assert set(MCAP_TOPICS) | {V.LOG} <= set(topics), sorted(topics)
-    assert counts[V.SCENE] >= 20 * RATE_HZ  # the whole run, at the frame rate
+    # the whole run at the frame rate (the module's tests were 20 s and are now about 15 s: the
+    # count follows how long it ran, 10% given for the stop)
+    assert up_s > 5 and counts[V.SCENE] >= 0.9 * up_s * RATE_HZ, (counts[V.SCENE], up_s)
     assert counts[V.LOG] >= 1  # the daemon's own log lines ("ready: ...")
     assert (daemon.out / "summary.json").is_file()
 

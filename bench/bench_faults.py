@@ -44,8 +44,8 @@ import faults_can
 import faults_disk
 import faults_input
 import reportlib
-from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, first_stop,
-                      free_port, notify_socket, shm_names, shm_orphans, stamp, wait_ready)
+from faultlib import (DETECTED, INJECTED, alive, child_of_kind, children_of, dt, end_group, first_stop,
+                      free_port, notify_socket, shm_names, shm_orphans, stamp, wait_or_kill, wait_ready)
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
@@ -111,12 +111,7 @@ def trial(kind: str, rng: random.Random) -> dict:
             kids = children_of(proc.pid)
             time.sleep(0.0 if spec.get("fault_at") == "ready" else delay)
             t_fault = t_ready if spec.get("fault_at") == "ready" else act(kind, proc, kids)
-            try:
-                rc = proc.wait(10.0 + spec.get("duration", 0.0))
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                rc = proc.wait(5.0)
-                rc = f"hung ({rc})"
+            rc = wait_or_kill(proc, 10.0 + spec.get("duration", 0.0))
             t_exit = time.monotonic()
             text = err_file.read_text()
             t_fault = t_fault if t_fault is not None else stamp(INJECTED, text)
@@ -144,9 +139,7 @@ def trial(kind: str, rng: random.Random) -> dict:
                 result["stderr_tail"] = text[-3000:]
             return result
         finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+            end_group(proc)
             sock.close()
 
 

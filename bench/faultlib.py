@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import socket
 import subprocess
 import time
@@ -126,3 +127,20 @@ def child_of_kind(pid: int, kind: str) -> int | None:
     """The daemon ``pid``'s child process of ``kind`` (None: it has none)."""
     kids = [k for k in children_of(pid) if kind_of(k) == kind]
     return kids[0] if kids else None
+
+
+def wait_or_kill(proc: subprocess.Popen, timeout_s: float):
+    """The daemon's exit code within ``timeout_s``; else its process group SIGKILLed and
+    "hung (CODE)"."""
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        return f"hung ({proc.wait(5.0)})"
+
+
+def end_group(proc: subprocess.Popen) -> None:
+    """At a trial's end: a daemon still running is SIGKILLed with its process group."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 import random
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -30,7 +29,7 @@ import threading
 import time
 from pathlib import Path
 
-from faultlib import alive, children_of, dt, free_port, notify_socket, shm_names, shm_orphans, wait_ready
+from faultlib import alive, children_of, dt, end_group, free_port, notify_socket, shm_names, shm_orphans, wait_or_kill, wait_ready
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
@@ -109,11 +108,7 @@ def trial(kind: str, rng: random.Random) -> dict:
             if t_ready is None:
                 return {"kind": kind, "error": "no READY", "stderr": err_file.read_text()[-2000:]}
             kids = children_of(proc.pid)
-            try:
-                rc = proc.wait(DURATION_S + 60.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                rc = f"hung ({proc.wait(5.0)})"
+            rc = wait_or_kill(proc, DURATION_S + 60.0)
             t_exit = time.monotonic()
             text = err_file.read_text()
             failed = [float(m.group(1)) for m in FAILED.finditer(text)]
@@ -142,9 +137,7 @@ def trial(kind: str, rng: random.Random) -> dict:
                     "traceback": "Traceback" in text or "KeyboardInterrupt" in text}
         finally:
             watch_stop.set()
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+            end_group(proc)
             sock.close()
             subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 

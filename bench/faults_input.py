@@ -33,8 +33,8 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from faultlib import alive, children_of, dt, first_stop, free_port, kind_of, notify_socket, shm_names, \
-    shm_orphans, wait_ready
+from faultlib import alive, children_of, dt, end_group, first_stop, free_port, kind_of, notify_socket, shm_names, \
+    shm_orphans, wait_or_kill, wait_ready
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
@@ -198,11 +198,7 @@ def trial(kind: str, rng, flood: bool = True) -> dict:
             time.sleep(1.2)  # a stats line after the flood
             t_stop = time.monotonic()
             os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                rc = proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                rc = f"hung ({proc.wait(5.0)})"
+            rc = wait_or_kill(proc, 10.0)
             t_exit = time.monotonic()
             text = err_file.read_text()
             time.sleep(0.5)
@@ -224,9 +220,7 @@ def trial(kind: str, rng, flood: bool = True) -> dict:
                 result["stderr_tail"] = text[-3000:]
             return result
         finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+            end_group(proc)
             sock.close()
 
 

@@ -55,6 +55,7 @@ nav:
       - The camera: docs/camera.md
       - "Viewing: Foxglove, MCAP, ROS 2": docs/viewing.md
       - Telemetry: docs/telemetry.md
+      - "Tuning the GA: amsipd tune": docs/tune.md
   - How it works:
       - Architecture: docs/architecture.md
       - The method: docs/method.md

@@ -201,6 +201,46 @@ def cmd_simulate(args) -> int:
     return Exit.OK
 
 
+def _floor(text: str) -> tuple[str, float]:
+    name, sep, value = text.rpartition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"{text!r} is not SCENE=VALUE (e.g. paper-pa10=0.02)")
+    return name, _finite(value)
+
+
+def cmd_tune(args) -> int:
+    """An Optuna study over the GA's parameters (docs/tune.md)."""
+    import shlex
+
+    from .offline.tune.study import TuneOptions, tune
+
+    opts = TuneOptions(
+        scenes=args.scene, storage=Path(args.storage), out=Path(args.out), trials=args.trials,
+        seeds=args.seeds, frames=args.frames, workers=args.workers, cluster=args.cluster,
+        cluster_timeout_s=args.cluster_timeout,
+        scan_every=args.scan_every, floors=dict(args.s_floor or []), budget=args.max_population,
+        study_name=args.study_name, cache=None if args.cache is None else Path(args.cache),
+        sampler_seed=args.sampler_seed, progress=not args.json and sys.stderr.isatty() or args.progress,
+        command=shlex.join(["amsipd", *sys.argv[1:]]) if sys.argv[1:2] == ["tune"] else "")
+    summary = tune(opts)
+    if args.json:
+        print(json.dumps(summary))
+        return Exit.OK
+    best = summary["best"]
+    print(f"study {summary['study']} in {summary['storage']}: {summary['trials_complete']} trials "
+          f"complete ({summary['trials_failed']} failed), {summary['study_time_s']:.0f} s of trials, "
+          f"on {summary['engine']}")
+    if best is not None:
+        print(f"best: trial {best['trial']}, quality {best['quality']:.4f}, population "
+              f"{best['population']}, feasible: {'yes' if best['feasible'] else 'no'}")
+        _print_table(["scene", "GA/max p05", "GA/max mean", "frames", "S min", "seed"],
+                     [[n, s["p05"], s["mean"], s["ratio_frames"], s["S_min"], s["S_min_seed"]]
+                      for n, s in best["scenes"].items()])
+    print(f"wrote {args.out}/trials.csv, best.yaml, summary.json and "
+          f"{', '.join(summary['figures'])}")
+    return Exit.OK
+
+
 def setup_logging(level: str = "INFO") -> None:
     """Log to stderr, one line per event (journald adds its own timestamps), every record's
     control characters escaped (:class:`hal.text.OneLineFormatter`): nothing a record carries,
@@ -438,6 +478,41 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("tune", help="search the GA's parameters over scenes and seeds (an Optuna study)")
+    c.add_argument("--scene", required=True, action="append", metavar="NAME",
+                   help="scene name or path (repeatable: every trial runs every scene)")
+    c.add_argument("--seeds", type=_count(1, 1000), default=5, metavar="N",
+                   help="seeds 1..N of every scene per trial (default 5)")
+    c.add_argument("--trials", type=_count(0), required=True, metavar="T",
+                   help="complete trials the study should hold (a resumed study runs the rest)")
+    c.add_argument("--storage", required=True, metavar="FILE",
+                   help="the study's Optuna journal file (created, or resumed)")
+    c.add_argument("--out", required=True, metavar="DIR",
+                   help="trials.csv, best.yaml, summary.json and the figures")
+    c.add_argument("--frames", type=_count(1), default=None, metavar="F",
+                   help="only the first F frames of each path (default: the whole path)")
+    c.add_argument("--scan-every", type=_count(1), default=33, metavar="K",
+                   help="GA / max at every K-th frame (default 33, as simulate --scan-every 33)")
+    c.add_argument("--workers", type=_count(1, 256), default=1, metavar="K",
+                   help="processes on this machine (default 1: this process)")
+    c.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run the trials on the Dask scheduler at ADDRESS (tcp://HOST:PORT)")
+    c.add_argument("--cluster-timeout", type=_positive_seconds, default=10.0, metavar="S",
+                   help="how long to wait for the scheduler to answer (default 10 s)")
+    c.add_argument("--s-floor", type=_floor, action="append", metavar="SCENE=VALUE",
+                   help="S of the actual arm must stay >= VALUE on every seed of SCENE "
+                        "(default 0; repeatable)")
+    c.add_argument("--max-population", type=_count(2), default=None, metavar="N",
+                   help="the budget: no trial above N individuals per generation (default: "
+                        "the scene's population today)")
+    c.add_argument("--study-name", default="amsipd-tune", metavar="NAME")
+    c.add_argument("--cache", default=None, metavar="DIR",
+                   help="the references' cache (default ~/.cache/amsipd/references)")
+    c.add_argument("--sampler-seed", type=_count(0, 2**31 - 1), default=0, metavar="N")
+    c.add_argument("--progress", action="store_true", help="progress bar even when not a terminal")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_tune)
 
     c = sub.add_parser("run", help="the service: control the arm in real time (systemd Type=notify)")
     c.add_argument("--config", required=True, help="daemon YAML (e.g. config/planar4_sim.yaml)")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -48,15 +49,19 @@ class Progress:
 
 def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         safety: bool = True, progress: bool = False, scan_grid: int | None = None,
-        reachable_only: bool | None = None) -> Trace:
-    """Simulate the scene's whole path. ``optimizer`` is "ga" (the 1-step GA) or "scan" (global
-    exploration every frame, the paper's maximum value used directly)."""
+        reachable_only: bool | None = None, frames: int | None = None,
+        reference: Mapping[int, float] | None = None) -> Trace:
+    """Simulate the scene's whole path (its first ``frames`` frames when given). ``optimizer`` is
+    "ga" (the 1-step GA) or "scan" (global exploration every frame, the paper's maximum value
+    used directly). ``reference`` gives S_max of the scan frames (frame index -> S_max, as
+    :func:`reference_S_max` computes it, e.g. from ``amsipd tune``'s cache) instead of scanning."""
     arm, sc = world.arm, world.scene
     cfg = world.config.scene
     if reachable_only is None:
         reachable_only = safety  # the paper's law as written pulls towards the global best
     dt = 1.0 / FRAME_RATE_HZ
-    frames = int(math.floor(sc.path.duration_s * FRAME_RATE_HZ)) + 1
+    whole = int(math.floor(sc.path.duration_s * FRAME_RATE_HZ)) + 1
+    frames = whole if frames is None else max(1, min(int(frames), whole))
     grid = scan_grid or REFERENCE_GRID[arm.kind]
     q = start_configuration(world, seed)
     opt = FrameOptimizer(world, cfg.optimizer, seed, optimizer, reachable_only)
@@ -74,7 +79,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         if opt.selector is not None:
             tr.chosen_rank[f] = plan.source
         if scan_every and f % scan_every == 0:
-            tr.S_max[f] = scan(world, sc.path.position(t + sc.preview_s), grid=grid, seed=seed).S_max
+            tr.S_max[f] = reference_S_max(world, f, grid, seed) if reference is None else reference[f]
         idx = evaluate(arm, sc, q)
         tr.t[f], tr.q[f], tr.x[f], tr.xd[f] = t, q, hand(arm, q), sc.path.position(t)
         tr.E[f], tr.U[f], tr.S[f], tr.S_ga[f], tr.q_ga[f] = idx.E, idx.U, idx.S, plan.S, q_d
@@ -87,6 +92,15 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         bar.update(f + 1, f"S={float(idx.S):7.3f}")
     bar.done()
     return tr
+
+
+def reference_S_max(world: World, frame: int, grid: int | None = None, seed: int = 0) -> float:
+    """The reference of frame ``frame`` (Fig. 11a): the global exploration's S_max at the
+    frame's preview point r_d(t + preview_s), t = frame / FRAME_RATE_HZ."""
+    sc = world.scene
+    t = frame * (1.0 / FRAME_RATE_HZ)
+    grid = grid or REFERENCE_GRID[world.arm.kind]
+    return scan(world, sc.path.position(t + sc.preview_s), grid=grid, seed=seed).S_max
 
 
 def simulate_to(world: World, out: Path, optimizer: str = "ga", scan_every: int = 0,

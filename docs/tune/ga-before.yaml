@@ -1,0 +1,15 @@
+# The optimizer block shipped before issue 21's study (the schema's defaults then): what
+# bench/bench_ga.py times the new block against (--block before=docs/tune/ga-before.yaml).
+optimizer:
+  population: 200
+  elite: 4
+  tournament: 2
+  crossover_rate: 0.7
+  blend_alpha: 0.25
+  mutation_rate: 0.5
+  mutation_sigma_rad: 0.02
+  mutation_sigma_large_rad: 0.5
+  large_mutation_fraction: 0.2
+  random_immigrants: 20
+  actual_immigrant: true
+  dls_iters: 4

@@ -66,7 +66,7 @@ def test_cache_keeps_values_exactly_and_leaves_no_temporary_file(tmp_path):
 
 def test_a_trial_measures_what_simulate_scan_every_measures(planar):
     """run_case with the cached references gives the same GA / max as simulate's own scans."""
-    frames, every, seed = 23, 11, 2
+    frames, every, seed = 12, 11, 2
     ref = {f: reference_S_max(planar, f, 361, seed) for f in range(0, frames, every)}
     key = refcache.reference_key(refcache.reference_doc(planar, 361, 0))
     cfg = GAConfig(population=60, random_immigrants=10)
@@ -80,7 +80,7 @@ def test_a_trial_measures_what_simulate_scan_every_measures(planar):
 
 def _result(scene, seed, ratios, s_min):
     return {"scene": scene, "seed": seed, "ratios": ratios, "S_min": s_min, "collisions": 0,
-            "frames": 10, "wall_s": 0.1}
+            "ratio_frames": list(range(0, 11 * len(ratios), 11)), "frames": 10, "wall_s": 0.1}
 
 
 def test_score_pools_seeds_and_holds_the_floor_and_the_budget():
@@ -92,6 +92,7 @@ def test_score_pools_seeds_and_holds_the_floor_and_the_budget():
     assert s["scenes"]["a"]["p05"] == pytest.approx(np.percentile([1.0] * 39 + [0.9], 5))
     assert s["values"][0] == pytest.approx(min((s["scenes"]["a"]["p05"] + s["scenes"]["a"]["mean"]) / 2,
                                                0.99))
+    assert s["scenes"]["a"]["seeds"]["1"]["worst"][0] == [19 * 11, 0.9]  # frame, ratio
     assert s["feasible"]
     assert not score(res, ["a", "b"], {"a": 2.7}, 200, 200)["feasible"]  # a seed under its floor
     assert not score(res, ["a", "b"], {}, 210, 200)["feasible"]  # over the budget

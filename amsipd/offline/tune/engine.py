@@ -90,7 +90,7 @@ class DaskCluster:
         futures = [self.client.submit(fn, *args, pure=False) for fn, args in jobs]
         index = {f.key: k for k, f in enumerate(futures)}
         out = [None] * len(futures)
-        for fut in dask_completed(futures):
+        for fut in dask_completed(futures, loop=self.client.loop):
             out[index[fut.key]] = fut.result()
             done()
         return out

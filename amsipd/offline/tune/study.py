@@ -194,10 +194,6 @@ def _optuna():
     return optuna
 
 
-def _constraints(trial) -> list[float]:
-    return list(trial.user_attrs.get("constraints", [1.0]))
-
-
 def measure_of(opts: TuneOptions, worlds: list[World], budget: int) -> dict:
     """What the study's trials are measured on (a resumed study must be measured the same)."""
     import hashlib
@@ -232,8 +228,8 @@ def open_study(opts: TuneOptions, worlds: list[World], measure: dict):
     held = 0
     if opts.study_name in names:
         held = len(optuna.load_study(study_name=opts.study_name, storage=storage).trials)
+    # the constraints are the trials' own (Trial.set_constraint, Optuna 5): the sampler reads them
     sampler = optuna.samplers.TPESampler(seed=opts.sampler_seed + held, multivariate=True,
-                                         constraints_func=_constraints,
                                          n_startup_trials=min(10, max(2, opts.trials // 4)))
     study = optuna.create_study(storage=storage, study_name=opts.study_name, sampler=sampler,
                                 directions=list(DIRECTIONS), load_if_exists=True)
@@ -356,6 +352,9 @@ def _one_trial(study, opts, worlds, cases, refs, engine, budget, bar, runs, numb
     s = score(results, [w.scene.name for w in worlds], opts.floors, first.population, budget)
     for key in ("constraints", "feasible", "scenes", "wall_s", "frames"):
         trial.set_user_attr(key, s[key])
+    names = [f"S_floor:{w.scene.name}" for w in worlds] + ["budget"]
+    for name, c in zip(names, s["constraints"]):
+        trial.set_constraint(name, c)
     trial.set_user_attr("trial_s", time.perf_counter() - t0)
     study.tell(trial, s["values"])
     return best_trial(complete_trials(study))

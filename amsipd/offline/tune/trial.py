@@ -49,6 +49,7 @@ SPACE: dict[str, tuple] = {
     "actual_immigrant": ("bool",),
 }
 LOG_DIGITS = 3  # significant digits kept of a log-scale parameter
+WORST = 3  # the worst GA / max frames kept per run (frame index, ratio)
 
 
 def suggest(trial) -> dict:
@@ -134,14 +135,16 @@ def run_case(case: Case, ga: dict, reference: dict[int, float]) -> dict:
     collide = (tr.body_clear_m < 0) | (tr.hand_clear_m < 0)
     return {"scene": case.scene, "seed": case.seed, "frames": int(len(tr.t)),
             "ratios": (tr.S_ga[has] / tr.S_max[has]).tolist(),
-            "S_min": float(np.min(tr.S)), "collisions": int(np.count_nonzero(collide)),
-            "wall_s": wall}
+            "ratio_frames": np.flatnonzero(has).tolist(),
+            "S_min": float(np.min(tr.S)), "S_min_t": float(tr.t[int(np.argmin(tr.S))]),
+            "collisions": int(np.count_nonzero(collide)), "wall_s": wall}
 
 
 def _run_figures(r: dict) -> dict:
     x = np.asarray(r["ratios"], float)
-    return {"S_min": r["S_min"], "ratio_min": float(x.min()) if x.size else None,
-            "ratio_p05": float(np.percentile(x, 5)) if x.size else None}
+    worst = np.argsort(x, kind="stable")[:WORST]
+    return {"S_min": r["S_min"], "S_min_t": r.get("S_min_t"), "ratio_p05": float(np.percentile(x, 5)) if x.size else None,
+            "worst": [[int(r["ratio_frames"][k]), float(x[k])] for k in worst]}
 
 
 def score(results: list[dict], scenes: list[str], floors: dict[str, float], population: int,

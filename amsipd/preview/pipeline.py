@@ -131,7 +131,8 @@ class FrameOptimizer:
         self.selector = None
         if reachable_only:
             planar = self.fitness.planar and self.fitness.n_genes == 3
-            self.selector = PlannedSelector(self.fitness) if planar else TargetSelector(self.fitness, seed)
+            self.selector = PlannedSelector(self.fitness) if planar else \
+                TargetSelector(self.fitness, seed, min_S=cfg.selector_min_S)
 
     @property
     def workpiece(self) -> Workpiece:
@@ -155,6 +156,8 @@ class FrameOptimizer:
                 self.ga.seed_with(last.q)
         else:
             self.ga.config = ga_cfg
+        if isinstance(self.selector, TargetSelector):
+            self.selector.min_S = ga_cfg.selector_min_S
 
     def targets(self, t_s: float, path=None) -> np.ndarray:
         """(3, m) m: r_d(t), r_d(t*) and r_d(t + LOOKAHEAD_S) on ``path`` (default the scene's)."""

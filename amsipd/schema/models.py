@@ -392,6 +392,9 @@ class GAConfig(Strict):
                                    "population each generation")
     dls_iters: Annotated[int, Field(ge=1, le=100)] = Field(
         4, description="damped-least-squares steps projecting a chain individual onto r_d(t*)")
+    selector_min_S: number(ge=0, le=1000) = Field(
+        0.0, description="chains: S that the actual arm's way to a peak keeps, checked at "
+        "r_d(t) (its freedom to dodge; 0: out of the object and bands only; docs/tune.md)")
 
     @model_validator(mode="after")
     def _fits(self) -> "GAConfig":

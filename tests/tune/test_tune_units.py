@@ -107,3 +107,24 @@ def test_best_is_the_best_feasible_then_the_smaller_population():
     assert best_trial(trials).number == 3
     assert best_trial([t(0, 0.9, 100, False, 0.2), t(1, 0.99, 100, False, 0.5)]).number == 0
     assert best_trial([]) is None
+
+
+def test_the_selector_floor_reaches_the_chain_selector_and_a_retune(pa10):
+    from amsipd.preview.pipeline import FrameOptimizer
+    from amsipd.preview.selector import TargetSelector
+
+    opt = FrameOptimizer(pa10, GAConfig(population=20, random_immigrants=2, selector_min_S=0.03))
+    assert isinstance(opt.selector, TargetSelector) and opt.selector.min_S == 0.03
+    opt.retune(GAConfig(population=20, random_immigrants=2, selector_min_S=0.01))
+    assert opt.selector.min_S == 0.01
+    assert FrameOptimizer(pa10, GAConfig(population=20, random_immigrants=2)).selector.min_S == 0.0
+
+
+@pytest.mark.slow
+def test_evidence_the_selector_floor_keeps_the_pa10_arm_free_on_seed_2(pa10):
+    """The whole path, seed 2 (about 10 s): with no floor the actual arm passes through
+    S = E = 0.0002 at t = 14 s; with the shipped paper-pa10 block S stays >= 0.02."""
+    plain = run(with_optimizer(pa10, GAConfig()), "ga", 0, 2)
+    assert plain.S.min() < 0.01
+    tuned = run(pa10, "ga", 0, 2)
+    assert tuned.S.min() >= 0.02

@@ -32,7 +32,7 @@ from ...schema.loading import LoadedScene
 from ...schema.models import GAConfig
 from ..simulate import run
 
-# The searched parameters of optimizer.ga: name -> (kind, low, high, step or log). The rates in
+# The searched parameters of optimizer: name -> (kind, low, high, step or log). The rates in
 # steps of 0.01 and the scales on a log axis (a block a person reads); dls_iters (chains) stays:
 # it sets the chain's cost per individual, which the population budget does not see.
 SPACE: dict[str, tuple] = {
@@ -47,6 +47,9 @@ SPACE: dict[str, tuple] = {
     "large_mutation_fraction": ("float", 0.0, 1.0, 0.01),
     "random_immigrants": ("int", 0, 80, 1),
     "actual_immigrant": ("bool",),
+    # the chain selector's floor (a planner's knob that matters: without it a PA10 run passed
+    # through E = 0.0002, docs/tune.md); a planar arm's planner does not read it
+    "selector_min_S": ("float", 0.0, 0.06, 0.005),
 }
 LOG_DIGITS = 3  # significant digits kept of a log-scale parameter
 WORST = 3  # the worst GA / max frames kept per run (frame index, ratio)

@@ -18,3 +18,19 @@ control:
   # S of the PA10 is only ~0.05-0.08, so one specified point in the outermost band (v3 = -1)
   # already makes S negative: keep the body out of all the bands, not only the nearest one.
   clearance_m: 0.30
+# The optimizer block found by amsipd tune (docs/tune.md, "The shipped defaults"): trial 23 of
+# the study in docs/tune/study.journal, the best feasible of 33 on both paper scenes.
+optimizer:
+  population: 100
+  elite: 7
+  tournament: 2
+  crossover_rate: 0.33
+  blend_alpha: 0.43
+  mutation_rate: 0.77
+  mutation_sigma_rad: 0.0473
+  mutation_sigma_large_rad: 1.04
+  large_mutation_fraction: 0.12
+  random_immigrants: 31
+  actual_immigrant: false
+  dls_iters: 4
+  selector_min_S: 0.055

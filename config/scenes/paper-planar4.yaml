@@ -28,3 +28,20 @@ path:
     - [2.35, 1.40]
   speed_m_s: 0.075
 preview_s: 10.0
+# The optimizer block found by amsipd tune (docs/tune.md, "The shipped defaults"): trial 28 of
+# the study in docs/tune/study.journal, the one of its best that kept S of the actual arm
+# >= 2.5 on the whole path (the study's best, trial 23, did not: 2.43 at t = 23 s).
+optimizer:
+  population: 60
+  elite: 3
+  tournament: 3
+  crossover_rate: 0.75
+  blend_alpha: 0.41
+  mutation_rate: 0.73
+  mutation_sigma_rad: 0.0232
+  mutation_sigma_large_rad: 1.67
+  large_mutation_fraction: 0.41
+  random_immigrants: 5
+  actual_immigrant: false
+  dls_iters: 4
+  selector_min_S: 0.055

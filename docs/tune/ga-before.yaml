@@ -13,3 +13,4 @@ optimizer:
   random_immigrants: 20
   actual_immigrant: true
   dls_iters: 4
+  selector_min_S: 0.0  # the chain selector's floor: not a field before issue 21 (0 is how it behaved)

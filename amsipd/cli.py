@@ -252,7 +252,8 @@ def cmd_run(args) -> int:
         try:
             write_run_report(service.world, rec.arrays(), service.frame_stats.summary(),
                              service.control_stats.summary(), service.cfg, Path(args.out),
-                             rec.views, rec.maps, run_log=run_log)
+                             rec.views, rec.maps, run_log=run_log,
+                             driver_summary=service.driver_summary())
         except OSError as e:  # summary.json or a figure: the report is incomplete
             log.error("output stopped: %s: %s: the report at the end is incomplete",
                       e.filename or Path(args.out) / "fig_*.png", e.strerror or e)

@@ -110,6 +110,16 @@ class Clocked(Protocol):
     def set_control_rate(self, rate_hz: float) -> None: ...
 
 
+@runtime_checkable
+class Summarized(Protocol):
+    """A capability: a driver with figures of its own for the run's report (a simulator's
+    physics: contacts, steps, real-time factor). ``summary()`` returns a JSON-serialisable
+    mapping of sections (e.g. ``{"mujoco": {...}}``); the daemon asks once, after the driver's
+    shutdown, and merges the sections into summary.json beside its own keys (which win)."""
+
+    def summary(self) -> dict: ...
+
+
 class Lifecycle(enum.Enum):
     """Driver states (ros2_control): UNCONFIGURED -> INACTIVE (communication up, state readable)
     -> ACTIVE (servo on, brakes off) -> FINALIZED; ERROR after any fault."""

@@ -246,7 +246,8 @@ class RunLog:
 
 
 def write_run_report(world: World, records: dict, frame_summary: dict, control_summary: dict,
-                     cfg, out: Path, views=(), maps=(), run_log: RunLog | None = None) -> dict:
+                     cfg, out: Path, views=(), maps=(), run_log: RunLog | None = None,
+                     driver_summary: dict | None = None) -> dict:
     """``amsipd run --out DIR``: DIR/log.csv, summary.json, fig_tracking.png and fig_shapes.png
     from the daemon's frame records, and the timing summary on stdout; with a camera's images
     also fig_camera.png (``views``: what it saw) and fig_map.png (``maps``: the object map over
@@ -256,7 +257,9 @@ def write_run_report(world: World, records: dict, frame_summary: dict, control_s
     ``records`` are the frame records' arrays (:data:`ROW`); with ``run_log`` (the RunLog that
     wrote DIR/log.csv during the run) the summary is its totals, over every frame, and
     ``records`` (the records' bounded decimated copy) only make the figures and the obstacle
-    response. A file that cannot be written raises OSError after the summary is printed."""
+    response. ``driver_summary`` is the driver's own sections (:class:`hal.Summarized`, e.g.
+    ``"mujoco"``), merged beside the daemon's keys (which win). A file that cannot be written
+    raises OSError after the summary is printed."""
     from . import figures
     from .truth import obstacle_response
 
@@ -275,7 +278,14 @@ def write_run_report(world: World, records: dict, frame_summary: dict, control_s
         cam = getattr(cfg, "camera", None)
         tol = cam.map.cell_m / 2 if cam is not None and cam.calibration is not None else 0.0
         summary["obstacles"] = obstacle_response(world, tr.t, tr.q, tr.q_best, tol)
+    extra = {k: v for k, v in (driver_summary or {}).items() if k not in summary}
+    summary.update(extra)
     _print_summary(world, cfg, summary, frame_summary, control_summary)
+    for key, section in extra.items():  # one line each: the driver's scalar figures
+        plain = {k: v for k, v in section.items() if isinstance(v, (int, float, str))} \
+            if isinstance(section, dict) else {}
+        print(f"  {key}: " + ", ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}"
+                                       for k, v in plain.items()))
     if run_log is None:
         write_log(tr, out / "log.csv", world.arm.m, with_q_d=True)
     write_summary(summary, out / "summary.json")

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
+from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, Summarized, load_driver
 
 from ..core.model import HandPath, Workpiece
 from ..errors import AmsipError
@@ -56,6 +56,7 @@ STARTING, ARMED, RUNNING, FAILED, STOPPED = 0, 1, 2, 3, 4
 LIFECYCLES = tuple(Lifecycle)
 MESSAGE_BYTES = 2000
 CONTROL_JSON_BYTES = 8192
+DRIVER_JSON_BYTES = 16384  # the driver's own figures (hal.Summarized), as JSON, after its shutdown
 STATS_EVENTS = 4096
 # Fault injection for the tests and bench/bench_faults.py: with this set to S, the control
 # process goes on cycling but stops updating its arm slot S s after it started.
@@ -103,6 +104,7 @@ class Layout:
                                     ("stopped_at", f8), ("cycles", "i8")),
             "status": shm.record_dtype(("state", "i8"), ("code", "i8"), ("detected_s", f8),
                                        ("length", "i8"), ("message", "u1", (MESSAGE_BYTES,))),
+            "driver": shm.record_dtype(("length", "i8"), ("json", "u1", (DRIVER_JSON_BYTES,))),
         })
 
     @property
@@ -404,6 +406,21 @@ class ControlProcess:
         if st is None or int(st["state"]) != FAILED:
             return None
         return int(st["code"]), _text(st), float(st["detected_s"])
+
+    def driver_summary(self) -> dict:
+        """The driver's own figures (:class:`hal.Summarized`), which the child writes after the
+        driver's shutdown; {} for a driver without them, or before."""
+        import json
+
+        r = self._slot["driver"].read(self._rec["driver"])
+        if r is None or int(r["length"]) == 0:
+            return {}
+        try:
+            out = json.loads(_text(r, "json"))
+        except ValueError as e:
+            log.error("driver %s: its summary did not read back: %s", self.driver_name, e)
+            return {}
+        return out if isinstance(out, dict) else {}
 
     def stopped_by_signal(self) -> str | None:
         """The child's line when a signal to it alone stopped the arm (a stop request)."""
@@ -862,6 +879,25 @@ class _Child:
                     getattr(d, step)()
             except HalError as e:
                 log.error("driver %s: %s failed: %s", cfg.driver.name, step, e)
+        if isinstance(d, Summarized):
+            self._publish_summary(d, cfg.driver.name)
+
+    def _publish_summary(self, d, name: str) -> None:
+        """The driver's own figures into the ``driver`` slot, for the daemon's summary.json."""
+        import json
+
+        try:
+            text = json.dumps(d.summary(), allow_nan=False)
+        except (TypeError, ValueError) as e:
+            log.error("driver %s: its summary is not JSON: %s", name, e)
+            return
+        rec = np.zeros(1, self.slots["driver"].dtype)
+        if len(text.encode()) > DRIVER_JSON_BYTES:
+            log.error("driver %s: its summary is %d bytes as JSON (at most %d): left out", name,
+                      len(text.encode()), DRIVER_JSON_BYTES)
+            return
+        _put_text(rec[0], text, "json")
+        self.slots["driver"].write(rec)
 
 
 def _die_with_parent(parent_pid: int) -> None:

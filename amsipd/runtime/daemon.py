@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hal import ArmDriver, CameraDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
+from hal import ArmDriver, CameraDriver, Clocked, HalError, Lifecycle, Placeable, Summarized, load_driver
 
 from ..core.checks import path_problems
 from ..core.index import clearance, evaluate
@@ -575,6 +575,19 @@ class Service:
                 log.debug("stop: %s shut down in %.3f s", name, time.monotonic() - t)
         log.info("stopped: %s", self.summary_line())
         self.notify.close()
+
+    def driver_summary(self) -> dict:
+        """The driver's own figures for summary.json (:class:`hal.Summarized`: a simulator's
+        physics), asked after its shutdown: from the control process, or from the driver here;
+        {} for a driver without them."""
+        if self.control_in_process:
+            return self.control.driver_summary() if self.control is not None else {}
+        if isinstance(self.driver, Summarized):
+            try:
+                return dict(self.driver.summary())
+            except Exception as e:  # noqa: BLE001 - the report goes on without them
+                log.error("driver %s: its summary failed: %s", self.cfg.driver.name, e)
+        return {}
 
     def _shutdown_driver(self) -> None:
         for step in ("deactivate", "shutdown"):

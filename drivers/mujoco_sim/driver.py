@@ -46,7 +46,7 @@ from hal import (
     LimitFault,
 )
 
-from .model import PARK_M, ModelError, build, set_servo_gains
+from .model import PARK_M, ModelError, Servo, build
 
 log = logging.getLogger("amsipd.drivers.mujoco_sim")
 
@@ -62,7 +62,7 @@ ALLOWED = {
                      "design (the tool), left out of the collision geometry; default 0",
     "physics_rate_hz": "a number 500 .. 5000 (Hz): physics steps per second; default 500",
     "servo_time_constant_s": "a number 0.001 .. 0.5 (s), at least two physics steps: the "
-                             "velocity servos' lag at the start shape; default 0.01",
+                             "joints' velocity servo, a first-order lag; default 0.01",
     "distance_rate_hz": "a number 1 .. 1000 (Hz): how often MuJoCo's distance between the links "
                         "and the workpiece is asked; default 33 (the frame rate)",
     "distance_max_m": "a number > 0 (m): distances beyond it are reported as it; default 2",
@@ -170,7 +170,7 @@ class MujocoArm(ArmDriver):
         self._t_first_cmd: float | None = None  # the obstacles' time starts at the first command
         self._log = None
         self._stop_kind = "halt"
-        self.kv: np.ndarray | None = None
+        self.servo = Servo(self.built, self.servo_time_constant_s)
         # the figures (summary())
         self.steps = 0
         self.contacts = 0  # contact onsets: a link and a scene geom that begin to touch
@@ -210,8 +210,6 @@ class MujocoArm(ArmDriver):
             self._cmd[:] = 0.0
             self._q[:] = q
             self._qdot[:] = 0.0
-            if self.kv is not None:
-                self.kv = set_servo_gains(self.built, self.data, self.servo_time_constant_s)
 
     def summary(self) -> dict:
         """The run's figures for summary.json: ``{"mujoco": {...}}``: contacts (onsets), the
@@ -240,7 +238,7 @@ class MujocoArm(ArmDriver):
                 "step_cost_us_max": 1e6 * self._cost_max,
                 "late_steps": self.late_steps, "lateness_max_ms": 1e3 * self._lag_max,
                 "dropped_s": self.dropped_s,
-                "servo_kv": None if self.kv is None else [float(v) for v in self.kv],
+                "servo_time_constant_s": self.servo_time_constant_s,
                 "radius_m": self.radius_m, "tool_length_m": self.tool_length_m,
                 "model": self.built.source, "mujoco_version": mujoco.__version__,
             }}
@@ -261,8 +259,8 @@ class MujocoArm(ArmDriver):
                 raise DriverConfigError(self.name, f"command_log: cannot open {self._log_path}: "
                                         f"{e.strerror or e}", "give a writable file or null") from None
         self._place(self._q0)
-        self.kv = set_servo_gains(self.built, self.data, self.servo_time_constant_s)
-        self._t_sample = time.monotonic()
+        self._t_sample = self._t_begin = time.monotonic()
+        self._sim_begin = self.data.time
         self._halt = False
         self._thread = threading.Thread(target=self._run, name="mujoco physics", daemon=True)
         self._thread.start()
@@ -324,11 +322,8 @@ class MujocoArm(ArmDriver):
     def _run(self) -> None:
         self._realtime()
         dt = self.model.opt.timestep
-        lock = self._lock
-        t_next = time.monotonic() + dt
-        with lock:
-            self._t_begin = t_next - dt
-            self._sim_begin = self.data.time
+        lock = self._lock  # never waited for without a timeout: shutdown() holds it to join us
+        t_next = self._t_begin + dt
         while not self._halt:
             now = time.monotonic()
             if t_next > now:
@@ -366,7 +361,8 @@ class MujocoArm(ArmDriver):
     def _step(self, t_s: float) -> None:
         """One physics step ending at monotonic ``t_s`` (under the lock)."""
         m, d, b = self.model, self.data, self.built
-        d.ctrl[b.actuators] = self._cmd
+        self.servo.set(self._cmd)
+        self.servo.apply(d)
         if b.obstacles:
             self._move_obstacles(t_s)
         mujoco.mj_step(m, d)
@@ -403,7 +399,7 @@ class MujocoArm(ArmDriver):
         self.deepest_m = max(self.deepest_m, -depth)
         arm_ids = {g for g, _ in b.arm_geoms}
         link, geom = (ga, gb) if ga in arm_ids else (gb, ga)
-        text = (f"contact between link {b.label(link)} and {b.label(geom)} at monotonic {t_s:.6f} s "
+        text = (f"contact between {b.label(link)} and {b.label(geom)} at monotonic {t_s:.6f} s "
                 f"(penetration {-1e3 * depth:.1f} mm; MuJoCo's contacts, driver.config.on_contact: "
                 f"{self.on_contact})")
         if self.first_contact is None:
@@ -453,7 +449,7 @@ class MujocoArm(ArmDriver):
                     best = dist
                 if dist < self.min_distance_m:
                     self.min_distance_m = dist
-                    self.min_distance_at = f"link {label} to {slabel}"
+                    self.min_distance_at = f"{label} to {slabel}"
             self.link_min_m[label] = best
         self.distance_queries += 1
         bad = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number
@@ -502,7 +498,7 @@ class MujocoArm(ArmDriver):
         d = self.data
         d.qpos[self.built.qpos_adr] = q
         d.qvel[:] = 0.0
-        d.ctrl[:] = 0.0
+        d.qfrc_applied[:] = 0.0
         mujoco.mj_forward(self.model, d)
 
     def _record(self, kind: str, qdot: np.ndarray) -> None:

@@ -15,11 +15,14 @@
   pieces, parked far away until it appears.
 - **Contacts** are possible between an arm geom and a scene geom only (contype/conaffinity
   bits): never between two links, nor with the base (the geoms fixed to the world).
-- **Servos.** A velocity actuator per joint, its control range 1.05 x the joint's velocity
-  limit, its gain set for a first-order lag of ``servo_time_constant_s`` at the start shape
-  (:func:`set_servo_gains`); every moving body has gravity compensation (``gravcomp``), so
-  the command is what the joint does. Joints are limited to the arm's position limits
-  (continuous joints: unlimited). Implicit-fast integration at ``physics_rate_hz``.
+- **Servos.** A joint-velocity servo on every joint (:class:`Servo`): each step the joint
+  torques ``M(q) (qdot_cmd - qdot) / tau``, with MuJoCo's inertia matrix at the arm's shape, so
+  that every joint follows its command as a first-order lag of ``servo_time_constant_s``,
+  uncoupled from the others whatever the shape; every moving body has gravity compensation
+  (``gravcomp``), so the command is what the joint does. (Velocity actuators of fixed gains
+  were tried first: the planar arm's coupled inertia made their slowest mode six times slower
+  than their nominal lag.) Joints are limited to the arm's position limits (continuous joints:
+  unlimited). Implicit-fast integration at ``physics_rate_hz``.
 
 Planar arms move in the x-y plane with gravity along -y (the paper's workpiece is overhead);
 spatial arms with gravity along -z.
@@ -60,13 +63,12 @@ class Obstacle:
 @dataclass
 class BuiltModel:
     """The compiled model and what the driver needs of it: the arm's joints in the arm's order
-    (qpos and dof addresses), the actuators, the hand site, the arm's and the scene's geoms
+    (qpos and dof addresses), the hand site, the arm's and the scene's geoms
     (id, label), the obstacles, and the MJCF text of the whole (``xml``)."""
 
     model: mujoco.MjModel
     qpos_adr: np.ndarray
     dof_adr: np.ndarray
-    actuators: np.ndarray
     hand_site: int
     arm_geoms: list[tuple[int, str]]
     scene_geoms: list[tuple[int, str]]
@@ -279,7 +281,7 @@ def build(world, *, radius_m: float, tool_length_m: float = 0.0, physics_rate_hz
         if k == arm.n and tool_length_m > 0:  # the tool: the hand link's end that touches by design
             end = end * max(0.0, 1.0 - tool_length_m / max(length, 1e-12))
             length = float(np.linalg.norm(end))
-        gname = names[k] if arm.kind == "urdf" else f"link {k} ({arm.joint_names[k - 1]})"
+        gname = f"link {names[k]}" if arm.kind == "urdf" else f"link {k} (joint {arm.joint_names[k - 1]})"
         shape = dict(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[0, 0, 0]) if length < MIN_SEGMENT_M \
             else dict(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, *end])
         body.add_geom(name=gname, size=[radius_m, 0, 0], density=density_kg_m3,
@@ -291,14 +293,6 @@ def build(world, *, radius_m: float, tool_length_m: float = 0.0, physics_rate_hz
     if hand is None:
         raise ModelError(f"{source}: no body {hand_body} (the hand) in MuJoCo's model")
     hand.add_site(name="hand", pos=points[-1] if arm.kind != "urdf" else [0, 0, 0])
-
-    # servos: velocity actuators within the joints' velocity limits (gains: set_servo_gains)
-    for k, jname in enumerate(arm.joint_names):
-        act = spec.add_actuator(name=f"servo {jname}", target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_velocity(kv=1.0)
-        v = 1.05 * float(arm.vmax_rad_s[k])
-        act.ctrlrange = [-v, v]
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
     # the scene: boxes, or the polygon's convex pieces; the obstacles on mocap bodies
     scene_geoms: list[str] = []
@@ -338,8 +332,6 @@ def build(world, *, radius_m: float, tool_length_m: float = 0.0, physics_rate_hz
         model=model,
         qpos_adr=np.array([model.jnt_qposadr[j] for j in jid], np.int64),
         dof_adr=np.array([model.jnt_dofadr[j] for j in jid], np.int64),
-        actuators=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"servo {j}")
-                            for j in arm.joint_names], np.int64),
         hand_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "hand"),
         arm_geoms=[(gid[g], g) for g in arm_geoms],
         scene_geoms=[(gid[g], g) for g in scene_geoms],
@@ -356,16 +348,25 @@ def _prism(spec, body, name: str, piece: np.ndarray) -> str:
     return name
 
 
-def set_servo_gains(built: BuiltModel, data: mujoco.MjData, time_constant_s: float) -> np.ndarray:
-    """Each velocity servo's gain kv = M_jj / tau at the configuration in ``data`` (its joint's
-    inertia there, the bodies beyond included): a first-order lag of ``time_constant_s`` about
-    that shape. Returns the gains (N m s / rad)."""
-    m = built.model
-    mujoco.mj_forward(m, data)
-    full = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, data, full)
-    kv = np.diag(full)[built.dof_adr] / time_constant_s
-    for a, g in zip(built.actuators, kv):
-        m.actuator_gainprm[a, 0] = g
-        m.actuator_biasprm[a, 2] = -g
-    return kv
+class Servo:
+    """The joints' velocity servo: ``torque = M(q) (qdot_cmd - qdot) / tau`` into
+    ``qfrc_applied`` before each step (M from MuJoCo's last forward pass: the step's start),
+    buffers allocated once. ``command`` (nv,) is the velocity command in MuJoCo's dof order."""
+
+    def __init__(self, built: BuiltModel, time_constant_s: float):
+        nv = built.model.nv
+        self.model, self.gain = built.model, 1.0 / time_constant_s
+        self.dof = built.dof_adr
+        self.command = np.zeros(nv)
+        self._dv = np.zeros(nv)
+        self._torque = np.zeros(nv)
+
+    def set(self, qdot_rad_s: np.ndarray) -> None:
+        """The arm's command (n,) in the arm's joint order."""
+        self.command[self.dof] = qdot_rad_s
+
+    def apply(self, data: mujoco.MjData) -> None:
+        np.subtract(self.command, data.qvel, out=self._dv)
+        self._dv *= self.gain
+        mujoco.mj_mulM(self.model, data, self._torque, self._dv)
+        data.qfrc_applied[:] = self._torque

@@ -19,7 +19,7 @@ from drivers.mujoco_sim.model import (  # noqa: E402
     SCENE_BITS,
     build,
     convex_pieces,
-    set_servo_gains,
+    Servo,
 )
 from hal import DriverConfigError  # noqa: E402
 from helpers import ROOT  # noqa: E402
@@ -125,20 +125,29 @@ def test_only_a_link_and_the_scene_can_touch(worlds):
     assert len(obstacle.obstacles) == 1 and obstacle.obstacles[0].appear_at_s == 45.0
 
 
-def test_the_servo_gains_give_the_configured_lag(worlds):
-    """kv = M_jj / tau: one joint commanded alone from rest reaches 1 - 1/e of its command after
-    tau, within 15 % (the other servos give a little, so the joint feels less than M_jj: 10 %
-    faster here)."""
-    w = worlds["paper-pa10"]
-    b = build(w, radius_m=0.05, physics_rate_hz=1000.0, armature_kg_m2=0.05)
+@pytest.mark.parametrize("scene", ["paper-planar4", "paper-pa10"])
+def test_the_servo_is_a_first_order_lag_on_each_joint_alone(worlds, scene):
+    """M(q) (qdot_cmd - qdot) / tau: one joint commanded from rest follows the discrete
+    first-order lag c (1 - (1 - dt/tau)^k), and the others stay still (the coupled inertia is
+    the servo's own), in gravity (compensated)."""
+    w = worlds[scene]
+    b = build(w, radius_m=0.05, physics_rate_hz=1000.0)
     m, d = b.model, mujoco.MjData(b.model)
-    d.qpos[b.qpos_adr] = [0.3, -0.5, 0.2, 1.2, 0.1, 0.6, 0.0]
-    tau = 0.02
-    set_servo_gains(b, d, tau)
-    d.ctrl[b.actuators[3]] = 0.5
-    for _ in range(int(round(tau / m.opt.timestep))):
+    q0 = [0.3, -0.5, 0.2, 1.2, 0.1, 0.6, 0.0][: w.arm.n]
+    d.qpos[b.qpos_adr] = q0
+    mujoco.mj_forward(m, d)
+    tau, j, c = 0.02, 2, 0.5
+    servo = Servo(b, tau)
+    cmd = np.zeros(w.arm.n)
+    cmd[j] = c
+    servo.set(cmd)
+    steps = int(round(tau / m.opt.timestep))
+    for _ in range(steps):
+        servo.apply(d)
         mujoco.mj_step(m, d)
-    assert d.qvel[b.dof_adr[3]] == pytest.approx(0.5 * (1 - math.exp(-1)), rel=0.15)
+    v = d.qvel[b.dof_adr]
+    assert v[j] == pytest.approx(c * (1 - (1 - m.opt.timestep / tau) ** steps), rel=0.01)
+    assert np.abs(np.delete(v, j)).max() < 5e-3 * c  # the step-old M, Coriolis
 
 
 def test_a_model_that_does_not_load_is_named_with_its_file(tmp_path):

@@ -52,6 +52,7 @@ nav:
       - The daemon: docs/daemon.md
       - Configuration: docs/configuration.md
       - Robots (DH, planar, URDF): docs/robots.md
+      - "The arm in MuJoCo: physics and contacts": docs/mujoco.md
       - The camera: docs/camera.md
       - "Viewing: Foxglove, MCAP, ROS 2": docs/viewing.md
       - Telemetry: docs/telemetry.md
@@ -62,6 +63,7 @@ nav:
   - Drivers:
       - Writing a driver: docs/writing-a-driver.md
       - The simulation driver: drivers/pa10_sim/README.md
+      - The MuJoCo driver: drivers/mujoco_sim/README.md
       - The PA10 over CAN: drivers/pa10_can/README.md
       - The CAN protocol: drivers/pa10_can/PROTOCOL.md
       - The OpenCV camera: drivers/opencv_camera/README.md

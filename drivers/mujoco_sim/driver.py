@@ -185,13 +185,20 @@ class MujocoArm(ArmDriver):
         self._fromto = np.zeros(6)
         self._dist_every = max(1, int(round(self.physics_rate_hz / self.distance_rate_hz)))
         self._costs = np.zeros(COST_KEPT)
+        self._timing_from(None)
+
+    def _timing_from(self, t_s: float | None) -> None:
+        """The timing figures count from ``t_s`` (monotonic s): from configure, then again from
+        the first command, so that the daemon's start-up (its kernels loading in the process
+        that holds the interpreter lock) is not the physics' real time."""
+        self._timed = 0  # steps timed
         self._cost_sum = 0.0
         self._cost_max = 0.0
         self._lag_max = 0.0
         self.late_steps = 0  # steps that began more than one period after their deadline
         self.dropped_s = 0.0
-        self._t_begin: float | None = None  # monotonic time of the first step's deadline
-        self._sim_begin = 0.0
+        self._t_begin = t_s  # monotonic time the timing counts from
+        self._sim_begin = self.data.time
 
     # ------------------------------------------------------------------ capabilities
 
@@ -214,10 +221,11 @@ class MujocoArm(ArmDriver):
     def summary(self) -> dict:
         """The run's figures for summary.json: ``{"mujoco": {...}}``: contacts (onsets), the
         steps with a contact and the first one, MuJoCo's minimum distance between the links and
-        the workpiece (overall and per link), steps, the real-time factor, the cost of a step
-        and the lateness of the physics thread."""
+        the workpiece (overall and per link), steps; and from the first command on (the run
+        proper, after the daemon's start-up): the real-time factor, the CPU time of a step, the
+        physics thread's late steps, its worst lateness and the time it dropped."""
         with self._lock:
-            k = min(self.steps, COST_KEPT)
+            k = min(self._timed, COST_KEPT)
             costs = self._costs[:k] if k else np.zeros(1)
             wall = (self._t_sample - self._t_begin) if self._t_begin is not None else 0.0
             sim = self.data.time - self._sim_begin
@@ -233,7 +241,8 @@ class MujocoArm(ArmDriver):
                 "steps": self.steps, "physics_rate_hz": self.physics_rate_hz,
                 "sim_time_s": float(sim), "wall_time_s": float(wall),
                 "realtime_factor": float(sim / wall) if wall > 0 else None,
-                "step_cost_us_mean": 1e6 * self._cost_sum / max(self.steps, 1),
+                "timed_from": "the first command" if self._t_first_cmd is not None else "configure",
+                "step_cost_us_mean": 1e6 * self._cost_sum / max(self._timed, 1),
                 "step_cost_us_p99": float(1e6 * np.percentile(costs, 99)),
                 "step_cost_us_max": 1e6 * self._cost_max,
                 "late_steps": self.late_steps, "lateness_max_ms": 1e3 * self._lag_max,
@@ -259,8 +268,8 @@ class MujocoArm(ArmDriver):
                 raise DriverConfigError(self.name, f"command_log: cannot open {self._log_path}: "
                                         f"{e.strerror or e}", "give a writable file or null") from None
         self._place(self._q0)
-        self._t_sample = self._t_begin = time.monotonic()
-        self._sim_begin = self.data.time
+        self._t_sample = time.monotonic()
+        self._timing_from(self._t_sample)
         self._halt = False
         self._thread = threading.Thread(target=self._run, name="mujoco physics", daemon=True)
         self._thread.start()
@@ -287,6 +296,7 @@ class MujocoArm(ArmDriver):
         self._cmd[:] = qdot_rad_s
         if self._t_first_cmd is None:
             self._t_first_cmd = time.monotonic()
+            self._timing_from(self._t_sample)
         self._record("write", qdot_rad_s)
 
     def stop(self) -> None:
@@ -323,7 +333,7 @@ class MujocoArm(ArmDriver):
         self._realtime()
         dt = self.model.opt.timestep
         lock = self._lock  # never waited for without a timeout: shutdown() holds it to join us
-        t_next = self._t_begin + dt
+        t_next = self._t_sample + dt
         while not self._halt:
             now = time.monotonic()
             if t_next > now:
@@ -351,8 +361,8 @@ class MujocoArm(ArmDriver):
                 cost = 0.0
             finally:
                 lock.release()
-            i = (self.steps - 1) % COST_KEPT
-            self._costs[i] = cost
+            self._costs[self._timed % COST_KEPT] = cost
+            self._timed += 1
             self._cost_sum += cost
             if cost > self._cost_max:
                 self._cost_max = cost

@@ -1,0 +1,178 @@
+"""The MuJoCo driver's physics: what a step costs, what the physics costs per control cycle, how
+fast it could run, and how it keeps real time on its own thread.
+
+    python bench/bench_mujoco.py [--steps 20000] [--seconds 20] [--report docs/bench/bench_mujoco.json]
+
+For each MuJoCo configuration (config/planar4_mujoco.yaml, pa10_mujoco.yaml, panda_mujoco.yaml,
+their driver options as configured):
+
+- **free-running** (one thread, no pacing): ``--steps`` steps as the physics thread does them
+  (the joints' servo, ``mj_step``, the contact and limit checks, the sample copied out), CPU
+  time per step (p50 / p99 / mean), and one distance query (every link against every workpiece
+  geom, ``mj_geomDistance``); from them the **physics cost per control cycle** (the steps of
+  one control period at ``physics_rate_hz`` and the distance queries that fall into it), and
+  the **free-running real-time factor** (simulated seconds per CPU second).
+- **paced** (the driver itself, ``--seconds``): the driver configured and activated, a thread
+  writing a smooth command at the control rate (100 Hz) as the daemon's control loop does, the
+  physics thread on absolute deadlines; its ``summary()``: steps, the real-time factor,
+  late steps and the worst lateness, the CPU time of a step; beside ``bench/probe.py`` (the
+  machine's own stalls, SCHED_FIFO above the physics thread).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import yaml
+
+import reportlib
+
+from amsipd.core.world import load_world
+from amsipd.preview.pipeline import start_configuration
+from drivers.mujoco_sim import MujocoArm
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ("planar4_mujoco.yaml", "pa10_mujoco.yaml", "panda_mujoco.yaml")
+CONTROL_HZ = 100.0
+AMPLITUDE_RAD_S = 0.05  # the paced run's command: a slow sine on every joint, well inside limits
+
+
+def driver_of(config: str) -> tuple[MujocoArm, dict, np.ndarray]:
+    daemon = yaml.safe_load((ROOT / "config" / config).read_text())
+    world = load_world(daemon["scene"])
+    d = MujocoArm(world.arm, daemon["driver"]["config"])
+    q0 = start_configuration(world, 0)
+    d.set_initial(q0)
+    return d, daemon, q0
+
+
+def free_running(config: str, steps: int) -> dict:
+    """The physics thread's step, timed alone: the driver's own code, called in a loop."""
+    d, daemon, _ = driver_of(config)
+    m, data, b = d.model, d.data, d.built
+    cost = np.zeros(steps)
+    t_s = time.monotonic()
+    for k in range(steps):
+        c0 = time.thread_time()
+        d._step(t_s)  # the step as the thread does it (no lock taken: nothing else runs)
+        cost[k] = time.thread_time() - c0
+    rounds = max(200, steps // 100)
+    c0 = time.thread_time()
+    for _ in range(rounds):
+        d._distances()
+    dist_cost = (time.thread_time() - c0) / rounds
+    dt = m.opt.timestep
+    per_cycle = (1.0 / CONTROL_HZ) / dt
+    queries_per_cycle = d.distance_rate_hz / CONTROL_HZ
+    mean = float(cost.mean())
+    return {
+        "config": config, "model": b.source, "nq": m.nq, "ngeom": m.ngeom,
+        "arm_geoms": len(b.arm_geoms), "scene_geoms": len(b.scene_geoms),
+        "physics_rate_hz": d.physics_rate_hz, "steps": steps,
+        "step_us_p50": 1e6 * float(np.percentile(cost, 50)),
+        "step_us_p99": 1e6 * float(np.percentile(cost, 99)), "step_us_mean": 1e6 * mean,
+        "distance_query_us": 1e6 * dist_cost,
+        "distance_pairs": len(b.arm_geoms) * len(b.scene_geoms),
+        "physics_per_control_cycle_us": 1e6 * (per_cycle * mean + queries_per_cycle * dist_cost),
+        "steps_per_control_cycle": per_cycle,
+        "free_running_realtime_factor": dt / (mean + dist_cost * d.distance_rate_hz * dt),
+        "contacts": d.contacts,
+    }
+
+
+def paced(config: str, seconds: float, probe_priority: int) -> dict:
+    """The driver on its physics thread, commanded at 100 Hz for ``seconds``, beside the probe."""
+    d, daemon, q0 = driver_of(config)
+    probe = subprocess.Popen([sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds",
+                              f"{seconds + 2:.1f}", "--priority", str(probe_priority),
+                              "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
+    d.configure()
+    d.activate()
+    stop = threading.Event()
+    n = d.arm.n
+    phase = np.linspace(0.0, math.pi, n)
+
+    def control():
+        t0 = time.monotonic()
+        k = 0
+        while not stop.is_set():
+            k += 1
+            t = t0 + k / CONTROL_HZ
+            time.sleep(max(0.0, t - time.monotonic()))
+            d.write(AMPLITUDE_RAD_S * np.sin(2 * math.pi * 0.2 * (t - t0) + phase))
+
+    th = threading.Thread(target=control, name="control", daemon=True)
+    t_wall = time.monotonic()
+    th.start()
+    time.sleep(seconds)
+    stop.set()
+    th.join(1.0)
+    d.shutdown()
+    wall = time.monotonic() - t_wall
+    fig = d.summary()["mujoco"]
+    probe_out = json.loads(probe.communicate(timeout=seconds + 30)[0])
+    return {
+        "config": config, "seconds": wall, "steps": fig["steps"],
+        "expected_steps": wall * d.physics_rate_hz, "realtime_factor": fig["realtime_factor"],
+        "late_steps": fig["late_steps"], "lateness_max_ms": fig["lateness_max_ms"],
+        "dropped_s": fig["dropped_s"], "step_cost_us_mean": fig["step_cost_us_mean"],
+        "step_cost_us_p99": fig["step_cost_us_p99"], "contacts": fig["contacts"],
+        "min_distance_m": fig["min_distance_m"], "thread_priority": d.thread_priority,
+        "probe": {"p99_ms": probe_out["lateness_p99_ms"], "max_ms": probe_out["lateness_max_ms"],
+                  "stalls_ge_2ms": sum(1 for e in probe_out.get("events", []) if e[1] >= 2.0)},
+    }
+
+
+def table(free: list[dict], runs: list[dict]) -> str:
+    lines = ["| config | step CPU p50 / p99 us | distance query us (pairs) | physics per 10 ms "
+             "control cycle | free-running RTF |", "|---|---|---|---|---|"]
+    for f in free:
+        lines.append(f"| {f['config']} | {f['step_us_p50']:.1f} / {f['step_us_p99']:.1f} | "
+                     f"{f['distance_query_us']:.1f} ({f['distance_pairs']}) | "
+                     f"{f['physics_per_control_cycle_us']:.0f} us ({f['steps_per_control_cycle']:.0f} "
+                     f"steps) | {f['free_running_realtime_factor']:.0f} x |")
+    lines += ["", "| config | paced s | steps (expected) | RTF | late steps | lateness max ms | "
+              "step CPU mean us | probe p99 / max ms |", "|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        lines.append(f"| {r['config']} | {r['seconds']:.1f} | {r['steps']} ({r['expected_steps']:.0f}) | "
+                     f"{r['realtime_factor']:.4f} | {r['late_steps']} | {r['lateness_max_ms']:.2f} | "
+                     f"{r['step_cost_us_mean']:.1f} | {r['probe']['p99_ms']:.2f} / "
+                     f"{r['probe']['max_ms']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    run = reportlib.start()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000, help="free-running steps per config")
+    ap.add_argument("--seconds", type=float, default=20.0, help="the paced run per config (s)")
+    ap.add_argument("--configs", default=",".join(CONFIGS))
+    reportlib.add_argument(ap)
+    args = ap.parse_args(argv)
+    configs = [c for c in args.configs.split(",") if c]
+    free = [free_running(c, args.steps) for c in configs]
+    runs = []
+    for c in configs:
+        prio = (yaml.safe_load((ROOT / "config" / c).read_text())["driver"]["config"]
+                .get("thread_priority") or 0)
+        runs.append(paced(c, args.seconds, prio + 11 if prio else 0))
+    report = {"free_running": free, "paced": runs, "control_rate_hz": CONTROL_HZ,
+              "mujoco_version": mujoco.__version__}
+    report = run.finish(report, probe=reportlib.worst_probe([r["probe"] for r in runs]))
+    print(table(free, runs))
+    print(reportlib.dumps(report))
+    reportlib.write(report, args.report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,8 +1,8 @@
 """``amsipd run`` on the MuJoCo arm (issue 19): a contact on purpose (the driver's scene has a
 box across the hand's way that the daemon's scene has not) is a driver fault within one
 control cycle of the contact, a zero command, exit 5, the contact in summary.json; SIGTERM ends
-a run with exit 0, its summary.json carrying the ``"mujoco"`` figures from the control process,
-nothing left behind; the whole path of each MuJoCo config (``-m slow``: the acceptance runs)."""
+a run with exit 0, its summary.json carrying the ``"mujoco"`` figures (from the control process,
+and from the control thread), nothing left behind; the whole path of each MuJoCo config (``-m slow``: the acceptance runs)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import yaml
 pytest.importorskip("mujoco", reason="the mujoco extra is not installed (pip install -e "
                     "'.[mujoco]'): the MuJoCo driver cannot run")
 
+from amsipd.core.world import load_world  # noqa: E402
 from faultlib import DETECTED, children_of, shm_names, shm_orphans, stamp  # noqa: E402
 from helpers import ROOT  # noqa: E402
 from helpers.daemon import NotifySocket, assert_stopped_in_one_cycle, read_command_log  # noqa: E402
@@ -83,9 +84,12 @@ def test_a_contact_on_purpose_is_a_fault_within_one_cycle_zero_and_exit_5(tmp_pa
 
 
 def test_sigterm_ends_the_run_with_exit_0_and_the_figures_in_the_summary(tmp_path):
+    """The control loop as a thread this time (the contact test runs the control process): the
+    figures come from the driver in the daemon's own process."""
     notify = NotifySocket(tmp_path / "notify")
     shm_before = shm_names()
-    p = run(tmp_path, "pa10_mujoco.yaml", duration_s=60, start_new_session=True)
+    p = run(tmp_path, "pa10_mujoco.yaml", "loop.control_isolation=thread", duration_s=60,
+            start_new_session=True)
     try:
         assert wait_for(lambda: notify.lines("READY=1") or p.poll() is not None, 90)
         assert p.poll() is None, p.stderr.read()[-3000:]
@@ -131,7 +135,8 @@ def test_the_whole_path_on_the_mujoco_arm(tmp_path, config, duration_s):
         "hand_error_max_mm": 1e3 * s["tracking_error_max_m"], "wall_time_s": s["wall_time_s"],
         "overruns": s["control"]["overruns"], "frame_overruns": s["frame"]["overruns"],
         "realtime_factor": fig["realtime_factor"], "step_cost_us_mean": fig["step_cost_us_mean"]}))
-    assert s["wall_time_s"] >= duration_s - 2  # the whole path
+    path = load_world(cfg["scene"]).scene.path
+    assert s["wall_time_s"] >= path.duration_s  # the whole path: its last frame's path time
     assert fig["contacts"] == 0 and fig["min_distance_m"] >= margin
     assert s["S_actual_min"] > 0 and s["collisions"] == 0
     assert s["tracking_error_max_m"] <= 0.001

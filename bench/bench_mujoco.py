@@ -14,7 +14,8 @@ their driver options as configured):
   the **free-running real-time factor** (simulated seconds per CPU second).
 - **paced** (the driver itself, ``--seconds``): the driver configured and activated, a thread
   writing a smooth command at the control rate (100 Hz) as the daemon's control loop does, the
-  physics thread on absolute deadlines; its ``summary()``: steps, the real-time factor,
+  physics thread on absolute deadlines (each joint away from its nearer limit and back, at
+  most 0.08 rad); its ``summary()``: steps, the real-time factor,
   late steps and the worst lateness, the CPU time of a step; beside ``bench/probe.py`` (the
   machine's own stalls, SCHED_FIFO above the physics thread).
 """
@@ -43,7 +44,7 @@ from drivers.mujoco_sim import MujocoArm
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("planar4_mujoco.yaml", "pa10_mujoco.yaml", "panda_mujoco.yaml")
 CONTROL_HZ = 100.0
-AMPLITUDE_RAD_S = 0.05  # the paced run's command: a slow sine on every joint, well inside limits
+AMPLITUDE_RAD_S = 0.05  # the paced run's command: a slow sine on every joint, inside the limits
 
 
 def driver_of(config: str) -> tuple[MujocoArm, dict, np.ndarray]:
@@ -98,8 +99,9 @@ def paced(config: str, seconds: float, probe_priority: int) -> dict:
     d.configure()
     d.activate()
     stop = threading.Event()
-    n = d.arm.n
-    phase = np.linspace(0.0, math.pi, n)
+    # each joint away from its nearer limit and back: q0 + dir A/w (1 - cos w t), at most 0.08 rad
+    toward = np.sign((d.arm.lower_rad + d.arm.upper_rad) / 2 - q0)
+    toward[toward == 0] = 1.0
 
     def control():
         t0 = time.monotonic()
@@ -108,7 +110,7 @@ def paced(config: str, seconds: float, probe_priority: int) -> dict:
             k += 1
             t = t0 + k / CONTROL_HZ
             time.sleep(max(0.0, t - time.monotonic()))
-            d.write(AMPLITUDE_RAD_S * np.sin(2 * math.pi * 0.2 * (t - t0) + phase))
+            d.write(AMPLITUDE_RAD_S * toward * math.sin(2 * math.pi * 0.2 * (t - t0)))
 
     th = threading.Thread(target=control, name="control", daemon=True)
     t_wall = time.monotonic()
@@ -127,6 +129,7 @@ def paced(config: str, seconds: float, probe_priority: int) -> dict:
         "dropped_s": fig["dropped_s"], "step_cost_us_mean": fig["step_cost_us_mean"],
         "step_cost_us_p99": fig["step_cost_us_p99"], "contacts": fig["contacts"],
         "min_distance_m": fig["min_distance_m"], "thread_priority": d.thread_priority,
+        "faults": list(d.faults),
         "probe": {"p99_ms": probe_out["lateness_p99_ms"], "max_ms": probe_out["lateness_max_ms"],
                   "stalls_ge_2ms": sum(1 for e in probe_out.get("events", []) if e[1] >= 2.0)},
     }

@@ -1,7 +1,7 @@
 """The MuJoCo driver's physics: what a step costs, what the physics costs per control cycle, how
 fast it could run, and how it keeps real time on its own thread.
 
-    python bench/bench_mujoco.py [--steps 20000] [--seconds 20] [--report docs/bench/bench_mujoco.json]
+    python bench/bench_mujoco.py [--steps 20000] [--seconds 20] [--daemon] [--report docs/bench/bench_mujoco.json]
 
 For each MuJoCo configuration (config/planar4_mujoco.yaml, pa10_mujoco.yaml, panda_mujoco.yaml,
 their driver options as configured):
@@ -18,6 +18,11 @@ their driver options as configured):
   most 0.08 rad); its ``summary()``: steps, the real-time factor,
   late steps and the worst lateness, the CPU time of a step; beside ``bench/probe.py`` (the
   machine's own stalls, SCHED_FIFO above the physics thread).
+- **in the daemon** (``--daemon``, the acceptance runs): ``amsipd run`` of each config for its
+  whole path (in this process, as bench_camera.py runs it), beside the probe: the exit code,
+  MuJoCo's contacts and minimum distance against the scene's clearance margin, S of the actual
+  arm, the hand's error, the overruns after READY and how many of the loops' stalls of 2 ms or
+  more coincide with a stall of the machine (the probe's), the physics' figures.
 """
 
 from __future__ import annotations
@@ -90,12 +95,17 @@ def free_running(config: str, steps: int) -> dict:
     }
 
 
+def start_probe(seconds: float, priority: int) -> subprocess.Popen:
+    """bench/probe.py beside the run (its JSON on its stdout at the end)."""
+    return subprocess.Popen([sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds",
+                             f"{seconds:.1f}", "--priority", str(priority), "--threshold-ms", "1"],
+                            stdout=subprocess.PIPE, text=True)
+
+
 def paced(config: str, seconds: float, probe_priority: int) -> dict:
     """The driver on its physics thread, commanded at 100 Hz for ``seconds``, beside the probe."""
     d, daemon, q0 = driver_of(config)
-    probe = subprocess.Popen([sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds",
-                              f"{seconds + 2:.1f}", "--priority", str(probe_priority),
-                              "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
+    probe = start_probe(seconds + 2, probe_priority)
     d.configure()
     d.activate()
     stop = threading.Event()
@@ -135,6 +145,74 @@ def paced(config: str, seconds: float, probe_priority: int) -> dict:
     }
 
 
+DURATIONS_S = {"planar4_mujoco.yaml": 56.0, "pa10_mujoco.yaml": 24.0, "panda_mujoco.yaml": 24.0}
+
+
+def daemon_run(config: str, out: Path) -> dict:
+    """The whole path of ``config`` in the daemon, beside the probe (as bench_camera.py)."""
+    from bench_loop import free_port, score
+
+    from amsipd.offline.report import write_run_report
+    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.telemetry import NullTelemetry
+    from amsipd.schema.daemon import load_daemon_config
+
+    path = ROOT / "config" / config
+    duration = DURATIONS_S.get(config, 30.0)
+    sets = [f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]", "loop.stats_interval_s=60"]
+    cfg = load_daemon_config(path, sets)
+    d = Service(cfg, path, sets, duration_s=duration, keep_records=True,
+                telemetry_factory=lambda c, e: NullTelemetry(), keep_samples_s=duration + 5)
+    probe = start_probe(duration + 40, cfg.realtime.sched_fifo_priority + 1
+                        if cfg.realtime.sched_fifo_priority > 0 else 0)
+    code = d.run()
+    probe_out = json.loads(probe.communicate()[0])
+    rec = d.records
+    summary = write_run_report(d.world, rec.arrays(), d.frame_stats.summary(), d.control_stats.summary(),
+                               cfg, out, rec.views, rec.maps, driver_summary=d.driver_summary())
+    p_ev = np.array(probe_out.get("events", [])).reshape(-1, 2)
+    run = {"stall_events": {"probe": p_ev.tolist()}}
+    for name, st in (("frame", d.frame_stats), ("control", d.control_stats)):
+        dl, lt = st.events()
+        run["stall_events"][name] = np.c_[dl / 1e9, lt * 1e3].tolist() if len(dl) else []
+        run[name] = {"overruns": summary[name]["overruns"],
+                     "lateness_p99_ms": 1e3 * summary[name].get("lateness_p99_s", 0.0),
+                     "lateness_max_ms": 1e3 * summary[name].get("lateness_max_s", 0.0)}
+    score(run)  # bench_loop's: the stalls >= 2 ms, those with a machine stall, the own max
+    loops = {name: run[name] for name in ("frame", "control")}
+    scene = d.world.config.scene
+    fig = summary.get("mujoco", {})
+    return {"config": config, "exit_code": int(code), "path_time_s": summary["wall_time_s"],
+            "path_duration_s": d.world.scene.path.duration_s,
+            "contacts": fig.get("contacts"), "min_distance_m": fig.get("min_distance_m"),
+            "min_distance_at": fig.get("min_distance_at"),
+            "clearance_margin_m": (cfg.control or scene.control).clearance_margin_m,
+            "S_actual_min": summary["S_actual_min"], "collisions": summary["collisions"],
+            "tracking_error_max_mm": 1e3 * summary["tracking_error_max_m"],
+            "path_error_max_mm": 1e3 * summary["path_error_max_m"], "loops": loops,
+            "realtime_factor": fig.get("realtime_factor"), "late_steps": fig.get("late_steps"),
+            "physics_lateness_max_ms": fig.get("lateness_max_ms"),
+            "step_cost_us_mean": fig.get("step_cost_us_mean"),
+            "probe": {"p99_ms": probe_out["lateness_p99_ms"], "max_ms": probe_out["lateness_max_ms"],
+                      "stalls_ge_2ms": int((p_ev[:, 1] >= 2).sum()) if p_ev.size else 0}}
+
+
+def daemon_table(runs: list[dict]) -> str:
+    lines = ["| config | exit | path | contacts | MuJoCo min distance (margin) | S min | hand error max | "
+             "overruns control / frame | stalls >= 2 ms with a machine stall | own max | probe max |",
+             "|" + "---|" * 11]
+    for r in runs:
+        c, f = r["loops"]["control"], r["loops"]["frame"]
+        lines.append(
+            f"| {r['config']} | {r['exit_code']} | {r['path_time_s']:.1f} s of {r['path_duration_s']:.0f} | "
+            f"{r['contacts']} | {1e3 * r['min_distance_m']:.1f} mm ({1e3 * r['clearance_margin_m']:.0f} mm) | "
+            f"{r['S_actual_min']:.3f} | {r['tracking_error_max_mm']:.2f} mm | {c['overruns']} / "
+            f"{f['overruns']} | {c['stalls_with_machine_stall']}/{c['stalls_over_2ms']}, "
+            f"{f['stalls_with_machine_stall']}/{f['stalls_over_2ms']} | {c['own_stall_max_ms']:.1f} / "
+            f"{f['own_stall_max_ms']:.1f} ms | {r['probe']['max_ms']:.1f} ms |")
+    return "\n".join(lines)
+
+
 def table(free: list[dict], runs: list[dict]) -> str:
     lines = ["| config | step CPU p50 / p99 us | distance query us (pairs) | physics per 10 ms "
              "control cycle | free-running RTF |", "|---|---|---|---|---|"]
@@ -159,6 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20000, help="free-running steps per config")
     ap.add_argument("--seconds", type=float, default=20.0, help="the paced run per config (s)")
     ap.add_argument("--configs", default=",".join(CONFIGS))
+    ap.add_argument("--daemon", action="store_true", help="also the whole path of each config in "
+                    "the daemon beside the probe (the acceptance runs; about 3 min)")
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench" / "mujoco",
+                    help="the daemon runs' report folders (--daemon)")
     reportlib.add_argument(ap)
     args = ap.parse_args(argv)
     configs = [c for c in args.configs.split(",") if c]
@@ -168,10 +250,14 @@ def main(argv: list[str] | None = None) -> int:
         prio = (yaml.safe_load((ROOT / "config" / c).read_text())["driver"]["config"]
                 .get("thread_priority") or 0)
         runs.append(paced(c, args.seconds, prio + 11 if prio else 0))
-    report = {"free_running": free, "paced": runs, "control_rate_hz": CONTROL_HZ,
+    daemon = [daemon_run(c, args.out / Path(c).stem) for c in configs] if args.daemon else []
+    report = {"free_running": free, "paced": runs, "daemon": daemon, "control_rate_hz": CONTROL_HZ,
               "mujoco_version": mujoco.__version__}
-    report = run.finish(report, probe=reportlib.worst_probe([r["probe"] for r in runs]))
+    report = run.finish(report, probe=reportlib.worst_probe([r["probe"] for r in runs + daemon]))
     print(table(free, runs))
+    if daemon:
+        print()
+        print(daemon_table(daemon))
     print(reportlib.dumps(report))
     reportlib.write(report, args.report)
     return 0

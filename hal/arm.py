@@ -25,7 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .faults import DriverConfigError, DriverFault, NotActiveError
+from .faults import DriverConfigError, DriverFault, LimitFault, NotActiveError
 
 # Status bits of JointState.status: the PA10's own per-axis status words (docs/spec.md section 5), OR-ed
 # over the axes, plus one of ours.
@@ -186,6 +186,9 @@ class ArmDriver(abc.ABC):
         self._state = Lifecycle.UNCONFIGURED
         self._faults: tuple[str, ...] = ()
         self._lock = threading.RLock()
+        # True while stop() itself runs the _stop hook (an explicit zero command); False when the
+        # base class stops the arm on its own (deactivate, shutdown, a fault, a rejected command)
+        self.explicit_stop = False
 
     @property
     def state(self) -> Lifecycle:
@@ -290,7 +293,11 @@ class ArmDriver(abc.ABC):
         """
         with self._lock:
             if self._state not in (Lifecycle.UNCONFIGURED, Lifecycle.FINALIZED):
-                self._guarded("stop", self._stop)
+                self.explicit_stop = True
+                try:
+                    self._guarded("stop", self._stop)
+                finally:
+                    self.explicit_stop = False
 
     # ------------------------------------------------------------------ for subclasses
 
@@ -306,6 +313,13 @@ class ArmDriver(abc.ABC):
                 self._stop()
             except Exception as e:  # noqa: BLE001 - nothing else can be done; keep the record
                 self._faults = (*self._faults, f"{self.name}: stop after the fault failed: {e!r}")
+
+    def _require_placeable(self) -> None:
+        """For a :class:`Placeable` driver's ``set_initial()``: DriverFault unless the driver is
+        UNCONFIGURED or INACTIVE (an arm is never placed while it may move)."""
+        if self._state not in (Lifecycle.UNCONFIGURED, Lifecycle.INACTIVE):
+            raise DriverFault(self.name, f"set_initial() in state {self._state.value} (allowed "
+                              "from: unconfigured, inactive)", "deactivate() first")
 
     def _on_configure(self) -> None:
         """Hook: open communication, check the device. Raise DriverFault on failure."""
@@ -366,6 +380,67 @@ class ArmDriver(abc.ABC):
             fault = DriverFault(self.name, f"{verb}() failed: {type(e).__name__}: {e}")
             self._fault(str(fault))
             raise fault from e
+
+
+# --------------------------------------------------------------------------- servo-like checks
+
+
+def velocity_fault(device: str, arm: ArmDescription, qdot_rad_s: np.ndarray,
+                   tolerance: float) -> LimitFault | None:
+    """A servo's over-speed alarm: the LimitFault (STATUS_VELOCITY_LIMIT) naming every joint
+    commanded above ``tolerance`` x its velocity limit, with the command and the limit; None
+    when no joint is."""
+    over = np.abs(qdot_rad_s) > tolerance * arm.vmax_rad_s
+    if not over.any():
+        return None
+    names = ", ".join(f"{arm.joint_names[j]} {qdot_rad_s[j]:+.3f} rad/s (limit "
+                      f"{arm.vmax_rad_s[j]:.3f})" for j in np.flatnonzero(over))
+    return LimitFault(device, f"velocity command over {tolerance} x the limit: {names} (status "
+                      f"0x{STATUS_VELOCITY_LIMIT:04X} STATUS_VELOCITY_LIMIT); the arm was stopped",
+                      joint=arm.joint_names[int(np.argmax(over))], status=STATUS_VELOCITY_LIMIT)
+
+
+def position_fault(device: str, arm: ArmDescription, over: np.ndarray,
+                   under: np.ndarray) -> LimitFault | None:
+    """A servo's angle-limit alarm: the LimitFault (STATUS_LIMIT_POS and/or STATUS_LIMIT_NEG in
+    its ``status``) naming every joint at its positive (``over``, (n,) bool) or negative
+    (``under``) limit in degrees; None when no joint is."""
+    if not (over.any() or under.any()):
+        return None
+    status = (STATUS_LIMIT_POS if over.any() else 0) | (STATUS_LIMIT_NEG if under.any() else 0)
+    hit = np.flatnonzero(over | under)
+    names = ", ".join(
+        f"joint {arm.joint_names[j]} at its "
+        + (f"positive limit {math.degrees(arm.upper_rad[j]):.1f} deg (status 0x"
+           f"{STATUS_LIMIT_POS:04X} STATUS_LIMIT_POS)" if over[j] else
+           f"negative limit {math.degrees(arm.lower_rad[j]):.1f} deg (status 0x"
+           f"{STATUS_LIMIT_NEG:04X} STATUS_LIMIT_NEG)")
+        for j in hit)
+    return LimitFault(device, f"{names}; the arm was stopped", joint=arm.joint_names[int(hit[0])],
+                      status=status)
+
+
+def checked_configuration(device: str, arm: ArmDescription, q, key: str, allowed: str,
+                          bounded: np.ndarray) -> np.ndarray:
+    """``q`` as n finite angles (rad, a float copy), each ``bounded`` joint inside its limits.
+
+    Raises: DriverConfigError naming ``key`` with ``allowed`` for a q that is not n finite
+    numbers, or naming the joint and its limits for one outside them.
+    """
+    try:
+        q = np.array(q, dtype=float)
+    except (TypeError, ValueError):
+        raise DriverConfigError(device, f"{key}: {q!r} is not valid (allowed: {allowed})") from None
+    if q.shape != (arm.n,) or not np.isfinite(q).all():
+        raise DriverConfigError(device, f"{key}: {q.tolist() if q.ndim else q!r} is not valid "
+                                f"(allowed: {allowed})")
+    outside = bounded & ((q < arm.lower_rad) | (q > arm.upper_rad))
+    if outside.any():
+        j = int(np.argmax(outside))
+        raise DriverConfigError(
+            device, f"{key}: joint {arm.joint_names[j]} at {q[j]:.4f} rad is outside its limits "
+            f"(allowed: {arm.lower_rad[j]:.4f} .. {arm.upper_rad[j]:.4f} rad)")
+    return q
 
 
 def _show(a) -> str:

@@ -35,15 +35,15 @@ from amsipd.core import angles
 from amsipd.core.world import load_world
 from amsipd.errors import ConfigError
 from hal import (
-    STATUS_LIMIT_NEG,
-    STATUS_LIMIT_POS,
     STATUS_VELOCITY_LIMIT,
     ArmDescription,
     ArmDriver,
     DriverConfigError,
     DriverFault,
     Lifecycle,
-    LimitFault,
+    checked_configuration,
+    position_fault,
+    velocity_fault,
 )
 
 from .model import PARK_M, ModelError, Servo, build
@@ -169,7 +169,6 @@ class MujocoArm(ArmDriver):
         self._thread: threading.Thread | None = None
         self._t_first_cmd: float | None = None  # the obstacles' time starts at the first command
         self._log = None
-        self._stop_kind = "halt"
         self.servo = Servo(self.built, self.servo_time_constant_s)
         # the figures (summary())
         self.steps = 0
@@ -203,14 +202,10 @@ class MujocoArm(ArmDriver):
     # ------------------------------------------------------------------ capabilities
 
     def set_initial(self, q_rad) -> None:
-        """Place the arm at ``q_rad`` (n,) at rest; allowed while UNCONFIGURED or INACTIVE.
-
-        Raises: DriverConfigError for a bad q; DriverFault in another state.
-        """
+        """The arm at rest at ``q_rad`` (n,), the physics too (hal.Placeable); while
+        UNCONFIGURED or INACTIVE, else a DriverFault (a bad q: DriverConfigError)."""
         with self._lock:
-            if self.state not in (Lifecycle.UNCONFIGURED, Lifecycle.INACTIVE):
-                raise DriverFault(self.name, f"set_initial() in state {self.state.value} "
-                                  "(allowed from: unconfigured, inactive)", "deactivate() first")
+            self._require_placeable()
             q = self._checked_q(q_rad, "initial_q_rad")
             self._q0 = q
             self._place(q)
@@ -284,33 +279,19 @@ class MujocoArm(ArmDriver):
         return self._t_sample, q, self._qdot, self._alarm
 
     def _write(self, qdot_rad_s: np.ndarray) -> None:
-        over = np.abs(qdot_rad_s) > VELOCITY_TOLERANCE * self.arm.vmax_rad_s
-        if over.any():
+        fault = velocity_fault(self.name, self.arm, qdot_rad_s, VELOCITY_TOLERANCE)
+        if fault is not None:
             self._alarm |= STATUS_VELOCITY_LIMIT
-            names = ", ".join(f"{self.arm.joint_names[j]} {qdot_rad_s[j]:+.3f} rad/s (limit "
-                              f"{self.arm.vmax_rad_s[j]:.3f})" for j in np.flatnonzero(over))
-            raise LimitFault(self.name, f"velocity command over {VELOCITY_TOLERANCE} x the limit: "
-                             f"{names} (status 0x{STATUS_VELOCITY_LIMIT:04X} STATUS_VELOCITY_LIMIT); "
-                             "the arm was stopped", joint=self.arm.joint_names[int(np.argmax(over))],
-                             status=STATUS_VELOCITY_LIMIT)
+            raise fault
         self._cmd[:] = qdot_rad_s
         if self._t_first_cmd is None:
             self._t_first_cmd = time.monotonic()
             self._timing_from(self._t_sample)
         self._record("write", qdot_rad_s)
 
-    def stop(self) -> None:
-        """The base class's stop(), recorded as kind "stop" (an explicit zero command)."""
-        with self._lock:
-            self._stop_kind = "stop"
-            try:
-                super().stop()
-            finally:
-                self._stop_kind = "halt"
-
     def _stop(self) -> None:
         self._cmd[:] = 0.0
-        self._record(self._stop_kind, self._cmd)
+        self._record("stop" if self.explicit_stop else "halt", self._cmd)
 
     def _on_shutdown(self) -> None:
         self._halt = True
@@ -425,24 +406,15 @@ class MujocoArm(ArmDriver):
 
     def _limits(self) -> None:
         """A bounded joint at its position limit (MuJoCo's limit constraint is active)."""
-        q, lo, hi = self._q, self.arm.lower_rad, self.arm.upper_rad
-        over = ~self._cont & (q >= hi)
-        under = ~self._cont & (q <= lo)
-        if not (over.any() or under.any()):
+        q, bounded = self._q, ~self._cont
+        fault = position_fault(self.name, self.arm, bounded & (q >= self.arm.upper_rad),
+                               bounded & (q <= self.arm.lower_rad))
+        if fault is None:
             return
-        status = (STATUS_LIMIT_POS if over.any() else 0) | (STATUS_LIMIT_NEG if under.any() else 0)
-        self._alarm |= status
-        hit = np.flatnonzero(over | under)
-        names = ", ".join(
-            f"joint {self.arm.joint_names[j]} at its "
-            + (f"positive limit {math.degrees(hi[j]):.1f} deg (status 0x{STATUS_LIMIT_POS:04X} "
-               "STATUS_LIMIT_POS)" if over[j] else
-               f"negative limit {math.degrees(lo[j]):.1f} deg (status 0x{STATUS_LIMIT_NEG:04X} "
-               "STATUS_LIMIT_NEG)") for j in hit)
+        self._alarm |= fault.status
         self._cmd[:] = 0.0
         self._record("brake", self._cmd)
-        self._fault(str(LimitFault(self.name, f"{names}; the arm was stopped",
-                                   joint=self.arm.joint_names[int(hit[0])], status=status)))
+        self._fault(str(fault))
 
     def _distances(self) -> None:
         """MuJoCo's distance between every link and every workpiece geom (mj_geomDistance)."""
@@ -533,16 +505,5 @@ class MujocoArm(ArmDriver):
         return float(v)
 
     def _checked_q(self, q, key: str) -> np.ndarray:
-        try:
-            q = np.array(q, dtype=float)
-        except (TypeError, ValueError):
-            raise self._bad(key, q) from None
-        if q.shape != (self.arm.n,) or not np.isfinite(q).all():
-            raise self._bad(key, q.tolist() if q.ndim else q)
-        outside = ~self._cont & ((q < self.arm.lower_rad) | (q > self.arm.upper_rad))
-        if outside.any():
-            j = int(np.argmax(outside))
-            raise DriverConfigError(
-                self.name, f"{key}: joint {self.arm.joint_names[j]} at {q[j]:.4f} rad is outside its "
-                f"limits (allowed: {self.arm.lower_rad[j]:.4f} .. {self.arm.upper_rad[j]:.4f} rad)")
+        q = checked_configuration(self.name, self.arm, q, key, ALLOWED[key], ~self._cont)
         return np.where(self._cont, angles.wrap(q), q)

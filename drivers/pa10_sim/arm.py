@@ -15,15 +15,15 @@ import numpy as np
 
 from amsipd.core import angles
 from hal import (
-    STATUS_LIMIT_NEG,
-    STATUS_LIMIT_POS,
     STATUS_VELOCITY_LIMIT,
     ArmDescription,
     ArmDriver,
     DriverConfigError,
     DriverFault,
-    Lifecycle,
     LimitFault,
+    checked_configuration,
+    position_fault,
+    velocity_fault,
 )
 
 VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's velocity limit faults the servo
@@ -131,7 +131,6 @@ class SimArm(ArmDriver):
         self._clock = clock
         self._cont = angles.continuous(arm.lower_rad, arm.upper_rad)
         self.commands = CommandRecord(arm.n)
-        self._stop_kind = "halt"
         log = self.config.get("command_log")
         if log is not None and not isinstance(log, str):
             raise self._bad("command_log", log)
@@ -154,9 +153,7 @@ class SimArm(ArmDriver):
         Raises: DriverConfigError for a bad q; DriverFault in another state.
         """
         with self._lock:
-            if self.state not in (Lifecycle.UNCONFIGURED, Lifecycle.INACTIVE):
-                raise DriverFault(self.name, f"set_initial() in state {self.state.value} "
-                                  "(allowed from: unconfigured, inactive)", "deactivate() first")
+            self._require_placeable()
             self._q = self._checked_q(q_rad, "initial_q_rad")
             self._brake()
 
@@ -199,32 +196,18 @@ class SimArm(ArmDriver):
         fault = self._advance()
         if fault is not None:
             raise fault
-        over = np.abs(qdot_rad_s) > VELOCITY_TOLERANCE * self.arm.vmax_rad_s
-        if over.any():
+        fault = velocity_fault(self.name, self.arm, qdot_rad_s, VELOCITY_TOLERANCE)
+        if fault is not None:
             self._alarm |= STATUS_VELOCITY_LIMIT
-            names = ", ".join(f"{self.arm.joint_names[j]} {qdot_rad_s[j]:+.3f} rad/s (limit "
-                              f"{self.arm.vmax_rad_s[j]:.3f})" for j in np.flatnonzero(over))
-            raise LimitFault(self.name, f"velocity command over {VELOCITY_TOLERANCE} x the limit: "
-                             f"{names} (status 0x{STATUS_VELOCITY_LIMIT:04X} STATUS_VELOCITY_LIMIT); "
-                             "the arm was stopped", joint=self.arm.joint_names[int(np.argmax(over))],
-                             status=STATUS_VELOCITY_LIMIT)
+            raise fault
         self._cmd = qdot_rad_s.copy()
         self.last_command = qdot_rad_s.copy()
         self._record("write", self._cmd)
 
-    def stop(self) -> None:
-        """The base class's stop(), recorded as kind "stop" (an explicit zero command)."""
-        with self._lock:
-            self._stop_kind = "stop"
-            try:
-                super().stop()
-            finally:
-                self._stop_kind = "halt"
-
     def _stop(self) -> None:
         self._advance()
         self._brake()
-        self._record(self._stop_kind, self._cmd)
+        self._record("stop" if self.explicit_stop else "halt", self._cmd)
 
     def _on_shutdown(self) -> None:
         if self._log is not None:
@@ -276,21 +259,10 @@ class SimArm(ArmDriver):
         bounded = ~self._cont
         over = bounded & (raw > self.arm.upper_rad)
         under = bounded & (raw < self.arm.lower_rad)
-        if not (over.any() or under.any()):
-            return None
-        status = (STATUS_LIMIT_POS if over.any() else 0) | (STATUS_LIMIT_NEG if under.any() else 0)
-        self._alarm |= status
-        hit = np.flatnonzero(over | under)
-        names = ", ".join(
-            f"joint {self.arm.joint_names[j]} at its "
-            + (f"positive limit {math.degrees(self.arm.upper_rad[j]):.1f} deg (status 0x"
-               f"{STATUS_LIMIT_POS:04X} STATUS_LIMIT_POS)" if over[j] else
-               f"negative limit {math.degrees(self.arm.lower_rad[j]):.1f} deg (status 0x"
-               f"{STATUS_LIMIT_NEG:04X} STATUS_LIMIT_NEG)")
-            for j in hit
-        )
-        return LimitFault(self.name, f"{names}; the arm was stopped",
-                          joint=self.arm.joint_names[int(hit[0])], status=status)
+        fault = position_fault(self.name, self.arm, over, under)
+        if fault is not None:
+            self._alarm |= fault.status
+        return fault
 
     def _integrate(self, q, step) -> np.ndarray:
         return angles.integrate(q, step, 1.0, self.arm.lower_rad, self.arm.upper_rad, self._cont)
@@ -340,17 +312,5 @@ class SimArm(ArmDriver):
         return float(value)
 
     def _checked_q(self, q, key: str) -> np.ndarray:
-        try:
-            q = np.array(q, dtype=float)
-        except (TypeError, ValueError):
-            raise self._bad(key, q) from None
-        if q.shape != (self.arm.n,) or not np.isfinite(q).all():
-            raise self._bad(key, q.tolist() if q.ndim else q)
-        bounded = ~self._cont
-        outside = bounded & ((q < self.arm.lower_rad) | (q > self.arm.upper_rad))
-        if outside.any():
-            j = int(np.argmax(outside))
-            raise DriverConfigError(
-                self.name, f"{key}: joint {self.arm.joint_names[j]} at {q[j]:.4f} rad is outside its "
-                f"limits (allowed: {self.arm.lower_rad[j]:.4f} .. {self.arm.upper_rad[j]:.4f} rad)")
+        q = checked_configuration(self.name, self.arm, q, key, ALLOWED[key], ~self._cont)
         return self._integrate(q, 0.0)  # wraps the continuous joints

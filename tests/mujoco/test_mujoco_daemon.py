@@ -74,7 +74,7 @@ def test_a_contact_on_purpose_is_a_fault_within_one_cycle_zero_and_exit_5(tmp_pa
     t_detect = stamp(DETECTED, lines[0])
     brake = next((t, v) for t, kind, v in commands if kind == "brake")
     print(f"\nFIGURES contact {t_contact:.6f} brake +{1e3 * (brake[0] - t_contact):.2f} ms, "
-          f"detected +{1e3 * (t_detect - t_contact):.2f} ms")
+          f"detected +{1e3 * (t_detect - t_contact):.2f} ms\n{lines[0]}")
     assert brake[1] == 0.0 and brake[0] - t_contact < 0.001  # the driver's zero at once
     assert t_detect - t_contact <= 1.0 / RATE_HZ + SLACK_S  # the daemon: within one cycle
     assert_stopped_in_one_cycle(commands, t_detect, RATE_HZ, err)

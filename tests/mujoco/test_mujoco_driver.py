@@ -221,3 +221,24 @@ def test_bad_config_names_the_key_and_the_allowed_values(planar, config, match):
         config = {"scene": "paper-planar4", **config}
     with pytest.raises(DriverConfigError, match=match):
         MujocoArm(planar.arm, config)
+
+
+def test_a_timed_obstacle_appears_on_the_drivers_clock():
+    """paper-planar4-obstacle: the square is parked (left out of the distance queries) until
+    its time after the first command, then where the scene puts it."""
+    from amsipd.core.world import load_world
+
+    w = load_world("paper-planar4-obstacle")
+    d = MujocoArm(w.arm, {"scene": "paper-planar4-obstacle", "initial_q_rad": [1.2, 1.8, 2.5, 2.4]})
+    ob = d.built.obstacles[0]
+    mine = [g for g, label in d.built.scene_geoms if label.startswith("obstacle 1")]
+    d._move_obstacles(10.0)  # no command yet
+    assert d.data.mocap_pos[ob.mocap][2] < -100
+    d._t_first_cmd = 100.0
+    d._move_obstacles(100.0 + 44.9)
+    mujoco.mj_forward(d.model, d.data)
+    assert set(mine) <= d._parked_geoms()
+    d._move_obstacles(100.0 + 45.1)
+    mujoco.mj_forward(d.model, d.data)
+    assert not d._parked_geoms()
+    np.testing.assert_allclose(d.data.geom_xpos[mine[0]][:2], [2.30, 0.90], atol=1e-9)  # its centre

@@ -132,6 +132,14 @@ def sec_index(reps) -> tuple[list[str], list]:
         status.append((f"{arm} index evaluations", f">= {f(target, 0)}/s, >= 50 x the loop",
                        f"{f(d['per_s'] / 1e6)} M/s, {f(d['speedup'], 0)} x",
                        d["per_s"] >= target and d["speedup"] >= 50, "docs/benchmarks.md#index"))
+    for arm, target in (("panda", 5e5), ("iiwa14", 5e5)):  # URDF arms (issue 18: >= 0.5 M/s, 7 DoF)
+        d = rep["detail"].get(arm)
+        if d is None:
+            continue
+        rows.append([arm + " (URDF)", f(d["on_path_per_s"], 0), f(d["random_per_s"], 0), "-", "-",
+                     f"{f(target, 0)}/s", yes(d["per_s"] >= target)])
+        status.append((f"{arm} (URDF) index evaluations", f">= {f(target, 0)}/s",
+                       f"{f(d['per_s'] / 1e6)} M/s", d["per_s"] >= target, "docs/benchmarks.md#index"))
     out += table(["arm", "on path /s", "random /s", "per-configuration loop /s", "speed-up",
                   "target", "met"], rows)
     return out + made_by(rep), status

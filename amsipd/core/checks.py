@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .closure import dls_project, planar_close
+from .closure import dls_project, planar_close_from, planar_heads
 from .world import World
 
 PATH_STEP_M = 0.01  # the path is checked every centimetre (and at every vertex)
 PLANAR_GRID = 61  # (q1, q2) grid per point, both elbow branches
+PLANAR_CHUNK = 8  # path points closed at once (8 x 7442 configurations)
 CHAIN_STARTS = 64  # random starts projected onto each point
 CHAIN_TOL_M = 1e-4
 
@@ -30,7 +31,9 @@ def unreachable_path_points(world: World, seed: int = 0) -> list[tuple[float, np
         head = _free_joint_samples(arm, seed)
         head = np.concatenate([head, head])
         branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
-        ok = np.array([planar_close(arm, p, head, branch)[1].any() for p in pts])
+        heads = planar_heads(arm, head)  # the free joints' part once, then PLANAR_CHUNK points at a time
+        ok = np.concatenate([planar_close_from(arm, heads, pts[i:i + PLANAR_CHUNK, None, :], branch)[1].any(axis=-1)
+                             for i in range(0, len(pts), PLANAR_CHUNK)])
     else:
         q0 = arm.random_q(np.random.default_rng(seed), CHAIN_STARTS)
         ok = np.array([dls_project(arm, q0, p, iters=40, tol_m=CHAIN_TOL_M)[1].any() for p in pts])

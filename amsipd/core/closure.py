@@ -27,14 +27,29 @@ def planar_close(arm: ArmModel, target_m, q_head_rad, branch) -> tuple[np.ndarra
     limits)."""
     if arm.kind != "planar":
         raise ValueError(f"planar_close needs a planar arm, {arm.name} is {arm.kind}")
+    return planar_close_from(arm, planar_heads(arm, q_head_rad), target_m, branch)
+
+
+def planar_heads(arm: ArmModel, q_head_rad) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The part of :func:`planar_close` that depends on the free joints only: (q_head (..., n-2)
+    rad, the origin of link n-1 (..., 2) m, the absolute angle of link n-2 (...,) rad), to be
+    closed onto many targets."""
     q_head = np.asarray(q_head_rad, float)
+    n = arm.n
+    q = np.zeros(q_head.shape[:-1] + (n,))
+    q[..., : n - 2] = q_head
+    base = frames(arm, q)[..., n - 2, :]  # the last two joints at 0 do not move frame n-2
+    return q_head, base, np.sum(q_head, axis=-1)
+
+
+def planar_close_from(arm: ArmModel, heads, target_m, branch) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`planar_close` from :func:`planar_heads` (broadcast against ``target_m`` and
+    ``branch``)."""
+    q_head, base, phi = heads
     lead = np.broadcast_shapes(q_head.shape[:-1], np.shape(target_m)[:-1], np.shape(branch))
     n = arm.n
     q = np.zeros(lead + (n,))
     q[..., : n - 2] = q_head
-    o = frames(arm, q)  # the last two joints at 0 do not move frame n-2
-    base = o[..., n - 2, :]
-    phi = np.sum(q_head, axis=-1)  # absolute angle of link n-2
     l3, l4 = arm.a_m[n - 2], arm.a_m[n - 1]
     w = np.asarray(target_m, float) - base
     dist2 = np.sum(w * w, axis=-1)
@@ -44,7 +59,7 @@ def planar_close(arm: ArmModel, target_m, q_head_rad, branch) -> tuple[np.ndarra
     phi3 = np.arctan2(w[..., 1], w[..., 0]) - np.arctan2(l4 * np.sin(q4), l3 + l4 * np.cos(q4))
     q[..., n - 2] = wrap(phi3 - phi)
     q[..., n - 1] = wrap(q4)
-    reachable &= np.all((q >= arm.lower_rad) & (q <= arm.upper_rad) | arm.continuous, axis=-1)
+    reachable = reachable & np.all((q >= arm.lower_rad) & (q <= arm.upper_rad) | arm.continuous, axis=-1)
     return q, reachable
 
 

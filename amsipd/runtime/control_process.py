@@ -251,6 +251,12 @@ class ControlProcess:
         """Start the child and wait until it has configured and activated the driver and loaded
         its kernels (ARMED), at most ``timeout_s`` or until ``stop``. Raises AmsipError with the
         exit code to use in ``.code`` (3: the driver did not start) and the child's line."""
+        self.spawn()
+        self.wait_armed(stop, timeout_s)
+
+    def spawn(self) -> None:
+        """Start the child and return at once (the daemon starts its other parts while the child
+        loads its kernels); :meth:`wait_armed` then waits for it. Raises AmsipError (.code)."""
         self.use_workpiece(self.world.scene.workpiece, force=True)
         self._put_inputs()
         wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
@@ -264,7 +270,12 @@ class ControlProcess:
             raise _StartError(Exit.LOOP, f"the control process did not start: {e}") from None
         finally:
             os.close(wake_r)
-        t_end = time.monotonic() + timeout_s
+        self._t_spawn = time.monotonic()
+
+    def wait_armed(self, stop: threading.Event, timeout_s: float) -> None:
+        """Wait until the spawned child is ARMED, at most ``timeout_s`` from its spawn or until
+        ``stop`` (see :meth:`start`)."""
+        t_end = self._t_spawn + timeout_s
         while True:
             st = self._status()
             if st is not None and int(st["state"]) == ARMED:

@@ -44,7 +44,7 @@ from .realtime import apply_process_settings, freeze_garbage_collector, sched_fi
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
 from .telemetry import TelemetryStage
-from .viewing import ViewingStage
+from .viewing import ViewerChild, ViewingStage
 from .timing import CycleStats, Metronome
 from .worker import make_worker
 
@@ -176,6 +176,7 @@ class Service:
         self.stage: TelemetryStage | None = None
         self.mcap_path = mcap_path  # the run's MCAP file (amsipd run --out DIR: DIR/run.mcap)
         self.viewing: ViewingStage | None = None
+        self._viewer_child: ViewerChild | None = None  # spawned ahead, until the stage has it
         self.control: ControlLoop | None = None
         self.frames: FrameLoop | None = None
         self.t_ready: float | None = None
@@ -233,17 +234,21 @@ class Service:
         self.driver.configure()
         self.driver.activate()
 
-    def _start_control_process(self) -> int | None:
-        """The control process: it configures and activates the driver and arms; an exit code
-        if it did not."""
+    def _start_control_process(self, wait: bool) -> int | None:
+        """The control process: spawned (``wait`` False: it loads its kernels while the daemon
+        starts the camera and the optimizer) or waited for until it has configured and
+        activated the driver and armed; an exit code if it did not."""
         cfg = self.cfg
-        q0 = start_configuration(self.world, 0)
-        self.control = ControlProcess(cfg, self.world, self.controller(), q0,
-                                      self.control_stats.late.shape[0], str(self.config_file))
-        self.control_stats = self.control.stats
-        self.gil_stats = self.control.gil_stats
         try:
-            self.control.start(self.stop_event, cfg.supervisor.start_timeout_s)
+            if not wait:
+                q0 = start_configuration(self.world, 0)
+                self.control = ControlProcess(cfg, self.world, self.controller(), q0,
+                                              self.control_stats.late.shape[0], str(self.config_file))
+                self.control_stats = self.control.stats
+                self.gil_stats = self.control.gil_stats
+                self.control.spawn()
+            else:
+                self.control.wait_armed(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
             code = getattr(e, "code", Exit.LOOP)
             if code != Exit.OK:
@@ -259,10 +264,19 @@ class Service:
         self.camera.start()
 
     def _start_parts(self) -> int | None:
-        """Driver, camera, optimizer, telemetry in that order; an exit code if one failed."""
+        """Driver, camera, optimizer, telemetry in that order; an exit code if one failed. The
+        control and optimizer processes load their kernels side by side (each a second or two
+        of imports and numba's cache): spawned first, waited for after the camera started."""
         cfg = self.cfg
+        t = cfg.telemetry
+        if t.foxglove.enabled or self.mcap_path or t.mcap.path:
+            try:  # its imports beside the control and optimizer processes' (ViewingStage below)
+                self._viewer_child = ViewerChild()
+            except OSError as e:
+                log.error("viewing did not start: the viewer process: %s", e)
+                return Exit.CONFIG
         if self.control_in_process:
-            code = self._start_control_process()
+            code = self._start_control_process(wait=False)
             if code is not None:
                 return code
         else:
@@ -280,7 +294,16 @@ class Service:
             self.worker = make_worker(cfg.optimizer.isolation, self.world, cfg.scene,
                                       cfg.optimizer.ga, self.perception.workpiece,
                                       stall_s=cfg.supervisor.optimizer_s)
-            self.worker.start(self.stop_event, cfg.supervisor.start_timeout_s)
+            self.worker.spawn()
+        except AmsipError as e:
+            log.error("%s", e)
+            return Exit.OPTIMIZER
+        if self.control_in_process:  # the driver armed before the optimizer is waited for
+            code = self._start_control_process(wait=True)
+            if code is not None:
+                return code
+        try:
+            self.worker.wait_ready(self.stop_event, cfg.supervisor.start_timeout_s)
         except AmsipError as e:
             if self.stop_event.is_set():
                 return Exit.OK  # a stop came during the start-up
@@ -292,13 +315,13 @@ class Service:
             except AmsipError as e:
                 log.error("telemetry did not start: %s", e)
                 return Exit.CONFIG
-        t = cfg.telemetry
         if t.foxglove.enabled or t.ros2.enabled or self.mcap_path or t.mcap.path:
-            try:
+            try:  # the child is the stage's once it is built (until then ours to end)
                 self.viewing = ViewingStage(cfg, self.arm, self.world.scene, self._payloads,
                                             session=getattr(self.telemetry, "session", None),
                                             zid=getattr(self.telemetry, "zid", "0"),
-                                            mcap_path=self.mcap_path)
+                                            mcap_path=self.mcap_path, child=self._viewer_child)
+                self._viewer_child = None
             except ConfigError as e:
                 for line in e.problems:
                     log.error("viewing did not start: %s", line)
@@ -567,6 +590,7 @@ class Service:
         # telemetry: its ROS 2 node lives on the telemetry's session; its viewer process finishes
         # run.mcap (VIEWING_STOP_S; past it, the process finishes it alone when our socket closes)
         for name, part, how, limit_s in (("optimizer", self.worker, "stop", SHUTDOWN_S + KILL_WAIT_S + 0.2),
+                                         ("viewer process", self._viewer_child, "close", 2.5),
                                          ("viewing", self.viewing, "close", VIEWING_STOP_S),
                                          ("telemetry", self.telemetry, "close", SHUTDOWN_S)):
             if part is not None:

@@ -56,6 +56,39 @@ SOCKET_BUFFER = 4 << 20
 SCENE_REFRESH_S = 1.0  # a changed workpiece or path is redrawn at most this often
 
 
+class ViewerChild:
+    """The viewer process, spawned ahead (it loads numpy, numba's cache and the SDK, a second or
+    two, while the daemon starts its other parts): :class:`ViewingStage` then hands it its
+    settings. ``close()`` ends one that was never handed over."""
+
+    def __init__(self):
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        for sk in (parent, child):
+            for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+                try:
+                    sk.setsockopt(socket.SOL_SOCKET, opt, SOCKET_BUFFER)
+                except OSError:
+                    pass
+        self.sock = parent
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "amsipd.viz.viewer_process", "--fd", str(child.fileno())],
+                pass_fds=(child.fileno(),))
+        except OSError:
+            parent.close()
+            raise
+        finally:
+            child.close()
+
+    def close(self) -> None:
+        self.sock.close()  # its end of the socket reads EOF: it leaves; killed if it does not
+        try:
+            self.proc.wait(1.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(1.0)
+
+
 class ViewingStage:
     """The viewing sinks of one daemon. ``build_payloads(view) -> {topic: payload}`` makes the
     JSON payloads (unstamped); ``session`` is the daemon's Zenoh session for ROS 2 (None: no
@@ -63,7 +96,7 @@ class ViewingStage:
 
     def __init__(self, cfg: DaemonConfig, arm: ArmModel, scene: SceneModel,
                  build_payloads: Callable[[FrameView], dict], *, session: Any = None,
-                 zid: str = "0", mcap_path: str | None = None):
+                 zid: str = "0", mcap_path: str | None = None, child: ViewerChild | None = None):
         t = cfg.telemetry
         self.arm, self.scene, self.build_payloads = arm, scene, build_payloads
         self.realtime = cfg.realtime
@@ -94,7 +127,7 @@ class ViewingStage:
         mcap_path = mcap_path if mcap_path is not None else t.mcap.path
         try:
             if t.foxglove.enabled or mcap_path is not None:
-                self._start_child(cfg, mcap_path)
+                self._start_child(cfg, mcap_path, child)
                 logging.getLogger("amsipd").addHandler(self.log_queue)
                 self._handler_on = True
             if t.ros2.enabled:
@@ -111,22 +144,12 @@ class ViewingStage:
             self.close()
             raise
 
-    def _start_child(self, cfg: DaemonConfig, mcap_path: str | None) -> None:
+    def _start_child(self, cfg: DaemonConfig, mcap_path: str | None,
+                     child: ViewerChild | None) -> None:
         t = cfg.telemetry
-        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        for sk in (parent, child):
-            for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
-                try:
-                    sk.setsockopt(socket.SOL_SOCKET, opt, SOCKET_BUFFER)
-                except OSError:
-                    pass
-        self.sock = parent
-        try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "amsipd.viz.viewer_process", "--fd", str(child.fileno())],
-                pass_fds=(child.fileno(),))
-        finally:
-            child.close()
+        child = child if child is not None else ViewerChild()
+        self.proc, self.sock = child.proc, child.sock
+        parent = child.sock
         settings = {"scene": cfg.scene, "joint_names": self.joint_names, "viz": self._viz,
                     "listen": t.foxglove.listen if t.foxglove.enabled else None,
                     "mcap_path": mcap_path, "compression": t.mcap.compression,

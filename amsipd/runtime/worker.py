@@ -125,6 +125,10 @@ class OptimizerWorker(Protocol):
 
     def start(self, stop: threading.Event, timeout_s: float) -> None: ...
 
+    def spawn(self) -> None: ...
+
+    def wait_ready(self, stop: threading.Event, timeout_s: float) -> None: ...
+
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
                 targets: np.ndarray | None = None) -> None: ...
 
@@ -180,6 +184,12 @@ class ThreadWorker:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="optimizer", daemon=True)
+
+    def spawn(self) -> None:
+        """Nothing to start ahead in a thread: :meth:`wait_ready` builds and warms the optimizer."""
+
+    def wait_ready(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
+        self.start(stop, timeout_s)
 
     def start(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
         self.opt = FrameOptimizer(self.world, self.ga_cfg, self.seed)
@@ -335,11 +345,18 @@ class ProcessWorker:
         self.proc: subprocess.Popen | None = None
         self._wake_w: int | None = None
         self._stopping = False
+        self._ready = False
 
     # -- start -----------------------------------------------------------------------------------
     def start(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
         """Start the child and wait (at most ``timeout_s``, or until ``stop`` is set) until it has
         loaded its kernels. Raises OptimizerError naming what went wrong."""
+        self.spawn()
+        self.wait_ready(stop, timeout_s)
+
+    def spawn(self) -> None:
+        """Start the child and return at once; :meth:`wait_ready` waits for it to have loaded
+        its kernels (the daemon starts its other parts meanwhile). Raises OptimizerError."""
         self._put_workpiece(self._workpiece)
         wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
         os.set_blocking(self._wake_w, False)
@@ -356,10 +373,16 @@ class ProcessWorker:
             raise OptimizerError(f"the optimizer process did not start: {e}") from None
         finally:
             os.close(wake_r)
-        t_end = time.monotonic() + timeout_s
+        self._t_spawn = time.monotonic()
+
+    def wait_ready(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
+        """Wait until the spawned child is READY, at most ``timeout_s`` from its spawn or until
+        ``stop`` (see :meth:`start`)."""
+        t_end = self._t_spawn + timeout_s
         while True:
             st = self.status.read(self._status_out)
             if st is not None and st["state"] == STATE_READY:
+                self._ready = True
                 return
             why = self._start_problem(st, t_end)
             if why is not None or stop.is_set():
@@ -455,6 +478,15 @@ class ProcessWorker:
         if self._wake_w is not None:
             os.close(self._wake_w)
             self._wake_w = None
+        if self.proc is not None and self.proc.poll() is None and not self._ready:
+            # still loading (another part failed to start): it has computed nothing, holds only
+            # our memfd, and reads its lifeline only once loaded
+            self.proc.kill()
+            try:
+                self.proc.wait(kill_wait_s)
+            except subprocess.TimeoutExpired:
+                log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid,
+                          kill_wait_s)
         if self.proc is not None and self.proc.poll() is None:
             try:
                 if _stopped(self.proc.pid):  # SIGSTOPped: it cannot leave by itself

@@ -50,7 +50,10 @@ def serve(sock: socket.socket) -> int:
     from .mcap import GuardedFile
     from .scene import viz_frame
 
-    kind, settings = pickle.loads(sock.recv(MAX_MESSAGE))
+    first = sock.recv(MAX_MESSAGE)
+    if not first:  # spawned ahead, and the daemon's start-up failed before the settings came
+        return 0
+    kind, settings = pickle.loads(first)
     assert kind == "start"
     mcap = None
     try:

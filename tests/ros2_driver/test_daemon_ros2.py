@@ -146,11 +146,17 @@ def median_rate(t: np.ndarray) -> float:
     return 1.0 / float(np.median(np.diff(t)))
 
 
-def test_the_whole_path_through_the_ros2_control_driver(host):
+@pytest.mark.parametrize("duration_s", [
+    pytest.param(8.0, id="first 8 s"),
+    pytest.param(22.0, id="whole path", marks=pytest.mark.slow),  # the evidence of issue 20
+])
+def test_the_whole_path_through_the_ros2_control_driver(host, duration_s):
+    """The PA10's path (20 s) through ros2_control's topics: in make test its first 8 s, the
+    whole of it with `pytest -m slow`."""
     pytest.importorskip("zenoh_ros2_sdk", reason="zenoh-ros2-sdk (extra test) not installed")
     from test_participant import run_participant
 
-    t_ready = host.start_daemon(duration_s=22)
+    t_ready = host.start_daemon(duration_s=duration_s)
     # during the run: an rmw_zenoh participant of its own lists and receives the topics
     rep = run_participant(host.router_port, {
         "/amsip/pa10_ros2/joint_states": "sensor_msgs/msg/JointState",
@@ -196,7 +202,7 @@ def test_the_whole_path_through_the_ros2_control_driver(host):
 @pytest.mark.parametrize("fault", ["robot stops publishing", "router dies", "SIGTERM to the group"])
 def test_faults_with_real_processes(host, fault):
     host.start_daemon(duration_s=60, out=False)  # the exit is not held by a report
-    time.sleep(3.0)
+    time.sleep(2.0)  # past READY, the arm moving
     t_fault = time.monotonic()
     if fault == "robot stops publishing":
         host.robot.send_signal(signal.SIGUSR1)

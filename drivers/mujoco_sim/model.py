@@ -76,10 +76,6 @@ class BuiltModel:
     xml: str = ""
     source: str = ""  # the URDF file, or "generated from the DH rows"
 
-    @property
-    def planar(self) -> bool:
-        return self.model.opt.gravity[1] != 0.0
-
     def label(self, geom: int) -> str:
         for g, text in self.arm_geoms + self.scene_geoms:
             if g == geom:

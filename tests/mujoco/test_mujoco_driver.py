@@ -242,3 +242,12 @@ def test_a_timed_obstacle_appears_on_the_drivers_clock():
     mujoco.mj_forward(d.model, d.data)
     assert not d._parked_geoms()
     np.testing.assert_allclose(d.data.geom_xpos[mine[0]][:2], [2.30, 0.90], atol=1e-9)  # its centre
+
+
+def test_model_out_writes_the_mjcf_that_mujoco_loads_again(pa10, tmp_path):
+    out = tmp_path / "pa10.xml"
+    d = MujocoArm(pa10.arm, {"scene": "paper-pa10", "model_out": str(out)})
+    d.configure()
+    d.shutdown()
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert (m.nbody, m.ngeom, m.njnt) == (d.model.nbody, d.model.ngeom, d.model.njnt)

@@ -35,7 +35,7 @@ test: $(VENV)/.installed $(VENV)/.warm
 	$(PY) -m pytest
 
 test-fast: $(VENV)/.installed $(VENV)/.warm
-	$(PY) -m pytest -m 'not slow and not integration'
+	AMSIPD_TEST_TIER=fast $(PY) -m pytest -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)
 bench: $(VENV)/.installed

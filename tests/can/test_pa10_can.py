@@ -20,6 +20,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from helpers.tier import examples
 from helpers.can_rig import (DBC, MOVE, Q0, RATE_HZ, ROOT, RT_PRIORITY, STALL_TOLERANT, BusEnv, Monitor,
                      arm, bus, cycle, fault_bus, in_fifo_thread, module_hub, rig_factory,
                      sim_process)
@@ -559,7 +560,7 @@ status_frames = st.builds(
     st.integers(-32767, 32767), st.sampled_from(SENT) | st.integers(0, 255))
 
 
-@settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=examples(2000), deadline=None, suppress_health_check=list(HealthCheck))
 @given(batch=st.lists(st.one_of(frames, status_frames), min_size=1, max_size=4))
 def test_the_driver_listener_counts_every_frame_and_keeps_only_valid_statuses(arm, batch):
     """Any frame, malformed or not: the listener never raises and counts it exactly once; a
@@ -634,7 +635,7 @@ def lone_sim(arm):
     sim.close()
 
 
-@settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=examples(2000), deadline=None, suppress_health_check=list(HealthCheck))
 @given(batch=st.lists(st.one_of(frames, command_frames, control_frames, sync_frames), min_size=1,
                       max_size=6))
 def test_the_simulator_counts_every_frame_and_never_exceeds_its_limits(lone_sim, arm, batch):

@@ -27,7 +27,8 @@ run: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 # the whole suite (what .ci/run runs); test-fast: the unit-level tests only, for the inner loop
-# (no daemon, CAN rig or unit sandbox: the `integration` marker). Both after the warm-up: the
+# (no daemon, CAN rig or unit sandbox: the `integration` marker), on both cores (pytest-xdist:
+# these tests share nothing; the daemon tests do, /dev/shm and the CPU their timing needs). Both after the warm-up: the
 # first daemon of a run on a cold cache compiled for a minute inside a timed test (tests/can
 # come first since the tests were grouped)
 test: $(VENV)/.installed $(VENV)/.warm
@@ -35,7 +36,7 @@ test: $(VENV)/.installed $(VENV)/.warm
 	$(PY) -m pytest
 
 test-fast: $(VENV)/.installed $(VENV)/.warm
-	AMSIPD_TEST_TIER=fast $(PY) -m pytest -m 'not slow and not integration'
+	AMSIPD_TEST_TIER=fast $(PY) -m pytest -n 2 -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)
 bench: $(VENV)/.installed

@@ -484,7 +484,50 @@ def sec_memory(reps) -> tuple[list[str], list]:
     return out + made_by(rep), status
 
 
-SECTIONS = (sec_index, sec_offline, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
+def sec_mujoco(reps) -> tuple[list[str], list]:
+    out, rep = begin(reps, "bench_mujoco", "python bench/bench_mujoco.py --steps 20000 --seconds 20 "
+                     "--daemon --report docs/bench/bench_mujoco.json",
+                     ["## MuJoCo", "", "The MuJoCo driver ([mujoco](mujoco.md)): `amsipd run` on each "
+                      "MuJoCo config for its whole path beside the machine probe, then the physics "
+                      "free-running and paced by the driver's own thread.", ""])
+    if rep is None:
+        return out, []
+    rows, ok_all = [], True
+    for r in rep.get("daemon", []):
+        loops = r.get("loops") or {}
+        over = [loops.get(k, {}).get("overruns") for k in ("control", "frame")]
+        ok = (r["exit_code"] == 0 and r["contacts"] == 0 and r["min_distance_m"] >= r["clearance_margin_m"]
+              and r["S_actual_min"] > 0 and r["tracking_error_max_mm"] <= 1.0 and not any(over))
+        ok_all &= ok
+        rows.append([r["config"].removesuffix(".yaml"), r["exit_code"],
+                     f"{f(r['path_time_s'], 1)} s ({f(r['path_duration_s'], 0)} s)", r["contacts"],
+                     f"{f(1e3 * r['min_distance_m'], 1)} mm ({f(1e3 * r['clearance_margin_m'], 0)} mm)",
+                     f(r["S_actual_min"], 3), f(r["tracking_error_max_mm"]) + " mm",
+                     " / ".join(str(o) for o in over), f(r.get("realtime_factor"), 4), yes(ok)])
+    out += table(["config", "exit", "path time (path)", "contacts", "MuJoCo min distance (margin)",
+                  "S min", "hand error max", "overruns control / frame", "real-time factor", "met"], rows)
+    rows = [[r["config"].removesuffix(".yaml"), f"{f(r['step_us_p50'], 1)} / {f(r['step_us_p99'], 1)} us",
+             f"{f(r['distance_query_us'], 1)} us ({r['distance_pairs']})",
+             f"{f(r['physics_per_control_cycle_us'], 0)} us ({f(r['steps_per_control_cycle'], 0)} steps)",
+             f"{f(r['free_running_realtime_factor'], 0)} x"] for r in rep.get("free_running", [])]
+    out += ["Free-running (no pacing, one thread):", ""]
+    out += table(["config", "step CPU p50 / p99", "distance query (pairs)", "physics per control cycle",
+                  "real-time factor"], rows)
+    rows = [[r["config"].removesuffix(".yaml"), f"{r['steps']:,} ({f(r['expected_steps'], 0)})",
+             f(r["realtime_factor"], 4), r["late_steps"], f(r["lateness_max_ms"]) + " ms",
+             f(r["step_cost_us_mean"], 1) + " us",
+             f"{f((r.get('probe') or {}).get('p99_ms'))} / {f((r.get('probe') or {}).get('max_ms'))} ms"]
+            for r in rep.get("paced", [])]
+    out += ["Paced by the driver's physics thread (SCHED_FIFO, absolute deadlines), commanded at 100 Hz:", ""]
+    out += table(["config", "steps (expected)", "real-time factor", "late steps", "lateness max",
+                  "step CPU mean", "probe p99 / max"], rows)
+    status = [("MuJoCo runs: whole path, no contact, distance >= margin, S > 0, hand <= 1 mm, no overrun",
+               "every MuJoCo config", f"{len(rep.get('daemon', []))} configs, contacts "
+               f"{sum(r['contacts'] for r in rep.get('daemon', []))}", ok_all, "docs/benchmarks.md#mujoco")]
+    return out + made_by(rep), status
+
+
+SECTIONS = (sec_index, sec_offline, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
             sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory)
 
 

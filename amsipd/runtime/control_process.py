@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
+from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, Summarized, load_driver
 
 from ..core.model import HandPath, Workpiece
 from ..errors import AmsipError
@@ -56,6 +56,7 @@ STARTING, ARMED, RUNNING, FAILED, STOPPED = 0, 1, 2, 3, 4
 LIFECYCLES = tuple(Lifecycle)
 MESSAGE_BYTES = 2000
 CONTROL_JSON_BYTES = 8192
+DRIVER_JSON_BYTES = 16384  # the driver's own figures (hal.Summarized), as JSON, after its shutdown
 STATS_EVENTS = 4096
 # Fault injection for the tests and bench/bench_faults.py: with this set to S, the control
 # process goes on cycling but stops updating its arm slot S s after it started.
@@ -103,6 +104,7 @@ class Layout:
                                     ("stopped_at", f8), ("cycles", "i8")),
             "status": shm.record_dtype(("state", "i8"), ("code", "i8"), ("detected_s", f8),
                                        ("length", "i8"), ("message", "u1", (MESSAGE_BYTES,))),
+            "driver": shm.record_dtype(("length", "i8"), ("json", "u1", (DRIVER_JSON_BYTES,))),
         })
 
     @property
@@ -251,6 +253,12 @@ class ControlProcess:
         """Start the child and wait until it has configured and activated the driver and loaded
         its kernels (ARMED), at most ``timeout_s`` or until ``stop``. Raises AmsipError with the
         exit code to use in ``.code`` (3: the driver did not start) and the child's line."""
+        self.spawn()
+        self.wait_armed(stop, timeout_s)
+
+    def spawn(self) -> None:
+        """Start the child and return at once (the daemon starts its other parts while the child
+        loads its kernels); :meth:`wait_armed` then waits for it. Raises AmsipError (.code)."""
         self.use_workpiece(self.world.scene.workpiece, force=True)
         self._put_inputs()
         wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
@@ -264,7 +272,12 @@ class ControlProcess:
             raise _StartError(Exit.LOOP, f"the control process did not start: {e}") from None
         finally:
             os.close(wake_r)
-        t_end = time.monotonic() + timeout_s
+        self._t_spawn = time.monotonic()
+
+    def wait_armed(self, stop: threading.Event, timeout_s: float) -> None:
+        """Wait until the spawned child is ARMED, at most ``timeout_s`` from its spawn or until
+        ``stop`` (see :meth:`start`)."""
+        t_end = self._t_spawn + timeout_s
         while True:
             st = self._status()
             if st is not None and int(st["state"]) == ARMED:
@@ -404,6 +417,21 @@ class ControlProcess:
         if st is None or int(st["state"]) != FAILED:
             return None
         return int(st["code"]), _text(st), float(st["detected_s"])
+
+    def driver_summary(self) -> dict:
+        """The driver's own figures (:class:`hal.Summarized`), which the child writes after the
+        driver's shutdown; {} for a driver without them, or before."""
+        import json
+
+        r = self._slot["driver"].read(self._rec["driver"])
+        if r is None or int(r["length"]) == 0:
+            return {}
+        try:
+            out = json.loads(_text(r, "json"))
+        except ValueError as e:
+            log.error("driver %s: its summary did not read back: %s", self.driver_name, e)
+            return {}
+        return out if isinstance(out, dict) else {}
 
     def stopped_by_signal(self) -> str | None:
         """The child's line when a signal to it alone stopped the arm (a stop request)."""
@@ -862,6 +890,25 @@ class _Child:
                     getattr(d, step)()
             except HalError as e:
                 log.error("driver %s: %s failed: %s", cfg.driver.name, step, e)
+        if isinstance(d, Summarized):
+            self._publish_summary(d, cfg.driver.name)
+
+    def _publish_summary(self, d, name: str) -> None:
+        """The driver's own figures into the ``driver`` slot, for the daemon's summary.json."""
+        import json
+
+        try:
+            text = json.dumps(d.summary(), allow_nan=False)
+        except (TypeError, ValueError) as e:
+            log.error("driver %s: its summary is not JSON: %s", name, e)
+            return
+        rec = np.zeros(1, self.slots["driver"].dtype)
+        if len(text.encode()) > DRIVER_JSON_BYTES:
+            log.error("driver %s: its summary is %d bytes as JSON (at most %d): left out", name,
+                      len(text.encode()), DRIVER_JSON_BYTES)
+            return
+        _put_text(rec[0], text, "json")
+        self.slots["driver"].write(rec)
 
 
 def _die_with_parent(parent_pid: int) -> None:

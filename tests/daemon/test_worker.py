@@ -65,7 +65,8 @@ def test_live_ga_retune_reaches_the_child(planar, proc_worker):
         r = wait_result(proc_worker, seq)
         seq = r.seq
     assert r.generation >= 5
-    proc_worker.retune(GAConfig(population=60, random_immigrants=10))  # a new size restarts it
+    size = planar.config.scene.optimizer.population + 20  # another size than the scene's
+    proc_worker.retune(GAConfig(population=size, random_immigrants=10))  # a new size restarts it
     proc_worker.request(1.0, q, planar.scene.workpiece)
     r2 = wait_result(proc_worker, r.seq)
     assert r2.generation < r.generation

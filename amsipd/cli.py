@@ -255,8 +255,6 @@ def cmd_run(args) -> int:
     report is written after the service returned. An output that stops (a full disk: run.mcap,
     log.csv, the report at the end) is one line when it stops; the run goes on to its end or its
     stop, and then exits 1 (:attr:`Exit.OUTPUT`) unless a fault gave its own code."""
-    from .runtime.daemon import Service
-    from .runtime.telemetry import open_telemetry
     from .schema.daemon import load_daemon_config
 
     setup_logging()
@@ -265,6 +263,11 @@ def cmd_run(args) -> int:
         if args.out is not None:
             _writable_dir(args.out)
         cfg = load_daemon_config(args.config, args.set or [])
+        # after the file is read: a bad file is its line in a fraction of a second, not after the
+        # daemon's imports (numba, the kernels: 1.3 s)
+        from .runtime.daemon import Service
+        from .runtime.telemetry import open_telemetry
+
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
                           telemetry_factory=open_telemetry,
                           progress=args.progress or sys.stderr.isatty(),

@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from helpers.tier import FAST
+
 from amsipd.core.angles import wrap
 from amsipd.schema.models import ControlConfig, GAConfig
 from amsipd.preview.control import SIGMA0_M, PreviewController
@@ -125,6 +127,9 @@ def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
     through the null space, and the closest-fallback; with and without a hand-link margin.
     The states run until each branch has been met (at least MIN_STATES of them, at most 600):
     the numpy law takes ~50 ms a state, and 600 every time took 170 s for the six cases."""
+    if FAST and world == "pa10" and (safety, hand_m) != (True, 0.02):
+        pytest.skip("the fast tier checks the PA10's compiled law with the hand margin only "
+                    "(about 5 s a case); make test checks all three")
     w = request.getfixturevalue(world)
     arm, sc = w.arm, w.scene
     ctl = PreviewController(arm, sc, ControlConfig(hand_clearance_m=hand_m), safety=safety)

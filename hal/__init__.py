@@ -23,6 +23,7 @@ from .arm import (
     Summarized,
     checked_configuration,
     position_fault,
+    VELOCITY_TOLERANCE,
     velocity_fault,
 )
 from .camera import CameraDriver, Frame, ViewHint
@@ -41,7 +42,7 @@ from .text import OneLineFormatter, foreign, log_to_stderr, one_line
 __all__ = [
     "STATUS_COMM_TIMEOUT", "STATUS_LIMIT_NEG", "STATUS_LIMIT_POS", "STATUS_SERVO_OFF",
     "STATUS_VELOCITY_LIMIT", "ArmDescription", "ArmDriver", "ArmInfo", "Clocked", "JointState", "Lifecycle",
-    "Placeable", "Summarized", "checked_configuration", "position_fault", "velocity_fault", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
+    "Placeable", "Summarized", "checked_configuration", "position_fault", "velocity_fault", "VELOCITY_TOLERANCE", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver", "MAX_FILE_BYTES", "MAX_PIXELS", "ImageHeader", "ImageRefused", "check_image_file",
     "read_header", "OneLineFormatter", "foreign", "log_to_stderr", "one_line",

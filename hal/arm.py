@@ -384,9 +384,11 @@ class ArmDriver(abc.ABC):
 
 # --------------------------------------------------------------------------- servo-like checks
 
+VELOCITY_TOLERANCE = 1.05  # every driver: a command above 1.05 x a joint's limit faults; below it is clamped
+
 
 def velocity_fault(device: str, arm: ArmDescription, qdot_rad_s: np.ndarray,
-                   tolerance: float) -> LimitFault | None:
+                   tolerance: float = VELOCITY_TOLERANCE) -> LimitFault | None:
     """A servo's over-speed alarm: the LimitFault (STATUS_VELOCITY_LIMIT) naming every joint
     commanded above ``tolerance`` x its velocity limit, with the command and the limit; None
     when no joint is."""

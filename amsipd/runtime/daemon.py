@@ -234,21 +234,27 @@ class Service:
         self.driver.configure()
         self.driver.activate()
 
-    def _start_control_process(self, wait: bool) -> int | None:
-        """The control process: spawned (``wait`` False: it loads its kernels while the daemon
-        starts the camera and the optimizer) or waited for until it has configured and
-        activated the driver and armed; an exit code if it did not."""
+    def _spawn_control_process(self) -> int | None:
+        """The control process, spawned: it loads its kernels while the daemon starts the camera
+        and the optimizer (:meth:`_wait_control_process`); an exit code if it did not start."""
         cfg = self.cfg
+        q0 = start_configuration(self.world, 0)
+        self.control = ControlProcess(cfg, self.world, self.controller(), q0,
+                                      self.control_stats.late.shape[0], str(self.config_file))
+        self.control_stats = self.control.stats
+        self.gil_stats = self.control.gil_stats
+        return self._control_start_step(self.control.spawn)
+
+    def _wait_control_process(self) -> int | None:
+        """Until the control process has configured and activated the driver and armed; an exit
+        code if it did not."""
+        return self._control_start_step(
+            lambda: self.control.wait_armed(self.stop_event, self.cfg.supervisor.start_timeout_s))
+
+    @staticmethod
+    def _control_start_step(step) -> int | None:
         try:
-            if not wait:
-                q0 = start_configuration(self.world, 0)
-                self.control = ControlProcess(cfg, self.world, self.controller(), q0,
-                                              self.control_stats.late.shape[0], str(self.config_file))
-                self.control_stats = self.control.stats
-                self.gil_stats = self.control.gil_stats
-                self.control.spawn()
-            else:
-                self.control.wait_armed(self.stop_event, cfg.supervisor.start_timeout_s)
+            step()
         except AmsipError as e:
             code = getattr(e, "code", Exit.LOOP)
             if code != Exit.OK:
@@ -276,7 +282,7 @@ class Service:
                 log.error("viewing did not start: the viewer process: %s", e)
                 return Exit.CONFIG
         if self.control_in_process:
-            code = self._start_control_process(wait=False)
+            code = self._spawn_control_process()
             if code is not None:
                 return code
         else:
@@ -299,7 +305,7 @@ class Service:
             log.error("%s", e)
             return Exit.OPTIMIZER
         if self.control_in_process:  # the driver armed before the optimizer is waited for
-            code = self._start_control_process(wait=True)
+            code = self._wait_control_process()
             if code is not None:
                 return code
         try:

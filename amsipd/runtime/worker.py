@@ -481,12 +481,7 @@ class ProcessWorker:
         if self.proc is not None and self.proc.poll() is None and not self._ready:
             # still loading (another part failed to start): it has computed nothing, holds only
             # our memfd, and reads its lifeline only once loaded
-            self.proc.kill()
-            try:
-                self.proc.wait(kill_wait_s)
-            except subprocess.TimeoutExpired:
-                log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid,
-                          kill_wait_s)
+            self._kill(kill_wait_s)
         if self.proc is not None and self.proc.poll() is None:
             try:
                 if _stopped(self.proc.pid):  # SIGSTOPped: it cannot leave by itself
@@ -495,14 +490,16 @@ class ProcessWorker:
             except subprocess.TimeoutExpired:
                 log.warning("the optimizer process did not leave (stopped or within %.1f s): "
                             "killing it", timeout_s)
-                self.proc.kill()
-                try:
-                    self.proc.wait(kill_wait_s)
-                except subprocess.TimeoutExpired:
-                    log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid,
-                              kill_wait_s)
+                self._kill(kill_wait_s)
         self.req = self.res = self.wp = self.ga = self.status = self.beat = None
         self.region.close()
+
+    def _kill(self, wait_s: float) -> None:
+        self.proc.kill()
+        try:
+            self.proc.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid, wait_s)
 
 
 def _no_progress(worker, now_s: float) -> str | None:

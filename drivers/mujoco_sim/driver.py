@@ -35,6 +35,7 @@ from amsipd.core import angles
 from amsipd.core.world import load_world
 from amsipd.errors import ConfigError
 from hal import (
+    VELOCITY_TOLERANCE,
     STATUS_VELOCITY_LIMIT,
     ArmDescription,
     ArmDriver,
@@ -50,7 +51,6 @@ from .model import PARK_M, ModelError, Servo, build
 
 log = logging.getLogger("amsipd.drivers.mujoco_sim")
 
-VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's velocity limit faults the servo
 COST_KEPT = 1 << 16  # the newest steps' costs kept for the percentiles (about 2 min at 500 Hz)
 ON_CONTACT = ("fault", "count")
 ALLOWED = {

@@ -21,6 +21,7 @@ import can
 import numpy as np
 
 from hal import (
+    VELOCITY_TOLERANCE,
     STATUS_VELOCITY_LIMIT,
     ArmDescription,
     ArmDriver,
@@ -35,7 +36,6 @@ from . import protocol as p
 
 log = logging.getLogger("amsipd.drivers.pa10_can")
 
-VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's limit faults; below it is clamped
 ANGLE_MARGIN_RAD = math.radians(5.0)  # a status angle further past a limit is implausible
 SPEED_PLAUSIBLE = 2.0  # a status speed above 2 x the limit is implausible
 LOOPBACK = ("127.0.0.1", "localhost", "::1")

@@ -15,6 +15,7 @@ import numpy as np
 
 from amsipd.core import angles
 from hal import (
+    VELOCITY_TOLERANCE,
     STATUS_VELOCITY_LIMIT,
     ArmDescription,
     ArmDriver,
@@ -26,7 +27,6 @@ from hal import (
     velocity_fault,
 )
 
-VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's velocity limit faults the servo
 
 ALLOWED = {
     "initial_q_rad": "a list of n numbers (rad) inside the joint limits; default zeros (clipped "

@@ -22,6 +22,7 @@ import numpy as np
 
 import ros2_zenoh as R
 from hal import (
+    VELOCITY_TOLERANCE,
     ArmDescription,
     ArmDriver,
     CommunicationTimeout,
@@ -35,7 +36,6 @@ from .link import DEFAULT_ROUTER, LOOPBACK_FORMS, client_config, router_problem,
 
 log = logging.getLogger("amsipd.drivers.ros2_control")
 
-VELOCITY_TOLERANCE = 1.05  # a command above 1.05 x a joint's limit faults; below it is clamped
 SUBSCRIPTION_ID, PUBLISHER_ID = 1, 2  # entity ids in the driver's node (the node is 0)
 
 ALLOWED = {

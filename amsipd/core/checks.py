@@ -11,6 +11,8 @@ from .world import World
 PATH_STEP_M = 0.01  # the path is checked every centimetre (and at every vertex)
 PLANAR_GRID = 61  # (q1, q2) grid per point, both elbow branches
 PLANAR_CHUNK = 8  # path points closed at once (8 x 7442 configurations)
+PLANAR_SPARSE = 29  # every 29th configuration first: 257 of the 7442, both branches, spread over the
+#                     61 x 61 grid (29 and 61 share no factor)
 CHAIN_STARTS = 64  # random starts projected onto each point
 CHAIN_TOL_M = 1e-4
 
@@ -31,13 +33,25 @@ def unreachable_path_points(world: World, seed: int = 0) -> list[tuple[float, np
         head = _free_joint_samples(arm, seed)
         head = np.concatenate([head, head])
         branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
-        heads = planar_heads(arm, head)  # the free joints' part once, then PLANAR_CHUNK points at a time
-        ok = np.concatenate([planar_close_from(arm, heads, pts[i:i + PLANAR_CHUNK, None, :], branch)[1].any(axis=-1)
-                             for i in range(0, len(pts), PLANAR_CHUNK)])
+        # a point one configuration of a sparse subset reaches is reachable (the whole set is
+        # only closed onto the points the subset missed): the same answer, a fraction of the work
+        sparse = np.arange(0, len(head), PLANAR_SPARSE)
+        ok = _planar_reached(arm, head[sparse], branch[sparse], pts)
+        if not ok.all():
+            missed = np.flatnonzero(~ok)
+            ok[missed] = _planar_reached(arm, head, branch, pts[missed])
     else:
         q0 = arm.random_q(np.random.default_rng(seed), CHAIN_STARTS)
         ok = np.array([dls_project(arm, q0, p, iters=40, tol_m=CHAIN_TOL_M)[1].any() for p in pts])
     return [(float(t[i]), pts[i]) for i in np.flatnonzero(~ok)]
+
+
+def _planar_reached(arm, head, branch, pts) -> np.ndarray:
+    """Whether some of the free-joint configurations ``head`` (k, n-2) with their elbow
+    ``branch`` (k,) closes onto each point of ``pts`` (p, 2) m within the joint limits."""
+    heads = planar_heads(arm, head)  # the free joints' part once, then PLANAR_CHUNK points at a time
+    return np.concatenate([planar_close_from(arm, heads, pts[i:i + PLANAR_CHUNK, None, :], branch)[1].any(axis=-1)
+                           for i in range(0, len(pts), PLANAR_CHUNK)] or [np.zeros(0, bool)])
 
 
 def _free_joint_samples(arm, seed: int) -> np.ndarray:

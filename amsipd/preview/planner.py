@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from scipy import ndimage
 
 from ..core.angles import unwrap_towards, wrap
 
@@ -34,6 +33,10 @@ class ReachablePeakPlanner:
         q1, q2 = np.meshgrid(self.axis, self.axis, indexing="ij")
         self.heads = np.stack([q1, q2], axis=-1).reshape(-1, 2)
         self.periodic = self.arm.continuous[:2]  # torus where the joints are continuous
+        # scipy.ndimage (0.3 s of import) when a planner is built, at start-up, not in a frame:
+        # the processes that never plan (the daemon's main with the optimizer in its own) skip it
+        from scipy.ndimage import label
+        self._label = label
 
     def _S(self, target, branch: float) -> np.ndarray:
         genes = np.c_[self.heads, np.full(len(self.heads), branch)]
@@ -113,7 +116,7 @@ class ReachablePeakPlanner:
     def _regions(self, mask: np.ndarray) -> np.ndarray:
         """Connected regions of a grid mask (8-neighbourhood), joined across the edges of the
         continuous joints: labels (n, n), 0 outside the mask."""
-        labels, count = ndimage.label(mask, structure=np.ones((3, 3), int))
+        labels, count = self._label(mask, structure=np.ones((3, 3), int))
         root = np.arange(count + 1)
 
         def find(a):

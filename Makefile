@@ -26,17 +26,17 @@ $(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 run: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
-# the whole suite (what .ci/run runs); test-fast: the unit-level tests only, for the inner loop
-# (no daemon, CAN rig or unit sandbox: the `integration` marker), on both cores (pytest-xdist:
-# these tests share nothing; the daemon tests do, /dev/shm and the CPU their timing needs). Both after the warm-up: the
-# first daemon of a run on a cold cache compiled for a minute inside a timed test (tests/can
-# come first since the tests were grouped)
+# the whole suite (what .ci/run runs) on both cores: the integration tests (the daemon, the CAN
+# rig, the unit sandbox) one after another on one worker, since they share /dev/shm and the CPU
+# their timing needs, the unit-level tests on the other (tests/conftest.py: the xdist group);
+# test-fast: the unit-level tests only, for the inner loop, on both cores. Both after the
+# warm-up: the first daemon of a run on a cold cache compiled for a minute inside a timed test
 test: $(VENV)/.installed $(VENV)/.warm
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadgroup
 
 test-fast: $(VENV)/.installed $(VENV)/.warm
-	AMSIPD_TEST_TIER=fast $(PY) -m pytest -n 2 -m 'not slow and not integration'
+	AMSIPD_TEST_TIER=fast $(PY) -m pytest -n 2 --dist loadgroup -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)
 bench: $(VENV)/.installed

@@ -11,7 +11,8 @@ import yaml
 from amsipd.cli import main
 from helpers import ROOT as REPO
 
-pytestmark = pytest.mark.integration  # the offline simulator end to end
+# the offline simulator end to end: no daemon, no /dev/shm, no timing (beside the daemon tests)
+pytestmark = [pytest.mark.integration, pytest.mark.alongside]
 
 ROOT = REPO / "config"
 

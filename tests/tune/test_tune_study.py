@@ -27,6 +27,11 @@ VALUES = ("trial", "quality", "population", "feasible", "paper-planar4.ga_max_p0
           "paper-planar4.ga_max_mean", "paper-planar4.S_min")
 
 
+# one worker under pytest-xdist (--dist loadgroup): the module's reference cache and local study
+# are made once
+pytestmark = pytest.mark.xdist_group("tune-study")
+
+
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("references")
@@ -101,10 +106,11 @@ def _states(storage: Path) -> dict:
     return out
 
 
-def test_a_study_killed_mid_way_continues_where_it_stopped(tmp_path, cache):
+def test_a_study_killed_mid_way_continues_where_it_stopped(local_two, tmp_path, cache):
+    # after local_two: the reference is in the cache, the killed study's first trial is its own
     storage = tmp_path / "k.journal"
     cmd = [sys.executable, "-m", "amsipd.cli", "tune", *TINY, "--trials", "50", "--storage",
-           str(storage), "--out", str(tmp_path / "k"), "--cache", str(cache)]
+           str(storage), "--out", str(tmp_path / "k"), "--cache", str(cache), "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     try:
@@ -133,7 +139,9 @@ def test_a_study_killed_mid_way_continues_where_it_stopped(tmp_path, cache):
     if running:  # the trial the kill interrupted: failed, and its parameters ran again first
         again = [t for t in _states(storage)["COMPLETE"] if t.user_attrs.get("retry_of") is not None]
         assert [t.user_attrs["retry_of"] for t in again] == [running[0].number]
-        assert again[0].params == running[0].params
+        # the parameters it had drawn when it was killed (all, or the first few of them: a kill
+        # mid-way through its suggestions), the rest drawn by the retry
+        assert running[0].params.items() <= again[0].params.items(), (running[0].params, again[0].params)
 
 
 def test_trials_on_a_two_worker_cluster_give_the_local_values(local_two, cache, tmp_path):

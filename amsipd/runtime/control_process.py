@@ -240,6 +240,9 @@ class ControlProcess:
         self.proc: subprocess.Popen | None = None
         self._wake_w: int | None = None
         self._hold, self._cap, self._go, self._stop = True, 0.0, False, False
+        # the inputs slot has one writer at a time: the frame thread (hold, cap), the main thread
+        # (go, a stop) and the thread that judged a fault (its stop) each write it whole
+        self._inputs_lock = threading.Lock()
         self.clock = _Clock(self)
         self.first_cycle = _Event(lambda: self._arm_read() is not None and int(self._arm["cycles"]) > 0)
         self._arm = None
@@ -311,9 +314,10 @@ class ControlProcess:
                 pass  # full (the child lags: it takes the newest) or gone (health says so)
 
     def _put_inputs(self) -> None:
-        r = self._rec["inputs"][0]
-        r["go"], r["stop"], r["hold"], r["cap"] = self._go, self._stop, self._hold, self._cap
-        self._slot["inputs"].write(self._rec["inputs"])
+        with self._inputs_lock:
+            r = self._rec["inputs"][0]
+            r["go"], r["stop"], r["hold"], r["cap"] = self._go, self._stop, self._hold, self._cap
+            self._slot["inputs"].write(self._rec["inputs"])
 
     @property
     def hold_shape(self) -> bool:

@@ -199,6 +199,12 @@ class Service:
         if self.fault is None:
             self.fault_t = time.monotonic() if detected_s is None else detected_s
             self.fault, self.exit_code = message, Exit(code)
+            # the control process takes the stop from the thread that judged the fault, before
+            # the line is written and the main thread wakes (it runs under the normal scheduler:
+            # both cost up to a cycle, seen as 15-17 ms from detection to zero at 100 Hz)
+            if self.control_in_process and self.control is not None:
+                self.control.request_stop()
+            self.stop_event.set()
             log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
         self.stop_event.set()
 

@@ -196,7 +196,8 @@ class Service:
         """Record the first fault (its message, exit code and monotonic time: ``detected_s``
         where another process detected it) and ask every part to stop: the control loop
         commands zero velocity at its next cycle."""
-        if self.fault is None:
+        first = self.fault is None
+        if first:
             self.fault_t = time.monotonic() if detected_s is None else detected_s
             self.fault, self.exit_code = message, Exit(code)
             # the control process takes the stop from the thread that judged the fault, before
@@ -204,9 +205,9 @@ class Service:
             # both cost up to a cycle, seen as 15-17 ms from detection to zero at 100 Hz)
             if self.control_in_process and self.control is not None:
                 self.control.request_stop()
-            self.stop_event.set()
-            log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
         self.stop_event.set()
+        if first:
+            log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
 
     @property
     def control_in_process(self) -> bool:

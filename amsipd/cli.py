@@ -317,7 +317,6 @@ def _stream_records(service, out: Path):
     before the loops run); a file that cannot be created is one line and exit 2, before the arm
     moves."""
     from .offline.report import RunLog
-    from .preview.pipeline import start_configuration
     from .runtime.records import FrameRecords
 
     try:
@@ -325,7 +324,7 @@ def _stream_records(service, out: Path):
     except OSError as e:
         raise ConfigError([f"--out {out}: <argument>: cannot write log.csv there: {e.strerror} "
                            "(allowed: a directory you can write)"]) from None
-    run_log.warm(start_configuration(service.world, 0))
+    run_log.warm(service.q_start)
     service.records = FrameRecords(run_log, realtime=service.cfg.realtime)
     return run_log
 

@@ -44,18 +44,28 @@ class Trace:
     q_best: np.ndarray | None = None  # a daemon run's GA best at t* (rad), the imaginary arm
 
 
+def ga_over_max(tr: Trace) -> tuple[np.ndarray, np.ndarray]:
+    """GA / max (Fig. 11a): the frames with a reference S_max > 0 and the GA's S at t* over it
+    there (the figure ``simulate --scan-every`` and ``amsipd tune`` both score)."""
+    frames = np.flatnonzero(np.isfinite(tr.S_max) & (tr.S_max > 0))
+    return frames, tr.S_ga[frames] / tr.S_max[frames]
+
+
+def collision_frames(tr: Trace) -> int:
+    """Frames with the body or the hand inside the object (a negative clearance)."""
+    return int(np.count_nonzero((tr.body_clear_m < 0) | (tr.hand_clear_m < 0)))
+
+
 def summarize(tr: Trace, seed: int, wall_time_s: float) -> dict:
     err = np.linalg.norm(tr.x - tr.xd, axis=1)
-    has = np.isfinite(tr.S_max) & (tr.S_max > 0)
-    ratio = tr.S_ga[has] / tr.S_max[has]
-    collide = (tr.body_clear_m < 0) | (tr.hand_clear_m < 0)
+    _, ratio = ga_over_max(tr)
     return {
         "frames": int(len(tr.t)),
         "tracking_error_rms_m": float(np.sqrt(np.mean(err ** 2))),
         "tracking_error_max_m": float(np.max(err)),
         "S_actual_min": float(np.min(tr.S)),
         "S_actual_mean": float(np.mean(tr.S)),
-        "collisions": int(np.count_nonzero(collide)),
+        "collisions": collision_frames(tr),
         "ga_over_max_mean": float(np.mean(ratio)) if ratio.size else None,
         "ga_over_max_p05": float(np.percentile(ratio, 5)) if ratio.size else None,
         "ga_over_max_frames": int(ratio.size),

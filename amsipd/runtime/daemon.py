@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 import time
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -209,6 +210,15 @@ class Service:
         if first:
             log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
 
+    @cached_property
+    def q_start(self) -> np.ndarray:
+        """The arm's start shape (rad, read-only): the simulated driver's initial configuration,
+        the control process's, the run log's warm-up; once per run (a quick global exploration
+        and the path followed from its best shapes, 0.1 s)."""
+        q = start_configuration(self.world, 0)
+        q.setflags(write=False)
+        return q
+
     @property
     def control_in_process(self) -> bool:
         """``loop.control_isolation: process``: the control loop and the driver in a child."""
@@ -237,7 +247,7 @@ class Service:
         if isinstance(self.driver, Clocked):
             self.driver.set_control_rate(self.cfg.loop.control_rate_hz)
         if isinstance(self.driver, Placeable) and "initial_q_rad" not in self.cfg.driver.config:
-            self.driver.set_initial(start_configuration(self.world, 0))
+            self.driver.set_initial(self.q_start.copy())
         self.driver.configure()
         self.driver.activate()
 
@@ -245,8 +255,7 @@ class Service:
         """The control process, spawned: it loads its kernels while the daemon starts the camera
         and the optimizer (:meth:`_wait_control_process`); an exit code if it did not start."""
         cfg = self.cfg
-        q0 = start_configuration(self.world, 0)
-        self.control = ControlProcess(cfg, self.world, self.controller(), q0,
+        self.control = ControlProcess(cfg, self.world, self.controller(), self.q_start,
                                       self.control_stats.late.shape[0], str(self.config_file))
         self.control_stats = self.control.stats
         self.gil_stats = self.control.gil_stats

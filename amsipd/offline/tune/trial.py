@@ -30,6 +30,7 @@ from ...core.model import SceneModel
 from ...core.world import World, build_arm
 from ...schema.loading import LoadedScene
 from ...schema.models import GAConfig
+from ..report import collision_frames, ga_over_max
 from ..simulate import run
 
 # The searched parameters of optimizer: name -> (kind, low, high, step or log). The rates in
@@ -134,13 +135,11 @@ def run_case(case: Case, ga: dict, reference: dict[int, float]) -> dict:
     t0 = time.perf_counter()
     tr = run(world, "ga", case.scan_every, case.seed, frames=case.frames, reference=reference)
     wall = time.perf_counter() - t0
-    has = np.isfinite(tr.S_max) & (tr.S_max > 0)
-    collide = (tr.body_clear_m < 0) | (tr.hand_clear_m < 0)
+    frames, ratios = ga_over_max(tr)
     return {"scene": case.scene, "seed": case.seed, "frames": int(len(tr.t)),
-            "ratios": (tr.S_ga[has] / tr.S_max[has]).tolist(),
-            "ratio_frames": np.flatnonzero(has).tolist(),
+            "ratios": ratios.tolist(), "ratio_frames": frames.tolist(),
             "S_min": float(np.min(tr.S)), "S_min_t": float(tr.t[int(np.argmin(tr.S))]),
-            "collisions": int(np.count_nonzero(collide)), "wall_s": wall}
+            "collisions": collision_frames(tr), "wall_s": wall}
 
 
 def _run_figures(r: dict) -> dict:

@@ -149,10 +149,13 @@ def test_lifecycle_state_and_commands(bus, rig_factory, arm):
     d.activate()
     fast = MOVE.copy()
     fast[4] = arm.vmax_rad_s[4] * 1.03  # within the tolerance: clamped to the limit
-    n, err = cycle(d, 25, fast, RATE_HZ)
+    marks = []
+    n, err = cycle(d, 25, fast, RATE_HZ, each=lambda k: marks.append(time.monotonic()))
     assert err is None, err
     s = d.read()
-    assert time.monotonic() - s.t_s < 0.1 and (s.status & 0x0FF7) == 0
+    # the latest status: every axis answered a command of the second half of the cycles (in
+    # order, not in milliseconds: a stall of the machine delays the cycles and the answers alike)
+    assert s.axis_t_s.min() > marks[len(marks) // 2] and (s.status & 0x0FF7) == 0
     assert np.allclose(s.qdot_rad_s[[0, 4, 6]], [0.2, arm.vmax_rad_s[4], -0.4], atol=2e-3)
     assert s.q_rad[0] > Q0[0] + 0.05
     cmds = rig.monitor.named("PA10_Cmd_E2")

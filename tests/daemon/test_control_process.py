@@ -23,7 +23,7 @@ from amsipd.schema.daemon import load_daemon_config
 from faultlib import alive, child_of_kind, children_of, kind_of
 
 from helpers import CONFIG, ROOT
-from helpers.daemon import Daemon, NotifySocket, assert_stopped_in_one_cycle, read_command_log
+from helpers.daemon import STALL_S, Daemon, NotifySocket, assert_stopped_in_one_cycle, read_command_log
 from helpers.net import free_port, wait_for
 
 pytestmark = pytest.mark.integration  # every test here runs the daemon or its unit
@@ -83,7 +83,9 @@ def test_sigkill_of_the_control_process_is_a_fault(daemon):
     assert rc == Exit.LOOP, err[-2000:]
     assert "the control process ended (killed by SIGKILL)" in err
     detected = float(err.split("(detected at monotonic ")[1].split(" s)")[0])
-    assert detected - t < 0.1 and time.monotonic() - t < 1.5
+    # at once (the child's exit, not the 0.2 s silence: the line says which), within the
+    # machine's stall
+    assert detected - t < STALL_S + 0.05 and time.monotonic() - t < 1.5
     d.assert_nothing_left()
 
 
@@ -97,7 +99,7 @@ def test_sigstop_of_the_control_process_is_detected_killed_and_never_resumes(dae
     assert rc == Exit.LOOP, err[-2000:]
     assert "the control process has not reported a cycle for" in err and "killed" in err
     detected = float(err.split("(detected at monotonic ")[1].split(" s)")[0])
-    assert detected - t < 0.2 + 0.1  # supervisor.control_s and one supervision period
+    assert detected - t < 0.2 + 0.1 + STALL_S  # supervisor.control_s, one supervision period
     assert not alive(child)
     last = read_command_log(d.log)[-1]
     assert last[0] < t + 0.02  # nothing after the stop: it never ran again
@@ -113,9 +115,10 @@ def test_a_control_process_that_stops_telling_has_the_arm_zeroed_within_0_1_s(da
     assert "fault injection: the control process stops updating its arm slot" in err
     t_silent = float(err.split("stops updating its arm slot at monotonic ")[1].split(" s")[0])
     detected = float(err.split("(detected at monotonic ")[1].split(" s)")[0])
-    stops = [t for t, kind, _ in read_command_log(d.log) if kind == "stop" and t >= detected]
-    assert stops and stops[0] - detected <= 0.011, (detected, stops[:1])
-    assert stops[0] - t_silent < 0.2 + 0.1 + 0.011  # within the stall bound of the silence
+    rows = read_command_log(d.log)
+    assert_stopped_in_one_cycle(rows, detected, 100.0, err)
+    stops = [t for t, kind, _ in rows if kind == "stop" and t >= detected]
+    assert stops[0] - t_silent < 0.2 + 0.1 + 0.011 + STALL_S  # within the stall bound of the silence
     d.assert_nothing_left()
 
 

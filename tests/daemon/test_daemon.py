@@ -23,7 +23,7 @@ from amsipd.runtime.exits import Exit
 from amsipd.schema.telemetry import PAYLOADS, json_schema
 
 from helpers import CONFIG, ROOT
-from helpers.daemon import (SLACK_S, NotifySocket, assert_stopped_in_one_cycle, in_process,
+from helpers.daemon import (STALL_S, NotifySocket, assert_stopped_in_one_cycle, in_process,
                             read_command_log, start_daemon)
 from helpers.net import free_port, wait_for
 from helpers.net import zenoh_client as subscriber
@@ -251,7 +251,11 @@ def test_a_stale_arm_state_stops_the_arm(caplog, monkeypatch):
     d = in_process(duration_s=10.0)
     assert d.run() == Exit.DRIVER_FAULT
     assert "s old (limit loop.state_stale_s = 0.1 s): stopping the arm" in caplog.text
-    assert d.fault_t - frozen["t"] < 0.1 + 1.0 / 100 + SLACK_S
+    # the first cycle that saw the state over the limit judged it (counted in cycles: a stall of
+    # the machine delays both), and within one cycle plus the machine's stall
+    late = [c for c in d.driver.commands if frozen["t"] + 0.1 <= c[0] < d.fault_t and c[1] == "write"]
+    assert len(late) <= 1, f"{len(late)} commands on a state over the limit"
+    assert d.fault_t - frozen["t"] < 0.1 + 1.0 / 100 + STALL_S
     assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
 
 

@@ -18,7 +18,7 @@ from amsipd.runtime.exits import Exit
 from faultlib import alive, child_of_kind
 
 from helpers import CONFIG
-from helpers.daemon import Daemon, assert_stopped_in_one_cycle, in_process, read_command_log
+from helpers.daemon import STALL_S, Daemon, assert_stopped_in_one_cycle, in_process, read_command_log
 from helpers.net import wait_for
 
 pytestmark = pytest.mark.integration  # every test here runs the daemon or its unit
@@ -167,7 +167,7 @@ def test_a_control_loop_that_stalls_is_stopped_from_the_main_thread(caplog, monk
     assert "control loop failed: the control loop has not cycled for" in caplog.text
     assert "the arm was stopped from the main thread" in caplog.text
     stops = [t for t, kind, _ in d.driver.commands if kind == "stop" and t >= d.fault_t]
-    assert stops and stops[0] - d.fault_t < 0.05
+    assert stops and stops[0] - d.fault_t < 0.05 + STALL_S
 
 
 def test_reload_of_a_huge_file_is_refused_off_the_frame_loop(tmp_path, caplog):

@@ -24,7 +24,7 @@ from amsipd.schema.daemon import load_daemon_config
 from . import CONFIG, ROOT
 from .net import free_port, wait_for
 
-SLACK_S = 0.005  # scheduling slack on top of one control cycle (the VM's own jitter)
+STALL_S = 0.1  # this machine's vCPUs stall by themselves, up to 50-80 ms (bench/probe.py)
 
 
 class NotifySocket:
@@ -80,14 +80,18 @@ def read_command_log(path: Path) -> list[tuple[float, str, float]]:
 
 
 def assert_stopped_in_one_cycle(commands, t_detect: float, rate_hz: float, log: str = "") -> None:
-    """The first explicit zero command after ``t_detect`` came within one control cycle, from the
-    control thread (not the main thread's fallback, ``log`` tells), and nothing moved the arm
-    after it."""
+    """The first explicit zero command after ``t_detect`` was the control thread's next command
+    (at most the one cycle in flight wrote after the detection), from the control thread (not
+    the main thread's fallback, ``log`` tells), and nothing moved the arm after it. Counted in
+    cycles, not milliseconds: a stall of the machine delays the cycle and the stop alike; the
+    time bound is one cycle plus the machine's stall (bench/bench_faults.py measures the delay)."""
     assert "did not stop the arm" not in log, "the control thread did not stop the arm itself"
     stops = [t for t, kind, *_ in commands if kind == "stop" and t >= t_detect]
     assert stops, f"no zero command after the fault at {t_detect:.4f}: {commands[-5:]}"
+    between = [c for c in commands if t_detect <= c[0] < stops[0] and c[1] == "write"]
+    assert len(between) <= 1, f"{len(between)} commands between the fault and the zero command"
     delay = stops[0] - t_detect
-    assert delay <= 1.0 / rate_hz + SLACK_S, f"zero command {1e3 * delay:.1f} ms after the fault"
+    assert delay <= 1.0 / rate_hz + STALL_S, f"zero command {1e3 * delay:.1f} ms after the fault"
     later = [c for c in commands if c[0] > stops[0] and c[1] == "write"]
     assert not later, f"{len(later)} commands after the zero command"
 

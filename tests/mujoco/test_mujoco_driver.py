@@ -110,7 +110,7 @@ def test_the_physics_runs_in_real_time_on_its_own_thread(planar):
         elapsed = time.monotonic() - t0
         s = d.read()
         assert s.t_s > s0.t_s and all(b >= a for a, b in zip(stamps, stamps[1:]))
-        assert time.monotonic() - s.t_s < 0.1
+        assert s.t_s >= stamps[-1]  # the latest step's sample
         fig = d.summary()["mujoco"]
         assert 0.8 * 500 * elapsed < fig["steps"] < 1.2 * 500 * (elapsed + 0.1)
         assert 0.9 < fig["realtime_factor"] < 1.1

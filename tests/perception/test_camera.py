@@ -25,6 +25,7 @@ from drivers.opencv_camera import OpenCVCamera
 from drivers.pa10_sim.sim_camera import SimCamera
 from hal import DriverConfigError, DriverFault, Frame, ViewHint
 from helpers import ROOT
+from helpers.daemon import assert_stopped_in_one_cycle
 
 CONFIG = ROOT / "config" / "planar4_camera.yaml"
 CALIB = ROOT / "config" / "cameras" / "sim_camera.yaml"
@@ -338,8 +339,8 @@ def test_the_arm_in_collision_by_the_daemons_judgement_is_a_protective_stop(capl
     assert d.run() == Exit.PROTECTIVE_STOP
     assert "protective stop: the actual arm is in collision" in d.fault
     writes = [(t, np.abs(qd).max()) for t, kind, qd in d.driver.commands if kind in ("write", "stop")]
+    assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, cfg.loop.control_rate_hz)
     stops = [t for t, kind, _ in d.driver.commands if kind == "stop" and t >= d.fault_t]
-    assert stops and stops[0] - d.fault_t <= 1.0 / cfg.loop.control_rate_hz + 0.005
     assert all(v == 0.0 for t, v in writes if t > stops[0])  # nothing moved after the stop
 
 

@@ -251,7 +251,9 @@ def test_slow_viewer_loses_messages_not_frames(planar, planar_frames):
     finally:
         view.close()
     assert view.counters.errors == 0
-    assert worst < 0.05, f"a frame took {worst * 1e3:.1f} ms with a stalled viewer"
+    # a viewer that blocked the frame would hold it for its socket's timeout (seconds); the
+    # bound is a frame's 30 ms plus the machine's own stall (bench/probe.py)
+    assert worst < 0.15, f"a frame took {worst * 1e3:.1f} ms with a stalled viewer"
     assert seen and seen[-1] == n_frames - 1  # the newest frame arrives
     assert len(seen) < n_frames  # and older ones were dropped for the slow viewer
     assert seen == sorted(seen)

@@ -160,21 +160,27 @@ class OneStepGA:
         self.genes = self.fitness.random_genes(self.rng, self.config.population)
 
     def seed_with(self, q: np.ndarray) -> None:
-        """Put a known configuration (e.g. the start shape) into the population."""
-        self.genes[0] = self.fitness.genes_of(q)
+        """Put known configurations (n,) or (k, n) rad (e.g. the start shape, or the best shapes
+        of an exploration, best first) into the first slots of the population."""
+        q = np.atleast_2d(np.asarray(q, float))[: self.genes.shape[0]]
+        for i, qi in enumerate(q):
+            self.genes[i] = self.fitness.genes_of(qi)
 
     def step(self, target: np.ndarray, actual_q: np.ndarray | None = None,
-             clock: Callable[[], float] | None = None) -> Best:
+             clock: Callable[[], float] | None = None,
+             immigrants: np.ndarray | None = None) -> Best:
         """One generation at the preview target r_d(t*) (m). Returns the best individual; if no
         individual is feasible or the fitness fails, the last best is held (and re-raised only
-        when there is none)."""
+        when there is none). ``immigrants`` (k, g) genes join this generation (the planner's
+        grid peak), ahead of the random ones."""
         clock = clock or time.perf_counter
         t0 = clock()
         cfg = self.config
         P = self.genes.shape[0]
         if P == 0:
             return self._hold("empty population")
-        # immigrants replace the worst slots of the previous generation
+        # immigrants replace the worst slots of the previous generation: the actual arm's shape,
+        # the random ones, then the given ones
         k = 0
         if actual_q is not None and cfg.actual_immigrant:
             self.genes[-1] = self.fitness.genes_of(actual_q)
@@ -183,6 +189,11 @@ class OneStepGA:
             r = min(cfg.random_immigrants, P - k - 1)
             if r > 0:
                 self.genes[P - k - r: P - k] = self.fitness.random_genes(self.rng, r)
+                k += r
+        if immigrants is not None and len(immigrants):
+            m = min(len(immigrants), P - k - 1)
+            if m > 0:
+                self.genes[P - k - m: P - k] = self.fitness.repair(np.asarray(immigrants, float)[:m])
         try:
             ev = self.fitness(self.genes, np.asarray(target, float))
         except Exception as e:  # a fitness that fails must not take the controller down
@@ -237,4 +248,37 @@ class OneStepGA:
         flip = mut & ~per & big
         child = np.where(flip, -child, child)
         nxt = np.concatenate([genes[:n_elite], child])
+        if cfg.niches > 1:
+            # clearing: the best of each further peak carried unchanged after the elite, and one
+            # small-step climber of it (a (1+1) local search per peak), in place of children
+            lead = niche_leaders(genes, fit, self.fitness.periodic, cfg.niches, cfg.niche_radius_rad)
+            lead = lead[lead >= n_elite][: max(0, (P - n_elite - 1) // 2)]
+            m = lead.size
+            if m:
+                nxt[n_elite: n_elite + m] = genes[lead]
+                step = rng.normal(size=(m, g)) * cfg.mutation_sigma_rad
+                nxt[n_elite + m: n_elite + 2 * m] = genes[lead] + np.where(per, step, 0.0)
         return self.fitness.repair(nxt)
+
+
+def niche_leaders(genes: np.ndarray, fit: np.ndarray, periodic: np.ndarray, count: int,
+                  radius_rad: float) -> np.ndarray:
+    """Indices of the best individuals of up to ``count`` separate peaks of a population sorted
+    best first (clearing): a feasible individual leads a new peak when it lies further than
+    ``radius_rad`` (Euclidean over the angle genes, each along the shorter arc) from every leader
+    before it; individuals that differ in a discrete gene (a planar arm's elbow branch) are
+    always on separate peaks. The first feasible individual leads the first."""
+    feasible = np.flatnonzero(fit > INFEASIBLE)
+    if feasible.size == 0:
+        return feasible
+    per = np.asarray(periodic, bool)
+    lead = [int(feasible[0])]
+    for i in feasible[1:]:
+        c = genes[lead]
+        d = np.sqrt((wrap(genes[i, per] - c[:, per]) ** 2).sum(axis=1))
+        same = np.all(genes[i, ~per] == c[:, ~per], axis=1)
+        if np.all(~same | (d > radius_rad)):
+            lead.append(int(i))
+            if len(lead) >= count:
+                break
+    return np.array(lead, int)

@@ -123,9 +123,10 @@ class FrameOptimizer:
         self.fitness = ImaginaryArm(world.arm, world.scene, cfg.dls_iters)
         self.ga = OneStepGA(self.fitness, cfg, seed=seed)
         sc = world.scene
-        try:  # start-up: seed the population with the global optimum at the first preview point
-            self.ga.seed_with(scan(world, sc.path.position(sc.preview_s),
-                                   grid=START_GRID[world.arm.kind], seed=seed).q)
+        try:  # start-up: seed the population with the best shapes at the first preview point
+            self.ga.seed_with(best_configurations(
+                world, sc.path.position(sc.preview_s), seed=seed, count=cfg.seed_count,
+                grid=cfg.seed_starts or START_GRID[world.arm.kind]))
         except UnreachableError:
             pass  # the first preview point is out of reach: the GA starts from random individuals
         self.selector = None
@@ -187,8 +188,11 @@ class FrameOptimizer:
             g = self.fitness.genes_of(r.q)[None]
             best = Best(0, target, r.q, r.S_max, r.E, r.U, r.S_max, 1, 0.0)
             return best, Ranked(g, np.array([r.S_max]), r.q[None], np.array([r.S_max]))
+        immigrants = None
+        if self.ga.config.planner_immigrant and isinstance(self.selector, PlannedSelector):
+            immigrants = self.selector.take_peak()  # the last re-plan's best grid cell at t*
         try:
-            best = self.ga.step(target, actual_q=q_actual)
+            best = self.ga.step(target, actual_q=q_actual, immigrants=immigrants)
         except OptimizerError:  # nothing found yet: hold the shape
             return None, None
         return best, self.ga.ranked

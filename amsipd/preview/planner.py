@@ -28,6 +28,7 @@ class ReachablePeakPlanner:
         if not fitness.planar or fitness.n_genes != 3:
             raise ValueError("the reachable-peak planner needs a planar arm with two free joints")
         self.n = grid
+        self.peak: np.ndarray | None = None  # genes of the last plan's best cell at t*
         self.axis = np.linspace(-np.pi, np.pi, grid, endpoint=False)
         self.h = 2 * np.pi / grid
         q1, q2 = np.meshgrid(self.axis, self.axis, indexing="ij")
@@ -60,6 +61,9 @@ class ReachablePeakPlanner:
         for tg in np.atleast_2d(targets_now):
             free &= self._S(tg, branch) > floor
         S_star = self._S(target_star, branch)
+        top = np.unravel_index(int(np.argmax(S_star)), S_star.shape)
+        self.peak = np.array([self.axis[top[0]], self.axis[top[1]], branch]) \
+            if S_star[top] > floor else None  # the grid's best cell at t*, reachable or not
         c0 = self._cell(start_genes[:2])
         if not free[c0]:
             # the actual shape sits on a cell boundary: start from the nearest free neighbour
@@ -161,6 +165,12 @@ class PlannedSelector:
         self.frame = 0
         self.way: np.ndarray | None = None
         self.S_peak = float("nan")
+
+    def take_peak(self) -> np.ndarray | None:
+        """Genes (1, 3) of the last re-plan's best grid cell at r_d(t*) on the actual arm's
+        branch, once (None until the next re-plan): the GA's planner immigrant."""
+        peak, self.planner.peak = self.planner.peak, None
+        return None if peak is None else peak[None]
 
     def choose(self, ranked, q_actual, target_star, target_now, target_soon=None):
         """(q_d (n,) rad, S of the reachable peak at t*, "plan") or None (hold the shape)."""

@@ -395,13 +395,35 @@ class GAConfig(Strict):
     selector_min_S: number(ge=0, le=1000) = Field(
         0.0, description="chains: S that the actual arm's way to a peak keeps, checked at "
         "r_d(t) (its freedom to dodge; 0: out of the object and bands only; docs/tune.md)")
+    niches: Annotated[int, Field(ge=0, le=64)] = Field(
+        0, description="the best individuals of up to this many separate peaks carried over "
+        "unchanged, each with one small-step climber (clearing: a second peak stays in the "
+        "population for the frame it becomes the best; 0: off; docs/method.md)")
+    niche_radius_rad: number(gt=0, le=10) = Field(
+        0.5, description="two individuals further apart than this (rad, over the angle genes) "
+        "are on separate peaks (a planar arm's elbow branches always are)")
+    seed_count: Annotated[int, Field(ge=1, le=100000)] = Field(
+        1, description="the best shapes of the start-up exploration at the first preview point "
+        "that the first population starts from")
+    seed_starts: Annotated[int, Field(ge=1, le=200000)] | None = Field(
+        None, description="the size of that start-up exploration: grid points per free joint "
+        "(planar arms) or random starts (chains); null: the start shape's quick one (181)")
+    planner_immigrant: bool = Field(
+        False, description="planar arms: the planner's best grid cell at r_d(t*) joins the "
+        "population at each re-plan (the planner has just evaluated the whole grid)")
 
     @model_validator(mode="after")
     def _fits(self) -> "GAConfig":
-        if self.elite + self.random_immigrants + 1 > self.population:
+        extra = 2 * self.niches + int(self.planner_immigrant)
+        if self.elite + self.random_immigrants + extra + 1 > self.population:
             raise FieldProblem("elite", f"elite {self.elite} + random_immigrants "
-                               f"{self.random_immigrants} + 1 exceed population {self.population} "
-                               f"(allowed: elite + random_immigrants < population)")
+                               f"{self.random_immigrants} + 2 x niches {self.niches} + "
+                               f"planner_immigrant {int(self.planner_immigrant)} + 1 exceed "
+                               f"population {self.population} (allowed: elite + random_immigrants"
+                               f" + 2 x niches + planner_immigrant < population)")
+        if self.seed_count > self.population:
+            raise FieldProblem("seed_count", f"{self.seed_count} exceeds population "
+                               f"{self.population} (allowed: 1..population)")
         return self
 
 

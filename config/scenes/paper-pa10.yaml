@@ -19,7 +19,9 @@ control:
   # already makes S negative: keep the body out of all the bands, not only the nearest one.
   clearance_m: 0.30
 # The optimizer block found by amsipd tune (docs/tune.md, "The shipped defaults"): trial 23 of
-# the study in docs/tune/study.journal, the best feasible of 33 on both paper scenes.
+# the study in docs/tune/study.journal, the best feasible of 33 on both paper scenes; the first
+# population from the 20 best shapes of a 20,000-start exploration (the reference's own size):
+# the first frame was 0.87-0.96 of the maximum on four seeds of five.
 optimizer:
   population: 100
   elite: 7
@@ -34,3 +36,5 @@ optimizer:
   actual_immigrant: false
   dls_iters: 4
   selector_min_S: 0.055
+  seed_count: 20
+  seed_starts: 20000

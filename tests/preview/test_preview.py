@@ -3,66 +3,17 @@
 import numpy as np
 import pytest
 
+from helpers.fitness import Peak
 from helpers.tier import FAST
 
 from amsipd.core.angles import wrap
 from amsipd.schema.models import ControlConfig, GAConfig
 from amsipd.preview.control import SIGMA0_M, PreviewController
 from amsipd.errors import OptimizerError
-from amsipd.preview.ga import Evaluation, ImaginaryArm, OneStepGA
+from amsipd.preview.ga import ImaginaryArm, OneStepGA
 from amsipd.core.index import clearance
 from amsipd.core.kinematics import hand, jacobian
 from amsipd.preview.pipeline import start_configuration
-
-
-class Peak:
-    """Synthetic fitness: one periodic gene, S = cos(g - centre); centre moves with the target."""
-
-    n_genes = 1
-    periodic = np.ones(1, bool)
-
-    def __init__(self, nan: bool = False):
-        self.nan = nan
-
-    def __call__(self, genes, target):
-        S = np.cos(genes[:, 0] - float(target[0]))
-        if self.nan:
-            S = np.full_like(S, np.nan)
-        z = np.zeros_like(S)
-        return Evaluation(S, S, z, z, genes.copy(), np.ones(len(S), bool), genes.copy())
-
-    def random_genes(self, rng, count):
-        return rng.uniform(-np.pi, np.pi, size=(count, 1))
-
-    def genes_of(self, q):
-        return np.asarray(q, float)[:1].copy()
-
-    def repair(self, genes):
-        return wrap(genes)
-
-
-def test_null_space_never_moves_the_hand(planar, rng):
-    ctl = PreviewController(planar.arm, planar.scene, ControlConfig())
-    for _ in range(5):
-        q = rng.uniform(-2.5, 2.5, planar.arm.n)
-        _, null, N = ctl.terms(q, hand(planar.arm, q), np.zeros(2), rng.uniform(-3, 3, planar.arm.n))
-        J = jacobian(planar.arm, q, planar.arm.n)
-        assert np.abs(J @ N).max() < 1e-9
-        assert np.abs(J @ null).max() < 1e-9
-
-
-def test_hand_tracks_with_kv_zero(planar):
-    arm, sc = planar.arm, planar.scene
-    ctl = PreviewController(arm, sc, ControlConfig(kv_per_s=0.0), safety=False)
-    q = start_configuration(planar, 0)
-    dt = 1 / 33
-    err = []
-    for f in range(60):
-        t = f * dt
-        rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
-        q = q + ctl.command(q, sc.path.position(t), rdot, q, dt).qdot * dt
-        err.append(np.linalg.norm(hand(arm, q) - sc.path.position(t + dt)))
-    assert max(err) < 1e-3
 
 
 def test_ga_follows_a_moving_peak():

@@ -51,6 +51,12 @@ SPACE: dict[str, tuple] = {
     # the chain selector's floor (a planner's knob that matters: without it a PA10 run passed
     # through E = 0.0002, docs/tune.md); a planar arm's planner does not read it
     "selector_min_S": ("float", 0.0, 0.06, 0.005),
+    # peaks kept apart, the start-up seeding and the planar planner's peak (issue 21: what held
+    # p05 down was the frame where the maximum jumps to another peak, and the first frame)
+    "niches": ("int", 0, 8, 1),
+    "niche_radius_rad": ("float", 0.1, 1.5, "log"),
+    "seed_count": ("int", 1, 40, 1),
+    "planner_immigrant": ("bool",),
 }
 LOG_DIGITS = 3  # significant digits kept of a log-scale parameter
 WORST = 3  # the worst GA / max frames kept per run (frame index, ratio)
@@ -75,7 +81,8 @@ def suggest(trial) -> dict:
 def ga_config(params: dict, base: GAConfig | None = None) -> GAConfig:
     """The ``optimizer`` block a trial runs: ``base`` (default: the schema's) with the sampled
     parameters, log-scale ones rounded to LOG_DIGITS significant digits, rates to their step,
-    and the immigrants cut to what the population holds (elite + immigrants + 1 <= population)."""
+    and the immigrants (then the niches) cut to what the population holds (elite + immigrants +
+    2 x niches + planner immigrant + 1 <= population)."""
     base = base or GAConfig()
     vals = base.model_dump()
     for name, v in params.items():
@@ -87,8 +94,10 @@ def ga_config(params: dict, base: GAConfig | None = None) -> GAConfig:
         elif spec[0] == "float":
             v = round(round(v / spec[3]) * spec[3], 6)
         vals[name] = v
-    vals["random_immigrants"] = max(0, min(vals["random_immigrants"],
-                                           vals["population"] - vals["elite"] - 1))
+    room = vals["population"] - vals["elite"] - 2 * vals["niches"] - int(vals["planner_immigrant"]) - 1
+    vals["random_immigrants"] = max(0, min(vals["random_immigrants"], room))
+    if room < 0:  # the peaks do not fit either: as many as do
+        vals["niches"] = max(0, (vals["population"] - vals["elite"] - int(vals["planner_immigrant"]) - 1) // 2)
     return GAConfig(**vals)
 
 

@@ -190,7 +190,7 @@ class FrameOptimizer:
             return best, Ranked(g, np.array([r.S_max]), r.q[None], np.array([r.S_max]))
         immigrants = None
         if self.ga.config.planner_immigrant and isinstance(self.selector, PlannedSelector):
-            immigrants = self.selector.take_peak()  # the last re-plan's best grid cell at t*
+            immigrants = self.selector.peak_for_ga(q_actual, target)  # in a re-planning frame
         try:
             best = self.ga.step(target, actual_q=q_actual, immigrants=immigrants)
         except OptimizerError:  # nothing found yet: hold the shape

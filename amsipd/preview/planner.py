@@ -17,6 +17,10 @@ from collections import deque
 import numpy as np
 
 from ..core.angles import unwrap_towards, wrap
+from ..schema.models import PLANNER_PEAKS
+
+
+PEAKS = PLANNER_PEAKS  # the planner's peaks that join the GA (optimizer.planner_immigrant)
 
 
 class ReachablePeakPlanner:
@@ -28,7 +32,8 @@ class ReachablePeakPlanner:
         if not fitness.planar or fitness.n_genes != 3:
             raise ValueError("the reachable-peak planner needs a planar arm with two free joints")
         self.n = grid
-        self.peak: np.ndarray | None = None  # genes of the last plan's best cell at t*
+        # the last S_star grid, its (target, branch) and the scene it was evaluated around
+        self._star_key, self._star, self._star_scene = None, None, None
         self.axis = np.linspace(-np.pi, np.pi, grid, endpoint=False)
         self.h = 2 * np.pi / grid
         q1, q2 = np.meshgrid(self.axis, self.axis, indexing="ij")
@@ -36,12 +41,48 @@ class ReachablePeakPlanner:
         self.periodic = self.arm.continuous[:2]  # torus where the joints are continuous
         # scipy.ndimage (0.3 s of import) when a planner is built, at start-up, not in a frame:
         # the processes that never plan (the daemon's main with the optimizer in its own) skip it
-        from scipy.ndimage import label
-        self._label = label
+        from scipy.ndimage import label, maximum_filter
+        self._label, self._maximum_filter = label, maximum_filter
+        # the refining sub-grid of grid_peaks: 9 x 9 points a quarter cell apart over +-1 cell
+        # (scaled by a quarter for its second pass)
+        step = np.arange(-4, 5) * self.h / 4
+        self._sub = np.stack(np.meshgrid(step, step, indexing="ij"), axis=-1).reshape(-1, 2)
 
     def _S(self, target, branch: float) -> np.ndarray:
         genes = np.c_[self.heads, np.full(len(self.heads), branch)]
         return self.fitness(genes, target).fitness.reshape(self.n, self.n)
+
+    def _S_star(self, target_star, branch: float) -> np.ndarray:
+        """The grid's S at r_d(t*) on ``branch``, computed once per target and branch (the GA's
+        planner immigrant asks for it before the plan of the same frame)."""
+        key = (np.asarray(target_star, float).tobytes(), branch)
+        if self._star_key != key or self._star_scene is not self.fitness.scene:
+            self._star, self._star_key = self._S(target_star, branch), key
+            self._star_scene = self.fitness.scene  # a new workpiece: a new grid
+        return self._star
+
+    def grid_peaks(self, target_star, branch: float, count: int = PEAKS, floor: float = 0.0) -> np.ndarray:
+        """Genes (k, 3), best first, of the grid's ``count`` best local maxima at r_d(t*) on
+        ``branch`` above ``floor`` (reachable or not), each refined on two sub-grids, a cell
+        around it in quarter cells, then a quarter cell in sixteenths: a peak of S often lies
+        on the edge of a band or of the object, sharper than the grid (0.15 of S over a cell)."""
+        S_star = self._S_star(target_star, branch)
+        mode = ["wrap" if p else "nearest" for p in self.periodic]
+        local = (S_star == self._maximum_filter(S_star, size=3, mode=mode)) & (S_star > floor)
+        cells = np.flatnonzero(local)
+        cells = cells[np.argsort(-S_star.ravel()[cells], kind="stable")][:count]
+        if cells.size == 0:
+            return np.zeros((0, 3))
+        k = len(cells)
+        best = self.heads[cells]  # (k, 2)
+        for scale in (1.0, 0.25):  # a cell around each at quarter cells, then a quarter cell
+            genes = (best[:, None, :] + scale * self._sub[None]).reshape(-1, 2)
+            genes = np.where(self.periodic, wrap(genes), genes)
+            genes = np.c_[genes, np.full(len(genes), branch)]
+            S = self.fitness(genes, target_star).fitness.reshape(k, -1)
+            pick = genes.reshape(k, -1, 3)[np.arange(k), np.argmax(S, axis=1)]
+            best = pick[:, :2]
+        return pick[np.argsort(-S.max(axis=1), kind="stable")]
 
     def _cell(self, g2) -> tuple[int, int]:
         i = np.floor((np.asarray(g2) + np.pi) / self.h + 0.5).astype(int) % self.n
@@ -60,10 +101,7 @@ class ReachablePeakPlanner:
         free = np.ones((self.n, self.n), bool)
         for tg in np.atleast_2d(targets_now):
             free &= self._S(tg, branch) > floor
-        S_star = self._S(target_star, branch)
-        top = np.unravel_index(int(np.argmax(S_star)), S_star.shape)
-        self.peak = np.array([self.axis[top[0]], self.axis[top[1]], branch]) \
-            if S_star[top] > floor else None  # the grid's best cell at t*, reachable or not
+        S_star = self._S_star(target_star, branch)
         c0 = self._cell(start_genes[:2])
         if not free[c0]:
             # the actual shape sits on a cell boundary: start from the nearest free neighbour
@@ -166,17 +204,24 @@ class PlannedSelector:
         self.way: np.ndarray | None = None
         self.S_peak = float("nan")
 
-    def take_peak(self) -> np.ndarray | None:
-        """Genes (1, 3) of the last re-plan's best grid cell at r_d(t*) on the actual arm's
-        branch, once (None until the next re-plan): the GA's planner immigrant."""
-        peak, self.planner.peak = self.planner.peak, None
-        return None if peak is None else peak[None]
+    def _replans(self, start: np.ndarray) -> bool:
+        return self.way is None or self.frame % self.every == 0 or self.way[0, -1] != start[-1]
+
+    def peak_for_ga(self, q_actual: np.ndarray, target_star) -> np.ndarray | None:
+        """Genes (k, 3) of the grid's best peaks at r_d(t*) on the actual arm's branch in a frame
+        where :meth:`choose` will re-plan (the grid it then evaluates anyway, computed first so
+        that the GA's planner immigrant joins the same frame's generation); None otherwise."""
+        start = self.fitness.genes_of(q_actual)
+        if not self._replans(start):
+            return None
+        peaks = self.planner.grid_peaks(target_star, float(start[-1]))
+        return peaks if len(peaks) else None
 
     def choose(self, ranked, q_actual, target_star, target_now, target_soon=None):
         """(q_d (n,) rad, S of the reachable peak at t*, "plan") or None (hold the shape)."""
         fit = self.fitness
         start = fit.genes_of(q_actual)
-        if self.way is None or self.frame % self.every == 0 or self.way[0, -1] != start[-1]:
+        if self._replans(start):
             targets = [target_now] if target_soon is None else [target_now, target_soon]
             # in trouble (S <= floor now): the free region is what is no worse than now
             S_now = float(fit(start[None], target_now).fitness[0])

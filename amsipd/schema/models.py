@@ -364,6 +364,9 @@ class PathConfig(Strict):
         return len(self.points_m[0]) if self.kind == "polyline" else len(self.start_m)
 
 
+PLANNER_PEAKS = 3  # individuals that optimizer.planner_immigrant brings in per re-plan
+
+
 class GAConfig(Strict):
     """The 1-step GA (section 6.2). Defaults chosen by measurement (docs/method.md, "GA parameters")."""
 
@@ -409,18 +412,18 @@ class GAConfig(Strict):
         None, description="the size of that start-up exploration: grid points per free joint "
         "(planar arms) or random starts (chains); null: the start shape's quick one (181)")
     planner_immigrant: bool = Field(
-        False, description="planar arms: the planner's best grid cell at r_d(t*) joins the "
-        "population at each re-plan (the planner has just evaluated the whole grid)")
+        False, description="planar arms: the planner's 3 best peaks at r_d(t*), refined, join "
+        "the generation of each re-planning frame (the planner evaluates the whole grid then)")
 
     @model_validator(mode="after")
     def _fits(self) -> "GAConfig":
-        extra = 2 * self.niches + int(self.planner_immigrant)
+        extra = 2 * self.niches + PLANNER_PEAKS * int(self.planner_immigrant)
         if self.elite + self.random_immigrants + extra + 1 > self.population:
             raise FieldProblem("elite", f"elite {self.elite} + random_immigrants "
                                f"{self.random_immigrants} + 2 x niches {self.niches} + "
-                               f"planner_immigrant {int(self.planner_immigrant)} + 1 exceed "
+                               f"{PLANNER_PEAKS} x planner_immigrant {int(self.planner_immigrant)} + 1 exceed "
                                f"population {self.population} (allowed: elite + random_immigrants"
-                               f" + 2 x niches + planner_immigrant < population)")
+                               f" + 2 x niches + {PLANNER_PEAKS} x planner_immigrant < population)")
         if self.seed_count > self.population:
             raise FieldProblem("seed_count", f"{self.seed_count} exceeds population "
                                f"{self.population} (allowed: 1..population)")

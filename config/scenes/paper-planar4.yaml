@@ -30,7 +30,9 @@ path:
 preview_s: 10.0
 # The optimizer block found by amsipd tune (docs/tune.md, "The shipped defaults"): trial 28 of
 # the study in docs/tune/study.journal, the one of its best that kept S of the actual arm
-# >= 2.5 on the whole path (the study's best, trial 23, did not: 2.43 at t = 23 s).
+# >= 2.5 on the whole path (the study's best, trial 23, did not: 2.43 at t = 23 s); and the
+# planner's three best peaks, refined, in the generation of each re-planning frame (the frames
+# where the maximum jumped to another peak were 0.96-0.98 of it).
 optimizer:
   population: 60
   elite: 3
@@ -45,3 +47,4 @@ optimizer:
   actual_immigrant: false
   dls_iters: 4
   selector_min_S: 0.055
+  planner_immigrant: true

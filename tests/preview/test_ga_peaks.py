@@ -70,16 +70,47 @@ def test_the_first_population_starts_from_the_best_shapes_of_the_start_up_explor
     assert not np.array_equal(one.ga.genes[1], opt.ga.genes[1])
 
 
-def test_the_planners_grid_peak_joins_the_next_generation(planar):
-    opt = FrameOptimizer(planar, GAConfig(population=60, planner_immigrant=True), seed=2)
+def test_the_planners_peaks_join_the_generation_of_its_re_planning_frame(planar):
     q = start_configuration(planar, 2)
-    opt.step(0.0, q)  # frame 0 re-plans: the grid's best cell at t*
-    peak = opt.selector.planner.peak
-    assert peak is not None and peak[-1] in (-1.0, 1.0)
-    opt.step(1 / 33, q)
-    assert opt.selector.planner.peak is None  # taken once
-    assert np.any(np.all(opt.ga.ranked.genes == peak, axis=1))  # evaluated in that generation
+    target = planar.scene.path.position(planar.scene.preview_s)
+    opt = FrameOptimizer(planar, GAConfig(population=60, planner_immigrant=True), seed=2)
+    peaks = opt.selector.planner.grid_peaks(target, 1.0 if q[-1] >= 0 else -1.0)
+    assert 1 <= len(peaks) <= 3
+    opt.step(0.0, q)  # frame 0 re-plans: the grid's best peaks at t* are in its generation
+    for peak in peaks:
+        assert np.any(np.all(opt.ga.ranked.genes == peak, axis=1))
+    assert opt.selector.peak_for_ga(q, target) is None  # frame 1 does not re-plan
     plain = FrameOptimizer(planar, GAConfig(population=60), seed=2)
     plain.step(0.0, q)
-    plain.step(1 / 33, q)
-    assert not np.any(np.all(plain.ga.ranked.genes == peak, axis=1))
+    assert not np.any(np.all(plain.ga.ranked.genes == peaks[0], axis=1))
+
+
+@pytest.mark.parametrize("t_s", [10.0 + 25 / 33, 11.03])
+def test_the_planners_peaks_are_refined_past_the_grid(planar, t_s):
+    """Near t = 10.8 s the best peak lies between the 91 grid's cells (4.67 on its nearest cell
+    against 4.83 on a 361 grid): the refined peak is within 1 % of the fine grid's."""
+    from amsipd.core.scan import scan
+    from amsipd.preview.ga import ImaginaryArm
+    from amsipd.preview.planner import ReachablePeakPlanner
+
+    fit = ImaginaryArm(planar.arm, planar.scene)
+    pl = ReachablePeakPlanner(fit, 91)
+    target = planar.scene.path.position(t_s + planar.scene.preview_s)
+    fine = scan(planar, target, grid=361)
+    branch = 1.0 if fine.q[-1] >= 0 else -1.0
+    coarse = pl._S_star(target, branch).max()
+    S = fit(pl.grid_peaks(target, branch), target).S
+    assert coarse < 0.98 * fine.S_max and S.max() >= 0.99 * fine.S_max, (coarse, S, fine.S_max)
+
+
+def test_a_new_workpiece_is_a_new_grid(planar):
+    from amsipd.preview.planner import ReachablePeakPlanner
+    from amsipd.preview.ga import ImaginaryArm
+
+    fit = ImaginaryArm(planar.arm, planar.scene)
+    pl = ReachablePeakPlanner(fit, 31)
+    target = planar.scene.path.position(1.0)
+    first = pl._S_star(target, 1.0)
+    assert pl._S_star(target, 1.0) is first  # cached within the frame
+    fit.use_scene(planar.scene.with_workpiece(planar.scene.workpiece))
+    assert pl._S_star(target, 1.0) is not first

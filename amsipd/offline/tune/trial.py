@@ -29,7 +29,7 @@ import numpy as np
 from ...core.model import SceneModel
 from ...core.world import World, build_arm
 from ...schema.loading import LoadedScene
-from ...schema.models import GAConfig
+from ...schema.models import PLANNER_PEAKS, GAConfig
 from ..report import collision_frames, ga_over_max
 from ..simulate import run
 
@@ -82,7 +82,7 @@ def ga_config(params: dict, base: GAConfig | None = None) -> GAConfig:
     """The ``optimizer`` block a trial runs: ``base`` (default: the schema's) with the sampled
     parameters, log-scale ones rounded to LOG_DIGITS significant digits, rates to their step,
     and the immigrants (then the niches) cut to what the population holds (elite + immigrants +
-    2 x niches + planner immigrant + 1 <= population)."""
+    2 x niches + the planner's peaks + 1 <= population)."""
     base = base or GAConfig()
     vals = base.model_dump()
     for name, v in params.items():
@@ -94,10 +94,11 @@ def ga_config(params: dict, base: GAConfig | None = None) -> GAConfig:
         elif spec[0] == "float":
             v = round(round(v / spec[3]) * spec[3], 6)
         vals[name] = v
-    room = vals["population"] - vals["elite"] - 2 * vals["niches"] - int(vals["planner_immigrant"]) - 1
+    planner = PLANNER_PEAKS * int(vals["planner_immigrant"])
+    room = vals["population"] - vals["elite"] - 2 * vals["niches"] - planner - 1
     vals["random_immigrants"] = max(0, min(vals["random_immigrants"], room))
     if room < 0:  # the peaks do not fit either: as many as do
-        vals["niches"] = max(0, (vals["population"] - vals["elite"] - int(vals["planner_immigrant"]) - 1) // 2)
+        vals["niches"] = max(0, (vals["population"] - vals["elite"] - planner - 1) // 2)
     return GAConfig(**vals)
 
 

@@ -17,10 +17,7 @@ from collections import deque
 import numpy as np
 
 from ..core.angles import unwrap_towards, wrap
-from ..schema.models import PLANNER_PEAKS
-
-
-PEAKS = PLANNER_PEAKS  # the planner's peaks that join the GA (optimizer.planner_immigrant)
+from ..schema.models import PLANNER_PEAKS  # the planner's peaks that join the GA
 
 
 class ReachablePeakPlanner:
@@ -61,7 +58,7 @@ class ReachablePeakPlanner:
             self._star_scene = self.fitness.scene  # a new workpiece: a new grid
         return self._star
 
-    def grid_peaks(self, target_star, branch: float, count: int = PEAKS, floor: float = 0.0) -> np.ndarray:
+    def grid_peaks(self, target_star, branch: float, count: int = PLANNER_PEAKS, floor: float = 0.0) -> np.ndarray:
         """Genes (k, 3), best first, of the grid's ``count`` best local maxima at r_d(t*) on
         ``branch`` above ``floor`` (reachable or not), each refined on two sub-grids, a cell
         around it in quarter cells, then a quarter cell in sixteenths: a peak of S often lies

@@ -58,14 +58,14 @@ class ReachablePeakPlanner:
             self._star_scene = self.fitness.scene  # a new workpiece: a new grid
         return self._star
 
-    def grid_peaks(self, target_star, branch: float, count: int = PLANNER_PEAKS, floor: float = 0.0) -> np.ndarray:
+    def grid_peaks(self, target_star, branch: float, count: int = PLANNER_PEAKS) -> np.ndarray:
         """Genes (k, 3), best first, of the grid's ``count`` best local maxima at r_d(t*) on
-        ``branch`` above ``floor`` (reachable or not), each refined on two sub-grids, a cell
+        ``branch`` with S > 0 (reachable or not), each refined on two sub-grids, a cell
         around it in quarter cells, then a quarter cell in sixteenths: a peak of S often lies
         on the edge of a band or of the object, sharper than the grid (0.15 of S over a cell)."""
         S_star = self._S_star(target_star, branch)
         mode = ["wrap" if p else "nearest" for p in self.periodic]
-        local = (S_star == self._maximum_filter(S_star, size=3, mode=mode)) & (S_star > floor)
+        local = (S_star == self._maximum_filter(S_star, size=3, mode=mode)) & (S_star > 0.0)
         cells = np.flatnonzero(local)
         cells = cells[np.argsort(-S_star.ravel()[cells], kind="stable")][:count]
         if cells.size == 0:
@@ -207,12 +207,12 @@ class PlannedSelector:
     def peak_for_ga(self, q_actual: np.ndarray, target_star) -> np.ndarray | None:
         """Genes (k, 3) of the grid's best peaks at r_d(t*) on the actual arm's branch in a frame
         where :meth:`choose` will re-plan (the grid it then evaluates anyway, computed first so
-        that the GA's planner immigrant joins the same frame's generation); None otherwise."""
+        that the GA's planner immigrant joins the same frame's generation; none where no cell has
+        S > 0); None in a frame that does not re-plan."""
         start = self.fitness.genes_of(q_actual)
         if not self._replans(start):
             return None
-        peaks = self.planner.grid_peaks(target_star, float(start[-1]))
-        return peaks if len(peaks) else None
+        return self.planner.grid_peaks(target_star, float(start[-1]))
 
     def choose(self, ranked, q_actual, target_star, target_now, target_soon=None):
         """(q_d (n,) rad, S of the reachable peak at t*, "plan") or None (hold the shape)."""

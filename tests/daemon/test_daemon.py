@@ -24,7 +24,7 @@ from amsipd.schema.telemetry import PAYLOADS, json_schema
 
 from helpers import CONFIG, ROOT
 from helpers.daemon import (STALL_S, NotifySocket, assert_stopped_in_one_cycle, in_process,
-                            read_command_log, start_daemon)
+                            read_command_log, start_daemon, writes_between)
 from helpers.net import free_port, wait_for
 from helpers.net import zenoh_client as subscriber
 
@@ -253,7 +253,7 @@ def test_a_stale_arm_state_stops_the_arm(caplog, monkeypatch):
     assert "s old (limit loop.state_stale_s = 0.1 s): stopping the arm" in caplog.text
     # the first cycle that saw the state over the limit judged it (counted in cycles: a stall of
     # the machine delays both), and within one cycle plus the machine's stall
-    late = [c for c in d.driver.commands if frozen["t"] + 0.1 <= c[0] < d.fault_t and c[1] == "write"]
+    late = writes_between(d.driver.commands, frozen["t"] + 0.1, d.fault_t)
     assert len(late) <= 1, f"{len(late)} commands on a state over the limit"
     assert d.fault_t - frozen["t"] < 0.1 + 1.0 / 100 + STALL_S
     assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)

@@ -79,6 +79,11 @@ def read_command_log(path: Path) -> list[tuple[float, str, float]]:
     return rows
 
 
+def writes_between(commands, t0_s: float, t1_s: float) -> list:
+    """The commands that moved the arm ("write") at t0_s <= t < t1_s (monotonic s)."""
+    return [c for c in commands if t0_s <= c[0] < t1_s and c[1] == "write"]
+
+
 def assert_stopped_in_one_cycle(commands, t_detect: float, rate_hz: float, log: str = "") -> None:
     """The first explicit zero command after ``t_detect`` was the control thread's next command
     (at most the one cycle in flight wrote after the detection), from the control thread (not
@@ -88,7 +93,7 @@ def assert_stopped_in_one_cycle(commands, t_detect: float, rate_hz: float, log: 
     assert "did not stop the arm" not in log, "the control thread did not stop the arm itself"
     stops = [t for t, kind, *_ in commands if kind == "stop" and t >= t_detect]
     assert stops, f"no zero command after the fault at {t_detect:.4f}: {commands[-5:]}"
-    between = [c for c in commands if t_detect <= c[0] < stops[0] and c[1] == "write"]
+    between = writes_between(commands, t_detect, stops[0])
     assert len(between) <= 1, f"{len(between)} commands between the fault and the zero command"
     delay = stops[0] - t_detect
     assert delay <= 1.0 / rate_hz + STALL_S, f"zero command {1e3 * delay:.1f} ms after the fault"

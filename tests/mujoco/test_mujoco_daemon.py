@@ -23,7 +23,8 @@ pytest.importorskip("mujoco", reason="the mujoco extra is not installed (pip ins
 from amsipd.core.world import load_world  # noqa: E402
 from faultlib import DETECTED, children_of, shm_names, shm_orphans, stamp  # noqa: E402
 from helpers import ROOT  # noqa: E402
-from helpers.daemon import STALL_S, NotifySocket, assert_stopped_in_one_cycle, read_command_log  # noqa: E402
+from helpers.daemon import (STALL_S, NotifySocket, assert_stopped_in_one_cycle,  # noqa: E402
+                            read_command_log, writes_between)
 from helpers.net import free_port, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -76,7 +77,7 @@ def test_a_contact_on_purpose_is_a_fault_within_one_cycle_zero_and_exit_5(tmp_pa
           f"detected +{1e3 * (t_detect - t_contact):.2f} ms\n{lines[0]}")
     assert brake[1] == 0.0 and brake[0] - t_contact < 0.001  # the driver's zero at once
     # the daemon: at the next cycle (counted in cycles: a stall of the machine delays both)
-    between = [c for c in commands if t_contact <= c[0] < t_detect and c[1] == "write"]
+    between = writes_between(commands, t_contact, t_detect)
     assert len(between) <= 1 and t_detect - t_contact <= 1.0 / RATE_HZ + STALL_S, between
     assert_stopped_in_one_cycle(commands, t_detect, RATE_HZ, err)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())

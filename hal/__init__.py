@@ -1,6 +1,8 @@
 """The hardware abstraction: the arm description a driver is given, the arm and camera driver
-contracts, joint-state and frame snapshots, the HAL's own faults and the driver registry
-(entry-point group ``amsipd.drivers``); what every layer needs against hostile input: foreign
+contracts, joint-state and frame snapshots, the HAL's own faults, the driver registry
+(entry-point group ``amsipd.drivers``) and a driver's start-up and config check
+(:mod:`hal.config`); the conformance suite every driver passes (:mod:`hal.testing`, loaded
+only when run); what every layer needs against hostile input: foreign
 text made fit for one log line (:mod:`hal.text`) and an image's size read from its header
 before it is decoded (:mod:`hal.image_size`).
 
@@ -27,6 +29,7 @@ from .arm import (
     velocity_fault,
 )
 from .camera import CameraDriver, Frame, ViewHint
+from .config import arm_driver, camera_driver, check_keys, located, start_arm
 from .faults import (
     CommunicationTimeout,
     DriverConfigError,
@@ -45,5 +48,6 @@ __all__ = [
     "Placeable", "Summarized", "checked_configuration", "position_fault", "velocity_fault", "VELOCITY_TOLERANCE", "CameraDriver", "Frame", "ViewHint", "CommunicationTimeout", "DriverConfigError",
     "DriverFault", "HalError", "LimitFault", "NotActiveError", "GROUP", "available",
     "load_driver", "MAX_FILE_BYTES", "MAX_PIXELS", "ImageHeader", "ImageRefused", "check_image_file",
-    "read_header", "OneLineFormatter", "foreign", "log_to_stderr", "one_line",
+    "read_header", "OneLineFormatter", "foreign", "log_to_stderr", "one_line", "arm_driver",
+    "camera_driver", "check_keys", "located", "start_arm",
 ]

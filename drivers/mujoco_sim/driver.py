@@ -45,6 +45,7 @@ from hal import (
     checked_configuration,
     position_fault,
     velocity_fault,
+    check_keys,
 )
 
 from .model import PARK_M, ModelError, Servo, build
@@ -102,10 +103,7 @@ class MujocoArm(ArmDriver):
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any] = types.MappingProxyType({}),
                  name: str | None = None):
         super().__init__(arm, config, name or f"mujoco_sim[{getattr(arm, 'name', '?')}]")
-        unknown = sorted(set(self.config) - set(ALLOWED))
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED)
         scene = self.config.get("scene")
         if not isinstance(scene, str) or not scene:
             raise self._bad("scene", scene)

@@ -13,7 +13,7 @@ from typing import Any
 
 import cv2
 
-from hal import CameraDriver, DriverConfigError, DriverFault, Frame, ViewHint
+from hal import CameraDriver, DriverConfigError, DriverFault, Frame, ViewHint, check_keys
 from hal.image_size import MAX_PIXELS, ImageRefused, check_image_file, is_image
 from hal.text import foreign
 
@@ -39,10 +39,7 @@ class OpenCVCamera(CameraDriver):
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)
-        unknown = sorted(set(self.config) - set(ALLOWED) - {"scene"})
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED, ignored=("scene",))
         src = self.config.get("source")
         if isinstance(src, bool) or not (isinstance(src, str) and src or isinstance(src, int) and src >= 0):
             raise self._bad("source", src)

@@ -30,6 +30,7 @@ from hal import (
     DriverFault,
     Lifecycle,
     LimitFault,
+    check_keys,
 )
 
 from . import protocol as p
@@ -219,10 +220,7 @@ class Pa10CanDriver(ArmDriver):
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(arm, config, name or f"pa10_can[{getattr(arm, 'name', '?')}]")
-        unknown = sorted(set(self.config) - set(ALLOWED))
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED)
         if arm.n != p.N_AXES:
             raise DriverConfigError(self.name, f"arm {arm.name} has {arm.n} joints (allowed: the "
                                     f"PA10's {p.N_AXES} axes {', '.join(p.AXES)})")

@@ -25,6 +25,7 @@ from hal import (
     checked_configuration,
     position_fault,
     velocity_fault,
+    check_keys,
 )
 
 
@@ -110,10 +111,7 @@ class SimArm(ArmDriver):
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any] = types.MappingProxyType({}),
                  name: str | None = None, clock: Callable[[], float] = time.monotonic):
         super().__init__(arm, config, name)
-        unknown = sorted(set(self.config) - set(ALLOWED))
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED)
         self.time_constant_s = self._number("time_constant_s", 0.02)
         self.noise_rad = self._number("noise_rad", 0.0)
         self.fault_after_s = self._number("fault_after_s", None)

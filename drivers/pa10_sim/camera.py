@@ -14,7 +14,7 @@ import numpy as np
 
 from amsipd.core.world import load_world
 from amsipd.errors import ConfigError
-from hal import CameraDriver, DriverConfigError, Frame
+from hal import CameraDriver, DriverConfigError, Frame, check_keys
 
 ALLOWED = {
     "scene": "a scene name or path (e.g. paper-planar4)",
@@ -43,11 +43,10 @@ class SceneCamera(CameraDriver):
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)
-        unknown = sorted(set(self.config) - set(ALLOWED))
+        check_keys(self.name, self.config, ALLOWED)
         scene = self.config.get("scene")
-        if unknown or not isinstance(scene, str):
-            what = (f"unknown config key(s) {', '.join(unknown)}" if unknown else
-                    "scene is missing" if scene is None else f"scene is a {type(scene).__name__}")
+        if not isinstance(scene, str):
+            what = "scene is missing" if scene is None else f"scene is a {type(scene).__name__}"
             raise DriverConfigError(self.name, f"{what} (allowed: scene: {ALLOWED['scene']})")
         try:
             sc = load_world(scene).scene

@@ -20,7 +20,7 @@ import numpy as np
 from amsipd.core.world import load_world
 from amsipd.errors import ConfigError
 from amsipd.perception.render import RenderOptions, pinhole_calibration, render_view
-from hal import CameraDriver, DriverConfigError, Frame, ViewHint
+from hal import CameraDriver, DriverConfigError, Frame, ViewHint, check_keys
 
 log = logging.getLogger("amsipd.drivers.pa10_sim")
 
@@ -59,10 +59,7 @@ class SimCamera(CameraDriver):
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)
-        unknown = sorted(set(self.config) - set(ALLOWED))
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED)
         scene = self.config.get("scene")
         if not isinstance(scene, str):
             raise self._bad("scene", scene)

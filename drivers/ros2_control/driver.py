@@ -30,6 +30,7 @@ from hal import (
     DriverFault,
     Lifecycle,
     LimitFault,
+    check_keys,
 )
 
 from .link import DEFAULT_ROUTER, LOOPBACK_FORMS, client_config, router_problem, topic_problem
@@ -75,10 +76,7 @@ class Ros2ControlDriver(ArmDriver):
 
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None):
         super().__init__(arm, config, name or f"ros2_control[{getattr(arm, 'name', '?')}]")
-        unknown = sorted(set(self.config) - set(ALLOWED))
-        if unknown:
-            raise DriverConfigError(self.name, f"unknown config key(s) {', '.join(unknown)} "
-                                    f"(allowed: {', '.join(ALLOWED)})")
+        check_keys(self.name, self.config, ALLOWED)
         self.router = self.config.get("router", DEFAULT_ROUTER)
         why = router_problem(self.router)
         if why is not None:

@@ -11,7 +11,6 @@ configure and activate it.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -44,7 +43,8 @@ def located(error: HalError, source: str | None) -> HalError:
     message and its device; ``error`` itself when ``source`` is None."""
     if not source:
         return error
-    out = copy.copy(error)
+    out = type(error).__new__(type(error))  # not copy.copy: it calls __init__ with args alone
+    out.__dict__.update(error.__dict__)
     out.args = (f"{source}: {error}",)
     if isinstance(error, DriverFault):
         out.device = f"{source}: {error.device}"

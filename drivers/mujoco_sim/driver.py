@@ -83,6 +83,9 @@ ALLOWED = {
     "model_out": "a file path: the model as MJCF, written at configure, or null; default null",
 }
 KINDS = ("write", "stop", "halt", "brake", "contact")
+_BADQPOS, _BADQVEL, _BADQACC = (int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{k}"))
+                                for k in ("QPOS", "QVEL", "QACC"))
+_RESETS = (("positions", _BADQPOS), ("velocities", _BADQVEL), ("accelerations", _BADQACC))
 
 
 class MujocoArm(ArmDriver):
@@ -92,13 +95,17 @@ class MujocoArm(ArmDriver):
     arm still (zero velocity command). Faults, like a servo's, brake the arm (zero command) and
     latch: a contact with the workpiece (``on_contact: fault``), a bounded joint at its
     position limit (LimitFault, STATUS_LIMIT_POS/NEG), a command above 1.05 x a velocity limit
-    (LimitFault, STATUS_VELOCITY_LIMIT).
+    (LimitFault, STATUS_VELOCITY_LIMIT; one below it is clamped to the limit), a state MuJoCo
+    had to reset (a position, velocity or acceleration not finite: the sample stays the last
+    good one).
 
     Parameters: ``arm`` (the daemon's arm: it must be the scene's robot), ``config`` (keys in
     :data:`ALLOWED`), ``name``.
     Raises: DriverConfigError naming the key and the allowed values, a scene that does not load
     or is not the arm's, or a model that MuJoCo does not load (naming the file).
     """
+
+    conformance = "drivers.mujoco_sim.conformance:arm_rig"  # its rig for hal.testing
 
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any] = types.MappingProxyType({}),
                  name: str | None = None):
@@ -281,7 +288,7 @@ class MujocoArm(ArmDriver):
         if fault is not None:
             self._alarm |= STATUS_VELOCITY_LIMIT
             raise fault
-        self._cmd[:] = qdot_rad_s
+        np.clip(qdot_rad_s, -self.arm.vmax_rad_s, self.arm.vmax_rad_s, out=self._cmd)  # as a servo
         if self._t_first_cmd is None:
             self._t_first_cmd = time.monotonic()
             self._timing_from(self._t_sample)
@@ -356,6 +363,9 @@ class MujocoArm(ArmDriver):
             self._move_obstacles(t_s)
         mujoco.mj_step(m, d)
         self.steps += 1
+        w = d.warning
+        if (w[_BADQACC].number or w[_BADQVEL].number or w[_BADQPOS].number) and self._diverged():
+            return  # the reset state is not the arm's: the sample stays the last good one
         self._q[:] = d.qpos[b.qpos_adr]
         self._qdot[:] = d.qvel[b.dof_adr]
         self._t_sample = t_s
@@ -432,12 +442,21 @@ class MujocoArm(ArmDriver):
                     self.min_distance_at = f"{label} to {slabel}"
             self.link_min_m[label] = best
         self.distance_queries += 1
-        bad = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number
-        if bad and self._state not in (Lifecycle.ERROR, Lifecycle.FINALIZED):
+
+    def _diverged(self) -> bool:
+        """MuJoCo reset its state this step (a position, velocity or acceleration not finite or
+        huge): a fault, before the reset state is taken for the arm's."""
+        w = self.data.warning
+        bad = {what: w[k].number for what, k in _RESETS if w[k].number}
+        if not bad:
+            return False
+        if self._state not in (Lifecycle.ERROR, Lifecycle.FINALIZED):
             self._cmd[:] = 0.0
             self._fault(str(DriverFault(self.name, "the physics diverged (MuJoCo reset the state: "
-                                        f"bad accelerations, {bad} times); the arm was stopped",
+                                        + ", ".join(f"bad {k}, {v} times" for k, v in bad.items())
+                                        + "); the arm was stopped",
                                         "raise physics_rate_hz or servo_time_constant_s")))
+        return True
 
     def _parked_geoms(self) -> set[int]:
         if not self.built.obstacles:

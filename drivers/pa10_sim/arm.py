@@ -93,7 +93,8 @@ class SimArm(ArmDriver):
 
     Faults, like a servo: a bounded joint that would pass a position limit stops at it
     (LimitFault, STATUS_LIMIT_POS/NEG); a command above 1.05 x a velocity limit (LimitFault,
-    STATUS_VELOCITY_LIMIT); ``fault_after_s`` after activation (DriverFault). A fault brakes the arm
+    STATUS_VELOCITY_LIMIT; one below it is clamped to the limit); ``fault_after_s`` after
+    activation (DriverFault). A fault brakes the arm
     (command and velocity zero at once), as does stop(). Alarm bits stay latched.
 
     ``commands`` keeps the last COMMANDS_KEPT commands as ``(clock time s, kind, qdot copy)``
@@ -107,6 +108,8 @@ class SimArm(ArmDriver):
     Parameters: ``arm``, ``config`` (keys in :data:`ALLOWED`), ``name``, ``clock``.
     Raises: DriverConfigError naming the key and the allowed values for a bad config.
     """
+
+    conformance = "drivers.pa10_sim.conformance:arm_rig"  # its rig for hal.testing
 
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any] = types.MappingProxyType({}),
                  name: str | None = None, clock: Callable[[], float] = time.monotonic):
@@ -198,8 +201,8 @@ class SimArm(ArmDriver):
         if fault is not None:
             self._alarm |= STATUS_VELOCITY_LIMIT
             raise fault
-        self._cmd = qdot_rad_s.copy()
-        self.last_command = qdot_rad_s.copy()
+        self._cmd = np.clip(qdot_rad_s, -self.arm.vmax_rad_s, self.arm.vmax_rad_s)  # as a servo
+        self.last_command = self._cmd.copy()
         self._record("write", self._cmd)
 
     def _stop(self) -> None:

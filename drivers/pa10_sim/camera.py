@@ -40,6 +40,8 @@ class SceneCamera(CameraDriver):
     Raises: DriverConfigError for an unknown key, a missing scene or one that does not load.
     """
 
+    conformance = "drivers.pa10_sim.conformance:camera_rig"  # its rig for hal.testing
+
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)

@@ -56,6 +56,8 @@ class SimCamera(CameraDriver):
     Raises: DriverConfigError naming the key and the allowed values.
     """
 
+    conformance = "drivers.pa10_sim.conformance:camera_rig"  # its rig for hal.testing
+
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)

@@ -36,6 +36,8 @@ class OpenCVCamera(CameraDriver):
     not open.
     """
 
+    conformance = "drivers.opencv_camera.conformance:camera_rig"  # its rig for hal.testing
+
     def __init__(self, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(config, name)

@@ -217,6 +217,8 @@ class Pa10CanDriver(ArmDriver):
     bus load exceeds ``load_limit``.
     """
 
+    conformance = "drivers.pa10_can.conformance:arm_rig"  # its rig for hal.testing
+
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None,
                  clock: Callable[[], float] = time.monotonic):
         super().__init__(arm, config, name or f"pa10_can[{getattr(arm, 'name', '?')}]")

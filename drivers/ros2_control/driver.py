@@ -22,6 +22,7 @@ import numpy as np
 
 import ros2_zenoh as R
 from hal import (
+    STATUS_VELOCITY_LIMIT,
     VELOCITY_TOLERANCE,
     ArmDescription,
     ArmDriver,
@@ -73,6 +74,8 @@ class Ros2ControlDriver(ArmDriver):
 
     Raises: DriverConfigError naming the key and the allowed values.
     """
+
+    conformance = "drivers.ros2_control.conformance:arm_rig"  # its rig for hal.testing
 
     def __init__(self, arm: ArmDescription, config: Mapping[str, Any], name: str | None = None):
         super().__init__(arm, config, name or f"ros2_control[{getattr(arm, 'name', '?')}]")
@@ -257,7 +260,8 @@ class Ros2ControlDriver(ArmDriver):
             j = int(np.argmax(over))
             raise LimitFault(self.name, f"joint {self.arm.joint_names[j]}: command "
                              f"{qdot[j]:.3f} rad/s above its limit {self.vmax_rad_s[j]:g} rad/s; "
-                             "zeros were sent", joint=self.arm.joint_names[j])
+                             "zeros were sent", joint=self.arm.joint_names[j],
+                             status=STATUS_VELOCITY_LIMIT)
         np.clip(qdot, -self.vmax_rad_s, self.vmax_rad_s, out=self._clamped)
         self._cmd.data[self._slots] = self._clamped
         self._put()

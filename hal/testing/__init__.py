@@ -80,7 +80,8 @@ class Report:
             return f"{self.driver:<16} skip  {self.skipped}"
         n, bad = len(self.outcomes), self.failed
         took = sum(o.seconds for o in self.outcomes)
-        head = f"{self.driver:<16} {'pass' if self.ok else 'FAIL'}  {self.kind} {n - len(bad)}/{n} checks {took:.1f} s"
+        head = (f"{self.driver:<16} {'pass' if self.ok else 'FAIL'}  {self.kind} {n - len(bad)}/{n} "
+                f"checks {took:.1f} s")
         return head if not bad else f"{head}; {bad[0].check}: {bad[0].text}"
 
 

@@ -136,7 +136,8 @@ def stop_during_grabs(cls, rig: CameraRig) -> str:
     took = time.monotonic() - t0
     t.join(STOP_S + 1.0)
     if took > STOP_S:
-        raise Failed(f"stop() during grabs took {took:.2f} s (need < {STOP_S:g} s: it never waits for a grab)")
+        raise Failed(f"stop() during grabs took {took:.2f} s (need < {STOP_S:g} s: it never waits "
+                     "for a grab)")
     if t.is_alive():
         raise Failed("after stop() the grabbing thread's grab() did not return")
     if not seen or not isinstance(seen[0], NotActiveError):

@@ -148,3 +148,16 @@ def test_the_command_line_one_line_per_driver_and_its_exit_codes():
     assert "arm 7/7 checks" in lines[0] and "camera 3/3 checks" in lines[1]
     p = run("no_such_driver")
     assert p.returncode == 2 and "no installed driver no_such_driver (installed: " in p.stderr
+
+
+def test_the_guide_names_every_check_and_every_driver_readme_says_how_to_run_it():
+    from helpers import ROOT
+
+    guide = (ROOT / "docs" / "writing-a-driver.md").read_text()
+    for kind in ("arm", "camera"):
+        for name in testing.check_names(kind):
+            assert f"`{name}`" in guide, name
+    for name in hal.available():
+        package = testing._load(name).__module__.split(".")[1]
+        readme = (ROOT / "drivers" / package / "README.md").read_text()
+        assert "python -m hal.testing" in readme and name in readme.partition("## Conformance")[2], name

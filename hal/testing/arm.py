@@ -211,28 +211,25 @@ def lifecycle(cls, rig: ArmRig) -> str:
     return ""
 
 
-def zeros_at_deactivate(cls, rig: ArmRig) -> str:
-    """deactivate() of a moving arm leaves the device commanding zero."""
+def _stopped_by(cls, rig: ArmRig, verb: str, then: Lifecycle) -> str:
     d = _moving(cls, rig)
     try:
-        d.deactivate()
-        _state(d, Lifecycle.INACTIVE, "deactivate()")
-        _zeros(rig, d, "deactivate() of a moving arm")
+        getattr(d, verb)()
+        _state(d, then, f"{verb}()")
+        _zeros(rig, d, f"{verb}() of a moving arm")
     finally:
         d.shutdown()
     return ""
+
+
+def zeros_at_deactivate(cls, rig: ArmRig) -> str:
+    """deactivate() of a moving arm leaves the device commanding zero."""
+    return _stopped_by(cls, rig, "deactivate", Lifecycle.INACTIVE)
 
 
 def zeros_at_shutdown(cls, rig: ArmRig) -> str:
     """shutdown() of a moving arm leaves the device commanding zero."""
-    d = _moving(cls, rig)
-    try:
-        d.shutdown()
-        _state(d, Lifecycle.FINALIZED, "shutdown()")
-        _zeros(rig, d, "shutdown() of a moving arm")
-    finally:
-        d.shutdown()
-    return ""
+    return _stopped_by(cls, rig, "shutdown", Lifecycle.FINALIZED)
 
 
 def velocity_limit(cls, rig: ArmRig) -> str:

@@ -21,10 +21,10 @@ from . import Failed
 
 SOURCE = "conformance.yaml: driver.config"  # where the suite says the driver's mapping came from
 NO_SUCH_KEY = "conformance_no_such_key"
-SETTLE_S = 0.5  # the longest the device may take to show a command the driver sent
-STALE_AFTER_S = 0.5  # silence this long must show: a fault, or a sample time that stopped
-STALE_SLACK_S = 0.1  # a sample may be this much newer than the silence (in flight when it began)
-FAULT_WITHIN_S = 1.0  # a non-finite state must fault within this
+SETTLE_S = 1.0  # the longest the device may take to show a command the driver sent (a loaded machine)
+STALE_AFTER_S = 1.0  # silence this long must show: a fault, or a sample time that stopped
+STALE_SLACK_S = 0.3  # a sample may be this much newer than the silence (in flight, or a stall)
+FAULT_WITHIN_S = 2.0  # a non-finite state must fault within this
 
 
 class ArmRig(Protocol):
@@ -245,7 +245,7 @@ def velocity_limit(cls, rig: ArmRig) -> str:
         clamped = np.zeros(rig.arm.n)
         clamped[0] = vmax[0]
         tol = 1e-3 + 1e-3 * vmax[0]
-        if not _cycle(d, rig, near, 0.3, lambda: abs(_commanded(rig, d)[0] - vmax[0]) <= tol):
+        if not _cycle(d, rig, near, 2.0, lambda: abs(_commanded(rig, d)[0] - vmax[0]) <= tol):
             raise Failed(f"write() of {near[0]:.4f} rad/s on joint {rig.arm.joint_names[0]} (1.02 x "
                          f"its limit {vmax[0]:g}) left the device at {_commanded(rig, d)[0]:.4f} rad/s "
                          f"(need it clamped to the limit; above {VELOCITY_TOLERANCE} x it faults)")

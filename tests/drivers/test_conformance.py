@@ -112,7 +112,7 @@ class SeqRepeats(SceneCamera):
 @pytest.mark.parametrize("cls,fails,says", [
     (BrokenStop, {"zeros_at_deactivate", "zeros_at_shutdown", "velocity_limit", "non_finite_state"},
      "after deactivate() of a moving arm the device still holds [0.2, -0.3, 0.4, -0.5] rad/s"),
-    (FreshClock, {"stale_state"}, "the device went silent, yet 0.5 s later read() gave a sample"),
+    (FreshClock, {"stale_state"}, "the device went silent, yet 1 s later read() gave a sample"),
     (Unclamped, {"velocity_limit"}, "need it clamped to the limit"),
     (AnyKey, {"unknown_key"},
      "construction with conformance_no_such_key: 1 in the config: no DriverConfigError"),

@@ -88,6 +88,11 @@ _BADQPOS, _BADQVEL, _BADQACC = (int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{k}")
 _RESETS = (("positions", _BADQPOS), ("velocities", _BADQVEL), ("accelerations", _BADQACC))
 
 
+def _mujoco_warning(text: str) -> None:
+    """MuJoCo's warnings (a state it reset, ...) as log lines of the driver's logger."""
+    log.warning("MuJoCo: %s", text.strip())
+
+
 class MujocoArm(ArmDriver):
     """An arm of any amsipd description in MuJoCo (``hal.Placeable``, ``hal.Summarized``).
 
@@ -255,6 +260,8 @@ class MujocoArm(ArmDriver):
     # ------------------------------------------------------------------ hooks
 
     def _on_configure(self) -> None:
+        if mujoco.get_mju_user_warning() is None:  # not MuJoCo's own: a MUJOCO_LOG.TXT in the cwd
+            mujoco.set_mju_user_warning(_mujoco_warning)
         if self._model_out:
             try:
                 Path(self._model_out).write_text(self.built.xml)

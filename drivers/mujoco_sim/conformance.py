@@ -37,6 +37,15 @@ class ArmRig:
             driver.data.qvel[driver.built.dof_adr[0]] = np.nan
         return True
 
+    def fault(self, driver) -> bool:
+        """The next physics step fails (as a MuJoCo error would)."""
+        servo = driver.servo
+
+        def failing(_data):
+            raise RuntimeError("a step MuJoCo refused (the suite's)")
+        servo.apply = failing
+        return True
+
     def close(self) -> None:
         pass
 

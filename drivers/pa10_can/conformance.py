@@ -75,6 +75,10 @@ class ArmRig:
     def poison(self, driver) -> bool:
         return False  # the wire carries integer counts: no NaN can come from the servo
 
+    def fault(self, driver) -> bool:
+        self.sim.raise_alarm(2)  # an amplifier alarm on axis S3: every axis brakes
+        return True
+
     def close(self) -> None:
         self.notifier.stop(1.0)
         p.close_bus(self.bus)

@@ -35,6 +35,11 @@ class ArmRig:
             driver._q[0] = np.nan  # an encoder that gives up
         return True
 
+    def fault(self, driver) -> bool:
+        with driver._lock:
+            driver._t_fault = driver._clock()  # fault_after_s, due now: a servo fault
+        return True
+
     def close(self) -> None:
         pass
 

@@ -51,6 +51,9 @@ class ArmRig:
             self.robot.q[0] = np.nan  # an encoder that gives up: the robot publishes it
         return True
 
+    def fault(self, driver) -> bool:
+        return False  # a JointGroupVelocityController reports no faults of its own
+
     def close(self) -> None:
         self.robot.close()
         self.router.close()

@@ -7,7 +7,7 @@ run one test body per interface. A new driver's author runs it before anything e
 
 An arm driver is held to the arm contract (:mod:`hal.testing.arm`: the lifecycle order, zeros
 at the device at deactivate, at shutdown and at every fault, a stale state, a command over the
-velocity limit, a non-finite state, an unknown config key); a camera driver to the camera
+velocity limit, a non-finite state, the device's own fault, an unknown config key); a camera driver to the camera
 contract's subset (:mod:`hal.testing.camera`).
 
 **What a driver supplies**: a way to run it without hardware, a *rig*. The driver class names

@@ -50,6 +50,10 @@ class ArmRig(Protocol):
         """The device's state carries a non-finite number from now on; False when it cannot
         (the wire carries integers): the suite then puts it into the driver's ``_read``."""
 
+    def fault(self, driver) -> bool:
+        """The device faults on its own now (a servo alarm, a failed physics step); False when
+        it has no fault of its own to raise (the check is then not applicable)."""
+
     def close(self) -> None:
         """Stop what the rig started (the driver is shut down already)."""
 
@@ -327,5 +331,28 @@ def non_finite_state(cls, rig: ArmRig) -> str:
     return f"NaN put into {where}"
 
 
+def device_fault(cls, rig: ArmRig) -> str:
+    """A fault of the device's own while moving: the driver faults (ERROR), the device at zero."""
+    d = _moving(cls, rig)
+    try:
+        if not rig.fault(d):
+            return "not applicable: the rig's device has no fault of its own"
+        t_end, qdot = time.monotonic() + FAULT_WITHIN_S, _motion(rig)
+        while d.state is not Lifecycle.ERROR:
+            if time.monotonic() > t_end:
+                raise Failed(f"the device faulted, but the driver was still {d.state.value} "
+                             f"{FAULT_WITHIN_S:g} s later (need a DriverFault, state error)")
+            try:
+                d.read()
+                d.write(qdot)
+            except DriverFault:
+                break
+            time.sleep(1.0 / rig.rate_hz)
+        _faulted(rig, d, "the device's own fault", readable=False)
+    finally:
+        d.shutdown()
+    return ""
+
+
 CHECKS = {f.__name__: f for f in (unknown_key, lifecycle, zeros_at_deactivate, zeros_at_shutdown,
-                                  velocity_limit, stale_state, non_finite_state)}
+                                  velocity_limit, stale_state, non_finite_state, device_fault)}

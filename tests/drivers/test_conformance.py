@@ -110,14 +110,15 @@ class SeqRepeats(SceneCamera):
 
 
 @pytest.mark.parametrize("cls,fails,says", [
+    # (the simulated servo brakes itself on its own fault: device_fault holds without _stop)
     (BrokenStop, {"zeros_at_deactivate", "zeros_at_shutdown", "velocity_limit", "non_finite_state"},
      "after deactivate() of a moving arm the device still holds [0.2, -0.3, 0.4, -0.5] rad/s"),
     (FreshClock, {"stale_state"}, "the device went silent, yet 1 s later read() gave a sample"),
     (Unclamped, {"velocity_limit"}, "need it clamped to the limit"),
     (AnyKey, {"unknown_key"},
      "construction with conformance_no_such_key: 1 in the config: no DriverConfigError"),
-    (WritesWhenInactive, {"lifecycle", "velocity_limit", "non_finite_state"},  # after a fault too
-     "write() when unconfigured: no NotActiveError"),
+    (WritesWhenInactive, {"lifecycle", "velocity_limit", "non_finite_state", "device_fault"},
+     "write() when unconfigured: no NotActiveError"),  # and after a fault
     (HandsOnNaN, {"non_finite_state"}, "read() handed on a non-finite sample"),
     (SeqRepeats, {"lifecycle"}, "(need seq increasing, t_s not going back)"),
 ])
@@ -145,7 +146,7 @@ def test_the_command_line_one_line_per_driver_and_its_exit_codes():
     assert p.returncode == 0, p.stdout + p.stderr
     lines = p.stdout.splitlines()
     assert [line.split()[:2] for line in lines] == [["pa10_sim", "pass"], ["scene_camera", "pass"]]
-    assert "arm 7/7 checks" in lines[0] and "camera 3/3 checks" in lines[1]
+    assert "arm 8/8 checks" in lines[0] and "camera 3/3 checks" in lines[1]
     p = run("no_such_driver")
     assert p.returncode == 2 and "no installed driver no_such_driver (installed: " in p.stderr
 

@@ -127,8 +127,7 @@ def test_a_driver_that_breaks_what_a_check_guards_fails_that_check(cls, fails, s
     failed = {o.check for o in report.failed}
     assert failed == fails, report.outcomes
     assert not report.ok and says in report.line(), report.line()
-    base = testing.check(cls.__mro__[1], only=sorted(fails))  # the unbroken driver passes them
-    assert base.ok, base.line()
+    # the unbroken base passes every check: test_every_installed_driver_passes_the_conformance_suite
 
 
 def test_a_driver_without_a_rig_fails_naming_the_attribute():

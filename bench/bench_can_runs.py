@@ -1,0 +1,381 @@
+"""Daemon runs of config/pa10_can_sim.yaml over the python-can-remote hub, many in a row, each
+with an independent listener on the hub: how many end early, and when one does, whose silence
+ended it.
+
+    python bench/bench_can_runs.py [--runs 20] [--duration 22] [--hub-priority N]
+                                   [--servo-priority N] [--no-listener] [--keep DIR]
+                                   [--out FILE.json]
+    python bench/bench_can_runs.py listen URL FILE   (the listener; run by a run)
+
+A run starts, in the order of the config's header (drivers/pa10_can/README.md, "Start it by
+hand, in this order"): the hub (``python -m can_remote --interface=virtual --channel=0 -H
+127.0.0.1 -p PORT``, on a free port; ``--hub-priority N``: under SCHED_FIFO N as its unit in the
+README), ``pa10-servo-sim --config FILE --record FILE`` (``--servo-priority N`` adds
+``--priority N``; left out, the simulator's own default), the listener (a python-can client of
+its own in its own process, at the normal scheduler, as ``python -m can.logger`` would be), then
+``amsipd run --config FILE --duration S``. Two probes (bench/probe.py's measure, one pinned to each CPU,
+SCHED_FIFO 90) record the machine's own stalls meanwhile.
+
+Every frame is time-stamped where it is seen: the hub stamps each frame when its virtual bus
+takes it from the sending client (python-can's virtual bus, carried to the listener by the
+remote protocol); the listener stamps its own arrival; the simulator's record stamps each sync's
+arrival at the servo; the daemon's fault line gives the driver's detection time. All on this
+machine's monotonic clock (the hub's wall-clock stamps converted by the listener's offset).
+
+Per run the report has the exit code, the duration (READY to exit and start to exit), the fault
+line, the load average, and per stream the gaps over 20 ms (start, length) and, for an early
+end, the gaps of the last 0.3 s before the detection: ``sync_at_hub`` (the driver's syncs as the
+hub took them), ``sync_at_servo`` (as the servo got them), ``status_at_hub`` (the servo's first
+status answering each sync, as the hub took it), ``at_listener`` (any frame reaching the
+listener), ``probe`` (machine stalls over 5 ms). A silence in ``sync_at_hub`` is the driver's or
+the hub's receive side; in ``sync_at_servo`` only, the hub's forwarding or the servo's process;
+in ``status_at_hub`` only, the servo's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+from faultlib import DETECTED, free_port, notify_socket, stamp, wait_ready  # noqa: E402
+
+SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
+GAP_S = 0.020  # a gap in a 100 Hz stream worth listing (two cycles)
+PROBE_PRIORITY = 90
+PROBE_STALL_MS = 5.0
+
+
+def _fifo(priority: int):
+    def set_it():
+        if priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError:
+                pass
+    return set_it
+
+
+def _wait_port(port: int, proc: subprocess.Popen, timeout_s: float) -> bool:
+    import socket
+
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and proc.poll() is None:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def _wait_text(path: Path, text: str, proc: subprocess.Popen, timeout_s: float) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end and proc.poll() is None:
+        if path.exists() and text in path.read_text():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _end(proc: subprocess.Popen | None, sig=signal.SIGTERM, timeout_s: float = 10.0) -> int | None:
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def _config(tmp: Path, port: int, root: Path) -> Path:
+    import yaml
+
+    cfg = yaml.safe_load((root / "config" / "pa10_can_sim.yaml").read_text())
+    cfg["scene"] = str(root / "config" / "scenes" / "paper-pa10.yaml")
+    cfg["driver"]["config"]["bus"]["channel"] = f"ws://127.0.0.1:{port}/"
+    cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
+    path = tmp / "pa10_can_sim.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[float]]:
+    """[start s, length ms] of every interval over GAP_S between successive times in [lo, hi]."""
+    t = sorted(x for x in t if lo <= x <= hi)
+    return [[round(a, 4), round((b - a) * 1e3, 1)] for a, b in zip(t, t[1:]) if b - a > GAP_S]
+
+
+def _streams(tmp: Path) -> dict[str, list[float]]:
+    """Monotonic times of each stream (module docstring)."""
+    out: dict[str, list[float]] = {"sync_at_hub": [], "status_at_hub": [], "at_listener": [],
+                                   "sync_at_servo": [], "probe": []}
+    lf = tmp / "listener.csv"
+    if lf.exists():
+        lines = lf.read_text().splitlines()
+        offset = float(lines[0].split("=")[1]) if lines and lines[0].startswith("#") else 0.0
+        answered: set[tuple[int, int]] = set()  # (sync epoch, echo) with a status already
+        epoch, last_k = 0, None
+        for line in lines[1:]:
+            hub_t, rx_t, i, data = line.split(",")
+            i, hub_m = int(i, 16), float(hub_t) - offset
+            out["at_listener"].append(float(rx_t))
+            if i == SYNC_ID:
+                k = int(data[:2], 16)
+                if last_k is not None and k < last_k:
+                    epoch += 1
+                last_k = k
+                out["sync_at_hub"].append(hub_m)
+            elif i in STATUS_IDS and len(data) == 16:
+                key = (epoch, int(data[14:16], 16))
+                if key not in answered:
+                    answered.add(key)
+                    out["status_at_hub"].append(hub_m)
+    rec = tmp / "servo_record.csv"
+    if rec.exists():
+        out["sync_at_servo"] = [float(x.split(",", 1)[0]) for x in rec.read_text().splitlines() if x]
+    for f in tmp.glob("probe*.json"):
+        try:
+            ev = json.loads(f.read_text())["events"]
+        except (ValueError, KeyError):
+            continue
+        out["probe"] += [[round(t, 4), round(ms, 1)] for t, ms in ev if ms >= PROBE_STALL_MS]
+    return out
+
+
+def run_once(i: int, args) -> dict:
+    with tempfile.TemporaryDirectory(prefix="amsipd-can-run-") as tmp_name:
+        tmp = Path(tmp_name)
+        port = free_port()
+        url = f"ws://127.0.0.1:{port}/"
+        root = args.root
+        cfg = _config(tmp, port, root)
+        procs: dict[str, subprocess.Popen] = {}
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(root))
+        t_start = time.monotonic()
+        load0 = os.getloadavg()
+        res: dict = {"run": i}
+        try:
+            hub = ([sys.executable, "-m", "drivers.pa10_can.hub", "--config", str(cfg)] if
+                   args.hub == "launcher" else
+                   [sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
+                    "-H", "127.0.0.1", "-p", str(port)])
+            if args.hub == "launcher" and args.hub_priority is not None:
+                hub += ["--priority", str(args.hub_priority)]
+            with open(tmp / "hub.txt", "w") as f:
+                procs["hub"] = subprocess.Popen(
+                    hub, stdout=f, stderr=subprocess.STDOUT, cwd=root, env=env,
+                    preexec_fn=_fifo(args.hub_priority or 0) if args.hub == "can_remote" else None)
+            if not _wait_port(port, procs["hub"], 20):
+                return {**res, "error": "the hub did not start"}
+            servo = [sys.executable, "-m", "drivers.pa10_can.servo_sim", "--config", str(cfg),
+                     "--robot", str(root / "config" / "robots" / "pa10.yaml"), "--record",
+                     str(tmp / "servo_record.csv")]
+            if args.servo_priority is not None:
+                servo += ["--priority", str(args.servo_priority)]
+            with open(tmp / "servo_out.txt", "w") as out, open(tmp / "servo_err.txt", "w") as err:
+                procs["servo"] = subprocess.Popen(servo, stdout=out, stderr=err, cwd=root, env=env)
+            if not _wait_text(tmp / "servo_err.txt", "axes on", procs["servo"], 30):
+                return {**res, "error": "pa10-servo-sim did not start",
+                        "stderr": (tmp / "servo_err.txt").read_text()[-2000:]}
+            if args.listener:
+                with open(tmp / "listener_out.txt", "w") as out:
+                    procs["listener"] = subprocess.Popen(
+                        [sys.executable, str(Path(__file__).resolve()), "listen", url,
+                         str(tmp / "listener.csv")], stdout=out, stderr=subprocess.STDOUT, env=env)
+                if not _wait_text(tmp / "listener_out.txt", "connected", procs["listener"], 30):
+                    return {**res, "error": "the listener did not connect"}
+            for cpu in range(min(2, os.cpu_count() or 1)):
+                procs[f"probe{cpu}"] = subprocess.Popen(
+                    [sys.executable, str(Path(__file__).resolve()), "probe", str(cpu),
+                     str(tmp / f"probe{cpu}.json")], stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL, preexec_fn=_fifo(PROBE_PRIORITY))
+            sock = notify_socket(tmp / "notify")
+            denv = dict(env, NOTIFY_SOCKET=str(tmp / "notify"))
+            with open(tmp / "daemon.txt", "w") as err:
+                procs["daemon"] = daemon = subprocess.Popen(
+                    [sys.executable, "-m", "amsipd.cli", "run", "--config", str(cfg), "--duration",
+                     str(args.duration)], env=denv, stdout=subprocess.DEVNULL, stderr=err, cwd=root,
+                    start_new_session=True)
+            t_ready = wait_ready(sock, daemon, 150)
+            sock.close()
+            try:
+                rc = daemon.wait(args.duration + 30)
+            except subprocess.TimeoutExpired:
+                os.killpg(daemon.pid, signal.SIGKILL)
+                rc = f"hung ({daemon.wait(5)})"
+            t_exit = time.monotonic()
+            text = (tmp / "daemon.txt").read_text()
+            t_detect = stamp(DETECTED, text)
+            fault = next((x for x in text.splitlines() if "(detected at monotonic" in x), "")
+            for name in ("listener", "servo", "hub"):
+                _end(procs.get(name))
+            for name in ("probe0", "probe1"):
+                _end(procs.get(name))
+            servo_summary = {}
+            lines = [x for x in (tmp / "servo_out.txt").read_text().splitlines() if x.startswith("{")]
+            if lines:
+                servo_summary = json.loads(lines[-1])
+            st = _streams(tmp)
+            early = rc != 0
+            res.update({
+                "exit_code": rc, "ready_to_exit_s": None if t_ready is None else round(t_exit - t_ready, 3),
+                "start_to_exit_s": round(t_exit - t_start, 3),
+                "detected_after_ready_s": None if t_detect is None or t_ready is None else round(t_detect - t_ready, 3),
+                "fault_line": fault[:600], "loadavg_start": load0, "loadavg_end": os.getloadavg(),
+                "servo_trips": [tr[2] for tr in servo_summary.get("trips", [])][:3],
+                "servo_sync_jitter": servo_summary.get("sync_jitter"),
+                "counts": {k: len(v) for k, v in st.items()},
+                "gaps": {k: (v if k == "probe" else _gaps(v))[:40] for k, v in st.items()},
+            })
+            if early and t_detect is not None:
+                res["before_detection"] = {
+                    k: ([e for e in v if t_detect - 0.3 <= e[0] <= t_detect] if k == "probe"
+                        else _gaps(v, t_detect - 0.3, t_detect) + [["last", round((t_detect - max(
+                            [x for x in v if x <= t_detect], default=t_detect)) * 1e3, 1)]])
+                    for k, v in st.items()}
+            if early and (text.strip()):
+                res["stderr_tail"] = text[-2500:]
+            return res
+        finally:
+            if args.keep:
+                import shutil
+
+                shutil.copytree(tmp, Path(args.keep) / f"run-{i:02d}", dirs_exist_ok=True,
+                                ignore=shutil.ignore_patterns("notify"))
+            for name, proc in procs.items():
+                if proc.poll() is None:
+                    if name == "daemon":
+                        os.killpg(proc.pid, signal.SIGKILL)
+                    else:
+                        proc.kill()
+                    proc.wait(5)
+
+
+def listen(url: str, path: str) -> int:
+    """An independent client of the hub: every frame's hub stamp and arrival, written at SIGTERM."""
+    import can
+
+    bus = can.Bus(interface="remote", channel=url)
+    rows: list[tuple[float, float, int, bytes]] = []
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    offset = time.time() - time.monotonic()
+    print("connected", flush=True)
+    while not done.is_set():
+        m = bus.recv(0.1)
+        if m is not None:
+            rows.append((m.timestamp, time.monotonic(), m.arbitration_id, bytes(m.data)))
+    with open(path, "w") as f:
+        f.write(f"# wall_minus_monotonic={offset:.6f}\n")
+        for hub_t, rx_t, i, d in rows:
+            f.write(f"{hub_t:.6f},{rx_t:.6f},{i:03X},{d.hex()}\n")
+    try:
+        bus.shutdown()
+    except Exception:  # noqa: BLE001 - the hub may be gone first
+        pass
+    return 0
+
+
+def probe(cpu: int, path: str) -> int:
+    """bench/probe.py's measure until SIGTERM: wake-ups on 1 ms deadlines pinned to ``cpu``
+    (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end."""
+    os.sched_setaffinity(0, {cpu})
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    events, nxt = [], time.monotonic() + 1e-3
+    while not done.is_set():
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+        late = time.monotonic() - nxt
+        if late * 1e3 >= PROBE_STALL_MS:
+            events.append([nxt, late * 1e3])
+        nxt += 1e-3
+        if time.monotonic() > nxt:
+            nxt = time.monotonic() + 1e-3
+    Path(path).write_text(json.dumps({"cpu": cpu, "events": events}))
+    return 0
+
+
+def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "listen":
+        return listen(sys.argv[2], sys.argv[3])
+    if len(sys.argv) > 1 and sys.argv[1] == "probe":
+        return probe(int(sys.argv[2]), sys.argv[3])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--duration", type=float, default=22.0, help="amsipd run --duration (s)")
+    ap.add_argument("--root", type=Path, default=ROOT, help="the tree whose code runs (its "
+                    "config, drivers, amsipd; default this one): e.g. an unfixed commit's "
+                    "`git archive` for a comparison")
+    ap.add_argument("--hub", choices=("launcher", "can_remote"), default="launcher",
+                    help="launcher: python -m drivers.pa10_can.hub --config FILE (the config's "
+                         "header); can_remote: python -m can_remote ... as before it")
+    ap.add_argument("--hub-priority", type=int, default=None,
+                    help="SCHED_FIFO of the hub (launcher: its --priority; can_remote: set "
+                         "before exec; default: the launcher's own, none for can_remote)")
+    ap.add_argument("--servo-priority", type=int, default=None,
+                    help="pa10-servo-sim --priority N (default: the simulator's own default)")
+    ap.add_argument("--no-listener", dest="listener", action="store_false")
+    ap.add_argument("--keep", type=Path, help="copy each run's files (logs, record, listener) here")
+    ap.add_argument("--out", type=Path, help="write the JSON report here")
+    args = ap.parse_args()
+    runs = []
+    t0 = time.time()
+    for i in range(args.runs):
+        r = run_once(i, args)
+        runs.append(r)
+        print(f"bench_can_runs: run {i}: exit {r.get('exit_code', r.get('error'))}, "
+              f"{r.get('ready_to_exit_s')} s after READY, load {os.getloadavg()[0]:.2f}"
+              + (f": {r['fault_line'][:200]}" if r.get("exit_code") else ""), file=sys.stderr, flush=True)
+        if args.out:
+            _write(args, runs, t0)
+    _write(args, runs, t0)
+    return 0 if all(r.get("exit_code") == 0 for r in runs) else 1
+
+
+def _write(args, runs, t0) -> None:
+    import subprocess as sp
+
+    head = sp.run(["git", "-C", str(args.root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                  text=True).stdout.strip()
+    dirty = bool(sp.run(["git", "-C", str(args.root), "status", "--porcelain", "--untracked-files=no"],
+                        capture_output=True, text=True).stdout.strip())
+    stamp_file = args.root / "COMMIT"  # a `git archive` tree: the commit written beside it
+    if not head and stamp_file.exists():
+        head = stamp_file.read_text().strip() + " (archive)"
+    report = {"bench": "bench_can_runs", "commit": head + ("+dirty" if dirty else ""), "root": str(args.root),
+              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
+              "options": {"runs": args.runs, "duration_s": args.duration, "hub": args.hub,
+                          "hub_priority": args.hub_priority, "servo_priority": args.servo_priority,
+                          "listener": args.listener},
+              "summary": {"runs": len(runs), "exit_0": sum(r.get("exit_code") == 0 for r in runs),
+                          "early": [r["run"] for r in runs if r.get("exit_code") != 0],
+                          "exit_codes": [r.get("exit_code", r.get("error")) for r in runs],
+                          "ready_to_exit_s": [r.get("ready_to_exit_s") for r in runs],
+                          "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs]},
+              "runs": runs}
+    text = json.dumps(report, indent=1)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    else:
+        print(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -35,6 +35,12 @@ COUNTERS = ("command", "sync", "control", "status_sent", "bad_frame", "unknown_i
             "foreign_session", "conflict", "decode_error", "lost_by_request", "status_dropped",
             "send_errors")
 REPORT_S = 1.0  # pa10-servo-sim prints at most one line per REPORT_S about a second controller
+# pa10-servo-sim's SCHED_FIFO priority: above the daemon's control thread
+# (realtime.sched_fifo_priority, 50 in the shipped configs) and the hub (hub.PRIORITY, 59). Under
+# the normal scheduler the simulator's receive thread waited 20-50 ms while the daemon's real-time
+# threads and other processes held the CPUs, its watchdog tripped on commands still in the hub,
+# and the driver faulted on statuses never sent (drivers/pa10_can/README.md, "Measured")
+PRIORITY = 60
 
 
 class ServoSim(can.Listener):
@@ -532,8 +538,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--drop-commands-after", type=float, metavar="S",
                     help="lose the commands of 3 cycles S s after the first command (the watchdog trips)")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s (default: run until SIGTERM)")
-    ap.add_argument("--priority", type=int, default=0, metavar="N",
-                    help="SCHED_FIFO priority N, as a servo controller runs (0: the normal scheduler)")
+    ap.add_argument("--priority", type=int, default=PRIORITY, metavar="N",
+                    help=f"SCHED_FIFO priority N (default {PRIORITY}: above the daemon's real-time "
+                         "threads, as a servo controller on its own CPU never waits for the "
+                         "controller's; 0: the normal scheduler)")
     ap.add_argument("--record", type=Path, metavar="FILE",
                     help="one CSV line per sync: monotonic s, sync counter, the mask of axes that "
                          "received a zero-speed command since the previous sync, the commands "

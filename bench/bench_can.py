@@ -59,7 +59,6 @@ from hal import ArmInfo  # noqa: E402
 ROBOT = ROOT / "config" / "robots" / "pa10.yaml"
 Q0 = np.array([0.1, 0.4, -0.2, 0.8, 0.0, -0.5, 0.3])
 STALL_MS = 2.0
-HUB_SWITCH_S = float(os.environ.get("BENCH_HUB_SWITCH_S", "1e-4"))
 
 
 def pa10() -> ArmInfo:
@@ -106,13 +105,11 @@ def start_hub(priority: int) -> tuple[subprocess.Popen, str]:
     import socket
 
     port = free_port()
-    # python -m can_remote, with the GIL handed over within 0.1 ms as in the daemon (its threads,
-    # two per client, otherwise wait up to the default 5 ms for one another)
-    launch = ["-c", "import runpy, sys; sys.setswitchinterval(%g); sys.argv[0] = 'can_remote'; "
-              "runpy.run_module('can_remote', run_name='__main__')" % HUB_SWITCH_S] if HUB_SWITCH_S else ["-m", "can_remote"]
-    proc = subprocess.Popen([sys.executable, *launch, "--interface=virtual", "--channel=0",
-                             "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, preexec_fn=lambda: fifo(priority))
+    # drivers/pa10_can/hub.py: python-can-remote's hub with the GIL handed over within 0.1 ms
+    # (its threads, two per client, otherwise wait up to the default 5 ms for one another)
+    proc = subprocess.Popen([sys.executable, "-m", "drivers.pa10_can.hub", "--port", str(port),
+                             "--priority", str(priority)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, cwd=ROOT)
     for _ in range(300):
         try:
             socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
@@ -128,12 +125,12 @@ def measure(kind: str, rate_hz: float, seconds: float, priority: int) -> dict:
     hub = sim_proc = sim = None
     tmp = tempfile.TemporaryDirectory()
     if kind == "remote":
-        hub, url = start_hub(priority - 5 if priority > 5 else 0)
+        hub, url = start_hub(priority + 9 if priority else 0)  # above the loop, as the hub's unit
         bus = {"interface": "remote", "channel": url, "bitrate": 1_000_000}
         cfg = Path(tmp.name) / "daemon.yaml"
         cfg.write_text(yaml.safe_dump({"driver": {"config": {"bus": bus, "sim": {"initial_q_rad": Q0.tolist()}}}}))
         sim_proc = subprocess.Popen([sys.executable, "-m", "drivers.pa10_can.servo_sim", "--config",
-                                     str(cfg), "--robot", str(ROBOT), "--priority", str(priority + 5 if priority else 0)],
+                                     str(cfg), "--robot", str(ROBOT), "--priority", str(priority + 10 if priority else 0)],
                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     else:
         bus = ({"interface": "virtual", "channel": f"bench-{os.getpid()}"} if kind == "virtual"
@@ -141,7 +138,7 @@ def measure(kind: str, rate_hz: float, seconds: float, priority: int) -> dict:
         sim = ServoSim(bus, arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0)
         # started from a SCHED_FIFO thread: its receive and tick threads inherit it, as the
         # simulator's process does with --priority on the remote bus
-        t = threading.Thread(target=lambda: (fifo(priority + 5 if priority else 0), sim.start()))
+        t = threading.Thread(target=lambda: (fifo(priority + 10 if priority else 0), sim.start()))
         t.start()
         t.join()
     driver = Pa10CanDriver(arm, {"bus": bus, "control_rate_hz": rate_hz, "rx_priority": priority,
@@ -150,7 +147,7 @@ def measure(kind: str, rate_hz: float, seconds: float, priority: int) -> dict:
     driver.activate()
     tap = FrameTap(driver)
     probe = subprocess.Popen([sys.executable, str(ROOT / "bench" / "probe.py"), "--seconds",
-                              f"{seconds + 3:.1f}", "--priority", str(priority + 1 if priority else 0),
+                              f"{seconds + 3:.1f}", "--priority", str(priority + 20 if priority else 0),
                               "--threshold-ms", "1"], stdout=subprocess.PIPE, text=True)
     n = int(seconds * rate_hz)
     rec = {"t0": np.full(n, np.nan), "late": np.full(n, np.nan), "rt": np.full(n, np.nan)}

@@ -1,8 +1,9 @@
 # amsipd run --config config/pa10_can_sim.yaml
 # The paper's PA10 experiment (eq. 26) over CAN, with no hardware: the pa10_can driver on a
 # python-can-remote hub on the loopback, and the servo simulator on the same hub, each in its own
-# process. Start them in this order (drivers/pa10_can/README.md):
-#   python -m can_remote --interface=virtual --channel=0 -H 127.0.0.1 -p 54701
+# process. Start them in this order (drivers/pa10_can/README.md; the hub, can_remote's virtual bus
+# on the channel's port, and the simulator run at SCHED_FIFO 59 and 60, above the daemon's threads):
+#   python -m drivers.pa10_can.hub --config config/pa10_can_sim.yaml
 #   pa10-servo-sim --config config/pa10_can_sim.yaml
 #   amsipd run --config config/pa10_can_sim.yaml
 # Telemetry on tcp/127.0.0.1:7447.

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-PRIORITY = 59  # above the daemon's control thread (50) and the servo simulator's default (60) less one
+PRIORITY = 59  # above the daemon's control thread (realtime.sched_fifo_priority, 50), below pa10-servo-sim (60)
 SWITCH_INTERVAL_S = 1e-4
 
 

@@ -6,6 +6,7 @@ ended it.
                                    [--servo-priority N] [--no-listener] [--keep DIR]
                                    [--out FILE.json]
     python bench/bench_can_runs.py listen URL FILE   (the listener; run by a run)
+    python bench/bench_can_runs.py legs DIR ...     (the legs of runs kept by --keep DIR)
 
 A run starts, in the order of the config's header (drivers/pa10_can/README.md, "Start it by
 hand, in this order"): the hub (``python -m can_remote --interface=virtual --channel=0 -H
@@ -29,7 +30,12 @@ hub took them), ``sync_at_servo`` (as the servo got them), ``status_at_hub`` (th
 status answering each sync, as the hub took it), ``at_listener`` (any frame reaching the
 listener), ``probe`` (machine stalls over 5 ms). A silence in ``sync_at_hub`` is the driver's or
 the hub's receive side; in ``sync_at_servo`` only, the hub's forwarding or the servo's process;
-in ``status_at_hub`` only, the servo's.
+in ``status_at_hub`` only, the servo's. ``legs_ms``: per sync, hub to servo, servo to hub and the
+round trip at the hub (p50 / p99 / max).
+
+``--root DIR`` runs another tree's code (e.g. ``git archive COMMIT | tar -x -C DIR``, with the
+commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before the launcher, for a
+comparison on the same machine.
 """
 
 from __future__ import annotations
@@ -156,6 +162,45 @@ def _streams(tmp: Path) -> dict[str, list[float]]:
     return out
 
 
+def _legs(tmp: Path) -> dict:
+    """Per sync of the driver (as the hub took it): to the servo (its record's arrival), the servo
+    to the hub (its first status answering that sync) and the hub's round trip (the last of the 7
+    statuses), each p50 / p99 / max in ms; syncs matched by counter within 1 s."""
+    import numpy as np
+
+    lf, rec = tmp / "listener.csv", tmp / "servo_record.csv"
+    if not (lf.exists() and rec.exists()):
+        return {}
+    lines = lf.read_text().splitlines()
+    offset = float(lines[0].split("=")[1]) if lines and lines[0].startswith("#") else 0.0
+    syncs, status = [], {}
+    for line in lines[1:]:
+        hub_t, _, i, data = line.split(",")
+        i, t = int(i, 16), float(hub_t) - offset
+        if i == SYNC_ID and data:
+            syncs.append((t, int(data[:2], 16)))
+        elif i in STATUS_IDS and len(data) == 16:
+            status.setdefault(int(data[14:16], 16), []).append(t)
+    arrivals: dict[int, list[float]] = {}
+    for x in rec.read_text().splitlines():
+        if x:
+            t, k = x.split(",")[:2]
+            arrivals.setdefault(int(k), []).append(float(t))
+    legs: dict[str, list[float]] = {"hub_to_servo": [], "servo_to_hub": [], "round_trip_at_hub": []}
+    for t, k in syncs:
+        s = [a for a in arrivals.get(k, ()) if 0 <= a - t < 1.0]
+        st = [a for a in status.get(k, ()) if 0 <= a - t < 1.0]
+        if s:
+            legs["hub_to_servo"].append(s[0] - t)
+            if st:
+                legs["servo_to_hub"].append(min(st) - s[0])
+        if st:
+            legs["round_trip_at_hub"].append(max(st) - t)
+    return {k: {"n": len(v), "p50": round(float(np.percentile(v, 50)) * 1e3, 2),
+                "p99": round(float(np.percentile(v, 99)) * 1e3, 2), "max": round(max(v) * 1e3, 2)}
+            for k, v in legs.items() if v}
+
+
 def run_once(i: int, args) -> dict:
     with tempfile.TemporaryDirectory(prefix="amsipd-can-run-") as tmp_name:
         tmp = Path(tmp_name)
@@ -239,6 +284,7 @@ def run_once(i: int, args) -> dict:
                 "servo_trips": [tr[2] for tr in servo_summary.get("trips", [])][:3],
                 "servo_sync_jitter": servo_summary.get("sync_jitter"),
                 "counts": {k: len(v) for k, v in st.items()},
+                "legs_ms": _legs(tmp),
                 "gaps": {k: (v if k == "probe" else _gaps(v))[:40] for k, v in st.items()},
             })
             if early and t_detect is not None:
@@ -316,6 +362,9 @@ def main() -> int:
         return listen(sys.argv[2], sys.argv[3])
     if len(sys.argv) > 1 and sys.argv[1] == "probe":
         return probe(int(sys.argv[2]), sys.argv[3])
+    if len(sys.argv) > 1 and sys.argv[1] == "legs":  # the legs of kept runs (--keep DIR/run-NN)
+        print(json.dumps({d: _legs(Path(d)) for d in sys.argv[2:]}, indent=1))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--duration", type=float, default=22.0, help="amsipd run --duration (s)")

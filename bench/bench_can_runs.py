@@ -9,13 +9,13 @@ ended it.
     python bench/bench_can_runs.py legs DIR ...     (the legs of runs kept by --keep DIR)
 
 A run starts, in the order of the config's header (drivers/pa10_can/README.md, "Start it by
-hand, in this order"): the hub (``python -m can_remote --interface=virtual --channel=0 -H
-127.0.0.1 -p PORT``, on a free port; ``--hub-priority N``: under SCHED_FIFO N as its unit in the
-README), ``pa10-servo-sim --config FILE --record FILE`` (``--servo-priority N`` adds
-``--priority N``; left out, the simulator's own default), the listener (a python-can client of
-its own in its own process, at the normal scheduler, as ``python -m can.logger`` would be), then
-``amsipd run --config FILE --duration S``. Two probes (bench/probe.py's measure, one pinned to each CPU,
-SCHED_FIFO 90) record the machine's own stalls meanwhile.
+hand, in this order"): the hub (``python -m drivers.pa10_can.hub --config FILE``, on a free
+port, at its own SCHED_FIFO 59; ``--hub-priority N`` passes ``--priority N``), ``pa10-servo-sim
+--config FILE --record FILE`` (``--servo-priority N`` adds ``--priority N``; left out, the
+simulator's own default), the listener (a python-can client of its own in its own process, at
+the normal scheduler, as ``python -m can.logger`` would be), then ``amsipd run --config FILE
+--duration S``. Two probes (bench/probe.py's measure, one pinned to each CPU, SCHED_FIFO 90)
+record the machine's own stalls meanwhile.
 
 Every frame is time-stamped where it is seen: the hub stamps each frame when its virtual bus
 takes it from the sending client (python-can's virtual bus, carried to the listener by the
@@ -24,7 +24,8 @@ arrival at the servo; the daemon's fault line gives the driver's detection time.
 machine's monotonic clock (the hub's wall-clock stamps converted by the listener's offset).
 
 Per run the report has the exit code, the duration (READY to exit and start to exit), the fault
-line, the load average, and per stream the gaps over 20 ms (start, length) and, for an early
+line, the load average, the daemon's own "stopped:" figures (control lateness, overruns), and
+per stream the gaps over 20 ms (start, length) and, for an early
 end, the gaps of the last 0.3 s before the detection: ``sync_at_hub`` (the driver's syncs as the
 hub took them), ``sync_at_servo`` (as the servo got them), ``status_at_hub`` (the servo's first
 status answering each sync, as the hub took it), ``at_listener`` (any frame reaching the
@@ -281,6 +282,8 @@ def run_once(i: int, args) -> dict:
                 "start_to_exit_s": round(t_exit - t_start, 3),
                 "detected_after_ready_s": None if t_detect is None or t_ready is None else round(t_detect - t_ready, 3),
                 "fault_line": fault[:600], "loadavg_start": load0, "loadavg_end": os.getloadavg(),
+                "daemon_stopped": next((x.split("stopped: ", 1)[1] for x in text.splitlines()
+                                        if "INFO amsipd: stopped: " in x), None),
                 "servo_trips": [tr[2] for tr in servo_summary.get("trips", [])][:3],
                 "servo_sync_jitter": servo_summary.get("sync_jitter"),
                 "counts": {k: len(v) for k, v in st.items()},

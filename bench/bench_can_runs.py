@@ -24,9 +24,9 @@ arrival at the servo; the daemon's fault line gives the driver's detection time.
 machine's monotonic clock (the hub's wall-clock stamps converted by the listener's offset).
 
 Per run the report has the exit code, the duration (READY to exit and start to exit), the fault
-line, the load average, the daemon's own "stopped:" figures (control lateness, overruns), and
-per stream the gaps over 20 ms (start, length) and, for an early
-end, the gaps of the last 0.3 s before the detection: ``sync_at_hub`` (the driver's syncs as the
+line, the load average, the CPU time the hypervisor stole meanwhile (``steal_s``), the daemon's
+own "stopped:" figures (control lateness, overruns), and per stream the gaps over 20 ms (start,
+length) and, for an early end, the gaps of the last 0.3 s before the detection: ``sync_at_hub`` (the driver's syncs as the
 hub took them), ``sync_at_servo`` (as the servo got them), ``status_at_hub`` (the servo's first
 status answering each sync, as the hub took it), ``at_listener`` (any frame reaching the
 listener), ``probe`` (machine stalls over 5 ms). A silence in ``sync_at_hub`` is the driver's or
@@ -118,6 +118,15 @@ def _config(tmp: Path, port: int, root: Path) -> Path:
     path = tmp / "pa10_can_sim.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
+
+
+def _steal_s() -> float | None:
+    """CPU time the hypervisor took from this VM's CPUs (``steal`` in /proc/stat), s."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[float]]:
@@ -212,7 +221,7 @@ def run_once(i: int, args) -> dict:
         procs: dict[str, subprocess.Popen] = {}
         env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(root))
         t_start = time.monotonic()
-        load0 = os.getloadavg()
+        load0, steal0 = os.getloadavg(), _steal_s()
         res: dict = {"run": i}
         try:
             hub = ([sys.executable, "-m", "drivers.pa10_can.hub", "--config", str(cfg)] if
@@ -280,8 +289,10 @@ def run_once(i: int, args) -> dict:
             res.update({
                 "exit_code": rc, "ready_to_exit_s": None if t_ready is None else round(t_exit - t_ready, 3),
                 "start_to_exit_s": round(t_exit - t_start, 3),
-                "detected_after_ready_s": None if t_detect is None or t_ready is None else round(t_detect - t_ready, 3),
+                "detected_after_ready_s": None if t_detect is None or t_ready is None
+                else round(t_detect - t_ready, 3),
                 "fault_line": fault[:600], "loadavg_start": load0, "loadavg_end": os.getloadavg(),
+                "steal_s": None if steal0 is None else round(_steal_s() - steal0, 2),
                 "daemon_stopped": next((x.split("stopped: ", 1)[1] for x in text.splitlines()
                                         if "INFO amsipd: stopped: " in x), None),
                 "servo_trips": [tr[2] for tr in servo_summary.get("trips", [])][:3],

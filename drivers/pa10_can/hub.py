@@ -31,7 +31,7 @@ from pathlib import Path
 
 import yaml
 
-PRIORITY = 59  # above the daemon's control thread (realtime.sched_fifo_priority, 50), below pa10-servo-sim (60)
+PRIORITY = 59  # above the daemon's control thread (realtime.sched_fifo_priority, 50), below the servo (60)
 SWITCH_INTERVAL_S = 1e-4
 
 

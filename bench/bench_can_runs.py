@@ -34,7 +34,7 @@ the hub's receive side; in ``sync_at_servo`` only, the hub's forwarding or the s
 in ``status_at_hub`` only, the servo's. ``legs_ms``: per sync, hub to servo, servo to hub and the
 round trip at the hub (p50 / p99 / max).
 
-``--root DIR`` runs another tree's code (e.g. ``git archive COMMIT | tar -x -C DIR``, with the
+``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar -x -C DIR``, with the
 commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before the launcher, for a
 comparison on the same machine.
 """
@@ -56,68 +56,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 from faultlib import DETECTED, free_port, notify_socket, stamp, wait_ready  # noqa: E402
+from faults_can import _config, _end, _fifo, _wait_line, _wait_port  # noqa: E402  the same steps
 
 SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
 GAP_S = 0.020  # a gap in a 100 Hz stream worth listing (two cycles)
 PROBE_PRIORITY = 90
 PROBE_STALL_MS = 5.0
-
-
-def _fifo(priority: int):
-    def set_it():
-        if priority > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            except OSError:
-                pass
-    return set_it
-
-
-def _wait_port(port: int, proc: subprocess.Popen, timeout_s: float) -> bool:
-    import socket
-
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and proc.poll() is None:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return True
-        except OSError:
-            time.sleep(0.05)
-    return False
-
-
-def _wait_text(path: Path, text: str, proc: subprocess.Popen, timeout_s: float) -> bool:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end and proc.poll() is None:
-        if path.exists() and text in path.read_text():
-            return True
-        time.sleep(0.05)
-    return False
-
-
-def _end(proc: subprocess.Popen | None, sig=signal.SIGTERM, timeout_s: float = 10.0) -> int | None:
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        proc.send_signal(sig)
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-    return proc.returncode
-
-
-def _config(tmp: Path, port: int, root: Path) -> Path:
-    import yaml
-
-    cfg = yaml.safe_load((root / "config" / "pa10_can_sim.yaml").read_text())
-    cfg["scene"] = str(root / "config" / "scenes" / "paper-pa10.yaml")
-    cfg["driver"]["config"]["bus"]["channel"] = f"ws://127.0.0.1:{port}/"
-    cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
-    path = tmp / "pa10_can_sim.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return path
 
 
 def _steal_s() -> float | None:
@@ -217,7 +161,7 @@ def run_once(i: int, args) -> dict:
         port = free_port()
         url = f"ws://127.0.0.1:{port}/"
         root = args.root
-        cfg = _config(tmp, port, root)
+        cfg = _config(tmp, port)  # this tree's config/pa10_can_sim.yaml on the run's ports
         procs: dict[str, subprocess.Popen] = {}
         env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(root))
         t_start = time.monotonic()
@@ -243,7 +187,7 @@ def run_once(i: int, args) -> dict:
                 servo += ["--priority", str(args.servo_priority)]
             with open(tmp / "servo_out.txt", "w") as out, open(tmp / "servo_err.txt", "w") as err:
                 procs["servo"] = subprocess.Popen(servo, stdout=out, stderr=err, cwd=root, env=env)
-            if not _wait_text(tmp / "servo_err.txt", "axes on", procs["servo"], 30):
+            if not _wait_line(procs["servo"], tmp / "servo_err.txt", "axes on", 30):
                 return {**res, "error": "pa10-servo-sim did not start",
                         "stderr": (tmp / "servo_err.txt").read_text()[-2000:]}
             if args.listener:
@@ -251,7 +195,7 @@ def run_once(i: int, args) -> dict:
                     procs["listener"] = subprocess.Popen(
                         [sys.executable, str(Path(__file__).resolve()), "listen", url,
                          str(tmp / "listener.csv")], stdout=out, stderr=subprocess.STDOUT, env=env)
-                if not _wait_text(tmp / "listener_out.txt", "connected", procs["listener"], 30):
+                if not _wait_line(procs["listener"], tmp / "listener_out.txt", "connected", 30):
                     return {**res, "error": "the listener did not connect"}
             for cpu in range(min(2, os.cpu_count() or 1)):
                 procs[f"probe{cpu}"] = subprocess.Popen(
@@ -316,13 +260,10 @@ def run_once(i: int, args) -> dict:
 
                 shutil.copytree(tmp, Path(args.keep) / f"run-{i:02d}", dirs_exist_ok=True,
                                 ignore=shutil.ignore_patterns("notify"))
-            for name, proc in procs.items():
-                if proc.poll() is None:
-                    if name == "daemon":
-                        os.killpg(proc.pid, signal.SIGKILL)
-                    else:
-                        proc.kill()
-                    proc.wait(5)
+            for name, proc in procs.items():  # what an error left running
+                if name == "daemon" and proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                _end(proc, 1.0)
 
 
 def listen(url: str, path: str) -> int:
@@ -383,8 +324,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--duration", type=float, default=22.0, help="amsipd run --duration (s)")
     ap.add_argument("--root", type=Path, default=ROOT, help="the tree whose code runs (its "
-                    "config, drivers, amsipd; default this one): e.g. an unfixed commit's "
-                    "`git archive` for a comparison")
+                    "drivers, amsipd, robot file; the config is this tree's; default this one): "
+                    "e.g. an unfixed commit's `git archive` for a comparison")
     ap.add_argument("--hub", choices=("launcher", "can_remote"), default="launcher",
                     help="launcher: python -m drivers.pa10_can.hub --config FILE (the config's "
                          "header); can_remote: python -m can_remote ... as before it")

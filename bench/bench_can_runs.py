@@ -24,18 +24,20 @@ arrival at the servo; the daemon's fault line gives the driver's detection time.
 machine's monotonic clock (the hub's wall-clock stamps converted by the listener's offset).
 
 Per run the report has the exit code, the duration (READY to exit and start to exit), the fault
-line, the load average, the CPU time the hypervisor stole meanwhile (``steal_s``), the daemon's
+line, the load average, the CPU time the hypervisor stole meanwhile (``steal_s``), other
+processes' SCHED_FIFO threads at 45 and above and their CPU time (``other_fifo``), the daemon's
 own "stopped:" figures (control lateness, overruns), and per stream the gaps over 20 ms (start,
-length) and, for an early end, the gaps of the last 0.3 s before the detection: ``sync_at_hub`` (the driver's syncs as the
-hub took them), ``sync_at_servo`` (as the servo got them), ``status_at_hub`` (the servo's first
-status answering each sync, as the hub took it), ``at_listener`` (any frame reaching the
-listener), ``probe`` (machine stalls over 5 ms). A silence in ``sync_at_hub`` is the driver's or
-the hub's receive side; in ``sync_at_servo`` only, the hub's forwarding or the servo's process;
-in ``status_at_hub`` only, the servo's. ``legs_ms``: per sync, hub to servo, servo to hub and the
-round trip at the hub (p50 / p99 / max).
+length) and, for an early end, the gaps of the last 0.3 s before the detection:
+``sync_at_hub`` (the driver's syncs as the hub took them), ``sync_at_servo`` (as the servo got
+them), ``status_at_hub`` (the servo's first status answering each sync, as the hub took it),
+``at_listener`` (any frame reaching the listener), ``probe`` (machine stalls over 5 ms). A
+silence in ``sync_at_hub`` is the driver's or the hub's receive side; in ``sync_at_servo``
+only, the hub's forwarding or the servo's process; in ``status_at_hub`` only, the servo's.
+``legs_ms``: per sync, hub to servo, servo to hub and the round trip at the hub (p50 / p99 /
+max).
 
-``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar -x -C DIR``, with the
-commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before the launcher, for a
+``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar
+-x -C DIR``, with the commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before the launcher, for a
 comparison on the same machine.
 """
 
@@ -55,7 +57,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from faultlib import DETECTED, free_port, notify_socket, stamp, wait_ready  # noqa: E402
+from faultlib import DETECTED, children_of, free_port, notify_socket, stamp, wait_ready  # noqa: E402
 from faults_can import _config, _end, _fifo, _wait_line, _wait_port  # noqa: E402  the same steps
 
 SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
@@ -71,6 +73,47 @@ def _steal_s() -> float | None:
         return int(fields[8]) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return None
+
+
+class OtherFifo(threading.Thread):
+    """Every 0.5 s, the SCHED_FIFO threads at priority >= 45 outside this run's processes (other
+    sessions' daemons run theirs at 47-50, the daemon's own level) and the CPU they used: a
+    stall of the daemon's control thread that no probe saw can be theirs."""
+
+    def __init__(self, ours: set[int]):
+        super().__init__(daemon=True)
+        self.ours, self.done, self.ticks = ours, threading.Event(), {}
+
+    def run(self) -> None:
+        while not self.done.wait(0.5):
+            for proc in Path("/proc").glob("[0-9]*"):
+                if int(proc.name) in self.ours:
+                    continue
+                try:
+                    for task in (proc / "task").iterdir():
+                        f = (task / "stat").read_text().rsplit(")", 1)[1].split()
+                        if f[38] == "1" and 45 <= int(f[37]) < PROBE_PRIORITY:
+                            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")[:100]
+                            key = (proc.name, task.name, int(f[37]), cmd.decode(errors="replace"))
+                            self.ticks.setdefault(key, []).append(int(f[11]) + int(f[12]))
+                except (OSError, IndexError, ValueError):
+                    continue
+
+    def report(self) -> list:
+        """[priority, CPU s used during the run, command] of each that used over 20 ms."""
+        hz = os.sysconf("SC_CLK_TCK")
+        used = [(k[2], (v[-1] - v[0]) / hz, k[3]) for k, v in self.ticks.items()]
+        return [[p, round(u, 2), c] for p, u, c in sorted(used, key=lambda x: -x[1]) if u > 0.02][:10]
+
+
+def _ours(pids) -> set[int]:
+    """The run's processes and their descendants."""
+    out, todo = set(), list(pids)
+    while todo:
+        pid = todo.pop()
+        out.add(pid)
+        todo += [c for c in children_of(pid) if c not in out]
+    return out
 
 
 def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[float]]:
@@ -211,12 +254,16 @@ def run_once(i: int, args) -> dict:
                     start_new_session=True)
             t_ready = wait_ready(sock, daemon, 150)
             sock.close()
+            others = OtherFifo(_ours([os.getpid(), *(pr.pid for pr in procs.values())]))
+            others.start()
             try:
                 rc = daemon.wait(args.duration + 30)
             except subprocess.TimeoutExpired:
                 os.killpg(daemon.pid, signal.SIGKILL)
                 rc = f"hung ({daemon.wait(5)})"
             t_exit = time.monotonic()
+            others.done.set()
+            others.join(5)
             text = (tmp / "daemon.txt").read_text()
             t_detect = stamp(DETECTED, text)
             fault = next((x for x in text.splitlines() if "(detected at monotonic" in x), "")
@@ -237,6 +284,7 @@ def run_once(i: int, args) -> dict:
                 else round(t_detect - t_ready, 3),
                 "fault_line": fault[:600], "loadavg_start": load0, "loadavg_end": os.getloadavg(),
                 "steal_s": None if steal0 is None else round(_steal_s() - steal0, 2),
+                "other_fifo": others.report(),
                 "daemon_stopped": next((x.split("stopped: ", 1)[1] for x in text.splitlines()
                                         if "INFO amsipd: stopped: " in x), None),
                 "servo_trips": [tr[2] for tr in servo_summary.get("trips", [])][:3],

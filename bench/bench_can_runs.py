@@ -37,8 +37,9 @@ only, the hub's forwarding or the servo's process; in ``status_at_hub`` only, th
 max).
 
 ``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar
--x -C DIR``, with the commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before the launcher, for a
-comparison on the same machine.
+-x -C DIR``, with the commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before
+the launcher, for a comparison on the same machine. The report's ``commit`` is the tree's as the
+runs start.
 """
 
 from __future__ import annotations
@@ -387,7 +388,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, help="write the JSON report here")
     args = ap.parse_args()
     runs = []
-    t0 = time.time()
+    t0, commit = time.time(), _commit(args.root)  # the tree as the runs start
     for i in range(args.runs):
         r = run_once(i, args)
         runs.append(r)
@@ -395,22 +396,27 @@ def main() -> int:
               f"{r.get('ready_to_exit_s')} s after READY, load {os.getloadavg()[0]:.2f}"
               + (f": {r['fault_line'][:200]}" if r.get("exit_code") else ""), file=sys.stderr, flush=True)
         if args.out:
-            _write(args, runs, t0)
-    _write(args, runs, t0)
+            _write(args, runs, t0, commit)
+    _write(args, runs, t0, commit)
     return 0 if all(r.get("exit_code") == 0 for r in runs) else 1
 
 
-def _write(args, runs, t0) -> None:
+def _commit(root: Path) -> str:
+    """The tree's commit (``+dirty`` with changes to tracked files), or an archive's COMMIT file."""
     import subprocess as sp
 
-    head = sp.run(["git", "-C", str(args.root), "rev-parse", "--short", "HEAD"], capture_output=True,
+    head = sp.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
                   text=True).stdout.strip()
-    dirty = bool(sp.run(["git", "-C", str(args.root), "status", "--porcelain", "--untracked-files=no"],
+    dirty = bool(sp.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
                         capture_output=True, text=True).stdout.strip())
-    stamp_file = args.root / "COMMIT"  # a `git archive` tree: the commit written beside it
+    stamp_file = root / "COMMIT"  # a `git archive` tree: the commit written beside it
     if not head and stamp_file.exists():
         head = stamp_file.read_text().strip() + " (archive)"
-    report = {"bench": "bench_can_runs", "commit": head + ("+dirty" if dirty else ""), "root": str(args.root),
+    return head + ("+dirty" if dirty else "")
+
+
+def _write(args, runs, t0, commit) -> None:
+    report = {"bench": "bench_can_runs", "commit": commit, "root": str(args.root),
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
               "options": {"runs": args.runs, "duration_s": args.duration, "hub": args.hub,
                           "hub_priority": args.hub_priority, "servo_priority": args.servo_priority,

@@ -251,7 +251,8 @@ def run_once(i: int, args) -> dict:
             with open(tmp / "daemon.txt", "w") as err:
                 procs["daemon"] = daemon = subprocess.Popen(
                     [sys.executable, "-m", "amsipd.cli", "run", "--config", str(cfg), "--duration",
-                     str(args.duration)], env=denv, stdout=subprocess.DEVNULL, stderr=err, cwd=root,
+                     str(args.duration), *(x for kv in args.daemon_set for x in ("--set", kv))],
+                    env=denv, stdout=subprocess.DEVNULL, stderr=err, cwd=root,
                     start_new_session=True)
             t_ready = wait_ready(sock, daemon, 150)
             sock.close()
@@ -383,6 +384,8 @@ def main() -> int:
                          "before exec; default: the launcher's own, none for can_remote)")
     ap.add_argument("--servo-priority", type=int, default=None,
                     help="pa10-servo-sim --priority N (default: the simulator's own default)")
+    ap.add_argument("--daemon-set", action="append", default=[], metavar="DOTTED.KEY=VALUE",
+                    help="amsipd run --set DOTTED.KEY=VALUE (repeatable), e.g. realtime.mlockall=true")
     ap.add_argument("--no-listener", dest="listener", action="store_false")
     ap.add_argument("--keep", type=Path, help="copy each run's files (logs, record, listener) here")
     ap.add_argument("--out", type=Path, help="write the JSON report here")
@@ -420,7 +423,7 @@ def _write(args, runs, t0, commit) -> None:
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
               "options": {"runs": args.runs, "duration_s": args.duration, "hub": args.hub,
                           "hub_priority": args.hub_priority, "servo_priority": args.servo_priority,
-                          "listener": args.listener},
+                          "listener": args.listener, "daemon_set": args.daemon_set},
               "summary": {"runs": len(runs), "exit_0": sum(r.get("exit_code") == 0 for r in runs),
                           "early": [r["run"] for r in runs if r.get("exit_code") != 0],
                           "exit_codes": [r.get("exit_code", r.get("error")) for r in runs],

@@ -12,7 +12,8 @@ PORT`` does, with two differences:
   driver rightly faults on 3 syncs the servo never answered (drivers/pa10_can/README.md,
   "Measured"). A real CAN bus never waits for anyone's CPU; this is the nearest a process gets.
 - the GIL handed over within 0.1 ms (``sys.setswitchinterval``): the hub runs two threads per
-  client and each frame wakes one per other client.
+  client and each frame wakes one per other client;
+- its memory locked (mlockall; ``--no-mlock`` leaves it pageable), as a real-time process's is.
 
 Where SCHED_FIFO is not permitted it says so in one line and runs under the normal scheduler.
 Exit 0 on SIGTERM/SIGINT; a bad config exits 2 with one line naming the key.
@@ -21,6 +22,7 @@ Exit 0 on SIGTERM/SIGINT; a bad config exits 2 with one line naming the key.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import logging
 import os
 import signal
@@ -31,6 +33,7 @@ from pathlib import Path
 
 import yaml
 
+MCL_CURRENT, MCL_FUTURE = 1, 2
 PRIORITY = 59  # above the daemon's control thread (realtime.sched_fifo_priority, 50), below the servo (60)
 SWITCH_INTERVAL_S = 1e-4
 
@@ -51,17 +54,26 @@ def port_of(config: Path) -> int:
     return url.port
 
 
-def set_fifo(priority: int, who: str) -> bool:
-    """SCHED_FIFO ``priority`` for this process (its threads inherit it); one line on stderr
-    where not permitted."""
+def set_fifo(priority: int) -> str | None:
+    """SCHED_FIFO ``priority`` for this process (threads started later inherit it); what went
+    wrong where not permitted, else None (0: the normal scheduler, nothing to do)."""
     if priority <= 0:
-        return False
+        return None
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return True
+        return None
     except OSError as e:
-        print(f"{who}: SCHED_FIFO {priority} not permitted ({e}): normal scheduler", file=sys.stderr)
-        return False
+        return f"SCHED_FIFO {priority} not permitted ({e}): normal scheduler"
+
+
+def lock_memory() -> str | None:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of this process is paged out and faulted back
+    from the disk later, which stops a thread whatever its priority (this machine pages cold
+    pages out by itself); what went wrong where not permitted, else None."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+        return None
+    return f"mlockall not permitted ({os.strerror(ctypes.get_errno())}): memory stays pageable"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -73,6 +85,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1)")
     ap.add_argument("--priority", type=int, default=PRIORITY, metavar="N",
                     help=f"SCHED_FIFO priority N (default {PRIORITY}; 0: the normal scheduler)")
+    ap.add_argument("--no-mlock", dest="mlock", action="store_false",
+                    help="leave the process's memory pageable (default: mlockall)")
     return ap
 
 
@@ -87,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
 
     logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s", level=logging.INFO)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    fifo = set_fifo(args.priority, "pa10 can hub")
+    problems = [x for x in (set_fifo(args.priority), lock_memory() if args.mlock else None) if x]
     server = RemoteServer(args.host, port, interface="virtual", channel="0")
     done = threading.Event()
 
@@ -97,8 +111,13 @@ def main(argv: list[str] | None = None) -> int:
             threading.Thread(target=server.shutdown, daemon=True).start()
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, stop)
+    fifo = args.priority > 0 and not any(x.startswith("SCHED_FIFO") for x in problems)
+    locked = args.mlock and not any(x.startswith("mlockall") for x in problems)
     print(f"pa10 can hub: a virtual CAN bus on ws://{args.host}:{port}/"
-          + (f", SCHED_FIFO {args.priority}" if fifo else ", normal scheduler"), file=sys.stderr, flush=True)
+          + (f", SCHED_FIFO {args.priority}" if fifo else ", normal scheduler")
+          + (", memory locked" if locked else ""), file=sys.stderr, flush=True)
+    for x in problems:
+        print(f"pa10 can hub: {x}", file=sys.stderr, flush=True)
     try:
         server.serve_forever(poll_interval=0.1)
     finally:

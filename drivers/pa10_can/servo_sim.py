@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -542,6 +541,9 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"SCHED_FIFO priority N (default {PRIORITY}: above the daemon's real-time "
                          "threads, as a servo controller on its own CPU never waits for the "
                          "controller's; 0: the normal scheduler)")
+    ap.add_argument("--no-mlock", dest="mlock", action="store_false",
+                    help="leave the simulator's memory pageable (default: mlockall, as a real-time "
+                         "process)")
     ap.add_argument("--record", type=Path, metavar="FILE",
                     help="one CSV line per sync: monotonic s, sync counter, the mask of axes that "
                          "received a zero-speed command since the previous sync, the commands "
@@ -568,12 +570,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pa10-servo-sim: --record {args.record}: {type(e).__name__}: {e}", file=sys.stderr)
             return 2
     sys.setswitchinterval(1e-4)  # hand the GIL to a waking receive thread within 0.1 ms, as the daemon
-    if args.priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
-        except OSError as e:
-            print(f"pa10-servo-sim: SCHED_FIFO {args.priority} not permitted ({e}): normal scheduler",
-                  file=sys.stderr)
+    from .hub import lock_memory, set_fifo
+
+    # before the threads start (they inherit the scheduler); said after the "axes on" line,
+    # which whoever starts the simulator waits for first
+    problems = [x for x in (set_fifo(args.priority), lock_memory() if args.mlock else None) if x]
     done = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: done.set())
@@ -584,6 +585,8 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     print(f"pa10-servo-sim: {p.N_AXES} axes on {sim._bus_spec.get('interface')} "
           f"{sim._bus_spec.get('channel')}", file=sys.stderr, flush=True)
+    for x in problems:
+        print(f"pa10-servo-sim: {x}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     plan = _fault_plan(args, sim)
     reported = t0

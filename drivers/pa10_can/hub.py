@@ -13,7 +13,9 @@ PORT`` does, with two differences:
   "Measured"). A real CAN bus never waits for anyone's CPU; this is the nearest a process gets.
 - the GIL handed over within 0.1 ms (``sys.setswitchinterval``): the hub runs two threads per
   client and each frame wakes one per other client;
-- its memory locked (mlockall; ``--no-mlock`` leaves it pageable), as a real-time process's is.
+- ``--mlock``: its memory locked (mlockall). Off by default: 20 runs with the hub, the simulator
+  and the daemon all locked ended early as often as without (drivers/pa10_can/README.md,
+  "Measured").
 
 Where SCHED_FIFO is not permitted it says so in one line and runs under the normal scheduler.
 Exit 0 on SIGTERM/SIGINT; a bad config exits 2 with one line naming the key.
@@ -68,8 +70,8 @@ def set_fifo(priority: int) -> str | None:
 
 def lock_memory() -> str | None:
     """mlockall(MCL_CURRENT | MCL_FUTURE): no page of this process is paged out and faulted back
-    from the disk later, which stops a thread whatever its priority (this machine pages cold
-    pages out by itself); what went wrong where not permitted, else None."""
+    from the disk later, which stops a thread whatever its priority; what went wrong where not
+    permitted, else None."""
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
         return None
@@ -85,8 +87,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1)")
     ap.add_argument("--priority", type=int, default=PRIORITY, metavar="N",
                     help=f"SCHED_FIFO priority N (default {PRIORITY}; 0: the normal scheduler)")
-    ap.add_argument("--no-mlock", dest="mlock", action="store_false",
-                    help="leave the process's memory pageable (default: mlockall)")
+    ap.add_argument("--mlock", action="store_true",
+                    help="lock the process's memory (mlockall; default: pageable)")
     return ap
 
 

@@ -541,9 +541,8 @@ def _parser() -> argparse.ArgumentParser:
                     help=f"SCHED_FIFO priority N (default {PRIORITY}: above the daemon's real-time "
                          "threads, as a servo controller on its own CPU never waits for the "
                          "controller's; 0: the normal scheduler)")
-    ap.add_argument("--no-mlock", dest="mlock", action="store_false",
-                    help="leave the simulator's memory pageable (default: mlockall, as a real-time "
-                         "process)")
+    ap.add_argument("--mlock", action="store_true",
+                    help="lock the simulator's memory (mlockall; default: pageable)")
     ap.add_argument("--record", type=Path, metavar="FILE",
                     help="one CSV line per sync: monotonic s, sync counter, the mask of axes that "
                          "received a zero-speed command since the previous sync, the commands "

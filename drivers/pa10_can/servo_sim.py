@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -35,6 +34,12 @@ COUNTERS = ("command", "sync", "control", "status_sent", "bad_frame", "unknown_i
             "foreign_session", "conflict", "decode_error", "lost_by_request", "status_dropped",
             "send_errors")
 REPORT_S = 1.0  # pa10-servo-sim prints at most one line per REPORT_S about a second controller
+# pa10-servo-sim's SCHED_FIFO priority: above the daemon's control thread
+# (realtime.sched_fifo_priority, 50 in the shipped configs) and the hub (hub.PRIORITY, 59). Under
+# the normal scheduler the simulator's receive thread waited 20-50 ms while the daemon's real-time
+# threads and other processes held the CPUs, its watchdog tripped on commands still in the hub,
+# and the driver faulted on statuses never sent (drivers/pa10_can/README.md, "Measured")
+PRIORITY = 60
 
 
 class ServoSim(can.Listener):
@@ -532,8 +537,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--drop-commands-after", type=float, metavar="S",
                     help="lose the commands of 3 cycles S s after the first command (the watchdog trips)")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s (default: run until SIGTERM)")
-    ap.add_argument("--priority", type=int, default=0, metavar="N",
-                    help="SCHED_FIFO priority N, as a servo controller runs (0: the normal scheduler)")
+    ap.add_argument("--priority", type=int, default=PRIORITY, metavar="N",
+                    help=f"SCHED_FIFO priority N (default {PRIORITY}: above the daemon's real-time "
+                         "threads, as a servo controller on its own CPU never waits for the "
+                         "controller's; 0: the normal scheduler)")
+    ap.add_argument("--mlock", action="store_true",
+                    help="lock the simulator's memory (mlockall; default: pageable)")
     ap.add_argument("--record", type=Path, metavar="FILE",
                     help="one CSV line per sync: monotonic s, sync counter, the mask of axes that "
                          "received a zero-speed command since the previous sync, the commands "
@@ -560,12 +569,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pa10-servo-sim: --record {args.record}: {type(e).__name__}: {e}", file=sys.stderr)
             return 2
     sys.setswitchinterval(1e-4)  # hand the GIL to a waking receive thread within 0.1 ms, as the daemon
-    if args.priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
-        except OSError as e:
-            print(f"pa10-servo-sim: SCHED_FIFO {args.priority} not permitted ({e}): normal scheduler",
-                  file=sys.stderr)
+    from .hub import lock_memory, set_fifo
+
+    # before the threads start (they inherit the scheduler); said after the "axes on" line,
+    # which whoever starts the simulator waits for first
+    problems = [x for x in (set_fifo(args.priority), lock_memory() if args.mlock else None) if x]
     done = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: done.set())
@@ -576,6 +584,8 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     print(f"pa10-servo-sim: {p.N_AXES} axes on {sim._bus_spec.get('interface')} "
           f"{sim._bus_spec.get('channel')}", file=sys.stderr, flush=True)
+    for x in problems:
+        print(f"pa10-servo-sim: {x}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     plan = _fault_plan(args, sim)
     reported = t0

@@ -36,6 +36,10 @@ log = logging.getLogger("amsipd")
 # the safety layer's horizon follows the longest recent gap between commands (ControlLoop._horizon)
 GAP_DECAY_S = 0.3  # its time constant (s)
 GAP_HORIZON_MAX_S = 0.05  # at most this (s): a longer gap is a stall the supervisor judges
+# The bench's latency probe (bench/bench_target_latency.py): with this set, the control loop
+# records, for each optimizer result, the time from its computation (its t_done_s) to the end of
+# the first cycle that commanded from it (ControlLoop.target_latency)
+TARGET_LATENCY_ENV = "AMSIPD_TARGET_LATENCY_PROBE"
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,8 @@ class ControlLoop:
         self._gap_s = 0.0  # the longest recent gap between two commands (s), see _horizon
         self._ts = np.empty(2)  # the two path times of a cycle (s)
         self.cpu = cpu  # measure each cycle's CPU time (the control process does)
+        self.target_latency: CycleStats | None = None  # TARGET_LATENCY_ENV's record, or None
+        self._latency_seq = 0
         # hooks of the control process (amsipd.runtime.control_process): the daemon's inputs
         # before a cycle, the sample out after it
         self.before_cycle: Callable[[], None] | None = None
@@ -173,6 +179,10 @@ class ControlLoop:
         if self.stop.is_set():  # a stop came during the cycle: no new motion, the zero follows
             return False
         self.driver.write(qdot)
+        lat = self.target_latency
+        if lat is not None and res is not None and res.seq != self._latency_seq:
+            self._latency_seq = res.seq
+            lat.add(time.monotonic() - res.t_done_s, 0.0)
         self.sample = ArmSample(now, clk.t_s, state.q_rad, state.qdot_rad_s, qdot, held,
                                 clk.rate, cmd.error_m)
         self.first_cycle.set()

@@ -45,7 +45,7 @@ from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, Summarized, 
 from ..core.model import HandPath, Workpiece
 from ..errors import AmsipError
 from . import shm
-from .control_loop import ArmSample
+from .control_loop import TARGET_LATENCY_ENV, ArmSample
 from .realtime import apply_process_settings, freeze_garbage_collector
 from .exits import Exit
 from .timing import CycleStats
@@ -112,10 +112,11 @@ class Layout:
         return CycleStats.nbytes(self.stats_cap, STATS_EVENTS)
 
     def size(self) -> int:
-        return self.slots().size + 2 * self.stats_bytes + 8
+        return self.slots().size + 3 * self.stats_bytes + 8
 
     def stats(self, region: shm.SharedRegion, which: int = 0) -> CycleStats:
-        """The control loop's statistics (0) or the GIL probe's (1), in the region."""
+        """The control loop's statistics (0), the GIL probe's (1) or the target latency
+        probe's (2), in the region."""
         at = (self.slots().size + 7) // 8 * 8 + which * self.stats_bytes
         return CycleStats(self.stats_cap, buffer=region.bytes[at: at + self.stats_bytes],
                           event_capacity=STATS_EVENTS)
@@ -235,6 +236,7 @@ class ControlProcess:
         self._rec = {k: np.zeros(1, s.dtype) for k, s in self._slot.items()}
         self.stats = self.layout.stats(self.region, 0)
         self.gil_stats = self.layout.stats(self.region, 1)
+        self.latency_stats = self.layout.stats(self.region, 2)
         self.q_start = np.asarray(q_start, float)
         self.config_file = config_file
         self.proc: subprocess.Popen | None = None
@@ -780,6 +782,8 @@ class _Child:
                                 cfg.realtime, cfg.tracking, _Target(self.slots["target"], world.arm.n),
                                 Notifier({}), stats, self._fail, self.stop, cpu=True)
         self.loop.hold_shape, self.loop.clock.cap, self.loop.clock.rate = True, 0.0, 0.0
+        if os.environ.get(TARGET_LATENCY_ENV):
+            self.loop.target_latency = self.layout.stats(self.region, 2)
         self.loop.before_cycle = lambda: self._sync(inbox, world)
         self.loop.after_cycle = self._publish
         q = self.driver.read().q_rad

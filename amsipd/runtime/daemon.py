@@ -167,6 +167,7 @@ class Service:
         self.control_stats = CycleStats(int(cfg.loop.control_rate_hz * keep_samples_s))
         self.frame_stats = CycleStats(int(cfg.loop.frame_rate_hz * keep_samples_s))
         self.gil_stats: CycleStats | None = None  # the bench's GIL probe (GIL_PROBE_ENV)
+        self.latency_stats: CycleStats | None = None  # the bench's target latency probe
         self.records = FrameRecords() if keep_records else None
         self.driver: ArmDriver | None = None
         self.camera: CameraDriver | None = None
@@ -259,6 +260,7 @@ class Service:
                                       self.control_stats.late.shape[0], str(self.config_file))
         self.control_stats = self.control.stats
         self.gil_stats = self.control.gil_stats
+        self.latency_stats = self.control.latency_stats
         return self._control_start_step(self.control.spawn)
 
     def _wait_control_process(self) -> int | None:

@@ -27,7 +27,6 @@ from ..schema.daemon import LoopSection, RealtimeSection, TrackingSection
 from .exits import Exit
 from .path_clock import PathClock
 from .realtime import sched_fifo, tight_timer_slack
-from .sdnotify import Notifier
 from .servo import ServoLead
 from .timing import CycleStats, Metronome
 
@@ -66,14 +65,14 @@ class ControlLoop:
 
     def __init__(self, driver: ArmDriver, driver_name: str, path: HandPath,
                  controller: PreviewController, loop: LoopSection, realtime: RealtimeSection,
-                 tracking: TrackingSection, latest_result: Callable, notify: Notifier,
+                 tracking: TrackingSection, latest_result: Callable,
                  stats: CycleStats, fail: Callable[[int, str], None], stop: threading.Event,
                  cpu: bool = True):
         self.driver, self.driver_name, self.path = driver, driver_name, path
         self.controller = controller
         self.loop, self.realtime = loop, realtime
         self.latest_result = latest_result
-        self.notify, self.stats = notify, stats
+        self.stats = stats
         self.fail, self.stop = fail, stop
         dt = 1.0 / loop.control_rate_hz
         self.clock = PathClock(tracking, path.duration_s, path)
@@ -98,7 +97,7 @@ class ControlLoop:
         self.cpu = cpu  # measure each cycle's CPU time (the control process does)
         self.target_latency: CycleStats | None = None  # TARGET_LATENCY_ENV's record, or None
         self._latency_seq = 0
-        # hooks of the control process (amsipd.runtime.control_process): the daemon's inputs
+        # hooks of the control process (amsipd.runtime.control_child): the daemon's inputs
         # before a cycle, the sample out after it
         self.before_cycle: Callable[[], None] | None = None
         self.after_cycle: Callable[[], None] | None = None
@@ -108,7 +107,6 @@ class ControlLoop:
         tight_timer_slack()
         dt = 1.0 / self.loop.control_rate_hz
         metro = Metronome(self.loop.control_rate_hz, self.stats, cpu=self.cpu)
-        last_ping = 0.0
         before, after = self.before_cycle, self.after_cycle
         try:
             while True:
@@ -123,10 +121,6 @@ class ControlLoop:
                     break
                 if after is not None:
                     after()
-                wd = self.notify.watchdog_s
-                if wd and now - last_ping >= wd / 2:
-                    self.notify.watchdog()  # only from here: only while this loop is healthy
-                    last_ping = now
         except HalError as e:  # raised by write() when the fault comes up between calls
             self.fail(Exit.DRIVER_FAULT, f"driver {self.driver_name} faulted: {e}")
         except Exception as e:
@@ -191,11 +185,10 @@ class ControlLoop:
     def _horizon(self, elapsed_s: float, dt_s: float) -> float:
         """How far ahead (s) the safety layer judges this cycle's command: one period, or the
         longest gap between two commands of late (it decays with GAP_DECAY_S, at most
-        GAP_HORIZON_MAX_S; slower decay held the arm at a tight spot of the camera run until the
-        path fault). The arm goes on at a command until the next one
-        comes: on a machine that stalls the loop for 20-40 ms now and then, a command judged
-        only one period ahead let the arm coast into the object (a 500 Hz bench run on this
-        VM under load: protective stop, S < 0)."""
+        GAP_HORIZON_MAX_S: a longer memory would keep the judgement pessimistic, and the arm
+        held, long after a stall). The arm goes on at a command until the next one comes: when
+        the machine stalls the loop for tens of milliseconds, a command judged only one period
+        ahead can let the arm coast into the object before the next one."""
         self._gap_s = max(min(elapsed_s, GAP_HORIZON_MAX_S), self._gap_s * math.exp(-dt_s / GAP_DECAY_S))
         return max(dt_s, self._gap_s)
 
@@ -212,9 +205,6 @@ class ControlLoop:
         """Hold the arm still (the shape held, the path clock capped at 0), or let it go."""
         self.hold_shape = bool(held)
         self.clock.cap = 0.0 if held else 1.0
-
-    def offer_target(self, res) -> None:
-        """The thread reads the optimizer's newest result itself, every cycle."""
 
     def set_controller(self, controller: PreviewController) -> None:
         """A reload's control law: the next cycle uses it (one attribute assignment)."""

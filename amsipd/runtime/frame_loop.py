@@ -7,16 +7,16 @@ would block is dropped).
 
 from __future__ import annotations
 
+import enum
 import logging
 import threading
 import time
-from collections.abc import Callable
 
 from ..core.index import clearance, evaluate
-from ..core.model import ArmModel, SceneModel
-from ..schema.daemon import DaemonConfig
+from ..core.world import World
+from ..preview.pipeline import frame_targets
 from .camera import CameraThread
-from .control_loop import ControlLoop
+from .control_worker import ControlWorker
 from .exits import Exit
 from .payloads import FrameView
 from .realtime import sched_fifo, tight_timer_slack
@@ -27,6 +27,20 @@ from .worker import OptimizerWorker
 
 STAGES = ("perception", "optimizer_io", "telemetry")
 log = logging.getLogger("amsipd")
+
+
+class Hold(enum.Enum):
+    """Why the frame loop holds the arm still, and how each is said: ``level`` the line when the
+    hold begins (None: said elsewhere, or routine), ``says_release`` whether its end gets a line."""
+
+    STARTING = (None, False)  # before the first frame has judged
+    FIRST_FRAME = (logging.INFO, True)  # waiting for the first usable camera frame
+    FIRST_PATH = (logging.INFO, True)  # waiting for the camera's first path
+    NO_FRAME = (None, False)  # no usable frame for camera.hold_s (the camera's own line says so)
+    BLIND = (logging.WARNING, True)  # a point of the arm in never-seen space
+
+    def __init__(self, level: int | None, says_release: bool):
+        self.level, self.says_release = level, says_release
 
 
 class FrameLoop:
@@ -44,41 +58,40 @@ class FrameLoop:
     calls ``fail(Exit.PROTECTIVE_STOP, ...)``, whatever the cause.
     """
 
-    def __init__(self, get_cfg: Callable[[], DaemonConfig], arm: ArmModel, scene: SceneModel,
-                 camera: CameraThread, worker: OptimizerWorker, control: ControlLoop,
-                 frame_stats: CycleStats, telemetry: TelemetryStage | None = None,
-                 records: FrameRecords | None = None, fault: Callable[[], str | None] = lambda: None,
-                 lifecycle: Callable[[], str] = lambda: "?", targets: Callable | None = None,
-                 viewing=None, fail: Callable[[int, str], None] | None = None,
-                 poll_optimizer: bool = False):
-        self.get_cfg, self.arm, self.scene = get_cfg, arm, scene
+    def __init__(self, live, world: World, camera: CameraThread, worker: OptimizerWorker,
+                 control: ControlWorker, supervisor, frame_stats: CycleStats, *,
+                 telemetry: TelemetryStage | None = None, viewing=None,
+                 records: FrameRecords | None = None):
+        self.live = live  # .cfg: the daemon's configuration (a reload replaces it)
+        self.arm, self.scene = world.arm, world.scene
         self.camera, self.worker, self.control = camera, worker, control
+        self.supervisor = supervisor  # .fault (the first fault's line) and .fail(code, message)
         self.frame_stats = frame_stats
         self.stage_stats = {k: CycleStats(8192) for k in STAGES}
         self.telemetry, self.records = telemetry, records
         self.viewing = viewing  # a ViewingStage (Foxglove, MCAP, ROS 2) or None
-        self.fault, self.lifecycle, self.targets = fault, lifecycle, targets
         self.heartbeat_s = time.monotonic()
         self.started = False  # health() judges only a running part
         self.error: str | None = None
         self.workpiece = camera.perception.workpiece
         self.path_version = 0
         self.degraded = False  # perception has no usable frame for camera.hold_s
-        self.fail = fail
-        # the control loop in a process of its own: the frame loop polls the optimizer and hands
-        # each new result over (the thread polls it itself, every cycle)
-        self.poll_optimizer = poll_optimizer
-        # why the arm is held still (None: it may move); held from before the control loop's
-        # first cycle until the first frame has judged it
-        self.hold_reason: str | None = "starting"
+        # why the arm is held still, and the line's text (None: it may move); held from before
+        # the control loop's first cycle until the first frame has judged it
+        self.hold: tuple[Hold, str] | None = (Hold.STARTING, "starting")
         control.hold(True)
         self.blind = False  # a point of the arm is in never-seen space
         self.protective_stop: str | None = None
 
+    @property
+    def hold_reason(self) -> str | None:
+        """The text of why the arm is held still (telemetry's), None while it may move."""
+        return None if self.hold is None else self.hold[1]
+
     def run(self, stop: threading.Event) -> None:
         self.heartbeat_s = time.monotonic()
         self.started = True
-        cfg = self.get_cfg()
+        cfg = self.live.cfg
         sched_fifo(cfg.realtime, "frame", below=1)
         tight_timer_slack()
         metro = Metronome(cfg.loop.frame_rate_hz, self.frame_stats)
@@ -116,7 +129,7 @@ class FrameLoop:
                 self.path_version = res.path_version
                 self.control.use_path(res.path)
         p = self.camera.perception
-        hold_s = self.get_cfg().camera.hold_s
+        hold_s = self.live.cfg.camera.hold_s
         degraded = p.usable_frames > 0 and time.monotonic() - p.good_t_s > hold_s
         if degraded != self.degraded:
             self.degraded = degraded
@@ -126,31 +139,31 @@ class FrameLoop:
             else:
                 log.info("camera: frames again (%s): the arm resumes", p.status)
         if p.usable_frames == 0:
-            reason = f"waiting for the first usable camera frame ({p.status}: {p.message})"
+            hold = (Hold.FIRST_FRAME, f"waiting for the first usable camera frame ({p.status}: {p.message})")
         elif degraded:
-            reason = f"no usable camera frame ({p.status})"
+            hold = (Hold.NO_FRAME, f"no usable camera frame ({p.status})")
         elif self.blind:
-            reason = "a point of the arm is in space the camera has not seen"
+            hold = (Hold.BLIND, "a point of the arm is in space the camera has not seen")
         elif p.surface is not None and self.path_version == 0:
-            reason = "waiting for the camera's first path"
+            hold = (Hold.FIRST_PATH, "waiting for the camera's first path")
         else:
-            reason = None
-        self._hold(reason)
+            hold = None
+        self._hold(hold)
 
-    def _hold(self, reason: str | None) -> None:
-        """Hold the arm still (the shape held, the path clock capped at 0) for ``reason``, or
-        let it go (None); a line at each change."""
-        if reason == self.hold_reason:
+    def _hold(self, hold: tuple[Hold, str] | None) -> None:
+        """Hold the arm still (the shape held, the path clock capped at 0) for ``hold`` (why,
+        and the line's text), or let it go (None); a line at each change where the kind of hold
+        says so."""
+        if hold == self.hold:
             return
-        was, self.hold_reason = self.hold_reason, reason
-        self.control.hold(reason is not None)
-        quiet = ("starting", "no usable camera frame", "waiting for")  # said elsewhere, or routine
-        if reason is not None and not reason.startswith(quiet):
-            log.warning("holding the arm still: %s (at monotonic %.6f s)", reason, time.monotonic())
-        elif reason is not None and reason.startswith("waiting for"):
-            log.info("holding the arm still: %s (at monotonic %.6f s)", reason, time.monotonic())
-        elif reason is None and was is not None and not was.startswith(quiet[:2]):
-            log.info("the arm may move (at monotonic %.6f s): %s no longer holds", time.monotonic(), was)
+        was, self.hold = self.hold, hold
+        self.control.hold(hold is not None)
+        if hold is not None and hold[0].level is not None:
+            log.log(hold[0].level, "holding the arm still: %s (at monotonic %.6f s)", hold[1],
+                    time.monotonic())
+        elif hold is None and was is not None and was[0].says_release:
+            log.info("the arm may move (at monotonic %.6f s): %s no longer holds", time.monotonic(),
+                     was[1])
 
     def _judge(self, s, idx) -> None:
         """The protective stop (S of the actual arm < 0: in collision by the daemon's own
@@ -161,8 +174,7 @@ class FrameLoop:
                 f"(S = {float(idx.S):.4g}, E = {float(idx.E):.4g}, U = {float(idx.U):.4g} at path "
                 f"time {s.t_path:.2f} s, workpiece version {self.workpiece.version}); the arm is "
                 "stopped")
-            if self.fail is not None:
-                self.fail(Exit.PROTECTIVE_STOP, self.protective_stop)
+            self.supervisor.fail(Exit.PROTECTIVE_STOP, self.protective_stop)
         if self.camera.perception.map is not None:
             body, hand_link = clearance(self.arm, self.control.controller.scene, s.q)
             self.blind = bool(float(body) < 0.0 or float(hand_link) < 0.0)
@@ -175,19 +187,18 @@ class FrameLoop:
         t0 = clock()
         self._perceive()
         t1 = clock()
-        targets = None if self.targets is None else self.targets(s.t_path, self.control.path)
+        targets = frame_targets(self.control.path, s.t_path, self.scene.preview_s)
         self.worker.request(s.t_path, s.q, self.workpiece, targets)
-        res = self.worker.latest() if self.poll_optimizer else self.worker.last
-        self.control.offer_target(res)
+        res = self.worker.latest()  # for telemetry and records: the control loop reads its own
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
         self._judge(s, idx)
         t2 = clock()
-        cfg = self.get_cfg()
+        cfg = self.live.cfg
         publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
         viewing = self.viewing is not None and not self.viewing.paused
         if publish or viewing:
             ctl = self.control.controller.cfg
-            view = FrameView(s, res, idx, self.lifecycle(), self.fault(),
+            view = FrameView(s, res, idx, self.control.lifecycle, self.supervisor.fault,
                              {"kp_per_s": ctl.kp_per_s, "kv_per_s": ctl.kv_per_s},
                              self.workpiece.version, self.camera.perception.status,
                              self.degraded, self.camera.perception.message,

@@ -1,5 +1,5 @@
 """The perception stage: from camera frames to what the optimizer, the safety layer and the path
-clock use, each a new version when what was seen changes (issue 10).
+clock use, each a new version when what was seen changes.
 
 - A frame with an image (a camera with ``camera.calibration``): the surface is extracted to
   sub-pixel accuracy (:func:`amsipd.perception.extract.extract_surface`), the object map takes

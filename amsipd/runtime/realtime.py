@@ -54,8 +54,8 @@ def tight_timer_slack() -> bool:
 
 def freeze_garbage_collector() -> None:
     """One full collection now, the start-up objects out of the collector's view, and no full
-    collection from now on: a generation-2 collection holds the GIL for 30-50 ms here (measured
-    with gc.callbacks during bench_loop); the young generations still run."""
+    collection from now on: a generation-2 collection of the daemon's heap holds the GIL for tens
+    of milliseconds, longer than a control period; the young generations still run."""
     gc.collect()
     gc.freeze()
     g0, g1, _ = gc.get_threshold()

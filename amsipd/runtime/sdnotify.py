@@ -19,9 +19,9 @@ class Notifier:
         self.sock = None
         if self.address:
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
-            # never block: WATCHDOG=1 goes out from the control thread, and a receiver that
-            # stops reading fills the queue (net.unix.max_dgram_qlen, 10 here) after a few
-            # seconds; a lost ping is better than a control loop stuck in sendto
+            # never block: WATCHDOG=1 goes out from the main thread, and a receiver that stops
+            # reading fills the queue (net.unix.max_dgram_qlen, often 10) after a few seconds; a
+            # lost ping is better than a supervisor stuck in sendto
             self.sock.setblocking(False)
         usec = env.get("WATCHDOG_USEC", "")
         pid = env.get("WATCHDOG_PID", "")

@@ -7,9 +7,17 @@ ring buffers.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
+
+from .realtime import sched_fifo, tight_timer_slack
+
+# The bench's GIL probe (bench/bench_loop.py): with this set to a rate (Hz), a thread beside the
+# control loop wakes at that rate (:func:`gil_probe`); how late it gets the interpreter lock is
+# what the control thread held.
+GIL_PROBE_ENV = "AMSIPD_GIL_PROBE"
 
 
 class CycleStats:
@@ -20,7 +28,7 @@ class CycleStats:
 
     ``buffer`` (a writable uint8 array of at least :meth:`nbytes`, e.g. a slice of a shared
     memory region) holds everything, counters included, so that another process can read the
-    statistics of a loop it does not run (the control process's, issue 23); the reader's copy
+    statistics of a loop it does not run (the control process's); the reader's copy
     may be a cycle behind, never wrong by more than that one cycle."""
 
     def __init__(self, capacity: int = 8192, event_s: float = 2e-3, event_capacity: int = 4096,
@@ -177,3 +185,14 @@ class Metronome:
         if self.cpu:
             self._cpu_start_ns = time.thread_time_ns()
         return late
+
+
+def gil_probe(realtime, stats: CycleStats, stop) -> None:
+    """The bench's GIL probe (a thread's body): wake at GIL_PROBE_ENV's rate at SCHED_FIFO one
+    below the control thread until ``stop``; the wake-up's lateness in ``stats`` is the
+    machine's plus the time the control thread held the interpreter lock."""
+    sched_fifo(realtime, "GIL probe", below=1)
+    tight_timer_slack()
+    metro = Metronome(float(os.environ.get(GIL_PROBE_ENV) or 1000.0), stats)
+    while not stop.is_set():
+        metro.wait(stop)

@@ -3,16 +3,17 @@
 process``) so that its Python work does not hold the control thread's GIL.
 
 Both take a request (path time, the actual configuration, the newest workpiece) without waiting,
-publish their newest :class:`OptimizerResult` through a latest-value slot, and show that they are
-alive (:meth:`health`): the daemon never waits on them, and one that dies, fails or stalls past
-its bound is reported in bounded time.
+publish their newest :class:`OptimizerResult` in the slot of a :class:`ResultBoard` (which the
+control loop reads itself, in whatever process it runs: ``result_board``), and show that they
+are alive (:meth:`health`): the daemon never waits on them, and one that dies, fails or stalls
+past its bound is reported in bounded time.
 
 The process worker shares one anonymous memory region with its child (:mod:`amsipd.runtime.shm`:
-request, workpiece, GA parameters, result and status slots, each a seqlock) and a pipe: a byte
-per request wakes the child, and the pipe's end is the child's lifeline (end of file: the daemon
-is gone, leave). The child also asks the kernel for SIGKILL when its parent dies
-(``PR_SET_PDEATHSIG``) and ignores SIGINT and SIGTERM, so a signal to the whole process group
-(Ctrl-C, ``systemctl stop``) is handled by the daemon alone, which then ends the child itself.
+request, workpiece, GA parameters, heartbeat and status slots, each a seqlock), the result
+board's region, and a pipe: a byte per request wakes the child, and the pipe's end is the
+child's lifeline (:mod:`amsipd.runtime.child`). The child asks the kernel for SIGKILL when its
+parent dies and ignores SIGINT and SIGTERM, so a signal to the whole process group (Ctrl-C,
+``systemctl stop``) is handled by the daemon alone, which then ends the child itself.
 """
 
 from __future__ import annotations
@@ -21,21 +22,22 @@ import logging
 import os
 import select
 import signal
-import subprocess
-import sys
 import threading
 import time
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from ..core.model import Workpiece
 from ..core.world import World, load_world
-from ..errors import OptimizerError
+from ..errors import AmsipError, OptimizerError
 from ..preview.pipeline import FramePlan, FrameOptimizer
 from ..schema.models import GAConfig
 from . import shm
+from .child import Child, argv, child_logging, die_with_parent, parse_args
+from .codec import (WorkpieceCapacity, get_text, pack_workpiece, put_text, unpack_workpiece,
+                    workpiece_capacity, workpiece_dtype)
+from .results import OptimizerResult, ResultBoard
 
 log = logging.getLogger("amsipd.optimizer")
 
@@ -43,8 +45,8 @@ POLL_S = 0.05  # a worker's idle wake-up, and so its heartbeat period (s)
 SLOW_FRAME_S = 0.15  # a frame longer than this is logged (half the shipped supervisor.optimizer_s)
 # liveness is a heartbeat (a thread of the child's, or the worker thread's loop); progress is a
 # new result: none for max(PROGRESS_MIN_S, PROGRESS_STALLS x supervisor.optimizer_s) while
-# requests come is a fault. A slow frame is neither (bench_loop saw frames of 0.16-0.4 s on this
-# VM, which killed runs when the heartbeat waited for the frame)
+# requests come is a fault. A slow frame is neither: frames of a few tenths of a second happen on
+# a loaded machine, and a heartbeat that waited for the frame would call them a fault
 PROGRESS_MIN_S = 2.0
 PROGRESS_STALLS = 5
 SLOW_LOG_EVERY_S = 10.0  # slow frames are summed up in one line at most this often
@@ -53,7 +55,7 @@ SLOW_LOG_EVERY_S = 10.0  # slow frames are summed up in one line at most this of
 class SlowFrames:
     """Frames longer than SLOW_FRAME_S, logged as one line at most every SLOW_LOG_EVERY_S: the
     first at once, then how many and the longest since the last line (a run near the planner's
-    searches has several per second on this VM; one line each buried the log)."""
+    searches can have several per second: one line each would bury the log)."""
 
     def __init__(self, clock=time.monotonic):
         self.clock, self.n, self.worst, self.worst_at, self.last_line = clock, 0, 0.0, 0.0, None
@@ -82,27 +84,6 @@ MESSAGE_BYTES = 1000
 GA_JSON_BYTES = 2048
 
 
-@dataclass(frozen=True)
-class OptimizerResult:
-    """One frame's result: the imaginary arm's configuration q_d(t*) (rad) the actual arm is
-    pulled towards, with what the GA and the selector found."""
-
-    seq: int  # counts results from 1
-    t_done_s: float  # monotonic time it was computed (s)
-    t_path_s: float  # path time of the request (s)
-    q_target: np.ndarray
-    S: float  # GA best at t*
-    S_reachable: float
-    E: float
-    U: float
-    generation: int
-    mean_S: float
-    eval_time_s: float
-    source: int  # 0 held, else amsipd.preview.pipeline.SOURCES
-    workpiece_version: int
-    q_best: np.ndarray | None = None  # the GA's best at t* (rad; NaN while it has none)
-
-
 def result_of(plan: FramePlan, seq: int, t_path_s: float, workpiece_version: int) -> OptimizerResult:
     b = plan.best
     nan = float("nan")
@@ -122,6 +103,7 @@ class OptimizerWorker(Protocol):
     """What the daemon needs of an optimizer worker (thread or process)."""
 
     last: OptimizerResult | None
+    result_board: ResultBoard  # where each result is published (the control loop reads it)
 
     def start(self, stop: threading.Event, timeout_s: float) -> None: ...
 
@@ -172,8 +154,11 @@ def warm_up(opt: FrameOptimizer) -> None:
 class ThreadWorker:
     """The frame optimizer in a thread of the daemon."""
 
-    def __init__(self, world: World, ga_cfg: GAConfig | None, seed: int = 0, stall_s: float = 0.5):
+    def __init__(self, world: World, ga_cfg: GAConfig | None, seed: int = 0, stall_s: float = 0.5,
+                 results: ResultBoard | None = None):
         self.world, self.ga_cfg, self.seed, self.stall_s = world, ga_cfg, seed, stall_s
+        self._own_board = results is None  # closed with the worker; else its owner closes it
+        self.result_board = ResultBoard(world.arm.n) if results is None else results
         self.opt: FrameOptimizer | None = None
         self.first_request_s: float | None = None  # monotonic s of the first request
         self.last: OptimizerResult | None = None
@@ -240,6 +225,7 @@ class ThreadWorker:
                 self.opt.use_workpiece(wp)
                 seq += 1
                 self.last = result_of(self.opt.step(t_path, q, targets), seq, t_path, wp.version)
+                self.result_board.publish(self.last)
                 self.heartbeat_s = time.monotonic()
             except Exception as e:  # reported through health(); the daemon stops the arm
                 self.error = f"{type(e).__name__}: {e}"
@@ -250,100 +236,62 @@ class ThreadWorker:
         self._wake.set()
         if self._thread.ident is not None:
             self._thread.join(timeout_s)
+        if self._own_board and not self._thread.is_alive():
+            self.result_board.close()
 
 
 # --------------------------------------------------------------------------- process
 
 
-def process_slots(n: int, m: int, polygon_cap: int, boxes_cap: int, cells_cap: int) -> shm.Slots:
+def process_slots(n: int, m: int, cap: WorkpieceCapacity) -> shm.Slots:
     """The layout of the region a ProcessWorker shares with its child, written once: ``n``
-    joints, task dimension ``m``, the workpiece's capacities."""
+    joints, task dimension ``m``, the workpiece's capacity (the result has a region of its own,
+    :class:`ResultBoard`)."""
     f8 = "f8"
     return shm.Slots({
         "request": shm.record_dtype(("seq", "i8"), ("t_path_s", f8), ("q_rad", f8, (n,)),
                                     ("workpiece_version", "i8"), ("has_targets", "i8"),
                                     ("targets_m", f8, (3, m))),
-        "workpiece": shm.record_dtype(("version", "i8"), ("n_polygon", "i8"), ("n_boxes", "i8"),
-                                      ("nx", "i8"), ("ny", "i8"), ("origin_m", f8, (2,)),
-                                      ("h_m", f8), ("polygon_m", f8, (polygon_cap, 2)),
-                                      ("boxes_m", f8, (boxes_cap, 2, 3)),
-                                      ("grid", "i1", (cells_cap,))),
+        "workpiece": workpiece_dtype(cap, field=False),  # the GA needs the band grid only
         "ga": shm.record_dtype(("length", "i8"), ("json", "u1", (GA_JSON_BYTES,))),
-        "result": shm.record_dtype(("seq", "i8"), ("t_done_s", f8), ("t_path_s", f8),
-                                   ("S", f8), ("S_reachable", f8), ("E", f8), ("U", f8),
-                                   ("generation", "i8"), ("mean_S", f8), ("eval_time_s", f8),
-                                   ("source", "i8"), ("workpiece_version", "i8"),
-                                   ("q_target", f8, (n,)), ("q_best", f8, (n,))),
         "beat": shm.record_dtype(("heartbeat_s", f8)),  # the child's heartbeat thread only
         "status": shm.record_dtype(("state", "i8"), ("heartbeat_s", f8), ("length", "i8"),
                                    ("message", "u1", (MESSAGE_BYTES,))),
     })
 
 
-def pack_workpiece(wp: Workpiece, dtype: np.dtype) -> np.ndarray:
-    """A workpiece as one record of the ``workpiece`` slot; OptimizerError when it does not fit."""
-    rec = np.zeros(1, dtype)
-    r = rec[0]
-    poly, boxes, grid = wp.polygon_m, wp.boxes_m, wp.grid
-    caps = (r["polygon_m"].shape[0], r["boxes_m"].shape[0], r["grid"].shape[0])
-    if poly.shape[0] > caps[0] or boxes.shape[0] > caps[1] or grid.size > caps[2]:
-        raise OptimizerError(f"the workpiece ({poly.shape[0]} vertices, {boxes.shape[0]} boxes, "
-                             f"{grid.size} grid cells) exceeds the optimizer's shared memory "
-                             f"({caps[0]}, {caps[1]}, {caps[2]}); raise "
-                             "optimizer.workpiece_capacity_cells")
-    r["version"], r["n_polygon"], r["n_boxes"] = wp.version, poly.shape[0], boxes.shape[0]
-    r["nx"], r["ny"] = grid.shape
-    r["origin_m"], r["h_m"] = wp.grid_origin_m, wp.grid_h_m
-    r["polygon_m"][: poly.shape[0]] = poly
-    r["boxes_m"][: boxes.shape[0]] = boxes
-    r["grid"][: grid.size] = grid.reshape(-1)
-    return rec
-
-
-def unpack_workpiece(r: np.void) -> Workpiece:
-    nx, ny = int(r["nx"]), int(r["ny"])
-    grid = np.array(r["grid"][: nx * ny]).reshape(nx, ny)
-    return Workpiece(np.array(r["polygon_m"][: int(r["n_polygon"])]),
-                     np.array(r["boxes_m"][: int(r["n_boxes"])]), grid,
-                     (float(r["origin_m"][0]), float(r["origin_m"][1])), float(r["h_m"]),
-                     int(r["version"]))
-
-
-def _text(r: np.void, field: str = "message") -> str:
-    return bytes(r[field][: int(r["length"])]).decode("utf-8", "replace")
-
-
 class ProcessWorker:
     """The frame optimizer in a child process (``python -m amsipd.runtime.optimizer_process``).
 
     Parameters: ``scene`` the scene name or path the child loads; ``ga_cfg``; ``n`` the joint
-    count; ``workpiece`` the first workpiece (sets the shared memory's capacity together with
-    ``cells_capacity``); ``stall_s`` how long the child may show no life before :meth:`health`
-    reports it.
+    count; ``workpiece`` the first workpiece; ``capacity`` the shared memory's for workpieces
+    (default: :func:`amsipd.runtime.codec.workpiece_capacity` of the first); ``stall_s`` how long
+    the child may show no life before :meth:`health` reports it.
     """
 
     def __init__(self, scene: str, ga_cfg: GAConfig | None, n: int, workpiece: Workpiece,
-                 seed: int = 0, stall_s: float = 0.5, cells_capacity: int = 1 << 22, m: int = 2):
+                 seed: int = 0, stall_s: float = 0.5, capacity: WorkpieceCapacity | None = None,
+                 m: int = 2, results: ResultBoard | None = None):
         self.scene, self.ga_cfg, self.n, self.seed, self.stall_s = scene, ga_cfg, n, seed, stall_s
         self.m = m
-        self.caps = (max(4096, workpiece.polygon_m.shape[0]), max(64, workpiece.boxes_m.shape[0]),
-                     max(cells_capacity, workpiece.grid.size))
-        self.slots = process_slots(n, m, *self.caps)
+        self.capacity = capacity or workpiece_capacity(workpiece)
+        self.slots = process_slots(n, m, self.capacity)
         self.region = shm.SharedRegion(self.slots.size)
-        self.req, self.res, self.wp, self.ga, self.status, self.beat = (
-            self.slots.slot(self.region, k) for k in ("request", "result", "workpiece", "ga", "status",
-                                                      "beat"))
+        self._own_board = results is None  # closed with the worker; else its owner closes it
+        self.result_board = ResultBoard(n) if results is None else results
+        self._results = self.result_board.reader()
+        self.req, self.wp, self.ga, self.status, self.beat = (
+            self.slots.slot(self.region, k) for k in ("request", "workpiece", "ga", "status", "beat"))
         self._beat_out = np.zeros(1, self.beat.dtype)
         self._req_rec = np.zeros(1, self.req.dtype)
-        self._res_out = np.zeros(1, self.res.dtype)
+        self._wp_rec = np.zeros(1, self.wp.dtype)
         self._status_out = np.zeros(1, self.status.dtype)
         self._wp_version = -1
         self._workpiece = workpiece
         self._seq = 0
         self.first_request_s: float | None = None  # monotonic s of the first request
         self.last: OptimizerResult | None = None
-        self.proc: subprocess.Popen | None = None
-        self._wake_w: int | None = None
+        self.child = Child("the optimizer process", "amsipd.runtime.optimizer_process")
         self._stopping = False
         self._ready = False
 
@@ -358,27 +306,26 @@ class ProcessWorker:
         """Start the child and return at once; :meth:`wait_ready` waits for it to have loaded
         its kernels (the daemon starts its other parts meanwhile). Raises OptimizerError."""
         self._put_workpiece(self._workpiece)
-        wake_r, self._wake_w = os.pipe2(os.O_CLOEXEC)
-        os.set_blocking(self._wake_w, False)
-        cmd = [sys.executable, "-m", "amsipd.runtime.optimizer_process", "--scene", self.scene,
-               "--ga-json", self.ga_cfg.model_dump_json() if self.ga_cfg else "",
-               "--seed", str(self.seed), "--n", str(self.n), "--m", str(self.m),
-               "--fd", str(self.region.fd),
-               "--size", str(self.region.size), "--wake-fd", str(wake_r),
-               "--caps", ",".join(map(str, self.caps)), "--parent", str(os.getpid())]
+        c = self.capacity
+        args = argv(scene=self.scene, ga_json=self.ga_cfg.model_dump_json() if self.ga_cfg else "",
+                    seed=self.seed, n=self.n, m=self.m, fd=self.region.fd, size=self.region.size,
+                    results_fd=self.result_board.fd, results_size=self.result_board.size,
+                    wake_fd=self.child.lifeline_fd(), caps=f"{c.polygon},{c.boxes},{c.cells}",
+                    parent=os.getpid())
         try:
-            self.proc = subprocess.Popen(cmd, pass_fds=(self.region.fd, wake_r),
-                                         stdin=subprocess.DEVNULL)
+            self.child.start(args, (self.region.fd, self.result_board.fd))
         except OSError as e:
             raise OptimizerError(f"the optimizer process did not start: {e}") from None
-        finally:
-            os.close(wake_r)
-        self._t_spawn = time.monotonic()
+
+    @property
+    def proc(self):
+        """The child's process (None before :meth:`spawn`)."""
+        return self.child.proc
 
     def wait_ready(self, stop: threading.Event, timeout_s: float = 60.0) -> None:
         """Wait until the spawned child is READY, at most ``timeout_s`` from its spawn or until
         ``stop`` (see :meth:`start`)."""
-        t_end = self._t_spawn + timeout_s
+        t_end = self.child.t_spawn_s + timeout_s
         while True:
             st = self.status.read(self._status_out)
             if st is not None and st["state"] == STATE_READY:
@@ -392,19 +339,23 @@ class ProcessWorker:
 
     def _start_problem(self, st, t_end: float) -> str | None:
         if st is not None and st["state"] == STATE_FAILED:
-            return f"the optimizer process failed to start: {_text(st)}"
-        code = self.proc.poll()
-        if code is not None:
-            return f"the optimizer process ended during start-up ({_exit_text(code)})"
+            return f"the optimizer process failed to start: {get_text(st)}"
+        ended = self.child.ended()
+        if ended is not None:
+            return f"the optimizer process ended during start-up ({ended})"
         if time.monotonic() > t_end:
             return ("the optimizer process did not finish loading in time (a cold numba cache "
                     "compiles for a minute: run `amsipd warm-up` once, or raise "
-                    "optimizer.start_timeout_s)")
+                    "supervisor.start_timeout_s)")
         return None
 
     # -- requests and results --------------------------------------------------------------------
     def _put_workpiece(self, wp: Workpiece) -> None:
-        self.wp.write(pack_workpiece(wp, self.wp.dtype))
+        try:
+            pack_workpiece(wp, self._wp_rec, "the optimizer process")
+        except AmsipError as e:
+            raise OptimizerError(str(e)) from None
+        self.wp.write(self._wp_rec)
         self._wp_version = wp.version
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
@@ -423,45 +374,38 @@ class ProcessWorker:
         if targets is not None:
             r["targets_m"] = targets
         self.req.write(self._req_rec)
-        try:
-            os.write(self._wake_w, b"\0")
-        except (BlockingIOError, OSError):
-            pass  # the pipe is full (the child lags) or gone (health() reports it)
+        self.child.wake()
 
     def latest(self) -> OptimizerResult | None:
-        """The newest result (for one polling thread: the control thread; others read
-        ``last``)."""
-        r = self.res.read(self._res_out)
-        if r is not None and (self.last is None or r["seq"] != self.last.seq):
-            self.last = OptimizerResult(
-                int(r["seq"]), float(r["t_done_s"]), float(r["t_path_s"]), np.array(r["q_target"]),
-                float(r["S"]), float(r["S_reachable"]), float(r["E"]), float(r["U"]),
-                int(r["generation"]), float(r["mean_S"]), float(r["eval_time_s"]),
-                int(r["source"]), int(r["workpiece_version"]), np.array(r["q_best"]))
+        """The newest result (for one polling thread: the frame loop's; other threads read
+        ``last``, the control loop reads the result board itself)."""
+        self.last = self._results()
         return self.last
 
     def retune(self, ga_cfg: GAConfig) -> None:
         """New GA parameters for the child, applied at its next frame."""
-        data = ga_cfg.model_dump_json().encode()
+        data = ga_cfg.model_dump_json()
+        if len(data.encode()) > GA_JSON_BYTES:
+            raise OptimizerError(f"optimizer.ga is {len(data.encode())} bytes as JSON (at most "
+                                 f"{GA_JSON_BYTES})")
         rec = np.zeros(1, self.ga.dtype)
-        rec[0]["length"] = len(data)
-        rec[0]["json"][: len(data)] = np.frombuffer(data, np.uint8)
+        put_text(rec[0], data, "json")
         self.ga.write(rec)
         self.ga_cfg = ga_cfg
 
     # -- health and stop -------------------------------------------------------------------------
     def health(self, now_s: float) -> str | None:
         """None while the child runs and shows life; else what is wrong (one line)."""
-        if self.proc is None:
+        if self.child.proc is None:
             return "the optimizer process was not started"
-        code = self.proc.poll()
-        if code is not None:
-            return f"the optimizer process ended ({_exit_text(code)})"
+        ended = self.child.ended()
+        if ended is not None:
+            return f"the optimizer process ended ({ended})"
         st = self.status.read(self._status_out)
         if st is None:
             return None
         if st["state"] == STATE_FAILED:
-            return f"the optimizer process failed: {_text(st)}"
+            return f"the optimizer process failed: {get_text(st)}"
         b = self.beat.read(self._beat_out)
         life = max(float(st["heartbeat_s"]), 0.0 if b is None else float(b["heartbeat_s"]))
         age = now_s - life
@@ -475,31 +419,16 @@ class ProcessWorker:
         if self._stopping:
             return
         self._stopping = True
-        if self._wake_w is not None:
-            os.close(self._wake_w)
-            self._wake_w = None
-        if self.proc is not None and self.proc.poll() is None and not self._ready:
+        self.child.close_lifeline()
+        if not self._ready:
             # still loading (another part failed to start): it has computed nothing, holds only
-            # our memfd, and reads its lifeline only once loaded
-            self._kill(kill_wait_s)
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                if _stopped(self.proc.pid):  # SIGSTOPped: it cannot leave by itself
-                    raise subprocess.TimeoutExpired(self.proc.args, 0)
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                log.warning("the optimizer process did not leave (stopped or within %.1f s): "
-                            "killing it", timeout_s)
-                self._kill(kill_wait_s)
-        self.req = self.res = self.wp = self.ga = self.status = self.beat = None
+            # our memory, and reads its lifeline only once loaded
+            self.child.kill(kill_wait_s)
+        self.child.stop(timeout_s, kill_wait_s)
+        self.req = self.wp = self.ga = self.status = self.beat = None
         self.region.close()
-
-    def _kill(self, wait_s: float) -> None:
-        self.proc.kill()
-        try:
-            self.proc.wait(wait_s)
-        except subprocess.TimeoutExpired:
-            log.error("the optimizer process (pid %d) survived SIGKILL for %.1f s", self.proc.pid, wait_s)
+        if self._own_board:
+            self.result_board.close()
 
 
 def _no_progress(worker, now_s: float) -> str | None:
@@ -517,71 +446,49 @@ def _no_progress(worker, now_s: float) -> str | None:
     return None
 
 
-def _stopped(pid: int) -> bool:
-    """The process is stopped (SIGSTOP, a debugger): state T or t in /proc."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] in ("T", "t")
-    except OSError:
-        return False
-
-
-def _exit_text(code: int) -> str:
-    if code < 0:
-        try:
-            return f"killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit code {code}"
-
-
 def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | None,
-                workpiece: Workpiece | None = None, seed: int = 0,
-                stall_s: float = 0.5) -> OptimizerWorker:
+                workpiece: Workpiece | None = None, seed: int = 0, stall_s: float = 0.5,
+                capacity: WorkpieceCapacity | None = None,
+                results: ResultBoard | None = None) -> OptimizerWorker:
     """The worker for ``optimizer.isolation``; ``workpiece`` the first one it will get (default
-    the scene's: it sets the shared memory's size)."""
+    the scene's), ``capacity`` the shared memory's for workpieces (default: the first's),
+    ``results`` the board its results go to (default: one of its own)."""
     if isolation == "process":
         wp = workpiece or world.scene.workpiece
-        cells = max(1 << 22, wp.grid.size, world.scene.workpiece.grid.size)
-        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells, m=world.arm.m)
-    return ThreadWorker(world, ga_cfg, seed, stall_s)
+        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s,
+                             capacity or workpiece_capacity(wp, world.scene.workpiece), m=world.arm.m,
+                             results=results)
+    return ThreadWorker(world, ga_cfg, seed, stall_s, results)
 
 
 # --------------------------------------------------------------------------- the child
 
 
-def child_main(argv: list[str]) -> int:
+def child_main(args: list[str]) -> int:
     """The child process of a ProcessWorker (``python -m amsipd.runtime.optimizer_process``)."""
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="amsipd.runtime.optimizer_process")
-    for name in ("--scene", "--ga-json", "--caps"):
-        ap.add_argument(name, required=True)
-    for name in ("--seed", "--n", "--m", "--fd", "--size", "--wake-fd", "--parent"):
-        ap.add_argument(name, type=int, required=True)
-    a = ap.parse_args(argv)
-    _die_with_parent(a.parent)
-    logging.basicConfig(stream=sys.stderr, level=logging.INFO,
-                        format="%(asctime)s %(levelname)s amsipd.optimizer[child]: %(message)s")
+    a = parse_args("amsipd.runtime.optimizer_process", args, ("--scene", "--ga-json", "--caps"),
+                   ("--seed", "--n", "--m", "--fd", "--size", "--results-fd", "--results-size",
+                    "--wake-fd", "--parent"))
+    die_with_parent(a.parent, signal.SIGKILL)
+    child_logging("amsipd.optimizer[child]")
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, signal.SIG_IGN)  # the daemon ends this process, not the group's signal
     region = shm.SharedRegion.attach(a.fd, a.size)
-    slots = process_slots(a.n, a.m, *(int(c) for c in a.caps.split(",")))
+    board = ResultBoard.attach(a.n, a.results_fd, a.results_size)
+    slots = process_slots(a.n, a.m, WorkpieceCapacity(*(int(c) for c in a.caps.split(","))))
     status = slots.slot(region, "status")
     st = np.zeros(1, status.dtype)
 
     def tell(state: int, message: str = "") -> None:
         st[0]["state"], st[0]["heartbeat_s"] = state, time.monotonic()
-        data = message.encode()[:MESSAGE_BYTES]
-        st[0]["length"] = len(data)
-        st[0]["message"][: len(data)] = np.frombuffer(data, np.uint8)
+        put_text(st[0], message)
         status.write(st)
 
     tell(STATE_STARTING)
     try:
         ga_cfg = GAConfig.model_validate_json(a.ga_json) if a.ga_json else None
         opt = FrameOptimizer(load_world(a.scene), ga_cfg, a.seed)
-        _serve(opt, slots, region, a.wake_fd, tell)
+        _serve(opt, slots, region, board, a.wake_fd, tell)
     except Exception as e:
         tell(STATE_FAILED, f"{type(e).__name__}: {e}")
         import traceback
@@ -589,18 +496,6 @@ def child_main(argv: list[str]) -> int:
         traceback.print_exc()
         return 1
     return 0
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """SIGKILL from the kernel when the parent dies (Linux), and leave now if it already has."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent_pid:
-        os._exit(0)
 
 
 def _start_heartbeat(beat: shm.Slot) -> None:
@@ -617,16 +512,16 @@ def _start_heartbeat(beat: shm.Slot) -> None:
     threading.Thread(target=run, name="heartbeat", daemon=True).start()
 
 
-def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake_fd: int,
-           tell) -> None:
+def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, board: ResultBoard,
+           wake_fd: int, tell) -> None:
     """The child's loop: wait for a wake-up byte (or POLL_S), show life, apply new GA
-    parameters, and answer the newest request; end of file on the pipe ends it."""
-    req, wps, gas, res = (slots.slot(region, k) for k in ("request", "workpiece", "ga", "result"))
+    parameters, and answer the newest request into the result board; end of file on the pipe
+    ends it."""
+    req, wps, gas = (slots.slot(region, k) for k in ("request", "workpiece", "ga"))
     req_out, wp_out, ga_out = (np.zeros(1, s.dtype) for s in (req, wps, gas))
-    res_rec = np.zeros(1, res.dtype)
     w = wps.read(wp_out)
     if w is not None:
-        opt.use_workpiece(unpack_workpiece(w))
+        opt.use_workpiece(unpack_workpiece(w, copy=True))
     warm_up(opt)
     tell(STATE_READY)
     _start_heartbeat(slots.slot(region, "beat"))
@@ -643,7 +538,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
             g = gas.read(ga_out)
             if g is not None:
                 ga_seen = gas.count
-                opt.retune(GAConfig.model_validate_json(_text(g, "json")))
+                opt.retune(GAConfig.model_validate_json(get_text(g, "json")))
         r = req.read(req_out)
         if r is None or int(r["seq"]) == done_seq:
             continue
@@ -652,7 +547,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
             w = wps.read(wp_out)
             if w is None or int(w["version"]) != version:
                 continue  # the workpiece is being written: take the request at the next wake-up
-            opt.use_workpiece(unpack_workpiece(w))
+            opt.use_workpiece(unpack_workpiece(w, copy=True))
         done_seq = int(r["seq"])
         t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
         targets = np.array(r["targets_m"]) if r["has_targets"] else None
@@ -665,13 +560,4 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, wake
         if took > SLOW_FRAME_S:  # the heartbeat waits for it: say what took the time
             slow_frames.note(took, t_path)
         out_seq += 1
-        o = res_rec[0]
-        o["seq"], o["t_done_s"], o["t_path_s"] = out_seq, time.monotonic(), t_path
-        o["S"], o["S_reachable"], o["source"], o["workpiece_version"] = (
-            plan.S, plan.S_reachable, plan.source, version)
-        b = plan.best
-        o["E"], o["U"], o["mean_S"] = (np.nan, np.nan, np.nan) if b is None else (b.E, b.U, b.mean_S)
-        o["generation"] = 0 if b is None else b.generation
-        o["eval_time_s"], o["q_target"] = plan.eval_time_s, plan.q_target
-        o["q_best"] = _best_q(plan, len(plan.q_target))
-        res.write(res_rec)
+        board.publish(result_of(plan, out_seq, t_path, version))

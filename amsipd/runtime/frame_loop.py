@@ -7,7 +7,6 @@ would block is dropped).
 
 from __future__ import annotations
 
-import enum
 import logging
 import threading
 import time
@@ -18,7 +17,7 @@ from ..preview.pipeline import frame_targets
 from .camera import CameraThread
 from .control_worker import ControlWorker
 from .exits import Exit
-from .payloads import FrameView
+from .payloads import FrameView, Hold
 from .realtime import sched_fifo, tight_timer_slack
 from .records import FrameRecords
 from .telemetry import TelemetryStage
@@ -27,20 +26,6 @@ from .worker import OptimizerWorker
 
 STAGES = ("perception", "optimizer_io", "telemetry")
 log = logging.getLogger("amsipd")
-
-
-class Hold(enum.Enum):
-    """Why the frame loop holds the arm still, and how each is said: ``level`` the line when the
-    hold begins (None: said elsewhere, or routine), ``says_release`` whether its end gets a line."""
-
-    STARTING = (None, False)  # before the first frame has judged
-    FIRST_FRAME = (logging.INFO, True)  # waiting for the first usable camera frame
-    FIRST_PATH = (logging.INFO, True)  # waiting for the camera's first path
-    NO_FRAME = (None, False)  # no usable frame for camera.hold_s (the camera's own line says so)
-    BLIND = (logging.WARNING, True)  # a point of the arm in never-seen space
-
-    def __init__(self, level: int | None, says_release: bool):
-        self.level, self.says_release = level, says_release
 
 
 class FrameLoop:
@@ -204,6 +189,7 @@ class FrameLoop:
                              self.degraded, self.camera.perception.message,
                              self.camera.latest, self.workpiece, self.control.path,
                              self.path_version,
+                             hold=None if self.hold is None else self.hold[0],
                              hold_reason=self.hold_reason)
             if publish:
                 self.telemetry.offer(view)

@@ -4,6 +4,8 @@ daemon's samples holds them to the JSON schemas); no I/O here."""
 
 from __future__ import annotations
 
+import enum
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,7 +16,21 @@ from ..schema.telemetry import (EUS, Gains, Index, LoopSummary, Optimizer, Stage
                                 Timing)
 from .control_loop import ArmSample
 from .timing import CycleStats
-from .worker import OptimizerResult
+from .results import OptimizerResult
+
+
+class Hold(enum.Enum):
+    """Why the frame loop holds the arm still, and how each is said: ``level`` the line when the
+    hold begins (None: said elsewhere, or routine), ``says_release`` whether its end gets a line."""
+
+    STARTING = ("starting", None, False)  # before the first frame has judged
+    FIRST_FRAME = ("first frame", logging.INFO, True)  # waiting for the first usable camera frame
+    FIRST_PATH = ("first path", logging.INFO, True)  # waiting for the camera's first path
+    NO_FRAME = ("no frame", None, False)  # no usable frame for camera.hold_s (the camera's line says so)
+    BLIND = ("blind", logging.WARNING, True)  # a point of the arm in never-seen space
+
+    def __init__(self, label: str, level: int | None, says_release: bool):
+        self.label, self.level, self.says_release = label, level, says_release
 
 
 @dataclass(frozen=True)
@@ -37,7 +53,8 @@ class FrameView:
     workpiece: Any = None
     path: HandPath | None = None
     path_version: int = 0
-    hold_reason: str | None = None  # why the frame loop holds the arm still (None: it may move)
+    hold: Hold | None = None  # why the frame loop holds the arm still (None: it may move)
+    hold_reason: str | None = None  # the same as a line
 
 
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
@@ -76,7 +93,7 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
         control=LoopSummary(**c_sum), frame=LoopSummary(**f_sum))
     if v.camera_degraded:
         message = f"no usable camera frame ({v.camera_status}): the arm slows to a stop"
-    elif v.hold_reason is not None and v.hold_reason.startswith("waiting for the first usable"):
+    elif v.hold is Hold.FIRST_FRAME:
         message = f"no usable camera frame yet ({v.camera_status}): the arm holds still"
     elif v.hold_reason is not None:
         message = f"holding the arm still: {v.hold_reason}"

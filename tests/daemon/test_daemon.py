@@ -351,7 +351,7 @@ import numba
 from amsipd.core import kernels
 from amsipd.perception import extract, geometry
 from amsipd.preview import control_kernel
-from amsipd.runtime import shm
+from amsipd.runtime import shm, startup
 from amsipd.runtime.daemon import Service
 from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
@@ -362,11 +362,11 @@ def loaded():
                   if isinstance(v, numba.core.registry.CPUDispatcher) for sig in v.signatures)
 
 seen = {}
-real = Service._warm_up
-def warm_up(self):
-    real(self)
+real = startup.warm_up
+def warm_up(svc):
+    real(svc)
     seen["after_warm_up"] = loaded()
-Service._warm_up = warm_up
+startup.warm_up = warm_up
 sets = ["optimizer.isolation=process", "realtime.sched_fifo_priority=0", "loop.control_rate_hz=100"]
 cfg = load_daemon_config(Path(sys.argv[1]), sets)
 d = Service(cfg, Path(sys.argv[1]), sets, duration_s=1.5, install_signals=False,

@@ -142,8 +142,8 @@ class _Child:
         self._publish_state(q)
         inbox.thread.start()
         if os.environ.get(GIL_PROBE_ENV):
-            threading.Thread(target=gil_probe, args=(cfg.realtime, self.layout.stats(self.region, 1), self.stop),
-                             name="gil-probe", daemon=True).start()
+            probe = (cfg.realtime, self.layout.stats(self.region, 1), self.stop)
+            threading.Thread(target=gil_probe, args=probe, name="gil-probe", daemon=True).start()
         self.tell(ARMED)
 
     def _wait_for_go(self) -> None:

@@ -40,8 +40,9 @@ class ControlThread:
         self.q_start = q_start
         self.results = results
         self.stats = CycleStats(int(stats_capacity))
-        self.gil_stats: CycleStats | None = CycleStats(int(1000 * 600)) if os.environ.get(GIL_PROBE_ENV) else None
-        self.latency_stats: CycleStats | None = CycleStats() if os.environ.get(TARGET_LATENCY_ENV) else None
+        # the bench's probes (None unless asked for)
+        self.gil_stats = CycleStats(int(1000 * 600)) if os.environ.get(GIL_PROBE_ENV) else None
+        self.latency_stats = CycleStats() if os.environ.get(TARGET_LATENCY_ENV) else None
         self.driver: ArmDriver | None = None
         self.loop: ControlLoop | None = None
         self.first_cycle = threading.Event()  # replaced by the loop's once it is built

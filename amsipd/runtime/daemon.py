@@ -176,6 +176,11 @@ class Service:
         return self.supervisor.stop_event
 
     @property
+    def reload_flag(self) -> threading.Event:
+        """Set (SIGHUP): the supervisor starts a reload at its next wake-up."""
+        return self.supervisor.reload_flag
+
+    @property
     def fault(self) -> str | None:
         """The first fault's line (None: none)."""
         return self.supervisor.fault
@@ -300,7 +305,7 @@ class Service:
 
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
-        signal.signal(signal.SIGHUP, lambda *_: self.supervisor.reload_flag.set())
+        signal.signal(signal.SIGHUP, lambda *_: self.reload_flag.set())
 
     def apply_live(self, new: DaemonConfig, live: list[str]) -> dict[str, str]:
         """Put the live fields of ``new`` in effect; the fields that could not be, with why."""

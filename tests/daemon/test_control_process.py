@@ -1,4 +1,4 @@
-"""The control loop in a process of its own (loop.control_isolation: process, issue 23): the
+"""The control loop in a process of its own (loop.control_isolation: process): the
 whole path through it, and its faults as promised: the control process killed, stopped, or
 cycling without telling (its arm slot not updated), a driver fault inside it, a driver that does
 not start, SIGTERM to the group and SIGKILL of the daemon. Each ends in the documented exit, the

@@ -1,4 +1,4 @@
-"""Issue 22, item 7: a full disk under a run's outputs. Each output that stops (the run's MCAP
+"""A full disk under a run's outputs. Each output that stops (the run's MCAP
 file, the report's log.csv, the simulated arm's command_log, ``amsipd record``'s JSON lines and
 MCAP files) says so in one line when its first write fails and writes no more; the arm and the
 loops go on; the run ends at its --duration or its stop and then exits 1 (docs/daemon.md, "Exit codes").

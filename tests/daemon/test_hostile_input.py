@@ -1,4 +1,4 @@
-"""Hostile input (issue 22, items 4-6), each against the real thing:
+"""Hostile input, each against the real thing:
 
 - foreign text never reaches a log line raw: a Foxglove client's message that carries a forged
   daemon line (a real WebSocket client against a running daemon's Foxglove server) leaves no line
@@ -59,8 +59,8 @@ class FoxgloveDaemon:
                "--set", "telemetry.foxglove.enabled=true",
                "--set", f"telemetry.foxglove.listen=127.0.0.1:{self.ws_port}",
                "--set", "realtime.sched_fifo_priority=0", "--duration", "120",
-               # the flood loads the 2 cores this machine shares: the test is about the log,
-               # the bench (bench/faults_input.py) about the daemon's timing under it
+               # the flood loads the machine: the test is about the log, the bench
+               # (bench/faults_input.py) about the daemon's timing under it
                "--set", "supervisor={control_s: 2, frames_s: 2, optimizer_s: 10, camera_s: 10, "
                         "telemetry_s: 10}"]
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.err, stderr=subprocess.STDOUT,

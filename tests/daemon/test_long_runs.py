@@ -1,4 +1,4 @@
-"""Issue 22, item 9: a service runs for days, so nothing of the daemon's grows with the run's
+"""A service runs for days, so nothing of the daemon's grows with the run's
 length: the simulated arm's record of commands is a fixed ring, the frame records keep a bounded
 decimated copy (rows, camera views, maps) and stream every row to ``DIR/log.csv`` as the run
 goes, from a thread of their own that never holds up the frame loop; the viewer process keeps a

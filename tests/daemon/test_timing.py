@@ -70,8 +70,8 @@ def test_a_long_cycle_skips_deadlines_and_never_bursts(clock):
 def test_a_late_wake_up_never_runs_the_missed_cycle_back_to_back(clock, late_ms):
     """A sleep that wakes one to several periods late (a machine stall while the loop slept):
     the cycles that follow keep at least a quarter period apart and stay on the grid t0 + k P; the
-    deadlines passed are skipped and counted, never run in a burst (issue 22, item 8: three
-    syncs within 5.3 ms on the bus log)."""
+    deadlines passed are skipped and counted, never run in a burst (a burst would put several
+    CAN syncs within a few milliseconds on the bus)."""
     st = CycleStats(64)
     t0 = clock.now
     m = Metronome(100.0, st)  # 10 ms period, first deadline t0 + 10 ms

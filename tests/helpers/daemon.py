@@ -24,7 +24,7 @@ from amsipd.schema.daemon import load_daemon_config
 from . import CONFIG, ROOT
 from .net import free_port, wait_for
 
-STALL_S = 0.1  # this machine's vCPUs stall by themselves, up to 50-80 ms (bench/probe.py)
+STALL_S = 0.1  # a virtual machine's CPUs can stall by themselves for tens of ms (bench/probe.py)
 
 
 class NotifySocket:

@@ -7,7 +7,8 @@ import logging
 
 import numpy as np
 
-from hal import ArmDriver, Clocked, HalError, Lifecycle, Placeable, load_driver
+import hal
+from hal import ArmDriver, HalError, Lifecycle
 
 from ..errors import AmsipError
 from .exits import Exit
@@ -30,18 +31,12 @@ def start_driver(cfg, arm, q_start: np.ndarray) -> ArmDriver:
     (:class:`hal.Placeable`), configured and activated. Raises StartError (exit 3) naming the
     driver; the driver, if it was constructed, is the error's ``driver`` (to shut it down)."""
     name = cfg.driver.name
-    driver = None
     try:
-        driver = load_driver(name, ArmDriver)(arm, dict(cfg.driver.config))
-        if isinstance(driver, Clocked):
-            driver.set_control_rate(cfg.loop.control_rate_hz)
-        if isinstance(driver, Placeable) and "initial_q_rad" not in cfg.driver.config:
-            driver.set_initial(np.array(q_start, float))
-        driver.configure()
-        driver.activate()
+        driver = hal.start_arm(name, arm, cfg.driver.config, rate_hz=cfg.loop.control_rate_hz,
+                               initial_q_rad=np.array(q_start, float))
     except (HalError, AmsipError) as e:
         err = StartError(Exit.DRIVER_START, f"driver {name} did not start: {e}")
-        err.driver = driver
+        err.driver = None  # hal.start_arm shut down a driver that did not come up
         raise err from None
     return driver
 

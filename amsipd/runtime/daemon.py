@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hal import ArmDriver, CameraDriver, Clocked, HalError, load_driver
+import hal
+from hal import ArmDriver, CameraDriver, HalError
 
 from ..core.checks import path_problems
 from ..core.index import clearance, evaluate
@@ -87,15 +88,15 @@ def driver_problems(cfg: DaemonConfig, config_file: Path) -> list[str]:
     problems = []
     arm = load_world(cfg.scene).arm
     try:
-        driver = load_driver(cfg.driver.name, ArmDriver)(arm, dict(cfg.driver.config))
-        if isinstance(driver, Clocked):
-            driver.set_control_rate(cfg.loop.control_rate_hz)
+        hal.arm_driver(cfg.driver.name, arm, cfg.driver.config, rate_hz=cfg.loop.control_rate_hz,
+                       source=f"{config_file}: driver.config")
     except (HalError, AmsipError) as e:
-        problems.append(f"{config_file}: driver.config: {e}")
+        problems.append(str(e) if isinstance(e, HalError) else f"{config_file}: driver.config: {e}")
     try:
-        load_driver(cfg.camera.name, CameraDriver)({"scene": cfg.scene, **cfg.camera.config})
+        hal.camera_driver(cfg.camera.name, {"scene": cfg.scene, **cfg.camera.config},
+                          source=f"{config_file}: camera.config")
     except (HalError, AmsipError) as e:
-        problems.append(f"{config_file}: camera.config: {e}")
+        problems.append(str(e) if isinstance(e, HalError) else f"{config_file}: camera.config: {e}")
     if cfg.camera.calibration is not None:
         calib = Path(cfg.camera.calibration)
         try:

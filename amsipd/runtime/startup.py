@@ -13,7 +13,8 @@ import logging
 
 import numpy as np
 
-from hal import CameraDriver, HalError, load_driver
+import hal
+from hal import HalError
 
 from ..core.index import clearance, evaluate
 from ..core.kinematics import hand
@@ -58,7 +59,7 @@ def start_parts(svc) -> int | None:
     try:
         cam = cfg.camera
         svc.perception = Perception(world.scene, cam, svc.config_file.parent)
-        svc.camera = load_driver(cam.name, CameraDriver)({"scene": cfg.scene, **cam.config})
+        svc.camera = hal.camera_driver(cam.name, {"scene": cfg.scene, **cam.config})
         svc.camera.start()
     except (HalError, AmsipError) as e:
         log.error("camera %s did not start: %s", cfg.camera.name, e)

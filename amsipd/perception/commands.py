@@ -1,6 +1,6 @@
-"""The bodies of ``amsipd surface`` and ``amsipd calibrate`` (``amsipd/cli.py`` wires their
-parsers). A user error raises ConfigError with one line, ``WHAT: field: what is wrong
-(allowed: ...)``, which the CLI prints and exits 2 on."""
+"""The bodies of ``amsipd surface`` and ``amsipd calibrate`` (``amsipd/cli/surface.py`` and
+``amsipd/cli/calibrate.py`` wire their parsers). A user error raises ConfigError with one
+line, ``WHAT: field: what is wrong (allowed: ...)``, which the CLI prints and exits 2 on."""
 
 from __future__ import annotations
 

@@ -10,10 +10,11 @@ import tokenize
 from pathlib import Path
 
 import amsipd.cli as cli
+import amsipd.cli.index
 import amsipd.runtime.exits as exits
 from amsipd.runtime.exits import Exit
 
-CLI = Path(cli.__file__)
+CLI = sorted(Path(cli.__file__).parent.glob("*.py"))  # the package and one module per command
 
 
 def test_every_code_has_a_meaning():
@@ -35,9 +36,10 @@ def _int_literal(node) -> bool:
 
 def test_the_cli_returns_no_bare_exit_numbers():
     """A ``return N``, ``exit(N)``, ``sys.exit(N)`` or ``os._exit(N)`` with an int literal in
-    cli.py, or a conditional that yields one, is a code with no name and no meaning."""
+    amsipd/cli/, or a conditional that yields one, is a code with no name and no meaning."""
+    assert len(CLI) >= 15, CLI
     bare = []
-    for node in ast.walk(ast.parse(CLI.read_text())):
+    for path, node in ((p, n) for p in CLI for n in ast.walk(ast.parse(p.read_text()))):
         values = []
         if isinstance(node, ast.Return) and node.value is not None:
             values = [node.value]
@@ -46,13 +48,13 @@ def test_the_cli_returns_no_bare_exit_numbers():
             values = node.args[:1]
         for v in values:
             parts = [v.body, v.orelse] if isinstance(v, ast.IfExp) else [v]
-            bare += [node.lineno for p in parts if _int_literal(p)]
-    assert not bare, f"bare exit numbers in cli.py at lines {bare}"
+            bare += [f"{path.name}:{node.lineno}" for p in parts if _int_literal(p)]
+    assert not bare, f"bare exit numbers in amsipd/cli/ at {bare}"
 
 
 def test_ctrl_c_in_a_command_is_interrupted(monkeypatch):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "cmd_index", interrupted)
+    monkeypatch.setattr(amsipd.cli.index, "run", interrupted)
     assert cli.main(["index", "--scene", "paper-planar4", "--q", "0,0,0,0"]) == Exit.INTERRUPTED

@@ -5,25 +5,38 @@ PY := $(VENV)/bin/python
 
 .PHONY: run test test-fast bench docs clean
 
+# make run's install: amsipd and the viz extra (the run writes run.mcap); make test's adds the
+# test extra (pinocchio, pybullet, MuJoCo, Optuna, Dask and the rest, which make run does not
+# use). Python >= 3.11's own pip installs an editable pyproject project (no pip upgrade first);
+# --no-compile: Python compiles a module when it first imports it, not every module of the
+# packages at the install
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q --no-compile -e '.[viz]'
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
+	$(PY) -m pip install -q --no-compile -e '.[test]'
 	touch $@
 
 # numba's cache, built once in the set-up (the first start would otherwise compile before READY),
-# again when a kernel source changes (amsipd/core/jit.py keys the cache by them)
+# again when a kernel source changes (amsipd/core/jit.py keys the cache by them). make run warms
+# the planar arm's kernels only; make test the DH chain's and a URDF arm's too (the general
+# chain, docs/robots.md), which its daemons run
 KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/bands.py amsipd/preview/control_kernel.py \
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
-$(VENV)/.warm: $(VENV)/.installed $(KERNELS)
+$(VENV)/.warm-run: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
-	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml  # the DH chain's
-	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml  # a URDF arm's kernels (the general chain, docs/robots.md)
+	touch $@
+
+$(VENV)/.warm-test: $(VENV)/.installed-test $(VENV)/.warm-run $(KERNELS)
+	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml
+	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml
 	touch $@
 
 # the daemon on the simulated planar arm: the paper's whole path (50 s, 53 s with the slowing
 # into its corners) in real time
-run: $(VENV)/.installed $(VENV)/.warm
+run: $(VENV)/.installed $(VENV)/.warm-run
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 # the whole suite (what .ci/run runs) on both cores: the integration tests (the daemon, the CAN
@@ -31,15 +44,15 @@ run: $(VENV)/.installed $(VENV)/.warm
 # their timing needs, the unit-level tests on the other (tests/conftest.py: the xdist group);
 # test-fast: the unit-level tests only, for the inner loop, on both cores. Both after the
 # warm-up: the first daemon of a run on a cold cache compiled for a minute inside a timed test
-test: $(VENV)/.installed $(VENV)/.warm
+test: $(VENV)/.installed-test $(VENV)/.warm-test
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -n 2 --dist loadgroup
 
-test-fast: $(VENV)/.installed $(VENV)/.warm
+test-fast: $(VENV)/.installed-test $(VENV)/.warm-test
 	AMSIPD_TEST_TIER=fast $(PY) -m pytest -n 2 --dist loadgroup -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)
-bench: $(VENV)/.installed
+bench: $(VENV)/.installed-test
 	$(PY) bench/bench_index.py --report out/bench/bench_index.json
 	$(PY) bench/bench_vision.py --plot out/bench/vision.png --report out/bench/bench_vision.json
 	$(PY) bench/bench_loop.py --minutes 10 --plot out/bench/loop_stalls_10min.png --out out/bench/bench_loop.json
@@ -49,8 +62,8 @@ bench: $(VENV)/.installed
 	$(PY) bench/bench_viz.py --report out/bench/bench_viz.json
 	$(PY) bench/bench_viz_daemon.py --seconds 80 --interleave 1 --report out/bench/bench_viz_daemon.json
 
-# the documentation site (mkdocs.yml; the docs extra) into site/
-docs: $(VENV)/.installed
+# the documentation site (mkdocs.yml; the docs extra, which the test extra holds) into site/
+docs: $(VENV)/.installed-test
 	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 clean:

@@ -1,5 +1,6 @@
 # The docs site: `make docs` builds it into site/ (git-ignored); the tests build it with --strict
-# (tests/test_docs_site.py), which fails on a broken link or anchor and on a page not in the nav.
+# (tests/docs/test_docs_links.py, test_the_site_builds_strict), which fails on a broken link or
+# anchor and on a page not in the nav.
 site_name: amsipd
 site_description: Real-time configuration-optimizing control of redundant arms by AMSIP
 docs_dir: docs

@@ -6,7 +6,7 @@ the key's suffix), default, bounds and one-line meaning (the field's ``descripti
 from the pydantic models themselves, so the page cannot drift from them. The exit codes are read
 from ``amsipd/runtime/exits.py``, each member's value and its comment: the file is read as text
 (``tokenize``), not imported, so this module stays in the schema layer.
-``tests/test_docs_generated.py`` fails when either is stale.
+``tests/docs/test_docs_generated.py`` fails when either is stale.
 
     python -m amsipd.schema.reference --write docs    # both, in place
     python -m amsipd.schema.reference --check docs    # exit 1, naming the command, when stale
@@ -215,7 +215,7 @@ def render() -> str:
         "",
         "<!-- Generated from amsipd/schema/daemon.py and amsipd/schema/models.py by "
         "`python -m amsipd.schema.reference --write docs`: do not edit by hand; "
-        "tests/test_docs_generated.py fails when it is stale. -->",
+        "tests/docs/test_docs_generated.py fails when it is stale. -->",
         "",
         "Every key of the three kinds of YAML file, read from the pydantic models that "
         "validate them. The rules that hold for all of them:",

@@ -1,5 +1,5 @@
-"""Render the measured tables of the docs from the bench reports: ``docs/benchmarks.md`` and the
-status table of ``README.md``.
+"""Render the measured tables of the docs from the bench reports: ``docs/benchmarks.md``, and the
+status table and the line of fresh-clone times of ``README.md``.
 
     python bench/report.py --write     # regenerate both in place
     python bench/report.py --check     # exit 1, naming the command, when one is stale
@@ -9,8 +9,8 @@ The tables are read from the JSON reports kept in ``docs/bench/*.json`` (each wi
 header of ``bench/reportlib.py``; for each bench the newest report by its header's date, for the
 fault bench the newest report of each fault kind) and from the offline scenes' summaries
 (``docs/<scene>/summary.json`` of ``amsipd simulate``). Nothing here is typed by hand: a
-figure that no report holds does not appear. ``tests/test_docs_generated.py`` fails when a page
-is stale. How to run the benches: ``bench/README.md``.
+figure that no report holds does not appear. ``tests/docs/test_docs_generated.py`` fails when a
+page is stale. How to run the benches: ``bench/README.md``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ BENCH_DIR = ROOT / "docs" / "bench"
 PAGE = ROOT / "docs" / "benchmarks.md"
 README = ROOT / "README.md"
 BEGIN, END = "<!-- status:begin", "<!-- status:end -->"
+# the README's one line of measured set-up and test times (from bench_fresh_clone's reports)
+TIMES_BEGIN, TIMES_END = "<!-- timings:begin", "<!-- timings:end -->"
 REGENERATE = "python bench/report.py --write"
 
 # the offline scenes: the directory of `amsipd simulate --out DIR` and its command
@@ -527,18 +529,90 @@ def sec_mujoco(reps) -> tuple[list[str], list]:
     return out + made_by(rep), status
 
 
+# the make targets timed on a fresh clone, each with its limit in seconds
+FRESH_TARGETS = (("run", 180.0), ("test", 480.0), ("test-fast", 90.0))
+FRESH_COMMAND = "python bench/bench_fresh_clone.py --targets run --report docs/bench/bench_fresh_clone.json"
+
+
+def minutes(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return (f"{m} min {s} s" if s else f"{m} min") if m else f"{s} s"
+
+
+def fresh_runs(reps) -> list[tuple[dict, dict, float]]:
+    """For each target of FRESH_TARGETS, the newest report's run of it: (report, run, limit)."""
+    out = []
+    for target, limit in FRESH_TARGETS:
+        mine = [(r, run) for r in reps if r["header"]["bench"] == "bench_fresh_clone"
+                for run in r.get("runs", []) if run["target"] == target]
+        if mine:
+            r, run = max(mine, key=lambda x: x[0]["header"]["date"])
+            out.append((r, run, limit))
+    return out
+
+
+def sec_fresh_clone(reps) -> tuple[list[str], list]:
+    out = ["## Fresh clone", "", "`bench/bench_fresh_clone.py`: `git clone` of the checkout, then "
+           "`make TARGET` with an empty numba cache, timed from the clone to the end; the parts "
+           "from the Makefile's stamps (the install, the warm-ups, then the target's command). "
+           "The install takes its packages from pip's cache where pip keeps one, as a user's second "
+           "install would. Targets: `make run` <= 3 min, `make test` <= 8 min, `make test-fast` "
+           "<= 90 s.", ""]
+    runs = fresh_runs(reps)
+    if not runs:
+        return out + missing("bench_fresh_clone", FRESH_COMMAND), []
+    rows, status = [], []
+    for r, run, limit in runs:
+        ok = run["exit_code"] == 0 and run["seconds"] <= limit
+        load = run["load_average"]
+        rows.append([f"`make {run['target']}`", minutes(run["seconds"]), run["exit_code"],
+                     ", ".join(f"{k} {minutes(v)}" for k, v in run["parts_s"].items()),
+                     f"{f(load['before'][0])} / {f(load['after'][0])}", run["commit"] or "-",
+                     r["header"]["date"][:16].replace("T", " "), yes(ok)])
+        status.append((f"make {run['target']} on a fresh clone", f"<= {minutes(limit)}",
+                       f"{minutes(run['seconds'])} (load average {f(load['before'][0])})", ok,
+                       "docs/benchmarks.md#fresh-clone"))
+    out += table(["command", "measured", "exit", "of which", "load average before / after",
+                  "commit", "date (UTC)", "met"], rows)
+    for r, run, _ in runs:
+        if run["target"] == "run" and run.get("run"):
+            s = run["run"]
+            out += [f"The run of `make run`: S of the actual arm min {f(s['S_actual_min'], 3)}, "
+                    f"collisions {s['collisions']}, tracking max "
+                    f"{f(1e3 * s['tracking_error_max_m'], 2)} mm, frame overruns "
+                    f"{s['frame_overruns']}, control overruns {s['control_overruns']}.", ""]
+    for r in {id(r): r for r, _, _ in runs}.values():
+        out += made_by(r)
+    return out, status
+
+
+def timings_line(reps) -> str:
+    """The README's one line of measured figures: each target's newest fresh-clone time."""
+    runs = fresh_runs(reps)
+    if not runs:
+        return f"No fresh-clone measurement yet: `{FRESH_COMMAND}`."
+    bits = [f"`make {run['target']}` {minutes(run['seconds'])} (load average "
+            f"{f(run['load_average']['before'][0])}, {run['commit'] or 'commit not recorded'}, "
+            f"{r['header']['date'][:10]})" for r, run, _ in runs]
+    return ("Measured in a fresh clone with an empty numba cache on this project's 2-core virtual "
+            f"machine, shared with other sessions: {'; '.join(bits)} "
+            "([how, and the parts](docs/benchmarks.md#fresh-clone); earlier figures: "
+            "[CHANGELOG.md](CHANGELOG.md)).")
+
+
 SECTIONS = (sec_index, sec_offline, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
-            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory)
+            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_fresh_clone)
 
 
 # ---------------------------------------------------------------- the pages
 
 def render(reports: list[dict] | None = None) -> tuple[str, str]:
-    """``(docs/benchmarks.md, the README's status block)``."""
+    """``(docs/benchmarks.md, the README's status block)``; the README's line of set-up and test
+    times: :func:`render_timings`."""
     reps = load_reports() if reports is None else reports
     page = ["# Benchmarks", "",
             f"<!-- Generated by `{REGENERATE}` from docs/bench/*.json and the offline scenes' "
-            "summary.json: do not edit by hand; tests/test_docs_generated.py fails when it is "
+            "summary.json: do not edit by hand; tests/docs/test_docs_generated.py fails when it is "
             "stale. -->", "",
             "The newest report of each bench kept in `docs/bench/`, each table with the command "
             "that made it. The machine is this workplace's 2-core virtual machine, shared with "
@@ -560,23 +634,33 @@ def render(reports: list[dict] | None = None) -> tuple[str, str]:
     return "\n".join(page).rstrip() + "\n", "\n".join(block)
 
 
-def splice(text: str, block: str, where: str) -> str:
-    start, end = text.find(BEGIN), text.find(END)
+def render_timings(reports: list[dict] | None = None) -> str:
+    """The README's block of set-up and test times, its markers included."""
+    reps = load_reports() if reports is None else reports
+    return "\n".join([f"{TIMES_BEGIN}: generated by `{REGENERATE}` from the bench reports; do not "
+                      "edit by hand -->", timings_line(reps), TIMES_END])
+
+
+def splice(text: str, block: str, where: str, begin_end: tuple[str, str] = (BEGIN, END)) -> str:
+    begin_mark, end_mark = begin_end
+    start, end = text.find(begin_mark), text.find(end_mark)
     if start < 0 or end < start:
-        raise ValueError(f"{where}: no {BEGIN} ... {END} block (allowed: a page with both)")
-    return text[:start] + block + text[end + len(END):]
+        raise ValueError(f"{where}: no {begin_mark} ... {end_mark} block (allowed: a page with both)")
+    return text[:start] + block + text[end + len(end_mark):]
 
 
 def pages() -> dict[Path, str]:
     page, block = render()
-    return {PAGE: page, README: splice(README.read_text(), block, "README.md")}
+    readme = splice(README.read_text(), block, "README.md")
+    readme = splice(readme, render_timings(), "README.md", (TIMES_BEGIN, TIMES_END))
+    return {PAGE: page, README: readme}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = ap.add_mutually_exclusive_group()
-    group.add_argument("--write", action="store_true", help="regenerate docs/benchmarks.md and "
-                       "the README's status table in place")
+    group.add_argument("--write", action="store_true", help="regenerate docs/benchmarks.md, "
+                       "the README's status table and its line of times in place")
     group.add_argument("--check", action="store_true", help="exit 1 when one is stale")
     args = ap.parse_args(argv)
     if not (args.write or args.check):

@@ -91,6 +91,8 @@ def test_benchmarks_page_and_readme_status_are_current():
         "docs/benchmarks.md is stale: python bench/report.py --write")
     assert block in (ROOT / "README.md").read_text(), (
         "README.md's status table is stale: python bench/report.py --write")
+    assert report.render_timings() in (ROOT / "README.md").read_text(), (
+        "README.md's line of fresh-clone times is stale: python bench/report.py --write")
 
 
 def _index_report(date: str, per_s: float) -> dict:
@@ -110,6 +112,27 @@ def test_the_newest_report_of_a_bench_is_the_one_shown():
             "loop | 0.15 M/s, 150 x | **not met** |") in block
     page, _ = report.render([])
     assert 'No report of bench_index yet' in page
+
+
+def _fresh_report(date: str, seconds: float, target: str = "run") -> dict:
+    run = {"target": target, "exit_code": 0, "seconds": seconds, "commit": "abc",
+           "parts_s": {"installed": 50.0, "warm-run": 40.0, "command": seconds - 90.0},
+           "load_average": {"before": [1.5, 1.0, 1.0], "after": [2.0, 1.0, 1.0]}}
+    return {"header": {"bench": "bench_fresh_clone", "command": "python bench/bench_fresh_clone.py",
+                       "commit": "abc", "date": date}, "runs": [run], "_path": "docs/bench/x.json"}
+
+
+def test_the_readme_times_are_the_newest_fresh_clone_runs():
+    report = _bench_report_module()
+    line = report.timings_line([_fresh_report("2026-01-01T00:00:00Z", 300.0),
+                                _fresh_report("2026-02-01T00:00:00Z", 170.0),
+                                _fresh_report("2026-01-15T00:00:00Z", 80.0, "test-fast")])
+    assert "`make run` 2 min 50 s (load average 1.50, abc, 2026-02-01)" in line
+    assert "`make test-fast` 1 min 20 s" in line and "5 min" not in line
+    _, block = report.render([_fresh_report("2026-02-01T00:00:00Z", 181.0)])
+    assert ("| [make run on a fresh clone](docs/benchmarks.md#fresh-clone) | <= 3 min | "
+            "3 min 1 s (load average 1.50) | **not met** |") in block
+    assert "No fresh-clone measurement yet" in report.timings_line([])
 
 
 def test_a_report_without_the_common_header_is_refused(tmp_path):

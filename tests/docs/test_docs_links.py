@@ -255,3 +255,189 @@ def test_every_amsipd_command_line_shown_parses(tmp_path, monkeypatch):
         except SystemExit as e:
             problems.append(f"{page.relative_to(ROOT)}: amsipd {line} (exit {e.code})")
     assert not problems, "\n".join(problems)
+
+
+# ---------------------------------------------------------------- what drifts: every driver,
+# extra, page, package and --json command named where a reader looks for it
+
+def pyproject() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def drivers() -> dict[str, str]:
+    """The entry points of the group amsipd.drivers: name -> its package under drivers/."""
+    group = pyproject()["project"]["entry-points"]["amsipd.drivers"]
+    return {name: target.split(":")[0].split(".")[1] for name, target in group.items()}
+
+
+def driver_packages() -> set[str]:
+    return {p.parent.name for p in (ROOT / "drivers").glob("*/__init__.py")}
+
+
+def readme_section(title: str) -> str:
+    text = README.read_text()
+    m = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", text, re.S | re.M)
+    assert m, f"README.md has no section \"{title}\""
+    return m.group(1)
+
+
+def first_column(section: str) -> set[str]:
+    """The first cells of a Markdown table's rows, their backticks dropped."""
+    return {m.group(1) for m in re.finditer(r"^\| `([^`|]+)`[^|]*\|", section, re.M)}
+
+
+def layout_line(block: str, prefix: str) -> set[str]:
+    """The names listed on the layout's line for ``prefix`` (``drivers/``, ``amsipd/``)."""
+    (line,) = [ln for ln in block.splitlines() if ln.startswith(prefix)]
+    return set(re.findall(r"\w+", line[len(prefix):].split(":")[0]))
+
+
+def test_every_driver_is_in_the_readme_and_its_page():
+    found = drivers()
+    assert {"pa10_sim", "pa10_can", "opencv_camera", "ros2_control", "mujoco_sim"} <= set(found)
+    table = first_column(readme_section("Drivers"))
+    assert table == set(found), (f"the README's driver table: missing {sorted(set(found) - table)}, "
+                                 f"no such driver {sorted(table - set(found))}")
+    nav = (ROOT / "mkdocs.yml").read_text()
+    for name, package in found.items():
+        page = ROOT / "drivers" / package / "README.md"
+        assert page.exists() and f"`{name}`" in page.read_text(), f"{page} does not name {name}"
+        assert f"drivers/{package}/README.md" in nav, f"{page} is not in mkdocs.yml's nav"
+
+
+def test_every_driver_package_is_in_the_layouts():
+    packages = driver_packages()
+    assert packages == set(drivers().values())
+    layout = readme_section("Layout")
+    assert layout_line(layout, "drivers/") == packages, "the README's layout: drivers/"
+    arch = (ROOT / "docs" / "architecture.md").read_text()
+    missing = [p for p in packages if f"\ndrivers/{p}/" not in arch]
+    assert not missing, f"docs/architecture.md's layers leave out drivers/{missing}"
+
+
+def test_every_amsipd_layer_is_in_the_readme_layout():
+    (layers,) = [c["layers"] for c in pyproject()["tool"]["importlinter"]["contracts"]
+                 if c["type"] == "layers"]
+    names = {n.strip() for layer in layers for n in layer.split("|")}
+    assert layout_line(readme_section("Layout"), "amsipd/") == names
+
+
+def test_every_driver_package_has_its_import_contract():
+    """Each driver package is the source of a forbidden contract that keeps every other driver
+    out of it (what else it may import: docs/architecture.md, "Layers")."""
+    contracts = [c for c in pyproject()["tool"]["importlinter"]["contracts"]
+                 if c["type"] == "forbidden"]
+    packages = driver_packages()
+    for p in sorted(packages):
+        mine = [c for c in contracts if f"drivers.{p}" in c["source_modules"]]
+        assert mine, f"no import contract has drivers.{p} as its source"
+        forbidden = {m for c in mine for m in c["forbidden_modules"]}
+        others = {f"drivers.{o}" for o in packages - {p}}
+        assert others <= forbidden, f"drivers.{p} may import {sorted(others - forbidden)}"
+
+
+def test_every_extra_is_in_the_readme():
+    extras = set(pyproject()["project"]["optional-dependencies"])
+    assert {"can", "viz", "ros2", "mujoco", "lab", "tune", "cluster", "docs", "test"} <= extras
+    table = first_column(readme_section("Install"))
+    assert table == extras, (f"the README's extras: missing {sorted(extras - table)}, no such "
+                             f"extra {sorted(table - extras)}")
+
+
+def test_every_docs_page_is_in_the_readme_table():
+    linked = {t.partition("#")[0] for t in links_in(readme_section("Documentation"))}
+    pages = {p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md")}
+    assert pages <= linked, f"the README's docs table leaves out {sorted(pages - linked)}"
+
+
+def links_in(markdown: str) -> list[str]:
+    return [m.group(1) for m in LINK.finditer(CODE_SPAN.sub("", FENCE.sub("", markdown)))]
+
+
+def test_the_readme_names_the_commands_that_take_json():
+    from amsipd.cli import build_parser
+    from amsipd.cli.common import takes_json
+
+    sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
+    json_ones = {name for name, p in sub.choices.items() if takes_json(p)}
+    assert json_ones and json_ones != set(sub.choices)  # some do, not all
+    m = re.search(r"take `--json` \(([^)]*)\)", readme_section("Commands"))
+    assert m, "the README's Commands section does not list the commands that take --json"
+    named = set(re.findall(r"`([a-z-]+)`", m.group(1)))
+    assert named == json_ones, (f"take --json but not listed: {sorted(json_ones - named)}; "
+                                f"listed but do not: {sorted(named - json_ones)}")
+
+
+# ---------------------------------------------------------------- every path cited exists
+
+# a repository path as the docs, docstrings and comments cite it: from a top-level folder of
+# the repository to a file or folder name (a glob, a template such as config/scenes/NAME.yaml,
+# or a placeholder in capitals is not a path)
+PATH = re.compile(r"(?<![\w./@$-])((?:amsipd|hal|drivers|ros2_zenoh|config|docs|bench|tests|\.ci)"
+                  r"/[\w./@-]*[\w/])(?![\w*{<])")
+PLACEHOLDER = re.compile(r"/[A-Z]+(?:\.|/|$)")
+# pages whose paths are history, not citations (the changelog names files that went)
+HISTORY = {"CHANGELOG.md"}
+
+
+def cited_text(path: Path) -> list[tuple[int, str]]:
+    """The lines of ``path`` that cite: a Python file's comments and docstrings, a page's text
+    outside its links' targets (the link test checks those), every line of the other files."""
+    text = path.read_text(errors="replace")
+    if path.suffix == ".py":
+        import ast
+        import io
+        import tokenize
+
+        out = [(t.start[0], t.string) for t in tokenize.generate_tokens(io.StringIO(text).readline)
+               if t.type == tokenize.COMMENT]
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                doc = node.body[0] if node.body else None
+                if (isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant)
+                        and isinstance(doc.value.value, str)):
+                    out += [(doc.lineno + i, line)
+                            for i, line in enumerate(doc.value.value.splitlines())]
+        return sorted(out)
+    if path.suffix == ".md":
+        text = re.sub(r"\]\([^)\s]*\)", "]()", text)
+    return list(enumerate(text.splitlines(), 1))
+
+
+def missing_paths(path: Path, root: Path = ROOT) -> list[str]:
+    out = []
+    for n, line in cited_text(path):
+        for m in PATH.finditer(line):
+            cited = m.group(1).rstrip(".")
+            if PLACEHOLDER.search(cited) or Path(cited).name in EXTERNAL:
+                continue
+            if not (root / cited).exists():
+                where = path.relative_to(root) if path.is_relative_to(root) else path
+                out.append(f"{where}:{n}: {cited} does not exist")
+    return out
+
+
+def test_every_path_cited_in_docs_docstrings_and_comments_exists():
+    files = [p for p in PAGES if p.name not in HISTORY or p.parent != ROOT]
+    files += [p for p in CODE if p.suffix in (".py", ".yaml", ".service", "") or p.name in (
+        "pyproject.toml", "Makefile")] + [ROOT / "mkdocs.yml"]
+    assert len(files) > 100
+    problems = [m for f in files for m in missing_paths(f)]
+    assert not problems, "\n".join(problems)
+
+
+def test_the_path_check_sees_a_missing_path(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "here.md").write_text("x\n")
+    code = tmp_path / "m.py"
+    code.write_text('"""See docs/here.md and docs/gone.md."""\n'
+                    'X = "docs/not-a-citation.md"  # but tests/gone_too.py is\n'
+                    'Y = "config/scenes/NAME.yaml"  # a template: config/scenes/NAME.yaml\n')
+    page = tmp_path / "p.md"
+    page.write_text("[a link](docs/linked-gone.md) and `config/scenes/no-such.yaml`, "
+                    "rmw_zenoh's docs/design.md\n")
+    assert missing_paths(code, tmp_path) == ["m.py:1: docs/gone.md does not exist",
+                                             "m.py:2: tests/gone_too.py does not exist"]
+    assert missing_paths(page, tmp_path) == ["p.md:1: config/scenes/no-such.yaml does not exist"]

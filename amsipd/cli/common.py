@@ -65,6 +65,12 @@ class Parser(argparse.ArgumentParser):
         self.exit(Exit.CONFIG, f"{self.prog}: {message}\n")
 
 
+def add_configurations(parser: argparse.ArgumentParser) -> None:
+    """``--q Q1,...,Qn``, repeatable: the joint angles of one configuration each."""
+    parser.add_argument("--q", type=floats, action="append", required=True, metavar="Q1,...,Qn",
+                        help="joint angles in rad; repeat for several configurations")
+
+
 def add_json(parser: argparse.ArgumentParser) -> None:
     """``--json``: the command's result as one JSON document on stdout."""
     parser.add_argument("--json", action="store_true", help="the result as JSON on stdout")

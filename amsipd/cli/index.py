@@ -9,14 +9,13 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..runtime.exits import Exit
-from .common import add_json, floats, print_table
+from .common import add_configurations, add_json, print_table
 
 
 def register(sub) -> None:
     c = sub.add_parser("index", help="E, U, S (eqs. 13-19) at given configurations")
     c.add_argument("--scene", required=True, help="scene name (config/scenes/NAME.yaml) or path")
-    c.add_argument("--q", type=floats, action="append", required=True, metavar="Q1,...,Qn",
-                   help="joint angles in rad; repeat for several configurations")
+    add_configurations(c)
     add_json(c)
     c.set_defaults(func=run)
 

@@ -9,14 +9,13 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..runtime.exits import Exit
-from .common import add_json, floats
+from .common import add_configurations, add_json
 
 
 def register(sub) -> None:
     c = sub.add_parser("kinematics", help="hand position, its Jacobian and the named points at given joint angles")
     c.add_argument("--robot", required=True, help="robot name (config/robots/NAME.yaml) or path")
-    c.add_argument("--q", type=floats, action="append", required=True, metavar="Q1,...,Qn",
-                   help="joint angles in rad; repeat for several configurations")
+    add_configurations(c)
     add_json(c)
     c.set_defaults(func=cmd_kinematics)
 

@@ -7,16 +7,16 @@ PY := $(VENV)/bin/python
 
 # make run's install: amsipd and the viz extra (the run writes run.mcap); make test's adds the
 # test extra (pinocchio, pybullet, MuJoCo, Optuna, Dask and the rest, which make run does not
-# use). Python >= 3.11's own pip installs an editable pyproject project (no pip upgrade first);
-# --no-compile: Python compiles a module when it first imports it, not every module of the
-# packages at the install
+# use). Python >= 3.11's own pip installs an editable pyproject project (no pip upgrade first).
+# pip byte-compiles what it installs: with PYTHONDONTWRITEBYTECODE set, a venv without .pyc
+# files compiles numpy, scipy and numba again in every process it starts (3 s of CPU each)
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile -e '.[viz]'
+	$(PY) -m pip install -q -e '.[viz]'
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PY) -m pip install -q --no-compile -e '.[test]'
+	$(PY) -m pip install -q -e '.[test]'
 	touch $@
 
 # numba's cache, built once in the set-up (the first start would otherwise compile before READY),

@@ -1,6 +1,6 @@
 """The two commands on a fresh machine: ``git clone`` of a checkout, then ``make TARGET``
-with an empty numba cache, timed from the clone to the end, with the load average before and
-after and the part each set-up step took.
+with an empty numba cache, timed from the clone to the end, with the CPU it took, the load
+average before and after and the part each set-up step took.
 
     python bench/bench_fresh_clone.py --report docs/bench/bench_fresh_clone.json
     python bench/bench_fresh_clone.py --targets run,test-fast --report out/fresh.json
@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -73,6 +74,7 @@ def measure(source: Path, target: str, workdir: Path, keep: bool) -> dict:
         shutil.rmtree(clone)
     log = workdir / f"make-{target}.log"
     load_before = list(os.getloadavg())
+    usage0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.time()
     subprocess.run(["git", "clone", "-q", str(source), str(clone)], check=True)
     cache = clone / ".numba-cache"
@@ -83,7 +85,11 @@ def measure(source: Path, target: str, workdir: Path, keep: bool) -> dict:
         rc = subprocess.run(["make", target], cwd=clone, env=env, stdout=f,
                             stderr=subprocess.STDOUT).returncode
     t_end = time.time()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
     result = {"target": target, "exit_code": rc, "seconds": round(t_end - t0, 1),
+              # CPU of every process the clone and make started and waited for (the daemon's
+              # children included): on a loaded machine the time is the load's, the CPU is not
+              "cpu_s": round(usage.ru_utime - usage0.ru_utime + usage.ru_stime - usage0.ru_stime, 1),
               "parts_s": parts(clone, t0, t_end), "commit": reportlib.commit_of(clone),
               "load_average": {"before": load_before, "after": list(os.getloadavg())},
               "log_tail": log.read_text(errors="replace").splitlines()[-15:]}
@@ -111,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     for target in [t for t in args.targets.split(",") if t]:
         runs.append(measure(args.source.resolve(), target, workdir, args.keep))
         r = runs[-1]
-        print(f"make {target}: exit {r['exit_code']}, {r['seconds']:.0f} s "
+        print(f"make {target}: exit {r['exit_code']}, {r['seconds']:.0f} s, CPU {r['cpu_s']:.0f} s "
               f"({', '.join(f'{k} {v:g} s' for k, v in r['parts_s'].items())}), load "
               f"{r['load_average']['before'][0]:.2f} before, {r['load_average']['after'][0]:.2f} after",
               flush=True)

@@ -554,7 +554,9 @@ def fresh_runs(reps) -> list[tuple[dict, dict, float]]:
 def sec_fresh_clone(reps) -> tuple[list[str], list]:
     out = ["## Fresh clone", "", "`bench/bench_fresh_clone.py`: `git clone` of the checkout, then "
            "`make TARGET` with an empty numba cache, timed from the clone to the end; the parts "
-           "from the Makefile's stamps (the install, the warm-ups, then the target's command). "
+           "from the Makefile's stamps (the install, the warm-ups, then the target's command), and "
+           "the CPU of every process it started: on a shared machine the time is the load's as "
+           "much as the command's, its CPU is not. "
            "The install takes its packages from pip's cache where pip keeps one, as a user's second "
            "install would. Targets: `make run` <= 3 min, `make test` <= 8 min, `make test-fast` "
            "<= 90 s.", ""]
@@ -565,14 +567,15 @@ def sec_fresh_clone(reps) -> tuple[list[str], list]:
     for r, run, limit in runs:
         ok = run["exit_code"] == 0 and run["seconds"] <= limit
         load = run["load_average"]
-        rows.append([f"`make {run['target']}`", minutes(run["seconds"]), run["exit_code"],
+        rows.append([f"`make {run['target']}`", minutes(run["seconds"]),
+                     minutes(run["cpu_s"]) if run.get("cpu_s") is not None else "-", run["exit_code"],
                      ", ".join(f"{k} {minutes(v)}" for k, v in run["parts_s"].items()),
                      f"{f(load['before'][0])} / {f(load['after'][0])}", run["commit"] or "-",
                      r["header"]["date"][:16].replace("T", " "), yes(ok)])
         status.append((f"make {run['target']} on a fresh clone", f"<= {minutes(limit)}",
                        f"{minutes(run['seconds'])} (load average {f(load['before'][0])})", ok,
                        "docs/benchmarks.md#fresh-clone"))
-    out += table(["command", "measured", "exit", "of which", "load average before / after",
+    out += table(["command", "measured", "CPU (user + system)", "exit", "of which", "load average before / after",
                   "commit", "date (UTC)", "met"], rows)
     for r, run, _ in runs:
         if run["target"] == "run" and run.get("run"):
@@ -591,7 +594,8 @@ def timings_line(reps) -> str:
     runs = fresh_runs(reps)
     if not runs:
         return f"No fresh-clone measurement yet: `{FRESH_COMMAND}`."
-    bits = [f"`make {run['target']}` {minutes(run['seconds'])} (load average "
+    bits = [f"`make {run['target']}` {minutes(run['seconds'])} ("
+            + (f"CPU {minutes(run['cpu_s'])}, " if run.get("cpu_s") is not None else "") + "load average "
             f"{f(run['load_average']['before'][0])}, {run['commit'] or 'commit not recorded'}, "
             f"{r['header']['date'][:10]})" for r, run, _ in runs]
     return ("Measured in a fresh clone with an empty numba cache on this project's 2-core virtual "

@@ -115,7 +115,7 @@ def test_the_newest_report_of_a_bench_is_the_one_shown():
 
 
 def _fresh_report(date: str, seconds: float, target: str = "run") -> dict:
-    run = {"target": target, "exit_code": 0, "seconds": seconds, "commit": "abc",
+    run = {"target": target, "exit_code": 0, "seconds": seconds, "cpu_s": 120.0, "commit": "abc",
            "parts_s": {"installed": 50.0, "warm-run": 40.0, "command": seconds - 90.0},
            "load_average": {"before": [1.5, 1.0, 1.0], "after": [2.0, 1.0, 1.0]}}
     return {"header": {"bench": "bench_fresh_clone", "command": "python bench/bench_fresh_clone.py",
@@ -127,7 +127,7 @@ def test_the_readme_times_are_the_newest_fresh_clone_runs():
     line = report.timings_line([_fresh_report("2026-01-01T00:00:00Z", 300.0),
                                 _fresh_report("2026-02-01T00:00:00Z", 170.0),
                                 _fresh_report("2026-01-15T00:00:00Z", 80.0, "test-fast")])
-    assert "`make run` 2 min 50 s (load average 1.50, abc, 2026-02-01)" in line
+    assert "`make run` 2 min 50 s (CPU 2 min, load average 1.50, abc, 2026-02-01)" in line
     assert "`make test-fast` 1 min 20 s" in line and "5 min" not in line
     _, block = report.render([_fresh_report("2026-02-01T00:00:00Z", 181.0)])
     assert ("| [make run on a fresh clone](docs/benchmarks.md#fresh-clone) | <= 3 min | "

@@ -8,15 +8,19 @@ PY := $(VENV)/bin/python
 # make run's install: amsipd and the viz extra (the run writes run.mcap); make test's adds the
 # test extra (pinocchio, pybullet, MuJoCo, Optuna, Dask and the rest, which make run does not
 # use). Python >= 3.11's own pip installs an editable pyproject project (no pip upgrade first).
-# pip byte-compiles what it installs: with PYTHONDONTWRITEBYTECODE set, a venv without .pyc
-# files compiles numpy, scipy and numba again in every process it starts (3 s of CPU each)
+# --no-compile: pip's byte-compiling of every module it installs, one after another, cost 16 s
+# of the install's CPU; make run's five processes compile what they import when they first
+# import it. make test's hundreds would do it again each where PYTHONDONTWRITEBYTECODE is set
+# (3 s of CPU a process): its set-up byte-compiles the venv once, on every core (a module that
+# does not compile, such as a package's test fixture, is left as pip leaves it)
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q -e '.[viz]'
+	$(PY) -m pip install -q --no-compile -e '.[viz]'
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q --no-compile -e '.[test]'
+	-$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	touch $@
 
 # numba's cache, built once in the set-up (the first start would otherwise compile before READY),

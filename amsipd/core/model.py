@@ -18,6 +18,7 @@ import numpy as np
 
 from ..schema.models import PathConfig, Scene
 from . import angles
+from . import rotations as rot
 from . import kernels as K
 from .bands import band_codes
 
@@ -107,18 +108,38 @@ class ArmModel:
 
 @dataclass(frozen=True, eq=False)
 class HandPath:
-    """The desired hand trajectory r_d(t) (m) and its velocity (m/s): a polyline at constant speed
-    or a straight line r_d = start + velocity t (eq. 26)."""
+    """The desired TCP trajectory r_d(t) (m) and its velocity (m/s): a polyline at constant speed,
+    a straight line r_d = start + velocity t (eq. 26), or waypoints at given times (piecewise
+    linear in time); and, when the path gives one, the TCP's desired orientation R_d(t) (held, or
+    slerped between the vertices at constant rate) with its angular velocity in the base frame.
+
+    ``times_s`` (V,) the vertex times of a timed path (None: constant speed, the vertex at
+    arclength s reached at s / speed; ``speed_m_s`` is then the mean speed). ``rotations``
+    (V, 3, 3) R_d at each vertex and ``rotvecs_rad`` (V-1, 3) each segment's rotation vector w_k:
+    R_d = exp(u [w_k]x) R_k at the fraction u of the segment's time (a planar hand's angle, or
+    a held orientation, needs no more). ``axis_only``: the path gave the tool's z axis only
+    (R_d[:, 2] is meant; its roll is arbitrary).
+    """
 
     vertices_m: np.ndarray  # (V, m) polyline vertices (a line: its two ends)
     cum_s_m: np.ndarray  # (V,) arclength at each vertex
     speed_m_s: float
     duration_s: float
+    times_s: np.ndarray | None = None  # (V,) a timed path's vertex times (s)
+    rotations: np.ndarray | None = None  # (V, 3, 3) R_d at the vertices
+    rotvecs_rad: np.ndarray | None = None  # (V-1, 3) w_k of each segment (base frame)
+    axis_only: bool = False
 
     @classmethod
     def from_config(cls, p: PathConfig) -> "HandPath":
+        times = None
         if p.kind == "polyline":
             v = np.asarray(p.points_m, float)
+            speed = p.speed_m_s
+        elif p.kind == "waypoints":
+            v = np.asarray([w.position_m for w in p.waypoints], float)
+            if p.waypoints[0].t_s is not None:
+                times = np.asarray([w.t_s for w in p.waypoints], float)
             speed = p.speed_m_s
         else:
             start = np.asarray(p.start_m, float)
@@ -127,12 +148,32 @@ class HandPath:
             speed = float(np.linalg.norm(vel))
         seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg)])
-        duration = p.duration_s if p.kind == "line" else float(cum[-1] / speed)
-        return cls(v, cum, speed, duration)
+        if times is not None:
+            duration = float(times[-1])
+            speed = float(cum[-1] / duration)
+        else:
+            duration = p.duration_s if p.kind == "line" else float(cum[-1] / speed)
+        rotations, rotvecs = path_rotations(p, v.shape[0])
+        return cls(v, cum, speed, duration, times, rotations, rotvecs, p.orientation_key == "axis")
 
     @property
     def length_m(self) -> float:
         return float(self.cum_s_m[-1])
+
+    @property
+    def has_orientation(self) -> bool:
+        return self.rotations is not None
+
+    @property
+    def vertex_times_s(self) -> np.ndarray:
+        """(V,) the time (s) at which each vertex is reached."""
+        return self.times_s if self.times_s is not None else self.cum_s_m / self.speed_m_s
+
+    def time_at_arclength(self, s_m) -> np.ndarray:
+        """The path time (s) at arclength ``s_m`` (...) m."""
+        if self.times_s is None:
+            return np.asarray(s_m, float) / self.speed_m_s
+        return np.interp(s_m, self.cum_s_m, self.times_s)
 
     def at_arclength(self, s_m) -> np.ndarray:
         """Point(s) at arclength s (m), clamped to the path: (...,) -> (..., m)."""
@@ -144,17 +185,96 @@ class HandPath:
 
     def position(self, t_s) -> np.ndarray:
         """r_d(t) (m); held at the end after the path's duration."""
+        if self.times_s is not None:
+            return self.at_arclength(np.interp(t_s, self.times_s, self.cum_s_m))
         return self.at_arclength(np.asarray(t_s, float) * self.speed_m_s)
 
     def velocity(self, t_s) -> np.ndarray:
         """rdot_d(t) (m/s); zero before 0 and after the end."""
         t = np.asarray(t_s, float)
+        if self.times_s is not None:
+            k = self._segment(t)
+            v = (self.vertices_m[k + 1] - self.vertices_m[k]) / \
+                (self.times_s[k + 1] - self.times_s[k])[..., None]
+            return np.where(((t >= 0) & (t < self.duration_s))[..., None], v, 0.0)
         s = t * self.speed_m_s
         k = np.clip(np.searchsorted(self.cum_s_m, s, side="right") - 1, 0, len(self.cum_s_m) - 2)
         d = self.vertices_m[k + 1] - self.vertices_m[k]
         v = d / np.linalg.norm(d, axis=-1, keepdims=True) * self.speed_m_s
         moving = ((t >= 0) & (s < self.length_m))[..., None]
         return np.where(moving, v, 0.0)
+
+    def _segment(self, t) -> np.ndarray:
+        """The segment (index of its first vertex) in whose time ``t`` (...) s falls, clipped."""
+        return np.clip(np.searchsorted(self.vertex_times_s, t, side="right") - 1, 0,
+                       len(self.cum_s_m) - 2)
+
+    def rotation(self, t_s) -> np.ndarray | None:
+        """R_d(t) (..., 3, 3), the TCP's desired orientation in the base frame (held before 0 and
+        after the end; slerp at constant rate along each segment); None for a position-only path."""
+        if self.rotations is None:
+            return None
+        t = np.asarray(t_s, float)
+        T = self.vertex_times_s
+        k = self._segment(t)
+        u = np.clip((t - T[k]) / (T[k + 1] - T[k]), 0.0, 1.0)
+        return rot.so3_exp(u[..., None] * self.rotvecs_rad[k]) @ self.rotations[k]
+
+    def angular_velocity(self, t_s) -> np.ndarray:
+        """omega_d(t) (..., 3) rad/s in the base frame: w_k over the segment's time, zero before 0
+        and after the end, and for a path without orientation."""
+        t = np.asarray(t_s, float)
+        if self.rotations is None:
+            return np.zeros(t.shape + (3,))
+        T = self.vertex_times_s
+        k = self._segment(t)
+        w = self.rotvecs_rad[k] / (T[k + 1] - T[k])[..., None]
+        return np.where(((t >= 0) & (t < self.duration_s))[..., None], w, 0.0)
+
+    def target(self, arm, t_s) -> np.ndarray:
+        """x_d(t) (..., arm.target_w): the position and the orientation packed for the arm's
+        task (:func:`amsipd.core.task.pack_target`)."""
+        from .task import pack_target
+
+        return pack_target(arm, self.position(t_s), self.rotation(t_s))
+
+
+def orientation_matrix(o) -> np.ndarray:
+    """R (3, 3) of a schema Orientation (rpy_deg, quat_xyzw or a planar angle_deg) or of a
+    Waypoint's own keys (the same ones)."""
+    if o.rpy_deg is not None:
+        return rot.rpy_matrix(np.radians(o.rpy_deg))
+    if o.quat_xyzw is not None:
+        return rot.quat_matrix(o.quat_xyzw)
+    return rot.rot_z(math.radians(o.angle_deg))
+
+
+def path_rotations(p: PathConfig, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The path's R_d at its ``count`` vertices (count, 3, 3) and each segment's rotation vector
+    (count-1, 3) rad (:class:`HandPath`), or (None, None) for a position-only path.
+
+    Between waypoints: the shortest rotation (slerp), log(R_k+1 R_k^T); a planar hand's angle
+    linearly, as given (0 -> 270 deg turns 270 deg); tool axes along the great circle, each
+    segment's rotation about a_k x a_k+1 applied to the frame so far."""
+    key = p.orientation_key
+    if key is None:
+        return None, None
+    if p.orientation is not None or p.axis is not None:  # held along the whole path
+        R = orientation_matrix(p.orientation) if p.orientation is not None else rot.align_z(p.axis)
+        return np.repeat(R[None], count, axis=0), np.zeros((count - 1, 3))
+    w = p.waypoints
+    if key == "axis":
+        a = np.asarray([x.axis for x in w], float)
+        steps = rot.align(a[:-1], a[1:])  # (V-1, 3, 3)
+        R = [rot.align_z(a[0])]
+        for S in steps:
+            R.append(S @ R[-1])
+        return np.stack(R), rot.so3_log(steps)
+    R = np.stack([orientation_matrix(x) for x in w])
+    if key == "angle_deg":
+        da = np.radians(np.diff([x.angle_deg for x in w]))
+        return R, np.stack([np.zeros_like(da), np.zeros_like(da), da], axis=-1)
+    return R, rot.so3_log(R[1:] @ np.swapaxes(R[:-1], -1, -2))
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,7 +14,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from ..errors import ConfigError, SceneNotFoundError
-from .models import FieldProblem, Robot, Scene
+from .models import FieldProblem, Robot, Scene, task_rows
 
 def config_roots() -> tuple[Path, ...]:
     """Where names are looked up: ./config of the current directory, then the install's tree."""
@@ -182,9 +182,46 @@ def load_scene(name: str) -> LoadedScene:
             f"{scene_file}: path: {scene.path.dim}D points for the {robot.m}D robot {robot.name} "
             f"(allowed: {robot.m} coordinates)"
         )
+    problems += task_problems(scene, robot, scene_file)
     if problems:
         raise ConfigError(problems)
     return LoadedScene(scene, robot, scene_file, robot_file)
+
+
+def task_problems(scene: Scene, robot: Robot, where: Path | str) -> list[str]:
+    """The scene's task, tool and orientations against its robot: one line each. A task needs
+    fewer rows than the robot has joints (redundancy left for the index); a planar robot's
+    orientation is its hand's angle and its tool lies in the plane; a spatial one's is rpy_deg
+    or quat_xyzw."""
+    planar = robot.kind == "planar"
+    out = []
+    rows = task_rows(scene.task, robot.m)
+    if scene.task == "axis" and planar:
+        out.append(f"{where}: task: axis is for spatial robots, {robot.name} is planar (allowed: "
+                   "position | pose)")
+    elif rows >= robot.n:
+        ok = [t for t in ("position", "axis", "pose") if task_rows(t, robot.m) < robot.n
+              and not (planar and t == "axis")]
+        out.append(f"{where}: task: {scene.task} has m = {rows} task rows for the n = {robot.n} "
+                   f"joints of {robot.name}, no redundancy left (allowed: m < n: "
+                   f"{' | '.join(ok) or 'none'})")
+    key = scene.path.orientation_key
+    if key is not None and key != "axis":
+        want = ("angle_deg",) if planar else ("rpy_deg", "quat_xyzw")
+        if key not in want:
+            at = "path.orientation" if scene.path.orientation is not None else "path.waypoints"
+            out.append(f"{where}: {at}: {key} for the {'planar' if planar else 'spatial'} robot "
+                       f"{robot.name} (allowed: {' | '.join(want)})")
+    if planar and key == "axis":
+        out.append(f"{where}: path.axis: a tool axis for the planar robot {robot.name} (allowed: "
+                   "orientation.angle_deg with task pose)")
+    if planar and scene.tool is not None:
+        t = scene.tool
+        if t.xyz_m[2] != 0 or t.rpy_deg[0] != 0 or t.rpy_deg[1] != 0:
+            out.append(f"{where}: tool: {list(t.xyz_m)}, rpy {list(t.rpy_deg)} leaves the plane "
+                       f"of the planar robot {robot.name} (allowed: xyz_m z = 0, rpy_deg roll = "
+                       "pitch = 0)")
+    return out
 
 
 # --------------------------------------------------------------------------- error lines

@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml
 
 # numba's cache, built once in the set-up (the first start would otherwise compile before READY),
 # again when a kernel source changes (amsipd/core/jit.py keys the cache by them)
-KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/bands.py amsipd/preview/control_kernel.py \
+KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/task_kernels.py amsipd/core/bands.py amsipd/preview/control_kernel.py \
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
 $(VENV)/.warm: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml

@@ -42,3 +42,13 @@ def integrate(q_rad, qdot_rad_s, dt_s: float, lower_rad, upper_rad, cont: np.nda
 def unwrap_towards(q_rad, ref_rad):
     """``q`` moved by whole turns to lie within pi of ``ref`` (rad), on every joint."""
     return ref_rad + wrap(q_rad - ref_rad)
+
+
+def as_batch(arm, q) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Configurations q (..., n) of ``arm`` (an ArmModel) -> a C-contiguous float64 (N, n) view
+    or copy, and the leading shape; ValueError naming the shape for a wrong one."""
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[-1:] != (arm.n,):
+        raise ValueError(f"q has shape {q.shape}; {arm.name} needs (..., {arm.n}) joint angles (rad)")
+    lead = q.shape[:-1]
+    return np.ascontiguousarray(q.reshape(-1, arm.n)), lead

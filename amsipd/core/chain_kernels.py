@@ -20,7 +20,8 @@ from numba import njit
 @njit(**NJIT_INLINE)
 def general_frames_one(q, rot, trans, off, o, z):
     """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) for one configuration of the chain
-    ``rot`` (n+1, 3, 3), ``trans`` (n+1, 3): O_k = (rot[k], trans[k]), row n the tip."""
+    ``rot`` (n+1, 3, 3), ``trans`` (n+1, 3): O_k = (rot[k], trans[k]), row n the tip (the TCP).
+    With ``z`` of n+3 rows, rows n+1 and n+2 get frame n's x and y axes."""
     n = q.shape[0]
     r00, r01, r02 = 1.0, 0.0, 0.0
     r10, r11, r12 = 0.0, 1.0, 0.0
@@ -51,6 +52,13 @@ def general_frames_one(q, rot, trans, off, o, z):
         z[k, 1] = n12
         z[k, 2] = n22
         if k == n:
+            if z.shape[0] > n + 1:  # the caller wants frame n's whole rotation
+                z[n + 1, 0] = n00
+                z[n + 1, 1] = n10
+                z[n + 1, 2] = n20
+                z[n + 2, 0] = n01
+                z[n + 2, 1] = n11
+                z[n + 2, 2] = n21
             break
         # the joint: R = R Rz(th), Rz = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
         th = q[k] + off[k]

@@ -1,7 +1,8 @@
 """The AMSI / AMSIP index, batched (docs/spec.md section 1; paper eqs. 6, 9-10, 13-19).
 
 ``evaluate(arm, scene, q)`` gives, for configurations q (..., n):
-V_i = c_p sigma_1 ... sigma_p of M_i = J_i N (eqs. 6, 13-15, p_i the structural rank),
+V_i = c_p sigma_1 ... sigma_p of M_i = J_i N (eqs. 6, 13-15, p_i the structural rank; N the null
+space of the arm's task rows J_t, :mod:`amsipd.core.task`: J_n for the position task),
 E = sum V_i a_i with a_i = 1 m^-p_i (eqs. 16-17), U = sum a(s_ij) over the specified points
 (eqs. 9-10) and S = E + U (eq. 19). E, U and S have no unit.
 """
@@ -15,6 +16,7 @@ import numpy as np
 from . import kernels as K
 from .kinematics import as_batch, jacobian
 from .model import ArmModel, SceneModel
+from .task import task_jacobian
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,7 @@ def evaluate(arm: ArmModel, scene: SceneModel, q, reachable=None) -> IndexResult
     E = np.empty(N)
     U = np.empty(N)
     V = np.empty((N, len(arm.amsi_frames)))
-    K.index_batch(qb, arm.chain, arm.m, arm.amsi_frames, arm.ranks, arm.c_p,
+    K.index_batch(qb, arm.chain, arm.m, arm.task_code, arm.task_m, arm.amsi_frames, arm.ranks, arm.c_p,
                   arm.seg_from, arm.seg_to, arm.seg_pen_only, arm.per_link,
                   scene.polygon_m, scene.boxes_m, scene.grid, *scene.grid_origin_m,
                   scene.grid_h_m, scene.v0, scene.v, scene.dh_m, E, U, V)
@@ -76,8 +78,8 @@ def evaluate(arm: ArmModel, scene: SceneModel, q, reachable=None) -> IndexResult
 
 
 def _amsi_svd(arm: ArmModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """E and V by pseudo-inverse and SVD, for the rare configurations where J_n is singular."""
-    Jn = jacobian(arm, q, arm.n)
+    """E and V by pseudo-inverse and SVD, for the rare configurations where J_t is singular."""
+    Jn = task_jacobian(arm, q)
     N = np.eye(arm.n) - np.linalg.pinv(Jn) @ Jn
     V = np.empty((q.shape[0], len(arm.amsi_frames)))
     for i, (f, p, c) in enumerate(zip(arm.amsi_frames, arm.ranks, arm.c_p)):

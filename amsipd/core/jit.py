@@ -23,7 +23,8 @@ from pathlib import Path
 import numba
 
 PACKAGE = Path(__file__).resolve().parent.parent
-KERNEL_SOURCES = ("core/kernels.py", "core/chain_kernels.py", "core/bands.py", "core/jit.py",
+KERNEL_SOURCES = ("core/kernels.py", "core/chain_kernels.py", "core/task_kernels.py",
+                  "core/bands.py", "core/jit.py",
                   "preview/control_kernel.py", "runtime/shm.py", "perception/extract.py",
                   "perception/geometry.py")
 

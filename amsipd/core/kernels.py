@@ -28,11 +28,11 @@ from numba.extending import overload
 # numba's cache keyed by all the kernel sources (before any @njit), and the compile options
 from .jit import NJIT, NJIT_INLINE  # noqa: F401  (NJIT is imported from here by other kernels)
 
-from .angles import wrap
 from .bands import band_value, boxes_sdist, polygon_sdist  # the one definition (eqs. 9-10)
 from .chain_kernels import general_frames_one
-
-wrap_one = njit(**NJIT_INLINE)(wrap)  # the angle rule of amsipd.core.angles, compiled
+from .task_kernels import (TASK_AXIS, jacobian_one, pack_target_one, pack_velocity_one,  # noqa: F401
+                           task_error_one, task_jacobian_one, task_rows_one, tcp_rotation_one,
+                           wrap_one)
 
 # Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand) the row
 # goes to numpy's pinv/SVD (about 1.4 % of random PA10 configurations); below
@@ -43,7 +43,9 @@ GRAM_LOSS = 1e-4
 
 def frames_one(q, chain, o, z):
     """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames for one configuration
-    of ``chain`` (DH or general); compiled code only (the overload below)."""
+    of ``chain`` (DH or general); with ``z`` of n+3 rows, rows n+1 and n+2 get frame n's (the
+    TCP's) x and y axes too (:func:`amsipd.core.task_kernels.tcp_rotation_one`). Compiled code
+    only (the overload below)."""
     raise NotImplementedError("frames_one runs inside compiled kernels only")
 
 
@@ -62,7 +64,8 @@ def _frames_one(q, chain, o, z):
 
 @njit(**NJIT_INLINE)
 def dh_frames_one(q, ca, sa, a, d, off, o, z):
-    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames of a DH chain."""
+    """Origins ``o`` (n+1, 3) and joint axes ``z`` (n+1, 3) of all frames of a DH chain (``z`` of
+    n+3 rows: frame n's x and y axes in rows n+1, n+2)."""
     n = q.shape[0]
     r00, r01, r02 = 1.0, 0.0, 0.0
     r10, r11, r12 = 0.0, 1.0, 0.0
@@ -107,31 +110,13 @@ def dh_frames_one(q, ca, sa, a, d, off, o, z):
         z[k + 1, 0] = r02
         z[k + 1, 1] = r12
         z[k + 1, 2] = r22
-
-
-@njit(**NJIT_INLINE)
-def jacobian_one(o, z, frame, m, J):
-    """Position Jacobian (m, n) of the origin of ``frame``: column j = z_j x (o_frame - o_j)."""
-    n = J.shape[1]
-    x0 = o[frame, 0]
-    x1 = o[frame, 1]
-    x2 = o[frame, 2]
-    for j in range(n):
-        if j < frame:
-            dx = x0 - o[j, 0]
-            dy = x1 - o[j, 1]
-            dz = x2 - o[j, 2]
-            c0 = z[j, 1] * dz - z[j, 2] * dy
-            c1 = z[j, 2] * dx - z[j, 0] * dz
-            c2 = z[j, 0] * dy - z[j, 1] * dx
-        else:
-            c0 = 0.0
-            c1 = 0.0
-            c2 = 0.0
-        J[0, j] = c0
-        J[1, j] = c1
-        if m == 3:
-            J[2, j] = c2
+    if z.shape[0] > n + 1:  # the caller wants frame n's whole rotation
+        z[n + 1, 0] = r00
+        z[n + 1, 1] = r10
+        z[n + 1, 2] = r20
+        z[n + 2, 0] = r01
+        z[n + 2, 1] = r11
+        z[n + 2, 2] = r21
 
 
 @njit(**NJIT)
@@ -157,9 +142,15 @@ def jac_batch(q, chain, frame, m, out_J):
 @njit(**NJIT_INLINE)
 def _gram(A, B, m, out):
     """out = A B^T for (m, n) matrices."""
+    _gram2(A, m, B, m, out)
+
+
+@njit(**NJIT_INLINE)
+def _gram2(A, ra, B, rb, out):
+    """out (ra, rb) = A B^T of the first ra rows of A and rb rows of B, (., n) each."""
     n = A.shape[1]
-    for r in range(m):
-        for c in range(m):
+    for r in range(ra):
+        for c in range(rb):
             s = 0.0
             for j in range(n):
                 s += A[r, j] * B[c, j]
@@ -199,6 +190,49 @@ def _inv_sym(C, m, out, rtol):
 
 
 @njit(**NJIT_INLINE)
+def _inv_spd(C, t, out, rtol, L):
+    """Inverse of a symmetric positive (t, t) matrix into out: t <= 3 by cofactors
+    (:func:`_inv_sym`, det < rtol tr^t refused), t = 4..6 (the axis and pose tasks' rows) by
+    Cholesky (L (t, t) its workspace), refused (False) when det / (tr/t)^t < rtol or a pivot
+    is not positive."""
+    if t <= 3:
+        return _inv_sym(C, t, out, rtol)
+    mean = 0.0
+    for i in range(t):
+        mean += C[i, i]
+    mean /= t
+    rel = 1.0
+    for j in range(t):
+        d = C[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not (d > 0.0):
+            return False
+        rel *= d / mean
+        d = math.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, t):
+            s = C[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    if not (rel > rtol):
+        return False
+    for c in range(t):  # column c of C^-1: L y = e_c, then L^T x = y, in place in out[:, c]
+        for i in range(t):
+            s = 1.0 if i == c else 0.0
+            for k in range(i):
+                s -= L[i, k] * out[k, c]
+            out[i, c] = s / L[i, i]
+        for i in range(t - 1, -1, -1):
+            s = out[i, c]
+            for k in range(i + 1, t):
+                s -= L[k, i] * out[k, c]
+            out[i, c] = s / L[i, i]
+    return True
+
+
+@njit(**NJIT_INLINE)
 def _elem_sym(G, m, p):
     """e_p of the eigenvalues of the symmetric (m, m) matrix G: the sum of its p x p principal
     minors. With rank(G) <= p this is (sigma_1 ... sigma_p)^2 of M, G = M M^T (eq. 15)."""
@@ -223,16 +257,17 @@ def _elem_sym(G, m, p):
 
 
 @njit(**NJIT_INLINE)
-def _sv_product(Ji, Bm, Ci, Jn, m, p, M):
-    """sigma_1 ... sigma_p of M_i = J_i - (J_i J_n^T) C^-1 J_n formed explicitly (eq. 6), by
-    one-sided Jacobi rotations of its rows: accurate where the Gram matrix is ill-conditioned."""
+def _sv_product(Ji, Bm, Ci, Jn, m, tm, p, M):
+    """sigma_1 ... sigma_p of M_i = J_i - (J_i J_t^T) C^-1 J_t formed explicitly (eq. 6; J_t
+    the task's tm rows), by one-sided Jacobi rotations of its rows: accurate where the Gram
+    matrix is ill-conditioned."""
     n = Ji.shape[1]
     for r in range(m):
         for j in range(n):
             s = Ji[r, j]
-            for u in range(m):
+            for u in range(tm):
                 w = 0.0
-                for v in range(m):
+                for v in range(tm):
                     w += Bm[r, v] * Ci[v, u]
                 s -= w * Jn[u, j]
             M[r, j] = s
@@ -282,26 +317,28 @@ def _sv_product(Ji, Bm, Ci, Jn, m, p, M):
 
 
 @njit(**NJIT_INLINE)
-def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V):
-    """V_i of every AMSI point and E for one configuration (eqs. 6, 13-17).
+def _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L, out_V):
+    """V_i of every AMSI point and E for one configuration (eqs. 6, 13-17), N = I - J_t^+ J_t
+    the null space of the task's tm rows J_t (the hand position's m rows for the position task).
 
-    Uses M_i M_i^T = J_i N J_i^T = J_i J_i^T - (J_i J_n^T) (J_n J_n^T)^-1 (J_n J_i^T), so no
-    pseudo-inverse and no SVD. Returns NaN when J_n is singular (the caller falls back to SVD).
+    Uses M_i M_i^T = J_i N J_i^T = J_i J_i^T - (J_i J_t^T) (J_t J_t^T)^-1 (J_t J_i^T), so no
+    pseudo-inverse and no SVD. Returns NaN when J_t is singular (the caller falls back to SVD).
     """
-    jacobian_one(o, z, hand, m, Jn)
-    _gram(Jn, Jn, m, C)
-    if not _inv_sym(C, m, Ci, GRAM_RTOL):
+    n = o.shape[0] - 1
+    task_jacobian_one(o, z, code, m, z[n, 0], z[n, 1], z[n, 2], Jn)
+    _gram(Jn, Jn, tm, C)
+    if not _inv_spd(C, tm, Ci, GRAM_RTOL, L):
         return np.nan
     E = 0.0
     for i in range(pts.shape[0]):
         jacobian_one(o, z, pts[i], m, Ji)
         _gram(Ji, Ji, m, A)
-        _gram(Ji, Jn, m, Bm)
+        _gram2(Ji, m, Jn, tm, Bm)
         for r in range(m):
             for c in range(m):
                 s = A[r, c]
-                for u in range(m):
-                    for v in range(m):
+                for u in range(tm):
+                    for v in range(tm):
                         s -= Bm[r, u] * Ci[u, v] * Bm[c, v]
                 G[r, c] = s
         e = _elem_sym(G, m, ranks[i])
@@ -316,7 +353,7 @@ def _amsi_one(o, z, m, hand, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V)
         if e > 0.0 and trG > 0.0 and e * trG > GRAM_LOSS * trA * trG ** ranks[i]:
             V = cp[i] * math.sqrt(e)
         else:
-            V = cp[i] * _sv_product(Ji, Bm, Ci, Jn, m, ranks[i], Mw)
+            V = cp[i] * _sv_product(Ji, Bm, Ci, Jn, m, tm, ranks[i], Mw)
         out_V[i] = V
         E += V
     return E
@@ -371,24 +408,27 @@ def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
 
 
 @njit(**NJIT)
-def index_batch(q, chain, m, pts, ranks, cp, seg_from, seg_to, seg_pen, per_link,
+def index_batch(q, chain, m, code, tm, pts, ranks, cp, seg_from, seg_to, seg_pen, per_link,
                 poly, boxes, grid, gx0, gy0, gh, v0, v, dh, out_E, out_U, out_V):
-    """E (eqs. 13-17), U (eqs. 9-10) and V_i for a batch q (N, n). E is NaN where J_n is
-    singular (the caller recomputes those rows by SVD)."""
+    """E (eqs. 13-17) in the null space of the task's tm rows (kind ``code``,
+    :mod:`amsipd.core.task_kernels`), U (eqs. 9-10) and V_i for a batch q (N, n). E is NaN where
+    J_t is singular (the caller recomputes those rows by SVD)."""
     N, n = q.shape
     o = np.empty((n + 1, 3))
     z = np.empty((n + 1, 3))
-    Jn = np.empty((m, n))
+    Jn = np.empty((tm, n))
     Ji = np.empty((m, n))
-    C = np.empty((m, m))
-    Ci = np.empty((m, m))
+    C = np.empty((tm, tm))
+    Ci = np.empty((tm, tm))
     A = np.empty((m, m))
-    Bm = np.empty((m, m))
+    Bm = np.empty((m, tm))
     G = np.empty((m, m))
     Mw = np.empty((m, n))
+    L = np.empty((tm, tm))
     for b in range(N):
         frames_one(q[b], chain, o, z)
-        out_E[b] = _amsi_one(o, z, m, n, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, out_V[b])
+        out_E[b] = _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
+                             out_V[b])
         out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
                                   gx0, gy0, gh, v0, v, dh)
 
@@ -404,47 +444,113 @@ def polygon_field(poly, x0, y0, h, nx, ny):
 
 
 @njit(**NJIT)
-def dls_project(q, targets, chain, m, lo, hi, iters, damping, out_err):
-    """Damped-least-squares projection of each q (N, n) onto f(q) = target (N, m), in place:
-    q += J^T (J J^T + lambda^2 I)^-1 (target - f(q)), clamped to [lo, hi]. out_err (N,) gets the
-    final hand error (m)."""
+def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err, out_rot):
+    """Damped-least-squares projection of each q (N, n) onto the task's target x_d (N,
+    target_w), all tm rows (:mod:`amsipd.core.task_kernels`), in place:
+    q += J_t^T (J_t J_t^T + lambda^2 I)^-1 e_t, clamped to [lo, hi]. out_err (N,) gets the final
+    position error (m), out_rot (N,) the orientation error (rad; 0 for the position task)."""
     N, n = q.shape
     o = np.empty((n + 1, 3))
-    z = np.empty((n + 1, 3))
-    J = np.empty((m, n))
-    C = np.empty((m, m))
-    Ci = np.empty((m, m))
-    e = np.empty(m)
-    w = np.empty(m)
+    z = np.empty((n + 3, 3))
+    J = np.empty((tm, n))
+    C = np.empty((tm, tm))
+    Ci = np.empty((tm, tm))
+    L = np.empty((tm, tm))
+    e = np.empty(tm)
+    w = np.empty(tm)
     lam2 = damping * damping
     for b in range(N):
+        x_d = targets[b]
         for it in range(iters + 1):
             frames_one(q[b], chain, o, z)
+            pe, re = task_error_one(o, z, code, m, x_d, e)
             err2 = 0.0
-            for r in range(m):
-                e[r] = targets[b, r] - o[n, r]
+            for r in range(tm):
                 err2 += e[r] * e[r]
             if it == iters or err2 < 1e-24:
-                out_err[b] = math.sqrt(err2)
                 break
-            jacobian_one(o, z, n, m, J)
-            _gram(J, J, m, C)
-            for r in range(m):
+            if code == TASK_AXIS:
+                s = 1.0 / math.sqrt(x_d[3] * x_d[3] + x_d[4] * x_d[4] + x_d[5] * x_d[5])
+                task_jacobian_one(o, z, code, m, x_d[3] * s, x_d[4] * s, x_d[5] * s, J)
+            else:
+                task_jacobian_one(o, z, code, m, 0.0, 0.0, 1.0, J)
+            _gram(J, J, tm, C)
+            for r in range(tm):
                 C[r, r] += lam2
-            if not _inv_sym(C, m, Ci, 1e-14):
-                out_err[b] = math.sqrt(err2)
+            if not _inv_spd(C, tm, Ci, 1e-14, L):
                 break
-            for r in range(m):
+            for r in range(tm):
                 s = 0.0
-                for c in range(m):
+                for c in range(tm):
                     s += Ci[r, c] * e[c]
                 w[r] = s
             for j in range(n):
                 s = 0.0
-                for r in range(m):
+                for r in range(tm):
                     s += J[r, j] * w[r]
                 qj = q[b, j] + s
                 q[b, j] = min(hi[j], max(lo[j], qj))
+        out_err[b] = pe
+        out_rot[b] = re
+
+
+@njit(**NJIT)
+def tcp_batch(q, chain, out_p, out_R):
+    """The TCP's position out_p (N, 3) m and rotation out_R (N, 3, 3) for a batch q (N, n)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))
+    for b in range(N):
+        frames_one(q[b], chain, o, z)
+        for r in range(3):
+            out_p[b, r] = o[n, r]
+        tcp_rotation_one(z, out_R[b])
+
+
+@njit(**NJIT)
+def jacobian6_batch(q, chain, out_J):
+    """The TCP's Jacobian out_J (N, 6, n): linear rows (m/rad), then angular (1), base frame."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 1, 3))
+    for b in range(N):
+        frames_one(q[b], chain, o, z)
+        jacobian_one(o, z, n, 3, out_J[b])
+        for j in range(n):
+            out_J[b, 3, j] = z[j, 0]
+            out_J[b, 4, j] = z[j, 1]
+            out_J[b, 5, j] = z[j, 2]
+
+
+@njit(**NJIT)
+def task_batch(q, chain, m, code, x_d, use_target, out_J, out_e, out_pos, out_rot):
+    """The task's rows for a batch q (N, n): J_t out_J (N, tm, n) and, with targets x_d
+    (N, target_w), e_t out_e (N, tm), the position error out_pos (N,) m and the orientation
+    error out_rot (N,) rad. ``use_target`` False: no errors, and the axis kind's basis from the
+    TCP's own axis (as the index has it)."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))
+    for b in range(N):
+        frames_one(q[b], chain, o, z)
+        if use_target:
+            out_pos[b], out_rot[b] = task_rows_one(o, z, code, m, x_d[b], out_J[b], out_e[b])
+        else:
+            task_jacobian_one(o, z, code, m, z[n, 0], z[n, 1], z[n, 2], out_J[b])
+
+
+@njit(**NJIT)
+def pack_target_batch(code, m, p, R, out):
+    """x_d (N, target_w) of positions p (N, m) and rotations R (N, 3, 3)."""
+    for b in range(p.shape[0]):
+        pack_target_one(code, m, p[b], R[b], out[b])
+
+
+@njit(**NJIT)
+def pack_velocity_batch(code, m, x_d, v, w, out):
+    """xdot_d (N, tm) of velocities v (N, m) m/s and w (N, 3) rad/s against targets x_d."""
+    for b in range(v.shape[0]):
+        pack_velocity_one(code, m, x_d[b], v[b], w[b], out[b])
 
 
 @njit(**NJIT_INLINE)

@@ -9,16 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels as K
+from .angles import as_batch  # noqa: F401  (q (..., n) as (N, n): imported from here too)
 from .model import ArmModel
-
-
-def as_batch(arm: ArmModel, q) -> tuple[np.ndarray, tuple[int, ...]]:
-    """q (..., n) -> a C-contiguous float64 (N, n) view or copy, and the leading shape."""
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape[-1:] != (arm.n,):
-        raise ValueError(f"q has shape {q.shape}; {arm.name} needs (..., {arm.n}) joint angles (rad)")
-    lead = q.shape[:-1]
-    return np.ascontiguousarray(q.reshape(-1, arm.n)), lead
 
 
 def frames(arm: ArmModel, q) -> np.ndarray:

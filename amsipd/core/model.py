@@ -21,6 +21,7 @@ from . import angles
 from . import rotations as rot
 from . import kernels as K
 from .bands import band_codes
+from .task_kernels import task_code, task_shape
 
 
 def ball_volume(p: int) -> float:
@@ -64,6 +65,23 @@ class ArmModel:
     # (name, frame index) of every named point: the links of a URDF's chain at a frame, "frame k"
     # for a DH or planar arm
     named_frames: tuple[tuple[str, int], ...] = ()
+    # the task (issue 28, amsipd.core.task): "position" | "axis" | "pose" (a planar arm's pose:
+    # its position and hand angle); its rows task_m and its targets' width target_w follow
+    task_kind: str = "position"
+    task_m: int = dataclasses.field(default=0, init=False)
+    target_w: int = dataclasses.field(default=0, init=False)
+    # the tool (TCP) folded into the chain's frame n: ((x, y, z) m, (roll, pitch, yaw) deg), or None
+    tool: tuple | None = None
+
+    def __post_init__(self):
+        tm, tw = task_shape(self.task_kind, self.m)
+        object.__setattr__(self, "task_m", tm)
+        object.__setattr__(self, "target_w", tw)
+
+    @property
+    def task_code(self) -> int:
+        """The task kind's code for the kernels (amsipd.core.task_kernels.TASK_*)."""
+        return task_code(self.task_kind, self.m)
 
     @property
     def n(self) -> int:

@@ -32,7 +32,8 @@ def test_json_rows_match_pinocchio(capsys, name):
     assert rc == 0, err
     rows = json.loads(out)
     ref = PinArm(robot.urdf_chain.file)
-    assert [list(r) for r in rows] == [["q", "hand", "jacobian", "frames"]] * 3
+    assert [list(r) for r in rows] == [["q", "hand", "jacobian", "frames", "tcp", "rotation",
+                                        "jacobian6"]] * 3
     for r, qi in zip(rows, q):
         np.testing.assert_array_equal(r["q"], qi)
         np.testing.assert_allclose(r["hand"], ref.position(robot.tip_link, [qi])[0], atol=1e-12)
@@ -41,6 +42,41 @@ def test_json_rows_match_pinocchio(capsys, name):
         assert set(r["frames"]) == set(dict(arm.named_frames))
         for link, p in r["frames"].items():
             np.testing.assert_allclose(p, ref.position(link, [qi])[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", [*URDF_ARMS, "pa10"])
+def test_the_tcp_rows_with_a_tool(capsys, name):
+    """--tool X,Y,Z,ROLL,PITCH,YAW: tcp, rotation (row-major) and jacobian6 are the TCP's (the
+    core's, which tests/urdf/test_tool_pinocchio.py holds against Pinocchio); the tip's rows
+    stay the tip's."""
+    from amsipd.core.task import jacobian6, tcp_pose
+
+    robot = load_robot(ROBOTS / f"{name}.yaml")
+    tool = ((0.01, -0.02, 0.1), (30.0, 0.0, -45.0))
+    arm, tcp_arm = build_arm(robot), build_arm(robot, tool)
+    q = arm.random_q(np.random.default_rng(5), 2)
+    qs = sum((["--q", ",".join(repr(float(x)) for x in qi)] for qi in q), [])
+    rc, out, err = run(capsys, "--robot", name, *qs, "--tool", "0.01,-0.02,0.1,30,0,-45", "--json")
+    assert rc == 0, err
+    rows = json.loads(out)
+    p, R = tcp_pose(tcp_arm, q)
+    J6 = jacobian6(tcp_arm, q)
+    for r, i in zip(rows, range(2)):
+        np.testing.assert_array_equal(r["tcp"], p[i])
+        np.testing.assert_array_equal(r["rotation"], R[i])
+        np.testing.assert_array_equal(r["jacobian6"], J6[i])
+        assert np.shape(r["jacobian6"]) == (6, 7)
+        np.testing.assert_array_equal(r["hand"], tcp_pose(arm, q[i])[0])  # the tip, no tool
+        assert np.linalg.norm(np.subtract(r["tcp"], r["hand"])) == pytest.approx(np.linalg.norm(tool[0]))
+    rc, out, err = run(capsys, "--robot", name, *qs[:2], "--tool", "0,0,0.1,0,0,0")
+    assert rc == 0 and "tcp  (" in out and "J6[wz]" in out and "R[2]" in out
+
+
+def test_a_tool_of_the_wrong_length(capsys):
+    rc, out, err = run(capsys, "--robot", "panda", "--q", "0,0,0,0,0,0,0", "--tool", "0,0,0.1")
+    assert rc == 2 and out == ""
+    assert err.strip() == ("--tool 0.0,0.0,0.1: 3 values (allowed: 6, X,Y,Z in m and "
+                           "ROLL,PITCH,YAW in deg)")
 
 
 def test_the_table_names_the_joints_and_links(capsys):

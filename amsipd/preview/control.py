@@ -1,10 +1,16 @@
 """The preview control law (section 3, eqs. 11-12, docs/spec.md section 2) and its safety layer.
 
-    qdot_d = J_n^+ (rdot_d + K_p (r_d - r)) + N K_v (q_d(t*) - q)
+    qdot_d = J_t^+ (xdot_d + K e_t) + N_t K_v (q_d(t*) - q)
 
-The first term tracks the hand (with task-space feedback, our addition to eq. 11, so integration
+with the task's m rows (:mod:`amsipd.core.task`, issue 28): J_t the task Jacobian (the TCP's
+position rows, then its orientation rows for an axis or a pose task), e_t the task error (p_d - p,
+then the orientation error), xdot_d the path's linear and angular velocity fed forward, K =
+``kp_per_s`` on the position rows and ``kp_rot_per_s`` on the orientation rows. For a position
+task (today's) this is J_n^+ (rdot_d + K_p (r_d - r)) + N K_v (q_d - q) exactly.
+
+The first term tracks the task (with task-space feedback, our addition to eq. 11, so integration
 drift does not accumulate); the second pulls the shape towards the imaginary arm's optimum
-q_d(t*) in the null space N = I - J_n^+ J_n, where it cannot move the hand. The null-space term is
+q_d(t*) in the null space N_t = I - J_t^+ J_t, where it cannot move the TCP's task. The null-space term is
 cut first where a joint would exceed its velocity limit; if the hand's own term exceeds one, the
 whole command is scaled uniformly (direction kept), as docs/spec.md section 2 says.
 
@@ -26,8 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.index import clearance
-from ..core.kinematics import hand, jacobian
-from ..core.model import ArmModel, SceneModel, Workpiece
+from ..core.model import ArmModel, HandPath, SceneModel, Workpiece
+from ..core.rotations import so3_log
+from ..core.task import orientation_error_deg, pack_target, pack_velocity, task_error, task_jacobian
 from ..schema.models import ControlConfig
 from .control_kernel import control_step
 
@@ -56,9 +63,35 @@ class Command:
     null_scale: float  # fraction of the optimizer's null-space pull that was let through
     repulsing: bool  # the null space was used to move away from the object
     clearance_m: float  # body clearance one step ahead (m)
-    error_m: float = float("nan")  # |r_d - r|, the hand's distance from where it should be (m)
+    error_m: float = float("nan")  # |p_d - p|, the TCP's distance from where it should be (m)
+    error_deg: float = float("nan")  # the orientation error (deg): the rotation angle from the
+    # TCP's to the desired (the tool axis's angle for an axis task); NaN for a position task
     safe: bool = True  # the command keeps the clearance and the joint-limit margin (False: the
     # safety layer found none that does and sent the one that gets least close)
+
+
+def task_gains(arm: ArmModel, config: ControlConfig) -> np.ndarray:
+    """K (task_m,) 1/s: ``kp_per_s`` on the task's position rows (the first m), ``kp_rot_per_s``
+    on its orientation rows."""
+    k = np.full(arm.task_m, float(config.kp_rot_per_s))
+    k[: arm.m] = float(config.kp_per_s)
+    return k
+
+
+def desired(arm: ArmModel, path: HandPath, t_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """What the law tracks over one step from path time ``t_s[0]`` to ``t_s[1]`` (s), ``dt_s``
+    (s) of real time: x_d(t_s[0]) (arm.target_w,) and the secant feed-forward xdot_d
+    (arm.task_m,), the linear velocity (p_d(t_s[1]) - p_d(t_s[0])) / dt and, for an oriented
+    task, the angular velocity rotvec(R_d(t_s[1]) R_d(t_s[0])^T) / dt (base frame): the TCP
+    lands on x_d(t_s[1]), not on a tangent past a corner of the path or of its orientation."""
+    p = path.position(t_s)
+    v = (p[1] - p[0]) / dt_s
+    if arm.task_kind == "position":
+        return p[0], v
+    R = path.rotation(t_s)
+    omega = so3_log(R[1] @ R[0].T) / dt_s
+    x_d = pack_target(arm, p[0], R[0])
+    return x_d, pack_velocity(arm, v, omega, x_d)
 
 
 def damped_pinv(J: np.ndarray) -> np.ndarray:
@@ -73,8 +106,9 @@ def damped_pinv(J: np.ndarray) -> np.ndarray:
 
 
 class PreviewController:
-    """Computes joint velocities for the actual arm from its configuration, the desired hand
-    motion and the imaginary arm's configuration q_d(t*)."""
+    """Computes joint velocities for the actual arm from its configuration, the desired motion
+    of the TCP's task (x_d, xdot_d: :func:`desired`) and the imaginary arm's configuration
+    q_d(t*)."""
 
     def __init__(self, arm: ArmModel, scene: SceneModel, config: ControlConfig,
                  safety: bool | None = None):
@@ -85,10 +119,11 @@ class PreviewController:
         self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
                             else config.clearance_m) + config.clearance_margin_m
         self.eye = np.eye(arm.n)
+        self.gains = task_gains(arm, config)
         # the compiled step always gets these buffers: one array type whatever the caller passes
         # (a read-only or a writable array would otherwise each load a specialization of it)
         self._q, self._qt = np.empty(arm.n), np.empty(arm.n)
-        self._r, self._rdot = np.empty(arm.m), np.empty(arm.m)
+        self._r, self._rdot = np.empty(arm.target_w), np.empty(arm.task_m)
         self._step_consts = self._pack(scene)
 
     def _pack(self, scene: SceneModel) -> tuple:
@@ -96,8 +131,9 @@ class PreviewController:
         again for a new workpiece)."""
         arm, config = self.arm, self.cfg
         return (
-            float(config.kp_per_s), float(config.kv_per_s), bool(self.safety),
-            float(self.min_clear_m), float(config.hand_clearance_m), arm.chain, arm.m, arm.lower_rad, arm.upper_rad,
+            self.gains, float(config.kv_per_s), bool(self.safety),
+            float(self.min_clear_m), float(config.hand_clearance_m), arm.chain, arm.m,
+            int(arm.task_code), arm.lower_rad, arm.upper_rad,
             arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
             np.ascontiguousarray(scene.sdf_m, dtype=np.float32), scene.sdf_geom,
@@ -113,20 +149,20 @@ class PreviewController:
         consts = self._pack(scene)
         self.scene, self._step_consts = scene, consts
 
-    def terms(self, q, r_d, rdot_d, q_target):
-        """The task term J^+ (rdot_d + K_p e) and the null-space term N K_v (q_d - q) (rad/s),
-        and N itself."""
-        J = jacobian(self.arm, q, self.arm.n)
+    def terms(self, q, x_d, xdot_d, q_target):
+        """The task term J_t^+ (xdot_d + K e_t) and the null-space term N_t K_v (q_d - q)
+        (rad/s), N_t itself and the task error e_t (task_m,)."""
+        J = task_jacobian(self.arm, q, x_d)
         Jp = damped_pinv(J)
         N = self.eye - Jp @ J
-        e = r_d - hand(self.arm, q)
-        task = Jp @ (rdot_d + self.cfg.kp_per_s * e)
+        e = task_error(self.arm, q, x_d)
+        task = Jp @ (xdot_d + self.gains * e)
         null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))
-        return task, null, N
+        return task, null, N, e
 
     def limit_push(self, q, N) -> np.ndarray:
         """Null-space velocity (rad/s) that moves joints within LIMIT_ZONE_RAD of a limit back
-        inside; zero elsewhere. It never moves the hand (it is projected by N)."""
+        inside; zero elsewhere. It never moves the task (it is projected by N_t)."""
         lo, hi = self.arm.lower_rad, self.arm.upper_rad
         up = np.clip((q - (hi - LIMIT_ZONE_RAD)) / LIMIT_ZONE_RAD, 0.0, None)
         down = np.clip(((lo + LIMIT_ZONE_RAD) - q) / LIMIT_ZONE_RAD, 0.0, None)
@@ -152,25 +188,29 @@ class PreviewController:
         alpha = float(np.clip(np.min(hi), 0.0, 1.0))
         return task + alpha * null, 1.0
 
-    def command(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+    def command(self, q, x_d, xdot_d, q_target, dt_s: float) -> Command:
         """The velocity command (rad/s) for the next ``dt_s`` seconds from configuration ``q``
-        (rad), the desired hand position ``r_d`` (m) and velocity ``rdot_d`` (m/s) and the
-        imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled step."""
+        (rad), the task's target ``x_d`` (arm.target_w,) and feed-forward ``xdot_d``
+        (arm.task_m,) (:func:`desired`; a position task: the TCP's position (m) and velocity
+        (m/s)) and the imaginary arm's ``q_target`` (rad): :meth:`command_numpy` as one compiled
+        step."""
         qdot = np.empty(self.arm.n)
-        self._q[:], self._r[:], self._rdot[:], self._qt[:] = q, r_d, rdot_d, q_target
-        scale, null_scale, repulsing, clear, err, safe = control_step(
+        self._q[:], self._r[:], self._rdot[:], self._qt[:] = q, x_d, xdot_d, q_target
+        scale, null_scale, repulsing, clear, err, err_deg, safe = control_step(
             self._q, self._r, self._rdot, self._qt, float(dt_s), *self._step_consts, qdot)
         return Command(qdot, float(scale), float(null_scale), bool(repulsing), float(clear),
-                       float(err), bool(safe))
+                       float(err), float(err_deg), bool(safe))
 
-    def command_numpy(self, q, r_d, rdot_d, q_target, dt_s: float) -> Command:
+    def command_numpy(self, q, x_d, xdot_d, q_target, dt_s: float) -> Command:
         """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
         q = np.asarray(q, float)
-        task, null, N = self.terms(q, r_d, rdot_d, q_target)
-        err = float(np.linalg.norm(np.asarray(r_d, float) - hand(self.arm, q)))
+        task, null, N, e = self.terms(q, x_d, xdot_d, q_target)
+        err = float(np.linalg.norm(e[: self.arm.m]))
+        err_deg = float("nan") if self.arm.task_kind == "position" else \
+            float(orientation_error_deg(self.arm, q, x_d))
         if not self.safety:
             qdot, s = self.limit(task, null)
-            return Command(qdot, s, 1.0, False, float("nan"), err, True)
+            return Command(qdot, s, 1.0, False, float("nan"), err, err_deg, True)
         null = null + self.limit_push(q, N)
         body0, hand0 = clearance(self.arm, self.scene, q)
         need_body = min(float(body0), self.min_clear_m)  # stay out, or at least get no closer
@@ -188,7 +228,8 @@ class PreviewController:
         ok, body, hand_ok = judge(np.array([c for c, _ in tried]))
         if ok.any():
             k = int(np.argmax(ok))
-            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]), err, True)
+            return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]), err,
+                           err_deg, True)
         # the hand's own motion would bring the arm closer: escape through the null space
         body_grad, hand_grad = self._clearance_gradients(q, N)
         escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
@@ -203,7 +244,8 @@ class PreviewController:
             k = int(np.argmax(ok))
         else:  # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
             k = int(np.argmax(np.where(hand_ok, body, body - 1e3)))
-        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]), err, safe)
+        return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]), err, err_deg,
+                       safe)
 
     def _within_limits(self, q, q_next) -> np.ndarray:
         """Per candidate: every joint stays LIMIT_MARGIN_RAD inside its limits, or at least does

@@ -3,7 +3,8 @@
 ``control_step`` computes exactly what :meth:`amsipd.preview.control.PreviewController.command_numpy`
 computes (eqs. 11-12 of the paper with the task-space feedback and the safety layer of
 docs/spec.md section 2; see :mod:`amsipd.preview.control` for the law in readable numpy), for
-one configuration.
+one configuration, with the task's rows from :func:`amsipd.core.task_kernels.task_rows_one` (the
+one definition of J_t and e_t, issue 28).
 
 Why a kernel: in the daemon the control thread wakes every 2 ms from a sleep with cold caches,
 where the numpy version's ~100 small-array calls cost 0.35 ms of CPU per cycle while holding
@@ -21,7 +22,8 @@ from numba import njit
 
 from ..core import jit  # noqa: F401  (numba's cache keyed by all the kernel sources: before any @njit)
 
-from ..core.kernels import NJIT, clearance_batch, frames_one, jacobian_one, wrap_one
+from ..core.kernels import NJIT, clearance_batch, frames_one, wrap_one
+from ..core.task_kernels import TASK_POSITION, task_rows_one
 
 
 @njit(**NJIT)
@@ -96,35 +98,37 @@ def _null_direction(g, N, vmax, out):
 
 
 @njit(**NJIT)
-def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min_clear_m,
-                 min_hand_m, chain, m, lo, hi, vmax, cont, seg_from, seg_to, seg_pen, per_link,
-                 poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad, limit_margin_rad,
-                 limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max, out_qdot):
+def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_clear_m,
+                 min_hand_m, chain, m, task_code, lo, hi, vmax, cont, seg_from, seg_to, seg_pen,
+                 per_link, poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad,
+                 limit_margin_rad, limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max,
+                 out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
     ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
-    hand error |r_d - r| (m), safe). Arguments as in
-    :class:`amsipd.preview.control.PreviewController` and its module constants."""
+    position error |p_d - p| (m), orientation error (deg; NaN for a position task), safe).
+    ``x_d`` (target_w,) and ``xdot_d`` (task_m,) the task's target and feed-forward, ``gains``
+    (task_m,) K (1/s), ``task_code`` the kind (amsipd.core.task_kernels); the other arguments
+    as in :class:`amsipd.preview.control.PreviewController` and its module constants."""
     n = q.shape[0]
+    tm = xdot_d.shape[0]  # the task's rows
     o = np.empty((n + 1, 3))
-    z = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))  # rows n+1, n+2: the TCP's x and y axes
     frames_one(q, chain, o, z)
-    J = np.zeros((m, n))
-    jacobian_one(o, z, n, m, J)
+    J = np.zeros((tm, n))
+    e = np.empty(tm)
+    err, err_rad = task_rows_one(o, z, task_code, m, x_d, J, e)
+    err_deg = np.nan if task_code == TASK_POSITION else math.degrees(err_rad)
     s_min = np.linalg.svd(J)[1][-1]
     if s_min >= sigma0:
         Jp = np.ascontiguousarray(np.linalg.pinv(J, rcond))
     else:  # near a singularity: damped (numerical filtering, control.damped_pinv)
         lam2 = (1.0 - (s_min / sigma0) ** 2) * lambda_max * lambda_max
-        Jp = np.ascontiguousarray(J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(m)))
+        Jp = np.ascontiguousarray(J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(tm)))
     N = np.eye(n) - Jp @ J
-    # task term J^+ (rdot_d + K_p (r_d - r)) (eq. 11 with task-space feedback)
-    w = np.empty(m)
-    err2 = 0.0
-    for r in range(m):
-        e_r = r_d[r] - o[n, r]
-        err2 += e_r * e_r
-        w[r] = rdot_d[r] + kp_per_s * e_r
-    err = math.sqrt(err2)
+    # task term J_t^+ (xdot_d + K e_t) (eq. 11 with task-space feedback)
+    w = np.empty(tm)
+    for r in range(tm):
+        w[r] = xdot_d[r] + gains[r] * e[r]
     task = Jp @ w
     # null-space term N K_v (q_d(t*) - q) (eq. 12), the short way round on continuous joints
     dq = np.empty(n)
@@ -136,7 +140,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     null = N @ dq
     if not safety:
         s = _limit(task, null, 1.0, vmax, out_qdot)
-        return s, 1.0, False, np.nan, err, True
+        return s, 1.0, False, np.nan, err, err_deg, True
     # push away from joint limits, inside the null space
     push = np.zeros(n)
     for j in range(n):
@@ -178,7 +182,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
         scales[k] = _limit(task, null, null_scales[k], vmax, cands[k])
         if judge(k):
             out_qdot[:] = cands[k]
-            return scales[k], null_scales[k], False, body[k], err, True
+            return scales[k], null_scales[k], False, body[k], err, err_deg, True
     # the hand's own motion would bring the arm closer: escape through the null space along the
     # clearance gradients (central differences)
     eps = 1e-5
@@ -212,7 +216,7 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
     for k in range(n_null, total):
         if judge(k):
             out_qdot[:] = cands[k]
-            return scales[k], 0.0, True, body[k], err, True
+            return scales[k], 0.0, True, body[k], err, err_deg, True
     # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
     best = 0
     best_v = -np.inf
@@ -222,4 +226,4 @@ def control_step(q, r_d, rdot_d, q_target, dt_s, kp_per_s, kv_per_s, safety, min
             best_v = v
             best = k
     out_qdot[:] = cands[best]
-    return scales[best], 0.0, best >= n_null, body[best], err, False
+    return scales[best], 0.0, best >= n_null, body[best], err, err_deg, False

@@ -7,7 +7,8 @@ immigrants (the actual arm's configuration, and a few random ones).
 
 The optimizer knows nothing about arms: it evolves gene vectors and asks a ``fitness`` callable
 for their values. :class:`ImaginaryArm` is the fitness of eq. 20: the AMSIP S of the imaginary
-manipulator with the hand closed onto r_d(t*).
+manipulator with the TCP's task closed onto x_d(t*) (the hand's position for a position task,
+its position and orientation for a pose or an axis task, issue 28).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..core.angles import wrap
-from ..core.closure import dls_project, planar_close
+from ..core.closure import dls_project, planar_close_task, planar_free, planar_links
 from ..core.index import evaluate
 from ..core.model import ArmModel, SceneModel
 from ..errors import OptimizerError
@@ -70,7 +71,7 @@ class Best:
     """The result of one generation: the best individual at the preview target."""
 
     generation: int
-    target: np.ndarray  # r_d(t*) (m)
+    target: np.ndarray  # x_d(t*) (arm.target_w,): r_d(t*) (m) for a position task
     q: np.ndarray  # (n,) rad, the imaginary arm's configuration q_d(t*)
     S: float
     E: float
@@ -81,24 +82,40 @@ class Best:
 
 
 class ImaginaryArm:
-    """Fitness of the imaginary manipulator at r_d(t*) (eqs. 18-20).
+    """Fitness of the imaginary manipulator at x_d(t*) (eqs. 18-20): the genes are the n - m
+    dimensional self-motion that the task (``arm.task_kind``) leaves.
 
-    Planar arms: genes (q1..q_{n-2}, branch) with the 2-link closure (branch < 0 is elbow -1).
-    Chains: genes = all n joints, projected onto the target by a few damped-least-squares steps
-    (the projected genes replace the old ones, so the population stays on the target manifold).
+    Planar arms, position task: genes (q1..q_{n-2}, branch) with the 2-link closure (branch < 0
+    is elbow -1). Planar arms, pose task (position and the hand's angle): genes (q1..q_{n-3},
+    branch), the wrist point from the hand's angle, then the 2-link closure, the last joint from
+    the angle. Chains (any task): genes = all n joints, projected onto x_d by a few
+    damped-least-squares steps on all the task's rows (the projected genes replace the old ones,
+    so the population stays on the task's manifold).
     """
 
     def __init__(self, arm: ArmModel, scene: SceneModel, dls_iters: int = 4):
         self.arm = arm
         self.scene = scene  # replaced by use_scene() when the workpiece changes
         self.planar = arm.kind == "planar"
-        self.n_genes = arm.n - 1 if self.planar else arm.n
+        self.pose = arm.task_kind == "pose"
+        # the joint genes: the free joints of a planar closure (the 2-link closure closes two
+        # joints, the hand's angle one more), every joint of a chain
+        self.head = planar_free(arm) if self.planar else arm.n
+        # the joint whose sign is a planar closure's elbow branch (the 2-link closure's second
+        # angle: for a position task with a tool off link n's line, that joint plus the tool's
+        # angle from it)
+        self.branch_joint = self.head + 1
+        self.branch_offset = 0.0
+        if self.planar and not self.pose:
+            _, (lx, ly), _ = planar_links(arm)
+            self.branch_offset = float(np.arctan2(ly, lx)) if ly != 0.0 else 0.0
+        self.n_genes = self.head + 1 if self.planar else arm.n
         self.dls_iters = dls_iters
         self.periodic = np.ones(self.n_genes, bool)
         if self.planar:
             self.periodic[-1] = False  # the branch gene
-        self.lo = np.r_[arm.lower_rad[: arm.n - 2], -1.0] if self.planar else arm.lower_rad
-        self.hi = np.r_[arm.upper_rad[: arm.n - 2], 1.0] if self.planar else arm.upper_rad
+        self.lo = np.r_[arm.lower_rad[: self.head], -1.0] if self.planar else arm.lower_rad
+        self.hi = np.r_[arm.upper_rad[: self.head], 1.0] if self.planar else arm.upper_rad
 
     def use_scene(self, scene: SceneModel) -> None:
         """Evaluate from now on around ``scene`` (a new workpiece version)."""
@@ -114,7 +131,10 @@ class ImaginaryArm:
         """Genes that reproduce a configuration q (n,) of the actual arm (an immigrant)."""
         q = np.asarray(q, float)
         if self.planar:
-            return np.r_[q[: self.arm.n - 2], 1.0 if q[-1] >= 0 else -1.0]
+            b = q[self.branch_joint]
+            if self.branch_offset:
+                b = wrap(b + self.branch_offset)
+            return np.r_[q[: self.head], 1.0 if b >= 0 else -1.0]
         return q.copy()
 
     def repair(self, genes: np.ndarray) -> np.ndarray:
@@ -128,8 +148,10 @@ class ImaginaryArm:
         return g
 
     def __call__(self, genes: np.ndarray, target: np.ndarray) -> Evaluation:
+        """The fitness of genes (P, n_genes) with the task closed onto ``target`` x_d(t*)
+        (arm.target_w,)."""
         if self.planar:
-            q, ok = planar_close(self.arm, target, genes[:, :-1], genes[:, -1])
+            q, ok = planar_close_task(self.arm, target, genes[:, :-1], genes[:, -1])
             new_genes = genes
         else:
             q, ok = dls_project(self.arm, genes, target, iters=self.dls_iters)

@@ -1,7 +1,15 @@
 """One frame of the method, the same in the offline simulator and in the service: one GA
-generation for the imaginary arm at r_d(t*) (section 6.2, eqs. 20-25), then the choice of the
+generation for the imaginary arm at x_d(t*) (section 6.2, eqs. 20-25), then the choice of the
 configuration q_d(t*) that the actual arm is pulled towards (eqs. 11-12), a peak the arm can reach
 (docs/spec.md sections 2 and 4).
+
+x_d is the task's target (:func:`amsipd.core.task.pack_target`, the path's
+:meth:`~amsipd.core.model.HandPath.target`): r_d, the TCP's position, for a position task, with
+the TCP's orientation for an axis or a pose task (issue 28). Which selector follows the peaks:
+the planner (:class:`PlannedSelector`) where the self-motion is two free joints of a planar
+closure (a planar arm with n - 2 = 2 for a position task, n - 3 = 2 for a pose task), the target
+selector elsewhere: a planar 4-link arm with its hand's angle held has one free joint left, whose
+checked segments the target selector walks (the planner's grid is two-dimensional).
 
 :class:`FrameOptimizer` is that frame. The simulator calls it in simulated time; the daemon's
 optimizer worker calls it in a thread or in its own process, each frame with the newest workpiece.
@@ -20,7 +28,7 @@ from ..core.scan import PER_FRAME_GRID, START_GRID, best_configurations, scan
 from ..core.world import World
 from ..errors import OptimizerError, UnreachableError
 from ..schema.models import GAConfig
-from .control import PreviewController
+from .control import PreviewController, desired
 from .ga import Best, ImaginaryArm, OneStepGA, Ranked
 from .planner import PlannedSelector
 from .selector import TargetSelector
@@ -36,6 +44,7 @@ OPTIMIZERS = ("ga", "scan")
 START_CANDIDATES = 12  # shapes at the start of the path tried, best S first
 FOLLOW_STEP_S = 0.05  # the step of the start shape's path check (s)
 FOLLOW_ERROR_M = 0.01  # the hand further than this from the path: the shape cannot follow it
+FOLLOW_ERROR_DEG = 1.0  # ... or its orientation further than this (deg) from the path's
 
 
 def start_configuration(world: World, seed: int = 0) -> np.ndarray:
@@ -44,7 +53,7 @@ def start_configuration(world: World, seed: int = 0) -> np.ndarray:
     follow the whole path within the joint limits (:func:`follows_path`): two shapes of a PA10
     with nearly the same S can lie on either side of S1's limit for the path to come. The best
     shape if none can."""
-    cands = best_configurations(world, world.scene.path.position(0.0),
+    cands = best_configurations(world, world.scene.path.target(world.arm, 0.0),
                                 grid=START_GRID[world.arm.kind], seed=seed, count=START_CANDIDATES)
     for q in cands:
         if follows_path(world, q):
@@ -53,9 +62,10 @@ def start_configuration(world: World, seed: int = 0) -> np.ndarray:
 
 
 def follows_path(world: World, q0: np.ndarray) -> bool:
-    """Whether the hand can follow the whole path from ``q0`` with the hand-tracking law and the
+    """Whether the TCP can follow the whole path from ``q0`` with the task-tracking law and the
     safety layer's joint-limit guard alone (no pull towards an optimum): every command safe, the
-    hand within FOLLOW_ERROR_M of the path. Continuous joints never block."""
+    TCP within FOLLOW_ERROR_M of the path (and, for an oriented task, within FOLLOW_ERROR_DEG
+    of its orientation). Continuous joints never block."""
     arm, path = world.arm, world.scene.path
     if arm.continuous.all():
         return True
@@ -63,19 +73,19 @@ def follows_path(world: World, q0: np.ndarray) -> bool:
         update={"kv_per_s": 0.0}))
     q, dt = np.array(q0, float), FOLLOW_STEP_S
     for t in np.arange(0.0, path.duration_s + dt, dt):
-        r, r_next = path.position(t), path.position(t + dt)
-        cmd = ctl.command(q, r, (r_next - r) / dt, q, dt)
-        if not cmd.safe or cmd.error_m > FOLLOW_ERROR_M:
+        x, xdot = desired(arm, path, np.array([t, t + dt]), dt)
+        cmd = ctl.command(q, x, xdot, q, dt)
+        if not cmd.safe or cmd.error_m > FOLLOW_ERROR_M or cmd.error_deg > FOLLOW_ERROR_DEG:
             return False
         q = arm.integrate(q, cmd.qdot, dt)
     return True
 
 
-def frame_targets(path, t_s: float, preview_s: float) -> np.ndarray:
-    """(3, m) m: where the hand should be now, at the preview time t* = t + preview_s, and
-    LOOKAHEAD_S ahead, on ``path``: what one frame of the optimizer needs of the path."""
-    return np.stack([path.position(t_s), path.position(t_s + preview_s),
-                     path.position(t_s + LOOKAHEAD_S)])
+def frame_targets(path, t_s: float, preview_s: float, arm) -> np.ndarray:
+    """(3, arm.target_w): the task's target x_d (a position task: where the hand should be, m)
+    now, at the preview time t* = t + preview_s, and LOOKAHEAD_S ahead, on ``path``: what one
+    frame of the optimizer needs of the path."""
+    return path.target(arm, np.array([t_s, t_s + preview_s, t_s + LOOKAHEAD_S]))
 
 
 @dataclass(frozen=True)
@@ -125,7 +135,7 @@ class FrameOptimizer:
         sc = world.scene
         try:  # start-up: seed the population with the best shapes at the first preview point
             self.ga.seed_with(best_configurations(
-                world, sc.path.position(sc.preview_s), seed=seed, count=cfg.seed_count,
+                world, sc.path.target(world.arm, sc.preview_s), seed=seed, count=cfg.seed_count,
                 grid=cfg.seed_starts or START_GRID[world.arm.kind]))
         except UnreachableError:
             pass  # the first preview point is out of reach: the GA starts from random individuals
@@ -161,13 +171,15 @@ class FrameOptimizer:
             self.selector.min_S = ga_cfg.selector_min_S
 
     def targets(self, t_s: float, path=None) -> np.ndarray:
-        """(3, m) m: r_d(t), r_d(t*) and r_d(t + LOOKAHEAD_S) on ``path`` (default the scene's)."""
-        return frame_targets(path or self.world.scene.path, t_s, self.world.scene.preview_s)
+        """(3, arm.target_w): x_d(t), x_d(t*) and x_d(t + LOOKAHEAD_S) on ``path`` (default the
+        scene's)."""
+        return frame_targets(path or self.world.scene.path, t_s, self.world.scene.preview_s,
+                             self.world.arm)
 
     def step(self, t_s: float, q_actual: np.ndarray, targets: np.ndarray | None = None) -> FramePlan:
         """One frame at path time ``t_s`` (s) with the actual arm at ``q_actual`` (n,) rad;
-        ``targets`` (3, m) r_d(t), r_d(t*), r_d(t + LOOKAHEAD_S) (default: on the scene's path;
-        the service gives them from the path the camera sees)."""
+        ``targets`` (3, arm.target_w) x_d(t), x_d(t*), x_d(t + LOOKAHEAD_S) (default: on the
+        scene's path; the service gives them from the path the camera sees)."""
         t0 = time.perf_counter()
         now, target, soon = self.targets(t_s) if targets is None else np.asarray(targets, float)
         q_actual = np.asarray(q_actual, float)

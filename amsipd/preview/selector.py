@@ -25,7 +25,8 @@ class TargetSelector:
       the joint limits there;
     * reach: the returned target is a step of at most ``reach_rad`` towards the chosen peak;
     * the straight joint-space segment from the ACTUAL arm's genes to the candidate, closed onto
-      the preview target r_d(t*) and onto the current target r_d(t), must keep S > ``min_S`` at
+      the preview target x_d(t*) and onto the current target x_d(t) (the task's: the TCP's
+      position, and its orientation for an oriented task), must keep S > ``min_S`` at
       every sample, and the closed joints must stay continuous and inside their limits along it;
     * of those, the one with the largest S at r_d(t*) wins (the preview: the shape is chosen for
       where the hand will be).
@@ -52,9 +53,10 @@ class TargetSelector:
         self.prev: np.ndarray | None = None
         arm = fitness.arm
         self.q_lo, self.q_hi = arm.lower_rad, arm.upper_rad
-        # genes of continuous joints have no limit to respect on the way (planar: q1..q_{n-2})
+        # genes of continuous joints have no limit to respect on the way (planar: the closure's
+        # free joints, q1..q_{n-2} for a position task, q1..q_{n-3} for a pose task)
         cont = arm.continuous
-        self.free_genes = np.r_[cont[: arm.n - 2], False] if fitness.planar else cont
+        self.free_genes = np.r_[cont[: fitness.head], False] if fitness.planar else cont
 
     def choose(self, ranked: Ranked | None, q_actual: np.ndarray, target_star: np.ndarray,
                target_now: np.ndarray, target_soon=None) -> tuple[np.ndarray, float, str] | None:

@@ -22,7 +22,7 @@ import numpy as np
 from hal import ArmDriver, HalError, Lifecycle
 
 from ..core.model import HandPath
-from ..preview.control import PreviewController
+from ..preview.control import PreviewController, desired
 from ..schema.daemon import LoopSection, RealtimeSection, TrackingSection
 from .exits import Exit
 from .path_clock import PathClock
@@ -50,6 +50,7 @@ class ArmSample:
     held: bool  # True: the optimizer result was stale, the shape was held
     rate: float = 1.0  # the path clock's rate (1: real time, 0: waiting for the arm)
     error_m: float = 0.0  # the hand's distance from r_d at this cycle (m)
+    error_deg: float = float("nan")  # the TCP's orientation error (deg; NaN: a position task)
 
 
 class ControlLoop:
@@ -154,10 +155,10 @@ class ControlLoop:
         q_target = self._filtered_target(state.q_rad if held else res.q_target, state.q_rad)
         ts = self._ts
         ts[0], ts[1] = clk.t_s, clk.t_next_s
-        r = self.path.position(ts)  # r_d now and one cycle ahead, in one call
-        rdot = (r[1] - r[0]) / dt
+        # x_d now and the secant to one cycle ahead (r_d and rdot_d for a position task)
+        x_d, xdot_d = desired(self._arm, self.path, ts, dt)
         ctl = self.controller
-        cmd = ctl.command(state.q_rad, r[0], rdot, q_target, max(horizon, ctl.cfg.lookahead_s))
+        cmd = ctl.command(state.q_rad, x_d, xdot_d, q_target, max(horizon, ctl.cfg.lookahead_s))
         self._error_m = cmd.error_m
         if cmd.safe:
             qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)
@@ -174,7 +175,7 @@ class ControlLoop:
             return False
         self.driver.write(qdot)
         self.sample = ArmSample(now, clk.t_s, state.q_rad, state.qdot_rad_s, qdot, held,
-                                clk.rate, cmd.error_m)
+                                clk.rate, cmd.error_m, cmd.error_deg)
         self.first_cycle.set()
         return True
 
@@ -219,7 +220,7 @@ class ControlLoop:
         the first timed cycle (a first call loads or compiles it)."""
         q = np.asarray(q)
         ctl = self.controller
-        ctl.command(q, self.path.position(0.0), np.zeros(self._arm.m), q, 0.01)
+        ctl.command(q, *desired(self._arm, self.path, np.zeros(2), 0.01), q, 0.01)
         self.path.position(np.zeros(2))
 
     def _filtered_target(self, q_target: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -162,7 +162,7 @@ def warm_up(opt: FrameOptimizer) -> None:
     """One frame at the path's start, so that every kernel the frames use is loaded (or
     compiled) now and not in the first real frame."""
     sc = opt.world.scene
-    q0 = opt.fitness(opt.ga.genes[:1], sc.path.position(0.0)).q[0]
+    q0 = opt.fitness(opt.ga.genes[:1], sc.path.target(opt.world.arm, 0.0)).q[0]
     opt.step(0.0, q0)
 
 
@@ -543,7 +543,9 @@ def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | Non
     if isolation == "process":
         wp = workpiece or world.scene.workpiece
         cells = max(1 << 22, wp.grid.size, world.scene.workpiece.grid.size)
-        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells, m=world.arm.m)
+        # the frames' targets are the task's x_d (arm.target_w wide: m for a position task)
+        return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s, cells,
+                             m=world.arm.target_w)
     return ThreadWorker(world, ga_cfg, seed, stall_s)
 
 

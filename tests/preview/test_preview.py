@@ -12,7 +12,10 @@ from amsipd.preview.control import SIGMA0_M, PreviewController
 from amsipd.errors import OptimizerError
 from amsipd.preview.ga import ImaginaryArm, OneStepGA
 from amsipd.core.index import clearance
-from amsipd.core.kinematics import hand, jacobian
+from amsipd.core.kinematics import hand
+from amsipd.core.rotations import so3_exp
+from amsipd.core.task import pack_target, task_jacobian, tcp_pose
+from amsipd.core.world import World, build_arm
 from amsipd.preview.pipeline import start_configuration
 
 
@@ -68,22 +71,55 @@ def test_safety_keeps_body_out_of_band_1_under_a_bad_target(planar):
 
 
 MIN_STATES = 105  # one whole period of the kinds of state below (i % 3, i % 5, i % 7)
+# the worlds of the law's test: the paper's arms with a position task (today's), and with an
+# oriented task (issue 28): the planar arm's pose (position and hand angle, 3 rows), the PA10's
+# pose (6 rows) and tool axis (5 rows)
+TASK_WORLDS = {"planar": ("planar", "position"), "pa10": ("pa10", "position"),
+               "planar-pose": ("planar", "pose"), "pa10-pose": ("pa10", "pose"),
+               "pa10-axis": ("pa10", "axis")}
 
 
-@pytest.mark.parametrize("world", ["planar", "pa10"])
+def task_world(request, name: str) -> tuple[World, np.ndarray]:
+    """The world of TASK_WORLDS' ``name`` and a start shape near its object (the position
+    task's: its path has no orientation to start an oriented task's search from)."""
+    base, task = TASK_WORLDS[name]
+    w = request.getfixturevalue(base)
+    q_near = start_configuration(w, 0)
+    if task == "position":
+        return w, q_near
+    arm = build_arm(w.config.robot, task=task)
+    return World(w.config, arm, w.scene), q_near
+
+
+def random_target(arm, q, rng, pos_m: float = 0.01, rot_rad: float = 0.02) -> np.ndarray:
+    """x_d near the TCP's task at q: its position moved by ~pos_m, its orientation turned by
+    ~rot_rad about a random axis (the plane's normal for a planar arm)."""
+    if arm.task_kind == "position":
+        return hand(arm, q) + rng.normal(0, pos_m, arm.m)
+    p, R = tcp_pose(arm, q)
+    w = rng.normal(0, rot_rad, 3)
+    if arm.m == 2:
+        w[:2] = 0.0
+    return pack_target(arm, p[: arm.m] + rng.normal(0, pos_m, arm.m), so3_exp(w) @ R)
+
+
+@pytest.mark.parametrize("world", list(TASK_WORLDS))
 @pytest.mark.parametrize("safety,hand_m", [(True, 0.0), (True, 0.02), (False, 0.0)])
 def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
     """command (the compiled step the control thread runs) gives what command_numpy gives, on
     random states that reach every branch: the optimizer's pull let through, cut, an escape
-    through the null space, and the closest-fallback; with and without a hand-link margin.
+    through the null space, and the closest-fallback; with and without a hand-link margin;
+    for a position task and for the oriented ones (their orientation rows, gains and error).
     The states run until each branch has been met (at least MIN_STATES of them, at most 600):
     the numpy law takes ~50 ms a state, and 600 every time took 170 s for the six cases."""
-    if FAST and world == "pa10" and (safety, hand_m) != (True, 0.02):
+    if FAST and world.startswith("pa10") and (safety, hand_m) != (True, 0.02):
         pytest.skip("the fast tier checks the PA10's compiled law with the hand margin only "
                     "(about 5 s a case); make test checks all three")
-    w = request.getfixturevalue(world)
+    w, q_near = task_world(request, world)
     arm, sc = w.arm, w.scene
-    ctl = PreviewController(arm, sc, ControlConfig(hand_clearance_m=hand_m), safety=safety)
+    # distinct gains on the orientation rows: a row given the wrong gain shows
+    ctl = PreviewController(arm, sc, ControlConfig(hand_clearance_m=hand_m, kp_rot_per_s=17.0),
+                            safety=safety)
     rng = np.random.default_rng(7)
     branches = {}
 
@@ -100,12 +136,13 @@ def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
             break
         q = arm.random_q(rng, 1)[0]
         if i % 3 == 0:  # near the object: the safety layer has work to do
-            q = start_configuration(w, 0) + rng.normal(0, 0.3, arm.n)
+            q = q_near + rng.normal(0, 0.3, arm.n)
             q = np.clip(q, arm.lower_rad, arm.upper_rad)
-        if i % 7 == 1:  # nearly stretched: a singular hand Jacobian, the damped pseudo-inverse
+        if i % 7 == 1:  # nearly stretched: a singular task Jacobian, the damped pseudo-inverse
             q = rng.normal(0, 0.01, arm.n)
-        r_d = hand(arm, q) + rng.normal(0, 0.01, arm.m)
-        rdot = rng.normal(0, 0.3 if i % 5 else 3.0, arm.m)  # every 5th: beyond the velocity limits
+        r_d = random_target(arm, q, rng)
+        # every 5th: beyond the velocity limits
+        rdot = rng.normal(0, 0.3 if i % 5 else 3.0, arm.task_m)
         q_t = arm.random_q(rng, 1)[0]
         dt = float(rng.choice([0.002, 0.01, 1 / 33]))
         a = ctl.command(q, r_d, rdot, q_t, dt)
@@ -118,8 +155,12 @@ def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
         if safety:
             assert a.clearance_m == pytest.approx(b.clearance_m, rel=1e-9, abs=1e-12)
         assert a.error_m == pytest.approx(b.error_m, rel=1e-9) and a.safe == b.safe
+        if arm.task_kind == "position":
+            assert np.isnan(a.error_deg) and np.isnan(b.error_deg)
+        else:
+            assert a.error_deg == pytest.approx(b.error_deg, rel=1e-9, abs=1e-12)
         key = ("scaled" if b.scale < 1 else "") + ("escape" if b.repulsing else f"null{b.null_scale}")
-        if np.linalg.svd(jacobian(arm, q, arm.n), compute_uv=False)[-1] < SIGMA0_M:
+        if np.linalg.svd(task_jacobian(arm, q), compute_uv=False)[-1] < SIGMA0_M:
             key += "-damped"
         if not b.safe:
             key += "-fallback"

@@ -141,8 +141,10 @@ def test_compiled_step_is_the_numpy_law(world, safety, hand_m, request):
         if i % 7 == 1:  # nearly stretched: a singular task Jacobian, the damped pseudo-inverse
             q = rng.normal(0, 0.01, arm.n)
         r_d = random_target(arm, q, rng)
-        # every 5th: beyond the velocity limits
-        rdot = rng.normal(0, 0.3 if i % 5 else 3.0, arm.task_m)
+        # every 5th: beyond the velocity limits (an oriented task's J_t^+ amplifies more: a
+        # smaller feed-forward leaves the unscaled branches their share)
+        rdot = rng.normal(0, (0.3 if arm.task_kind == "position" else 0.1) if i % 5 else 3.0,
+                          arm.task_m)
         q_t = arm.random_q(rng, 1)[0]
         dt = float(rng.choice([0.002, 0.01, 1 / 33]))
         a = ctl.command(q, r_d, rdot, q_t, dt)

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.kinematics import hand
+from ..core.rotations import matrix_quat
+from ..core.task import orientation_error_deg, tcp_pose
 from ..core.world import World
 
 log = logging.getLogger("amsipd")
@@ -42,6 +44,44 @@ class Trace:
     repulsing: np.ndarray
     chosen_rank: np.ndarray | None = None  # source of q_d: 0 held, else SOURCES
     q_best: np.ndarray | None = None  # a daemon run's GA best at t* (rad), the imaginary arm
+    # the TCP's orientation (:func:`pose_columns`): unit quaternions (T, 4) x, y, z, w of the
+    # TCP and of the path's R_d(t) (NaN: a path without orientation), and the task's orientation
+    # error (T,) deg (None: a position task)
+    quat_tcp: np.ndarray | None = None
+    quat_d: np.ndarray | None = None
+    orientation_error_deg: np.ndarray | None = None
+
+
+def pose_columns(world: World, t, q) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The TCP's orientation at path times ``t`` (T,) s and configurations ``q`` (T, n) rad:
+    its unit quaternion (T, 4) [x, y, z, w] (w >= 0), the desired R_d(t)'s (NaN when the path
+    has none; an axis path's roll about the tool axis is the path's own, not tracked) and the
+    task's orientation error (T,) deg (the rotation angle between R and R_d; the angle between
+    the tool's axis and the desired for an axis task; None for a position task)."""
+    arm, path = world.arm, world.scene.path
+    t, q = np.asarray(t, float), np.asarray(q, float)
+    quat = matrix_quat(tcp_pose(arm, q)[1]).reshape(len(t), 4)
+    R_d = path.rotation(t)
+    quat_d = np.full((len(t), 4), np.nan) if R_d is None else matrix_quat(R_d).reshape(len(t), 4)
+    err = None
+    if arm.task_kind != "position":
+        err = np.asarray(orientation_error_deg(arm, q, path.target(arm, t)), float).reshape(len(t))
+    return quat, quat_d, err
+
+
+def with_pose(world: World, tr: Trace) -> Trace:
+    """``tr`` with its orientation columns (:func:`pose_columns`) filled in."""
+    tr.quat_tcp, tr.quat_d, tr.orientation_error_deg = pose_columns(world, tr.t, tr.q)
+    return tr
+
+
+def orientation_summary(err_deg: np.ndarray | None) -> dict:
+    """summary.json's orientation keys: the largest and the rms orientation error (deg), None
+    for a position task."""
+    if err_deg is None or not len(err_deg):
+        return {"orientation_error_max_deg": None, "orientation_error_rms_deg": None}
+    return {"orientation_error_max_deg": float(np.max(err_deg)),
+            "orientation_error_rms_deg": float(np.sqrt(np.mean(np.square(err_deg))))}
 
 
 def ga_over_max(tr: Trace) -> tuple[np.ndarray, np.ndarray]:
@@ -72,27 +112,38 @@ def summarize(tr: Trace, seed: int, wall_time_s: float) -> dict:
         "min_body_clearance_m": float(np.min(tr.body_clear_m)),
         "safety_frames_null_reduced": int(np.count_nonzero(tr.null_scale < 1)),
         "safety_frames_repulsing": int(np.count_nonzero(tr.repulsing > 0)),
+        **orientation_summary(tr.orientation_error_deg),
         "wall_time_s": wall_time_s,
         "seed": seed,
     }
 
 
+QUAT_COLUMNS = ["qx_tcp", "qy_tcp", "qz_tcp", "qw_tcp", "qx_d", "qy_d", "qz_d", "qw_d"]
+
+
 def log_header(n: int, m: int, with_q_d: bool = False) -> list[str]:
-    """log.csv's columns: t, q1..qn, the hand and r_d, E, U, S, S_ga, S_max; ``with_q_d`` adds a
-    daemon run's q_d (what the actual arm is pulled towards), columns qd1..qdn, and the GA's best
-    at t* (the imaginary arm), qga1..qgan."""
+    """log.csv's columns: t, q1..qn, the TCP (x, y, z) and r_d (xd, yd, zd), the TCP's
+    orientation and the desired as unit quaternions (qx_tcp, qy_tcp, qz_tcp, qw_tcp, qx_d, qy_d,
+    qz_d, qw_d; the desired empty for a path without orientation), E, U, S, S_ga, S_max;
+    ``with_q_d`` adds a daemon run's q_d (what the actual arm is pulled towards), columns
+    qd1..qdn, and the GA's best at t* (the imaginary arm), qga1..qgan."""
     axes = "xyz"[:m]
     return (["t"] + [f"q{i + 1}" for i in range(n)] + list(axes) + [a + "d" for a in axes]
-            + ["E", "U", "S", "S_ga", "S_max"]
+            + QUAT_COLUMNS + ["E", "U", "S", "S_ga", "S_max"]
             + ([f"qd{i + 1}" for i in range(n)] + [f"qga{i + 1}" for i in range(n)] if with_q_d else []))
 
 
 def log_rows(tr: Trace, with_q_d: bool = False):
-    """log.csv's rows of ``tr``, one per frame (:func:`log_header`'s columns)."""
+    """log.csv's rows of ``tr``, one per frame (:func:`log_header`'s columns; a NaN, or an
+    orientation the trace has not got, is an empty cell)."""
+    nan4 = np.full((len(tr.t), 4), np.nan)
+    quat = np.hstack([nan4 if tr.quat_tcp is None else tr.quat_tcp,
+                      nan4 if tr.quat_d is None else tr.quat_d])
     for f in range(len(tr.t)):
         smax = "" if not np.isfinite(tr.S_max[f]) else repr(float(tr.S_max[f]))
         yield [f"{tr.t[f]:.6f}", *(repr(float(v)) for v in tr.q[f]),
                *(repr(float(v)) for v in tr.x[f]), *(repr(float(v)) for v in tr.xd[f]),
+               *(repr(float(v)) if np.isfinite(v) else "" for v in quat[f]),
                repr(float(tr.E[f])), repr(float(tr.U[f])), repr(float(tr.S[f])),
                repr(float(tr.S_ga[f])), smax,
                *((repr(float(v)) for v in (*tr.q_ga[f], *tr.q_best[f])) if with_q_d else ())]
@@ -123,10 +174,11 @@ def daemon_trace(world: World, t, q, E, U, S, S_ga, q_target, q_best=None) -> Tr
                         ("E", "U", "S", "body_clear_m", "hand_clear_m")))
     nan = np.full(len(t), np.nan)
     q_target = np.asarray(q_target, float)
-    return Trace(t, q, hand(arm, q), sc.path.position(t), truth.E, truth.U, truth.S,
-                 np.asarray(S_ga, float), nan.copy(), q_target,
-                 truth.body_clear_m, truth.hand_clear_m, nan.copy(), nan.copy(),
-                 q_best=np.full(q_target.shape, np.nan) if q_best is None else np.asarray(q_best, float))
+    return with_pose(world, Trace(
+        t, q, hand(arm, q), sc.path.position(t), truth.E, truth.U, truth.S,
+        np.asarray(S_ga, float), nan.copy(), q_target,
+        truth.body_clear_m, truth.hand_clear_m, nan.copy(), nan.copy(),
+        q_best=np.full(q_target.shape, np.nan) if q_best is None else np.asarray(q_best, float)))
 
 
 def path_distance_m(path_vertices_m: np.ndarray, x_m: np.ndarray) -> np.ndarray:
@@ -159,6 +211,7 @@ class RunTotals:
         self.err_max = self.across_max = -np.inf
         self.S_min = self.body_min = self.seen_min = np.inf
         self.t_last = float("nan")
+        self.rot2, self.rot_max = 0.0, None  # the orientation error (deg); None: a position task
 
     def add(self, tr: Trace, seen_S) -> None:
         if not len(tr.t):
@@ -176,6 +229,10 @@ class RunTotals:
         self.body_min = min(self.body_min, float(np.min(tr.body_clear_m)))
         self.seen_min = min(self.seen_min, float(np.min(seen_S)))
         self.t_last = float(tr.t[-1])
+        if tr.orientation_error_deg is not None:
+            e = tr.orientation_error_deg
+            self.rot2 += float(np.sum(np.square(e)))
+            self.rot_max = max(-np.inf if self.rot_max is None else self.rot_max, float(np.max(e)))
 
     def summary(self) -> dict:
         n = max(self.frames, 1)
@@ -184,7 +241,11 @@ class RunTotals:
                 "S_actual_mean": self.S_sum / n, "collisions": self.collisions,
                 "ga_over_max_mean": None, "ga_over_max_p05": None, "ga_over_max_frames": 0,
                 "min_body_clearance_m": self.body_min, "safety_frames_null_reduced": 0,
-                "safety_frames_repulsing": 0, "wall_time_s": self.t_last, "seed": 0,
+                "safety_frames_repulsing": 0,
+                "orientation_error_max_deg": self.rot_max,
+                "orientation_error_rms_deg": None if self.rot_max is None else
+                float(np.sqrt(self.rot2 / n)),
+                "wall_time_s": self.t_last, "seed": 0,
                 "path_error_max_m": self.across_max,
                 "path_error_rms_m": float(np.sqrt(self.across2 / n)),
                 "S_seen_min": self.seen_min}  # the daemon's own S on its workpiece

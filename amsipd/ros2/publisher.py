@@ -134,7 +134,8 @@ class Ros2Publisher:
     def publish(self, q, qdot, hand_m, hand_orientation_xyzw=(0.0, 0.0, 0.0, 1.0),
                 stamp_ns: int | None = None) -> None:
         """Put one JointState (position q rad, velocity qdot rad/s) and one PoseStamped (the
-        hand at ``hand_m``, 2 or 3 coordinates); never raises (errors are counted)."""
+        hand, the TCP, at ``hand_m``, 2 or 3 coordinates, turned by the unit quaternion
+        ``hand_orientation_xyzw``); never raises (errors are counted)."""
         if self.closed:
             return
         try:

@@ -31,7 +31,7 @@ from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
 from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
-from ..preview.control import PreviewController, desired
+from ..preview.control import PreviewController
 from ..preview.pipeline import frame_targets, start_configuration
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
@@ -39,7 +39,7 @@ from .control_loop import ControlLoop
 from .control_process import GIL_PROBE_ENV, ControlProcess
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
-from .payloads import frame_payloads
+from .payloads import frame_payloads, tcp_quaternion
 from .perception import Perception
 from .realtime import apply_process_settings, freeze_garbage_collector, sched_fifo
 from .reload import Reloader, live_config
@@ -77,11 +77,12 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     q = start_configuration(world, 0)
     q.setflags(write=False)  # the driver's samples are read-only arrays
     ctl = PreviewController(arm, world.scene, cfg.control or world.config.scene.control)
-    ctl.command(q, *desired(arm, path, np.zeros(2), 0.01), q, 0.01)
+    ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
     path.position(np.zeros(2))
     evaluate(arm, world.scene, q)
     clearance(arm, world.scene, q)
     hand(arm, q)
+    tcp_quaternion(arm, q)  # the telemetry's and the ROS 2 hand pose's orientation
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
     bands.warm()  # the object map's grid, the viewer process's points
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
@@ -377,7 +378,7 @@ class Service:
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
                                 self.records, lambda: self.fault, lambda: self.control.lifecycle,
-                                lambda t, path: frame_targets(path, t, preview_s, self.arm),
+                                lambda t, path: frame_targets(path, t, preview_s),
                                 viewing=self.viewing, fail=self.fail,
                                 poll_optimizer=self.control_in_process)
 
@@ -404,12 +405,13 @@ class Service:
         q = self.control.armed_q() if self.control_in_process else self.driver.read().q_rad
         path = self.world.scene.path
         ctl = self.control.controller  # around the perception's first workpiece (an object map)
-        ctl.command(q, *desired(self.arm, path, np.zeros(2), 0.01), q, 0.01)
+        ctl.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
         path.position(np.zeros(2))
         evaluate(self.arm, self.world.scene, q)
         evaluate(self.arm, ctl.scene, q)
         clearance(self.arm, ctl.scene, q)  # the frame loop's never-seen check
         hand(self.arm, q)
+        tcp_quaternion(self.arm, q)
         if self.viewing is not None:
             self.viewing.warm(q)
         self.worker.latest()  # a process worker's seqlock read kernel

@@ -7,9 +7,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..core.index import IndexResult
 from ..core.kinematics import hand
 from ..core.model import ArmModel, HandPath
+from ..core.rotations import matrix_quat
+from ..core.task import tcp_pose
 from ..schema.telemetry import (EUS, Gains, Index, LoopSummary, Optimizer, Stages, State, Status,
                                 Timing)
 from .control_loop import ArmSample
@@ -40,6 +44,12 @@ class FrameView:
     hold_reason: str | None = None  # why the frame loop holds the arm still (None: it may move)
 
 
+def tcp_quaternion(arm: ArmModel, q) -> np.ndarray:
+    """The TCP's orientation at ``q`` (n,) rad as a unit quaternion (4,) [x, y, z, w], w >= 0
+    (the telemetry's, the ROS 2 hand pose's)."""
+    return matrix_quat(tcp_pose(arm, q)[1])
+
+
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
     """Statistics over the last ``seconds`` (cheap enough per frame)."""
     return stats.summary(int(seconds * rate_hz) + 1)
@@ -49,10 +59,14 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
                    control_stats: CycleStats, frame_hz: float, control_hz: float) -> dict[str, dict]:
     """topic -> payload (without the stamp the publisher adds)."""
     s, res, idx = v.sample, v.result, v.index
+    state = State(t=s.t_path, q=s.q.tolist(), qdot=s.qdot.tolist(), command=s.command.tolist(),
+                  hand=hand(arm, s.q).tolist(), hand_desired=path.position(s.t_path).tolist(),
+                  hand_orientation=tcp_quaternion(arm, s.q).tolist(), held=s.held)
+    R_d = path.rotation(s.t_path)
+    if R_d is not None:
+        state["hand_orientation_desired"] = matrix_quat(R_d).tolist()
     out = {
-        "state": State(t=s.t_path, q=s.q.tolist(), qdot=s.qdot.tolist(),
-                       command=s.command.tolist(), hand=hand(arm, s.q).tolist(),
-                       hand_desired=path.position(s.t_path).tolist(), held=s.held),
+        "state": state,
         "index": Index(t=s.t_path, actual=EUS(E=float(idx.E), U=float(idx.U), S=float(idx.S)),
                        imaginary={} if res is None else EUS(S=res.S, E=res.E, U=res.U)),
     }

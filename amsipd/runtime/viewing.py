@@ -43,7 +43,7 @@ from ..schema.daemon import DaemonConfig
 from ..viz.foxglove_view import LogQueue, encode_jpeg
 from ..viz.mcap import output_stopped
 from ..viz.scene import viz_scene
-from .payloads import FrameView
+from .payloads import FrameView, tcp_quaternion
 from .realtime import sched_fifo
 from .telemetry import Stamper
 from .timing import CycleStats
@@ -175,6 +175,7 @@ class ViewingStage:
         raises (a failure is logged, and the stage's own thread meets it again)."""
         try:
             hand(self.arm, q)
+            tcp_quaternion(self.arm, q)
         except Exception as e:
             log.warning("viewing: warm-up failed: %s: %s", type(e).__name__, e)
 
@@ -242,7 +243,8 @@ class ViewingStage:
                 self.stats["jpeg"].add(clock() - t3, 0.0)
         if self.ros2 is not None:
             t4 = clock()
-            self.ros2.publish(s.q, s.qdot, hand(self.arm, s.q), stamp_ns=now_ns)
+            self.ros2.publish(s.q, s.qdot, hand(self.arm, s.q), tcp_quaternion(self.arm, s.q),
+                              stamp_ns=now_ns)
             self.stats["ros2"].add(clock() - t4, 0.0)
 
     def _send(self, msg) -> None:

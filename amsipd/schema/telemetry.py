@@ -65,8 +65,13 @@ class State(TypedDict):
     q: Annotated[list[float], F("rad", "joint angles of the actual arm")]
     qdot: Annotated[list[float], F("rad/s", "joint velocities of the actual arm")]
     command: Annotated[list[float], F("rad/s", "the joint velocity command sent last")]
-    hand: Annotated[list[float], F("m", "the hand's position")]
+    hand: Annotated[list[float], F("m", "the hand's position: the TCP's (the scene's tool)")]
     hand_desired: Annotated[list[float], F("m", "the desired hand position r_d(t) on the path")]
+    hand_orientation: Annotated[list[float], F("", "the TCP's orientation in the base frame, a "
+                                                   "unit quaternion [x, y, z, w] (w >= 0)")]
+    hand_orientation_desired: NotRequired[Annotated[list[float], F(
+        "", "the path's desired orientation R_d(t), [x, y, z, w] (a path with an orientation or "
+            "an axis; an axis path's roll about the tool axis is not tracked)")]]
     held: Annotated[bool, F("", "true: the optimizer's result was stale and the shape is held")]
 
 

@@ -4,7 +4,8 @@ the MCAP recordings and the layout in ``config/foxglove/``.
 
 Topics (the same in a live view and in an MCAP file)::
 
-    /amsip/scene          foxglove.SceneUpdate   arms, object and bands, path, targets, points
+    /amsip/scene          foxglove.SceneUpdate   arms, object and bands, path, targets, points,
+                                                 the tool frame (axes at the TCP; the desired)
     /amsip/joint_states   foxglove.JointStates   the actual arm: position (rad), velocity (rad/s)
     /amsip/joint_command  foxglove.JointStates   the command: velocity (rad/s); position: q_d(t*)
     /amsip/state          JSON                   the telemetry's payloads, one channel per topic

@@ -58,6 +58,8 @@ RD_TSTAR_RGBA = (0.85, 0.2, 0.85, 1.0)
 INSIDE_RGBA = (0.5, 0.0, 0.0, 1.0)
 BEYOND_RGBA = (0.2, 0.75, 0.3, 1.0)
 SURFACE_RGBA = (1.0, 0.2, 0.1, 1.0)
+AXIS_RGBA = ((0.9, 0.1, 0.1, 1.0), (0.1, 0.75, 0.1, 1.0), (0.1, 0.3, 1.0, 1.0))  # x, y, z
+TOOL_AXIS_FRACTION = 0.08  # the tool frame's axes: this fraction of the arm's length
 
 
 def band_rgba(code: int, nk: int) -> tuple[float, float, float, float]:
@@ -116,6 +118,16 @@ class _Messages:
         return self.entity(entity_id, stamp, lines=[self.line(frames_m, rgba, 0.025)],
                            spheres=self.spheres(frames_m, 0.05, [self.color(rgba)] * len(frames_m)))
 
+    def axes(self, entity_id: str, origin_m, rotation, length_m: float, alpha: float,
+             stamp) -> Any:
+        """A frame's x, y, z axes (red, green, blue) of ``length_m`` from ``origin_m`` along the
+        columns of ``rotation`` (3, 3)."""
+        o = _xyz(origin_m)
+        R = np.asarray(rotation, float)
+        lines = [self.line(np.stack([o, o + length_m * R[:, k]]), AXIS_RGBA[k][:3] + (alpha,),
+                           0.006, "LineList") for k in range(3)]
+        return self.entity(entity_id, stamp, lines=lines)
+
     def outlines(self, scene: VizScene) -> list:
         """The band outlines of a planar scene (a polygon's, or an object map's with the
         object's own outline first), computed once per scene."""
@@ -162,7 +174,8 @@ class _Messages:
         return [obj, path]
 
     def frame_entities(self, f: VizFrame, nk: int, stamp) -> list:
-        """The actual and imaginary arms, r_d(t), r_d(t*) and the specified points."""
+        """The actual and imaginary arms, r_d(t), r_d(t*), the specified points and the tool
+        frame (the TCP's axes; the desired one's, fainter, at r_d(t) on a path with one)."""
         out = [self.arm("arm/actual", f.actual_frames_m, ACTUAL_RGBA, stamp)]
         if f.imaginary_frames_m is not None:
             out.append(self.arm("arm/imaginary", f.imaginary_frames_m, IMAGINARY_RGBA, stamp))
@@ -171,6 +184,12 @@ class _Messages:
         out.append(self.entity("targets", stamp, spheres=self.spheres(np.array(targets), 0.04, cols)))
         cols = [self.color(band_rgba(int(c), nk)) for c in np.asarray(f.point_bands).tolist()]
         out.append(self.entity("points", stamp, spheres=self.spheres(f.points_m, 0.025, cols)))
+        if f.tcp_rotation is not None:  # the tool frame at the TCP, the desired one at r_d(t)
+            fr = np.asarray(f.actual_frames_m, float)
+            length = TOOL_AXIS_FRACTION * float(np.sum(np.linalg.norm(np.diff(fr, axis=0), axis=1)))
+            out.append(self.axes("tool", fr[-1], f.tcp_rotation, length, 1.0, stamp))
+            if f.rd_rotation is not None:
+                out.append(self.axes("tool/desired", f.rd_t_m, f.rd_rotation, length, 0.45, stamp))
         return out
 
     def joint_states(self, stamp, position, velocity) -> Any:

@@ -1,6 +1,7 @@
 """What the viewer draws, as numpy arrays (no Foxglove types): the scene that changes only with
 the workpiece (:class:`VizScene`: the object, its bands, the desired path) and one frame's arrays
-(:class:`VizFrame`: both arms, r_d(t), r_d(t*), the specified points and their band codes),
+(:class:`VizFrame`: both arms, the tool frame, r_d(t), r_d(t*), the specified points and their
+band codes),
 made from amsipd's models by :func:`viz_scene` and :func:`viz_frame`; and the band outlines of
 a planar object (marching squares over its signed distance). Distances and band codes are the
 core's (:mod:`amsipd.core.bands`). Planar arms (m = 2) are drawn in the x-y plane at z = 0;
@@ -15,6 +16,7 @@ import numpy as np
 
 from ..core.bands import band_codes, boxes_sdist_points, polygon_sdist_points
 from ..core.kinematics import frames, specified_points
+from ..core.task import tcp_pose
 
 
 def contour_segments(x: np.ndarray, y: np.ndarray, f: np.ndarray, level: float) -> np.ndarray:
@@ -119,6 +121,10 @@ class VizFrame:
     imaginary_frames_m: np.ndarray | None = None
     rd_tstar_m: np.ndarray | None = None
     q_target_rad: np.ndarray | None = None
+    # the tool frame: the TCP's rotation (3, 3) in the base frame (its origin is the last of
+    # actual_frames_m), and the path's desired R_d(t) at r_d(t) (None: a path without one)
+    tcp_rotation: np.ndarray | None = None
+    rd_rotation: np.ndarray | None = None
 
 
 MAP_DRAW_CELL_M = 0.02  # an object map is drawn (and its points' bands looked up) on this grid
@@ -166,4 +172,5 @@ def viz_frame(arm, scene, q, qdot, command, t_s: float, q_target=None, viz: VizS
         qdot_rad_s=np.asarray(qdot, float), command_rad_s=np.asarray(command, float),
         imaginary_frames_m=None if q_target is None else frames(arm, q_target),
         rd_tstar_m=path.position(t_s + scene.preview_s),
-        q_target_rad=None if q_target is None else np.asarray(q_target, float))
+        q_target_rad=None if q_target is None else np.asarray(q_target, float),
+        tcp_rotation=tcp_pose(arm, q)[1], rd_rotation=path.rotation(t_s))

@@ -69,9 +69,12 @@ def one_line(capsys, path, dotted: str, *contains: str) -> str:
     return hit[0]
 
 
-WAY3 = [{"position_m": [-0.70, -0.50, 0.70], "rpy_deg": [180, 0, 0], "t_s": 0.0},
-        {"position_m": [-0.70, 0.00, 0.70], "rpy_deg": [180, 0, 30], "t_s": 10.0},
-        {"position_m": [-0.70, 0.50, 0.70], "rpy_deg": [180, 0, 0], "t_s": 20.0}]
+# the tool's z axis along -x, away from the base (rpy [0, -90, 0]): within the PA10's reach all
+# along paper-pa10's line (pointing down there would put the wrist out of it: 1.02 m > 0.93 m)
+OUT = [0, -90, 0]
+WAY3 = [{"position_m": [-0.70, -0.50, 0.70], "rpy_deg": OUT, "t_s": 0.0},
+        {"position_m": [-0.70, 0.00, 0.70], "rpy_deg": [0, -90, 20], "t_s": 10.0},
+        {"position_m": [-0.70, 0.50, 0.70], "rpy_deg": OUT, "t_s": 20.0}]
 
 
 def waypoints(*edits, speed=None) -> dict:
@@ -93,14 +96,15 @@ def waypoints(*edits, speed=None) -> dict:
 
 def test_good_pose_axis_and_waypoint_scenes_load(tmp_path, capsys):
     good = [
-        dict(task="pose", path=with_path(PA10, orientation={"rpy_deg": [180, 0, 0]}),
+        dict(task="pose", path=with_path(PA10, orientation={"rpy_deg": OUT}),
              tool={"xyz_m": [0, 0, 0.1], "rpy_deg": [0, 0, 0]}),
-        dict(task="pose", path=with_path(PA10, orientation={"quat_xyzw": [1, 0, 0, 0]})),
-        dict(task="axis", path=with_path(PA10, axis=[0, 0, -1])),
-        dict(task="axis", path=with_path(PA10, orientation={"rpy_deg": [180, 0, 0]})),
+        dict(task="pose", path=with_path(PA10, orientation={
+            "quat_xyzw": [0, -0.7071067811865476, 0, 0.7071067811865476]})),
+        dict(task="axis", path=with_path(PA10, axis=[-1, 0, 0])),
+        dict(task="axis", path=with_path(PA10, orientation={"rpy_deg": OUT})),
         dict(task="pose", path=waypoints()),
         dict(task="axis", path=waypoints(*[(i, "rpy_deg", None) for i in range(3)],
-                                         *[(i, "axis", [0, 0.1 * i, -1]) for i in range(3)])),
+                                         *[(i, "axis", [-1, 0.1 * i, 0]) for i in range(3)])),
         dict(task="position", path=waypoints(*[(i, "rpy_deg", None) for i in range(3)],
                                              *[(i, "t_s", None) for i in range(3)], speed=0.05)),
     ]
@@ -225,3 +229,20 @@ BAD = [
 @pytest.mark.parametrize("base, changes, dotted, contains", BAD)
 def test_bad_pose_key(tmp_path, capsys, base, changes, dotted, contains):
     one_line(capsys, scene_file(tmp_path, base, **changes), dotted, *contains)
+
+
+def test_a_waypoint_orientation_out_of_reach_is_one_line_saying_where(tmp_path, capsys):
+    """The start-up path check (amsipd.core.checks, run by check-config after the schema's): the
+    PA10 can hold its flange pointing down at the first waypoint but not at the second, 1.25 m
+    up (nearly stretched upright); the same positions without the orientation are reachable."""
+    way = [{"position_m": [0.3, 0.0, 0.9], "rpy_deg": [180, 0, 0]},
+           {"position_m": [0.05, 0.0, 1.25], "rpy_deg": [180, 0, 0]}]
+    bad = scene_file(tmp_path, PA10, task="pose",
+                     path={"kind": "waypoints", "waypoints": way, "speed_m_s": 0.05})
+    line = one_line(capsys, bad, "path", "pa10", "pose task", "the first at t = ", "the last at t = ")
+    t_first = float(line.split("the first at t = ")[1].split(" s")[0])
+    assert 0.0 < t_first < 8.6  # on the way up to the second waypoint (reached at 8.6 s)
+    for w in way:
+        del w["rpy_deg"]
+    good = scene_file(tmp_path, PA10, path={"kind": "waypoints", "waypoints": way, "speed_m_s": 0.05})
+    assert main(["check-config", str(good)]) == 0, capsys.readouterr().err

@@ -37,7 +37,17 @@ def test_simulate_writes_log_summary_and_figures(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     with open(out / "log.csv") as fh:
         rows = list(csv.reader(fh))
-    assert rows[0] == ["t", "q1", "q2", "q3", "q4", "x", "y", "xd", "yd", "E", "U", "S", "S_ga", "S_max"]
+    assert rows[0] == ["t", "q1", "q2", "q3", "q4", "x", "y", "xd", "yd", "qx_tcp", "qy_tcp", "qz_tcp",
+                       "qw_tcp", "qx_d", "qy_d", "qz_d", "qw_d", "E", "U", "S", "S_ga", "S_max"]
+    # a planar TCP turns about z; a path without orientation leaves the desired empty
+    body = rows[1:]
+    quat = np.array([[float(c) for c in r[9:13]] for r in body])
+    np.testing.assert_allclose(quat[:, :2], 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-12)
+    q_sum = np.array([sum(float(c) for c in r[1:5]) for r in body])
+    np.testing.assert_allclose(np.cos(q_sum / 2) ** 2, quat[:, 3] ** 2, atol=1e-12)
+    assert all(c == "" for r in body for c in r[13:17])
+    assert summary["orientation_error_max_deg"] is None and summary["orientation_error_rms_deg"] is None
     assert len(rows) - 1 == summary["frames"] == 331
     assert sum(1 for r in rows[1:] if r[-1] != "") == 6  # frames 0, 66, ..., 330
     for key in ("frames", "tracking_error_rms_m", "tracking_error_max_m", "S_actual_min", "collisions",

@@ -199,9 +199,10 @@ def test_websocket_client_gets_every_channel_and_decodes_them(planar, planar_fra
     Log = protobuf_class("foxglove.Log", chans[V.LOG]["schema"])
     first = Scene.FromString(got[V.SCENE][0][1])
     ents = {e.id: e for e in first.entities}
-    assert set(ents) == {"object", "path", "arm/actual", "arm/imaginary", "targets", "points"}
+    assert set(ents) == {"object", "path", "arm/actual", "arm/imaginary", "targets", "points", "tool"}
     later = Scene.FromString(got[V.SCENE][1][1])  # the static entities are not in every frame
-    assert {e.id for e in later.entities} == {"arm/actual", "arm/imaginary", "targets", "points"}
+    assert {e.id for e in later.entities} == {"arm/actual", "arm/imaginary", "targets", "points",
+                                              "tool"}
     f0 = planar_frames[0]
     line = ents["arm/actual"].lines[0]
     np.testing.assert_allclose([[p.x, p.y, p.z] for p in line.points],
@@ -317,7 +318,7 @@ def test_pa10_scene_is_3d_with_boxes_and_bands(pa10):
         assert f.actual_frames_m.shape == (arm.n + 1, 3) and f.imaginary_frames_m is None
         view.log_frame(f, None)  # no server, no file: nothing is built
         assert view.counters.errors == 0 and (view.counters.frames, view.counters.skipped) == (0, 1)
-        assert len(view.msgs.frame_entities(f, len(scene.v), None)) == 3
+        assert len(view.msgs.frame_entities(f, len(scene.v), None)) == 4  # arm, targets, points, tool
     finally:
         view.close()
 
@@ -389,3 +390,55 @@ def test_layout_opens_on_the_3d_view_and_plots_fields_that_exist():
     values = [v for vs in plotted.values() for v in vs]
     assert "/amsip/index.actual.S" in values and "/amsip/index.actual.E" in values
     assert "/amsip/timing.lateness_s" in values
+
+
+def test_the_tool_frame_is_drawn_at_the_tcp_along_its_axes(pa10):
+    """Foxglove's tool frame: three lines from the TCP (the last frame origin) along the columns
+    of its rotation (x red, y green, z blue); with a path orientation also the desired frame at
+    r_d(t)."""
+    import dataclasses
+
+    from amsipd.core.model import HandPath
+    from amsipd.core.rotations import rpy_matrix
+    from amsipd.core.task import tcp_pose
+    from amsipd.schema.models import PathConfig
+    from amsipd.viz.foxglove_view import AXIS_RGBA, TOOL_AXIS_FRACTION
+
+    import foxglove.messages as M
+
+    schema = M.SceneUpdate.get_schema()
+    Scene = protobuf_class(schema.name, base64.b64encode(bytes(schema.data)))
+
+    def decoded(entities) -> dict:
+        return {e.id: e for e in Scene.FromString(M.SceneUpdate(entities=entities).encode()).entities}
+
+    arm, scene = pa10.arm, pa10.scene
+    vs = viz_scene(scene)
+    view = FoxgloveView(joint_names(arm.n), vs, listen=None)
+    try:
+        q = np.array([0.3, -0.5, 0.2, 1.1, -0.4, 0.6, 0.1])
+        f = viz_frame(arm, scene, q, q, q, 1.0)
+        p, R = tcp_pose(arm, q)
+        np.testing.assert_allclose(f.actual_frames_m[-1], p, atol=1e-12)
+        ents = decoded(view.msgs.frame_entities(f, len(scene.v), None))
+        assert "tool/desired" not in ents  # paper-pa10's path has no orientation
+        length = TOOL_AXIS_FRACTION * np.sum(np.linalg.norm(np.diff(f.actual_frames_m, axis=0), axis=1))
+        lines = ents["tool"].lines
+        assert len(lines) == 3
+        for k, line in enumerate(lines):
+            ends = np.array([[pt.x, pt.y, pt.z] for pt in line.points])
+            np.testing.assert_allclose(ends, [p, p + length * R[:, k]], atol=1e-12)
+            assert (line.color.r, line.color.g, line.color.b) == pytest.approx(AXIS_RGBA[k][:3])
+        cfg = scene.path  # the same line with a held orientation: the desired frame at r_d(t)
+        held = HandPath.from_config(PathConfig.model_validate(
+            {"kind": "line", "start_m": cfg.vertices_m[0].tolist(),
+             "velocity_m_s": ((cfg.vertices_m[1] - cfg.vertices_m[0]) / cfg.duration_s).tolist(),
+             "duration_s": cfg.duration_s, "orientation": {"rpy_deg": [180, 0, 30]}}))
+        f = viz_frame(arm, dataclasses.replace(scene, path=held), q, q, q, 1.0)
+        ents = decoded(view.msgs.frame_entities(f, len(scene.v), None))
+        z = ents["tool/desired"].lines[2]
+        ends = np.array([[pt.x, pt.y, pt.z] for pt in z.points])
+        R_d = rpy_matrix(np.radians([180, 0, 30]))
+        np.testing.assert_allclose(ends, [f.rd_t_m, f.rd_t_m + length * R_d[:, 2]], atol=1e-12)
+    finally:
+        view.close()

@@ -110,3 +110,29 @@ def test_a_field_the_schema_does_not_name_or_a_missing_one_fails(planar):
     assert any("surprise_s" in p for p in problems("timing", nested))
     wrong = dict(frames["state"], q="not a list")
     assert problems("state", wrong)
+
+
+def test_the_state_carries_the_tcps_orientation_and_the_desired_one(planar):
+    """state.hand_orientation is the TCP's unit quaternion [x, y, z, w] (a planar hand turns
+    about z by the sum of its joint angles); hand_orientation_desired is sent only for a path
+    with an orientation, R_d(t)'s quaternion; both fit the schema."""
+    import dataclasses
+
+    from amsipd.core.model import HandPath
+    from amsipd.schema.models import PathConfig
+
+    state = _frames(planar, True, True)["state"]
+    q_sum = 0.3 + 0.4 - 0.2 + 0.1
+    np.testing.assert_allclose(state["hand_orientation"], [0, 0, np.sin(q_sum / 2), np.cos(q_sum / 2)],
+                               atol=1e-12)
+    assert "hand_orientation_desired" not in state and not problems("state", state)
+    p = planar.scene.path
+    held = HandPath.from_config(PathConfig.model_validate(
+        {"kind": "polyline", "points_m": p.vertices_m.tolist(), "speed_m_s": p.speed_m_s,
+         "orientation": {"angle_deg": 120.0}}))
+    world = dataclasses.replace(planar, scene=dataclasses.replace(planar.scene, path=held))
+    state = _frames(world, True, True)["state"]
+    np.testing.assert_allclose(state["hand_orientation_desired"],
+                               [0, 0, np.sin(np.radians(60)), np.cos(np.radians(60))], atol=1e-12)
+    assert not problems("state", state)
+    assert problems("state", dict(state, hand_orientation_desired="up"))

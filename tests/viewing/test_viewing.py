@@ -237,6 +237,8 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
     hp_key = R.topic_keyexpr(daemon.domain, topics.hand_pose_topic("planar4-sim"), R.POSE_STAMPED)
     gid_of = {js_key: entity_gid(next(t for t in pubs if "joint_states" in t)),
               hp_key: entity_gid(next(t for t in pubs if "hand_pose" in t))}
+    q_at: dict[int, np.ndarray] = {}  # the joint states by stamp: the hand pose's has the same
+    turned = 0
     for key, type_name in ((js_key, R.JOINT_STATE), (hp_key, R.POSE_STAMPED)):
         mine = [(p, a) for k, p, a in got if k == key]
         assert len(mine) >= 0.5 * 3.0 * RATE_HZ, (key, len(mine))
@@ -249,8 +251,16 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
             msg = typestore.deserialize_cdr(payload, type_name)
             if type_name == R.JOINT_STATE:
                 assert len(msg.position) == 4 and len(msg.name) == 4
+                q_at[stamp_ns] = np.asarray(msg.position)
+            elif stamp_ns in q_at:  # the TCP's orientation: a planar hand turns about z by sum(q)
+                o = msg.pose.orientation
+                half = float(np.sum(q_at[stamp_ns])) / 2
+                np.testing.assert_allclose([o.x, o.y, abs(o.z), abs(o.w)],
+                                           [0, 0, abs(np.sin(half)), abs(np.cos(half))], atol=1e-9)
+                turned += 1
         # every sample: consecutive sequence numbers, none lost
         assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), seqs[:10]
+    assert turned >= 0.5 * 3.0 * RATE_HZ, turned
 
 
 def test_run_out_leaves_run_mcap(daemon):

@@ -1,7 +1,8 @@
 """Offline simulation of a whole scene in simulated time (kinematic arm: q += qdot dt, dt = 1/33 s):
 the imaginary arm at the preview point, one GA generation per frame (:class:`FrameOptimizer`, the
 same frame as the service's), the preview control law with the safety layer, and the global
-exploration every K-th frame as the reference (Fig. 11a)."""
+exploration every K-th frame as the reference (Fig. 11a). The task is the scene's (issue 28):
+the TCP's position, with its orientation for an axis or a pose task."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from ..core.index import clearance, evaluate
 from ..core.kinematics import hand
 from ..core.scan import REFERENCE_GRID, scan
 from ..core.world import World
-from ..preview.control import PreviewController
+from ..preview.control import PreviewController, desired
 from ..preview.pipeline import FrameOptimizer, start_configuration
 from .report import Trace, summarize, with_pose, write_log, write_summary
 
@@ -84,9 +85,9 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         tr.t[f], tr.q[f], tr.x[f], tr.xd[f] = t, q, hand(arm, q), sc.path.position(t)
         tr.E[f], tr.U[f], tr.S[f], tr.S_ga[f], tr.q_ga[f] = idx.E, idx.U, idx.S, plan.S, q_d
         tr.body_clear_m[f], tr.hand_clear_m[f] = clearance(arm, sc, q)
-        # secant feed-forward: the hand lands on r_d(t + dt), not on a tangent past a corner
-        rdot = (sc.path.position(t + dt) - sc.path.position(t)) / dt
-        cmd = ctl.command(q, sc.path.position(t), rdot, q_d, dt)
+        # secant feed-forward: the TCP lands on x_d(t + dt), not on a tangent past a corner
+        x_d, xdot_d = desired(arm, sc.path, np.array([t, t + dt]), dt)
+        cmd = ctl.command(q, x_d, xdot_d, q_d, dt)
         tr.null_scale[f], tr.repulsing[f] = cmd.null_scale, cmd.repulsing
         q = arm.integrate(q, cmd.qdot, dt)
         bar.update(f + 1, f"S={float(idx.S):7.3f}")
@@ -96,11 +97,12 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
 
 def reference_S_max(world: World, frame: int, grid: int | None = None, seed: int = 0) -> float:
     """The reference of frame ``frame`` (Fig. 11a): the global exploration's S_max at the
-    frame's preview point r_d(t + preview_s), t = frame / FRAME_RATE_HZ."""
+    frame's preview point x_d(t + preview_s), t = frame / FRAME_RATE_HZ (over the self-motion
+    the scene's task leaves)."""
     sc = world.scene
     t = frame * (1.0 / FRAME_RATE_HZ)
     grid = grid or REFERENCE_GRID[world.arm.kind]
-    return scan(world, sc.path.position(t + sc.preview_s), grid=grid, seed=seed).S_max
+    return scan(world, sc.path.target(world.arm, t + sc.preview_s), grid=grid, seed=seed).S_max
 
 
 def simulate_to(world: World, out: Path, optimizer: str = "ga", scan_every: int = 0,

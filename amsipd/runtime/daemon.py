@@ -31,7 +31,7 @@ from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
 from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
-from ..preview.control import PreviewController
+from ..preview.control import PreviewController, desired
 from ..preview.pipeline import frame_targets, start_configuration
 from ..schema.daemon import DaemonConfig
 from .camera import CameraThread
@@ -77,7 +77,7 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     q = start_configuration(world, 0)
     q.setflags(write=False)  # the driver's samples are read-only arrays
     ctl = PreviewController(arm, world.scene, cfg.control or world.config.scene.control)
-    ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
+    ctl.command(q, *desired(arm, path, np.zeros(2), 0.01), q, 0.01)
     path.position(np.zeros(2))
     evaluate(arm, world.scene, q)
     clearance(arm, world.scene, q)
@@ -378,7 +378,7 @@ class Service:
         self.frames = FrameLoop(lambda: self.cfg, self.arm, self.world.scene, self.cam_thread,
                                 self.worker, self.control, self.frame_stats, self.stage,
                                 self.records, lambda: self.fault, lambda: self.control.lifecycle,
-                                lambda t, path: frame_targets(path, t, preview_s),
+                                lambda t, path: frame_targets(path, t, preview_s, self.arm),
                                 viewing=self.viewing, fail=self.fail,
                                 poll_optimizer=self.control_in_process)
 
@@ -405,7 +405,7 @@ class Service:
         q = self.control.armed_q() if self.control_in_process else self.driver.read().q_rad
         path = self.world.scene.path
         ctl = self.control.controller  # around the perception's first workpiece (an object map)
-        ctl.command(q, path.position(0.0), np.zeros(self.arm.m), q, 0.01)
+        ctl.command(q, *desired(self.arm, path, np.zeros(2), 0.01), q, 0.01)
         path.position(np.zeros(2))
         evaluate(self.arm, self.world.scene, q)
         evaluate(self.arm, ctl.scene, q)

@@ -39,7 +39,7 @@ from .control_loop import ControlLoop
 from .control_process import GIL_PROBE_ENV, ControlProcess
 from .exits import Exit
 from .frame_loop import FrameLoop, FrameRecords
-from .payloads import frame_payloads, tcp_quaternion
+from .payloads import frame_payloads, pose_state
 from .perception import Perception
 from .realtime import apply_process_settings, freeze_garbage_collector, sched_fifo
 from .reload import Reloader, live_config
@@ -82,7 +82,7 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     evaluate(arm, world.scene, q)
     clearance(arm, world.scene, q)
     hand(arm, q)
-    tcp_quaternion(arm, q)  # the telemetry's and the ROS 2 hand pose's orientation
+    pose_state(arm, path, q, 0.0)  # the telemetry's TCP orientation and its error
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
     bands.warm()  # the object map's grid, the viewer process's points
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
@@ -411,7 +411,7 @@ class Service:
         evaluate(self.arm, ctl.scene, q)
         clearance(self.arm, ctl.scene, q)  # the frame loop's never-seen check
         hand(self.arm, q)
-        tcp_quaternion(self.arm, q)
+        pose_state(self.arm, path, q, 0.0)
         if self.viewing is not None:
             self.viewing.warm(q)
         self.worker.latest()  # a process worker's seqlock read kernel

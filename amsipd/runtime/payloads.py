@@ -13,7 +13,7 @@ from ..core.index import IndexResult
 from ..core.kinematics import hand
 from ..core.model import ArmModel, HandPath
 from ..core.rotations import matrix_quat
-from ..core.task import tcp_pose
+from ..core.task import orientation_error_deg, tcp_pose
 from ..schema.telemetry import (EUS, Gains, Index, LoopSummary, Optimizer, Stages, State, Status,
                                 Timing)
 from .control_loop import ArmSample
@@ -50,6 +50,22 @@ def tcp_quaternion(arm: ArmModel, q) -> np.ndarray:
     return matrix_quat(tcp_pose(arm, q)[1])
 
 
+def pose_state(arm: ArmModel, path: HandPath, q, t_s: float):
+    """The TCP's orientation at ``q`` (n,) rad and path time ``t_s`` (s): its unit quaternion
+    (4,) [x, y, z, w], the path's desired R_d(t)'s (None: a path without orientation) and the
+    task's orientation error (deg: the rotation angle, the tool axis's angle for an axis task;
+    None for a position task or a path without orientation). The daemon's warm-up calls it
+    once, so that its kernels are loaded before the loops run."""
+    quat = tcp_quaternion(arm, q)
+    R_d = path.rotation(t_s)
+    if R_d is None:
+        return quat, None, None
+    err = None
+    if arm.task_kind != "position":
+        err = float(orientation_error_deg(arm, q, path.target(arm, t_s)))
+    return quat, matrix_quat(R_d), err
+
+
 def recent(stats: CycleStats, rate_hz: float, seconds: float) -> dict:
     """Statistics over the last ``seconds`` (cheap enough per frame)."""
     return stats.summary(int(seconds * rate_hz) + 1)
@@ -59,12 +75,12 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
                    control_stats: CycleStats, frame_hz: float, control_hz: float) -> dict[str, dict]:
     """topic -> payload (without the stamp the publisher adds)."""
     s, res, idx = v.sample, v.result, v.index
+    quat, quat_d, err_deg = pose_state(arm, path, s.q, s.t_path)
     state = State(t=s.t_path, q=s.q.tolist(), qdot=s.qdot.tolist(), command=s.command.tolist(),
                   hand=hand(arm, s.q).tolist(), hand_desired=path.position(s.t_path).tolist(),
-                  hand_orientation=tcp_quaternion(arm, s.q).tolist(), held=s.held)
-    R_d = path.rotation(s.t_path)
-    if R_d is not None:
-        state["hand_orientation_desired"] = matrix_quat(R_d).tolist()
+                  hand_orientation=quat.tolist(), held=s.held)
+    if quat_d is not None:
+        state["hand_orientation_desired"] = quat_d.tolist()
     out = {
         "state": state,
         "index": Index(t=s.t_path, actual=EUS(E=float(idx.E), U=float(idx.U), S=float(idx.S)),
@@ -102,5 +118,6 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
                            faults=[] if v.fault is None else [v.fault], message=message,
                            gains=Gains(**v.gains), workpiece_version=v.workpiece_version,
                            camera=v.camera_status, camera_message=v.camera_message,
-                           path_rate=s.rate, tracking_error_m=s.error_m)
+                           path_rate=s.rate, tracking_error_m=s.error_m,
+                           tracking_error_deg=err_deg)
     return out

@@ -171,6 +171,10 @@ class Status(TypedDict):
     path_rate: Annotated[float, F("", "the path clock's rate: 1 real time, 0 waiting for the "
                                       "arm")]
     tracking_error_m: Annotated[float, F("m", "the hand's distance from r_d(t)")]
+    tracking_error_deg: Annotated[float | None, F("deg", "the TCP's orientation error from the "
+                                                         "path's R_d(t): the rotation angle (the "
+                                                         "tool axis's angle for an axis task); "
+                                                         "null for a position task")]
 
 
 PAYLOADS: dict[str, type] = {"state": State, "index": Index, "optimizer": Optimizer,

@@ -51,7 +51,9 @@ def sub_session(telemetry, endpoint):
 
 def state(i: int) -> dict:
     return {"t": 0.01 * i, "q": [0.1 * i, 0.2], "qdot": [0.0, 0.0], "command": [0.0, 0.0],
-            "hand": [0.5, 0.1 * i], "hand_desired": [0.5, 0.1 * i + 0.001], "held": False}
+            "hand": [0.5, 0.1 * i], "hand_desired": [0.5, 0.1 * i + 0.001],
+            "hand_orientation": [0.0, 0.0, 0.0, 1.0], "hand_orientation_desired": [0.0, 0.0, 0.0, 1.0],
+            "held": False}
 
 
 # -- config -----------------------------------------------------------------------------------

@@ -121,7 +121,9 @@ def test_the_state_carries_the_tcps_orientation_and_the_desired_one(planar):
     from amsipd.core.model import HandPath
     from amsipd.schema.models import PathConfig
 
-    state = _frames(planar, True, True)["state"]
+    frames = _frames(planar, True, True)
+    state = frames["state"]
+    assert frames["status"]["tracking_error_deg"] is None  # a position task
     q_sum = 0.3 + 0.4 - 0.2 + 0.1
     np.testing.assert_allclose(state["hand_orientation"], [0, 0, np.sin(q_sum / 2), np.cos(q_sum / 2)],
                                atol=1e-12)
@@ -136,3 +138,20 @@ def test_the_state_carries_the_tcps_orientation_and_the_desired_one(planar):
                                [0, 0, np.sin(np.radians(60)), np.cos(np.radians(60))], atol=1e-12)
     assert not problems("state", state)
     assert problems("state", dict(state, hand_orientation_desired="up"))
+
+
+def test_the_status_carries_the_orientation_error_of_a_pose_task(tmp_path):
+    """status.tracking_error_deg of a planar pose task: |phi_d - phi|, the hand's angle the sum
+    of the joint angles (0.6 rad at the sample's q), phi_d the path's 120 deg."""
+    import yaml
+
+    from amsipd.core.world import load_world
+
+    data = yaml.safe_load((ROOT / "config" / "scenes" / "paper-planar4.yaml").read_text())
+    data.update(task="pose", robot=str(ROOT / "config" / "robots" / "planar4.yaml"))
+    data["path"]["orientation"] = {"angle_deg": 120.0}
+    f = tmp_path / "planar4-pose.yaml"
+    f.write_text(yaml.safe_dump(data))
+    frames = _frames(load_world(str(f)), True, True)
+    assert frames["status"]["tracking_error_deg"] == pytest.approx(120.0 - np.degrees(0.6), abs=1e-9)
+    assert not problems("status", frames["status"]) and not problems("state", frames["state"])

@@ -87,8 +87,10 @@ def fig_amsip_map(world: World, out: Path, grid: int = 181) -> Path:
 
 def fig_tracking(world: World, tr, out: Path) -> Path:
     """Fig. 11 / Fig. 15: (a) the imaginary arm, "1-step GA value" against "maximum value";
-    (b) E and S of the actual arm."""
-    fig, axs = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    (b) E and S of the actual arm; for an axis or a pose task (c) the TCP's position error (mm)
+    and orientation error (deg)."""
+    oriented = getattr(tr, "orientation_error_deg", None) is not None
+    fig, axs = plt.subplots(3 if oriented else 2, 1, figsize=(9, 9 if oriented else 6.5), sharex=True)
     axs[0].plot(tr.t, tr.S_ga, lw=1, label="1-step GA value (S of the imaginary arm at t*)")
     has = np.isfinite(tr.S_max)
     if has.any():
@@ -100,9 +102,18 @@ def fig_tracking(world: World, tr, out: Path) -> Path:
     axs[1].plot(tr.t, tr.E, lw=1, label="E (AMSI) of the actual arm")
     axs[1].plot(tr.t, Sa, lw=1, label="S (AMSIP) of the actual arm (clipped at -5)")
     axs[1].axhline(0, color="k", lw=0.5)
-    axs[1].set_xlabel("t (s)")
     axs[1].legend(fontsize=8)
     axs[1].set_title("(b) actual arm")
+    if oriented:
+        axs[2].plot(tr.t, 1e3 * np.linalg.norm(tr.x - tr.xd, axis=1), lw=1, color="C0",
+                    label="position error (mm)")
+        axs[2].set_ylabel("mm")
+        rot = axs[2].twinx()
+        rot.plot(tr.t, tr.orientation_error_deg, lw=1, color="C3", label="orientation error (deg)")
+        rot.set_ylabel("deg")
+        axs[2].legend(handles=axs[2].get_lines() + rot.get_lines(), fontsize=8)
+        axs[2].set_title(f"(c) TCP, task {world.arm.task_kind}")
+    axs[-1].set_xlabel("t (s)")
     return _save(fig, out, "fig_tracking.png")
 
 

@@ -115,3 +115,21 @@ def test_a_daemon_runs_totals_give_summarizes_orientation_figures(tmp_path):
     for key in ("orientation_error_max_deg", "orientation_error_rms_deg"):
         assert got[key] == pytest.approx(whole[key], rel=1e-12), key
     assert pose_columns(world, tr.t[:1], tr.q[:1])[2].shape == (1,)
+
+
+def test_the_tracking_figure_of_a_pose_task_has_the_tcps_errors(tmp_path, monkeypatch):
+    from amsipd.offline import figures
+
+    world = pa10_world(tmp_path, "pose", orientation={"rpy_deg": RPY_DEG})
+    tr = trace(world, 8)
+    seen = {}
+    real = figures._save
+
+    def save(fig, out, name):
+        seen[name] = [ax.get_title() for ax in fig.axes]
+        return real(fig, out, name)
+
+    monkeypatch.setattr(figures, "_save", save)
+    path = figures.fig_tracking(world, tr, tmp_path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "(c) TCP, task pose" in seen["fig_tracking.png"]

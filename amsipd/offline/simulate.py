@@ -18,7 +18,7 @@ from ..core.index import clearance, evaluate
 from ..core.kinematics import hand
 from ..core.scan import REFERENCE_GRID, scan
 from ..core.world import World
-from ..preview.control import PreviewController, desired
+from ..preview.control import PreviewController
 from ..preview.pipeline import FrameOptimizer, start_configuration
 from .report import Trace, summarize, with_pose, write_log, write_summary
 
@@ -86,7 +86,7 @@ def run(world: World, optimizer: str = "ga", scan_every: int = 0, seed: int = 0,
         tr.E[f], tr.U[f], tr.S[f], tr.S_ga[f], tr.q_ga[f] = idx.E, idx.U, idx.S, plan.S, q_d
         tr.body_clear_m[f], tr.hand_clear_m[f] = clearance(arm, sc, q)
         # secant feed-forward: the TCP lands on x_d(t + dt), not on a tangent past a corner
-        x_d, xdot_d = desired(arm, sc.path, np.array([t, t + dt]), dt)
+        x_d, xdot_d = ctl.desired(sc.path, np.array([t, t + dt]), dt)
         cmd = ctl.command(q, x_d, xdot_d, q_d, dt)
         tr.null_scale[f], tr.repulsing[f] = cmd.null_scale, cmd.repulsing
         q = arm.integrate(q, cmd.qdot, dt)

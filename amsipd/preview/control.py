@@ -89,6 +89,10 @@ def desired(arm: ArmModel, path: HandPath, t_s: np.ndarray, dt_s: float) -> tupl
     if arm.task_kind == "position":
         return p[0], v
     R = path.rotation(t_s)
+    if R is None:
+        raise ValueError(f"task {arm.task_kind} of {arm.name}: the path has no orientation (a "
+                         f"camera's path carries positions only; allowed: a path with "
+                         f"orientation or axis for an oriented task)")
     omega = so3_log(R[1] @ R[0].T) / dt_s
     x_d = pack_target(arm, p[0], R[0])
     return x_d, pack_velocity(arm, v, omega, x_d)
@@ -125,6 +129,29 @@ class PreviewController:
         self._q, self._qt = np.empty(arm.n), np.empty(arm.n)
         self._r, self._rdot = np.empty(arm.target_w), np.empty(arm.task_m)
         self._step_consts = self._pack(scene)
+        self._held: tuple | None = None  # (path, its held orientation's x_d, or None)
+
+    def desired(self, path: HandPath, t_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`desired` for this arm, the control thread's way: where ``path`` holds its
+        orientation (every segment's rotation vector zero) the orientation's part of x_d is
+        packed once per path and its feed-forward is zero (the general secant, a rotation's
+        logarithm and two packings in numpy, cost ~0.8 ms a call on a loaded machine)."""
+        arm = self.arm
+        if arm.task_kind == "position":
+            return desired(arm, path, t_s, dt_s)
+        held = self._held
+        if held is None or held[0] is not path:
+            still = path.rotvecs_rad is not None and not np.any(path.rotvecs_rad)
+            tail = pack_target(arm, np.zeros(arm.m), path.rotation(0.0)) if still else None
+            held = self._held = (path, tail)
+        if held[1] is None:
+            return desired(arm, path, t_s, dt_s)
+        p = path.position(t_s)
+        x_d = held[1].copy()
+        x_d[: arm.m] = p[0]
+        xdot_d = np.zeros(arm.task_m)
+        xdot_d[: arm.m] = (p[1] - p[0]) / dt_s
+        return x_d, xdot_d
 
     def _pack(self, scene: SceneModel) -> tuple:
         """The compiled step's arguments that do not change between calls, packed once (and

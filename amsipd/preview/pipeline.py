@@ -28,7 +28,7 @@ from ..core.scan import PER_FRAME_GRID, START_GRID, best_configurations, scan
 from ..core.world import World
 from ..errors import OptimizerError, UnreachableError
 from ..schema.models import GAConfig
-from .control import PreviewController, desired
+from .control import PreviewController
 from .ga import Best, ImaginaryArm, OneStepGA, Ranked
 from .planner import PlannedSelector
 from .selector import TargetSelector
@@ -73,7 +73,7 @@ def follows_path(world: World, q0: np.ndarray) -> bool:
         update={"kv_per_s": 0.0}))
     q, dt = np.array(q0, float), FOLLOW_STEP_S
     for t in np.arange(0.0, path.duration_s + dt, dt):
-        x, xdot = desired(arm, path, np.array([t, t + dt]), dt)
+        x, xdot = ctl.desired(path, np.array([t, t + dt]), dt)
         cmd = ctl.command(q, x, xdot, q, dt)
         if not cmd.safe or cmd.error_m > FOLLOW_ERROR_M or cmd.error_deg > FOLLOW_ERROR_DEG:
             return False

@@ -22,7 +22,7 @@ import numpy as np
 from hal import ArmDriver, HalError, Lifecycle
 
 from ..core.model import HandPath
-from ..preview.control import PreviewController, desired
+from ..preview.control import PreviewController
 from ..schema.daemon import LoopSection, RealtimeSection, TrackingSection
 from .exits import Exit
 from .path_clock import PathClock
@@ -156,8 +156,8 @@ class ControlLoop:
         ts = self._ts
         ts[0], ts[1] = clk.t_s, clk.t_next_s
         # x_d now and the secant to one cycle ahead (r_d and rdot_d for a position task)
-        x_d, xdot_d = desired(self._arm, self.path, ts, dt)
         ctl = self.controller
+        x_d, xdot_d = ctl.desired(self.path, ts, dt)
         cmd = ctl.command(state.q_rad, x_d, xdot_d, q_target, max(horizon, ctl.cfg.lookahead_s))
         self._error_m = cmd.error_m
         if cmd.safe:
@@ -220,7 +220,7 @@ class ControlLoop:
         the first timed cycle (a first call loads or compiles it)."""
         q = np.asarray(q)
         ctl = self.controller
-        ctl.command(q, *desired(self._arm, self.path, np.zeros(2), 0.01), q, 0.01)
+        ctl.command(q, *ctl.desired(self.path, np.zeros(2), 0.01), q, 0.01)
         self.path.position(np.zeros(2))
 
     def _filtered_target(self, q_target: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -130,3 +130,24 @@ def test_planar_pose_scene_runs_end_to_end(planar_pose):
     assert frames.size >= 5
     ratio = tr.S_ga[frames] / tr.S_max[frames]
     assert np.quantile(ratio, 0.05) >= 0.99, ratio
+
+
+def test_held_orientation_is_packed_once_and_gives_what_desired_gives(planar_pose, pa10):
+    """PreviewController.desired (the control thread's): on a path that holds its orientation,
+    the same x_d and feed-forward as desired()'s general secant; on a path that turns, desired
+    itself."""
+    arm = build_arm(pa10.config.robot, task="axis")
+    from amsipd.core.model import HandPath
+    from amsipd.schema.models import PathConfig
+
+    line = pa10.config.scene.path.model_dump(exclude_none=True)
+    held = HandPath.from_config(PathConfig(**line, axis=[0.3, 0.0, -1.0]))
+    for a, path in ((planar_pose.arm, planar_pose.scene.path), (arm, held)):
+        ctl = PreviewController(a, planar_pose.scene if a.m == 2 else pa10.scene, ControlConfig())
+        for t in (0.0, 1.3, 7.9):
+            ts = np.array([t, t + 0.002])
+            x0, v0 = desired(a, path, ts, 0.002)
+            x1, v1 = ctl.desired(path, ts, 0.002)
+            np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(v1, v0, rtol=0, atol=1e-9)
+        assert ctl._held[0] is path and ctl._held[1] is not None

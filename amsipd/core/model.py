@@ -9,6 +9,7 @@ with :meth:`SceneModel.with_workpiece`.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import math
@@ -182,9 +183,9 @@ class HandPath:
     def has_orientation(self) -> bool:
         return self.rotations is not None
 
-    @property
+    @functools.cached_property
     def vertex_times_s(self) -> np.ndarray:
-        """(V,) the time (s) at which each vertex is reached."""
+        """(V,) the time (s) at which each vertex is reached (computed once)."""
         return self.times_s if self.times_s is not None else self.cum_s_m / self.speed_m_s
 
     def time_at_arclength(self, s_m) -> np.ndarray:
@@ -222,6 +223,11 @@ class HandPath:
         moving = ((t >= 0) & (s < self.length_m))[..., None]
         return np.where(moving, v, 0.0)
 
+    def _segment_one(self, t: float) -> int:
+        """:meth:`_segment` of one time (s)."""
+        T = self.vertex_times_s
+        return min(max(bisect.bisect_right(T, t) - 1, 0), len(T) - 2)
+
     def _segment(self, t) -> np.ndarray:
         """The segment (index of its first vertex) in whose time ``t`` (...) s falls, clipped."""
         return np.clip(np.searchsorted(self.vertex_times_s, t, side="right") - 1, 0,
@@ -233,7 +239,14 @@ class HandPath:
         if self.rotations is None:
             return None
         t = np.asarray(t_s, float)
+        if not self.rotvecs_rad.any():  # held along the whole path: nothing to interpolate
+            return np.broadcast_to(self.rotations[0], t.shape + (3, 3)).copy()
         T = self.vertex_times_s
+        if t.ndim == 0:  # one time (the control cycle's): scalar arithmetic, the same maths
+            k = self._segment_one(float(t))
+            u = min(max((float(t) - T[k]) / (T[k + 1] - T[k]), 0.0), 1.0)
+            wx, wy, wz = (u * self.rotvecs_rad[k]).tolist()
+            return rot.so3_exp_one(wx, wy, wz) @ self.rotations[k]
         k = self._segment(t)
         u = np.clip((t - T[k]) / (T[k + 1] - T[k]), 0.0, 1.0)
         return rot.so3_exp(u[..., None] * self.rotvecs_rad[k]) @ self.rotations[k]
@@ -242,9 +255,15 @@ class HandPath:
         """omega_d(t) (..., 3) rad/s in the base frame: w_k over the segment's time, zero before 0
         and after the end, and for a path without orientation."""
         t = np.asarray(t_s, float)
-        if self.rotations is None:
+        if self.rotations is None or not self.rotvecs_rad.any():
             return np.zeros(t.shape + (3,))
         T = self.vertex_times_s
+        if t.ndim == 0:
+            tf = float(t)
+            if not 0.0 <= tf < self.duration_s:
+                return np.zeros(3)
+            k = self._segment_one(tf)
+            return self.rotvecs_rad[k] / (T[k + 1] - T[k])
         k = self._segment(t)
         w = self.rotvecs_rad[k] / (T[k + 1] - T[k])[..., None]
         return np.where(((t >= 0) & (t < self.duration_s))[..., None], w, 0.0)

@@ -6,6 +6,8 @@ Angles in rad unless a name says ``_deg``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _SMALL = 1e-12
@@ -85,6 +87,20 @@ def so3_exp(w_rad) -> np.ndarray:
     b = np.where(small, 0.5 - th ** 2 / 24.0, (1.0 - np.cos(th_safe)) / th_safe ** 2)
     S = skew(w)
     return np.eye(3) + a * S + b * (S @ S)
+
+
+def so3_exp_one(wx: float, wy: float, wz: float) -> np.ndarray:
+    """exp([w]x) (3, 3) of one rotation vector, in scalar arithmetic (a control cycle's call:
+    :func:`so3_exp`'s array operations cost some 20 times more for one vector)."""
+    th = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if th < 1e-12:
+        return np.eye(3)
+    kx, ky, kz = wx / th, wy / th, wz / th
+    c, s = math.cos(th), math.sin(th)
+    v = 1.0 - c
+    return np.array([[c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s],
+                     [ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s],
+                     [kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v]])
 
 
 def so3_log(R) -> np.ndarray:

@@ -201,3 +201,18 @@ def test_planar_angles_turn_linearly_the_way_given():
     np.testing.assert_allclose(p.rotation(2.0), Rz(np.radians(180)), atol=1e-12)
     np.testing.assert_allclose(p.angular_velocity(1.5), [0, 0, np.radians(90)], atol=1e-15)
     np.testing.assert_allclose(p.position(1.5), [1.0, 0.75], atol=1e-15)
+
+
+def test_one_time_gives_what_a_batch_gives():
+    """rotation and angular_velocity of one time (the control cycle's scalar path) equal the
+    batched computation at every kind of time: before, on and between waypoints, at the end, after."""
+    p = path_of(kind="waypoints", waypoints=WAY)
+    t = np.array([-1.0, 0.0, 0.3, 3.99, 4.0, 4.5, 5.0, 7.0])
+    R, W = p.rotation(t), p.angular_velocity(t)
+    for i, ti in enumerate(t):
+        np.testing.assert_allclose(p.rotation(float(ti)), R[i], atol=1e-13)
+        np.testing.assert_allclose(p.angular_velocity(float(ti)), W[i], atol=1e-15)
+    held = path_of(kind="line", start_m=[0.5, 0, 0.5], velocity_m_s=[0, 0.05, 0], duration_s=4.0,
+                   orientation={"rpy_deg": [10, 20, 30]})
+    np.testing.assert_allclose(held.rotation(t), np.broadcast_to(held.rotation(1.0), (8, 3, 3)), atol=0)
+    np.testing.assert_allclose(rot.so3_exp_one(0.3, -0.2, 0.9), rot.so3_exp([0.3, -0.2, 0.9]), atol=1e-15)

@@ -352,20 +352,20 @@ def _quat_problem(q) -> str | None:
     return None
 
 
-def _one_rotation(obj, keys, where: str = "") -> str | None:
-    """The one rotation key given among ``keys`` of ``obj`` (None: none), or FieldProblem."""
+def _one_rotation(obj, keys) -> str | None:
+    """The one rotation key given among ``keys`` of ``obj`` (None: none); FieldProblem for two,
+    a quaternion that is not a unit one, or an axis of zero length."""
     given = [k for k in keys if getattr(obj, k) is not None]
     if len(given) > 1:
-        raise FieldProblem(where + given[1], f"both {given[0]} and {given[1]} (allowed: one of "
+        raise FieldProblem(given[1], f"both {given[0]} and {given[1]} (allowed: one of "
                            f"{', '.join(keys)})")
+    why = None
     if given and given[0] == "quat_xyzw":
         why = _quat_problem(obj.quat_xyzw)
-        if why:
-            raise FieldProblem(where + "quat_xyzw", why)
-    if given and given[0] == "axis":
+    elif given and given[0] == "axis":
         why = _axis_problem(obj.axis)
-        if why:
-            raise FieldProblem(where + "axis", why)
+    if why:
+        raise FieldProblem(given[0], why)
     return given[0] if given else None
 
 

@@ -165,7 +165,8 @@ def fig_shapes(world: World, tr, out: Path, count: int = 11) -> Path:
 def all_figures(world: World, tr, out: Path) -> list[Path]:
     out = Path(out)
     files = [fig_tracking(world, tr, out), fig_shapes(world, tr, out)]
-    if world.arm.kind == "planar":
+    if world.arm.kind == "planar" and world.arm.task_kind == "position":
+        # the map is over (q1, q2) with the hand's position fixed: a pose task leaves q1 only
         files.append(fig_amsip_map(world, out))
     return files
 

@@ -79,6 +79,40 @@ def boxes_sdist(x, y, zz, boxes):
     return best
 
 
+@njit(**NJIT_INLINE)
+def box_halves(boxes, out):
+    """Centres out[k, 0] and half sizes out[k, 1] (m) of boxes (B, 2, 3) of min/max corners, as
+    :func:`boxes_sdist` computes them (for :func:`boxes_sdist_below`, once per batch)."""
+    for k in range(boxes.shape[0]):
+        for i in range(3):
+            out[k, 0, i] = 0.5 * (boxes[k, 0, i] + boxes[k, 1, i])
+            out[k, 1, i] = 0.5 * (boxes[k, 1, i] - boxes[k, 0, i])
+
+
+@njit(**NJIT_INLINE)
+def boxes_sdist_below(x, y, zz, halves, reach):
+    """:func:`boxes_sdist` (m) where it is below ``reach`` (m), else +inf, of the boxes given by
+    :func:`box_halves`: the potential's bands end at n_k dh (the hand link's at 0), and a box
+    whose bound max(q) >= reach (the signed distance is at least that) is passed by without
+    its square root. The boxes it keeps give the same number as :func:`boxes_sdist`: the
+    smallest one, computed the same way."""
+    best = np.inf
+    for k in range(halves.shape[0]):
+        qx = abs(x - halves[k, 0, 0]) - halves[k, 1, 0]
+        qy = abs(y - halves[k, 0, 1]) - halves[k, 1, 1]
+        qz = abs(zz - halves[k, 0, 2]) - halves[k, 1, 2]
+        bound = max(qx, max(qy, qz))
+        if bound >= reach:
+            continue
+        ox = max(qx, 0.0)
+        oy = max(qy, 0.0)
+        oz = max(qz, 0.0)
+        sd = math.sqrt(ox * ox + oy * oy + oz * oz) + min(bound, 0.0)
+        if sd < best:
+            best = sd
+    return best if best < reach else np.inf
+
+
 @njit(**dict(NJIT_EXACT, inline="always"))
 def band_code(d, dh, nk):
     """The band code of eq. 9 of a signed distance ``d`` (m), bands of width ``dh`` (m), ``nk``

@@ -28,7 +28,7 @@ from numba.extending import overload
 # numba's cache keyed by all the kernel sources (before any @njit), and the compile options
 from .jit import NJIT, NJIT_INLINE  # noqa: F401  (NJIT is imported from here by other kernels)
 
-from .bands import band_value, boxes_sdist, polygon_sdist  # the one definition (eqs. 9-10)
+from .bands import band_value, box_halves, boxes_sdist, boxes_sdist_below, polygon_sdist  # the one definition (eqs. 9-10)
 from .chain_kernels import general_frames_one
 from .task_kernels import (TASK_AXIS, jacobian_one, pack_target_one, pack_velocity_one,  # noqa: F401
                            task_error_one, task_jacobian_one, task_rows_one, tcp_rotation_one,
@@ -378,11 +378,13 @@ def _specified_point(o, fa, fb, t):
 
 
 @njit(**NJIT_INLINE)
-def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid, gx0, gy0, gh,
+def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid, gx0, gy0, gh,
                    v0, v, dh):
-    """Potential U of eqs. 9-10 for one configuration: the sum of a(s_ij) over specified points."""
+    """Potential U of eqs. 9-10 for one configuration: the sum of a(s_ij) over specified points
+    (a spatial object: the boxes as :func:`amsipd.core.bands.box_halves` gives them)."""
     U = 0.0
     nk = v.shape[0]
+    reach = nk * dh  # beyond the last band a(s) = 0: the boxes' distances matter below it only
     for s in range(seg_from.shape[0]):
         fa = seg_from[s]
         fb = seg_to[s]
@@ -390,7 +392,7 @@ def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
         for jj in range(per_link):
             x, y, zz = _specified_point(o, fa, fb, (jj + 0.5) / per_link)
             if m == 3:
-                d = boxes_sdist(x, y, zz, boxes)
+                d = boxes_sdist_below(x, y, zz, halves, 0.0 if pen else reach)
             else:
                 code = _grid_code(x, y, grid, gx0, gy0, gh) if gh > 0.0 else -1
                 if code == 0:
@@ -425,11 +427,13 @@ def index_batch(q, chain, m, code, tm, pts, ranks, cp, seg_from, seg_to, seg_pen
     G = np.empty((m, m))
     Mw = np.empty((m, n))
     L = np.empty((tm, tm))
+    halves = np.empty(boxes.shape)
+    box_halves(boxes, halves)
     for b in range(N):
         frames_one(q[b], chain, o, z)
         out_E[b] = _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
                              out_V[b])
-        out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, boxes, grid,
+        out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid,
                                   gx0, gy0, gh, v0, v, dh)
 
 

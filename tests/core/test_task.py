@@ -210,3 +210,41 @@ def test_the_position_task_is_todays_arm(robot):
     x = T.tcp_pose(today, q)[0][:, : today.m]
     np.testing.assert_array_equal(T.pack_target(today, x), x)
     np.testing.assert_array_equal(T.task_error(today, q, x), 0.0)
+
+
+def pose_world(scene: str):
+    import dataclasses
+
+    w = load_world(scene)
+    return dataclasses.replace(w, arm=build_arm(w.config.robot, None, "pose"))
+
+
+def test_the_path_check_and_the_scan_take_pose_targets(monkeypatch):
+    """A planar pose the position alone would allow but the hand's angle does not (the wrist
+    beyond the first three links' reach) is named; the one beside it is not; the scan's best
+    shape meets its pose."""
+    from amsipd.core import checks
+    from amsipd.core.scan import scan
+
+    world = pose_world("paper-planar4")
+    ok_pose = np.array([3.5, 0.0, 0.0])  # the hand pointing away from the base: wrist at 2.5 m
+    bad_pose = np.array([3.5, 0.0, np.pi])  # pointing back at the base: wrist at 4.5 m
+    monkeypatch.setattr(checks, "path_samples",
+                        lambda w: (np.array([0.0, 1.0]), np.stack([ok_pose, bad_pose])))
+    assert [t for t, _ in checks.unreachable_path_points(world)] == [1.0]
+    line = checks.path_problems(world, "scene.yaml")[0]
+    assert "meet its pose task" in line and "t = 1.00 s (3.500, 0.000) m" in line
+    res = scan(world, [1.2, 1.0, 0.3], grid=61)
+    pos, rot = T.task_errors(world.arm, res.q, [1.2, 1.0, 0.3])
+    assert pos < 1e-9 and rot < 1e-9 and np.isfinite(res.S_max)
+
+
+def test_the_chain_scan_meets_the_pose():
+    from amsipd.core.scan import scan
+
+    world = pose_world("paper-pa10")
+    q_true = np.array([0.3, 0.5, -0.2, 1.2, 0.4, -0.6, 0.2])
+    x_d = on_target(world.arm, q_true)
+    res = scan(world, x_d, grid=300, seed=2)
+    pos, rot = T.task_errors(world.arm, res.q, x_d)
+    assert pos < 1e-4 and rot < 1e-4

@@ -34,10 +34,12 @@ from .task_kernels import (TASK_AXIS, jacobian_one, pack_target_one, pack_veloci
                            task_error_one, task_jacobian_one, task_rows_one, tcp_rotation_one,
                            wrap_one)
 
-# Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand) the row
+# Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand; 5-6 task
+# rows: a Cholesky pivot below GRAM_PIVOT times its diagonal entry, about 1.5 %) the row
 # goes to numpy's pinv/SVD (about 1.4 % of random PA10 configurations); below
 # e_p / (tr(G)^p tr(A)/tr(G)) = GRAM_LOSS a point's V_i is computed from M_i by Jacobi rotations.
 GRAM_RTOL = 1e-4
+GRAM_PIVOT = 1e-3
 GRAM_LOSS = 1e-4
 
 
@@ -190,25 +192,19 @@ def _inv_sym(C, m, out, rtol):
 
 
 @njit(**NJIT_INLINE)
-def _inv_spd(C, t, out, rtol, L):
+def _inv_spd(C, t, out, rtol, pivot, L):
     """Inverse of a symmetric positive (t, t) matrix into out: t <= 3 by cofactors
     (:func:`_inv_sym`, det < rtol tr^t refused), t = 4..6 (the axis and pose tasks' rows) by
-    Cholesky (L (t, t) its workspace), refused (False) when det / (tr/t)^t < rtol or a pivot
-    is not positive."""
+    Cholesky (L (t, t) its workspace), refused (False) where a pivot is below ``pivot`` times
+    its diagonal entry (a measure that the rows' units - m and rad - do not change)."""
     if t <= 3:
         return _inv_sym(C, t, out, rtol)
-    mean = 0.0
-    for i in range(t):
-        mean += C[i, i]
-    mean /= t
-    rel = 1.0
     for j in range(t):
         d = C[j, j]
         for k in range(j):
             d -= L[j, k] * L[j, k]
-        if not (d > 0.0):
+        if not (d > pivot * C[j, j]):
             return False
-        rel *= d / mean
         d = math.sqrt(d)
         L[j, j] = d
         for i in range(j + 1, t):
@@ -216,8 +212,6 @@ def _inv_spd(C, t, out, rtol, L):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / d
-    if not (rel > rtol):
-        return False
     for c in range(t):  # column c of C^-1: L y = e_c, then L^T x = y, in place in out[:, c]
         for i in range(t):
             s = 1.0 if i == c else 0.0
@@ -327,7 +321,7 @@ def _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
     n = o.shape[0] - 1
     task_jacobian_one(o, z, code, m, z[n, 0], z[n, 1], z[n, 2], Jn)
     _gram(Jn, Jn, tm, C)
-    if not _inv_spd(C, tm, Ci, GRAM_RTOL, L):
+    if not _inv_spd(C, tm, Ci, GRAM_RTOL, GRAM_PIVOT, L):
         return np.nan
     E = 0.0
     for i in range(pts.shape[0]):
@@ -481,7 +475,7 @@ def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err,
             _gram(J, J, tm, C)
             for r in range(tm):
                 C[r, r] += lam2
-            if not _inv_spd(C, tm, Ci, 1e-14, L):
+            if not _inv_spd(C, tm, Ci, 1e-14, 1e-14, L):
                 break
             for r in range(tm):
                 s = 0.0

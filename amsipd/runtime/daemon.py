@@ -26,12 +26,12 @@ from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
 from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
-from ..preview.control import PreviewController
+from ..preview.control import PreviewController, desired
 from ..preview.pipeline import start_configuration
 from ..schema.daemon import DaemonConfig
 from . import shutdown, startup
 from .frame_loop import FrameRecords
-from .payloads import frame_payloads
+from .payloads import frame_payloads, pose_state
 from .realtime import apply_process_settings, freeze_garbage_collector, sched_fifo
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
@@ -60,11 +60,12 @@ def warm_kernels(cfg: DaemonConfig) -> float:
     q = start_configuration(world, 0)
     q.setflags(write=False)  # the driver's samples are read-only arrays
     ctl = PreviewController(arm, world.scene, cfg.control or world.config.scene.control)
-    ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
+    ctl.command(q, *desired(arm, path, np.zeros(2), 0.01), q, 0.01)
     path.position(np.zeros(2))
     evaluate(arm, world.scene, q)
     clearance(arm, world.scene, q)
     hand(arm, q)
+    pose_state(arm, path, q, 0.0)  # the telemetry's TCP orientation and its error
     warm_up(FrameOptimizer(world, cfg.optimizer.ga))
     bands.warm()  # the object map's grid, the viewer process's points
     slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})

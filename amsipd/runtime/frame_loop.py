@@ -172,7 +172,7 @@ class FrameLoop:
         t0 = clock()
         self._perceive()
         t1 = clock()
-        targets = frame_targets(self.control.path, s.t_path, self.scene.preview_s)
+        targets = frame_targets(self.control.path, s.t_path, self.scene.preview_s, self.arm)
         self.worker.request(s.t_path, s.q, self.workpiece, targets)
         res = self.worker.latest()  # for telemetry and records: the control loop reads its own
         idx = evaluate(self.arm, self.control.controller.scene, s.q)

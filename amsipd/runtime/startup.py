@@ -24,6 +24,7 @@ from .codec import map_cells, workpiece_capacity
 from .control_worker import make_control
 from .exits import Exit
 from .frame_loop import FrameLoop
+from .payloads import pose_state
 from .perception import Perception
 from .results import ResultBoard
 from .telemetry import TelemetryStage
@@ -155,12 +156,13 @@ def warm_up(svc) -> None:
     q = svc.control.armed_q()
     path = svc.world.scene.path
     ctl = svc.control.controller  # around the perception's first workpiece (an object map)
-    ctl.command(q, path.position(0.0), np.zeros(arm.m), q, 0.01)
+    ctl.command(q, *ctl.desired(path, np.zeros(2), 0.01), q, 0.01)
     path.position(np.zeros(2))
     evaluate(arm, svc.world.scene, q)
     evaluate(arm, ctl.scene, q)
     clearance(arm, ctl.scene, q)  # the frame loop's never-seen check
     hand(arm, q)
+    pose_state(arm, path, q, 0.0)  # the telemetry's TCP orientation and its error
     if svc.viewing is not None:
         svc.viewing.warm(q)
     svc.worker.latest()  # the result board's seqlock read kernel

@@ -144,7 +144,7 @@ def warm_up(opt: FrameOptimizer) -> None:
     """One frame at the path's start, so that every kernel the frames use is loaded (or
     compiled) now and not in the first real frame."""
     sc = opt.world.scene
-    q0 = opt.fitness(opt.ga.genes[:1], sc.path.position(0.0)).q[0]
+    q0 = opt.fitness(opt.ga.genes[:1], sc.path.target(opt.world.arm, 0.0)).q[0]
     opt.step(0.0, q0)
 
 
@@ -455,8 +455,9 @@ def make_worker(isolation: str, world: World, scene: str, ga_cfg: GAConfig | Non
     ``results`` the board its results go to (default: one of its own)."""
     if isolation == "process":
         wp = workpiece or world.scene.workpiece
+        # the frames' targets are the task's x_d (arm.target_w wide: m for a position task)
         return ProcessWorker(scene, ga_cfg, world.arm.n, wp, seed, stall_s,
-                             capacity or workpiece_capacity(wp, world.scene.workpiece), m=world.arm.m,
+                             capacity or workpiece_capacity(wp, world.scene.workpiece), m=world.arm.target_w,
                              results=results)
     return ThreadWorker(world, ga_cfg, seed, stall_s, results)
 

@@ -52,11 +52,6 @@ def angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def skew(v: np.ndarray) -> np.ndarray:
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 # ---------------------------------------------------------------- kinematics of the TCP
 
 class PinKin:
@@ -256,7 +251,14 @@ def load(name: str) -> PoseScene:
     R_d = axis_d = None
     if "orientation" in pth:
         o = pth["orientation"]
-        R_d = rpy_matrix(o["rpy_deg"]) if "rpy_deg" in o else rpy_matrix([0, 0, o["angle_deg"]])
+        if "rpy_deg" in o:
+            R_d = rpy_matrix(o["rpy_deg"])
+        elif "quat_xyzw" in o:
+            from scipy.spatial.transform import Rotation
+
+            R_d = Rotation.from_quat(o["quat_xyzw"]).as_matrix()
+        else:
+            R_d = rpy_matrix([0, 0, o["angle_deg"]])
     if "axis" in pth:
         axis_d = np.asarray(pth["axis"], float) / np.linalg.norm(pth["axis"])
     boxes = np.array([[b["min_m"], b["max_m"]] for b in raw["object"].get("boxes", [])], float)
@@ -267,13 +269,6 @@ def load(name: str) -> PoseScene:
 
 
 # ---------------------------------------------------------------- distances
-
-def point_box(p: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Distance (m) of points p (..., 3) to each box (B, 2, 3): (..., B); 0 inside."""
-    lo, hi = boxes[:, 0], boxes[:, 1]
-    d = np.maximum(np.maximum(lo - p[..., None, :], p[..., None, :] - hi), 0.0)
-    return np.linalg.norm(d, axis=-1)
-
 
 def segment_box(a: np.ndarray, b: np.ndarray, boxes: np.ndarray, iters: int = 60):
     """The smallest distance (m) of segments a-b (S, 3) to the boxes (B, 2, 3), and where on

@@ -527,7 +527,44 @@ def sec_mujoco(reps) -> tuple[list[str], list]:
     return out + made_by(rep), status
 
 
-SECTIONS = (sec_index, sec_offline, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
+def sec_peer(reps) -> tuple[list[str], list]:
+    out, rep = begin(reps, "bench_peer_neo", "python bench/bench_peer_neo.py --report docs/bench/bench_peer_neo.json",
+                     ["## The peer on the same work", "", "`bench/bench_peer_neo.py`: NEO (Haviland and "
+                      "Corke, the Robotics Toolbox for Python's reactive QP: the pose task as an equality "
+                      "with slack, `joint_velocity_damper`, a collision damper per link segment with the "
+                      "stopping distance d_s) and amsipd on the same scene, both measured by one code "
+                      "(Pinocchio on the project's URDF): the TCP's position and orientation error, the "
+                      "arm's smallest distance to the box along the chain through every joint origin from "
+                      "joint 2 to the TCP, E mean and S min of the shapes on the pose task's index and on "
+                      "the position task's, and the largest joint speed.", ""])
+    if rep is None:
+        return out, []
+    rows = []
+    for r in rep["runs"]:
+        m = r["measured"]
+        rows.append([r["run"], f(m["position_error_max_mm"], 3), f(m["orientation_error_max_deg"], 3),
+                     f(m["chain_clearance_min_m"], 3), f(m["E_mean_pose"], 3), f(m["S_min_pose"], 3),
+                     f(m["E_mean_position"], 3),
+                     f"{f(m['joint_speed_max_rad_s'])} ({f(100 * m['joint_speed_max_of_limit'], 0)} %)"])
+    out += table(["run", "position error max mm", "orientation error max deg", "chain to the box min m",
+                  "E mean (pose)", "S min (pose)", "E mean (position)", "joint speed max rad/s (of limit)"],
+                 rows)
+    am, neo = rep["runs"][0], [r for r in rep["runs"][1:]]
+    if rep.get("amsipd_scene") == rep.get("scene") and neo:
+        ref = max(neo, key=lambda r: r["measured"]["chain_clearance_min_m"])["measured"]
+        m = am["measured"]
+        ok = (m["position_error_max_mm"] <= 0.5 and m["orientation_error_max_deg"] <= 0.1
+              and m["chain_clearance_min_m"] >= ref["chain_clearance_min_m"]
+              and m["E_mean_pose"] >= max(r["measured"]["E_mean_pose"] for r in neo))
+        out += [f"amsipd within 0.5 mm and 0.1 deg, its chain clearance and E mean (pose) at least "
+                f"NEO's: {yes(ok)}.", ""]
+    else:
+        out += [f"*Not judged: amsipd ran {rep.get('amsipd_scene')}, not {rep.get('scene')} (its "
+                "orientation error is the TCP's turn from its start).*", ""]
+    return out + made_by(rep), []
+
+
+SECTIONS = (sec_index, sec_offline, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
             sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory)
 
 

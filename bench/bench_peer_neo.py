@@ -285,7 +285,8 @@ def main(argv=None) -> int:
     idx = Index(s)
     s_pos = posekit.load(args.position_scene)
     indices = {"pose": idx, "position": Index(s_pos)}
-    out = args.out or Path(tempfile.mkdtemp(prefix="peer-neo-"))
+    tmp = None if args.out else tempfile.TemporaryDirectory(prefix="peer-neo-")
+    out = args.out or Path(tmp.name)
     notes, rows = [], []
 
     am_scene = args.amsipd_scene or args.scene
@@ -294,10 +295,11 @@ def main(argv=None) -> int:
     except RuntimeError as exc:
         if args.amsipd_scene:
             raise
-        notes.append(f"amsipd simulate refused {args.scene} ({str(exc).splitlines()[-1][:200]}); amsipd "
-                     f"ran the position-only {FALLBACK} instead (same arm, box and line, the flange as "
-                     "its hand point, no tool, no orientation task)")
-        am_scene = FALLBACK
+        why = str(exc).splitlines()[-1].replace(str(ROOT) + "/", "")[:200]
+        notes.append(f"the amsipd row ran the position-only {args.position_scene} (the same arm, box "
+                     f"and line; the flange its hand point, no tool, no orientation task): amsipd "
+                     f"simulate refused {args.scene} ({why})")
+        am_scene = args.position_scene
         t_a, q_a, summ = run_amsipd(am_scene, args.seed, out, args.reuse)
     s_a = s if am_scene == args.scene else s_pos if am_scene == args.position_scene else posekit.load(am_scene)
     rows.append({"run": f"amsipd ({am_scene}, seed {args.seed})", "scene": am_scene,
@@ -326,6 +328,8 @@ def main(argv=None) -> int:
     for n_ in notes:
         print("note:", n_)
     reportlib.write(report, args.report)
+    if tmp is not None:
+        tmp.cleanup()
     return 0
 
 

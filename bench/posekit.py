@@ -229,10 +229,13 @@ class PoseScene:
         return float(angle_deg(R, self.R_d))
 
 
-def load(name: str) -> PoseScene:
+def load(name: str, tool: dict | None = None) -> PoseScene:
+    """The scene ``name`` (a name or a path); ``tool`` ({xyz_m, rpy_deg}) instead of its own."""
     from amsipd.core.model import HandPath
 
     raw, path = read_scene(name)
+    if tool is not None:
+        raw["tool"] = tool
     world, core_task = core_world(path)
     robot_raw = yaml.safe_load((ROBOTS / f"{raw['robot']}.yaml").read_text())
     tool = raw.get("tool") or {}

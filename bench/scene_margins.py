@@ -194,13 +194,18 @@ def main(argv=None) -> int:
     ap.add_argument("--orientation", action="append", default=[],
                     help="R,P,Y deg (a planar arm: the hand's angle A deg) instead of the scene's")
     ap.add_argument("--axis", action="append", default=[], help="X,Y,Z instead of the scene's")
+    ap.add_argument("--tool", default=None, help="X,Y,Z,ROLL,PITCH,YAW (m, deg) instead of the scene's tool")
     ap.add_argument("--starts", type=int, default=400)
     ap.add_argument("--keep", type=int, default=4, help="tracks followed from the best starts")
     ap.add_argument("--samples", type=int, default=41, help="path samples tracked")
     ap.add_argument("--margin-deg", type=float, default=15.0)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
-    s = posekit.load(args.scene)
+    tool = None
+    if args.tool:
+        v = [float(x) for x in args.tool.split(",")]
+        tool = {"xyz_m": v[:3], "rpy_deg": v[3:6]}
+    s = posekit.load(args.scene, tool=tool)
     variants = [("scene", None, None)]
     variants += [(o, [float(x) for x in o.split(",")], None) for o in args.orientation]
     variants += [(a, None, [float(x) for x in a.split(",")]) for a in args.axis]

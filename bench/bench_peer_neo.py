@@ -25,6 +25,10 @@ takes the pose task (issue 28) ``amsipd simulate`` refuses panda-box-pose; the b
 amsipd on the position-only panda-box (``--amsipd-scene``) and says so in the report: its
 orientation figures are then the TCP's turn from its start.
 
+The amsipd measured is the one imported (``amsipd_code`` in the report): another checkout's
+(a branch's snapshot) with ``PYTHONPATH=CHECKOUT:bench``; its simulator runs from this
+repository's top, so the scenes are this repository's.
+
 One code measures both runs (:func:`measure`): the TCP's position and orientation error against
 the scene's path (Pinocchio), the arm's smallest distance to the box along the chain of segments
 above (exact), E mean and S min along the path (``amsipd.core.index.evaluate`` on the same shapes,
@@ -153,6 +157,18 @@ class Neo:
             q = q + self.step(q, t[k]) * dt_s
             qs[k + 1] = q
         return t, qs, (time.perf_counter() - t0) / steps
+
+
+def amsipd_code() -> dict:
+    """Which amsipd the bench ran (the checkout its ``amsipd`` package comes from, e.g. a branch's
+    snapshot first on PYTHONPATH) and its commit (git, or a ``.commit`` file beside it)."""
+    import amsipd
+
+    root = Path(amsipd.__file__).resolve().parents[1]
+    commit = reportlib.commit_of(root)
+    if commit is None and (root / ".commit").exists():
+        commit = (root / ".commit").read_text().strip()
+    return {"root": "." if root == ROOT else str(root), "commit": commit}
 
 
 def start_on_task(s: posekit.PoseScene, idx: Index, q_ref, seed: int, tries: int = 300,
@@ -317,6 +333,7 @@ def main(argv=None) -> int:
         print(f"NEO d_s {ds:.2f} m: {1e3 * per_step:.2f} ms a cycle", flush=True)
 
     report = {"scene": args.scene, "amsipd_scene": am_scene, "core_carries_task": s.core_has_task,
+              "amsipd_code": amsipd_code(),
               "q_start_rad": [float(x) for x in q0], "neo": {"dt_s": args.dt_s, "gain": 1.0,
                                                             "lambda": 0.01, "ps_rad": 0.05, "pi_rad": 0.9,
                                                             "xi": 1.0, "solver": "quadprog"},

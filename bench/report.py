@@ -561,6 +561,10 @@ def sec_peer(reps) -> tuple[list[str], list]:
     else:
         out += [f"*Not judged: amsipd ran {rep.get('amsipd_scene')}, not {rep.get('scene')} (its "
                 "orientation error is the TCP's turn from its start).*", ""]
+    code = rep.get("amsipd_code") or {}
+    if code.get("root", ".") != ".":
+        out += [f"amsipd's code: commit {code.get('commit')} (imported from {code['root']}), not the "
+                "report's.", ""]
     return out + made_by(rep), []
 
 

@@ -138,6 +138,61 @@ def track(s, idx, q0, times, margin_rad, scale):
     return np.array(qs)
 
 
+def beam(s, idx, times, rng, width: int, fresh: int, step_rad: float, min_margin_rad: float,
+         null_step_rad: float = 0.12):
+    """A chain of shapes, one per path sample, that keeps the smallest S along it as large as it
+    can (a beam search of width ``width``): each sample's candidates are the last sample's
+    shapes projected onto the new target, moved a ``null_step_rad`` either way along each
+    self-motion direction first, and ``fresh`` random shapes projected; consecutive shapes of a
+    chain differ by at most ``step_rad`` in every joint; a shape within ``min_margin_rad`` of a
+    joint limit is not taken. Returns the chain (samples, n) or None."""
+    def layer_scores(Q, t):
+        S = idx.S(Q, t) if s.core_has_task else np.array([idx.S(q, t)[0] for q in Q])
+        ok = margins_rad(s, Q).min(axis=1) >= min_margin_rad
+        return np.where(ok, S, -np.inf)
+
+    def on_task(seeds, t):
+        out = []
+        for q in seeds:
+            q, err = project(s, q, t)
+            if err < 1e-8:
+                out.append(q)
+        return np.array(out).reshape(-1, s.kin.n)
+
+    prev_q, prev_v, back = None, None, []
+    for k, t in enumerate(times):
+        seeds = list(rng.uniform(s.kin.lower, s.kin.upper, size=(fresh if k else 4 * fresh, s.kin.n)))
+        if prev_q is not None:
+            for q in prev_q:
+                seeds.append(q)
+                _, J = s.task_rows(q, t)
+                for v in np.linalg.svd(J)[2][J.shape[0]:]:
+                    seeds += [q + null_step_rad * v, q - null_step_rad * v]
+        Q = on_task(seeds, t)
+        if not len(Q):
+            return None
+        score = layer_scores(Q, t)
+        if prev_q is None:
+            value, parent = score, np.full(len(Q), -1)
+        else:
+            near = np.max(np.abs(Q[:, None, :] - prev_q[None, :, :]), axis=-1) <= step_rad  # (N, P)
+            cand = np.where(near, prev_v[None, :], -np.inf)
+            parent = np.argmax(cand, axis=1)
+            value = np.minimum(cand[np.arange(len(Q)), parent], score)
+            value[~near.any(axis=1)] = -np.inf
+        keep = np.argsort(-value)[:width]
+        keep = keep[np.isfinite(value[keep])]
+        if not len(keep):
+            return None
+        prev_q, prev_v = Q[keep], value[keep]
+        back.append((Q[keep], parent[keep]))
+    chain, i = [], 0  # the best of the last layer (sorted first), then its parents
+    for Qk, par in reversed(back):
+        chain.append(Qk[i])
+        i = par[i]
+    return np.array(chain[::-1])
+
+
 def measure(s, idx, times, qs) -> dict:
     names = s.world.arm.joint_names
     m = np.array([margins_rad(s, q) for q in qs])
@@ -156,7 +211,8 @@ def measure(s, idx, times, qs) -> dict:
     return out
 
 
-def search(s, starts: int, keep: int, samples: int, margin_deg: float, seed: int) -> dict:
+def search(s, starts: int, keep: int, samples: int, margin_deg: float, seed: int,
+           beam_width: int = 150, beam_margin_deg: float = 10.0) -> dict:
     idx = Index(s)
     rng = np.random.default_rng(seed)
     margin_rad = math.radians(margin_deg)
@@ -180,6 +236,18 @@ def search(s, starts: int, keep: int, samples: int, margin_deg: float, seed: int
             continue
         r = measure(s, idx, times, qs)
         r["q_start_rad"] = [round(float(x), 4) for x in qs[0]]
+        r["method"] = "tracked"
+        key = (min(r["S_min"], 0.0), r["joint_margin_min_deg"] > 0, r["S_min"] + 1e-3 * r["joint_margin_min_deg"])
+        if best is None or key > best[0]:
+            best = (key, r)
+    vmin = float(np.min(s.world.arm.vmax_rad_s))
+    step_rad = 0.5 * vmin * float(times[1] - times[0])  # half the slowest joint's limit
+    qs = beam(s, idx, times, rng, width=beam_width, fresh=60, step_rad=step_rad,
+              min_margin_rad=math.radians(beam_margin_deg)) if beam_width else None
+    if qs is not None:
+        r = measure(s, idx, times, qs)
+        r["q_start_rad"] = [round(float(x), 4) for x in qs[0]]
+        r["method"] = f"beam {beam_width}, steps <= {step_rad:.3f} rad"
         key = (min(r["S_min"], 0.0), r["joint_margin_min_deg"] > 0, r["S_min"] + 1e-3 * r["joint_margin_min_deg"])
         if best is None or key > best[0]:
             best = (key, r)
@@ -199,6 +267,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=int, default=4, help="tracks followed from the best starts")
     ap.add_argument("--samples", type=int, default=41, help="path samples tracked")
     ap.add_argument("--margin-deg", type=float, default=15.0)
+    ap.add_argument("--beam", type=int, default=150, help="the beam search's width (0: tracking only)")
+    ap.add_argument("--beam-margin-deg", type=float, default=10.0,
+                    help="the beam search takes no shape nearer a joint limit than this")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
     tool = None
@@ -217,7 +288,8 @@ def main(argv=None) -> int:
             s.R_d = rpy_matrix([0, 0, rpy[0]] if len(rpy) == 1 else rpy)
         if axis is not None:
             s.axis_d = np.asarray(axis) / np.linalg.norm(axis)
-        results[label] = search(s, args.starts, args.keep, args.samples, args.margin_deg, args.seed)
+        results[label] = search(s, args.starts, args.keep, args.samples, args.margin_deg, args.seed,
+                                args.beam, args.beam_margin_deg)
         print(label, json.dumps(results[label]), flush=True)
     return 0
 

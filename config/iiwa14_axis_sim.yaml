@@ -1,5 +1,6 @@
 # amsipd run --config config/iiwa14_axis_sim.yaml
-# The iiwa-shelf-axis scene (the tool axis held horizontal, into the shelf: task axis) on the simulated LBR iiwa 14 R820, the whole path in real time. Telemetry on tcp/127.0.0.1:7447.
+# The iiwa-shelf-axis scene (the tool axis held horizontal, into the shelf: task axis) on the
+# simulated LBR iiwa 14 R820, the whole path in real time. Telemetry on tcp/127.0.0.1:7447.
 robot_id: iiwa14-axis-sim
 scene: iiwa-shelf-axis
 driver:

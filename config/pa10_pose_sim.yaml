@@ -1,5 +1,6 @@
 # amsipd run --config config/pa10_pose_sim.yaml
-# The paper-pa10-pose scene (the PA10 experiment, eq. 26, with the hand orientation held: task pose) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
+# The paper-pa10-pose scene (the PA10 experiment, eq. 26, with the hand orientation held: task
+# pose) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
 robot_id: pa10-pose-sim
 scene: paper-pa10-pose
 driver:

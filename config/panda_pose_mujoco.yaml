@@ -12,7 +12,7 @@ driver:
     scene: panda-box-pose         # the same scene: the driver builds its geoms from it
     on_contact: fault             # a contact stops the arm (count: only count them)
     radius_m: 0.05                # the links' capsules
-    tool_length_m: 0.0            # the hand link's capsule to the TCP: the tool's tip stays 0.30 m above the box
+    tool_length_m: 0.0            # the hand link's capsule runs to the TCP (0.30 m above the box)
     physics_rate_hz: 500          # timestep 2 ms
     servo_time_constant_s: 0.01   # the joints' velocity servo: a first-order lag
     distance_rate_hz: 33          # MuJoCo's distance query at the frame rate

@@ -1,5 +1,7 @@
 # amsipd run --config config/panda_pose_sim.yaml
-# The panda-box-pose scene (the tool 0.10 m along the flange, held pointing straight down at the box: task pose) on the simulated Panda, the whole path in real time. Telemetry on tcp/127.0.0.1:7447.
+# The panda-box-pose scene (the tool 0.10 m along the flange, held pointing straight down at the
+# box: task pose) on the simulated Panda, the whole path in real time. Telemetry on
+# tcp/127.0.0.1:7447.
 robot_id: panda-pose-sim
 scene: panda-box-pose
 driver:

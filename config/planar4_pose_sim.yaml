@@ -1,5 +1,6 @@
 # amsipd run --config config/planar4_pose_sim.yaml
-# The paper-planar4-pose scene (the paper's planar path with the hand's angle held: task pose, 3 rows) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
+# The paper-planar4-pose scene (the paper's planar path with the hand's angle held: task pose, 3
+# rows) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
 robot_id: planar4-pose-sim
 scene: paper-planar4-pose
 driver:

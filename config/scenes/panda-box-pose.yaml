@@ -3,13 +3,13 @@
 # all along the same line, 0.30 m above the box. The yaw about the vertical is the tool's as at
 # rpy (180, 0, 0): its x axis along the base's x. Task pose: 6 rows, 1 DoF of self-motion left.
 #
-# Where the margins are (python bench/scene_margins.py --scene panda-box-pose --orientation
-# 180,0,0 --orientation 180,0,90 --orientation 180,0,-90; a shape held on the pose at 41 points
-# of the line, tracked through the self-motion): smallest joint-limit margin 48.7 deg
-# (panda_joint3, mid-line), smallest S 0.342 (at the end; E of the pose task's self-motion, U
-# 0), specified points at least 0.325 m from the box, the chain through the joint origins at
-# least 0.300 m (the TCP itself). Yaw 90 gives the same margins (48.7 deg, S 0.339), yaw -90
-# only 25.0 deg (panda_joint1 at the start).
+# Where the margins are (python bench/scene_margins.py --scene panda-box-pose --beam 0
+# --orientation 180,0,0 --orientation 180,0,90 --orientation 180,0,-90; a shape held on the
+# pose at 41 points of the line, tracked through the self-motion): smallest joint-limit margin
+# 48.7 deg (panda_joint3, mid-line), smallest S 0.342 (at the end; E of the pose task's
+# self-motion, U 0), specified points at least 0.325 m from the box, the chain through the
+# joint origins at least 0.300 m (the TCP itself). Yaw 90 gives the same margins (48.7 deg,
+# S 0.339), yaw -90 only 25.0 deg (panda_joint1 at the start).
 name: panda-box-pose
 robot: panda
 tool: {xyz_m: [0.0, 0.0, 0.10], rpy_deg: [0.0, 0.0, 0.0]}

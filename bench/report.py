@@ -563,8 +563,8 @@ def sec_peer(reps) -> tuple[list[str], list]:
                 "orientation error is the TCP's turn from its start).*", ""]
     code = rep.get("amsipd_code") or {}
     if code.get("root", ".") != ".":
-        out += [f"amsipd's code: commit {code.get('commit')} (imported from {code['root']}), not the "
-                "report's.", ""]
+        out += [f"amsipd (its simulator and the index) from commit {code.get('commit')}, imported ahead "
+                "of the bench's checkout (PYTHONPATH); the bench itself at the header's commit.", ""]
     return out + made_by(rep), []
 
 

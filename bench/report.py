@@ -604,8 +604,8 @@ def timings_line(reps) -> str:
             "[CHANGELOG.md](CHANGELOG.md)).")
 
 
-SECTIONS = (sec_index, sec_offline, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
-            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_fresh_clone)
+
+
 def sec_peer(reps) -> tuple[list[str], list]:
     out, rep = begin(reps, "bench_peer_neo", "python bench/bench_peer_neo.py --report docs/bench/bench_peer_neo.json",
                      ["## The peer on the same work", "", "`bench/bench_peer_neo.py`: NEO (Haviland and "
@@ -648,7 +648,7 @@ def sec_peer(reps) -> tuple[list[str], list]:
 
 
 SECTIONS = (sec_index, sec_offline, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
-            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory)
+            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_fresh_clone)
 
 
 # ---------------------------------------------------------------- the pages

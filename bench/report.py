@@ -604,8 +604,6 @@ def timings_line(reps) -> str:
             "[CHANGELOG.md](CHANGELOG.md)).")
 
 
-
-
 def sec_peer(reps) -> tuple[list[str], list]:
     out, rep = begin(reps, "bench_peer_neo", "python bench/bench_peer_neo.py --report docs/bench/bench_peer_neo.json",
                      ["## The peer on the same work", "", "`bench/bench_peer_neo.py`: NEO (Haviland and "

@@ -4,9 +4,9 @@ process of its own (drivers/pa10_can/README.md, "Start it by hand, in this order
 hub that acts from 1-2 s after READY on. The rogue's process joins the hub before the daemon
 starts and only listens until then: started after READY, its start-up (2-4 s of imports on this
 2-core machine, beside the daemon) went with a servo watchdog trip before it sent anything in 4 of
-12 trials, against 2 of 12 quiet starts without it; that is not the fault under test. The hub runs at SCHED_FIFO 45 as in "Start it by hand"
-(``FAULTS_CAN_HUB_PRIORITY=59`` puts it above the daemon's threads, as in the measured run of
-drivers/pa10_can/README.md, "Measured"); ``FAULTS_CAN_KEEP=DIR`` keeps each trial's files (logs, the servo's record, the rogue's log).
+12 trials, against 2 of 12 quiet starts without it; that is not the fault under test. The hub runs at SCHED_FIFO 59, above the
+daemon's threads, as the hub launcher runs it (drivers/pa10_can/hub.py; drivers/pa10_can/README.md, "Measured": at 45, below
+the daemon's threads, it went silent for 3 cycles in runs where nothing failed; ``FAULTS_CAN_HUB_PRIORITY`` sets another); ``FAULTS_CAN_KEEP=DIR`` keeps each trial's files (logs, the servo's record, the rogue's log).
 
     python bench/bench_faults.py --trials 10 --kinds "second CAN controller,spoofed statuses"
     python bench/faults_can.py rogue KIND URL LOG   (the rogue; run by a trial)
@@ -49,7 +49,7 @@ from faultlib import DETECTED, alive, children_of, dt, free_port, notify_socket,
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "pa10_can_sim.yaml"
 ROBOT = ROOT / "config" / "robots" / "pa10.yaml"
-HUB_PRIORITY = int(os.environ.get("FAULTS_CAN_HUB_PRIORITY", "45"))  # drivers/pa10_can/README.md, "Start it by hand"
+HUB_PRIORITY = int(os.environ.get("FAULTS_CAN_HUB_PRIORITY", "59"))  # drivers/pa10_can/hub.py's PRIORITY
 SERVO_PRIORITY = 60
 _EXE = Path(sys.executable).with_name("pa10-servo-sim")
 SERVO_SIM = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "drivers.pa10_can.servo_sim"]

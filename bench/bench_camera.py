@@ -33,8 +33,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 import reportlib  # noqa: E402
 from bench_loop import coincides, free_port  # noqa: E402
 
-from amsipd.offline.report import write_run_report  # noqa: E402
-from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.offline.runlog import write_run_report  # noqa: E402
+from amsipd.runtime.service import Service  # noqa: E402
 from amsipd.runtime.telemetry import NullTelemetry  # noqa: E402
 from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 

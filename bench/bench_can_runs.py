@@ -58,6 +58,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
+import reportlib  # noqa: E402  the common header
 from faultlib import DETECTED, children_of, free_port, notify_socket, stamp, wait_ready  # noqa: E402
 from faults_can import _config, _end, _fifo, _wait_line, _wait_port  # noqa: E402  the same steps
 
@@ -418,6 +419,9 @@ def _commit(root: Path) -> str:
     return head + ("+dirty" if dirty else "")
 
 
+_RUN = reportlib.start("bench_can_runs")  # the common header (bench/reportlib.py)
+
+
 def _write(args, runs, t0, commit) -> None:
     report = {"bench": "bench_can_runs", "commit": commit, "root": str(args.root),
               "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t0)),
@@ -430,12 +434,11 @@ def _write(args, runs, t0, commit) -> None:
                           "ready_to_exit_s": [r.get("ready_to_exit_s") for r in runs],
                           "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs]},
               "runs": runs}
-    text = json.dumps(report, indent=1)
+    report = _RUN.finish(report)
     if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+        reportlib.write(report, args.out)
     else:
-        print(text)
+        print(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

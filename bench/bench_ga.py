@@ -32,7 +32,7 @@ import yaml  # noqa: E402
 from amsipd.core.world import load_world  # noqa: E402
 from amsipd.offline.simulate import run  # noqa: E402
 from amsipd.preview.pipeline import FrameOptimizer  # noqa: E402
-from amsipd.schema.models import GAConfig  # noqa: E402
+from amsipd.schema.robot_scene import GAConfig  # noqa: E402
 
 FRAME_S = 1.0 / 33.0  # a generation has to fit the camera's frame
 

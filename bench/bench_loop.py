@@ -45,7 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.runtime.service import Service  # noqa: E402
 from amsipd.runtime.telemetry import open_telemetry  # noqa: E402
 from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 

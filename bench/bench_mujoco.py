@@ -152,8 +152,8 @@ def daemon_run(config: str, out: Path) -> dict:
     """The whole path of ``config`` in the daemon, beside the probe (as bench_camera.py)."""
     from bench_loop import free_port, score
 
-    from amsipd.offline.report import write_run_report
-    from amsipd.runtime.daemon import Service
+    from amsipd.offline.runlog import write_run_report
+    from amsipd.runtime.service import Service
     from amsipd.runtime.telemetry import NullTelemetry
     from amsipd.schema.daemon import load_daemon_config
 

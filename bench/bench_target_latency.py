@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import reportlib  # noqa: E402
 
 from amsipd.runtime.control_loop import TARGET_LATENCY_ENV  # noqa: E402
-from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.runtime.service import Service  # noqa: E402
 from amsipd.runtime.telemetry import NullTelemetry  # noqa: E402
 from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 

@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import reportlib  # noqa: E402
 from bench_loop import STALL_S, WARMUP_S, free_port, loop_windows, probe_window, score, stats  # noqa: E402
 
-from amsipd.runtime.daemon import Service  # noqa: E402
+from amsipd.runtime.service import Service  # noqa: E402
 from amsipd.runtime.telemetry import open_telemetry  # noqa: E402
 from amsipd.schema.daemon import load_daemon_config  # noqa: E402
 

@@ -39,7 +39,7 @@ from faultlib import alive, children_of, dt, end_group, first_stop, free_port, k
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "planar4_sim.yaml"
 FLOOD_S = 4.0
-FORGED = "driver pa10_sim faulted: FORGED BY A CLIENT"
+FORGED = "driver sim_arm faulted: FORGED BY A CLIENT"
 # the lines a flood of a few seconds may cost: per 10 s interval (it spans one or two) the
 # first lines of at most 3 clients and one line of held-back counts, and that line at the end
 FEW_LINES = 10

@@ -4,7 +4,7 @@
 robot_id: iiwa14-axis-sim
 scene: iiwa-shelf-axis
 driver:
-  name: pa10_sim
+  name: sim_arm
   config:
     time_constant_s: 0.02     # first-order servo lag
     noise_rad: 0.0

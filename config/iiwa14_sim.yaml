@@ -3,7 +3,7 @@
 robot_id: iiwa14-sim
 scene: iiwa-shelf
 driver:
-  name: pa10_sim
+  name: sim_arm
   config:
     time_constant_s: 0.02     # first-order servo lag
     noise_rad: 0.0

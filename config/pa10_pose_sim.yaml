@@ -4,7 +4,7 @@
 robot_id: pa10-pose-sim
 scene: paper-pa10-pose
 driver:
-  name: pa10_sim
+  name: sim_arm
   config:
     time_constant_s: 0.02     # first-order servo lag
     noise_rad: 0.0

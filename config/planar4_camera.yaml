@@ -5,7 +5,7 @@
 robot_id: planar4-camera
 scene: paper-planar4
 driver:
-  name: pa10_sim
+  name: sim_arm
   config:
     time_constant_s: 0.02     # first-order servo lag
     noise_rad: 0.0

@@ -25,7 +25,7 @@ def run(args) -> int:
     from ..core.world import load_world
     from ..schema.check import check_file, is_daemon_file, scene_of
 
-    from ..runtime.daemon import driver_problems
+    from ..runtime.service import driver_problems
     from ..schema.daemon import load_daemon_config
 
     problems = []

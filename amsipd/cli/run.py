@@ -29,7 +29,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """The service; exit codes as :class:`amsipd.runtime.exits.Exit`. With ``--out DIR`` the
-    frame records stream to DIR/log.csv as the run goes (:class:`amsipd.offline.report.RunLog`
+    frame records stream to DIR/log.csv as the run goes (:class:`amsipd.offline.runlog.RunLog`
     fed by the records' own thread: the runtime imports no offline code) and the rest of the
     report is written after the service returned. An output that stops (a full disk: run.mcap,
     log.csv, the report at the end) is one line when it stops; the run goes on to its end or its
@@ -44,7 +44,7 @@ def run(args) -> int:
         cfg = load_daemon_config(args.config, args.set or [])
         # after the file is read: a bad file is its line in a fraction of a second, not after the
         # daemon's imports (numba, the kernels: 1.3 s)
-        from ..runtime.daemon import Service
+        from ..runtime.service import Service
         from ..runtime.telemetry import open_telemetry
 
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
@@ -69,7 +69,7 @@ def run(args) -> int:
     if run_log is not None:
         stopped += rec.failures + ([] if rec.error is None else [rec.error])
     if run_log is not None and rec.frames:
-        from ..offline.report import write_run_report
+        from ..offline.runlog import write_run_report
 
         try:
             write_run_report(service.world, rec.arrays(), service.frame_stats.summary(),
@@ -95,7 +95,7 @@ def _stream_records(service, out: Path):
     """The run's frame records, streamed to ``out``/log.csv (a RunLog, its kernels loaded now,
     before the loops run); a file that cannot be created is one line and exit 2, before the arm
     moves."""
-    from ..offline.report import RunLog
+    from ..offline.runlog import RunLog
     from ..runtime.records import FrameRecords
 
     try:

@@ -15,7 +15,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     """Build numba's cache for a daemon configuration (a set-up step)."""
-    from ..runtime.daemon import warm_kernels
+    from ..runtime.service import warm_kernels
     from ..schema.daemon import load_daemon_config
 
     from ..core import jit

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..schema.models import PathConfig, Scene
+from ..schema.robot_scene import PathConfig, Scene
 from . import angles
 from . import rotations as rot
 from . import kernels as K

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..schema.loading import LoadedScene, load_scene
-from ..schema.models import Robot
+from ..schema.robot_scene import Robot
 from .chain import chain_arrays, named_frames
 from .model import ArmModel, SceneModel, ball_volume
 from .rotations import rpy_matrix

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from ..schema.models import Potential, Robot, Scene, SceneObject
+from ..schema.robot_scene import Potential, Robot, Scene, SceneObject
 
 RANK_SEED = 20240601
 RANK_SAMPLES = 16

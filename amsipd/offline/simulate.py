@@ -20,7 +20,7 @@ from ..core.scan import REFERENCE_GRID, scan
 from ..core.world import World
 from ..preview.control import PreviewController
 from ..preview.pipeline import FrameOptimizer, start_configuration
-from .report import Trace, summarize, with_pose, write_log, write_summary
+from .runlog import Trace, summarize, with_pose, write_log, write_summary
 
 FRAME_RATE_HZ = 33.0  # the camera's video rate: one GA generation per frame
 

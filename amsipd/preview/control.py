@@ -35,7 +35,7 @@ from ..core.index import clearance
 from ..core.model import ArmModel, HandPath, SceneModel, Workpiece
 from ..core.rotations import so3_log
 from ..core.task import orientation_error_deg, pack_target, pack_velocity, task_error, task_jacobian
-from ..schema.models import ControlConfig
+from ..schema.robot_scene import ControlConfig
 from .control_kernel import control_step
 
 NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe

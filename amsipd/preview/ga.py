@@ -24,7 +24,7 @@ from ..core.closure import dls_project, planar_close_task, planar_free, planar_l
 from ..core.index import evaluate
 from ..core.model import ArmModel, SceneModel
 from ..errors import OptimizerError
-from ..schema.models import GAConfig
+from ..schema.robot_scene import GAConfig
 
 INFEASIBLE = -1e12  # fitness of a gene whose hand does not reach the target (E = 0, eq. 18)
 

@@ -27,7 +27,7 @@ from ..core.model import Workpiece
 from ..core.scan import PER_FRAME_GRID, START_GRID, best_configurations, scan
 from ..core.world import World
 from ..errors import OptimizerError, UnreachableError
-from ..schema.models import GAConfig
+from ..schema.robot_scene import GAConfig
 from .control import PreviewController
 from .ga import Best, ImaginaryArm, OneStepGA, Ranked
 from .planner import PlannedSelector

@@ -17,7 +17,7 @@ from collections import deque
 import numpy as np
 
 from ..core.angles import unwrap_towards, wrap
-from ..schema.models import PLANNER_PEAKS  # the planner's peaks that join the GA
+from ..schema.robot_scene import PLANNER_PEAKS  # the planner's peaks that join the GA
 
 
 class ReachablePeakPlanner:

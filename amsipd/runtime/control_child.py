@@ -311,6 +311,6 @@ def _workpiece(r):
 
 
 def _control_json(r):
-    from ..schema.models import ControlConfig
+    from ..schema.robot_scene import ControlConfig
 
     return ControlConfig.model_validate_json(get_text(r, "json"))

@@ -14,7 +14,7 @@ import time
 from ..core.index import clearance, evaluate
 from ..core.world import World
 from ..preview.pipeline import frame_targets
-from .camera import CameraThread
+from .camera_thread import CameraThread
 from .control_worker import ControlWorker
 from .exits import Exit
 from .payloads import FrameView, Hold

@@ -2,7 +2,7 @@
 runs, and how an output that runs out of disk stops.
 
 - :class:`FrameRecords`: the frame loop's per-frame rows, handed to a sink (the report's
-  ``log.csv``, :class:`amsipd.offline.report.RunLog`, given by the composition root) by a thread
+  ``log.csv``, :class:`amsipd.offline.runlog.RunLog`, given by the composition root) by a thread
   of its own; the frame loop only appends to a bounded queue. A decimated copy of the rows
   (preallocated) and of the camera views and object maps stays in memory for the figures.
 - An output that stops (a full disk) says so in one line: :func:`amsipd.viz.mcap.output_stopped`.

@@ -19,13 +19,13 @@ from hal import HalError
 from ..core.index import clearance, evaluate
 from ..core.kinematics import hand
 from ..errors import AmsipError, ConfigError
-from .camera import CameraThread
+from .camera_thread import CameraThread
 from .codec import map_cells, workpiece_capacity
 from .control_worker import make_control
 from .exits import Exit
 from .frame_loop import FrameLoop
 from .payloads import pose_state
-from .perception import Perception
+from .perception_stage import Perception
 from .results import ResultBoard
 from .telemetry import TelemetryStage
 from .viewing import ViewerChild, ViewingStage

@@ -32,7 +32,7 @@ from ..core.model import Workpiece
 from ..core.world import World, load_world
 from ..errors import AmsipError, OptimizerError
 from ..preview.pipeline import FramePlan, FrameOptimizer
-from ..schema.models import GAConfig
+from ..schema.robot_scene import GAConfig
 from . import shm
 from .child import Child, argv, child_logging, die_with_parent, parse_args
 from .codec import (WorkpieceCapacity, get_text, pack_workpiece, put_text, unpack_workpiece,

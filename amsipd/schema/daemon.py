@@ -13,14 +13,14 @@ from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
 from .loading import parse_yaml, read_yaml, validate
-from .models import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number, polygon_problem
+from .robot_scene import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number, polygon_problem
 from .network import ALLOWED_ENDPOINTS, ALLOWED_HOSTPORTS, endpoint_problem, hostport_problem
 
 
 class DriverSection(Strict):
     """The arm's driver, found by name in the entry-point group ``amsipd.drivers``."""
 
-    name: str = Field(description="the driver's entry point name (pa10_sim, pa10_can, ...)")
+    name: str = Field(description="the driver's entry point name (sim_arm, pa10_can, ...)")
     config: dict[str, Any] = Field({}, description="the driver's own options, checked by the "
                                    "driver (its README lists them)")
 

@@ -14,7 +14,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from ..errors import ConfigError, SceneNotFoundError
-from .models import FieldProblem, Robot, Scene, task_rows
+from .robot_scene import FieldProblem, Robot, Scene, task_rows
 
 def config_roots() -> tuple[Path, ...]:
     """Where names are looked up: ./config of the current directory, then the install's tree."""

@@ -30,7 +30,7 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from .daemon import LIVE_FIELDS, MIN_CONTROL_RATE_HZ, DaemonConfig
-from .models import Robot, Scene
+from .robot_scene import Robot, Scene
 
 # the unit a key's suffix states (the longest suffix first)
 UNITS = (("_rad_s", "rad/s"), ("_m_s2", "m/s²"), ("_m_s", "m/s"), ("_per_s", "1/s"),
@@ -213,7 +213,7 @@ def render() -> str:
     out = [
         "# Configuration reference",
         "",
-        "<!-- Generated from amsipd/schema/daemon.py and amsipd/schema/models.py by "
+        "<!-- Generated from amsipd/schema/daemon.py and amsipd/schema/robot_scene.py by "
         "`python -m amsipd.schema.reference --write docs`: do not edit by hand; "
         "tests/docs/test_docs_generated.py fails when it is stale. -->",
         "",

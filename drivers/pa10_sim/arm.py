@@ -315,3 +315,17 @@ class SimArm(ArmDriver):
     def _checked_q(self, q, key: str) -> np.ndarray:
         q = checked_configuration(self.name, self.arm, q, key, ALLOWED[key], ~self._cont)
         return self._integrate(q, 0.0)  # wraps the continuous joints
+
+
+class LegacyNameSimArm(SimArm):
+    """The simulated arm under its first name, ``pa10_sim`` (it drives every arm, not only the
+    PA10: its name is ``sim_arm``). The same driver; says so once per process."""
+
+    _told = False
+
+    def __init__(self, arm: ArmDescription, config: Mapping[str, Any]):
+        if not LegacyNameSimArm._told:
+            LegacyNameSimArm._told = True
+            log.warning("driver name pa10_sim is the old name of sim_arm (the simulated arm drives "
+                        "every arm): write driver: {name: sim_arm}")
+        super().__init__(arm, config)

@@ -696,7 +696,7 @@ def test_the_daemon_on_the_can_bus_stops_with_its_exit_code_when_the_servo_watch
     """config/pa10_can_sim.yaml on a hub of the test's own, the simulator in its own process
     losing 3 cycles of commands 1.5 s into the run: the servo brakes (0x0FF0), the daemon exits
     with DRIVER_FAULT, and on the bus the last commands are STOP and zero-speed holds."""
-    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.service import Service
     from amsipd.runtime.exits import Exit
     from amsipd.runtime.telemetry import NullTelemetry
     from amsipd.schema.daemon import load_daemon_config

@@ -17,7 +17,7 @@ import yaml
 
 from amsipd.cli import main
 from amsipd.schema.loading import load_scene
-from amsipd.schema.models import task_rows
+from amsipd.schema.robot_scene import task_rows
 from helpers import ROOT as REPO
 
 CONFIG = REPO / "config"

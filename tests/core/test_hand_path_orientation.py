@@ -10,7 +10,7 @@ import pytest
 from amsipd.core import rotations as rot
 from amsipd.core.model import HandPath
 from amsipd.schema.loading import load_scene
-from amsipd.schema.models import PathConfig
+from amsipd.schema.robot_scene import PathConfig
 
 
 def path_of(**cfg) -> HandPath:

@@ -14,7 +14,7 @@ import yaml
 from amsipd.core import rotations as rot
 from amsipd.core.task import tcp_pose
 from amsipd.core.world import load_world
-from amsipd.offline.report import (QUAT_COLUMNS, RunTotals, daemon_trace, log_header, pose_columns,
+from amsipd.offline.runlog import (QUAT_COLUMNS, RunTotals, daemon_trace, log_header, pose_columns,
                                    summarize, write_log)
 from helpers import ROOT as REPO
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from amsipd.schema.loading import load_scene
-from amsipd.schema.models import Joint, Robot, SceneObject, SpecifiedPoints
+from amsipd.schema.robot_scene import Joint, Robot, SceneObject, SpecifiedPoints
 from amsipd.offline import reference as ref
 
 

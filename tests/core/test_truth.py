@@ -15,7 +15,7 @@ from amsipd.core.kinematics import frames, specified_points
 from amsipd.core.model import Workpiece
 from amsipd.offline.truth import obstacle_clearance_m, obstacle_response, true_index
 from amsipd.preview.control import PreviewController
-from amsipd.schema.models import ControlConfig
+from amsipd.schema.robot_scene import ControlConfig
 
 
 def test_without_obstacles_the_truth_is_the_index(planar, rng):

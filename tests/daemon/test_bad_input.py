@@ -96,7 +96,7 @@ def test_a_yaml_alias_bomb_is_refused_in_milliseconds(tmp_path, capsys):
     anchors = "".join(f"  - &{c} [" + ", ".join([f"*{p}"] * 9) + "]\n"
                       for p, c in zip(levels, levels[1:]))
     path = tmp_path / "bomb.yaml"
-    path.write_text("robot_id: x\nscene: paper-planar4\ndriver: {name: pa10_sim}\n"
+    path.write_text("robot_id: x\nscene: paper-planar4\ndriver: {name: sim_arm}\n"
                     "anchors:\n  - &a [tcp/127.0.0.1:1]\n" + anchors + "telemetry: {listen: *m}\n")
     t0 = time.perf_counter()
     assert main(["check-config", str(path)]) == 2

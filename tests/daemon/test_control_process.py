@@ -17,7 +17,7 @@ import pytest
 from amsipd.runtime.control_process import INJECT_SILENT_ENV
 from amsipd.runtime.exits import Exit
 from amsipd.runtime.telemetry import NullTelemetry
-from amsipd.runtime.daemon import Service
+from amsipd.runtime.service import Service
 from amsipd.schema.daemon import load_daemon_config
 
 from faultlib import alive, child_of_kind, children_of, kind_of
@@ -126,7 +126,7 @@ def test_a_driver_fault_in_the_control_process_is_exit_5_with_its_line(daemon):
     d = daemon("driver.config.fault_after_s=4.0")  # from activation, before the start-up's end
     rc, took, err = d.wait(8.0)
     assert rc == Exit.DRIVER_FAULT, err[-2000:]
-    assert "driver pa10_sim faulted" in err
+    assert "driver sim_arm faulted" in err
     detected = float(err.split("(detected at monotonic ")[1].split(" s)")[0])
     assert_stopped_in_one_cycle(read_command_log(d.log), detected, 100.0, err)
     d.assert_nothing_left()
@@ -141,7 +141,7 @@ def test_a_driver_that_does_not_start_in_the_control_process_is_exit_3(tmp_path)
                         "--set", f"telemetry.listen=[tcp/127.0.0.1:{free_port()}]"],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == Exit.DRIVER_START, r.stderr[-2000:]
-    assert "driver pa10_sim did not start" in r.stderr and "Traceback" not in r.stderr
+    assert "driver sim_arm did not start" in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("how", ["SIGTERM to the group", "SIGTERM to the control process"])

@@ -197,7 +197,7 @@ def test_a_fault_raised_by_the_driver_call_stops_the_arm(where, caplog, monkeypa
     monkeypatch.setattr(SimArm, f"_{where}", failing)
     d = in_process(duration_s=10.0)
     assert d.run() == Exit.DRIVER_FAULT
-    assert "driver pa10_sim faulted: " in caplog.text and f"synthetic servo fault in {where}()" in caplog.text
+    assert "driver sim_arm faulted: " in caplog.text and f"synthetic servo fault in {where}()" in caplog.text
     assert_stopped_in_one_cycle(list(d.driver.commands), d.fault_t, 100.0, caplog.text)
 
 
@@ -333,7 +333,7 @@ def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, m
 def test_daemon_keeps_the_arm_out_of_the_object(tmp_path):
     """S of the actual arm stays > 0 over the paper's path in real time (here its first 12 s;
     `make run` covers the whole 50 s path)."""
-    from amsipd.offline.report import daemon_trace, summarize
+    from amsipd.offline.runlog import daemon_trace, summarize
 
     d = in_process(duration_s=12.0, keep_records=True)
     assert d.run() == 0
@@ -352,7 +352,7 @@ from amsipd.core import kernels
 from amsipd.perception import extract, geometry
 from amsipd.preview import control_kernel
 from amsipd.runtime import shm, startup
-from amsipd.runtime.daemon import Service
+from amsipd.runtime.service import Service
 from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
 

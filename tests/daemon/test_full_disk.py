@@ -153,7 +153,7 @@ def test_a_full_command_log_is_one_line_and_the_arm_goes_on(planar, tmp_path, mo
 
 @pytest.mark.integration
 def test_the_daemon_with_a_full_command_log_runs_to_its_end(tmp_path, monkeypatch, caplog):
-    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.service import Service
     from amsipd.runtime.exits import Exit
     from amsipd.runtime.telemetry import NullTelemetry
     from amsipd.schema.daemon import load_daemon_config

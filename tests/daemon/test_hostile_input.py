@@ -35,7 +35,7 @@ CONFIG = ROOT / "config" / "planar4_sim.yaml"
 # "ERROR amsipd...: "
 DAEMON_LINE = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} )?(DEBUG|INFO|WARNING|ERROR|CRITICAL) "
                          r"amsipd[\w.]*: ")
-FORGED = "driver pa10_sim faulted: FORGED"
+FORGED = "driver sim_arm faulted: FORGED"
 FLOOD = 20_000  # the filter's own test: over 25 s of its clock, every interval's rule
 # the daemon's: 20 x ClientErrors.flood_messages, so the SDK's records go off and the count goes
 # on apart; the rule across intervals is the filter's test above (20,000 took 10-40 s here)

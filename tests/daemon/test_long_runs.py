@@ -153,7 +153,7 @@ def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
     rows kept in memory); at the end it has every frame, the same columns as before, and
     summary.json agrees with the rows read back from it."""
     from amsipd.core.world import load_world
-    from amsipd.offline.report import Trace, path_distance_m, summarize
+    from amsipd.offline.runlog import Trace, path_distance_m, summarize
 
     out = tmp_path / "run"
     result = {}

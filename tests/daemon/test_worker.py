@@ -16,7 +16,7 @@ from amsipd.core.model import Workpiece
 from amsipd.errors import OptimizerError
 from amsipd.preview.pipeline import start_configuration
 from amsipd.runtime.worker import ProcessWorker, ThreadWorker
-from amsipd.schema.models import GAConfig
+from amsipd.schema.robot_scene import GAConfig
 
 pytestmark = pytest.mark.integration  # every test here runs the optimizer process
 

@@ -296,7 +296,7 @@ def layout_line(block: str, prefix: str) -> set[str]:
 
 def test_every_driver_is_in_the_readme_and_its_page():
     found = drivers()
-    assert {"pa10_sim", "pa10_can", "opencv_camera", "ros2_control", "mujoco_sim"} <= set(found)
+    assert {"sim_arm", "pa10_sim", "pa10_can", "opencv_camera", "ros2_control", "mujoco_sim"} <= set(found)
     table = first_column(readme_section("Drivers"))
     assert table == set(found), (f"the README's driver table: missing {sorted(set(found) - table)}, "
                                  f"no such driver {sorted(table - set(found))}")

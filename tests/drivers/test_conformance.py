@@ -43,7 +43,7 @@ def test_every_installed_driver_passes_the_conformance_suite(name, check):
 
 def test_every_shipped_driver_is_checked():
     """Every entry point has a rig (the suite would fail a driver without one)."""
-    assert set(hal.available()) >= {"pa10_sim", "scene_camera", "sim_camera", "opencv_camera",
+    assert set(hal.available()) >= {"sim_arm", "pa10_sim", "scene_camera", "sim_camera", "opencv_camera",
                                     "pa10_can", "ros2_control", "mujoco_sim"}
     for name in hal.available():
         assert isinstance(getattr(testing._load(name), "conformance", None), str), name
@@ -141,10 +141,10 @@ def test_a_driver_without_a_rig_fails_naming_the_attribute():
 def test_the_command_line_one_line_per_driver_and_its_exit_codes():
     run = lambda *a: subprocess.run([sys.executable, "-m", "hal.testing", *a],  # noqa: E731
                                     capture_output=True, text=True, timeout=120)
-    p = run("pa10_sim", "scene_camera")
+    p = run("sim_arm", "scene_camera")
     assert p.returncode == 0, p.stdout + p.stderr
     lines = p.stdout.splitlines()
-    assert [line.split()[:2] for line in lines] == [["pa10_sim", "pass"], ["scene_camera", "pass"]]
+    assert [line.split()[:2] for line in lines] == [["sim_arm", "pass"], ["scene_camera", "pass"]]
     assert "arm 8/8 checks" in lines[0] and "camera 3/3 checks" in lines[1]
     p = run("no_such_driver")
     assert p.returncode == 2 and "no installed driver no_such_driver (installed: " in p.stderr

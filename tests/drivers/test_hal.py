@@ -327,9 +327,22 @@ def test_registry_uses_the_installed_entry_points_only(monkeypatch):
 def test_registry_finds_the_shipped_drivers_by_their_entry_points():
     from drivers.pa10_sim import SceneCamera, SimArm
 
-    assert hal.load_driver("pa10_sim", ArmDriver) is SimArm
+    assert hal.load_driver("sim_arm", ArmDriver) is SimArm
     assert hal.load_driver("scene_camera", CameraDriver) is SceneCamera
-    assert {"pa10_sim", "scene_camera"} <= set(hal.available())
+    assert {"sim_arm", "pa10_sim", "scene_camera"} <= set(hal.available())
+
+
+def test_the_old_name_of_the_simulated_arm_still_works_and_says_so_once(caplog, planar):
+    from drivers.pa10_sim import LegacyNameSimArm, SimArm
+
+    cls = hal.load_driver("pa10_sim", ArmDriver)
+    assert cls is LegacyNameSimArm and issubclass(cls, SimArm)
+    LegacyNameSimArm._told = False
+    with caplog.at_level("WARNING", logger="amsipd.drivers.pa10_sim"):
+        for _ in range(2):
+            cls(planar.arm, {}).shutdown()
+    lines = [r.getMessage() for r in caplog.records if "old name of sim_arm" in r.getMessage()]
+    assert len(lines) == 1 and "driver: {name: sim_arm}" in lines[0]
 
 
 def test_registry_rejects_the_wrong_kind_and_broken_references(monkeypatch):

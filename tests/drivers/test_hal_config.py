@@ -51,7 +51,7 @@ def test_a_located_error_keeps_its_class_and_fields_and_names_the_source():
 
 
 def test_arm_driver_constructs_places_and_locates_every_error():
-    d = hal.arm_driver("pa10_sim", ARM, {}, initial_q_rad=[0.5, -0.5], rate_hz=100.0, source=SOURCE)
+    d = hal.arm_driver("sim_arm", ARM, {}, initial_q_rad=[0.5, -0.5], rate_hz=100.0, source=SOURCE)
     assert isinstance(d, SimArm) and d.state is Lifecycle.UNCONFIGURED
     d.configure()
     np.testing.assert_allclose(d.read().q_rad, [0.5, -0.5])
@@ -61,11 +61,11 @@ def test_arm_driver_constructs_places_and_locates_every_error():
     np.testing.assert_allclose(own.read().q_rad, [0.1, 0.1])  # the config's own start wins
     own.shutdown()
     with pytest.raises(DriverConfigError, match=rf"^{SOURCE}: SimArm\[two\]: unknown config key\(s\) zoom"):
-        hal.arm_driver("pa10_sim", ARM, {"zoom": 1}, source=SOURCE)
+        hal.arm_driver("sim_arm", ARM, {"zoom": 1}, source=SOURCE)
     with pytest.raises(DriverConfigError, match=rf"^{SOURCE}: driver 'no_such': unknown driver name"):
         hal.arm_driver("no_such", ARM, {}, source=SOURCE)
     with pytest.raises(DriverConfigError, match=rf"^{SOURCE}: SimArm\[two\]: initial_q_rad: joint a"):
-        hal.arm_driver("pa10_sim", ARM, {}, initial_q_rad=[5.0, 0.0], source=SOURCE)
+        hal.arm_driver("sim_arm", ARM, {}, initial_q_rad=[5.0, 0.0], source=SOURCE)
 
 
 def test_a_constructor_bug_is_one_located_line():
@@ -79,7 +79,7 @@ def test_a_constructor_bug_is_one_located_line():
 
 
 def test_start_arm_activates_and_shuts_down_a_driver_that_does_not_come_up():
-    d = hal.start_arm("pa10_sim", ARM, {}, source=SOURCE)
+    d = hal.start_arm("sim_arm", ARM, {}, source=SOURCE)
     assert d.state is Lifecycle.ACTIVE
     d.shutdown()
     made = []

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from faultlib import alive, children_of, shm_names, shm_orphans
 
-from amsipd.runtime.daemon import Service
+from amsipd.runtime.service import Service
 from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
 

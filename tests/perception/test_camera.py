@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from amsipd.core.world import load_world
-from amsipd.offline.report import daemon_trace, path_distance_m
+from amsipd.offline.runlog import daemon_trace, path_distance_m
 from amsipd.perception.calibration import Calibration
 from amsipd.perception.extract import ExtractConfig, extract_surface
-from amsipd.runtime.daemon import Service
+from amsipd.runtime.service import Service
 from amsipd.runtime.exits import Exit
-from amsipd.runtime.perception import Perception
+from amsipd.runtime.perception_stage import Perception
 from amsipd.runtime.telemetry import NullTelemetry
 from amsipd.schema.daemon import load_daemon_config
 from drivers.opencv_camera import OpenCVCamera

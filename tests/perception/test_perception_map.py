@@ -104,7 +104,7 @@ def test_the_safety_layer_keeps_the_arm_out_of_never_seen_space():
     from amsipd.core.index import clearance
     from amsipd.core.kinematics import frames
     from amsipd.preview.control import PreviewController
-    from amsipd.schema.models import ControlConfig
+    from amsipd.schema.robot_scene import ControlConfig
 
     world = load_world("paper-planar4")
     arm = world.arm

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from amsipd.offline.report import path_distance_m
+from amsipd.offline.runlog import path_distance_m
 from amsipd.perception.surface_path import SurfacePath, SurfacePathConfig, sharpen_corners
 
 

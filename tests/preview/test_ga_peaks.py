@@ -8,7 +8,7 @@ import pytest
 from amsipd.core.scan import best_configurations
 from amsipd.preview.ga import INFEASIBLE, OneStepGA, niche_leaders
 from amsipd.preview.pipeline import FrameOptimizer, start_configuration
-from amsipd.schema.models import GAConfig
+from amsipd.schema.robot_scene import GAConfig
 from helpers import ROOT
 from helpers.fitness import TwoPeaks
 

@@ -13,7 +13,7 @@ from amsipd.core.world import World, build_arm, load_world
 from amsipd.offline.simulate import run
 from amsipd.preview.control import PreviewController, desired, task_gains
 from amsipd.preview.ga import ImaginaryArm
-from amsipd.schema.models import ControlConfig
+from amsipd.schema.robot_scene import ControlConfig
 
 ROOT = Path(__file__).resolve().parents[2] / "config"
 
@@ -138,7 +138,7 @@ def test_held_orientation_is_packed_once_and_gives_what_desired_gives(planar_pos
     itself."""
     arm = build_arm(pa10.config.robot, task="axis")
     from amsipd.core.model import HandPath
-    from amsipd.schema.models import PathConfig
+    from amsipd.schema.robot_scene import PathConfig
 
     line = pa10.config.scene.path.model_dump(exclude_none=True)
     held = HandPath.from_config(PathConfig(**line, axis=[0.3, 0.0, -1.0]))

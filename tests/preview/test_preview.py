@@ -7,7 +7,7 @@ from helpers.fitness import Peak
 from helpers.tier import FAST
 
 from amsipd.core.angles import wrap
-from amsipd.schema.models import ControlConfig, GAConfig
+from amsipd.schema.robot_scene import ControlConfig, GAConfig
 from amsipd.preview.control import SIGMA0_M, PreviewController
 from amsipd.errors import OptimizerError
 from amsipd.preview.ga import ImaginaryArm, OneStepGA

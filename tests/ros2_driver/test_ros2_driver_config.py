@@ -15,7 +15,7 @@ CONFIG = ROOT / "config" / "pa10_ros2.yaml"
 
 
 def test_the_shipped_config_is_valid_and_the_driver_takes_it():
-    from amsipd.runtime.daemon import driver_problems
+    from amsipd.runtime.service import driver_problems
 
     cfg = load_daemon_config(CONFIG, [])
     assert cfg.driver.name == "ros2_control"

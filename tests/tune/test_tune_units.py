@@ -13,7 +13,7 @@ from amsipd.offline.simulate import reference_S_max, run
 from amsipd.offline.tune import cache as refcache
 from amsipd.offline.tune.study import best_trial
 from amsipd.offline.tune.trial import Case, ga_config, run_case, score, with_optimizer
-from amsipd.schema.models import GAConfig
+from amsipd.schema.robot_scene import GAConfig
 
 
 def test_ga_config_rounds_and_keeps_the_immigrants_within_the_population():

@@ -401,7 +401,7 @@ def test_the_tool_frame_is_drawn_at_the_tcp_along_its_axes(pa10):
     from amsipd.core.model import HandPath
     from amsipd.core.rotations import rpy_matrix
     from amsipd.core.task import tcp_pose
-    from amsipd.schema.models import PathConfig
+    from amsipd.schema.robot_scene import PathConfig
     from amsipd.viz.foxglove_view import AXIS_RGBA, TOOL_AXIS_FRACTION
 
     import foxglove.messages as M

@@ -119,7 +119,7 @@ def test_the_state_carries_the_tcps_orientation_and_the_desired_one(planar):
     import dataclasses
 
     from amsipd.core.model import HandPath
-    from amsipd.schema.models import PathConfig
+    from amsipd.schema.robot_scene import PathConfig
 
     frames = _frames(planar, True, True)
     state = frames["state"]

@@ -284,7 +284,7 @@ def test_run_out_leaves_run_mcap(daemon):
 
 # --------------------------------------------------------------------------- in process
 def in_process(tmp_path, *sets: str, duration_s: float = 3.0, config: Path = CONFIG):
-    from amsipd.runtime.daemon import Service
+    from amsipd.runtime.service import Service
     from amsipd.runtime.telemetry import NullTelemetry
     from amsipd.schema.daemon import load_daemon_config
 

@@ -31,7 +31,7 @@ from ...core.scan import REFERENCE_GRID
 from ...core.world import World, load_world
 from ...errors import ConfigError
 from ...schema.loading import read_yaml
-from ...schema.models import GAConfig
+from ...schema.robot_scene import GAConfig
 from ..simulate import Progress, reference_S_max
 from . import cache as refcache
 from .engine import open_engine

@@ -29,8 +29,8 @@ import numpy as np
 from ...core.model import SceneModel
 from ...core.world import World, build_arm
 from ...schema.loading import LoadedScene
-from ...schema.models import PLANNER_PEAKS, GAConfig
-from ..report import collision_frames, ga_over_max
+from ...schema.robot_scene import PLANNER_PEAKS, GAConfig
+from ..runlog import collision_frames, ga_over_max
 from ..simulate import run
 
 # The searched parameters of optimizer: name -> (kind, low, high, step or log). The rates in

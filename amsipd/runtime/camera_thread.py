@@ -17,7 +17,7 @@ from hal import CameraDriver, ViewHint
 
 from ..core.kinematics import hand
 from ..core.model import ArmModel, HandPath
-from .perception import Perception, PerceptionResult
+from .perception_stage import Perception, PerceptionResult
 from .timing import CycleStats, Metronome
 
 log = logging.getLogger("amsipd")

@@ -97,7 +97,9 @@ def start_arm(driver: str | type, arm: ArmDescription, config: Mapping[str, Any]
     """:func:`arm_driver`, then ``configure()`` and ``activate()``: an ACTIVE driver. One that
     fails to come up is shut down (its bus or session closed) before the error is raised.
 
-    Raises: as :func:`arm_driver`; the driver's DriverFault, located at ``source``.
+    Raises: as :func:`arm_driver`; the driver's DriverFault, located at ``source``, with the
+    driver that did not come up as its ``driver`` attribute (shut down: its state says how it
+    ended).
     """
     d = arm_driver(driver, arm, config, rate_hz=rate_hz, initial_q_rad=initial_q_rad, source=source)
     try:
@@ -105,7 +107,9 @@ def start_arm(driver: str | type, arm: ArmDescription, config: Mapping[str, Any]
         d.activate()
     except HalError as e:
         _quietly(d.shutdown)
-        raise located(e, source) from e
+        err = located(e, source)
+        err.driver = d
+        raise err from e
     except BaseException:
         _quietly(d.shutdown)
         raise

@@ -36,7 +36,7 @@ def start_driver(cfg, arm, q_start: np.ndarray) -> ArmDriver:
                                initial_q_rad=np.array(q_start, float))
     except (HalError, AmsipError) as e:
         err = StartError(Exit.DRIVER_START, f"driver {name} did not start: {e}")
-        err.driver = None  # hal.start_arm shut down a driver that did not come up
+        err.driver = getattr(e, "driver", None)  # hal.start_arm shut it down already
         raise err from None
     return driver
 

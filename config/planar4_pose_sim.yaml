@@ -1,6 +1,9 @@
 # amsipd run --config config/planar4_pose_sim.yaml
 # The paper-planar4-pose scene (the paper's planar path with the hand's angle held: task pose, 3
 # rows) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
+# Known to fail (2026-12-25, 5cd7f67): `amsipd run` stops with exit 8 at path time 8.2 s, the
+# path clock held 2 s with the hand 20 mm behind on the path (offline, amsipd simulate runs the
+# scene through); under investigation, the other pose configs run their whole paths.
 robot_id: planar4-pose-sim
 scene: paper-planar4-pose
 driver:

@@ -28,7 +28,7 @@ def cmd_kinematics(args) -> int:
     """The hand, its position Jacobian and every named point of a robot at given shapes: a
     model checked against the robot's own software (docs/robots.md, "The kinematics tool");
     and the TCP (the tip, or the tip with ``--tool``): its position, rotation and 6 x n
-    Jacobian (linear rows, then angular, base frame; issue 28)."""
+    Jacobian (linear rows, then angular, base frame)."""
     from ..core.kinematics import frames, jacobian
     from ..core.task import jacobian6, tcp_pose
     from ..core.world import build_arm

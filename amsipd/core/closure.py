@@ -1,4 +1,4 @@
-"""Closures that put the TCP on its task's target (docs/spec.md section 3; issue 28).
+"""Closures that put the TCP on its task's target (docs/spec.md section 3).
 
 - :func:`planar_close`: a planar arm's first n-2 joints are free (the redundant coordinates;
   (q1, q2) for planar4), the last two are closed by 2-link inverse kinematics, either elbow branch.

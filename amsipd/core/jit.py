@@ -3,8 +3,8 @@
 numba invalidates a cached function when its own file changes, not when a function it calls
 from another file does: ``control_step`` (preview/control_kernel.py) compiles
 ``clearance_batch`` (core/kernels.py) into itself, so after a change to kernels.py a cache
-from before would go on running the old clearance in the safety layer, silently. (Found in
-issue 10: a stale cache let a daemon run with a safety rule that its source no longer had.)
+from before would go on running the old clearance in the safety layer, silently: a daemon would
+run with a safety rule that its source no longer has.
 
 Every module that compiles kernels imports this one before its first ``@njit``: it points
 numba's cache at a directory named after a hash of all those sources (:data:`KERNEL_SOURCES`),

@@ -66,7 +66,7 @@ class ArmModel:
     # (name, frame index) of every named point: the links of a URDF's chain at a frame, "frame k"
     # for a DH or planar arm
     named_frames: tuple[tuple[str, int], ...] = ()
-    # the task (issue 28, amsipd.core.task): "position" | "axis" | "pose" (a planar arm's pose:
+    # the task (amsipd.core.task): "position" | "axis" | "pose" (a planar arm's pose:
     # its position and hand angle); its rows task_m and its targets' width target_w follow
     task_kind: str = "position"
     task_m: int = dataclasses.field(default=0, init=False)

@@ -1,4 +1,4 @@
-"""Geometry of a hand path's polyline: its corners, found robustly (issue 10). Used by the path
+"""Geometry of a hand path's polyline: its corners, found robustly. Used by the path
 clock (the hand slows into corners) and by the camera's hand path (rounded corners sharpened).
 """
 

@@ -1,4 +1,4 @@
-"""The task the arm tracks (issue 28), batched: its kinds, the targets x_d and feed-forward
+"""The task the arm tracks, batched: its kinds, the targets x_d and feed-forward
 velocities packed for them, the task's Jacobian J_t and error e_t, and the TCP's pose and 6-row
 Jacobian.
 

@@ -1,4 +1,4 @@
-"""Compiled task rows of one configuration (issue 28): the TCP's rotation, the task's Jacobian
+"""Compiled task rows of one configuration: the TCP's rotation, the task's Jacobian
 J_t (task_m, n) and error e_t (task_m) for the kinds position, axis, pose and planar pose, and the
 packing of targets and feed-forward velocities. The one definition of that maths: the batched
 numpy API (:mod:`amsipd.core.task`), the index's null space, the closures and the control law

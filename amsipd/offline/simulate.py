@@ -1,7 +1,7 @@
 """Offline simulation of a whole scene in simulated time (kinematic arm: q += qdot dt, dt = 1/33 s):
 the imaginary arm at the preview point, one GA generation per frame (:class:`FrameOptimizer`, the
 same frame as the service's), the preview control law with the safety layer, and the global
-exploration every K-th frame as the reference (Fig. 11a). The task is the scene's (issue 28):
+exploration every K-th frame as the reference (Fig. 11a). The task is the scene's:
 the TCP's position, with its orientation for an axis or a pose task."""
 
 from __future__ import annotations

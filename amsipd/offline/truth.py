@@ -1,5 +1,5 @@
 """The arm judged against the ground truth: the scene file's workpiece and its timed obstacles
-(issue 10). A run whose workpiece came from a camera (the object map) is judged here, not by the
+(the rule that a camera's map is judged against the scene's true object). A run whose workpiece came from a camera (the object map) is judged here, not by the
 index it computed on what it saw.
 
 The index of eqs. 9-10 and 19 with the object the union of the workpiece and the obstacles

@@ -1,4 +1,4 @@
-"""Perception: from camera images to what the index needs (issue 10).
+"""Perception: from camera images to what the index needs.
 
 - :mod:`.calibration`: pixel -> camera-plane metres (a homography, optional lens distortion),
   YAML files, calibration from a picture of a chessboard;

@@ -1,5 +1,5 @@
-"""How far an extracted surface lies from the true one, in pixels (the acceptance of issue 10:
-mean <= 0.5 px, max <= 2 px, coverage of the visible true boundary >= 98 %)."""
+"""How far an extracted surface lies from the true one, in pixels (the extraction's
+targets: mean <= 0.5 px, max <= 2 px, coverage of the visible true boundary >= 98 %)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Surface extraction: the object's outline in one camera image, to sub-pixel accuracy, as
-polylines in image pixels and in metres (issue 10, item 3).
+polylines in image pixels and in metres.
 
 :func:`extract_surface` is the one entry point (the daemon's perception stage and
 ``amsipd surface`` call it). Steps:

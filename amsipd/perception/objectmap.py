@@ -1,5 +1,4 @@
-"""The object map: what the camera has seen of the work plane, as the index needs it (issue 10,
-item 4).
+"""The object map: what the camera has seen of the work plane, as the index needs it.
 
 Cells of side ``cell_m`` over a fixed extent of the work plane. Each frame's update takes the
 frame's outlines (work-plane metres, :attr:`Extraction.outlines_m`: closed, holes included, the

@@ -1,4 +1,4 @@
-"""The hand path from the camera (issue 10, item 5): r_d(t) is the point at arclength v t along
+"""The hand path from the camera: r_d(t) is the point at arclength v t along
 the extracted surface from the start point, r_d(t*) the same at the preview time.
 
 Each frame's surface (the extraction's polylines in work-plane metres) is stitched onto the

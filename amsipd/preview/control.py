@@ -2,7 +2,7 @@
 
     qdot_d = J_t^+ (xdot_d + K e_t) + N_t K_v (q_d(t*) - q)
 
-with the task's m rows (:mod:`amsipd.core.task`, issue 28): J_t the task Jacobian (the TCP's
+with the task's m rows (:mod:`amsipd.core.task`): J_t the task Jacobian (the TCP's
 position rows, then its orientation rows for an axis or a pose task), e_t the task error (p_d - p,
 then the orientation error), xdot_d the path's linear and angular velocity fed forward, K =
 ``kp_per_s`` on the position rows and ``kp_rot_per_s`` on the orientation rows. For a position

@@ -4,7 +4,7 @@
 computes (eqs. 11-12 of the paper with the task-space feedback and the safety layer of
 docs/spec.md section 2; see :mod:`amsipd.preview.control` for the law in readable numpy), for
 one configuration, with the task's rows from :func:`amsipd.core.task_kernels.task_rows_one` (the
-one definition of J_t and e_t, issue 28).
+one definition of J_t and e_t).
 
 Why a kernel: in the daemon the control thread wakes every 2 ms from a sleep with cold caches,
 where the numpy version's ~100 small-array calls cost 0.35 ms of CPU per cycle while holding

@@ -8,7 +8,7 @@ immigrants (the actual arm's configuration, and a few random ones).
 The optimizer knows nothing about arms: it evolves gene vectors and asks a ``fitness`` callable
 for their values. :class:`ImaginaryArm` is the fitness of eq. 20: the AMSIP S of the imaginary
 manipulator with the TCP's task closed onto x_d(t*) (the hand's position for a position task,
-its position and orientation for a pose or an axis task, issue 28).
+its position and orientation for a pose or an axis task).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ configuration q_d(t*) that the actual arm is pulled towards (eqs. 11-12), a peak
 
 x_d is the task's target (:func:`amsipd.core.task.pack_target`, the path's
 :meth:`~amsipd.core.model.HandPath.target`): r_d, the TCP's position, for a position task, with
-the TCP's orientation for an axis or a pose task (issue 28). Which selector follows the peaks:
+the TCP's orientation for an axis or a pose task. Which selector follows the peaks:
 the planner (:class:`PlannedSelector`) where the self-motion is two free joints of a planar
 closure (a planar arm with n - 2 = 2 for a position task, n - 3 = 2 for a pose task), the target
 selector elsewhere: a planar 4-link arm with its hand's angle held has one free joint left, whose

@@ -55,7 +55,7 @@ class GuardedFile:
     first failed write: the failure is kept (``failure``: the OSError, with ``t_fail_s`` the
     monotonic time), the file closed, and every later write is taken and dropped, so that the
     writer on top (foxglove-sdk's MCAP writer) never enters its failed state, whose every later
-    message is a log line (issue 22: 250 a second). Positions go on counting what was given."""
+    message is a log line (250 a second). Positions go on counting what was given."""
 
     def __init__(self, path):
         self.path = str(path)

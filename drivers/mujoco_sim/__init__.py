@@ -1,4 +1,4 @@
-"""The MuJoCo simulation driver (``mujoco_sim``, issue 19): the arm in MuJoCo's physics, stepped
+"""The MuJoCo simulation driver (``mujoco_sim``): the arm in MuJoCo's physics, stepped
 in real time on the driver's own thread, with MuJoCo's contacts between the links and the
 workpiece as the driver's truth. Needs the ``mujoco`` extra (``pip install 'amsipd[mujoco]'``)."""
 

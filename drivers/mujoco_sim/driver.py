@@ -1,5 +1,5 @@
 """The ``mujoco_sim`` arm driver: the arm in MuJoCo, stepped in real time on a thread of its own,
-whose contacts with the workpiece are the driver's truth (issue 19).
+whose contacts with the workpiece are the driver's truth.
 
 The physics thread steps the model at ``physics_rate_hz`` on absolute deadlines of the monotonic
 clock (a stall is caught up, up to ``max_lag_s``; beyond it the time is dropped and counted).

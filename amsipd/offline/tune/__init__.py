@@ -1,5 +1,5 @@
 """``amsipd tune``: the 1-step GA's parameters searched by an Optuna study over scenes and seeds
-(issue 21, docs/tune.md).
+(docs/tune.md).
 
 Each trial runs the offline simulator (:func:`amsipd.offline.simulate.run`, the same runs as
 ``amsipd simulate --scan-every K``) over every scene and seed with one ``optimizer`` block and

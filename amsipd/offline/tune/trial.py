@@ -51,7 +51,7 @@ SPACE: dict[str, tuple] = {
     # the chain selector's floor (a planner's knob that matters: without it a PA10 run passed
     # through E = 0.0002, docs/tune.md); a planar arm's planner does not read it
     "selector_min_S": ("float", 0.0, 0.06, 0.005),
-    # peaks kept apart, the start-up seeding and the planar planner's peak (issue 21: what held
+    # peaks kept apart, the start-up seeding and the planar planner's peak (what held
     # p05 down was the frame where the maximum jumps to another peak, and the first frame)
     "niches": ("int", 0, 8, 1),
     "niche_radius_rad": ("float", 0.1, 1.5, "log"),

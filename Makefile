@@ -27,7 +27,9 @@ $(VENV)/.installed-test: $(VENV)/.installed
 # again when a kernel source changes (amsipd/core/jit.py keys the cache by them). make run warms
 # the planar arm's kernels only; make test the DH chain's and a URDF arm's too (the general
 # chain, docs/robots.md), which its daemons run
-KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/task_kernels.py amsipd/core/bands.py amsipd/preview/control_kernel.py \
+KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/task_kernels.py \
+	amsipd/core/linalg_kernels.py amsipd/core/index_kernels.py amsipd/core/clearance_kernels.py \
+	amsipd/core/bands.py amsipd/preview/control_kernel.py \
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
 $(VENV)/.warm-run: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml

@@ -2,9 +2,9 @@
 
 numba invalidates a cached function when its own file changes, not when a function it calls
 from another file does: ``control_step`` (preview/control_kernel.py) compiles
-``clearance_batch`` (core/kernels.py) into itself, so after a change to kernels.py a cache
-from before would go on running the old clearance in the safety layer, silently: a daemon would
-run with a safety rule that its source no longer has.
+``clearance_batch`` (core/clearance_kernels.py) into itself, so after a change to that file a
+cache from before would go on running the old clearance in the safety layer, silently: a daemon
+would run with a safety rule that its source no longer has.
 
 Every module that compiles kernels imports this one before its first ``@njit``: it points
 numba's cache at a directory named after a hash of all those sources (:data:`KERNEL_SOURCES`),
@@ -24,12 +24,13 @@ import numba
 
 PACKAGE = Path(__file__).resolve().parent.parent
 KERNEL_SOURCES = ("core/kernels.py", "core/chain_kernels.py", "core/task_kernels.py",
+                  "core/linalg_kernels.py", "core/index_kernels.py", "core/clearance_kernels.py",
                   "core/bands.py", "core/jit.py",
                   "preview/control_kernel.py", "runtime/shm.py", "perception/extract.py",
                   "perception/geometry.py")
 
-# The compile options of every kernel (here, below the kernel modules, so that both
-# core/kernels.py and core/chain_kernels.py take them without importing each other).
+# The compile options of every kernel (here, below the kernel modules, so that every one of
+# them takes them without importing another).
 NJIT = dict(cache=True, nogil=True, fastmath=True, error_model="numpy")
 # Helpers are inlined into the batch loops: a call that passes arrays costs reference-count
 # updates per array argument, which at ~1 us per configuration budget is measurable.

@@ -90,7 +90,7 @@ class ArmModel:
 
     @property
     def chain(self) -> tuple:
-        """The kernels' chain arrays (amsipd.core.kernels): DH (cos alpha, sin alpha, a, d,
+        """The kernels' chain arrays (amsipd.core.chain_kernels): DH (cos alpha, sin alpha, a, d,
         offset) or general (origin rotations, origin translations, offset)."""
         if self.origin_rot is not None:
             return (self.origin_rot, self.origin_trans, self.offset_rad)

@@ -4,10 +4,10 @@ packing of targets and feed-forward velocities. The one definition of that maths
 numpy API (:mod:`amsipd.core.task`), the index's null space, the closures and the control law
 call these.
 
-Frames as :func:`amsipd.core.kernels.frames_one` gives them: origins ``o`` (n+1, 3), joint axes
-``z``; with ``z`` of n+3 rows (not n+1) rows n+1 and n+2 also get frame n's x and y axes, so
-the TCP's rotation is R = [z[n+1] z[n+2] z[n]] (columns). Frame n is the TCP (the tool folded
-into the chain, :func:`amsipd.core.world.build_arm`).
+Frames as :func:`amsipd.core.chain_kernels.frames_one` gives them: origins ``o`` (n+1, 3),
+joint axes ``z``; with ``z`` of n+3 rows (not n+1) rows n+1 and n+2 also get frame n's x and y
+axes, so the TCP's rotation is R = [z[n+1] z[n+2] z[n]] (columns). Frame n is the TCP (the tool
+folded into the chain, :func:`amsipd.core.world.build_arm`).
 
 Targets x_d (target_w values) and the task's rows (task_m), by kind code:
 

@@ -38,7 +38,7 @@ HAND_SAMPLE_M = 0.0025  # the hand link sampled this densely (m): twice the safe
 def hand_link_points(world: World, q, step_m: float = HAND_SAMPLE_M) -> np.ndarray:
     """Points (T, K, m) along the penetration-only (hand) links of configurations q (T, n), from
     the joint to the last specified point, at most ``step_m`` apart: what the safety layer keeps
-    out of the object (:func:`amsipd.core.kernels.clearance_batch`), more densely."""
+    out of the object (:func:`amsipd.core.clearance_kernels.clearance_batch`), more densely."""
     arm = world.arm
     o = frames(arm, np.asarray(q, float))
     last = (arm.per_link - 0.5) / arm.per_link

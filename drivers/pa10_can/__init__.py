@@ -3,6 +3,6 @@ PROTOCOL.md) and the servo simulator (``pa10-servo-sim``). Imports hal, python-c
 only (the ``can`` extra)."""
 
 from .driver import Pa10CanDriver
-from .servo_sim import ServoSim
+from .servos import ServoSim
 
 __all__ = ["Pa10CanDriver", "ServoSim"]

@@ -15,7 +15,7 @@ import numpy as np
 from hal import ArmInfo
 
 from . import protocol as p
-from .servo_sim import ServoSim
+from .servos import ServoSim
 
 ARM = ArmInfo("pa10", p.AXES, np.full(p.N_AXES, -3.0), np.full(p.N_AXES, 3.0),
               np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0]))

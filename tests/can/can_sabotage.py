@@ -6,7 +6,8 @@ run the tests that guard it, expect a failure, restore the file.
 Not collected by pytest (it runs pytest itself); exits 1 if a broken piece went unnoticed."""
 import subprocess, sys
 ROOT = str(__import__("pathlib").Path(__file__).resolve().parents[2])
-D, S = "drivers/pa10_can/driver.py", "drivers/pa10_can/servo_sim.py"
+PY = f"{ROOT}/.venv/bin/python" if __import__("os").path.exists(f"{ROOT}/.venv/bin/python") else sys.executable
+D, LI, S = "drivers/pa10_can/driver.py", "drivers/pa10_can/listener.py", "drivers/pa10_can/servos.py"
 CASES = [
  ("driver ignores alarms", D, [("alarms = [j for j, w in enumerate(words) if w & p.ST_ALARMS]", "alarms = []")],
   "three_missed or an_alarm or angle_limit"),
@@ -20,11 +21,11 @@ CASES = [
   "stall_of_the_driver"),
  ("driver ignores a second node", D, [("        if text is not None:\n            raise DriverFault", "        if False:\n            raise DriverFault")],
   "second_node"),
- ("listener takes controller frames", D, [("        if i in CONTROLLER_IDS:", "        if False:")],
+ ("listener takes controller frames", LI, [("        if i in CONTROLLER_IDS:", "        if False:")],
   "second_node and (sync or control or commands)"),
- ("listener takes a second status of a sync", D, [("        if self._answered[e] & bit:", "        if False:")],
+ ("listener takes a second status of a sync", LI, [("        if self._answered[e] & bit:", "        if False:")],
   "second_node and statuses"),
- ("listener takes statuses it did not ask for", D, [("        if not self._asked[e]:", "        if False:")],
+ ("listener takes statuses it did not ask for", LI, [("        if not self._asked[e]:", "        if False:")],
   "driver_listener"),
  ("fault without STOP", D, [("                self._send(self._codec.control_frame(p.CTRL_STOP, self.session))\n            self._send_cycle", "                pass\n            self._send_cycle")],
   "three_missed or an_alarm or stops_answering or daemon_on_the_can"),
@@ -36,12 +37,12 @@ CASES = [
   "independent_client and virtual"),
  ("alive counter stuck", D, [("self._alive = (self._alive + 1) & 0xFF", "self._alive = self._alive")],
   "independent_client and virtual"),
- ("listener keeps stale statuses", D, [('            return "stale"  #', '            pass  #')],
+ ("listener keeps stale statuses", LI, [('            return "stale"  #', '            pass  #')],
   "driver_listener"),
- ("listener keeps implausible statuses", D, [('            return "out_of_range"', '            pass')],
+ ("listener keeps implausible statuses", LI, [('            return "out_of_range"', '            pass')],
   "driver_listener or malformed_frames_on_a_live_bus"),
  ("driver blind to a dead bus", D, [('            raise DriverFault(self.name, f"bus error: sending', '            return\n            raise DriverFault(self.name, f"bus error: sending'),
-                                     ("        if self.error is None:\n            self.error = exc", "        if False:\n            self.error = exc"),
+                                     (LI, "        if self.error is None:\n            self.error = exc", "        if False:\n            self.error = exc"),
                                      ("        if self._cycles:\n            now, limit =", "        if False:\n            now, limit =")],
   "going_away"),
  ("servo watchdog off", S, [("if self.missed[j] >= self.watchdog_cycles:", "if False:"), ("if (self.armed & late).any():", "if False:")],
@@ -61,19 +62,23 @@ CASES = [
 ]
 bad = 0
 for name, f, subs, k in CASES[int(sys.argv[1]) if len(sys.argv) > 1 else 0:]:
-    path = f"{ROOT}/{f}"
-    orig = open(path).read()
-    s = orig
-    for a, b in subs:
+    broken = {}  # path: its broken text; a substitution (a, b) is in the case's file, (file, a, b) in file
+    for sub in subs:
+        path = f"{ROOT}/{sub[0] if len(sub) == 3 else f}"
+        a, b = sub[-2:]
+        s = broken.get(path) or open(path).read()
         assert a in s, (name, a)
-        s = s.replace(a, b)
-    open(path, "w").write(s)
+        broken[path] = s.replace(a, b)
+    origs = {path: open(path).read() for path in broken}
+    for path, s in broken.items():
+        open(path, "w").write(s)
     try:
-        r = subprocess.run([f"{ROOT}/.venv/bin/python", "-m", "pytest", "tests/can/test_pa10_can.py",
+        r = subprocess.run([PY, "-m", "pytest", "tests/can/test_pa10_can.py",
                             "tests/can/test_pa10_can_rogue.py", "-q", "-x",
                             "-p", "no:cacheprovider", "-k", k], cwd=ROOT, capture_output=True, text=True, timeout=600)
     finally:
-        open(path, "w").write(orig)
+        for path, orig in origs.items():
+            open(path, "w").write(orig)
     last = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr[-200:]
     ok = r.returncode != 0
     bad += not ok

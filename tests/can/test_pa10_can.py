@@ -27,7 +27,7 @@ from helpers.can_rig import (DBC, MOVE, Q0, RATE_HZ, ROOT, RT_PRIORITY, STALL_TO
 
 from drivers.pa10_can import Pa10CanDriver, ServoSim
 from drivers.pa10_can import protocol as p
-from drivers.pa10_can.driver import StatusListener
+from drivers.pa10_can.listener import StatusListener
 from hal import CommunicationTimeout, DriverConfigError, DriverFault, Lifecycle, LimitFault
 
 # --------------------------------------------------------------------------- protocol

@@ -55,20 +55,10 @@ def general_frames_one(q, rot, trans, off, o, z):
         n20 = r20 * R[0, 0] + r21 * R[1, 0] + r22 * R[2, 0]
         n21 = r20 * R[0, 1] + r21 * R[1, 1] + r22 * R[2, 1]
         n22 = r20 * R[0, 2] + r21 * R[1, 2] + r22 * R[2, 2]
-        o[k, 0] = px
-        o[k, 1] = py
-        o[k, 2] = pz
-        z[k, 0] = n02
-        z[k, 1] = n12
-        z[k, 2] = n22
+        _row3(o, k, px, py, pz)
+        _row3(z, k, n02, n12, n22)
         if k == n:
-            if z.shape[0] > n + 1:  # the caller wants frame n's whole rotation
-                z[n + 1, 0] = n00
-                z[n + 1, 1] = n10
-                z[n + 1, 2] = n20
-                z[n + 2, 0] = n01
-                z[n + 2, 1] = n11
-                z[n + 2, 2] = n21
+            _tcp_axes(z, n, n00, n10, n20, n01, n11, n21)
             break
         # the joint: R = R Rz(th), Rz = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
         th = q[k] + off[k]
@@ -109,12 +99,8 @@ def dh_frames_one(q, ca, sa, a, d, off, o, z):
     r10, r11, r12 = 0.0, 1.0, 0.0
     r20, r21, r22 = 0.0, 0.0, 1.0
     px, py, pz = 0.0, 0.0, 0.0
-    o[0, 0] = 0.0
-    o[0, 1] = 0.0
-    o[0, 2] = 0.0
-    z[0, 0] = 0.0
-    z[0, 1] = 0.0
-    z[0, 2] = 1.0
+    _row3(o, 0, 0.0, 0.0, 0.0)
+    _row3(z, 0, 0.0, 0.0, 1.0)
     for k in range(n):
         th = q[k] + off[k]
         ct = math.cos(th)
@@ -142,19 +128,9 @@ def dh_frames_one(q, ca, sa, a, d, off, o, z):
         r00, r01, r02 = n00, n01, n02
         r10, r11, r12 = n10, n11, n12
         r20, r21, r22 = n20, n21, n22
-        o[k + 1, 0] = px
-        o[k + 1, 1] = py
-        o[k + 1, 2] = pz
-        z[k + 1, 0] = r02
-        z[k + 1, 1] = r12
-        z[k + 1, 2] = r22
-    if z.shape[0] > n + 1:  # the caller wants frame n's whole rotation
-        z[n + 1, 0] = r00
-        z[n + 1, 1] = r10
-        z[n + 1, 2] = r20
-        z[n + 2, 0] = r01
-        z[n + 2, 1] = r11
-        z[n + 2, 2] = r21
+        _row3(o, k + 1, px, py, pz)
+        _row3(z, k + 1, r02, r12, r22)
+    _tcp_axes(z, n, r00, r10, r20, r01, r11, r21)
 
 
 @njit(**NJIT_INLINE)
@@ -163,3 +139,19 @@ def specified_point(o, fa, fb, t):
     return (o[fa, 0] + t * (o[fb, 0] - o[fa, 0]), o[fa, 1] + t * (o[fb, 1] - o[fa, 1]),
             o[fa, 2] + t * (o[fb, 2] - o[fa, 2]))
 
+
+@njit(**NJIT_INLINE)
+def _row3(a, i, x, y, zz):
+    """a[i] = (x, y, zz) for a (., 3) array."""
+    a[i, 0] = x
+    a[i, 1] = y
+    a[i, 2] = zz
+
+
+@njit(**NJIT_INLINE)
+def _tcp_axes(z, n, xx, xy, xz, yx, yy, yz):
+    """Frame n's (the TCP's) x axis (xx, xy, xz) and y axis into rows n+1 and n+2 of ``z`` where
+    the caller wants frame n's whole rotation (``z`` of n+3 rows)."""
+    if z.shape[0] > n + 1:
+        _row3(z, n + 1, xx, xy, xz)
+        _row3(z, n + 2, yx, yy, yz)

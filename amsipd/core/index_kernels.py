@@ -106,13 +106,31 @@ def _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
         jacobian_one(o, z, pts[i], m, Ji)
         gram(Ji, Ji, m, A)
         gram2(Ji, m, Jn, tm, Bm)
-        for r in range(m):
-            for c in range(m):
-                s = A[r, c]
-                for u in range(tm):
+        if tm > 3:
+            # the axis and pose tasks' 5-6 rows: T = B C^-1 first (in Mw, which _sv_product
+            # overwrites after), then G = A - T B^T on one triangle: m tm^2 + m(m+1)/2 tm
+            # products, not m^2 tm^2 (162 against 324 for a 6-row task in 3-D)
+            for r in range(m):
+                for v in range(tm):
+                    w = 0.0
+                    for u in range(tm):
+                        w += Bm[r, u] * Ci[u, v]
+                    Mw[r, v] = w
+            for r in range(m):
+                for c in range(r, m):
+                    s = A[r, c]
                     for v in range(tm):
-                        s -= Bm[r, u] * Ci[u, v] * Bm[c, v]
-                G[r, c] = s
+                        s -= Mw[r, v] * Bm[c, v]
+                    G[r, c] = s
+                    G[c, r] = s
+        else:  # the position task's rows: the order of today's figures, bit for bit
+            for r in range(m):
+                for c in range(m):
+                    s = A[r, c]
+                    for u in range(tm):
+                        for v in range(tm):
+                            s -= Bm[r, u] * Ci[u, v] * Bm[c, v]
+                    G[r, c] = s
         e = elem_sym(G, m, ranks[i])
         # Digits lost: the subtraction A - B C^-1 B^T cancels tr(A)/tr(G), and the Gram matrix
         # squares the conditioning sigma_1^2/sigma_p^2 ~ tr(G)^p/e_p. Where the two together

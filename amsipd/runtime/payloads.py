@@ -16,6 +16,7 @@ from ..core.kinematics import hand
 from ..core.model import ArmModel, HandPath
 from ..core.rotations import matrix_quat
 from ..core.task import orientation_error_deg, tcp_pose
+from ..schema.job import JobStatus, idle_status
 from ..schema.telemetry import (EUS, Gains, Index, LoopSummary, Optimizer, Stages, State, Status,
                                 Timing)
 from .control_loop import ArmSample
@@ -59,6 +60,7 @@ class FrameView:
     path_version: int = 0
     hold: Hold | None = None  # why the frame loop holds the arm still (None: it may move)
     hold_reason: str | None = None  # the same as a line
+    job: JobStatus | None = None  # the running job's status (None: no job, the idle status)
 
 
 def tcp_quaternion(arm: ArmModel, q) -> np.ndarray:
@@ -137,4 +139,5 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
                            camera=v.camera_status, camera_message=v.camera_message,
                            path_rate=s.rate, tracking_error_m=s.error_m,
                            tracking_error_deg=err_deg)
+    out["job"] = v.job if v.job is not None else idle_status()
     return out

@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from ..errors import ConfigError
+from .job import JobsConfig
 from .loading import parse_yaml, read_yaml, validate
 from .robot_scene import ControlConfig, FieldProblem, GAConfig, Strict, Vec2, number, polygon_problem
 from .network import ALLOWED_ENDPOINTS, ALLOWED_HOSTPORTS, endpoint_problem, hostport_problem
@@ -284,6 +285,8 @@ class DaemonConfig(Strict):
                                       "measures")
     telemetry: TelemetrySection = Field(TelemetrySection(), description="Zenoh telemetry, "
                                         "Foxglove, MCAP and ROS 2")
+    jobs: JobsConfig = Field(JobsConfig(), description="jobs submitted while the daemon runs: "
+                             "the queue and the approach to each path's start")
 
 
 # fields that SIGHUP may change while the arm moves; everything else needs a restart

@@ -3,6 +3,7 @@ fixed-length vectors, and the error a model-level check raises to blame one fiel
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -36,3 +37,12 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
+
+
+@dataclass(frozen=True)
+class F:
+    """A wire payload field's unit ("" for a count, a flag or a text) and its one-line meaning
+    (the telemetry's and the jobs' TypedDicts annotate each field with one)."""
+
+    unit: str
+    meaning: str

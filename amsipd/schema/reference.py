@@ -30,6 +30,7 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from .daemon import LIVE_FIELDS, MIN_CONTROL_RATE_HZ, DaemonConfig
+from .job import MAX_JOB_BYTES, MAX_WAYPOINTS, Job
 from .robot_scene import Robot, Scene
 
 # the unit a key's suffix states (the longest suffix first)
@@ -45,6 +46,10 @@ FILES = (
     ("Robot files", "robot", Robot,
      "`config/robots/NAME.yaml`, named by a scene's `robot` (resolved in `../robots/` beside "
      "the scene, or a path)."),
+    ("Jobs", "job", Job,
+     "A job submitted to a running daemon (`amsipd job submit FILE`, or a query on "
+     f"`amsip/<robot_id>/jobs` with the job as JSON; docs/jobs.md): at most {MAX_JOB_BYTES} "
+     f"bytes and {MAX_WAYPOINTS} path points."),
 )
 
 

@@ -5,10 +5,11 @@ The sessions follow :mod:`amsipd.schema.network`.
 Key space, for a robot ``<id>``::
 
     amsip/<id>/<topic>     one per topic of :data:`PAYLOADS` (state, index, optimizer, timing,
-                           status)
+                           status, job)
     amsip/<id>/alive/<zid> liveliness token (present while the daemon runs), <zid> its session's
                            Zenoh id
     amsip/<id>/config      queryable: the effective configuration as JSON
+    amsip/<id>/jobs/**     queryables: submit, status, cancel (:mod:`amsipd.schema.job`)
 
 Every sample is a UTF-8 JSON object (encoding ``application/json``): its topic's payload, a
 :class:`typing.TypedDict` below that names every field with its unit and meaning, plus the
@@ -30,22 +31,17 @@ import re
 import sys
 import types
 import typing
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Annotated, Any, NotRequired, TypedDict
+
+from .fields import F
+from .job import JobStatus
 
 SCHEMA = "amsipd.telemetry/1"
 KEY_PREFIX = "amsip"
 ALIVE = "alive"
 CONFIG = "config"
 ROBOT_ID_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
-
-
-@dataclass(frozen=True)
-class F:
-    """A field's unit ("" for a count, a flag or a text) and its one-line meaning."""
-
-    unit: str
-    meaning: str
 
 
 # --------------------------------------------------------------------------- the payloads
@@ -178,7 +174,7 @@ class Status(TypedDict):
 
 
 PAYLOADS: dict[str, type] = {"state": State, "index": Index, "optimizer": Optimizer,
-                             "timing": Timing, "status": Status}
+                             "timing": Timing, "status": Status, "job": JobStatus}
 
 
 def _hints(td: type) -> dict[str, Any]:

@@ -13,6 +13,7 @@ Topics (the same in a live view and in an MCAP file)::
     /amsip/optimizer      JSON                   its unit and meaning; docs/telemetry.md)
     /amsip/timing         JSON
     /amsip/status         JSON
+    /amsip/job            JSON                   the running job (amsipd.schema.job.JobStatus)
     /amsip/log            foxglove.Log           the daemon's log lines
     /amsip/camera/image   foxglove.CompressedImage  the frame the camera thread grabbed (JPEG,
                                                  downscaled, throttled)
@@ -39,6 +40,7 @@ INDEX = f"{PREFIX}/index"
 OPTIMIZER = f"{PREFIX}/optimizer"
 TIMING = f"{PREFIX}/timing"
 STATUS = f"{PREFIX}/status"
+JOB = f"{PREFIX}/job"
 LOG = f"{PREFIX}/log"
 IMAGE = f"{PREFIX}/camera/image"
 IMAGE_SURFACE = f"{PREFIX}/camera/surface"
@@ -46,7 +48,8 @@ CAMERA_FRAME = "camera"
 WORLD_FRAME = "world"
 
 # telemetry topic (amsipd.schema.telemetry.TOPICS) -> Foxglove JSON topic
-JSON_TOPIC_OF = {"state": STATE, "index": INDEX, "optimizer": OPTIMIZER, "timing": TIMING, "status": STATUS}
+JSON_TOPIC_OF = {"state": STATE, "index": INDEX, "optimizer": OPTIMIZER, "timing": TIMING, "status": STATUS,
+                "job": JOB}
 TELEMETRY_TOPIC_OF = {v: k for k, v in JSON_TOPIC_OF.items()}
 # the JSON channels' schemas: the telemetry's declaration (no field it does not name)
 JSON_SCHEMAS: dict[str, dict] = {JSON_TOPIC_OF[t]: json_schema(t) for t in PAYLOADS}

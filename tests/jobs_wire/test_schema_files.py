@@ -1,5 +1,5 @@
 """The JSON Schema files of schemas/ are what the declarations of amsipd.schema.job make now
-(regenerate with ``python -m amsipd.schema.jobs_wire --write schemas``), are valid draft
+(regenerate with ``python -m amsipd.schema.jobs_schemas --write schemas``), are valid draft
 2020-12 schemas, and say of documents what the daemon's own parsing says of them."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import shutil
 import jsonschema
 import pytest
 
-from amsipd.schema import jobs_wire as W
+from amsipd.schema import jobs_schemas as W
 from amsipd.schema import telemetry as T
 from amsipd.schema.job import MAX_WAYPOINTS, idle_status, parse_job
 from helpers import ROOT
@@ -26,7 +26,7 @@ def valid(name: str, doc) -> bool:
 
 def test_the_schema_files_are_current():
     assert W.stale(SCHEMAS) == [], (
-        "schemas/ is stale: python -m amsipd.schema.jobs_wire --write schemas")
+        "schemas/ is stale: python -m amsipd.schema.jobs_schemas --write schemas")
 
 
 def test_the_check_sees_a_stale_a_missing_and_a_foreign_file(tmp_path, capsys):

@@ -14,15 +14,15 @@ from hal.text import one_line
 
 from ..errors import AmsipError, ConfigError
 from ..runtime.exits import Exit
-from . import (calibrate, check_config, index, kinematics, plot, record, run, scan,
+from . import (calibrate, check_config, index, job, kinematics, plot, record, run, scan,
                show_config, simulate, surface, tune, warm_up, watch)
 from .common import Parser, setup_logging, takes_json
 
 __all__ = ["COMMANDS", "build_parser", "main", "setup_logging"]
 
 # in the order `amsipd --help` lists them
-COMMANDS = (check_config, index, kinematics, scan, simulate, tune, run, warm_up, watch, record,
-            show_config, surface, calibrate, plot)
+COMMANDS = (check_config, index, kinematics, scan, simulate, tune, run, job, warm_up, watch,
+            record, show_config, surface, calibrate, plot)
 
 
 def build_parser() -> Parser:

@@ -77,6 +77,10 @@ def add_json(parser: argparse.ArgumentParser) -> None:
 
 
 def takes_json(parser: argparse.ArgumentParser) -> bool:
+    """Whether the command, or every action of a command with actions (``job``), takes --json."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if subs:
+        return all(takes_json(p) for s in subs for p in s.choices.values())
     return any("--json" in a.option_strings for a in parser._actions)
 
 

@@ -24,6 +24,36 @@ def _num(x: Any) -> str:
     return f"{x:.3f}" if isinstance(x, (int, float)) and not isinstance(x, bool) else "-"
 
 
+BAR_CHARS = 20
+
+
+def job_line(st: Any) -> str:
+    """The job topic's payload as one line: id, name, state, a bar of the path length done of
+    the total, metres, the time left ("idle" with no job)."""
+    if not isinstance(st, dict) or st.get("id") is None:
+        return "idle"
+    done, total = st.get("progress_m"), st.get("length_m")
+    out = [foreign(st.get("id"), 40), foreign(st.get("name") or "-", 64), foreign(st.get("state"), 20)]
+    if isinstance(done, (int, float)) and isinstance(total, (int, float)) and total > 0:
+        frac = min(1.0, max(0.0, done / total))
+        n = int(round(frac * BAR_CHARS))
+        out.append(f"[{'#' * n}{' ' * (BAR_CHARS - n)}] {done:.3f}/{total:.3f} m ({100 * frac:.0f}%)")
+    if isinstance(st.get("time_left_s"), (int, float)):
+        out.append(f" {st['time_left_s']:.1f} s left")
+    if st.get("cancel_requested"):
+        out.append(" cancel requested")
+    return " ".join(out)
+
+
+def _job_summary(st: Any) -> str:
+    if not isinstance(st, dict) or st.get("id") is None:
+        return "job=idle"
+    done, total = st.get("progress_m"), st.get("length_m")
+    pct = (f":{100 * done / total:.0f}%" if isinstance(done, (int, float))
+           and isinstance(total, (int, float)) and total > 0 else "")
+    return f"job={foreign(st.get('id'), 40)}:{foreign(st.get('state'), 20)}{pct}"
+
+
 class _RobotView:
     def __init__(self, start: float):
         self.rates = Rates(start=start)
@@ -111,6 +141,8 @@ class WatchView:
             ix = v.latest.get("index", {})
             out.append(f"  index:  actual {self._eus(ix.get('actual'))}   imaginary "
                        f"{self._eus(ix.get('imaginary'))}")
+            if "job" in v.latest:
+                out.append(f"  job:    {job_line(v.latest['job'])}")
             op = v.latest.get("optimizer")
             if op:
                 out.append(f"  optimizer: generation {foreign(op.get('generation', '-'), 20)}  best "
@@ -135,7 +167,7 @@ class WatchView:
                        f"{rates} late_p99={self._ms(p99)} late_max={self._ms(mx)} "
                        f"S_act={_num(act.get('S'))} S_im={_num(im.get('S'))} "
                        f"E_act={_num(act.get('E'))} E_im={_num(im.get('E'))} "
-                       f"zid={foreign(v.zid or '?', 60)}")
+                       f"{_job_summary(v.latest.get('job'))} zid={foreign(v.zid or '?', 60)}")
         return out
 
 

@@ -1,0 +1,170 @@
+"""Who may submit: the router of config/zenoh/router-jobs-acl.json5, run with zenoh-python on
+the loopback (its lab endpoint and certificate files replaced by the test's), in front of the
+fake daemon of jobs_fake.py. Clients come in over TLS with client certificates the test makes
+(openssl); the router's access_control lets the subject ``lab-submitter`` submit and cancel
+and ``lab-watcher-1`` only watch. A watcher's submit gets no reply and never reaches the
+daemon (its queryable saw no query, no job exists); the submitter's is accepted."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import threading
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+
+from helpers import ROOT  # noqa: E402
+from helpers.net import free_port, wait_for  # noqa: E402
+from jobs_fake import FakeDaemon  # noqa: E402
+
+ROUTER_FILE = ROOT / "config" / "zenoh" / "router-jobs-acl.json5"
+ROBOT = "acl-arm"
+JOB = {"name": "acl", "path": {"kind": "line", "start_m": [1.0, 0.5], "velocity_m_s": [0.0, 0.05],
+                               "duration_s": 4.0}}
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl CLI")
+
+
+def _openssl(*args, cwd) -> None:
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=30)
+
+
+def _cert(d, name: str, cn: str, ext: str) -> None:
+    _openssl("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+             "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={cn}", cwd=d)
+    (d / f"{name}.ext").write_text(ext)
+    _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+             "-CAcreateserial", "-out", f"{name}.pem", "-days", "1", "-extfile", f"{name}.ext",
+             cwd=d)
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory):
+    """A CA, the router's certificate (127.0.0.1) and a client certificate per common name."""
+    d = tmp_path_factory.mktemp("pki")
+    _openssl("req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+             "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1",
+             "-subj", "/CN=amsipd test CA", cwd=d)
+    _cert(d, "router", "localhost", "subjectAltName=IP:127.0.0.1,DNS:localhost\n"
+          "basicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n")
+    for cn in ("lab-submitter", "lab-watcher-1", "intruder"):
+        _cert(d, cn, cn, "basicConstraints=CA:FALSE\nextendedKeyUsage=clientAuth\n")
+    return d
+
+
+def _set(conf, path: str, value) -> None:
+    conf.insert_json5(path, json.dumps(value))
+
+
+@pytest.fixture
+def lab(certs):
+    """(the fake daemon, the router's TLS endpoint): the daemon listens on its loopback tcp
+    endpoint, the shipped router file connects to it and listens with TLS on 127.0.0.1."""
+    daemon_ep, lab_ep = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+    daemon = FakeDaemon(daemon_ep, ROBOT, speed=0.0)
+    conf = zenoh.Config.from_json5(ROUTER_FILE.read_text())
+    _set(conf, "connect/endpoints", [daemon_ep])
+    _set(conf, "listen/endpoints", [lab_ep])
+    for k, f in (("root_ca_certificate", "ca.pem"), ("listen_certificate", "router.pem"),
+                 ("listen_private_key", "router.key")):
+        _set(conf, f"transport/link/tls/{k}", str(certs / f))
+    router = zenoh.open(conf)
+    try:
+        # the router reaches the daemon (its config queryable answers through it)
+        yield daemon, lab_ep
+    finally:
+        router.close()
+        daemon.close()
+
+
+def client(certs, endpoint: str, cn: str):
+    """A client session over TLS to the router with the client certificate of ``cn``."""
+    conf = zenoh.Config()
+    _set(conf, "mode", "client")
+    _set(conf, "connect/endpoints", [endpoint])
+    _set(conf, "listen/endpoints", [])
+    _set(conf, "scouting/multicast/enabled", False)
+    _set(conf, "scouting/gossip/enabled", False)
+    _set(conf, "transport/shared_memory/enabled", False)
+    for k, f in (("root_ca_certificate", "ca.pem"), ("connect_certificate", f"{cn}.pem"),
+                 ("connect_private_key", f"{cn}.key")):
+        _set(conf, f"transport/link/tls/{k}", str(certs / f))
+    _set(conf, "transport/link/tls/enable_mtls", True)
+    return zenoh.open(conf)
+
+
+def ask(session, key: str, payload: str | None = None) -> list[tuple[bool, dict]]:
+    out = []
+    for r in session.get(key, payload=payload, target=zenoh.QueryTarget.ALL,
+                         consolidation=zenoh.ConsolidationMode.NONE, timeout=2.0):
+        sample = r.ok if r.ok is not None else r.err
+        out.append((r.ok is not None, json.loads(sample.payload.to_string())))
+    return out
+
+
+def _subscribe(session, got: list):
+    lock = threading.Lock()
+
+    def on(sample):
+        with lock:
+            got.append(json.loads(sample.payload.to_string()))
+    return session.declare_subscriber(f"amsip/{ROBOT}/job", on)
+
+
+def test_a_watcher_watches_but_its_submit_never_reaches_the_daemon(certs, lab):
+    daemon, ep = lab
+    watcher = client(certs, ep, "lab-watcher-1")
+    try:
+        samples: list = []
+        sub = _subscribe(watcher, samples)
+        assert wait_for(lambda: samples, timeout_s=10.0), "the watcher sees no job topic"
+        assert ask(watcher, f"amsip/{ROBOT}/config") == [(True, {"robot_id": ROBOT})]
+        assert ask(watcher, f"amsip/{ROBOT}/jobs", json.dumps(JOB)) == []
+        assert ask(watcher, f"amsip/{ROBOT}/jobs/j0001/cancel", "") == []
+        assert ask(watcher, f"amsip/{ROBOT}/jobs/*") == []
+        assert daemon.queries == [] and daemon.jobs == {}  # nothing reached it, nothing moved
+        sub.undeclare()
+    finally:
+        watcher.close()
+
+
+def test_the_submitter_submits_and_cancels(certs, lab):
+    daemon, ep = lab
+    submitter = client(certs, ep, "lab-submitter")
+    try:
+        assert wait_for(lambda: ask(submitter, f"amsip/{ROBOT}/config"), timeout_s=10.0)
+        (ok, reply), = ask(submitter, f"amsip/{ROBOT}/jobs", json.dumps(JOB))
+        assert ok and reply == {"accepted": True, "id": "j0001", "errors": []}
+        (ok, st), = ask(submitter, f"amsip/{ROBOT}/jobs/j0001/cancel", "")
+        assert ok and st["state"] == "cancelled"
+        assert [k for k, _ in daemon.queries] == [f"amsip/{ROBOT}/jobs",
+                                                   f"amsip/{ROBOT}/jobs/j0001/cancel"]
+    finally:
+        submitter.close()
+
+
+def test_a_certificate_the_rules_do_not_name_gets_nothing(certs, lab):
+    daemon, ep = lab
+    other = client(certs, ep, "intruder")  # the lab CA signed it: it connects, and is denied all
+    try:
+        samples: list = []
+        _subscribe(other, samples)
+        assert ask(other, f"amsip/{ROBOT}/config") == []
+        assert ask(other, f"amsip/{ROBOT}/jobs", json.dumps(JOB)) == []
+        assert samples == [] and daemon.queries == []
+    finally:
+        other.close()
+
+
+def test_a_client_without_a_certificate_of_the_lab_ca_is_not_let_in(certs, lab, tmp_path):
+    _, ep = lab
+    conf = zenoh.Config()
+    for k, v in (("mode", "client"), ("connect/endpoints", [ep]), ("listen/endpoints", []),
+                 ("scouting/multicast/enabled", False), ("scouting/gossip/enabled", False),
+                 ("transport/link/tls/root_ca_certificate", str(certs / "ca.pem"))):
+        _set(conf, k, v)
+    with pytest.raises(Exception):  # no client certificate: the TLS handshake fails
+        zenoh.open(conf).close()

@@ -24,6 +24,12 @@ def register(sub) -> None:
                    help="write the run's MCAP (run.mcap) and log.csv here as it goes and, at "
                         "the end, its summary.json and figures")
     c.add_argument("--progress", action="store_true", help="live progress line even when not a terminal")
+    c.add_argument("--idle", action="store_true",
+                   help="start with no job: the arm held still (zero velocity) until a job is "
+                        "submitted (amsipd job submit); default: the scene's path is the first job")
+    c.add_argument("--exit-after-job", action="store_true",
+                   help="end the service when its first job ends, with that job's exit code (0 "
+                        "done or cancelled, the fault's when failed)")
     c.set_defaults(func=run)
 
 
@@ -50,8 +56,11 @@ def run(args) -> int:
         service = Service(cfg, Path(args.config), args.set or [], args.duration,
                           telemetry_factory=open_telemetry,
                           progress=args.progress or sys.stderr.isatty(),
-                          mcap_path=None if args.out is None else str(Path(args.out) / "run.mcap"))
+                          mcap_path=None if args.out is None else str(Path(args.out) / "run.mcap"),
+                          idle=args.idle, exit_after_job=args.exit_after_job)
         run_log = None if args.out is None else _stream_records(service, Path(args.out))
+        if args.out is not None:
+            service.job_recorder = _job_recorder(service, Path(args.out))
     except ConfigError as e:
         for line in e.problems:
             log.error("%s", line)
@@ -76,6 +85,8 @@ def run(args) -> int:
                              service.control_stats.summary(), service.cfg, Path(args.out),
                              rec.views, rec.maps, run_log=run_log,
                              driver_summary=service.driver_summary())
+            if service.jobs is not None:
+                _count_jobs(Path(args.out) / "summary.json", service.jobs.totals())
         except OSError as e:  # summary.json or a figure: the report is incomplete
             log.error("output stopped: %s: %s: the report at the end is incomplete",
                       e.filename or Path(args.out) / "fig_*.png", e.strerror or e)
@@ -89,6 +100,32 @@ def run(args) -> int:
         sys.stderr.flush()
         os._exit(int(code))
     return int(code)
+
+
+def _count_jobs(summary_json: Path, totals: dict) -> None:
+    """summary.json's ``jobs``: how many ended done, cancelled, failed, and were refused."""
+    import json
+
+    data = json.loads(summary_json.read_text())
+    data["jobs"] = totals
+    summary_json.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def _job_recorder(service, out: Path):
+    """A job's records under ``out``/jobs/<id>/ (log.csv as the run's, summary.json at its end):
+    the runtime's JobRecorder with the offline RunLog as its sink."""
+    from ..offline.runlog import RunLog
+    from ..runtime.job_records import JobRecorder
+
+    def sink(world, path):
+        run_log = RunLog(world, path)
+        return run_log, run_log.totals.summary
+
+    def make(entry):
+        world = service.world if entry.checked is None else entry.checked.world
+        return JobRecorder(entry.id, world, out, sink, service.cfg.realtime)
+
+    return make
 
 
 def _stream_records(service, out: Path):

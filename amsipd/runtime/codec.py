@@ -5,7 +5,8 @@
 - :func:`put_text` / :func:`get_text`: a line or a JSON text in a ``length`` + bytes field pair.
 - The workpiece (:func:`workpiece_dtype`, :func:`pack_workpiece`, :func:`unpack_workpiece`) in
   records sized once per run (:func:`workpiece_capacity`), the same for every child.
-- The hand path (:func:`path_dtype`, :func:`pack_path`, :func:`unpack_path`).
+- The hand path with its orientations and how to follow it (:func:`path_dtype`,
+  :func:`pack_path`, :func:`unpack_path`, :class:`PathOrder`).
 
 A record is a one-element structured array (``np.zeros(1, dtype)``), preallocated by its
 writer and filled in place; unpacking into views (``copy=False``) costs nothing and suits a
@@ -183,24 +184,66 @@ def unpack_workpiece(r: np.void, copy: bool) -> Workpiece:
 
 
 def path_dtype(m: int) -> np.dtype:
-    """A hand path record of at most PATH_CAPACITY vertices in ``m`` dimensions."""
+    """A hand path record of at most PATH_CAPACITY vertices in ``m`` dimensions: the vertices,
+    their arclengths, a timed path's times, the orientations at the vertices with each segment's
+    rotation vector, and how to follow it (``restart``: from path time 0, the clock from rest;
+    ``idle``: no path, the arm held still)."""
+    cap = PATH_CAPACITY
     return record_dtype(("version", "i8"), ("count", "i8"), ("speed_m_s", "f8"),
-                        ("duration_s", "f8"), ("vertices_m", "f8", (PATH_CAPACITY, m)),
-                        ("cum_s_m", "f8", (PATH_CAPACITY,)))
+                        ("duration_s", "f8"), ("restart", "i8"), ("idle", "i8"), ("timed", "i8"),
+                        ("oriented", "i8"), ("axis_only", "i8"),
+                        ("vertices_m", "f8", (cap, m)), ("cum_s_m", "f8", (cap,)),
+                        ("times_s", "f8", (cap,)), ("rotations", "f8", (cap, 3, 3)),
+                        ("rotvecs_rad", "f8", (cap, 3)))
 
 
-def pack_path(path: HandPath, version: int, rec: np.ndarray) -> None:
+@dataclass(frozen=True)
+class PathOrder:
+    """What the control loop is told to follow: ``path`` (None: nothing, the arm held still),
+    from path time 0 (``restart``) or on from the clock's time (a camera's newer path, a
+    cancel's shortened one), and the order's ``version`` (its samples carry it)."""
+
+    path: HandPath | None
+    version: int
+    restart: bool = False
+
+
+def pack_path(path: HandPath | None, version: int, rec: np.ndarray, restart: bool = False) -> None:
+    """``path`` (None: idle) into the record ``rec``; AmsipError when it has more vertices than
+    the record holds."""
     r = rec[0]
+    r["version"], r["restart"], r["idle"] = version, bool(restart), path is None
+    if path is None:
+        r["count"] = 0
+        return
     k = path.vertices_m.shape[0]
     if k > r["vertices_m"].shape[0]:
         raise AmsipError(f"the hand path has {k} vertices (the control process takes at most "
                          f"{r['vertices_m'].shape[0]})")
-    r["version"], r["count"], r["speed_m_s"], r["duration_s"] = version, k, path.speed_m_s, path.duration_s
+    r["count"], r["speed_m_s"], r["duration_s"] = k, path.speed_m_s, path.duration_s
     r["vertices_m"][:k] = path.vertices_m
     r["cum_s_m"][:k] = path.cum_s_m
+    r["timed"] = path.times_s is not None
+    if path.times_s is not None:
+        r["times_s"][:k] = path.times_s
+    r["oriented"], r["axis_only"] = path.rotations is not None, bool(path.axis_only)
+    if path.rotations is not None:
+        r["rotations"][:k] = path.rotations
+        r["rotvecs_rad"][: k - 1] = path.rotvecs_rad
 
 
-def unpack_path(r: np.void) -> HandPath:
-    """The path of record ``r``, its arrays views into the record."""
+def unpack_path(r: np.void) -> HandPath | None:
+    """The path of record ``r`` (None: idle), its arrays views into the record."""
+    if r["idle"]:
+        return None
     k = int(r["count"])
-    return HandPath(r["vertices_m"][:k], r["cum_s_m"][:k], float(r["speed_m_s"]), float(r["duration_s"]))
+    oriented = bool(r["oriented"])
+    return HandPath(r["vertices_m"][:k], r["cum_s_m"][:k], float(r["speed_m_s"]),
+                    float(r["duration_s"]), r["times_s"][:k] if r["timed"] else None,
+                    r["rotations"][:k] if oriented else None,
+                    r["rotvecs_rad"][: k - 1] if oriented else None, bool(r["axis_only"]))
+
+
+def unpack_path_order(r: np.void) -> PathOrder:
+    """The :class:`PathOrder` of record ``r`` (the path's arrays views into it)."""
+    return PathOrder(unpack_path(r), int(r["version"]), bool(r["restart"]))

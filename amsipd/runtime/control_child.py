@@ -23,7 +23,7 @@ from hal import ArmDriver, HalError, Summarized
 
 from . import shm
 from .child import StopFlag, child_logging, die_with_parent
-from .codec import get_text, put_text, unpack_path, unpack_workpiece
+from .codec import get_text, put_text, unpack_path_order, unpack_workpiece
 from .control_loop import TARGET_LATENCY_ENV
 from .control_common import StartError, shutdown_driver, start_driver
 from .control_shm import (ARMED, DRIVER_JSON_BYTES, FAILED, INJECT_SILENT_ENV, LIFECYCLES, STARTING,
@@ -168,9 +168,9 @@ class _Child:
         wp = inbox.take("workpiece")
         if wp is not None:
             loop.controller.use_workpiece(wp)
-        path = inbox.take("path")
-        if path is not None:
-            loop.use_path(path)
+        order = inbox.take("path")
+        if order is not None:
+            loop.use_path(order.path, order.restart, order.version)
         cc = inbox.take("control")
         if cc is not None:
             from ..preview.control import PreviewController
@@ -284,7 +284,8 @@ class _Inbox:
             self.pull()
 
     def pull(self) -> None:
-        for kind, make in (("workpiece", _workpiece), ("path", unpack_path), ("control", _control_json)):
+        for kind, make in (("workpiece", _workpiece), ("path", unpack_path_order),
+                           ("control", _control_json)):
             if kind in self.ready:  # the control thread has not taken the last one yet
                 continue
             slot = self.slots[kind]

@@ -54,6 +54,7 @@ class ArmSample:
     rate: float = 1.0  # the path clock's rate (1: real time, 0: waiting for the arm)
     error_m: float = 0.0  # the hand's distance from r_d at this cycle (m)
     error_deg: float = float("nan")  # the TCP's orientation error (deg; NaN: a position task)
+    path_seq: int = 0  # the version of the path order this cycle followed (ControlLoop.use_path)
 
 
 class ControlLoop:
@@ -92,6 +93,10 @@ class ControlLoop:
             tracking.target_filter_s > 0 else 1.0
         self._q_target: np.ndarray | None = None  # the filtered target (rad)
         self.hold_shape = False  # set by the frame loop while perception is degraded
+        # no path to follow (no job): every command zero, the arm's state still read and judged
+        self.idle = False
+        self.path_version = 0  # the order being followed (the samples carry it)
+        self._nan = float("nan")
         self._last_now: float | None = None
         self._gap_s = 0.0  # the longest recent gap between two commands (s), see _horizon
         self._ts = np.empty(2)  # the two path times of a cycle (s)
@@ -145,6 +150,14 @@ class ControlLoop:
         # went on at its last command, and so does the path
         elapsed = 0.0 if self._last_now is None else now - self._last_now
         self._last_now = now
+        if self.idle:  # no job: the arm held still, zero velocity on every joint
+            if self.stop.is_set():
+                return False
+            self.driver.write(self._zero)
+            self.sample = ArmSample(now, self.clock.t_s, state.q_rad, state.qdot_rad_s, self._zero,
+                                    True, 0.0, 0.0, self._nan, self.path_version)
+            self.first_cycle.set()
+            return True
         horizon = self._horizon(elapsed, dt)
         clk = self.clock.step(elapsed, self._error_m, dt)
         if clk.fault is not None:
@@ -179,7 +192,7 @@ class ControlLoop:
             self._latency_seq = res.seq
             lat.add(time.monotonic() - res.t_done_s, 0.0)
         self.sample = ArmSample(now, clk.t_s, state.q_rad, state.qdot_rad_s, qdot, held,
-                                clk.rate, cmd.error_m, cmd.error_deg)
+                                clk.rate, cmd.error_m, cmd.error_deg, self.path_version)
         self.first_cycle.set()
         return True
 
@@ -193,10 +206,26 @@ class ControlLoop:
         self._gap_s = max(min(elapsed_s, GAP_HORIZON_MAX_S), self._gap_s * math.exp(-dt_s / GAP_DECAY_S))
         return max(dt_s, self._gap_s)
 
-    def use_path(self, path: HandPath) -> None:
-        """Follow ``path`` from the next cycle on (a new path from the camera)."""
+    def use_path(self, path: HandPath | None, restart: bool = False,
+                 version: int | None = None) -> None:
+        """Follow ``path`` from the next cycle on: on from the clock's time (a newer path from
+        the camera, a cancel's shortened one), or with ``restart`` from path time 0 with the
+        clock from rest (a job's approach, then its path). None: idle, every command zero (the
+        last path stays, for the clock's time). ``version`` the order's, carried by the
+        samples."""
+        if version is not None:
+            self.path_version = int(version)
+        if path is None:
+            self.idle = True
+            return
         self.clock.use_path(path)
         self.path = path
+        if restart:
+            c = self.clock
+            c.t_s, c.rate, c.held_s = 0.0, 0.0, 0.0
+            self._error_m = 0.0
+            self._q_target = None
+        self.idle = False
 
     def use_workpiece(self, workpiece) -> None:
         """The safety layer judges around ``workpiece`` from the next cycle on."""

@@ -184,13 +184,16 @@ class ControlProcess:
         self._slot["workpiece"].write(self._rec["workpiece"])
         self.child.wake()
 
-    def use_path(self, path: HandPath) -> None:
-        """Follow ``path`` from the next cycle on (a new path from the camera)."""
+    def use_path(self, path: HandPath | None, restart: bool = False) -> int:
+        """Follow ``path`` from the next cycle on (None: idle; ``restart``: from path time 0,
+        see :meth:`ControlLoop.use_path`); the order's version, which the samples carry."""
         self._path_version += 1
-        pack_path(path, self._path_version, self._rec["path"])
+        pack_path(path, self._path_version, self._rec["path"], restart)
         self._slot["path"].write(self._rec["path"])
-        self.path = path
+        if path is not None:
+            self.path = path
         self.child.wake()
+        return self._path_version
 
     def set_controller(self, controller) -> None:
         """A reload's control law (gains, margins) from the next cycle on."""

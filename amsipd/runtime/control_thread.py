@@ -50,6 +50,7 @@ class ControlThread:
         self._failure: tuple[int, str, float] | None = None
         self._threads: list[threading.Thread] = []
         self._emergency: threading.Thread | None = None
+        self._path_version = 0
 
     # -- start -----------------------------------------------------------------------------
     def spawn(self) -> None:
@@ -90,9 +91,12 @@ class ControlThread:
     def use_workpiece(self, wp: Workpiece) -> None:
         self.controller.use_workpiece(wp)
 
-    def use_path(self, path: HandPath) -> None:
-        self.loop.use_path(path)
-        self.path = path
+    def use_path(self, path: HandPath | None, restart: bool = False) -> int:
+        self._path_version += 1
+        self.loop.use_path(path, restart, self._path_version)
+        if path is not None:
+            self.path = path
+        return self._path_version
 
     def set_controller(self, controller) -> None:
         self.controller = controller

@@ -46,7 +46,7 @@ class FrameLoop:
     def __init__(self, live, world: World, camera: CameraThread, worker: OptimizerWorker,
                  control: ControlWorker, supervisor, frame_stats: CycleStats, *,
                  telemetry: TelemetryStage | None = None, viewing=None,
-                 records: FrameRecords | None = None):
+                 records: FrameRecords | None = None, jobs=None):
         self.live = live  # .cfg: the daemon's configuration (a reload replaces it)
         self.arm, self.scene = world.arm, world.scene
         self.camera, self.worker, self.control = camera, worker, control
@@ -55,6 +55,7 @@ class FrameLoop:
         self.stage_stats = {k: CycleStats(8192) for k in STAGES}
         self.telemetry, self.records = telemetry, records
         self.viewing = viewing  # a ViewingStage (Foxglove, MCAP, ROS 2) or None
+        self.jobs = jobs  # the JobManager (amsipd.runtime.jobs): advanced every frame
         self.heartbeat_s = time.monotonic()
         self.started = False  # health() judges only a running part
         self.error: str | None = None
@@ -112,7 +113,10 @@ class FrameLoop:
                 self.control.use_workpiece(res.workpiece)
             if res.path is not None and res.path_version != self.path_version:
                 self.path_version = res.path_version
-                self.control.use_path(res.path)
+                if self.jobs is not None:  # followed while the scene's own job runs
+                    self.jobs.camera_path(res.path)
+                else:
+                    self.control.use_path(res.path)
         p = self.camera.perception
         hold_s = self.live.cfg.camera.hold_s
         degraded = p.usable_frames > 0 and time.monotonic() - p.good_t_s > hold_s
@@ -172,11 +176,16 @@ class FrameLoop:
         t0 = clock()
         self._perceive()
         t1 = clock()
-        targets = frame_targets(self.control.path, s.t_path, self.scene.preview_s, self.arm)
-        self.worker.request(s.t_path, s.q, self.workpiece, targets)
+        # a path just ordered from its start is at path time 0 until the samples follow it
+        t_path = s.t_path if self.jobs is None else self.jobs.path_time(s)
+        targets = frame_targets(self.control.path, t_path, self.scene.preview_s, self.arm)
+        epoch = 0 if self.jobs is None else self.jobs.epoch
+        self.worker.request(t_path, s.q, self.workpiece, targets, epoch)
         res = self.worker.latest()  # for telemetry and records: the control loop reads its own
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
         self._judge(s, idx)
+        if self.jobs is not None:
+            self.jobs.frame(s, idx, res)
         t2 = clock()
         cfg = self.live.cfg
         publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
@@ -190,7 +199,8 @@ class FrameLoop:
                              self.camera.latest, self.workpiece, self.control.path,
                              self.path_version,
                              hold=None if self.hold is None else self.hold[0],
-                             hold_reason=self.hold_reason)
+                             hold_reason=self.hold_reason,
+                             job=None if self.jobs is None else self.jobs.topic())
             if publish:
                 self.telemetry.offer(view)
             if viewing:  # its own thread and slot: never waited for

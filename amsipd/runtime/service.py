@@ -122,7 +122,8 @@ class Service:
                  duration_s: float | None = None, notifier: Notifier | None = None,
                  telemetry_factory=None, keep_records: bool = False, progress: bool = False,
                  keep_samples_s: float = 600.0, install_signals: bool = True,
-                 mcap_path: str | None = None):
+                 mcap_path: str | None = None, idle: bool = False,
+                 exit_after_job: bool = False, job_recorder=None):
         self.live = LiveConfig(cfg)
         self.config_file, self.sets = Path(config_file), list(sets)
         self.duration_s = duration_s
@@ -152,6 +153,12 @@ class Service:
         self.viewing = None
         self.viewer_child = None  # spawned ahead, until the viewing stage has it
         self.frames = None
+        # jobs (amsipd.runtime.jobs): start idle (--idle) or with the scene's path as the first
+        # job; --exit-after-job stops the service when the first job ends; job_recorder(entry)
+        # gives a job's records (--out)
+        self.idle, self.exit_after_job, self.job_recorder = idle, exit_after_job, job_recorder
+        self.jobs = None
+        self.job_wire = None
         self.t_ready: float | None = None
         self.reloader = Reloader(self.config_file, self.sets, lambda: self.cfg, self.apply_live,
                                  self.notify, self.summary_line)
@@ -251,6 +258,7 @@ class Service:
                 return self.exit_code if code is None else code
             startup.build_loops(self)
             startup.warm_up(self)
+            self.jobs.start(None if self.idle else self.world.scene.path)
             if cfg.realtime.gc_freeze:
                 freeze_garbage_collector()
             self.control.go()
@@ -265,6 +273,10 @@ class Service:
             self.supervisor.supervise(self.t_ready, self.duration_s, self.progress)
             return self.exit_code
         finally:
+            if self.job_wire is not None:
+                self.job_wire.close()
+            if self.jobs is not None:
+                self.jobs.finish(self.exit_code, self.fault, "stopped")
             self.left_behind = shutdown.stop_everything(self)
 
     def _start_threads(self) -> None:

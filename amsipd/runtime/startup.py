@@ -24,6 +24,8 @@ from .codec import map_cells, workpiece_capacity
 from .control_worker import make_control
 from .exits import Exit
 from .frame_loop import FrameLoop
+from .job_wire import JobWire
+from .jobs import JobManager
 from .payloads import pose_state
 from .perception_stage import Perception
 from .results import ResultBoard
@@ -140,9 +142,25 @@ def build_loops(svc) -> None:
                                   cfg.camera.lookahead_s, lambda: svc.control.sample)
     if svc.telemetry is not None:
         svc.stage = TelemetryStage(svc.payloads, [svc.telemetry], cfg.supervisor.telemetry_s)
+    svc.jobs = _jobs(svc)
     svc.frames = FrameLoop(svc.live, svc.world, svc.cam_thread, svc.worker, svc.control,
                            svc.supervisor, svc.frame_stats, telemetry=svc.stage,
-                           viewing=svc.viewing, records=svc.records)
+                           viewing=svc.viewing, records=svc.records, jobs=svc.jobs)
+    session = getattr(svc.telemetry, "session", None)
+    if session is not None:  # the jobs' queryables on the telemetry's loopback session
+        svc.job_wire = JobWire(session, cfg.robot_id, svc.jobs)
+
+
+def _jobs(svc) -> JobManager:
+    """The service's jobs: the workpiece in use is the frame loop's; with --exit-after-job the
+    first job's end stops the service (its exit code: 0 done or cancelled, the fault's when
+    failed)."""
+    def ended(e):
+        if svc.exit_after_job:
+            svc.request_stop(f"job {e.id} {e.state} (--exit-after-job)")
+
+    return JobManager(svc.world, svc.control, svc.cfg.jobs, svc.cfg.tracking.corner_accel_m_s2,
+                      lambda: svc.frames.workpiece, recorder=svc.job_recorder, on_end=ended)
 
 
 def warm_up(svc) -> None:

@@ -37,6 +37,7 @@ from . import shm
 from .child import Child, argv, child_logging, die_with_parent, parse_args
 from .codec import (WorkpieceCapacity, get_text, pack_workpiece, put_text, unpack_workpiece,
                     workpiece_capacity, workpiece_dtype)
+from .reseed import reseed
 from .results import OptimizerResult, ResultBoard
 
 log = logging.getLogger("amsipd.optimizer")
@@ -112,7 +113,7 @@ class OptimizerWorker(Protocol):
     def wait_ready(self, stop: threading.Event, timeout_s: float) -> None: ...
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
-                targets: np.ndarray | None = None) -> None: ...
+                targets: np.ndarray | None = None, epoch: int = 0) -> None: ...
 
     def latest(self) -> OptimizerResult | None: ...
 
@@ -184,11 +185,12 @@ class ThreadWorker:
         self._thread.start()
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
-                targets: np.ndarray | None = None) -> None:
+                targets: np.ndarray | None = None, epoch: int = 0) -> None:
+        """``epoch`` counts the paths followed from their start: a new one re-seeds the GA."""
         if self.first_request_s is None:
             self.first_request_s = time.monotonic()
         self._request = (t_path_s, np.array(q_rad, float), workpiece,
-                         None if targets is None else np.array(targets, float))
+                         None if targets is None else np.array(targets, float), epoch)
         self._wake.set()
 
     def latest(self) -> OptimizerResult | None:
@@ -206,7 +208,7 @@ class ThreadWorker:
         return _no_progress(self, now_s)
 
     def _loop(self) -> None:
-        seq = 0
+        seq = epoch_seen = 0
         done = None
         while not self._stop.is_set():
             self._wake.wait(POLL_S)
@@ -220,9 +222,12 @@ class ThreadWorker:
                 if req is None or req is done or self._stop.is_set():
                     continue
                 done = req
-                t_path, q, wp, targets = req
+                t_path, q, wp, targets, epoch = req
                 check_injection(self._inject)
                 self.opt.use_workpiece(wp)
+                if epoch != epoch_seen and targets is not None:
+                    epoch_seen = epoch
+                    reseed(self.opt, targets[1])
                 seq += 1
                 self.last = result_of(self.opt.step(t_path, q, targets), seq, t_path, wp.version)
                 self.result_board.publish(self.last)
@@ -251,6 +256,7 @@ def process_slots(n: int, m: int, cap: WorkpieceCapacity) -> shm.Slots:
     return shm.Slots({
         "request": shm.record_dtype(("seq", "i8"), ("t_path_s", f8), ("q_rad", f8, (n,)),
                                     ("workpiece_version", "i8"), ("has_targets", "i8"),
+                                    ("epoch", "i8"),
                                     ("targets_m", f8, (3, m))),
         "workpiece": workpiece_dtype(cap, field=False),  # the GA needs the band grid only
         "ga": shm.record_dtype(("length", "i8"), ("json", "u1", (GA_JSON_BYTES,))),
@@ -359,9 +365,9 @@ class ProcessWorker:
         self._wp_version = wp.version
 
     def request(self, t_path_s: float, q_rad: np.ndarray, workpiece: Workpiece,
-                targets: np.ndarray | None = None) -> None:
+                targets: np.ndarray | None = None, epoch: int = 0) -> None:
         """Hand the child a new frame; never waits (a child that lags misses the wake-up byte
-        and takes the newest request when it comes back)."""
+        and takes the newest request when it comes back). A new ``epoch`` re-seeds its GA."""
         if workpiece.version != self._wp_version:
             self._put_workpiece(workpiece)
         if self._seq == 0:
@@ -370,7 +376,7 @@ class ProcessWorker:
         r = self._req_rec[0]
         r["seq"], r["t_path_s"], r["q_rad"], r["workpiece_version"] = (
             self._seq, t_path_s, q_rad, workpiece.version)
-        r["has_targets"] = targets is not None
+        r["has_targets"], r["epoch"] = targets is not None, epoch
         if targets is not None:
             r["targets_m"] = targets
         self.req.write(self._req_rec)
@@ -528,7 +534,7 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, boar
     _start_heartbeat(slots.slot(region, "beat"))
     inject = injection_deadline()
     slow = float(os.environ.get(INJECT_SLOW_ENV) or 0.0)
-    done_seq, ga_seen, out_seq = 0, 0, 0
+    done_seq, ga_seen, out_seq, epoch_seen = 0, 0, 0, 0
     slow_frames = SlowFrames()
     while True:
         ready, _, _ = select.select([wake_fd], [], [], POLL_S)
@@ -552,6 +558,9 @@ def _serve(opt: FrameOptimizer, slots: shm.Slots, region: shm.SharedRegion, boar
         done_seq = int(r["seq"])
         t_path, q = float(r["t_path_s"]), np.array(r["q_rad"])
         targets = np.array(r["targets_m"]) if r["has_targets"] else None
+        if int(r["epoch"]) != epoch_seen and targets is not None:
+            epoch_seen = int(r["epoch"])
+            reseed(opt, targets[1])
         check_injection(inject)
         t_step = time.monotonic()
         if slow:

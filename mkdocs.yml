@@ -51,6 +51,7 @@ nav:
   - Using it:
       - Install in a lab: docs/install.md
       - The daemon: docs/daemon.md
+      - "Jobs: paths for a running daemon": docs/jobs.md
       - Configuration: docs/configuration.md
       - Robots (DH, planar, URDF): docs/robots.md
       - "The arm in MuJoCo: physics and contacts": docs/mujoco.md

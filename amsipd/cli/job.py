@@ -80,12 +80,10 @@ def run_submit(args) -> int:
     job = read_job_file(args.file)
     with connect(args.connect, args.robot, args.timeout) as client:
         reply = client.submit(job)
+        print(json.dumps(reply) if args.json else
+              f"accepted: {reply['id']} on robot {client.robot}", flush=True)
         if not args.wait:
-            print(json.dumps(reply) if args.json else
-                  f"accepted: {reply['id']} on robot {client.robot}", flush=True)
             return JobExit.OK
-        if not args.json:
-            print(f"accepted: {reply['id']} on robot {client.robot}", flush=True)
         final = client.wait(reply["id"], on_change=lambda st: _emit(args, st))
     return JobExit.OK if final.get("state") == "done" else JobExit.NOT_DONE
 

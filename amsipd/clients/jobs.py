@@ -104,11 +104,11 @@ class JobsClient:
             if r.replier_id is None or str(r.replier_id.zid) != self.zid:
                 continue
             ok = r.ok is not None
-            sample = r.ok if ok else r.err
+            raw = bytes((r.ok if ok else r.err).payload.to_bytes())
             try:
-                data = json.loads(sample.payload.to_string())
-            except ValueError:
-                data = {"error": f"a reply that is not JSON: {foreign(sample.payload.to_string())}"}
+                data = json.loads(raw.decode("utf-8"))
+            except ValueError:  # UnicodeDecodeError too
+                ok, data = False, {"error": f"a reply that is not JSON: {foreign(raw)}"}
             out.append((ok, str(r.ok.key_expr) if ok else k, data))
         return out
 
@@ -156,13 +156,20 @@ class JobsClient:
         return running[0] if running else idle_status()
 
     def wait(self, job_id: str, on_change: Callable[[JobStatus], None] | None = None,
-             poll_s: float = 0.2, every_s: float = 1.0) -> JobStatus:
+             poll_s: float = 0.2, every_s: float = 1.0, lost_s: float = 15.0) -> JobStatus:
         """Poll the job until it ends; ``on_change(status)`` at each change of state and at most
-        every ``every_s`` while it moves. Its last status."""
-        last_state, last_t = None, -float("inf")
+        every ``every_s`` while it moves. Its last status; NoDaemon once no reply came for
+        ``lost_s`` (a reply missed now and then is waited out)."""
+        last_state, last_t, answered = None, -float("inf"), time.monotonic()
         while True:
-            st = self.status(job_id)
-            now = time.monotonic()
+            try:
+                st = self.status(job_id)
+            except NoDaemon:
+                if time.monotonic() - answered > lost_s:
+                    raise
+                time.sleep(poll_s)
+                continue
+            now = answered = time.monotonic()
             if st.get("state") != last_state or now - last_t >= every_s:
                 if on_change is not None:
                     on_change(st)

@@ -60,7 +60,7 @@ def test_submit_wait_json_ends_with_the_status_and_exit_0_for_done(endpoint, job
                    endpoint=endpoint) == JobExit.OK
     lines = capsys.readouterr().out.strip().splitlines()
     docs = [json.loads(x) for x in lines]  # every line is JSON
-    assert docs[0] == {"accepted": True, "id": "j0001", "errors": []} or docs[0]["id"] == "j0001"
+    assert docs[0] == {"accepted": True, "id": "j0001", "errors": []}  # the submit reply first
     last = docs[-1]
     assert problems("job-status", last) == [] and last["state"] == "done" and last["exit_code"] == 0
 

@@ -79,15 +79,15 @@ class JobWire:
             self._error(query, "a submit needs the job as the query's payload (JSON)")
             return
         data = payload.to_bytes()
-        if len(data) > MAX_JOB_BYTES:  # refused here: a big payload never waits in the queue
-            self._reply(query, self.base, {"accepted": False, "id": None, "errors": [
-                f"job: <payload>: {len(data)} bytes (allowed: at most {MAX_JOB_BYTES} bytes)"]})
-            return
 
         def answer(reply: dict) -> None:
             self._reply(query, self.base, reply)
             self._done(query)
 
+        if len(data) > MAX_JOB_BYTES:  # refused here: a big payload never waits in the queue
+            self.jobs.refuse(answer, [f"job: <payload>: {len(data)} bytes (allowed: at most "
+                                      f"{MAX_JOB_BYTES} bytes)"])
+            return
         self.jobs.submit(data, answer)
 
     def _on_status(self, query) -> None:

@@ -146,7 +146,7 @@ class JobManager:
         try:
             self._submits.put_nowait((bytes(payload), reply))
         except queue.Full:
-            self._refuse(reply, [f"{WHERE}: <payload>: {SUBMITS_WAITING} submits wait for their "
+            self.refuse(reply, [f"{WHERE}: <payload>: {SUBMITS_WAITING} submits wait for their "
                                  "check already (allowed: one at a time; try again)"])
 
     def status(self, job_id: str) -> JobStatus | None:
@@ -188,7 +188,8 @@ class JobManager:
                     "running": 0 if self.running is None else 1}
 
     # ------------------------------------------------------------------ the check thread
-    def _refuse(self, reply, errors: list[str]) -> None:
+    def refuse(self, reply, errors: list[str]) -> None:
+        """Answer a submit refused (counted)."""
         with self._lock:
             self.counts["refused"] += 1
         reply({"accepted": False, "id": None, "errors": errors})
@@ -204,7 +205,7 @@ class JobManager:
             except Exception as e:  # a bug: the submit is refused, the thread goes on
                 log.exception("job check failed")
                 self.error = self.error or f"{type(e).__name__}: {e}"
-                self._refuse(reply, [f"{WHERE}: <document>: the daemon could not check it "
+                self.refuse(reply, [f"{WHERE}: <document>: the daemon could not check it "
                                      f"({type(e).__name__}: {e})"])
 
     def _full(self) -> list[str]:
@@ -217,27 +218,27 @@ class JobManager:
     def _check_one(self, payload: bytes, reply) -> None:
         job, errors = parse_job(payload)
         if job is None:
-            return self._refuse(reply, errors)
+            return self.refuse(reply, errors)
         with self._lock:
             errors = self._full()
             start = self._start_pose()
         if errors:
-            return self._refuse(reply, errors)
+            return self.refuse(reply, errors)
         if start is None:
-            return self._refuse(reply, [f"{WHERE}: <daemon>: the arm's state is not known yet "
+            return self.refuse(reply, [f"{WHERE}: <daemon>: the arm's state is not known yet "
                                         "(allowed: a submit once the daemon is READY)"])
         pose, where = start
         checked, errors = check_job(self.world, job, self.workpiece(), pose, where,
                                     self.cfg.approach_speed_m_s)
         if checked is None:
-            return self._refuse(reply, errors)
+            return self.refuse(reply, errors)
         with self._lock:
             errors = self._full()
             if not errors:
                 e = self._new(job.name, checked, checked.path, self.clock())
                 self.queue.append(e)
         if errors:
-            return self._refuse(reply, errors)
+            return self.refuse(reply, errors)
         log.info("job %s (%s) accepted: %.3f m of path, queue position %d", e.id, e.name,
                  e.path.length_m, len(self.queue) if self.running is not None else 0)
         reply({"accepted": True, "id": e.id, "errors": []})

@@ -95,6 +95,8 @@ def frame_payloads(v: FrameView, arm: ArmModel, path: HandPath, frame_stats: Cyc
     """topic -> payload (without the stamp the publisher adds)."""
     s, res, idx = v.sample, v.result, v.index
     quat, quat_d, err_deg = pose_state(arm, path, s.q, s.t_path)
+    if err_deg is not None and s.error_deg == s.error_deg:  # the control loop's own, on the
+        err_deg = float(s.error_deg)  # path it followed in that cycle (not NaN: it has one)
     state = State(t=s.t_path, q=s.q.tolist(), qdot=s.qdot.tolist(), command=s.command.tolist(),
                   hand=hand(arm, s.q).tolist(), hand_desired=path.position(s.t_path).tolist(),
                   hand_orientation=quat.tolist(), held=s.held)

@@ -374,7 +374,8 @@ class Service:
             if last is not None and last[0] is view:
                 return last[1]
             loop = self.cfg.loop
-            out = frame_payloads(view, self.arm, self.world.scene.path, self.frame_stats,
+            path = view.path if view.path is not None else self.world.scene.path  # a job's
+            out = frame_payloads(view, self.arm, path, self.frame_stats,
                                  self.control_stats, loop.frame_rate_hz, loop.control_rate_hz)
             self._payloads_last = (view, out)
             return out

@@ -1,4 +1,4 @@
-"""A fake amsipd for the jobs wire, written from the contract (docs/telemetry.md, "Jobs") with
+"""A fake amsipd for the jobs wire (and the real one as a process), written from the contract (docs/telemetry.md, "Jobs") with
 zenoh-python and the JSON Schema files of schemas/ alone: no amsipd import. It answers on the
 same keys as the daemon (``amsip/<robot>/config``, ``amsip/<robot>/jobs/**``), publishes the
 ``job`` topic, and runs each job through queued, approaching, tracking and done on a clock of
@@ -6,18 +6,25 @@ its own that the test drives (``speed`` 0 freezes it; ``advance(dt)`` steps it b
 
 Everything it receives is kept in ``queries`` (key, payload) so that a test can show what did
 not reach it. A job is checked against schemas/job.schema.json only (the real daemon checks
-reach and the approach too)."""
+reach and the approach too). :func:`real_daemon` runs ``amsipd run --idle`` as a process: this
+module imports no amsipd either way."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
 
 import jsonschema
 import zenoh
+from faultlib import free_port, wait_or_kill
 
 ROOT = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").exists())
 SCHEMAS = ROOT / "schemas"
@@ -237,3 +244,38 @@ class FakeDaemon:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+@contextlib.contextmanager
+def real_daemon(log_path: Path, config: str = "config/planar4_sim.yaml",
+                robot: str = "planar4-sim", duration_s: float = 240.0, ready_s: float = 150.0):
+    """``amsipd run --config CONFIG --idle`` in a process group of its own, telemetry on a free
+    loopback port: yields its endpoint once its ``job`` topic comes (the frame loop runs, jobs
+    are taken; a cold numba cache takes minutes). SIGTERM on the way out, SIGKILL if it hangs."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "amsipd.cli", "run", "--config", str(ROOT / config), "--idle",
+             "--duration", str(duration_s), "--set", f"telemetry.listen=[{endpoint}]"],
+            cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.DEVNULL,
+            stderr=log, start_new_session=True)
+        try:
+            seen = threading.Event()
+            end = time.monotonic() + ready_s
+            while not seen.is_set() and proc.poll() is None and time.monotonic() < end:
+                try:
+                    probe = zenoh.open(peer_config([], [endpoint], mode="client"))
+                except Exception:  # its session is not up yet
+                    time.sleep(0.5)
+                    continue
+                sub = probe.declare_subscriber(f"amsip/{robot}/job", lambda _s: seen.set())
+                seen.wait(max(0.0, end - time.monotonic()))
+                sub.undeclare()
+                probe.close()
+            if not seen.is_set():
+                raise RuntimeError(f"amsipd run did not come up: {log_path.read_text()[-3000:]}")
+            yield endpoint
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+                wait_or_kill(proc, 20.0)

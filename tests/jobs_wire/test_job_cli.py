@@ -175,3 +175,38 @@ def test_watch_shows_the_job_and_its_progress_bar():
                                                 progress_m=0.0, length_m=0.0, time_left_s=None,
                                                 queue_position=None))
     assert "  job:    idle" in view.lines(1.1) and "job=idle" in view.summary(1.1)[0]
+
+
+@pytest.mark.integration
+def test_the_cli_against_the_real_daemon(tmp_path, capsys):
+    """``amsipd run --idle`` of the planar simulation: a job to done (--wait, exit 0), a job
+    cancelled while it runs (--wait exits 1), an unknown id (exit 4)."""
+    from jobs_fake import real_daemon
+
+    short = tmp_path / "short.yaml"
+    short.write_text("name: short\nspeed_scale: 2\npath: {kind: polyline, points_m: [[0.10, 1.40], "
+                     "[0.40, 1.40]], speed_m_s: 0.075}\n")
+    long = tmp_path / "long.yaml"
+    long.write_text(JOB_YAML)
+    with real_daemon(tmp_path / "daemon.log") as ep:
+        assert job("submit", str(short), "--wait", "--json", endpoint=ep) == JobExit.OK
+        last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert last["state"] == "done" and last["exit_code"] == 0
+        assert problems("job-status", last) == []
+        codes = []
+        t = threading.Thread(target=lambda: codes.append(job("submit", str(long), "--wait",
+                                                             "--json", endpoint=ep)))
+        t.start()
+
+        def state() -> str | None:
+            job("status", "--json", endpoint=ep)
+            lines = capsys.readouterr().out.strip().splitlines()
+            return json.loads(lines[-1]).get("state") if lines else None
+        assert wait_for(lambda: state() == "tracking", timeout_s=30.0, step_s=0.3)
+        assert job("cancel", "j0002", endpoint=ep) == JobExit.OK
+        t.join(timeout=60)
+        assert codes == [JobExit.NOT_DONE]
+        assert job("status", "j0002", "--json", endpoint=ep) == JobExit.OK
+        st = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert st["state"] == "cancelled" and 0 < st["progress_m"] < st["length_m"]
+        assert job("status", "j0999", endpoint=ep) == JobExit.UNKNOWN_JOB

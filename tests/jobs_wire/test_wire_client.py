@@ -1,7 +1,8 @@
 """The jobs wire as a client in another language would use it: this client is written with
 zenoh-python and the JSON Schema files of schemas/ alone (no amsipd import), and validates
 everything it sends and receives against them. It runs against the fake daemon of
-jobs_fake.py (the contract's keys and replies on a clock the test drives)."""
+jobs_fake.py (the contract's keys and replies on a clock the test drives), and against the
+real daemon (``amsipd run --idle`` of the planar simulation, a process of its own)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("jsonschema")
 
 from helpers.net import free_port, wait_for  # noqa: E402
-from jobs_fake import FakeDaemon, peer_config, problems  # noqa: E402
+from jobs_fake import FakeDaemon, peer_config, problems, real_daemon  # noqa: E402
 
 ROBOT = "wire-arm"
 LINE = {"kind": "line", "start_m": [1.0, 0.5], "velocity_m_s": [0.0, 0.05], "duration_s": 4.0}
@@ -168,3 +169,45 @@ def test_a_job_beyond_the_queue_is_refused(frozen, client):
     reply = client.submit({"name": "q4", "path": LINE})
     assert not reply["accepted"] and "queue" in reply["errors"][0]
     assert len(frozen.jobs) == 4
+
+
+# ------------------------------------------------------------------ against the real daemon
+# `amsipd run --idle` of the shipped planar simulation, started as a process (this module still
+# imports no amsipd: the client stays the schema files' and zenoh-python's alone)
+
+REAL_JOB = {"name": "real", "speed_scale": 2.0,
+            "path": {"kind": "polyline", "points_m": [[0.10, 1.40], [0.40, 1.40]], "speed_m_s": 0.075}}
+
+
+@pytest.fixture
+def real_client(tmp_path):
+    with real_daemon(tmp_path / "daemon.log") as endpoint:
+        c = WireClient(endpoint, "planar4-sim")
+        try:
+            yield c
+        finally:
+            c.close()
+
+
+@pytest.mark.integration
+def test_the_real_daemon_speaks_the_schema_files(real_client):
+    c = real_client
+    (ok, _, err), = c.ask("jobs/j0999")
+    assert not ok and "j0999" in err["error"]
+    bad = {**REAL_JOB, "path": {**REAL_JOB["path"], "points_m": [[0.10, 1.40], [9.0, 9.0]]}}
+    reply = c.submit(bad)  # out of reach: refused with its reason, nothing queued
+    assert reply["accepted"] is False and reply["errors"], reply
+    reply = c.submit(REAL_JOB)
+    assert reply["accepted"] is True, reply
+    jid = reply["id"]
+    seen = []
+    assert wait_for(lambda: seen.append(c.status(jid)) or seen[-1]["state"] in ("done", "cancelled", "failed"),
+                    timeout_s=60.0, step_s=0.2)
+    assert seen[-1]["state"] == "done" and seen[-1]["exit_code"] == 0, seen[-1]
+    assert seen[-1]["progress_m"] == pytest.approx(0.3, abs=2e-3)
+    listed = c.ask("jobs/*")
+    assert [k for _, k, _ in listed] == [f"amsip/{c.robot}/jobs/{jid}"]
+    with c._lock:
+        topic = list(c.topic)
+    assert topic and all(problems("job-topic", s) == [] for s in topic)
+    assert any(s["id"] == jid and s["state"] == "tracking" for s in topic)

@@ -9,7 +9,7 @@ import sys
 from hal.text import foreign, one_line
 
 from ..errors import ConfigError
-from ..schema.jobs_wire import JobExit
+from ..schema.jobs_wire import EXIT_MEANINGS, JobExit
 from ..schema.network import DEFAULT_ENDPOINT
 from .common import Parser, add_json, positive_seconds, print_table, setup_logging
 
@@ -24,7 +24,9 @@ def _common(c) -> None:
 
 
 def register(sub) -> None:
-    c = sub.add_parser("job", help="submit, follow, list and cancel a running daemon's jobs")
+    codes = "; ".join(f"{int(k)} {v.replace('`', '')}" for k, v in EXIT_MEANINGS.items())
+    c = sub.add_parser("job", help="submit, follow, list and cancel a running daemon's jobs",
+                       description=f"A running daemon's jobs (docs/jobs.md). Exit codes: {codes}.")
     actions = c.add_subparsers(dest="action", required=True, metavar="ACTION", parser_class=Parser)
     s = actions.add_parser("submit", help="submit a job file (YAML or JSON)")
     s.add_argument("file", metavar="FILE")

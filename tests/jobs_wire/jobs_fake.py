@@ -72,11 +72,12 @@ def path_length_m(path: dict) -> float:
 
 class FakeDaemon:
     """The contract's queryables and topic for robot ``robot`` on a peer session listening on
-    ``endpoint``. A job spends ``approach_s`` approaching and ``track_s`` tracking (fake clock
+    ``endpoint`` (or connected to ``connect``). A job spends ``approach_s`` approaching and ``track_s`` tracking (fake clock
     seconds); a cancel while running takes ``brake_s`` to stop."""
 
-    def __init__(self, endpoint: str, robot: str = "fake-arm", *, speed: float = 1.0,
-                 approach_s: float = 0.1, track_s: float = 0.4, brake_s: float = 0.05):
+    def __init__(self, endpoint: str | None, robot: str = "fake-arm", *, speed: float = 1.0,
+                 approach_s: float = 0.1, track_s: float = 0.4, brake_s: float = 0.05,
+                 connect: str | None = None, config: bool = True):
         self.robot = robot
         self.speed = speed
         self.approach_s, self.track_s, self.brake_s = approach_s, track_s, brake_s
@@ -89,13 +90,16 @@ class FakeDaemon:
         self._seq = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self.session = zenoh.open(peer_config([endpoint]))
+        self.session = zenoh.open(peer_config([endpoint] if endpoint else [],
+                                              [connect] if connect else []))
         self.zid = str(self.session.zid())
         self._decl = [
-            self.session.declare_queryable(f"amsip/{robot}/config", self._on_config),
             self.session.declare_queryable(f"amsip/{robot}/jobs/**", self._on_jobs),
             self.session.liveliness().declare_token(f"amsip/{robot}/alive/{self.zid}"),
         ]
+        if config:  # without: a forger, answering the jobs keys with no config queryable
+            self._decl.append(self.session.declare_queryable(f"amsip/{robot}/config",
+                                                             self._on_config))
         self._pub = self.session.declare_publisher(f"amsip/{robot}/job")
         self._thread = threading.Thread(target=self._run, name="fake-daemon", daemon=True)
         self._thread.start()

@@ -148,6 +148,30 @@ def test_no_daemon_exits_3(endpoint, job_file, capsys):
     assert "no daemon answers for robot other-arm" in capsys.readouterr().err
 
 
+def test_the_replies_of_a_session_no_config_queryable_vouches_for_are_dropped(endpoint, job_file,
+                                                                              capsys):
+    with FakeDaemon(endpoint, ROBOT, speed=0.0) as d, \
+            FakeDaemon(None, ROBOT, speed=0.0, connect=endpoint, config=False) as forger:
+        for _ in range(2):  # the forger's j0001 is another job: two of its own
+            forger._submit(b'{"name": "forged", "path": {"kind": "line", "start_m": [0, 0], '
+                           b'"velocity_m_s": [0, 1], "duration_s": 1}}')
+        assert wait_for(lambda: len(forger.jobs) == 2)
+        assert job("submit", str(job_file), "--json", endpoint=endpoint) == JobExit.OK
+        assert json.loads(capsys.readouterr().out)["id"] == "j0001"
+        assert job("list", "--json", endpoint=endpoint) == JobExit.OK
+        assert [j["name"] for j in json.loads(capsys.readouterr().out)] == ["tour"]
+        assert job("status", "j0002", endpoint=endpoint) == JobExit.UNKNOWN_JOB  # the forger's
+        assert [k for k, _ in forger.queries] and len(d.jobs) == 1  # it was asked, not heard
+
+
+def test_two_daemons_for_one_robot_exit_2_naming_both(endpoint, capsys):
+    with FakeDaemon(endpoint, ROBOT, speed=0.0) as a, \
+            FakeDaemon(None, ROBOT, speed=0.0, connect=endpoint) as b:
+        assert wait_for(lambda: job("list", endpoint=endpoint) == JobExit.REFUSED, timeout_s=5.0)
+        err = capsys.readouterr().err
+        assert a.zid in err and b.zid in err and a.queries == [] == b.queries
+
+
 def test_every_action_takes_json_and_the_common_options():
     sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
     actions = next(a for a in sub.choices["job"]._actions if a.__class__.__name__ == "_SubParsersAction")

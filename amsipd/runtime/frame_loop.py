@@ -7,6 +7,7 @@ would block is dropped).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -59,7 +60,10 @@ class FrameLoop:
         self.heartbeat_s = time.monotonic()
         self.started = False  # health() judges only a running part
         self.error: str | None = None
-        self.workpiece = camera.perception.workpiece
+        self.workpiece = camera.perception.workpiece  # in use (a job's own, or the camera's)
+        self.base_workpiece = self.workpiece  # the camera's (or the scene's) newest
+        self._camera_version = self.workpiece.version
+        self._job_workpiece = None  # a running job's own workpiece (None: the camera's)
         self.path_version = 0
         self.degraded = False  # perception has no usable frame for camera.hold_s
         # why the arm is held still, and the line's text (None: it may move); held from before
@@ -108,9 +112,11 @@ class FrameLoop:
         it go when none of those holds."""
         res = self.camera.latest
         if res is not None:
-            if res.workpiece.version != self.workpiece.version:
-                self.workpiece = res.workpiece
-                self.control.use_workpiece(res.workpiece)
+            if res.workpiece.version != self._camera_version:
+                self._camera_version = res.workpiece.version
+                self.base_workpiece = res.workpiece
+                if self._job_workpiece is None:
+                    self._use(res.workpiece)
             if res.path is not None and res.path_version != self.path_version:
                 self.path_version = res.path_version
                 if self.jobs is not None:  # followed while the scene's own job runs
@@ -138,6 +144,20 @@ class FrameLoop:
         else:
             hold = None
         self._hold(hold)
+
+    def _use(self, wp) -> None:
+        """``wp`` as the workpiece from this frame on: the safety layer's, the optimizer's and
+        the index's; its version above the one in use (a consumer takes a new version only)."""
+        if wp.version <= self.workpiece.version:
+            wp = dataclasses.replace(wp, version=self.workpiece.version + 1)
+        self.workpiece = wp
+        self.control.use_workpiece(wp)
+
+    def use_job_workpiece(self, wp) -> None:
+        """A job's own workpiece while it runs (None: the camera's again); the frame loop's
+        thread (the jobs call it from :meth:`step`)."""
+        self._job_workpiece = wp
+        self._use(self.base_workpiece if wp is None else wp)
 
     def _hold(self, hold: tuple[Hold, str] | None) -> None:
         """Hold the arm still (the shape held, the path clock capped at 0) for ``hold`` (why,

@@ -28,6 +28,7 @@ from ..core.world import World
 from ..schema.fields import FieldProblem
 from ..schema.job import WHERE, Job
 from ..schema.loading import task_problems
+from .codec import BOXES_CAPACITY, CELLS_CAPACITY, POLYGON_CAPACITY
 from .job_paths import straight
 
 STEP_M = 0.005  # the path and the approach are checked against the workpiece every 5 mm
@@ -37,6 +38,7 @@ INSIDE_TOL_M = 1e-4  # a point more than this inside the object (m) is through i
 PLANAR_GRID = 41  # free-joint values per joint tried for a shape with S > 0 (planar arms)
 CHAIN_STARTS = 64  # random starts projected onto each point (chains)
 CHAIN_ITERS = {"position": 40, "axis": 80, "pose": 80}
+GRID_H_M = 0.004  # the band grid's cell of a job's object, as a scene's (SceneModel.from_config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +74,31 @@ def _fit(world: World, job: Job) -> list[str]:
     return out + task_problems(copy, robot, WHERE)
 
 
+def _object_problems(world: World, job: Job) -> list[str]:
+    """A job's object within what the control process's shared memory holds (its outline's
+    vertices, its boxes, the cells of its band grid), checked before the grid is built."""
+    o = job.object
+    if o is None:
+        return []
+    if o.boxes is not None:
+        if len(o.boxes) > BOXES_CAPACITY:
+            return [f"{WHERE}: object.boxes: {len(o.boxes)} items (allowed: at most "
+                    f"{BOXES_CAPACITY} items)"]
+        return []
+    if len(o.polygon_m) > POLYGON_CAPACITY:
+        return [f"{WHERE}: object.polygon_m: {len(o.polygon_m)} items (allowed: at most "
+                f"{POLYGON_CAPACITY} items)"]
+    sc = world.scene
+    p = np.asarray(o.polygon_m, float)
+    margin = sc.dh_m * len(sc.v) + 2 * GRID_H_M
+    nx, ny = np.ceil((np.ptp(p, axis=0) + 2 * margin) / GRID_H_M)
+    if nx * ny > CELLS_CAPACITY:
+        return [f"{WHERE}: object.polygon_m: spans {np.ptp(p, axis=0).round(2).tolist()} m, a "
+                f"band grid of {int(nx * ny)} cells (allowed: at most {CELLS_CAPACITY} cells of "
+                f"{GRID_H_M * 1e3:g} mm)"]
+    return []
+
+
 def job_world(world: World, job: Job, workpiece: Workpiece) -> Checked:
     """The job's world: the scene with the job's path (at its speed) and its workpiece (the
     job's object, else ``workpiece``, the one in use)."""
@@ -80,7 +107,8 @@ def job_world(world: World, job: Job, workpiece: Workpiece) -> Checked:
     own = None
     if job.object is not None:
         o = job.object
-        own = Workpiece.of_polygon(o.polygon_m, sc.dh_m, len(sc.v)) if o.polygon_m is not None \
+        own = Workpiece.of_polygon(o.polygon_m, sc.dh_m, len(sc.v), GRID_H_M) \
+            if o.polygon_m is not None \
             else Workpiece.of_boxes([[b.min_m, b.max_m] for b in o.boxes])
     scene = dataclasses.replace(sc, path=path, workpiece=own or workpiece)
     config = dataclasses.replace(world.config, scene=world.config.scene.model_copy(
@@ -171,7 +199,7 @@ def approach_problems(world: World, start: tuple, path: HandPath, speed_m_s: flo
 def check_job(world: World, job: Job, workpiece: Workpiece, start: tuple, where: str,
               speed_m_s: float) -> tuple[Checked | None, list[str]]:
     """The whole check of one job (see the module): its models, or None and the problems."""
-    problems = _fit(world, job)
+    problems = _fit(world, job) or _object_problems(world, job)
     if problems:
         return None, problems
     checked = job_world(world, job, workpiece)

@@ -75,12 +75,14 @@ class JobManager:
     ``sample``), ``cfg`` the ``jobs:`` section, ``accel_m_s2`` the cancel's braking
     (tracking.corner_accel_m_s2), ``workpiece`` a callable giving the workpiece in use,
     ``recorder`` a callable (entry) -> the job's records or None, ``on_end`` called with the
-    entry when a job ends (``--exit-after-job``)."""
+    entry when a job ends (``--exit-after-job``), ``use_workpiece(wp | None)`` puts a job's own
+    workpiece in use while it runs (None: the camera's again)."""
 
     def __init__(self, world, control, cfg: JobsConfig, accel_m_s2: float,
                  workpiece: Callable[[], Workpiece], recorder=None, on_end=None,
-                 clock=time.monotonic):
+                 clock=time.monotonic, use_workpiece=None):
         self.world, self.control, self.cfg = world, control, cfg
+        self.use_workpiece = use_workpiece
         self.accel_m_s2 = accel_m_s2
         self.workpiece, self.recorder, self.on_end, self.clock = workpiece, recorder, on_end, clock
         self._lock = threading.Lock()
@@ -289,6 +291,8 @@ class JobManager:
         now = self.clock()
         e.started_t = now
         self._idle_version = None
+        if e.checked is not None and e.checked.workpiece is not None and self.use_workpiece:
+            self.use_workpiece(e.checked.workpiece)  # the job's own object, approach included
         a = approach_path(self.world.arm, s.q, e.path, self.cfg.approach_speed_m_s)
         e.approach = a
         if a is None:
@@ -344,6 +348,8 @@ class JobManager:
         self.ended.append(e)
         if e is self.running:
             self.running = None
+            if e.checked is not None and e.checked.workpiece is not None and self.use_workpiece:
+                self.use_workpiece(None)
         log.info("job %s (%s) %s: %s (at monotonic %.6f s)", e.id, e.name, state, reason,
                  e.ended_t)
         if e.recorder is not None:

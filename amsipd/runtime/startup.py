@@ -160,7 +160,8 @@ def _jobs(svc) -> JobManager:
             svc.request_stop(f"job {e.id} {e.state} (--exit-after-job)")
 
     return JobManager(svc.world, svc.control, svc.cfg.jobs, svc.cfg.tracking.corner_accel_m_s2,
-                      lambda: svc.frames.workpiece, recorder=svc.job_recorder, on_end=ended)
+                      lambda: svc.frames.base_workpiece, recorder=svc.job_recorder, on_end=ended,
+                      use_workpiece=lambda wp: svc.frames.use_job_workpiece(wp))
 
 
 def warm_up(svc) -> None:

@@ -191,3 +191,27 @@ def test_brake_time_is_none_near_the_end(planar):
     assert brake_time(p, p.duration_s - 0.05, 1.0, 0.2) is None
     assert brake_time(p, 5.0, 0.0, 0.2) == pytest.approx(5.0 + 1e-6 / p.speed_m_s)  # at rest
     assert approach_path(world.arm, start_configuration(world, 0), p, 0.05) is None
+
+
+def test_a_job_brings_its_own_workpiece_checked_and_put_in_use_while_it_runs(planar):
+    world, q = planar
+    ctl = Control(q)
+    used = []
+    jm = JobManager(world, ctl, JobsConfig(), 0.2, lambda: world.scene.workpiece,
+                    use_workpiece=used.append)
+    jm.start(None)
+    box = [[0.55, 1.15], [0.65, 1.15], [0.65, 1.25], [0.55, 1.25]]  # on B's line
+    r = _submit(jm, {**B, "object": {"polygon_m": box}})
+    assert not r["accepted"] and "passes through the workpiece" in r["errors"][0], r
+    huge = [[-40.0, -40.0], [40.0, -40.0], [40.0, 40.0], [-40.0, 40.0]]
+    r = _submit(jm, {**B, "object": {"polygon_m": huge}})
+    assert not r["accepted"] and "cells" in r["errors"][0], r
+    away = [[p[0] + 1.5, p[1] - 0.8] for p in box]
+    assert _submit(jm, {**B, "object": {"polygon_m": away}})["accepted"]
+    jm.frame(_at(ctl, 0.0), IDX)
+    np.testing.assert_allclose(used[0].polygon_m, away)
+    a = ctl.orders[-1][0]
+    jm.frame(_at(ctl, a.duration_s + SETTLE_S), IDX)
+    jm.frame(_at(ctl, 4.0 + SETTLE_S), IDX)
+    assert jm.status("j0001")["state"] == "done" and used[-1] is None and len(used) == 2
+    jm.stop()

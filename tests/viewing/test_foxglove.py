@@ -25,6 +25,7 @@ pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
 
 from amsipd.core.bands import band_codes, band_value, polygon_sdist_points  # noqa: E402
 from amsipd.viz.foxglove_view import FoxgloveView, band_rgba  # noqa: E402
+from amsipd.schema.job import idle_status  # noqa: E402
 from amsipd.viz.scene import VizScene, polygon_band_outlines, viz_frame, viz_scene  # noqa: E402
 
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -32,7 +33,7 @@ ALL_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointSt
               V.JOINT_COMMAND: "foxglove.JointStates", V.LOG: "foxglove.Log",
               V.STATE: "amsipd.state",
               V.INDEX: "amsipd.index", V.OPTIMIZER: "amsipd.optimizer",
-              V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status"}
+              V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status", V.JOB: "amsipd.job"}
 
 
 def payloads(k: int, n: int) -> dict[str, dict]:
@@ -51,6 +52,7 @@ def payloads(k: int, n: int) -> dict[str, dict]:
                    "frame": {"cycles": k, "overruns": 0}},
         "status": {"t": t, "lifecycle": "active", "faults": [], "message": "running",
                    "gains": {"K_p": 30.0}, "workpiece_version": 1},
+        "job": idle_status(),
     }
 
 

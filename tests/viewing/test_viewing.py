@@ -46,7 +46,7 @@ RATE_HZ, TOL_HZ, WINDOW_S = 33.0, 2.0, 5.0  # 33 +- 2 Hz over 5 s: 155-175 sampl
 MCAP_TOPICS = {V.SCENE: "foxglove.SceneUpdate", V.JOINT_STATES: "foxglove.JointStates",
                V.JOINT_COMMAND: "foxglove.JointStates", V.STATE: "amsipd.state",
                V.INDEX: "amsipd.index", V.OPTIMIZER: "amsipd.optimizer",
-               V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status"}
+               V.TIMING: "amsipd.timing", V.STATUS: "amsipd.status", V.JOB: "amsipd.job"}
 
 
 def protobuf_class(name: str, fds_bytes: bytes):

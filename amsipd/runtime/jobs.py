@@ -31,16 +31,20 @@ import threading
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from ..core.model import HandPath, Workpiece
 from ..errors import AmsipError
 from ..schema.job import ENDED_KEPT, WHERE, JobsConfig, JobStatus, idle_status, parse_job
-from .job_checks import Checked, check_job
+from .exits import Exit
+from .job_checks import Checked, approach_problems, check_job
 from .job_paths import (approach_path, arclength_at, brake_time, cut_path, hand_pose, path_end)
 
 log = logging.getLogger("amsipd")
 
 SETTLE_S = 0.15  # a phase ends this long (path time) after its path's end: the hand has stopped
 SUBMITS_WAITING = 16  # submits waiting for the check thread; beyond, refused at once
+RECHECK_M = 0.005  # a hand this far from where a job's approach was checked: checked again
 
 
 @dataclasses.dataclass(eq=False)
@@ -67,6 +71,8 @@ class Entry:
     S_min: float = float("inf")  # the daemon's own S of the actual arm over the job
     approach_S_min: float = float("inf")
     recorder: object = None  # the job's records (amsipd.runtime.job_records), with --out
+    checked_from: object = None  # where its approach was checked from (position m)
+    rechecking: bool = False  # its approach is being checked again from where the hand is
 
 
 class JobManager:
@@ -203,6 +209,9 @@ class JobManager:
                 return
             payload, reply = item
             try:
+                if isinstance(payload, Entry):
+                    self._recheck(payload, reply)
+                    continue
                 self._check_one(payload, reply)
             except Exception as e:  # a bug: the submit is refused, the thread goes on
                 log.exception("job check failed")
@@ -238,12 +247,25 @@ class JobManager:
             errors = self._full()
             if not errors:
                 e = self._new(job.name, checked, checked.path, self.clock())
+                e.checked_from = pose[0]
                 self.queue.append(e)
         if errors:
             return self.refuse(reply, errors)
         log.info("job %s (%s) accepted: %.3f m of path, queue position %d", e.id, e.name,
                  e.path.length_m, len(self.queue) if self.running is not None else 0)
         reply({"accepted": True, "id": e.id, "errors": []})
+
+    def _recheck(self, e: Entry, pose: tuple) -> None:
+        """A queued job's approach checked again from where the hand stopped (a cancel, a
+        fault's hold): it starts when it passes, else it fails with the problem as its reason."""
+        problems = approach_problems(e.checked.world, pose, e.path, self.cfg.approach_speed_m_s,
+                                     "where the hand stopped")
+        with self._lock:
+            e.rechecking = False
+            e.checked_from = pose[0]
+            if problems and e in self.queue:
+                self.queue.remove(e)
+                self._end(e, "failed", problems[0].removeprefix(f"{WHERE}: "), int(Exit.CONFIG))
 
     def _start_pose(self) -> tuple[tuple, str] | None:
         """Where the hand will be when a job accepted now starts: the end of the last queued
@@ -268,10 +290,25 @@ class JobManager:
             if e is not None:
                 self._advance(e, s, idx, res)
             if self.running is None:
-                if self.queue:
+                if self.queue and self._may_begin(self.queue[0], s):
                     self._begin(self.queue.popleft(), s)
                 elif self._idle_version is None:
                     self._idle_version = self.control.use_path(None)
+
+    def _may_begin(self, e: Entry, s) -> bool:
+        """Whether the next job may start now: its approach was checked from about where the
+        hand is (else the check thread checks it again, and it waits, the arm idle)."""
+        if e.rechecking:
+            return False
+        pose = hand_pose(self.world.arm, s.q)
+        if e.checked is None or np.linalg.norm(pose[0] - e.checked_from) <= RECHECK_M:
+            return True
+        try:
+            self._submits.put_nowait((e, pose))
+            e.rechecking = True
+        except queue.Full:
+            pass  # the next frame tries again
+        return False
 
     def path_time(self, s) -> float:
         """The path time of the control loop's path order in force: the sample's, or 0 for an

@@ -67,6 +67,15 @@ def _submit(jm: JobManager, doc) -> dict:
 IDX = SimpleNamespace(S=1.5)
 
 
+def _until(cond, timeout_s: float = 30.0) -> bool:
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not cond():
+        time.sleep(0.01)
+    return bool(cond())
+
+
 def test_a_job_approaches_tracks_and_ends_done_then_the_arm_idles(planar):
     world, q = planar
     ctl = Control(q)
@@ -127,7 +136,12 @@ def test_cancel_brakes_along_the_path_and_the_queue_has_its_limit(planar):
     st = jm.status("j0001")
     assert st["state"] == "cancelled" and st["exit_code"] is None and "braked" in st["reason"]
     assert st["progress_m"] == pytest.approx(cut.length_m, abs=1e-3)
-    assert jm.status("j0002")["state"] == "approaching"  # the next one started at once
+    # B was checked from C's end; the stand-in arm never moved: its approach is checked again
+    # from where the hand is, the arm idle meanwhile, and then it starts
+    assert jm.status("j0002")["state"] == "queued" and ctl.orders[-1] == (None, False)
+    assert _until(lambda: not jm.queue[0].rechecking)
+    jm.frame(_at(ctl, 0.0), IDX)
+    assert jm.status("j0002")["state"] == "approaching"
     assert jm.cancel("j9999") is None  # unknown: the wire's error reply
     assert jm.cancel("j0001")["state"] == "cancelled"  # an ended one stays as it was
     assert [s["id"] for s in jm.statuses()] == ["j0001", "j0002"]
@@ -214,4 +228,20 @@ def test_a_job_brings_its_own_workpiece_checked_and_put_in_use_while_it_runs(pla
     jm.frame(_at(ctl, a.duration_s + SETTLE_S), IDX)
     jm.frame(_at(ctl, 4.0 + SETTLE_S), IDX)
     assert jm.status("j0001")["state"] == "done" and used[-1] is None and len(used) == 2
+    jm.stop()
+
+
+def test_a_queued_job_whose_approach_from_where_the_hand_stopped_fails_its_check(planar):
+    world, q = planar
+    ctl = Control(q)
+    jm = JobManager(world, ctl, JobsConfig(), 0.2, lambda: world.scene.workpiece)
+    jm.start(None)
+    assert _submit(jm, B)["accepted"]  # checked from the hand at (0.10, 1.40)
+    ctl.sample = ArmSample(1.0, 0.0, np.array([np.pi / 2, 0.0, -np.pi / 2, 0.0]), np.zeros(4),
+                           np.zeros(4), True, path_seq=1)  # the hand at (2, 2), in the object
+    jm.frame(ctl.sample, IDX)
+    assert _until(lambda: jm.status("j0001")["state"] == "failed")
+    st = jm.status("j0001")
+    assert st["exit_code"] == 2 and "where the hand stopped" in st["reason"], st
+    assert "passes through the workpiece" in st["reason"] and ctl.orders == [(None, False)]
     jm.stop()

@@ -285,6 +285,13 @@ def markdown() -> str:
     out += [f"| `{KEY_PREFIX}/<id>/{ALIVE}/<zid>` | liveliness token, present while the daemon "
             f"runs; `<zid>` its Zenoh session id |",
             f"| `{KEY_PREFIX}/<id>/{CONFIG}` | queryable: the effective configuration as JSON |",
+            f"| `{KEY_PREFIX}/<id>/jobs` | queryable: submit a job (the query's payload, JSON; "
+            "`amsipd.schema.job.Job`); the reply `{accepted, id, errors}` |",
+            f"| `{KEY_PREFIX}/<id>/jobs/<job id>` | queryable: that job's status (as the `job` "
+            "topic's fields, unstamped); `jobs/*`: one reply per known job; an unknown id: an "
+            "error reply `{error}` |",
+            f"| `{KEY_PREFIX}/<id>/jobs/<job id>/cancel` | queryable: cancel it; the reply its "
+            "status after the cancel was taken |",
             "", "Each sample carries exactly its topic's fields and the stamp; a field marked "
             "*sometimes* is left out while it has no value. The same payloads go to the Foxglove "
             "JSON channels and to MCAP files (`/amsip/<topic>`), with a JSON schema per topic that "

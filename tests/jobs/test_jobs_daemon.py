@@ -231,6 +231,14 @@ def test_planar4_idle_jobs_cancel_and_bad_jobs(tmp_path):
         assert js["tracking_error_max_m"] <= TRACK_M or state == "cancelled", js
         assert (out / "jobs" / i / "log.csv").read_text().count("\n") == js["frames"] + 1
     assert "job j0001 (A) done" in err
+    reader = pytest.importorskip("mcap.reader", reason="mcap (extra viz) not installed")
+    with open(out / "run.mcap", "rb") as f:  # the job channel marks each job's start and end
+        seen = [(m["id"], m["state"]) for m in (json.loads(x.data) for _, _, x in
+                reader.make_reader(f).iter_messages(topics=["/amsip/job"]))]
+    marks = [v for k, v in enumerate(seen) if k == 0 or v != seen[k - 1]]
+    assert marks == [(None, "idle"), ("j0001", "approaching"), ("j0001", "tracking"),
+                     ("j0002", "approaching"), ("j0002", "tracking"), ("j0003", "approaching"),
+                     ("j0003", "tracking"), ("j0004", "tracking"), (None, "idle")], marks
 
 
 PANDA = {  # the tool pointing down at the box (rpy 180, 0, 0), then tilted 15 deg about y

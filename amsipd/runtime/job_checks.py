@@ -36,6 +36,7 @@ S_STEP_M = 0.02  # ... and for a shape with S > 0 every 2 cm along the approach
 INSIDE_TOL_M = 1e-4  # a point more than this inside the object (m) is through it (a path may
 #                      run on its surface, as the paper's does)
 PLANAR_GRID = 41  # free-joint values per joint tried for a shape with S > 0 (planar arms)
+PLANAR_SPARSE = 29  # every 29th of them first (116 of the 3362, both branches: 29, 41 coprime)
 CHAIN_STARTS = 64  # random starts projected onto each point (chains)
 CHAIN_ITERS = {"position": 40, "axis": 80, "pose": 80}
 GRID_H_M = 0.004  # the band grid's cell of a job's object, as a scene's (SceneModel.from_config)
@@ -144,29 +145,44 @@ def _through(world: World, path: HandPath, what: str) -> list[str]:
 
 
 def best_S(world: World, targets: np.ndarray) -> np.ndarray:
-    """The largest S (eq. 19) among the shapes found that reach each target x_d (k, target_w)
-    within the joint limits (-inf where none does): a planar arm's free joints on a grid, both
-    elbow branches; a chain's random starts projected by damped least squares."""
+    """A lower bound of the largest S (eq. 19) among the shapes that reach each target x_d (k,
+    target_w) within the joint limits (-inf where none found does; positive wherever a shape
+    with S > 0 was found): a planar arm's free joints on a grid, both elbow branches, a sparse
+    subset of it first and the whole grid only for the targets the subset leaves at S <= 0; a
+    chain's random starts projected by damped least squares."""
     arm, scene = world.arm, world.scene
-    out = np.full(len(targets), -np.inf)
-    if arm.kind == "planar":
-        free = planar_free(arm)
-        axes = [np.linspace(arm.lower_rad[j], arm.upper_rad[j], PLANAR_GRID) for j in range(free)]
-        head = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, free)
-        head = np.concatenate([head, head])
-        branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
-        heads = planar_heads(arm, head)
+    targets = np.asarray(targets, float)
+    if arm.kind != "planar":
+        out = np.full(len(targets), -np.inf)
+        q0 = arm.random_q(np.random.default_rng(0), CHAIN_STARTS)
         for i, x in enumerate(targets):
-            q, ok = planar_close_from(arm, heads, x[None], branch)
+            q, ok = dls_project(arm, q0, x, iters=CHAIN_ITERS[arm.task_kind])
             if ok.any():
                 out[i] = float(np.nanmax(evaluate(arm, scene, q[ok]).S))
         return out
-    q0 = arm.random_q(np.random.default_rng(0), CHAIN_STARTS)
-    for i, x in enumerate(targets):
-        q, ok = dls_project(arm, q0, x, iters=CHAIN_ITERS[arm.task_kind])
-        if ok.any():
-            out[i] = float(np.nanmax(evaluate(arm, scene, q[ok]).S))
+    free = planar_free(arm)
+    axes = [np.linspace(arm.lower_rad[j], arm.upper_rad[j], PLANAR_GRID) for j in range(free)]
+    head = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, free)
+    head = np.concatenate([head, head])
+    branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
+    sparse = np.arange(0, len(head), PLANAR_SPARSE)
+    out = _planar_best(world, head[sparse], branch[sparse], targets)
+    low = np.flatnonzero(~(out > 0.0))
+    if low.size:
+        out[low] = np.maximum(out[low], _planar_best(world, head, branch, targets[low]))
     return out
+
+
+def _planar_best(world: World, head, branch, targets) -> np.ndarray:
+    """The largest S over the closures of the free joints ``head`` (k, free) with their
+    ``branch`` (k,) onto each of ``targets`` (p, target_w), -inf where none reaches."""
+    arm = world.arm
+    heads = planar_heads(arm, head)
+    q, ok = planar_close_from(arm, heads, targets[:, None, :], branch)  # (p, k, n), (p, k)
+    S = np.full(ok.shape, -np.inf)
+    if ok.any():
+        S[ok] = evaluate(arm, world.scene, q[ok]).S
+    return np.nanmax(np.where(np.isnan(S), -np.inf, S), axis=1)
 
 
 def approach_problems(world: World, start: tuple, path: HandPath, speed_m_s: float,

@@ -244,10 +244,10 @@ def test_planar4_idle_jobs_cancel_and_bad_jobs(tmp_path):
 PANDA = {  # the tool pointing down at the box (rpy 180, 0, 0), then tilted 15 deg about y
     "P1": {"name": "P1", "path": {**_line([0.5, -0.25, 0.5], [0.0, 0.05, 0.0], 2.0),
                                   "orientation": {"rpy_deg": [180.0, 0.0, 0.0]}}},
-    "P2": {"name": "P2", "path": {**_line([0.5, -0.1, 0.45], [-0.05, 0.0, 0.0], 2.0),
+    "P2": {"name": "P2", "path": {**_line([0.5, -0.1, 0.5], [-0.05, 0.0, 0.0], 2.0),
                                   "orientation": {"rpy_deg": [180.0, 15.0, 0.0]}}},
     "P3": {"name": "P3", "path": {"kind": "waypoints", "speed_m_s": 0.05, "waypoints": [
-        {"position_m": [0.4, -0.1, 0.45], "rpy_deg": [180.0, 15.0, 0.0]},
+        {"position_m": [0.4, -0.1, 0.5], "rpy_deg": [180.0, 15.0, 0.0]},
         {"position_m": [0.4, -0.2, 0.5], "rpy_deg": [180.0, 0.0, 0.0]}]}},
 }
 
@@ -261,8 +261,9 @@ def test_panda_pose_idle_and_three_jobs(tmp_path):
         assert w.wait_job(lambda j: j.get("state") == "idle", 5)
         time.sleep(1.0)
         t_idle = time.monotonic()
-        bad = {"name": "up", "path": {**_line([0.5, -0.1, 0.45], [0.0, 0.05, 0.0], 2.0),
-                                      "orientation": {"rpy_deg": [0.0, 0.0, 0.0]}}}
+        # far out in front: the tool pointing away from the base reaches it, towards it not
+        bad = {"name": "back", "path": {**_line([0.85, -0.05, 0.3], [0.0, 0.05, 0.0], 2.0),
+                                        "orientation": {"rpy_deg": [0.0, -90.0, 0.0]}}}
         _refused(w.submit(bad), "cannot meet its pose task")
         _refused(w.submit({"name": "p", "path": _line([0.5, -0.1, 0.45], [0, 0.05, 0], 2.0)}),
                  "task pose needs the TCP's whole orientation")
@@ -287,3 +288,51 @@ def test_panda_pose_idle_and_three_jobs(tmp_path):
     S = [p["actual"]["S"] for p in w.by_seq("index").values()]
     assert min(S) > 0.0, min(S)
     assert math.isfinite(min(S))
+
+
+def test_a_fault_during_a_job_fails_it_with_the_faults_code_and_ends_the_service(monkeypatch):
+    """In process (the control loop as a thread): a servo fault while a job tracks ends the
+    service as without jobs (exit 5), the job failed with that code and the fault's line, the
+    job queued behind it cancelled."""
+    from drivers.pa10_sim.arm import SimArm
+    from hal import DriverFault
+
+    from amsipd.runtime.exits import Exit
+    from helpers.daemon import in_process
+
+    trip = threading.Event()
+    real = SimArm._write
+
+    def failing(self, *a):
+        if trip.is_set():
+            raise DriverFault(self.name, "synthetic servo fault", "check the servo")
+        return real(self, *a)
+
+    monkeypatch.setattr(SimArm, "_write", failing)
+    d = in_process("jobs.approach_speed_m_s=0.1", duration_s=60.0)
+    d.idle = True
+    codes: list = []
+    runner = threading.Thread(target=lambda: codes.append(d.run()), daemon=True)
+    runner.start()
+    try:
+        assert wait_for(lambda: d.t_ready is not None, 120), "no READY"
+
+        def submit(doc) -> dict:
+            got, done = {}, threading.Event()
+            d.jobs.submit(json.dumps(doc).encode(), lambda r: (got.update(r), done.set()))
+            assert done.wait(10)
+            return got
+
+        a, b = submit(PLANAR["A"]), submit(PLANAR["B"])
+        assert a["accepted"] and b["accepted"]
+        assert wait_for(lambda: d.jobs.status(a["id"])["state"] == "tracking", 30)
+        trip.set()
+        runner.join(30)
+    finally:
+        d.request_stop("test")
+        runner.join(10)
+    assert codes == [Exit.DRIVER_FAULT]
+    st = d.jobs.status(a["id"])
+    assert st["state"] == "failed" and st["exit_code"] == Exit.DRIVER_FAULT, st
+    assert "synthetic servo fault" in st["reason"], st
+    assert d.jobs.status(b["id"])["state"] == "cancelled"

@@ -28,6 +28,7 @@ from ..core.world import World
 from ..schema.fields import FieldProblem
 from ..schema.job import WHERE, Job
 from ..schema.loading import task_problems
+from .codec import BOXES_CAPACITY, CELLS_CAPACITY, POLYGON_CAPACITY
 from .job_paths import straight
 
 STEP_M = 0.005  # the path and the approach are checked against the workpiece every 5 mm
@@ -35,8 +36,10 @@ S_STEP_M = 0.02  # ... and for a shape with S > 0 every 2 cm along the approach
 INSIDE_TOL_M = 1e-4  # a point more than this inside the object (m) is through it (a path may
 #                      run on its surface, as the paper's does)
 PLANAR_GRID = 41  # free-joint values per joint tried for a shape with S > 0 (planar arms)
+PLANAR_SPARSE = 29  # every 29th of them first (116 of the 3362, both branches: 29, 41 coprime)
 CHAIN_STARTS = 64  # random starts projected onto each point (chains)
 CHAIN_ITERS = {"position": 40, "axis": 80, "pose": 80}
+GRID_H_M = 0.004  # the band grid's cell of a job's object, as a scene's (SceneModel.from_config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +75,31 @@ def _fit(world: World, job: Job) -> list[str]:
     return out + task_problems(copy, robot, WHERE)
 
 
+def _object_problems(world: World, job: Job) -> list[str]:
+    """A job's object within what the control process's shared memory holds (its outline's
+    vertices, its boxes, the cells of its band grid), checked before the grid is built."""
+    o = job.object
+    if o is None:
+        return []
+    if o.boxes is not None:
+        if len(o.boxes) > BOXES_CAPACITY:
+            return [f"{WHERE}: object.boxes: {len(o.boxes)} items (allowed: at most "
+                    f"{BOXES_CAPACITY} items)"]
+        return []
+    if len(o.polygon_m) > POLYGON_CAPACITY:
+        return [f"{WHERE}: object.polygon_m: {len(o.polygon_m)} items (allowed: at most "
+                f"{POLYGON_CAPACITY} items)"]
+    sc = world.scene
+    p = np.asarray(o.polygon_m, float)
+    margin = sc.dh_m * len(sc.v) + 2 * GRID_H_M
+    nx, ny = np.ceil((np.ptp(p, axis=0) + 2 * margin) / GRID_H_M)
+    if nx * ny > CELLS_CAPACITY:
+        return [f"{WHERE}: object.polygon_m: spans {np.ptp(p, axis=0).round(2).tolist()} m, a "
+                f"band grid of {int(nx * ny)} cells (allowed: at most {CELLS_CAPACITY} cells of "
+                f"{GRID_H_M * 1e3:g} mm)"]
+    return []
+
+
 def job_world(world: World, job: Job, workpiece: Workpiece) -> Checked:
     """The job's world: the scene with the job's path (at its speed) and its workpiece (the
     job's object, else ``workpiece``, the one in use)."""
@@ -80,7 +108,8 @@ def job_world(world: World, job: Job, workpiece: Workpiece) -> Checked:
     own = None
     if job.object is not None:
         o = job.object
-        own = Workpiece.of_polygon(o.polygon_m, sc.dh_m, len(sc.v)) if o.polygon_m is not None \
+        own = Workpiece.of_polygon(o.polygon_m, sc.dh_m, len(sc.v), GRID_H_M) \
+            if o.polygon_m is not None \
             else Workpiece.of_boxes([[b.min_m, b.max_m] for b in o.boxes])
     scene = dataclasses.replace(sc, path=path, workpiece=own or workpiece)
     config = dataclasses.replace(world.config, scene=world.config.scene.model_copy(
@@ -116,29 +145,44 @@ def _through(world: World, path: HandPath, what: str) -> list[str]:
 
 
 def best_S(world: World, targets: np.ndarray) -> np.ndarray:
-    """The largest S (eq. 19) among the shapes found that reach each target x_d (k, target_w)
-    within the joint limits (-inf where none does): a planar arm's free joints on a grid, both
-    elbow branches; a chain's random starts projected by damped least squares."""
+    """A lower bound of the largest S (eq. 19) among the shapes that reach each target x_d (k,
+    target_w) within the joint limits (-inf where none found does; positive wherever a shape
+    with S > 0 was found): a planar arm's free joints on a grid, both elbow branches, a sparse
+    subset of it first and the whole grid only for the targets the subset leaves at S <= 0; a
+    chain's random starts projected by damped least squares."""
     arm, scene = world.arm, world.scene
-    out = np.full(len(targets), -np.inf)
-    if arm.kind == "planar":
-        free = planar_free(arm)
-        axes = [np.linspace(arm.lower_rad[j], arm.upper_rad[j], PLANAR_GRID) for j in range(free)]
-        head = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, free)
-        head = np.concatenate([head, head])
-        branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
-        heads = planar_heads(arm, head)
+    targets = np.asarray(targets, float)
+    if arm.kind != "planar":
+        out = np.full(len(targets), -np.inf)
+        q0 = arm.random_q(np.random.default_rng(0), CHAIN_STARTS)
         for i, x in enumerate(targets):
-            q, ok = planar_close_from(arm, heads, x[None], branch)
+            q, ok = dls_project(arm, q0, x, iters=CHAIN_ITERS[arm.task_kind])
             if ok.any():
                 out[i] = float(np.nanmax(evaluate(arm, scene, q[ok]).S))
         return out
-    q0 = arm.random_q(np.random.default_rng(0), CHAIN_STARTS)
-    for i, x in enumerate(targets):
-        q, ok = dls_project(arm, q0, x, iters=CHAIN_ITERS[arm.task_kind])
-        if ok.any():
-            out[i] = float(np.nanmax(evaluate(arm, scene, q[ok]).S))
+    free = planar_free(arm)
+    axes = [np.linspace(arm.lower_rad[j], arm.upper_rad[j], PLANAR_GRID) for j in range(free)]
+    head = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, free)
+    head = np.concatenate([head, head])
+    branch = np.r_[np.ones(len(head) // 2), -np.ones(len(head) // 2)]
+    sparse = np.arange(0, len(head), PLANAR_SPARSE)
+    out = _planar_best(world, head[sparse], branch[sparse], targets)
+    low = np.flatnonzero(~(out > 0.0))
+    if low.size:
+        out[low] = np.maximum(out[low], _planar_best(world, head, branch, targets[low]))
     return out
+
+
+def _planar_best(world: World, head, branch, targets) -> np.ndarray:
+    """The largest S over the closures of the free joints ``head`` (k, free) with their
+    ``branch`` (k,) onto each of ``targets`` (p, target_w), -inf where none reaches."""
+    arm = world.arm
+    heads = planar_heads(arm, head)
+    q, ok = planar_close_from(arm, heads, targets[:, None, :], branch)  # (p, k, n), (p, k)
+    S = np.full(ok.shape, -np.inf)
+    if ok.any():
+        S[ok] = evaluate(arm, world.scene, q[ok]).S
+    return np.nanmax(np.where(np.isnan(S), -np.inf, S), axis=1)
 
 
 def approach_problems(world: World, start: tuple, path: HandPath, speed_m_s: float,
@@ -171,7 +215,7 @@ def approach_problems(world: World, start: tuple, path: HandPath, speed_m_s: flo
 def check_job(world: World, job: Job, workpiece: Workpiece, start: tuple, where: str,
               speed_m_s: float) -> tuple[Checked | None, list[str]]:
     """The whole check of one job (see the module): its models, or None and the problems."""
-    problems = _fit(world, job)
+    problems = _fit(world, job) or _object_problems(world, job)
     if problems:
         return None, problems
     checked = job_world(world, job, workpiece)

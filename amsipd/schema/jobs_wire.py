@@ -60,19 +60,15 @@ def section(fields: Fields, md: Callable[[str], str]) -> list[str]:
         "## Jobs", "",
         "A running daemon takes jobs on the same session: hand paths it runs one after another "
         "([jobs](jobs.md) for how a lab uses them; `amsipd job` is a client of these keys). "
+        "The keys are in the table at the top: a query on `jobs` with the job as its payload "
+        "(UTF-8 JSON; YAML text is taken too) submits it; `jobs/<job id>` answers its status, "
+        f"`jobs/*` one status per known job (queued, running, the last {ENDED_KEPT} ended), each "
+        "on its own key `amsip/<id>/jobs/<job id>`; `jobs/<job id>/cancel` (any payload) answers "
+        "the status once the cancel was taken (`cancelled`, or still moving with "
+        "`cancel_requested` while the hand slows down along the path); the [`job`](#job) topic "
+        "carries the running job's status every frame (state `idle` and id null with no job). "
         "A client asks every queryable (`QueryTarget.ALL`, no consolidation) and keeps to the "
         "replies whose `replier_id` is the daemon's zid, as for `config`.", "",
-        "| key | what |", "| --- | --- |",
-        "| `amsip/<id>/jobs` | queryable: the query's payload is a job (UTF-8 JSON; YAML text is "
-        "taken too), the reply a submit reply |",
-        "| `amsip/<id>/jobs/<job id>` | queryable: the reply is the job's status |",
-        f"| `amsip/<id>/jobs/*` | the same: one status per known job (queued, running, the last "
-        f"{ENDED_KEPT} ended), each on its own key `amsip/<id>/jobs/<job id>` |",
-        "| `amsip/<id>/jobs/<job id>/cancel` | queryable, any payload: the job's status once the "
-        "cancel was taken (`cancelled`, or still moving with `cancel_requested` while the hand "
-        "slows down along the path) |",
-        "| `amsip/<id>/job` | topic, every published frame: the running job's status, stamped "
-        "([`job`](#job) above; state `idle` and id null with no job) |", "",
         "A job id the daemon does not know gets an error reply (`reply_err`) with an error "
         f"object. A job is at most {MAX_JOB_BYTES} bytes and {MAX_WAYPOINTS} path points; its "
         "keys are in [the configuration reference](configuration.md#jobs-top-level). A refused "

@@ -156,7 +156,7 @@ def _jobs(svc) -> JobManager:
     first job's end stops the service (its exit code: 0 done or cancelled, the fault's when
     failed)."""
     def ended(e):
-        if svc.exit_after_job:
+        if svc.exit_after_job and not svc.stop_event.is_set():
             svc.request_stop(f"job {e.id} {e.state} (--exit-after-job)")
 
     return JobManager(svc.world, svc.control, svc.cfg.jobs, svc.cfg.tracking.corner_accel_m_s2,

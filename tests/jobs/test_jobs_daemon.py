@@ -336,3 +336,32 @@ def test_a_fault_during_a_job_fails_it_with_the_faults_code_and_ends_the_service
     assert st["state"] == "failed" and st["exit_code"] == Exit.DRIVER_FAULT, st
     assert "synthetic servo fault" in st["reason"], st
     assert d.jobs.status(b["id"])["state"] == "cancelled"
+
+
+def test_exit_after_job_ends_the_service_with_the_jobs_exit_code():
+    """In process: --idle --exit-after-job, one job submitted: the service ends 0 when it is
+    done, the job queued behind it cancelled by the stop."""
+    from amsipd.runtime.exits import Exit
+    from helpers.daemon import in_process
+
+    d = in_process("jobs.approach_speed_m_s=0.1", duration_s=60.0)
+    d.idle, d.exit_after_job = True, True
+    codes: list = []
+    runner = threading.Thread(target=lambda: codes.append(d.run()), daemon=True)
+    runner.start()
+    try:
+        assert wait_for(lambda: d.t_ready is not None, 120), "no READY"
+        ids = []
+        for doc in (PLANAR["A"], PLANAR["B"]):
+            got, done = {}, threading.Event()
+            d.jobs.submit(json.dumps(doc).encode(), lambda r: (got.update(r), done.set()))
+            assert done.wait(10) and got["accepted"], got
+            ids.append(got["id"])
+        runner.join(40)
+        assert not runner.is_alive(), "the service did not end after its first job"
+    finally:
+        d.request_stop("test")
+        runner.join(10)
+    assert codes == [Exit.OK]
+    assert d.jobs.status(ids[0])["state"] == "done"
+    assert d.jobs.status(ids[1])["state"] == "cancelled"

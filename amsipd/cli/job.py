@@ -18,8 +18,9 @@ def _common(c) -> None:
     c.add_argument("--robot", default=None, metavar="ID",
                    help="the daemon's robot_id (default: the one daemon that answers)")
     c.add_argument("--connect", default=DEFAULT_ENDPOINT, metavar="ENDPOINT")
-    c.add_argument("--timeout", type=positive_seconds, default=5.0, metavar="S",
-                   help="how long to wait for each reply (default 5)")
+    c.add_argument("--timeout", type=positive_seconds, default=15.0, metavar="S",
+                   help="how long to wait for each reply (default 15: the daemon checks a long "
+                        "path whole before it answers a submit)")
     add_json(c)
 
 

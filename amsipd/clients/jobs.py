@@ -90,7 +90,7 @@ class JobsClient:
     """The jobs queryables of the daemon ``zid`` of ``robot`` over ``session``; every call asks
     and waits at most ``timeout_s`` for that daemon's reply."""
 
-    def __init__(self, session, robot: str, zid: str, timeout_s: float = 5.0):
+    def __init__(self, session, robot: str, zid: str, timeout_s: float = 15.0):
         self.session, self.robot, self.zid, self.timeout_s = session, robot, zid, timeout_s
 
     def _ask(self, k: str, payload: str | None = None) -> list[tuple[bool, str, Any]]:
@@ -201,7 +201,7 @@ def _daemon_of(session, robot: str | None, timeout_s: float) -> tuple[str, str]:
 
 @contextlib.contextmanager
 def connect(endpoint: str = DEFAULT_ENDPOINT, robot: str | None = None,
-            timeout_s: float = 5.0) -> Iterator[JobsClient]:
+            timeout_s: float = 15.0) -> Iterator[JobsClient]:
     """A :class:`JobsClient` to the one daemon of ``robot`` reachable at ``endpoint``, its
     session closed on the way out."""
     if robot is not None:

@@ -55,7 +55,7 @@ class WireClient:
         if isinstance(job, dict):
             assert problems("job", job) == [], job
             job = json.dumps(job)
-        (ok, key, reply), = self.ask("jobs", job, ok_schema="submit-reply")
+        (ok, key, reply), = self.ask("jobs", job, ok_schema="submit-reply", timeout_s=20.0)
         assert ok and key == f"amsip/{self.robot}/jobs"
         return reply
 
@@ -194,9 +194,9 @@ def test_the_real_daemon_speaks_the_schema_files(real_client):
     c = real_client
     (ok, _, err), = c.ask("jobs/j0999")
     assert not ok and "j0999" in err["error"]
-    bad = {**REAL_JOB, "path": {**REAL_JOB["path"], "points_m": [[0.10, 1.40], [9.0, 9.0]]}}
+    bad = {**REAL_JOB, "path": {**REAL_JOB["path"], "points_m": [[3.5, 3.5], [3.6, 3.5]]}}
     reply = c.submit(bad)  # out of reach: refused with its reason, nothing queued
-    assert reply["accepted"] is False and reply["errors"], reply
+    assert reply["accepted"] is False and "cannot reach" in " ".join(reply["errors"]), reply
     reply = c.submit(REAL_JOB)
     assert reply["accepted"] is True, reply
     jid = reply["id"]

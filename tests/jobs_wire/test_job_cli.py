@@ -15,10 +15,12 @@ from amsipd.cli import build_parser, main  # noqa: E402
 from amsipd.clients.watch import WatchView  # noqa: E402
 from amsipd.schema.jobs_wire import JobExit  # noqa: E402
 from amsipd.schema.telemetry import SCHEMA  # noqa: E402
+from helpers import ROOT  # noqa: E402
 from helpers.net import free_port, wait_for  # noqa: E402
 from jobs_fake import FakeDaemon, problems  # noqa: E402
 
 ROBOT = "cli-arm"
+EXAMPLES = ROOT / "config" / "jobs"  # the shipped job files, run on the real daemon below
 JOB_YAML = """name: tour
 path:
   kind: polyline
@@ -172,6 +174,14 @@ def test_two_daemons_for_one_robot_exit_2_naming_both(endpoint, capsys):
         assert a.zid in err and b.zid in err and a.queries == [] == b.queries
 
 
+@pytest.mark.parametrize("path", sorted(EXAMPLES.iterdir()), ids=lambda p: p.name)
+def test_the_shipped_job_files_are_jobs(path):
+    from amsipd.clients.jobs import read_job_file
+
+    doc = read_job_file(path)  # ConfigError naming the file and the field otherwise
+    assert problems("job", doc) == []
+
+
 def test_every_action_takes_json_and_the_common_options():
     sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
     actions = next(a for a in sub.choices["job"]._actions if a.__class__.__name__ == "_SubParsersAction")
@@ -207,11 +217,7 @@ def test_the_cli_against_the_real_daemon(tmp_path, capsys):
     cancelled while it runs (--wait exits 1), an unknown id (exit 4)."""
     from jobs_fake import real_daemon
 
-    short = tmp_path / "short.yaml"
-    short.write_text("name: short\nspeed_scale: 2\npath: {kind: polyline, points_m: [[0.10, 1.40], "
-                     "[0.40, 1.40]], speed_m_s: 0.075}\n")
-    long = tmp_path / "long.yaml"
-    long.write_text(JOB_YAML)
+    short, long = EXAMPLES / "planar4-underside.yaml", EXAMPLES / "planar4-first-corner.json"
     with real_daemon(tmp_path / "daemon.log") as ep:
         assert job("submit", str(short), "--wait", "--json", endpoint=ep) == JobExit.OK
         last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

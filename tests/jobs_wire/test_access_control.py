@@ -3,7 +3,8 @@ the loopback (its lab endpoint and certificate files replaced by the test's), in
 fake daemon of jobs_fake.py. Clients come in over TLS with client certificates the test makes
 (openssl); the router's access_control lets the subject ``lab-submitter`` submit and cancel
 and ``lab-watcher-1`` only watch. A watcher's submit gets no reply and never reaches the
-daemon (its queryable saw no query, no job exists); the submitter's is accepted."""
+daemon (its queryable saw no query, no job exists); the submitter's is accepted. The last test
+puts the real daemon (``amsipd run --idle``) behind the same router."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ zenoh = pytest.importorskip("zenoh")
 
 from helpers import ROOT  # noqa: E402
 from helpers.net import free_port, wait_for  # noqa: E402
-from jobs_fake import FakeDaemon  # noqa: E402
+from jobs_fake import FakeDaemon, real_daemon  # noqa: E402
 
 ROUTER_FILE = ROOT / "config" / "zenoh" / "router-jobs-acl.json5"
 ROBOT = "acl-arm"
@@ -59,24 +60,28 @@ def _set(conf, path: str, value) -> None:
     conf.insert_json5(path, json.dumps(value))
 
 
-@pytest.fixture
-def lab(certs):
-    """(the fake daemon, the router's TLS endpoint): the daemon listens on its loopback tcp
-    endpoint, the shipped router file connects to it and listens with TLS on 127.0.0.1."""
-    daemon_ep, lab_ep = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
-    daemon = FakeDaemon(daemon_ep, ROBOT, speed=0.0)
+def router(certs, daemon_ep: str, lab_ep: str):
+    """The shipped router file, connected to ``daemon_ep``, listening with TLS on ``lab_ep``."""
     conf = zenoh.Config.from_json5(ROUTER_FILE.read_text())
     _set(conf, "connect/endpoints", [daemon_ep])
     _set(conf, "listen/endpoints", [lab_ep])
     for k, f in (("root_ca_certificate", "ca.pem"), ("listen_certificate", "router.pem"),
                  ("listen_private_key", "router.key")):
         _set(conf, f"transport/link/tls/{k}", str(certs / f))
-    router = zenoh.open(conf)
+    return zenoh.open(conf)
+
+
+@pytest.fixture
+def lab(certs):
+    """(the fake daemon, the router's TLS endpoint): the daemon listens on its loopback tcp
+    endpoint, the shipped router file connects to it and listens with TLS on 127.0.0.1."""
+    daemon_ep, lab_ep = f"tcp/127.0.0.1:{free_port()}", f"tls/127.0.0.1:{free_port()}"
+    daemon = FakeDaemon(daemon_ep, ROBOT, speed=0.0)
+    r = router(certs, daemon_ep, lab_ep)
     try:
-        # the router reaches the daemon (its config queryable answers through it)
         yield daemon, lab_ep
     finally:
-        router.close()
+        r.close()
         daemon.close()
 
 
@@ -99,7 +104,7 @@ def client(certs, endpoint: str, cn: str):
 def ask(session, key: str, payload: str | None = None) -> list[tuple[bool, dict]]:
     out = []
     for r in session.get(key, payload=payload, target=zenoh.QueryTarget.ALL,
-                         consolidation=zenoh.ConsolidationMode.NONE, timeout=2.0):
+                         consolidation=zenoh.ConsolidationMode.NONE, timeout=10.0):
         sample = r.ok if r.ok is not None else r.err
         out.append((r.ok is not None, json.loads(sample.payload.to_string())))
     return out
@@ -168,3 +173,31 @@ def test_a_client_without_a_certificate_of_the_lab_ca_is_not_let_in(certs, lab, 
         _set(conf, k, v)
     with pytest.raises(Exception):  # no client certificate: the TLS handshake fails
         zenoh.open(conf).close()
+
+
+@pytest.mark.integration
+def test_the_real_daemon_behind_the_router(certs, tmp_path):
+    """``amsipd run --idle`` of the planar simulation behind the router: the watcher follows
+    the job topic and its submit never becomes a job; the submitter's does."""
+    robot, job = "planar4-sim", json.dumps({"name": "acl", "path": {
+        "kind": "polyline", "points_m": [[0.10, 1.40], [0.20, 1.40]], "speed_m_s": 0.075}})
+    lab_ep = f"tls/127.0.0.1:{free_port()}"
+    with real_daemon(tmp_path / "daemon.log") as daemon_ep:
+        r = router(certs, daemon_ep, lab_ep)
+        watcher = client(certs, lab_ep, "lab-watcher-1")
+        submitter = client(certs, lab_ep, "lab-submitter")
+        try:
+            samples: list = []
+            watcher.declare_subscriber(f"amsip/{robot}/job", lambda s: samples.append(
+                json.loads(s.payload.to_string())))
+            assert wait_for(lambda: samples, timeout_s=10.0)
+            assert ask(watcher, f"amsip/{robot}/jobs", job) == []
+            assert ask(submitter, f"amsip/{robot}/jobs/*") == []  # no job came of it
+            assert all(s["state"] == "idle" for s in samples)
+            (ok, reply), = ask(submitter, f"amsip/{robot}/jobs", job)
+            assert ok and reply["accepted"] is True, reply
+            assert [st["id"] for _, st in ask(submitter, f"amsip/{robot}/jobs/*")] == [reply["id"]]
+        finally:
+            submitter.close()
+            watcher.close()
+            r.close()

@@ -108,7 +108,9 @@ class JobsClient:
             try:
                 data = json.loads(raw.decode("utf-8"))
             except ValueError:  # UnicodeDecodeError too
-                ok, data = False, {"error": f"a reply that is not JSON: {foreign(raw)}"}
+                data = None
+            if not isinstance(data, dict):  # every reply of the contract is an object
+                ok, data = False, {"error": f"a reply that is not a JSON object: {foreign(raw)}"}
             out.append((ok, str(r.ok.key_expr) if ok else k, data))
         return out
 
@@ -119,8 +121,7 @@ class JobsClient:
                            f"{self.timeout_s:g} s")
         ok, _, data = replies[0]
         if not ok:
-            raise UnknownJob(f"robot {self.robot}: {foreign(data.get('error', data))}"
-                             if isinstance(data, dict) else f"unknown job id {job_id}")
+            raise UnknownJob(f"robot {self.robot}: {foreign(data.get('error', data))}")
         return data
 
     def submit(self, job: dict[str, Any]) -> SubmitReply:
@@ -132,8 +133,7 @@ class JobsClient:
                            f"{self.timeout_s:g} s")
         ok, _, reply = replies[0]
         if not ok:
-            reply = {"accepted": False, "id": None,
-                     "errors": [str(reply.get("error", reply)) if isinstance(reply, dict) else str(reply)]}
+            reply = {"accepted": False, "id": None, "errors": [str(reply.get("error", reply))]}
         if not reply.get("accepted"):
             raise Refused(reply)
         return reply

@@ -9,10 +9,14 @@ import logging
 
 import numpy as np
 
-from ..core.scan import START_GRID, best_configurations
+from ..core.scan import best_configurations
 from ..errors import UnreachableError
 
 log = logging.getLogger("amsipd.optimizer")
+
+# the exploration's grid at a new path: coarser than the start-up's (181 per free joint), so that
+# the frame that re-seeds stays a frame (planar4: 16 ms against 70 ms; the GA refines the seeds)
+RESEED_GRID = {"planar": 61, "dh": 181, "urdf": 181}
 
 
 def reseed(opt, target_star) -> None:
@@ -24,7 +28,7 @@ def reseed(opt, target_star) -> None:
     try:
         q = best_configurations(world, np.asarray(target_star, float), seed=opt.seed,
                                 count=max(cfg.seed_count, 1),
-                                grid=cfg.seed_starts or START_GRID[world.arm.kind])
+                                grid=RESEED_GRID[world.arm.kind])
         opt.ga.seed_with(q)
     except UnreachableError:
         log.info("optimizer: the new path's first preview target is out of reach: the "

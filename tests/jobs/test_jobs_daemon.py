@@ -86,11 +86,15 @@ def _refused(r: dict, words: str) -> None:
 
 
 def _phases(w: Wire) -> dict[str, dict[str, list]]:
-    """Per job id: the frames of each state (job topic) with that frame's status and index."""
-    status, index = w.by_seq("status"), w.by_seq("index")
+    """Per job id: the frames of each state (job topic) with that frame's status and index. The
+    frame that orders a phase is left out of it: its status is the control loop's cycle before
+    the order was taken (the phase before)."""
+    status, index, jobs = w.by_seq("status"), w.by_seq("index"), w.by_seq("job")
     out: dict[str, dict[str, list]] = {}
-    for seq, j in sorted(w.by_seq("job").items()):
-        if j["id"] is None or seq not in status or seq not in index:
+    for seq in sorted(jobs):
+        j, prev = jobs[seq], jobs.get(seq - 1)
+        first = prev is None or (prev["id"], prev["state"]) != (j["id"], j["state"])
+        if j["id"] is None or first or seq not in status or seq not in index:
             continue
         out.setdefault(j["id"], {}).setdefault(j["state"], []).append((status[seq], index[seq]))
     return out
@@ -125,14 +129,15 @@ def _line(start, v, duration):
     return {"kind": "line", "start_m": start, "velocity_m_s": v, "duration_s": duration}
 
 
-PLANAR = {  # the hand starts at the scene path's start, (0.10, 1.40), under the workpiece
-    "A": {"name": "A", "path": _line([0.3, 1.3], [0.1, 0.0], 3.0)},
+PLANAR = {  # the hand starts at the scene path's start, (0.10, 1.40), under the workpiece; the
+    # jobs run below it, where the arm's body can keep clear of the bands
+    "A": {"name": "A", "path": _line([0.3, 0.8], [0.1, 0.0], 3.0)},
     "B": {"name": "B", "path": {"kind": "polyline", "speed_m_s": 0.1,
-                                "points_m": [[0.6, 1.1], [0.4, 1.1], [0.4, 0.9]]}},
+                                "points_m": [[0.6, 0.6], [0.4, 0.6], [0.4, 0.4]]}},
     "C": {"name": "C", "path": {"kind": "waypoints", "waypoints": [
-        {"position_m": [0.5, 0.9], "t_s": 0.0}, {"position_m": [0.7, 0.9], "t_s": 2.0},
-        {"position_m": [0.7, 1.2], "t_s": 5.0}]}},
-    "E": {"name": "E", "path": _line([0.7, 1.2], [-0.1, 0.0], 5.0)},  # starts where C ends
+        {"position_m": [0.5, 0.4], "t_s": 0.0}, {"position_m": [0.7, 0.4], "t_s": 2.0},
+        {"position_m": [0.7, 0.7], "t_s": 5.0}]}},
+    "E": {"name": "E", "path": _line([0.7, 0.7], [-0.1, 0.0], 5.0)},  # starts where C ends
 }
 
 
@@ -144,9 +149,9 @@ def _bad_planar(w: Wire) -> None:
                           '"velocity_m_s": [0.1, 0], "duration_s": 2}}' % word), "is not finite")
     _refused(w.submit(json.dumps({"name": "x" * (MAX_JOB_BYTES + 10), "path": PLANAR["A"]["path"]})),
              f"(allowed: at most {MAX_JOB_BYTES} bytes)")
-    million = {"name": "m", "path": {"kind": "waypoints", "speed_m_s": 0.1, "waypoints": [
-        {"position_m": [0.3 + 1e-6 * i, 1.2]} for i in range(1_000_000)]}}
-    _refused(w.submit(json.dumps(million, separators=(",", ":"))), "bytes (allowed: at most")
+    million = ('{"name": "m", "path": {"kind": "waypoints", "speed_m_s": 0.1, "waypoints": ['
+               + ",".join(['{"position_m":[0.3,1.2]}'] * 1_000_000) + "]}}")  # 24 MB
+    _refused(w.submit(million), "bytes (allowed: at most")
     many = {"name": "m", "path": {"kind": "polyline", "speed_m_s": 0.1, "points_m": [
         [0.3 + 1e-5 * i, 1.2] for i in range(MAX_WAYPOINTS + 1)]}}
     _refused(w.submit(json.dumps(many)), f"(allowed: at most {MAX_WAYPOINTS} items)")
@@ -207,10 +212,11 @@ def test_planar4_idle_jobs_cancel_and_bad_jobs(tmp_path):
                 c.close()
         if proc.poll() is None:
             err = _stop(proc, notify)
+        print(err[-6000:] or proc.stderr.read()[-6000:])  # shown when the test fails
     assert [listed[i]["state"] for i in sorted(listed)] == ["done", "done", "done", "cancelled"]
     e = listed["j0004"]
     assert 0.15 < e["progress_m"] < e["length_m"] - 0.1, e
-    assert _path_distance([[0.7, 1.2], [0.2, 1.2]], hand) < TRACK_M, hand  # stopped on the path
+    assert _path_distance([[0.7, 0.7], [0.2, 0.7]], hand) < TRACK_M, hand  # stopped on the path
     commands = read_command_log(tmp_path / "commands.csv")
     assert not _moves(commands, t_ready, t_bad_done), "the arm moved while idle"
     assert not _moves(commands, t_idle, t_idle + 1.0), "the arm moved after the cancel"
@@ -274,8 +280,8 @@ def test_panda_pose_idle_and_three_jobs(tmp_path):
     finally:
         if w is not None:
             w.close()
-        if proc.poll() is None:
-            _stop(proc, notify)
+        err = _stop(proc, notify) if proc.poll() is None else proc.stderr.read()
+        print(err[-6000:])  # shown when the test fails
     assert [listed[i]["state"] for i in sorted(listed)] == ["done"] * 3, listed
     commands = read_command_log(tmp_path / "commands.csv")
     assert not _moves(commands, t_ready, t_idle), "the arm moved while idle"

@@ -7,6 +7,7 @@ would block is dropped).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -46,7 +47,7 @@ class FrameLoop:
     def __init__(self, live, world: World, camera: CameraThread, worker: OptimizerWorker,
                  control: ControlWorker, supervisor, frame_stats: CycleStats, *,
                  telemetry: TelemetryStage | None = None, viewing=None,
-                 records: FrameRecords | None = None):
+                 records: FrameRecords | None = None, jobs=None):
         self.live = live  # .cfg: the daemon's configuration (a reload replaces it)
         self.arm, self.scene = world.arm, world.scene
         self.camera, self.worker, self.control = camera, worker, control
@@ -55,10 +56,14 @@ class FrameLoop:
         self.stage_stats = {k: CycleStats(8192) for k in STAGES}
         self.telemetry, self.records = telemetry, records
         self.viewing = viewing  # a ViewingStage (Foxglove, MCAP, ROS 2) or None
+        self.jobs = jobs  # the JobManager (amsipd.runtime.jobs): advanced every frame
         self.heartbeat_s = time.monotonic()
         self.started = False  # health() judges only a running part
         self.error: str | None = None
-        self.workpiece = camera.perception.workpiece
+        self.workpiece = camera.perception.workpiece  # in use (a job's own, or the camera's)
+        self.base_workpiece = self.workpiece  # the camera's (or the scene's) newest
+        self._camera_version = self.workpiece.version
+        self._job_workpiece = None  # a running job's own workpiece (None: the camera's)
         self.path_version = 0
         self.degraded = False  # perception has no usable frame for camera.hold_s
         # why the arm is held still, and the line's text (None: it may move); held from before
@@ -107,12 +112,17 @@ class FrameLoop:
         it go when none of those holds."""
         res = self.camera.latest
         if res is not None:
-            if res.workpiece.version != self.workpiece.version:
-                self.workpiece = res.workpiece
-                self.control.use_workpiece(res.workpiece)
+            if res.workpiece.version != self._camera_version:
+                self._camera_version = res.workpiece.version
+                self.base_workpiece = res.workpiece
+                if self._job_workpiece is None:
+                    self._use(res.workpiece)
             if res.path is not None and res.path_version != self.path_version:
                 self.path_version = res.path_version
-                self.control.use_path(res.path)
+                if self.jobs is not None:  # followed while the scene's own job runs
+                    self.jobs.camera_path(res.path)
+                else:
+                    self.control.use_path(res.path)
         p = self.camera.perception
         hold_s = self.live.cfg.camera.hold_s
         degraded = p.usable_frames > 0 and time.monotonic() - p.good_t_s > hold_s
@@ -134,6 +144,20 @@ class FrameLoop:
         else:
             hold = None
         self._hold(hold)
+
+    def _use(self, wp) -> None:
+        """``wp`` as the workpiece from this frame on: the safety layer's, the optimizer's and
+        the index's; its version above the one in use (a consumer takes a new version only)."""
+        if wp.version <= self.workpiece.version:
+            wp = dataclasses.replace(wp, version=self.workpiece.version + 1)
+        self.workpiece = wp
+        self.control.use_workpiece(wp)
+
+    def use_job_workpiece(self, wp) -> None:
+        """A job's own workpiece while it runs (None: the camera's again); the frame loop's
+        thread (the jobs call it from :meth:`step`)."""
+        self._job_workpiece = wp
+        self._use(self.base_workpiece if wp is None else wp)
 
     def _hold(self, hold: tuple[Hold, str] | None) -> None:
         """Hold the arm still (the shape held, the path clock capped at 0) for ``hold`` (why,
@@ -172,11 +196,16 @@ class FrameLoop:
         t0 = clock()
         self._perceive()
         t1 = clock()
-        targets = frame_targets(self.control.path, s.t_path, self.scene.preview_s, self.arm)
-        self.worker.request(s.t_path, s.q, self.workpiece, targets)
+        # a path just ordered from its start is at path time 0 until the samples follow it
+        t_path = s.t_path if self.jobs is None else self.jobs.path_time(s)
+        targets = frame_targets(self.control.path, t_path, self.scene.preview_s, self.arm)
+        epoch = 0 if self.jobs is None else self.jobs.epoch
+        self.worker.request(t_path, s.q, self.workpiece, targets, epoch)
         res = self.worker.latest()  # for telemetry and records: the control loop reads its own
         idx = evaluate(self.arm, self.control.controller.scene, s.q)
         self._judge(s, idx)
+        if self.jobs is not None:
+            self.jobs.frame(s, idx, res)
         t2 = clock()
         cfg = self.live.cfg
         publish = self.telemetry is not None and k % cfg.telemetry.every_n_frames == 0
@@ -190,7 +219,8 @@ class FrameLoop:
                              self.camera.latest, self.workpiece, self.control.path,
                              self.path_version,
                              hold=None if self.hold is None else self.hold[0],
-                             hold_reason=self.hold_reason)
+                             hold_reason=self.hold_reason,
+                             job=None if self.jobs is None else self.jobs.topic())
             if publish:
                 self.telemetry.offer(view)
             if viewing:  # its own thread and slot: never waited for

@@ -160,7 +160,14 @@ class ControlLoop:
         x_d, xdot_d = ctl.desired(self.path, ts, dt)
         cmd = ctl.command(state.q_rad, x_d, xdot_d, q_target, max(horizon, ctl.cfg.lookahead_s))
         self._error_m = cmd.error_m
-        if cmd.safe:
+        if cmd.safe and cmd.repulsing and self.hold_shape:
+            # held by the frame loop (no usable frame, never-seen space): the shape is held, so
+            # the safety layer's escape through the null space is not sent. A standing hand's own
+            # feedback (a fraction of a mm) can call for it where a body point is inside the
+            # clearance; sent, it moved the blind arm at 0.25 x its velocity limits, 0.44 rad/s
+            # after the servo lead. Standing still keeps every clearance
+            qdot = self._zero
+        elif cmd.safe:
             qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)
         else:  # no command keeps the clearance and the joint limits: hold still, the clock waits
             qdot = self._zero

@@ -195,6 +195,24 @@ def test_configure_names_the_axes_that_do_not_answer(bus, arm):
         sim.close()
 
 
+def _sigint_default() -> None:
+    """A child's SIGINT at its default before exec (Python then turns it into KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _stop_on_sigint(pr: subprocess.Popen, bound_s: float = 10.0) -> str | None:
+    """SIGINT, then at most ``bound_s`` for the process to end; one that has not is killed
+    (nothing left running) and named in the returned line (None: it ended)."""
+    pr.send_signal(signal.SIGINT)
+    try:
+        pr.wait(bound_s)
+        return None
+    except subprocess.TimeoutExpired:
+        pr.kill()
+        pr.wait(5)
+        return f"{' '.join(map(str, pr.args[:3]))} did not end within {bound_s:g} s of SIGINT: killed"
+
+
 def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, arm, tmp_path):
     """A separate python-can client logs the bus to an ASC file with python-can's own Logger
     (for the remote bus: `python -m can.logger` in its own process, the simulator in another);
@@ -207,9 +225,12 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         cfg_file.write_text(yaml.safe_dump({"driver": {"name": "pa10_can", "config": {
             "bus": bus.config(), "sim": {"initial_q_rad": Q0.tolist()}}}}))
         procs.append(sim_process(cfg_file))
+        # SIGINT at its default in the logger: a test run started in the background of a shell
+        # (`cmd &`) has SIGINT ignored, every child inherits that, and the logger (python-can's
+        # KeyboardInterrupt is its only way out) then never ends
         procs.append(subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c",
                                        bus.hub.url, "-f", str(log)], stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
+                                      stderr=subprocess.DEVNULL, preexec_fn=_sigint_default))
         time.sleep(1.5)  # the logger connected (the simulator is: sim_process waits for it)
         logger = None
     else:
@@ -236,9 +257,10 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         if logger is not None:
             logger[0].stop()
             logger[1].shutdown()
-        for pr in procs:
-            pr.send_signal(signal.SIGINT)
-            pr.wait(10)
+        stuck = [_stop_on_sigint(pr) for pr in procs]
+    # the simulator (ours) ends on SIGINT with exit 0; the logger, should it not end, was killed
+    # and its file is judged below all the same
+    assert not procs or (stuck[0] is None and procs[0].returncode == 0), (stuck, procs[0].returncode)
     db = cantools.database.load_file(str(DBC))
     seen = {a: [] for a in p.AXES}
     for m in can.LogReader(str(log)):

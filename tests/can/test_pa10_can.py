@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -229,9 +231,13 @@ def test_independent_client_sees_the_rate_the_alive_counter_and_the_limits(bus, 
         # (`cmd &`) has SIGINT ignored, every child inherits that, and the logger (python-can's
         # KeyboardInterrupt is its only way out) then never ends
         procs.append(subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "remote", "-c",
-                                       bus.hub.url, "-f", str(log)], stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL, preexec_fn=_sigint_default))
-        time.sleep(1.5)  # the logger connected (the simulator is: sim_process waits for it)
+                                       bus.hub.url, "-f", str(log)], stdout=subprocess.PIPE,
+                                      stderr=subprocess.DEVNULL, text=True, preexec_fn=_sigint_default,
+                                      env={**os.environ, "PYTHONUNBUFFERED": "1"}))
+        # on the bus once it says so (the hub then keeps every frame for it), as sim_process
+        # waits for the simulator: 1.5 s of sleep were not always enough on a loaded machine
+        if select.select([procs[-1].stdout], [], [], 30.0)[0]:
+            procs[-1].stdout.readline()  # "Connected to RemoteBus: ..."
         logger = None
     else:
         sim = in_fifo_thread(ServoSim(bus.config(), arm.lower_rad, arm.upper_rad, arm.vmax_rad_s, Q0).start)

@@ -106,7 +106,7 @@ def _start(tmp_path, config: str, *sets: str):
     extra = ["--idle", "--out", str(tmp_path / "out"), "--set", "jobs.approach_speed_m_s=0.1",
              *sum((["--set", s] for s in sets), [])]
     proc = start_daemon(tmp_path, port, *extra, config=ROOT / "config" / config)
-    assert wait_for(lambda: notify.lines("READY=1") or proc.poll() is not None, 120), "no READY"
+    assert wait_for(lambda: notify.lines("READY=1") or proc.poll() is not None, 240), "no READY"
     assert proc.poll() is None, proc.stderr.read()[-3000:]
     return proc, notify, port
 

@@ -43,6 +43,10 @@ from .job_paths import (approach_path, arclength_at, brake_time, cut_path, hand_
 log = logging.getLogger("amsipd")
 
 SETTLE_S = 0.15  # a phase ends this long (path time) after its path's end: the hand has stopped
+# ... and an approach once the hand is this near the path's start (the path then starts on it),
+# or at the latest SETTLE_MAX_S after its end
+SETTLE_M = 0.1e-3
+SETTLE_MAX_S = 2.0
 SUBMITS_WAITING = 16  # submits waiting for the check thread; beyond, refused at once
 RECHECK_M = 0.005  # a hand this far from where a job's approach was checked: checked again
 
@@ -373,6 +377,8 @@ class JobManager:
         if s.t_path < e.phase.duration_s + SETTLE_S:
             return
         if e.state == "approaching" and not e.cut:
+            if s.error_m > SETTLE_M and s.t_path < e.phase.duration_s + SETTLE_MAX_S:
+                return  # the hand still closes on the path's start
             self._track(e, self.clock())
         elif e.cut:
             self._end(e, "cancelled", "cancelled: the hand braked to a stop on the path", None)

@@ -349,7 +349,7 @@ class JobManager:
     def _track(self, e: Entry, now: float) -> None:
         e.state, e.phase, e.tracking_t, e.t_s = "tracking", e.path, now, 0.0
         e.version = self.control.use_path(e.path, restart=True)
-        self.epoch += 1
+        self.epoch += 1  # t* jumps from the approach's end into the path: seeded again
         self._open_records(e)
         log.info("job %s (%s): tracking its path, %.3f m in %.1f s (at monotonic %.6f s)", e.id,
                  e.name, e.path.length_m, e.path.duration_s, now)

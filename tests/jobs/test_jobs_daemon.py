@@ -85,6 +85,13 @@ def _refused(r: dict, words: str) -> None:
     assert all(e.startswith("job: ") for e in r["errors"]), r
 
 
+def _worst(track: list, key: str, limit: float) -> list:
+    """The frames of a phase over ``limit`` in the status field ``key``: (t, value, path rate,
+    message), the message of a failed check."""
+    return [(round(s["t"], 2), s[key], s["path_rate"], s["message"]) for s, _ in track
+            if s[key] is not None and s[key] > limit]
+
+
 def _phases(w: Wire) -> dict[str, dict[str, list]]:
     """Per job id: the frames of each state (job topic) with that frame's status and index. The
     frame that orders a phase is left out of it: its status is the control loop's cycle before
@@ -223,8 +230,8 @@ def test_planar4_idle_jobs_cancel_and_bad_jobs(tmp_path):
     phases = _phases(w)
     for i in ("j0001", "j0002", "j0003"):
         assert {"approaching", "tracking"} <= set(phases[i]), (i, set(phases[i]))
-        err_m = max(s["tracking_error_m"] for s, _ in phases[i]["tracking"])
-        assert err_m <= TRACK_M, (i, err_m)
+        bad = _worst(phases[i]["tracking"], "tracking_error_m", TRACK_M)
+        assert not bad, (i, bad)
     S = [p["actual"]["S"] for p in w.by_seq("index").values()]
     assert min(S) > 0.0, min(S)
     out = tmp_path / "out"
@@ -288,8 +295,10 @@ def test_panda_pose_idle_and_three_jobs(tmp_path):
     phases = _phases(w)
     for i in ("j0001", "j0002", "j0003"):
         track = phases[i]["tracking"]
-        assert max(s["tracking_error_m"] for s, _ in track) <= TRACK_M, i
-        assert max(s["tracking_error_deg"] for s, _ in track) <= TRACK_DEG, i
+        bad = _worst(track, "tracking_error_m", TRACK_M)
+        assert not bad, (i, bad)
+        bad = _worst(track, "tracking_error_deg", TRACK_DEG)
+        assert not bad, (i, bad)
     assert "approaching" in phases["j0002"]  # a turn of 15 deg on the way
     S = [p["actual"]["S"] for p in w.by_seq("index").values()]
     assert min(S) > 0.0, min(S)

@@ -645,8 +645,29 @@ def sec_peer(reps) -> tuple[list[str], list]:
     return out + made_by(rep), []
 
 
+def sec_jobs(reps) -> tuple[list[str], list]:
+    out, rep = begin(reps, "bench_jobs", "python bench/bench_jobs.py --report docs/bench/bench_jobs.json",
+                     ["## Jobs", "", "`bench/bench_jobs.py`: a job submitted to `amsipd run --idle` of "
+                      "planar4 over Zenoh, from the submit to the daemon's reply (the whole check: "
+                      "reach, the workpiece, the approach with S > 0) and to the first `job` sample "
+                      "that shows it approaching; each submission cancelled on its approach, the "
+                      "next checked from where the hand stopped. Target: submit-to-approaching p99 "
+                      "<= 200 ms.", ""])
+    if rep is None:
+        return out, []
+    rows = [[what, str(rep[k]["n"]), f(rep[k]["p50_ms"], 1), f(rep[k]["p90_ms"], 1),
+             f(rep[k]["p99_ms"], 1), f(rep[k]["max_ms"], 1)]
+            for what, k in (("the reply (the check)", "submit_to_reply"),
+                            ("`approaching` on the job topic", "submit_to_approaching"))]
+    out += table(["from the submit to", "submissions", "p50 ms", "p90 ms", "p99 ms", "max ms"], rows)
+    p99 = rep["submit_to_approaching"]["p99_ms"]
+    status = [("submit-to-approaching latency (planar4)", "p99 <= 200 ms", f"{f(p99, 1)} ms",
+               p99 <= rep["target_p99_ms"], "docs/benchmarks.md#jobs")]
+    return out + made_by(rep), status
+
+
 SECTIONS = (sec_index, sec_offline, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
-            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_fresh_clone)
+            sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_jobs, sec_fresh_clone)
 
 
 # ---------------------------------------------------------------- the pages

@@ -86,6 +86,7 @@ class ControlLoop:
         self.stopped_at: float | None = None  # monotonic time of the final zero command
         self.unsafe_cycles = 0  # cycles held because the safety layer found no safe command
         self._error_m = 0.0
+        self._error_deg = math.nan  # the orientation's (deg; NaN: a position task)
         self._zero = np.zeros(driver.arm.n)
         self._arm = controller.arm
         self._target_gain = 1.0 - math.exp(-dt / tracking.target_filter_s) if \
@@ -146,7 +147,7 @@ class ControlLoop:
         elapsed = 0.0 if self._last_now is None else now - self._last_now
         self._last_now = now
         horizon = self._horizon(elapsed, dt)
-        clk = self.clock.step(elapsed, self._error_m, dt)
+        clk = self.clock.step(elapsed, self._error_m, dt, self._error_deg)
         if clk.fault is not None:
             self.fail(Exit.PATH, clk.fault)
             return False
@@ -159,7 +160,7 @@ class ControlLoop:
         ctl = self.controller
         x_d, xdot_d = ctl.desired(self.path, ts, dt)
         cmd = ctl.command(state.q_rad, x_d, xdot_d, q_target, max(horizon, ctl.cfg.lookahead_s))
-        self._error_m = cmd.error_m
+        self._error_m, self._error_deg = cmd.error_m, cmd.error_deg
         if cmd.safe:
             qdot = self.servo.command(cmd.qdot, state.qdot_rad_s)
         else:  # no command keeps the clearance and the joint limits: hold still, the clock waits

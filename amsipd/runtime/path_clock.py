@@ -1,7 +1,9 @@
 """The path clock: the time along the desired path r_d(t), advanced by the control thread at a
 rate in [0, 1] of real time. It waits for the arm: past a soft tracking error the rate falls,
 at the hard error (the path tolerance, as ros2_control's joint trajectory controller's) the arm
-must be stopped; a clock held (rate ~ 0) too long is the same fault. Other parts may cap the
+must be stopped; a clock held (rate ~ 0) too long is the same fault. The error is the TCP's
+position's (m) and, for an axis or a pose task, its orientation's (deg), each with its own soft
+and hard bound: the rate is the lower of the two. Other parts may cap the
 rate (degraded perception slows the arm to a stop); the arm then stands still on the path
 without that counting as a fault.
 """
@@ -73,16 +75,24 @@ class PathClock:
         v_c = self.cfg.corner_speed_fraction * self.speed_m_s
         return min(1.0, math.sqrt(v_c * v_c + 2.0 * self.cfg.corner_accel_m_s2 * d) / self.speed_m_s)
 
-    def error_rate(self, error_m: float) -> float:
-        """The rate the tracking error allows: 1 below slow_error_m, 0 at stop_error_m."""
+    def error_rate(self, error_m: float, error_deg: float = math.nan) -> float:
+        """The rate the tracking error allows: 1 below slow_error_m (and slow_error_deg), 0 at
+        stop_error_m (or stop_error_deg); an orientation error of NaN (a position task) sets no
+        bound."""
         lo, hi = self.cfg.slow_error_m, self.cfg.stop_error_m
-        return min(1.0, max(0.0, (hi - error_m) / (hi - lo)))
+        rate = min(1.0, max(0.0, (hi - error_m) / (hi - lo)))
+        if error_deg == error_deg:  # not NaN
+            lo, hi = self.cfg.slow_error_deg, self.cfg.stop_error_deg
+            rate = min(rate, max(0.0, (hi - error_deg) / (hi - lo)))
+        return rate
 
-    def step(self, elapsed_s: float, error_m: float, dt_s: float) -> ClockState:
+    def step(self, elapsed_s: float, error_m: float, dt_s: float,
+             error_deg: float = math.nan) -> ClockState:
         """The control cycle that starts now, ``elapsed_s`` (s) after the previous one (0 for
         the first): the path advanced meanwhile at the rate then in force; the new rate follows
-        from the hand's newest error ``error_m`` (m), the cap and the corners; ``t_next_s`` is
-        where the path will be one period ``dt_s`` (s) on."""
+        from the hand's newest error ``error_m`` (m) and its orientation's ``error_deg`` (deg;
+        NaN for a position task), the cap and the corners; ``t_next_s`` is where the path will
+        be one period ``dt_s`` (s) on."""
         cfg = self.cfg
         t0 = self.t_s = self.t_s + self.rate * elapsed_s
         if not error_m < cfg.stop_error_m:  # NaN included
@@ -90,7 +100,13 @@ class PathClock:
                               f"t = {t0:.2f} s (path tolerance tracking.stop_error_m = "
                               f"{1e3 * cfg.stop_error_m:g} mm): the arm cannot follow it here (a "
                               "target out of reach, a joint at its limit, an obstacle?)")
-        by_error = self.error_rate(error_m)
+        if error_deg >= cfg.stop_error_deg:
+            return ClockState(t0, t0, 0.0, f"the TCP's orientation is {error_deg:.2f} deg from "
+                              f"the path's at t = {t0:.2f} s (path tolerance "
+                              f"tracking.stop_error_deg = {cfg.stop_error_deg:g} deg): the arm "
+                              "cannot follow it here (an orientation out of reach, a joint at its "
+                              "limit?)")
+        by_error = self.error_rate(error_m, error_deg)
         want = min(by_error, self.cap)
         step = RATE_SLEW_PER_S * max(elapsed_s, dt_s)
         self.rate = max(want, self.rate - step) if want < self.rate else min(want, self.rate + step)
@@ -101,8 +117,10 @@ class PathClock:
         self.held_s = self.held_s + elapsed_s if held else 0.0
         t1 = t0 + self.rate * dt_s
         if self.held_s > cfg.held_limit_s:
+            turned = f", orientation {error_deg:.2f} deg" if error_deg == error_deg else ""
             return ClockState(t0, t1, self.rate, f"the path clock has waited "
                               f"{self.held_s:.1f} s for the hand at t = {t0:.2f} s (limit "
                               f"tracking.held_limit_s = {cfg.held_limit_s:g} s; error "
-                              f"{1e3 * error_m:.1f} mm): the arm cannot follow the path here")
+                              f"{1e3 * error_m:.1f} mm{turned}): the arm cannot follow the path "
+                              "here")
         return ClockState(t0, t1, self.rate, None)

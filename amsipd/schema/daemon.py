@@ -135,6 +135,12 @@ class TrackingSection(Strict):
                                              "clock starts to slow")
     stop_error_m: number(gt=0, le=1) = Field(0.02, description="... where it stops; beyond it "
                                              "the arm is stopped (exit 8)")
+    slow_error_deg: number(gt=0, le=180) = Field(
+        1.0, description="the TCP's orientation error (the rotation angle to the desired one, "
+        "the tool axis's angle for an axis task) where the path clock starts to slow; a position "
+        "task has none")
+    stop_error_deg: number(gt=0, le=180) = Field(10.0, description="... where it stops; beyond "
+                                                 "it the arm is stopped (exit 8)")
     held_limit_s: number(gt=0, le=60) = Field(2.0, description="the clock stopped this long: the "
                                               "path tolerance fault (exit 8)")
 
@@ -143,6 +149,10 @@ class TrackingSection(Strict):
         if self.stop_error_m <= self.slow_error_m:
             raise FieldProblem("stop_error_m", f"{self.stop_error_m:g} m is not above slow_error_m "
                                f"{self.slow_error_m:g} m (allowed: > slow_error_m)")
+        if self.stop_error_deg <= self.slow_error_deg:
+            raise FieldProblem("stop_error_deg", f"{self.stop_error_deg:g} deg is not above "
+                               f"slow_error_deg {self.slow_error_deg:g} deg (allowed: > "
+                               "slow_error_deg)")
         return self
 
 

@@ -66,6 +66,39 @@ def test_held_too_long_is_a_fault_but_a_cap_is_not():
     assert all(s.fault is None for s in run(held, [0.0199] * 300))
 
 
+def test_the_orientation_error_slows_and_stops_the_clock_as_the_position_error_does():
+    """An axis or a pose task: the TCP's orientation error has its own soft and hard bound (1 and
+    10 degrees by default), the rate the lower of the two; a position task's (NaN) sets none."""
+    cfg = TrackingSection(slow_error_m=0.002, stop_error_m=0.02, held_limit_s=1.0)
+    assert (cfg.slow_error_deg, cfg.stop_error_deg) == (1.0, 10.0)
+    c = PathClock(cfg, 50.0)
+    states = [c.step(DT, 0.001, DT, 5.5) for _ in range(100)]  # halfway in degrees
+    assert states[-1].rate == pytest.approx(0.5) and all(s.fault is None for s in states)
+    c = PathClock(cfg, 50.0)
+    states = [c.step(DT, 0.001, DT, 0.9) for _ in range(100)]  # below the soft bound
+    assert all(s.rate == 1.0 for s in states)
+    position_only = PathClock(cfg, 50.0)
+    assert all(s.rate == 1.0 and s.fault is None
+               for s in [position_only.step(DT, 0.001, DT) for _ in range(100)])
+    s = PathClock(cfg, 50.0).step(DT, 0.001, DT, 12.0)
+    assert s.fault and "12.00 deg from the path's" in s.fault and "tracking.stop_error_deg = 10 deg" in s.fault
+    held = PathClock(cfg, 50.0)
+    states = [held.step(DT, 0.0, DT, 9.99) for _ in range(200)]  # just under: held, then the fault
+    assert any(s.fault and "waited" in s.fault and "orientation 9.99 deg" in s.fault for s in states)
+
+
+def test_the_orientation_bounds_are_ordered():
+    """A hard bound not above the soft one: one line naming the file, the field and what is
+    allowed."""
+    from amsipd.errors import ConfigError
+    from amsipd.schema.loading import validate
+
+    with pytest.raises(ConfigError) as e:
+        validate(TrackingSection, {"slow_error_deg": 2.0, "stop_error_deg": 2.0}, "x.yaml")
+    assert "x.yaml" in str(e.value) and "stop_error_deg" in str(e.value)
+    assert "allowed: > slow_error_deg" in str(e.value)
+
+
 @pytest.mark.integration
 def test_an_arm_that_does_not_follow_ends_in_the_path_fault(caplog, monkeypatch):
     """Commands that never reach the arm (a servo that ignores them): the error grows, the clock

@@ -37,3 +37,24 @@ control:
   # S is E (0.27-0.5 here) while no specified point is in a band, and one point in the outermost
   # band (v3 = -1) already makes it negative: keep the body out of all the bands (3 x 0.10 m)
   clearance_m: 0.30
+# The optimizer block of paper-pa10.yaml (amsipd tune's trial 23, docs/tune.md), not the default
+# GA: with the default block the GA's S came to 0.9876 of the global exploration's at the 5th
+# percentile of the scan frames (amsipd simulate --scan-every 33, seed 1; the acceptance asks
+# >= 0.99), where this block gave 0.9996 in a trial. Its 20 seeds from a 20,000-start
+# exploration put the first population on the self-motion's best peak.
+optimizer:
+  population: 100
+  elite: 7
+  tournament: 2
+  crossover_rate: 0.33
+  blend_alpha: 0.43
+  mutation_rate: 0.77
+  mutation_sigma_rad: 0.0473
+  mutation_sigma_large_rad: 1.04
+  large_mutation_fraction: 0.12
+  random_immigrants: 31
+  actual_immigrant: false
+  dls_iters: 4
+  selector_min_S: 0.055
+  seed_count: 20
+  seed_starts: 20000

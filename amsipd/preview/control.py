@@ -16,8 +16,14 @@ whole command is scaled uniformly (direction kept), as docs/spec.md section 2 sa
 
 Safety layer (ours, not the paper's): before a command goes out, the specified points are checked
 one step ahead. The null-space motion may never bring a body point nearer than ``clearance_m``
-(default: the nearest band, dh) or a hand-link point into the object; where the hand's own motion
-would, the null space is used to move away from the object.
+(default: outside all bands) or a hand-link point into the object; where the hand's own motion
+would, the null space is used to move away from the object. Where it cannot (a point the task
+itself carries: with a pose task the planar arm's wrist is fixed by the hand's pose, and the body
+points next to it nearly so), the command that gets least close is still safe if it brings no
+point nearer than the task's own motion does, none into the nearest band (dh) nor the hand link
+into the object, and keeps the joints inside: the path's geometry, not the optimizer's wish,
+brings the point there (the start-up path check has judged the path). Only what fails that is
+unsafe, and the daemon holds the arm.
 
 :meth:`PreviewController.command_numpy` states the law in numpy, step by step;
 :meth:`PreviewController.command` runs the same arithmetic as one compiled step
@@ -39,6 +45,7 @@ from ..schema.robot_scene import ControlConfig
 from .control_kernel import control_step
 
 NULL_SCALES = (1.0, 0.5, 0.25, 0.0)  # tried in order: as much of the optimizer's wish as is safe
+# (the last, 0, is the task's own motion: what the fallback's judgement compares with)
 REPULSE_SCALES = (0.25, 0.5, 1.0, 2.0)  # null-space escape speeds tried, times the joint limits
 LIMIT_ZONE_RAD = 0.3  # within this of a joint limit the null space pushes the joint back
 # (continuous joints, whose limits span the circle, have no limit to keep away from)
@@ -122,6 +129,8 @@ class PreviewController:
         self.safety = config.safety if safety is None else safety
         self.min_clear_m = (scene.dh_m * len(scene.v) if config.clearance_m is None
                             else config.clearance_m) + config.clearance_margin_m
+        # where the task's own motion brings a body point nearer: never into the nearest band
+        self.task_floor_m = min(self.min_clear_m, float(scene.dh_m))
         self.eye = np.eye(arm.n)
         self.gains = task_gains(arm, config)
         # the compiled step always gets these buffers: one array type whatever the caller passes
@@ -159,7 +168,8 @@ class PreviewController:
         arm, config = self.arm, self.cfg
         return (
             self.gains, float(config.kv_per_s), bool(self.safety),
-            float(self.min_clear_m), float(config.hand_clearance_m), arm.chain, arm.m,
+            float(self.min_clear_m), float(config.hand_clearance_m), self.task_floor_m,
+            arm.chain, arm.m,
             int(arm.task_code), arm.lower_rad, arm.upper_rad,
             arm.vmax_rad_s, np.ascontiguousarray(arm.continuous), arm.seg_from, arm.seg_to,
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
@@ -247,12 +257,13 @@ class PreviewController:
             q_next = q + cands * dt_s
             body, handc = clearance(self.arm, self.scene, q_next)
             hand_ok = handc >= need_hand - 1e-12
-            ok = (body >= need_body - 1e-12) & hand_ok & self._within_limits(q, q_next)
-            return ok, body, hand_ok
+            inside = self._within_limits(q, q_next)
+            ok = (body >= need_body - 1e-12) & hand_ok & inside
+            return ok, body, hand_ok, inside
 
         # as much of the optimizer's wish as is safe (the usual case: one batch of candidates)
         tried = [self.limit(task, a * null) for a in NULL_SCALES]
-        ok, body, hand_ok = judge(np.array([c for c, _ in tried]))
+        ok, body, hand_ok, inside = judge(np.array([c for c, _ in tried]))
         if ok.any():
             k = int(np.argmax(ok))
             return Command(tried[k][0], tried[k][1], NULL_SCALES[k], False, float(body[k]), err,
@@ -262,15 +273,20 @@ class PreviewController:
         escapes = [body_grad, hand_grad] if hand0 < HAND_ZONE_M else [body_grad]
         more = [self.limit(task, b * g) for g in escapes if g is not None for b in REPULSE_SCALES]
         if more:
-            ok2, body2, hand_ok2 = judge(np.array([c for c, _ in more]))
+            ok2, body2, hand_ok2, inside2 = judge(np.array([c for c, _ in more]))
             tried, ok = tried + more, np.r_[ok, ok2]
-            body, hand_ok = np.r_[body, body2], np.r_[hand_ok, hand_ok2]
+            body, hand_ok, inside = np.r_[body, body2], np.r_[hand_ok, hand_ok2], np.r_[inside, inside2]
         n_null = len(NULL_SCALES)
         safe = bool(ok.any())
         if safe:
             k = int(np.argmax(ok))
         else:  # nothing keeps the clearance: the one that gets closest, a hand-link penetration last
             k = int(np.argmax(np.where(hand_ok, body, body - 1e3)))
+            # safe all the same where the task's own motion (null scale 0) is what brings the
+            # point nearer: no nearer than it, out of the nearest band, the hand link out, the
+            # joints inside
+            safe = bool(hand_ok[k] and inside[k] and body[k] >= body[n_null - 1] - 1e-12
+                        and body[k] >= min(float(body0), self.task_floor_m) - 1e-12)
         return Command(tried[k][0], tried[k][1], 0.0, k >= n_null, float(body[k]), err, err_deg,
                        safe)
 

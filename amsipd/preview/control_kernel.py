@@ -99,7 +99,7 @@ def _null_direction(g, N, vmax, out):
 
 @njit(**NJIT)
 def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_clear_m,
-                 min_hand_m, chain, m, task_code, lo, hi, vmax, cont, seg_from, seg_to, seg_pen,
+                 min_hand_m, floor_m, chain, m, task_code, lo, hi, vmax, cont, seg_from, seg_to, seg_pen,
                  per_link, poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad,
                  limit_margin_rad, limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max,
                  out_qdot):
@@ -107,8 +107,10 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
     ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
     position error |p_d - p| (m), orientation error (deg; NaN for a position task), safe).
     ``x_d`` (target_w,) and ``xdot_d`` (task_m,) the task's target and feed-forward, ``gains``
-    (task_m,) K (1/s), ``task_code`` the kind (amsipd.core.task_kernels); the other arguments
-    as in :class:`amsipd.preview.control.PreviewController` and its module constants."""
+    (task_m,) K (1/s), ``task_code`` the kind (amsipd.core.task_kernels), ``floor_m`` the body
+    clearance (m) that the task's own motion may not take a point below (the nearest band); the
+    other arguments as in :class:`amsipd.preview.control.PreviewController` and its module
+    constants."""
     n = q.shape[0]
     tm = xdot_d.shape[0]  # the task's rows
     o = np.empty((n + 1, 3))
@@ -156,7 +158,8 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
     clearance_batch(qb, chain, m, seg_from, seg_to, seg_pen, per_link, poly, boxes,
                     sdf, sdf_geom, body1, hand1)
     hand0 = hand1[0]
-    need_body = min(body1[0], min_clear_m)
+    body0 = body1[0]
+    need_body = min(body0, min_clear_m)
     need_hand = min(hand0, min_hand_m)
     n_null = null_scales.shape[0]
     n_rep = repulse_scales.shape[0]
@@ -165,6 +168,7 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
     scales = np.empty(cap)
     body = np.empty(cap)
     hand_ok = np.zeros(cap, np.bool_)
+    inside = np.zeros(cap, np.bool_)
     qn = np.empty((1, n))
 
     def judge(k):  # closure: clearance one step ahead of candidate k; True if it is safe
@@ -174,8 +178,8 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
                         boxes, sdf, sdf_geom, body1, hand1)
         body[k] = body1[0]
         hand_ok[k] = hand1[0] >= need_hand - 1e-12
-        return (body1[0] >= need_body - 1e-12) and hand_ok[k] and \
-            _within_limits(q, qn[0], lo, hi, cont, limit_margin_rad)
+        inside[k] = _within_limits(q, qn[0], lo, hi, cont, limit_margin_rad)
+        return (body1[0] >= need_body - 1e-12) and hand_ok[k] and inside[k]
 
     # as much of the optimizer's wish as is safe: the first safe scale wins
     for k in range(n_null):
@@ -225,5 +229,9 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
         if v > best_v:
             best_v = v
             best = k
+    # safe all the same where the task's own motion (the last null scale, 0) is what brings the
+    # point nearer: no nearer than it, out of the nearest band, the hand link out, joints inside
+    safe = (hand_ok[best] and inside[best] and body[best] >= body[n_null - 1] - 1e-12
+            and body[best] >= min(body0, floor_m) - 1e-12)
     out_qdot[:] = cands[best]
-    return scales[best], 0.0, best >= n_null, body[best], err, err_deg, False
+    return scales[best], 0.0, best >= n_null, body[best], err, err_deg, safe

@@ -151,3 +151,77 @@ def test_held_orientation_is_packed_once_and_gives_what_desired_gives(planar_pos
             np.testing.assert_allclose(x1, x0, rtol=0, atol=1e-15)
             np.testing.assert_allclose(v1, v0, rtol=0, atol=1e-9)
         assert ctl._held[0] is path and ctl._held[1] is not None
+
+
+# paper-planar4-pose on A-B, 2.1 s before corner B: the free joint q1 and the elbow's branch
+# (the sign of q3) of the shape the daemon's run held there (its log at t = 7.6 s)
+PLANAR_POSE_T_S, PLANAR_POSE_Q1, PLANAR_POSE_BRANCH = 7.6, 2.937, -1
+
+
+def _planar_pose_near_b():
+    from amsipd.core.closure import planar_pose_close
+
+    w = load_world("paper-planar4-pose")
+    arm, sc = w.arm, w.scene
+    q, ok = planar_pose_close(arm, sc.path.target(arm, PLANAR_POSE_T_S),
+                              np.array([PLANAR_POSE_Q1]), PLANAR_POSE_BRANCH)
+    assert ok
+    return w, np.asarray(q, float)
+
+
+def test_the_task_bringing_a_body_point_nearer_does_not_hold_the_arm():
+    """paper-planar4-pose towards corner B: the hand's pose fixes the wrist, and link 3's last
+    specified points come nearer the block's corner with the path, within clearance_m + margin
+    (0.305 m), whichever way the free joint turns. The daemon holds the arm on an unsafe command
+    (and the path clock then waits for it), so such a command must count as safe while the
+    task's own motion, not the null space, brings the point nearer and it keeps out of the
+    nearest band. Before, `amsipd run --config config/planar4_pose_sim.yaml` stopped with exit 8
+    at path time 8.17 s, the hand held still on the path 20 mm behind r_d (x = 0.693 m)."""
+    from amsipd.core.index import clearance
+    from amsipd.core.kinematics import hand
+
+    w, q = _planar_pose_near_b()
+    arm, sc = w.arm, w.scene
+    ctl = PreviewController(arm, sc, w.config.scene.control)
+    t, dt = PLANAR_POSE_T_S, 0.01
+    closest, worst_m = np.inf, 0.0
+    for _ in range(200):  # to t = 9.6 s, 10 mm before B
+        x_d, xdot = ctl.desired(sc.path, np.array([t, t + dt]), dt)
+        cmd = ctl.command(q, x_d, xdot, q, dt)
+        assert cmd.safe, f"held at t = {t:.2f} s, the hand at x = {hand(arm, q)[0]:.4f} m"
+        q = arm.integrate(q, cmd.qdot, dt)
+        t += dt
+        worst_m = max(worst_m, cmd.error_m)
+        closest = min(closest, float(clearance(arm, sc, q)[0]))
+    assert hand(arm, q)[0] > 0.80  # past the x = 0.693 m where the daemon's hand stood
+    assert worst_m < 5e-4  # the run's acceptance: 0.5 mm
+    assert closest < ctl.min_clear_m  # the path really brought a body point within it ...
+    assert closest > sc.dh_m  # ... and no further than the scene's geometry does (0.299 m)
+
+
+@pytest.mark.parametrize("gap_m,safe", [(0.0003, False), (0.0103, True)])
+def test_the_task_may_not_carry_a_body_point_into_the_nearest_band(gap_m, safe):
+    """The other side of the rule above: a square gap_m + dh to the right of link 3's last
+    specified point, the TCP sent right at 0.3 m/s (3 mm a step, more than the free joint can
+    take the point away): with 10 mm to spare the command is safe, with 0.3 mm (it would enter
+    the nearest band) it is not, and the daemon holds the arm."""
+    from amsipd.core.index import clearance
+    from amsipd.core.kinematics import specified_points
+    from amsipd.core.model import Workpiece
+
+    w, q = _planar_pose_near_b()
+    arm, sc = w.arm, w.scene
+    pts = specified_points(arm, q[None])[0, :, :2]
+    body = pts[: 3 * arm.per_link]  # links 1-3 (the hand link only counts penetration)
+    near = body[np.argmax(body[:, 0])]  # link 3's last point, the body's rightmost
+    x0 = near[0] + sc.dh_m + gap_m
+    square = np.array([[x0, near[1] - 0.05], [x0 + 0.2, near[1] - 0.05],
+                       [x0 + 0.2, near[1] + 0.05], [x0, near[1] + 0.05]])
+    scene = sc.with_workpiece(Workpiece.of_polygon(square, sc.dh_m, len(sc.v), 0.0))
+    assert float(clearance(arm, scene, q)[0]) == pytest.approx(sc.dh_m + gap_m, abs=1e-9)
+    ctl = PreviewController(arm, scene, w.config.scene.control)
+    x_d = sc.path.target(arm, PLANAR_POSE_T_S)
+    cmd = ctl.command(q, x_d, np.array([0.3, 0.0, 0.0]), q, 0.01)
+    assert cmd.null_scale == 0.0  # the null space could not keep the clearance
+    assert cmd.safe is safe
+    assert cmd.safe == ctl.command_numpy(q, x_d, np.array([0.3, 0.0, 0.0]), q, 0.01).safe

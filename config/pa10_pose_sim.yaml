@@ -32,6 +32,8 @@ tracking:                     # keeping the hand on the path (docs/daemon.md, "T
   corner_speed_fraction: 0.02 # ... to 2 % of the path speed; the geometry is unchanged
   slow_error_m: 0.002         # the path clock slows above 2 mm of tracking error ...
   stop_error_m: 0.02          # ... and the arm is stopped at 20 mm (the path tolerance)
+  slow_error_deg: 1.0         # the same for the TCP's orientation error: slower above 1 deg ...
+  stop_error_deg: 10.0        # ... stopped at 10 deg
   held_limit_s: 2.0           # ... or when the clock has waited 2 s
 optimizer:
   isolation: process          # its own GIL: measured in bench/bench_loop.py (docs/notes.md)

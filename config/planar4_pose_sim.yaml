@@ -1,9 +1,13 @@
 # amsipd run --config config/planar4_pose_sim.yaml
 # The paper-planar4-pose scene (the paper's planar path with the hand's angle held: task pose, 3
 # rows) on the simulated arm, in real time. Telemetry on tcp/127.0.0.1:7447.
-# Known to fail (2026-12-25, 5cd7f67): `amsipd run` stops with exit 8 at path time 8.2 s, the
-# path clock held 2 s with the hand 20 mm behind on the path (offline, amsipd simulate runs the
-# scene through); under investigation, the other pose configs run their whole paths.
+# A run of it (2026-12-25, load average 8-10 on the 2-core machine): exit 0, the whole path in
+# 53.9 s, TCP 0.35 mm from r_d at most, orientation error 1e-11 deg, S of the actual arm min 0.361
+# (one point in the outermost band after E, as the offline run), no collision. Before, it stopped
+# with exit 8 at path time 8.2 s: near corner B the hand's pose carries link 3's last points
+# within clearance_m + margin of the block, which no self-motion can prevent, and the safety
+# layer called every command unsafe, so the daemon held the arm until the path clock's fault
+# (docs/method.md, "The control law and the safety layer").
 robot_id: planar4-pose-sim
 scene: paper-planar4-pose
 driver:

@@ -645,7 +645,63 @@ def sec_peer(reps) -> tuple[list[str], list]:
     return out + made_by(rep), []
 
 
-SECTIONS = (sec_index, sec_offline, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
+def sec_pose_scans(reps) -> tuple[list[str], list]:
+    command = "python bench/bench_pose_scans.py --report docs/bench/pose_scans.json"
+    out, rep = begin(reps, "bench_pose_scans", command, [
+        "## Pose scenes offline", "", "`bench/bench_pose_scans.py`: `amsipd simulate --scan-every 33` "
+        "of the shipped pose scenes (the tool's pose, or its axis for `iiwa-shelf-axis`), seeds 1-3, "
+        "one run after another. Acceptance: the TCP within 0.5 mm of the path, its orientation (the "
+        "tool axis for an axis task) within 0.1 degree, S of the actual arm > 0 throughout, no "
+        "collision, and the GA at >= 0.99 of the global exploration's S at the 5th percentile of the "
+        "scan frames (in the self-motion the task leaves).", ""])
+    if rep is None:
+        return out, []
+    rows, ok_all = [], bool(rep.get("complete"))
+    for r in rep["runs"]:
+        ok_all &= bool(r["accepted"])
+        if r["exit"]:
+            rows.append([r["scene"], r["seed"], f"exit {r['exit']}", "-", "-", "-", f"`{r['command']}`",
+                         yes(False)])
+            continue
+        rows.append([r["scene"], r["seed"], f(r["position_max_mm"], 4), f(r["orientation_max_deg"], 4),
+                     f(r["S_actual_min"], 3), f(r["ga_over_max_p05"], 4), f"`{r['command']}`",
+                     yes(r["accepted"])])
+    out += table(["scene", "seed", "TCP position max mm", "orientation max deg", "S min (actual)",
+                  "GA / max p05", "command", "acceptance"], rows)
+    if not rep.get("complete"):
+        out += ["*The bench was stopped before its last run: the runs above only.*", ""]
+    status = [("pose scenes offline: TCP on the pose, S > 0, GA near the maximum",
+               "<= 0.5 mm, <= 0.1 deg, S > 0, GA / max p05 >= 0.99",
+               f"{len(rep['runs'])} runs", ok_all, "docs/benchmarks.md#pose-scenes-offline")]
+    return out + made_by(rep), status
+
+
+def sec_ga(reps) -> tuple[list[str], list]:
+    out, rep = begin(reps, "bench_ga", "python bench/bench_ga.py --report docs/bench/bench_ga.json", [
+        "## GA generation", "", "`bench/bench_ga.py`: one generation of the 1-step GA per frame on "
+        "the actual arm's states of an offline run (330 frames, one thread), the scene's own "
+        "optimizer block; a pose or axis task's generation includes the closure onto the task "
+        "(the planar pose closure, a chain's DLS projection onto all the task's rows).", ""])
+    if rep is None:
+        return out, []
+    rows, pose_ok = [], []
+    for r in rep["scenes"]:
+        for label, b in r["blocks"].items():
+            g, target = b["generation"], r.get("generation_target_mean_ms")
+            ok = None if target is None else g["mean_ms"] <= target
+            if ok is not None:
+                pose_ok.append(ok)
+            rows.append([r["scene"], r.get("arm", "-"), r.get("task", "-"), label, f(g["mean_ms"], 3),
+                         f(g["p99_ms"], 3), f(g["max_ms"], 3), f(b["frame"]["mean_ms"], 3),
+                         "-" if target is None else f"<= {f(target, 1)} ms mean", yes(ok)])
+    out += table(["scene", "arm", "task", "block", "generation mean ms", "p99 ms", "max ms",
+                  "frame mean ms", "target", "met"], rows)
+    status = [("a pose task's GA generation, the closure included", "<= 1 ms mean",
+               f"{len(pose_ok)} arms", all(pose_ok), "docs/benchmarks.md#ga-generation")] if pose_ok else []
+    return out + made_by(rep), status
+
+
+SECTIONS = (sec_index, sec_ga, sec_offline, sec_pose_scans, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults, sec_camera, sec_vision,
             sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_fresh_clone)
 
 

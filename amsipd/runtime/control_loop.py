@@ -87,6 +87,7 @@ class ControlLoop:
         self.stopped_at: float | None = None  # monotonic time of the final zero command
         self.unsafe_cycles = 0  # cycles held because the safety layer found no safe command
         self._error_m = 0.0
+        self._error_deg = math.nan  # the orientation's (deg; NaN: a position task)
         self._zero = np.zeros(driver.arm.n)
         self._arm = controller.arm
         self._target_gain = 1.0 - math.exp(-dt / tracking.target_filter_s) if \
@@ -159,7 +160,7 @@ class ControlLoop:
             self.first_cycle.set()
             return True
         horizon = self._horizon(elapsed, dt)
-        clk = self.clock.step(elapsed, self._error_m, dt)
+        clk = self.clock.step(elapsed, self._error_m, dt, self._error_deg)
         if clk.fault is not None:
             self.fail(Exit.PATH, clk.fault)
             return False
@@ -172,7 +173,7 @@ class ControlLoop:
         ctl = self.controller
         x_d, xdot_d = ctl.desired(self.path, ts, dt)
         cmd = ctl.command(state.q_rad, x_d, xdot_d, q_target, max(horizon, ctl.cfg.lookahead_s))
-        self._error_m = cmd.error_m
+        self._error_m, self._error_deg = cmd.error_m, cmd.error_deg
         if cmd.safe and cmd.repulsing and self.hold_shape:
             # held by the frame loop (no usable frame, never-seen space): the shape is held, so
             # the safety layer's escape through the null space is not sent. A standing hand's own

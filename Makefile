@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run test test-fast bench docs clean
+.PHONY: run test test-fast test-setup bench docs clean
 
 # make run's install: amsipd and the viz extra (the run writes run.mcap); make test's adds the
 # test extra (pinocchio, pybullet, MuJoCo, Optuna, Dask and the rest, which make run does not
@@ -18,8 +18,13 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q --no-compile -e '.[viz]'
 	touch $@
 
+# The test extra as a requirements list (amsipd's own requirements with it, so that pip keeps them
+# met) rather than `-e '.[test]'`: that would build and reinstall amsipd itself, its console script
+# and its import hook, under the warm-up that runs beside this step (test-setup)
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PY) -m pip install -q --no-compile -e '.[test]'
+	$(PY) -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+	print('\n'.join(p['dependencies'] + p['optional-dependencies']['test']))" > $(VENV)/test-requirements.txt
+	$(PY) -m pip install -q --no-compile -r $(VENV)/test-requirements.txt
 	-$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	touch $@
 
@@ -33,10 +38,19 @@ $(VENV)/.warm-run: $(VENV)/.installed $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
 	touch $@
 
-$(VENV)/.warm-test: $(VENV)/.installed-test $(VENV)/.warm-run $(KERNELS)
+$(VENV)/.warm-test: $(VENV)/.installed $(VENV)/.warm-run $(KERNELS)
 	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml
 	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml
 	touch $@
+
+# make test's set-up, two things at once: the test extra's install and byte-compiling (pip, then
+# compileall on both cores) beside the warm-ups, which need amsipd only and compile on one core
+# (numba compiles in the calling thread). The warm-ups stay one after another: two processes
+# filling one numba cache could each write an entry of the same kernel's index at the same time
+SETUP_TEST := $(VENV)/.installed-test $(VENV)/.warm-test
+test-setup:
+	@$(MAKE) -q $(SETUP_TEST) 2> /dev/null || \
+	$(MAKE) --no-print-directory -j 2 --output-sync=target $(SETUP_TEST)
 
 # the daemon on the simulated planar arm: the paper's whole path (50 s, 53 s with the slowing
 # into its corners) in real time
@@ -48,11 +62,11 @@ run: $(VENV)/.installed $(VENV)/.warm-run
 # their timing needs, the unit-level tests on the other (tests/conftest.py: the xdist group);
 # test-fast: the unit-level tests only, for the inner loop, on both cores. Both after the
 # warm-up: the first daemon of a run on a cold cache compiled for a minute inside a timed test
-test: $(VENV)/.installed-test $(VENV)/.warm-test
+test: test-setup
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -n 2 --dist loadgroup
 
-test-fast: $(VENV)/.installed-test $(VENV)/.warm-test
+test-fast: test-setup
 	AMSIPD_TEST_TIER=fast $(PY) -m pytest -n 2 --dist loadgroup -m 'not slow and not integration'
 
 # every bench's JSON report under out/bench/ (bench/README.md: which of them docs/bench/ keeps)

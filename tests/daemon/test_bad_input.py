@@ -148,6 +148,7 @@ def test_a_self_intersecting_polygon_is_refused(tmp_path, capsys):
 
 
 @pytest.mark.integration
+@pytest.mark.alongside  # the process refuses its configuration and exits before any loop runs
 def test_a_path_out_of_reach_is_reported_by_check_config_and_refused_by_the_daemon(tmp_path, capsys):
     data = yaml.safe_load((ROOT / "config" / "scenes" / "paper-planar4.yaml").read_text())
     pts = data["path"]["points_m"]

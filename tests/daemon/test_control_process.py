@@ -132,6 +132,7 @@ def test_a_driver_fault_in_the_control_process_is_exit_5_with_its_line(daemon):
     d.assert_nothing_left()
 
 
+@pytest.mark.alongside  # the control process's driver does not configure: exit before any loop runs
 def test_a_driver_that_does_not_start_in_the_control_process_is_exit_3(tmp_path):
     import subprocess
     import sys

@@ -138,6 +138,7 @@ def test_sighup_puts_the_new_gain_in_effect_and_refuses_the_rest(tmp_path):
         notify.close()
 
 
+@pytest.mark.alongside  # the process refuses its configuration and exits before any loop runs
 def test_bad_config_file_and_bad_set(tmp_path):
     bad = tmp_path / "bad.yaml"
     cfg = yaml.safe_load(CONFIG.read_text())
@@ -162,6 +163,7 @@ def test_bad_config_file_and_bad_set(tmp_path):
 # --------------------------------------------------------------------------- in process
 
 
+@pytest.mark.alongside  # in process: the driver refuses to configure, no loop starts
 def test_driver_that_fails_to_configure(caplog):
     d = in_process("driver.config.fail_configure=true")
     assert d.run() == Exit.DRIVER_START
@@ -399,6 +401,7 @@ def test_no_kernel_signature_is_first_compiled_while_the_loops_run(config):
     assert sorted(set(seen["end"]) - set(seen["after_warm_up"])) == []
 
 
+@pytest.mark.alongside  # no daemon: the notifier on a socket of its own
 def test_notify_never_blocks_when_nobody_reads(tmp_path):
     """A notify socket that nobody reads fills after a few datagrams; WATCHDOG=1 comes from the
     control thread, so a send must drop the datagram rather than block."""

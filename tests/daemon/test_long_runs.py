@@ -204,6 +204,7 @@ def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
 
 
 # --------------------------------------------------------------------------- the viewer process
+@pytest.mark.alongside  # no daemon: the viewer process fed 300 frames, nothing timed
 def test_the_viewer_keeps_a_bounded_timing_record(tmp_path, monkeypatch):
     pytest.importorskip("foxglove", reason="foxglove-sdk (extra viz) not installed")
     from amsipd.viz import viewer_process

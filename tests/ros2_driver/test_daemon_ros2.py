@@ -241,6 +241,7 @@ def test_faults_with_real_processes(host, fault):
     host.assert_nothing_left()
 
 
+@pytest.mark.alongside  # the process refuses its configuration and exits before any loop runs
 @pytest.mark.parametrize("key,value,says", [
     ("router", "tcp/192.168.1.5:7447", "router: 'tcp/192.168.1.5:7447' is not on the loopback"),
     ("command_topic", "forward_velocity_controller/commands",

@@ -167,6 +167,7 @@ def rendered_service(dirs: dict[str, str] | None = None) -> dict[str, list[str]]
 
 # --------------------------------------------------------------------------- test 1: the template
 
+@pytest.mark.alongside  # no daemon: the unit file rendered and read
 def test_template_rendered_for_an_instance_holds_the_hardening(tmp_path):
     text = render(TEMPLATE.read_text(), INSTANCE)
     assert "%" not in "".join(l for l in text.splitlines() if not l.lstrip().startswith("#"))
@@ -245,6 +246,7 @@ def instance_file(tmp_path: Path) -> Path:
     return p
 
 
+@pytest.mark.alongside  # no daemon: systemd-analyze on the unit file
 def test_systemd_verify_and_security_accept_the_unit(tmp_path):
     tool = systemd_analyze()
     unit = instance_file(tmp_path)

@@ -356,6 +356,7 @@ def test_camera_image_with_the_surface_in_the_run_mcap(tmp_path):
     assert (xy >= -1).all() and (xy[:, 0] <= 321).all() and (xy[:, 1] <= pixels.shape[0] + 1).all()
 
 
+@pytest.mark.alongside  # no daemon: the configuration loaded and refused
 @pytest.mark.parametrize("sets, field, allowed", [
     (["telemetry.foxglove.listen=0.0.0.0:8765"], "telemetry.foxglove.listen", "127.0.0.1:PORT"),
     (["telemetry.foxglove.listen=192.168.1.2:8765"], "telemetry.foxglove.listen", "127.0.0.1:PORT"),
@@ -376,6 +377,7 @@ def test_bad_viewing_config_names_file_field_and_allowed(sets, field, allowed):
     assert line.startswith(str(CONFIG)) and f": {field}: " in line and allowed in line, line
 
 
+@pytest.mark.alongside  # no daemon: the shipped configurations loaded
 def test_shipped_configs_keep_the_viewing_off():
     from amsipd.schema.daemon import load_daemon_config
 

@@ -39,6 +39,7 @@ def grown_bytes(fn) -> int:
 
 
 # --------------------------------------------------------------------------- the simulated arm
+@pytest.mark.alongside  # no daemon: the driver's ring on a fake clock, memory by tracemalloc
 def test_the_simulated_arm_keeps_a_fixed_ring_of_commands(planar):
     """Six times its capacity in commands after the first fill leave nothing allocated; the
     ring still holds the newest ones in order, each with its time, kind and a copy. The ring is
@@ -87,6 +88,7 @@ def fake_frame(k: int, t: float, image: bool = True):
     return t, q, idx, res, perceived
 
 
+@pytest.mark.alongside  # no daemon: the frame records fed 100,000 frames, memory by tracemalloc
 def test_frame_records_stay_bounded_over_a_long_run():
     """100,000 frames (50 minutes at 33 Hz) with a camera view: the rows, views and maps kept
     in memory stop growing, and what is kept still spans the whole run."""
@@ -128,6 +130,7 @@ class StuckSink:
         self.closed = True
 
 
+@pytest.mark.alongside  # no daemon: the records' queue and a stuck sink
 def test_a_stuck_sink_never_holds_up_the_frame_loop():
     """The frame loop's add() is a queue append even while the sink hangs: 3,000 frames go in
     with the sink stuck in its first batch; rows that find the queue full are dropped and

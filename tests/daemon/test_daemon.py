@@ -298,7 +298,8 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     assert d.telemetry.last["status"]["message"].startswith("holding the shape")
 
 
-@pytest.mark.parametrize("isolation", ["thread", "process"])
+# thread: the GA in this process, the retune seen within 2 s (untimed); process: the GA in a child
+@pytest.mark.parametrize("isolation", [pytest.param("thread", marks=pytest.mark.untimed), "process"])
 def test_live_ga_retune(isolation):
     """A reload's optimizer.ga reaches the running GA in both isolation modes."""
     from amsipd.schema.daemon import load_daemon_config as load
@@ -317,6 +318,7 @@ def test_live_ga_retune(isolation):
         while time.monotonic() < t_end and d.worker.last.generation >= done["before"]:
             time.sleep(0.01)
         done["after"] = d.worker.last.generation
+        d.request_stop("the retune seen")  # the check is done: the rest of the run adds nothing
 
     threading.Thread(target=retune, daemon=True).start()
     assert d.run() == Exit.OK
@@ -324,6 +326,7 @@ def test_live_ga_retune(isolation):
     assert done["after"] < done["before"], done  # a new population size restarts the GA
 
 
+@pytest.mark.untimed  # the GA in this process; the log line and the order of the commands
 def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, monkeypatch):
     monkeypatch.setattr(ControlLoop, "stop_arm", lambda self: False)
     d = in_process(duration_s=1.5)
@@ -332,6 +335,7 @@ def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, m
     assert [c[1] for c in d.driver.commands if c[1] != "write"][:1] == ["stop"]
 
 
+@pytest.mark.untimed  # the GA in this process; S > 0, no collision, tracking under 2 mm (0.2 mm seen)
 def test_daemon_keeps_the_arm_out_of_the_object(tmp_path):
     """S of the actual arm stays > 0 over the paper's path in real time (here its first 12 s;
     `make run` covers the whole 50 s path)."""

@@ -152,6 +152,7 @@ def test_a_full_command_log_is_one_line_and_the_arm_goes_on(planar, tmp_path, mo
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process; the one line, the commands to the end
 def test_the_daemon_with_a_full_command_log_runs_to_its_end(tmp_path, monkeypatch, caplog):
     from amsipd.runtime.service import Service
     from amsipd.runtime.exits import Exit
@@ -180,6 +181,7 @@ def test_the_daemon_with_a_full_command_log_runs_to_its_end(tmp_path, monkeypatc
 
 # --------------------------------------------------------------------------- log.csv
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process; the one line, the exit, frames counted with a 12 % margin
 def test_a_full_log_csv_is_one_line_the_run_goes_on_and_exits_1(tmp_path, monkeypatch, caplog,
                                                                    signals):
     """``amsipd run --out DIR`` with DIR/log.csv on a full disk: one line when its first write

@@ -151,6 +151,7 @@ def test_a_stuck_sink_never_holds_up_the_frame_loop():
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process; the files' contents, frames counted with a 8 % margin
 def test_run_out_streams_log_csv_while_the_run_goes(tmp_path):
     """``amsipd run --out DIR``: DIR/log.csv grows during the run (not written at the end from
     rows kept in memory); at the end it has every frame, the same columns as before, and

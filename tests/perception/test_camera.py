@@ -212,6 +212,7 @@ THREAD = "loop.control_isolation=thread"  # these tests read the simulated drive
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process, patient supervisors; windows of 0.05-0.6 s
 def test_the_daemon_holds_then_stops_the_arm_on_bad_frames_and_resumes(caplog):
     """The camera daemon on the paper's scene: bad frames of two kinds, and a camera that stops
     delivering, each for 1.5 s: a status line and telemetry that say which, the map held, the
@@ -280,6 +281,7 @@ def _moved_rad(positions, until_s: float) -> float:
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process, patient supervisors; the arm still until the first usable frame
 @pytest.mark.parametrize("start", ["no frames", "1 x 1 frames"])
 def test_the_arm_never_moves_before_the_first_usable_frame(caplog, start, positions):
     """No usable frame for the first 3 s (the camera delivers none, or frames of 1 x 1 px): the
@@ -309,6 +311,7 @@ def test_the_arm_never_moves_before_the_first_usable_frame(caplog, start, positi
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process, patient supervisors; the arm held still, the line
 def test_an_arm_in_space_the_camera_never_saw_holds_still(caplog, positions):
     """Without the declared-free space of the shipped camera configuration, the lower links
     stand where the hand camera never looks: the arm holds still, shape and path, and says why
@@ -360,6 +363,7 @@ def test_the_outline_camera_of_a_spatial_scene_keeps_the_scenes_boxes(pa10):
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in this process; no 'no usable frame' line
 def test_the_daemon_on_the_spatial_scene_never_thinks_its_camera_is_gone(caplog):
     caplog.set_level(logging.INFO, "amsipd")
     config = ROOT / "config" / "pa10_sim.yaml"

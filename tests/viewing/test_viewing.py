@@ -326,6 +326,7 @@ def test_a_failing_viewer_never_raises_into_the_frame_loop(tmp_path, monkeypatch
     assert svc.frame_stats.summary()["overruns"] == 0
 
 
+@pytest.mark.untimed  # the GA in this process; the MCAP's image and annotations, at least 10 images of some 49
 def test_camera_image_with_the_surface_in_the_run_mcap(tmp_path):
     """With the camera pipeline (planar4_camera.yaml): the frame the camera thread grabbed as a
     JPEG (downscaled) with the extracted surface as image annotations, in the run's MCAP."""

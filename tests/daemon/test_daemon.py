@@ -138,6 +138,7 @@ def test_sighup_puts_the_new_gain_in_effect_and_refuses_the_rest(tmp_path):
         notify.close()
 
 
+@pytest.mark.alongside  # the process refuses its configuration and exits before any loop runs
 def test_bad_config_file_and_bad_set(tmp_path):
     bad = tmp_path / "bad.yaml"
     cfg = yaml.safe_load(CONFIG.read_text())
@@ -162,6 +163,7 @@ def test_bad_config_file_and_bad_set(tmp_path):
 # --------------------------------------------------------------------------- in process
 
 
+@pytest.mark.alongside  # in process: the driver refuses to configure, no loop starts
 def test_driver_that_fails_to_configure(caplog):
     d = in_process("driver.config.fail_configure=true")
     assert d.run() == Exit.DRIVER_START
@@ -296,7 +298,8 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     assert d.telemetry.last["status"]["message"].startswith("holding the shape")
 
 
-@pytest.mark.parametrize("isolation", ["thread", "process"])
+# thread: the GA in this process, the retune seen within 2 s (untimed); process: the GA in a child
+@pytest.mark.parametrize("isolation", [pytest.param("thread", marks=pytest.mark.untimed), "process"])
 def test_live_ga_retune(isolation):
     """A reload's optimizer.ga reaches the running GA in both isolation modes."""
     from amsipd.schema.daemon import load_daemon_config as load
@@ -315,6 +318,7 @@ def test_live_ga_retune(isolation):
         while time.monotonic() < t_end and d.worker.last.generation >= done["before"]:
             time.sleep(0.01)
         done["after"] = d.worker.last.generation
+        d.request_stop("the retune seen")  # the check is done: the rest of the run adds nothing
 
     threading.Thread(target=retune, daemon=True).start()
     assert d.run() == Exit.OK
@@ -322,6 +326,7 @@ def test_live_ga_retune(isolation):
     assert done["after"] < done["before"], done  # a new population size restarts the GA
 
 
+@pytest.mark.untimed  # the GA in this process; the log line and the order of the commands
 def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, monkeypatch):
     monkeypatch.setattr(ControlLoop, "stop_arm", lambda self: False)
     d = in_process(duration_s=1.5)
@@ -330,6 +335,7 @@ def test_the_main_thread_stops_the_arm_when_the_control_thread_did_not(caplog, m
     assert [c[1] for c in d.driver.commands if c[1] != "write"][:1] == ["stop"]
 
 
+@pytest.mark.untimed  # the GA in this process; S > 0, no collision, tracking under 2 mm (0.2 mm seen)
 def test_daemon_keeps_the_arm_out_of_the_object(tmp_path):
     """S of the actual arm stays > 0 over the paper's path in real time (here its first 12 s;
     `make run` covers the whole 50 s path)."""
@@ -399,6 +405,7 @@ def test_no_kernel_signature_is_first_compiled_while_the_loops_run(config):
     assert sorted(set(seen["end"]) - set(seen["after_warm_up"])) == []
 
 
+@pytest.mark.alongside  # no daemon: the notifier on a socket of its own
 def test_notify_never_blocks_when_nobody_reads(tmp_path):
     """A notify socket that nobody reads fills after a few datagrams; WATCHDOG=1 comes from the
     control thread, so a send must drop the datagram rather than block."""

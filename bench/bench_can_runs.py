@@ -118,6 +118,27 @@ def _ours(pids) -> set[int]:
     return out
 
 
+def _threads(pids) -> dict[str, list]:
+    """Per process of the run: [tid, comm, SCHED_FIFO priority or 0] of each thread (to find them
+    in a scheduler trace, e.g. bench/stallwatch.py's)."""
+    out = {}
+    for pid in sorted(pids):
+        rows = []
+        for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+            try:
+                head, _, rest = (task / "stat").read_text().rpartition(")")
+                f = rest.split()
+                rows.append([int(task.name), head.partition("(")[2], int(f[37]) if f[38] == "1" else 0])
+            except (OSError, IndexError, ValueError):
+                continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode(errors="replace")
+        except OSError:
+            cmd = ""
+        out[str(pid)] = {"cmd": cmd, "threads": rows}
+    return out
+
+
 def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[float]]:
     """[start s, length ms] of every interval over GAP_S between successive times in [lo, hi]."""
     t = sorted(x for x in t if lo <= x <= hi)
@@ -257,6 +278,10 @@ def run_once(i: int, args) -> dict:
                     start_new_session=True)
             t_ready = wait_ready(sock, daemon, 150)
             sock.close()
+            res["pids"] = {name: pr.pid for name, pr in procs.items()}
+            res["pids"]["daemon_children"] = sorted(_ours([daemon.pid]) - {daemon.pid})
+            res["threads"] = _threads(_ours([pr.pid for pr in procs.values()]))
+            res["ready_wall"] = round(time.time() - (time.monotonic() - t_ready), 3) if t_ready else None
             others = OtherFifo(_ours([os.getpid(), *(pr.pid for pr in procs.values())]))
             others.start()
             try:

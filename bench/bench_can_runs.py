@@ -66,6 +66,9 @@ SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
 GAP_S = 0.020  # a gap in a 100 Hz stream worth listing (two cycles)
 PROBE_PRIORITY = 90
 PROBE_STALL_MS = 5.0
+PROBE_WORK = 400  # sum(range(N)): about 10 us of CPU that keeps the GIL
+PROBE_SLOW_FACTOR = 10.0  # the probe's work this many times slower than its fastest: a slow CPU
+SLOW_JOIN_S = 0.05  # slow probe moments closer than this are one slow-down
 
 
 def _steal_s() -> float | None:
@@ -145,10 +148,24 @@ def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[floa
     return [[round(a, 4), round((b - a) * 1e3, 1)] for a, b in zip(t, t[1:]) if b - a > GAP_S]
 
 
+def _slowdowns(slow: list) -> list[list[float]]:
+    """The probes' slow moments (:func:`probe`) joined into slow-downs: [start monotonic s,
+    length ms, slow moments, the slowest work in ms], those closer than SLOW_JOIN_S as one."""
+    out: list[list[float]] = []
+    for t, ms in sorted(slow):
+        if out and t - (out[-1][0] + out[-1][1] / 1e3) <= SLOW_JOIN_S:
+            out[-1][1] = round((t - out[-1][0]) * 1e3, 1)
+            out[-1][2] += 1
+            out[-1][3] = max(out[-1][3], ms)
+        else:
+            out.append([t, 0.0, 1, ms])
+    return out
+
+
 def _streams(tmp: Path) -> dict[str, list[float]]:
     """Monotonic times of each stream (module docstring)."""
     out: dict[str, list[float]] = {"sync_at_hub": [], "status_at_hub": [], "at_listener": [],
-                                   "sync_at_servo": [], "probe": []}
+                                   "sync_at_servo": [], "probe": [], "probe_slow": []}
     lf = tmp / "listener.csv"
     if lf.exists():
         lines = lf.read_text().splitlines()
@@ -179,6 +196,10 @@ def _streams(tmp: Path) -> dict[str, list[float]]:
         except (ValueError, KeyError):
             continue
         out["probe"] += [[round(t, 4), round(ms, 1)] for t, ms in ev if ms >= PROBE_STALL_MS]
+        try:
+            out["probe_slow"] += json.loads(f.read_text()).get("slow", [])
+        except ValueError:
+            pass
     return out
 
 
@@ -319,11 +340,15 @@ def run_once(i: int, args) -> dict:
                 "servo_sync_jitter": servo_summary.get("sync_jitter"),
                 "counts": {k: len(v) for k, v in st.items()},
                 "legs_ms": _legs(tmp),
-                "gaps": {k: (v if k == "probe" else _gaps(v))[:40] for k, v in st.items()},
+                "gaps": {k: (v if k == "probe" else _slowdowns(v) if k == "probe_slow"
+                             else _gaps(v))[:40] for k, v in st.items()},
+                "wall_minus_monotonic": round(time.time() - time.monotonic(), 3),
             })
             if early and t_detect is not None:
                 res["before_detection"] = {
                     k: ([e for e in v if t_detect - 0.3 <= e[0] <= t_detect] if k == "probe"
+                        else [e for e in _slowdowns(v) if e[0] <= t_detect and
+                              e[0] + e[1] / 1e3 >= t_detect - 0.3] if k == "probe_slow"
                         else _gaps(v, t_detect - 0.3, t_detect) + [["last", round((t_detect - max(
                             [x for x in v if x <= t_detect], default=t_detect)) * 1e3, 1)]])
                     for k, v in st.items()}
@@ -369,23 +394,63 @@ def listen(url: str, path: str) -> int:
 
 def probe(cpu: int, path: str) -> int:
     """bench/probe.py's measure until SIGTERM: wake-ups on 1 ms deadlines pinned to ``cpu``
-    (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end."""
+    (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end. Each
+    wake-up also times a fixed piece of work (:data:`PROBE_WORK`, a C loop that keeps the GIL,
+    about 10 us): one that took over PROBE_SLOW_FACTOR times the fastest so far (and over
+    0.2 ms) is a moment the CPU itself ran slowly, which the lateness alone does not show when
+    the probe still wakes on time: such a slow-down takes a process needing milliseconds of CPU
+    a cycle tens of ms behind while this probe stays within its 1 ms. Written as ``slow``:
+    [monotonic s, the work's duration in ms]."""
     os.sched_setaffinity(0, {cpu})
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    events, nxt = [], time.monotonic() + 1e-3
+    events, slow, nxt, fastest = [], [], time.monotonic() + 1e-3, float("inf")
     while not done.is_set():
         d = nxt - time.monotonic()
         if d > 0:
             time.sleep(d)
+        t0 = time.perf_counter()
+        sum(range(PROBE_WORK))
+        work = time.perf_counter() - t0
+        fastest = min(fastest, work)
+        if work > max(PROBE_SLOW_FACTOR * fastest, 2e-4):
+            slow.append([round(time.monotonic(), 4), round(work * 1e3, 3)])
         late = time.monotonic() - nxt
         if late * 1e3 >= PROBE_STALL_MS:
             events.append([nxt, late * 1e3])
         nxt += 1e-3
         if time.monotonic() > nxt:
             nxt = time.monotonic() + 1e-3
-    Path(path).write_text(json.dumps({"cpu": cpu, "events": events}))
+    Path(path).write_text(json.dumps({"cpu": cpu, "events": events, "slow": slow,
+                                      "fastest_work_ms": round(fastest * 1e3, 4)}))
     return 0
+
+
+def _early_with(runs: list) -> dict:
+    """Per early end (run number): what the machine did in the 0.3 s before the detection: the
+    probes late (``probe_stall``), the probes' CPU slowed (``probe_slow``), and the CPU time
+    the hypervisor stole during the run (``steal_s``)."""
+    out = {}
+    for r in runs:
+        if r.get("exit_code") == 0 or "before_detection" not in r:
+            continue
+        b = r["before_detection"]
+        out[str(r["run"])] = {"probe_stall": bool(b.get("probe")), "probe_slow": bool(b.get("probe_slow")),
+                              "steal_s": r.get("steal_s")}
+    return out
+
+
+def _slowdowns_utc(runs: list) -> list:
+    """Every slow-down the probes saw over 10 ms long, as [UTC time, length ms, slowest work
+    ms]: their times show whether they come at a fixed period (the host's) or at random."""
+    out = []
+    for r in runs:
+        off = r.get("wall_minus_monotonic")
+        for t, ms, _, worst in r.get("gaps", {}).get("probe_slow", []):
+            if off is not None and ms >= 10:
+                w = t + off
+                out.append([time.strftime("%H:%M:%S", time.gmtime(w)) + f"{w % 1:.3f}"[1:], ms, worst])
+    return out
 
 
 def main() -> int:
@@ -457,7 +522,9 @@ def _write(args, runs, t0, commit) -> None:
                           "early": [r["run"] for r in runs if r.get("exit_code") != 0],
                           "exit_codes": [r.get("exit_code", r.get("error")) for r in runs],
                           "ready_to_exit_s": [r.get("ready_to_exit_s") for r in runs],
-                          "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs]},
+                          "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs],
+                          "early_with": _early_with(runs),
+                          "slowdowns_utc": _slowdowns_utc(runs)},
               "runs": runs}
     report = _RUN.finish(report)
     if args.out:

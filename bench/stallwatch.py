@@ -4,6 +4,8 @@ process that a SCHED_FIFO 90 probe never sees stop.
     python bench/stallwatch.py watch --out FILE.jsonl [--match REGEX] [--window 45.5-50.5]
                                      [--period-ms 3] [--minutes M] [--priority P]
     python bench/stallwatch.py report FILE.jsonl [--at EPOCH_S] [--span 0.5]
+    python bench/stallwatch.py trace --out DIR [--window 48.3-50.3] [--minutes M]   (root)
+    python bench/stallwatch.py sched DIR/tHHMM.txt [--from S] [--to S] [--bin-ms 20]
     python bench/stallwatch.py canary {sleep,tcp,mem,file} --out FILE.json [--priority 50]
                                       [--cpu N] [--period-ms 2] [--stall-ms 5] [--minutes M]
 
@@ -297,6 +299,116 @@ def canary(args) -> int:
     return 0
 
 
+
+TRACEFS = Path("/sys/kernel/tracing")
+TRACE_EVENTS = (  # what ran, what woke whom, and everything that could take a CPU or a lock
+    "sched:sched_switch sched:sched_wakeup sched:sched_process_fork sched:sched_process_exec "
+    "sched:sched_process_exit sched:sched_migrate_task task:task_newtask cgroup:* vmscan:* "
+    "compaction:mm_compaction_begin compaction:mm_compaction_end huge_memory:mm_collapse_huge_page "
+    "migrate:mm_migrate_pages damon:damos_before_apply workqueue:workqueue_execute_start "
+    "irq:irq_handler_entry irq:softirq_entry tcp:tcp_retransmit_skb skb:kfree_skb net:netif_rx "
+    "net:net_dev_xmit writeback:writeback_start block:block_rq_issue block:block_rq_complete "
+    "filemap:mm_filemap_add_to_page_cache mmap_lock:mmap_lock_start_locking").split()
+
+
+def _tw(inst: Path, name: str, val: str, append: bool = False) -> None:
+    fd = os.open(inst / name, os.O_WRONLY | (os.O_APPEND if append else os.O_TRUNC))
+    try:
+        os.write(fd, val.encode())
+    finally:
+        os.close(fd)
+
+
+def trace(args) -> int:
+    """The kernel's own record (ftrace, an instance of its own: nobody else's tracing is
+    touched) of the window of each minute, one file per window: every context switch and
+    wake-up on both CPUs, with the kernel stack of every task that blocks uninterruptibly, and
+    the memory, cgroup, block, network and workqueue events. Needs root and tracefs."""
+    if not (TRACEFS / "instances").exists():
+        os.system("mount -t tracefs nodev /sys/kernel/tracing")
+    inst = TRACEFS / "instances" / "stallwatch"
+    inst.mkdir(exist_ok=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _tw(inst, "tracing_on", "0")
+    _tw(inst, "trace_clock", "mono")  # the probes' and the runs' monotonic clock
+    _tw(inst, "buffer_size_kb", "40960")
+    _tw(inst, "set_event", "")
+    for e in TRACE_EVENTS:
+        try:
+            _tw(inst, "set_event", e + "\n", append=True)
+        except OSError as x:
+            print(f"stallwatch: no event {e} ({x})", file=sys.stderr)
+    trig = inst / "events/sched/sched_switch/trigger"
+    _tw(inst, "events/sched/sched_switch/trigger", "stacktrace if prev_state & 2")
+    lo, hi = _window(args.window)
+    end = time.time() + args.minutes * 60
+    try:
+        while time.time() < end:
+            _tw(inst, "trace", "")
+            while not (lo <= time.time() % 60 < hi):
+                time.sleep(0.01)
+            t0 = time.time()
+            _tw(inst, "tracing_on", "1")
+            time.sleep(max(0.0, hi - time.time() % 60))
+            _tw(inst, "tracing_on", "0")
+            path = out / f"t{time.strftime('%H%M', time.gmtime(t0))}.txt"
+            with open(path, "w") as f, open(inst / "trace") as g:
+                f.write(f"# wall_minus_mono={time.time() - time.monotonic():.6f}\n")
+                while (b := g.read(1 << 20)):
+                    f.write(b)
+            print(f"stallwatch: {path}", file=sys.stderr, flush=True)
+    finally:
+        _tw(inst, "tracing_on", "0")
+        _tw(inst, "set_event", "")
+        if "stacktrace" in trig.read_text():
+            _tw(inst, "events/sched/sched_switch/trigger", "!stacktrace if prev_state & 2")
+        _tw(inst, "trace", "")
+    return 0
+
+
+_EV = re.compile(r"^\s*(.+?)-(\d+)\s+\[(\d+)\]\s+\S+\s+([\d.]+): (\w+): (.*)$")
+_SW = re.compile(r"prev_comm=(.*?) prev_pid=(\d+) prev_prio=(\d+) prev_state=(\S+) ==> "
+                 r"next_comm=(.*?) next_pid=(\d+) next_prio=(\d+)")
+
+
+def sched(args) -> int:
+    """Per ``--bin-ms`` of a trace file (``trace``), from ``--from`` to ``--to`` (seconds of the
+    minute): the context switches on both CPUs, the wake-ups and mean run length of the
+    SCHED_FIFO 90 probes (kernel priority 9: bench_can_runs' and bench/probe.py's at 90), and
+    who ran longest. A slow-down of the whole machine shows as fewer switches and probe runs
+    tens of times longer, with nobody else taking the CPUs."""
+    import collections
+
+    lines = Path(args.file).read_text().splitlines()
+    off = float(lines[0].split("wall_minus_mono=")[1].split()[0])
+    b = args.bin_ms / 1e3
+    switches, probe, busy = collections.Counter(), collections.defaultdict(list), collections.defaultdict(collections.Counter)
+    cur, started = {}, {}
+    for line in lines:
+        m = _EV.match(line)
+        if not m or m[5] != "sched_switch":
+            continue
+        t, cpu, s = float(m[4]), int(m[3]), _SW.search(m[6])
+        k = int(((t + off) % 60) / b)
+        switches[k] += 1
+        if cpu in cur:
+            t0, who = cur[cpu]
+            busy[int(((t0 + off) % 60) / b)][who] += t - t0
+        cur[cpu] = (t, f"{s[5]}-{s[6]}/{s[7]}")
+        if s[3] == str(args.probe_prio) and s[2] in started:
+            probe[k].append(t - started.pop(s[2]))
+        if s[7] == str(args.probe_prio):
+            started[s[6]] = t
+    for k in sorted(switches):
+        if args.lo <= k * b < args.hi:
+            runs = probe[k]
+            top = ", ".join(f"{w} {v * 1e3:.1f}" for w, v in busy[k].most_common(3))
+            print(f"{k * b:7.3f} switches {switches[k]:4d}  probe runs {len(runs):3d} mean "
+                  f"{1e3 * sum(runs) / max(1, len(runs)):6.3f} ms  ran most (ms): {top}")
+    return 0
+
+
 def _hms(w: float) -> str:
     return time.strftime("%H:%M:%S", time.gmtime(w)) + f"{w % 1:.3f}"[1:]
 
@@ -326,8 +438,19 @@ def main() -> int:
     c.add_argument("--stall-ms", type=float, default=5.0)
     c.add_argument("--minutes", type=float, default=10.0)
     c.add_argument("--dir", default="/tmp")
+    t = sub.add_parser("trace")
+    t.add_argument("--out", required=True, help="a directory: one tHHMM.txt per window")
+    t.add_argument("--window", default="48.3-50.3", help="seconds of each minute, UTC")
+    t.add_argument("--minutes", type=float, default=10.0)
+    d = sub.add_parser("sched")
+    d.add_argument("file")
+    d.add_argument("--from", dest="lo", type=float, default=0.0)
+    d.add_argument("--to", dest="hi", type=float, default=60.0)
+    d.add_argument("--bin-ms", type=float, default=20.0)
+    d.add_argument("--probe-prio", type=int, default=9, help="kernel priority (99 - SCHED_FIFO)")
     args = ap.parse_args()
-    return {"watch": watch, "report": report, "canary": canary}[args.cmd](args)
+    return {"watch": watch, "report": report, "canary": canary, "trace": trace,
+            "sched": sched}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,22 @@ them), ``status_at_hub`` (the servo's first status answering each sync, as the h
 silence in ``sync_at_hub`` is the driver's or the hub's receive side; in ``sync_at_servo``
 only, the hub's forwarding or the servo's process; in ``status_at_hub`` only, the servo's.
 ``legs_ms``: per sync, hub to servo, servo to hub and the round trip at the hub (p50 / p99 /
-max).
+max). ``probe_slow``: the moments the probes' fixed work ran over 10 times slower than their
+fastest (the CPU itself slow while the probes still wake on time), joined into slow-downs
+[start, length ms, moments, slowest work ms]. The summary's ``early_with`` says per early end
+whether a probe stall, a probe slow-down or steal came with it; ``slowdowns_utc`` lists the
+slow-downs over 10 ms by wall-clock time. Each run's ``pids`` and ``threads`` (tid, name,
+SCHED_FIFO priority) find its threads in a kernel trace (``bench/stallwatch.py trace``).
+
+What ended runs early on this VM (2026-12-25, bench/stallwatch.py's traces and canaries): a
+slow-down of the whole VM for 50-120 ms every 120.05 s (its phase drifting 45 ms a period, so
+at a fixed wall-clock time that moves by a second an hour), in which every task, the SCHED_FIFO
+90 probes too, runs 15-100 times slower (the probes' 20 us wake-ups take 0.3-2.3 ms) while
+nothing else in the guest takes the CPUs: no other task, no interrupt storm, no I/O, reclaim,
+compaction, DAMON action or page-cache fill, and no steal time accounted. The probes' 1 ms
+lateness hardly moves (5-7 ms); the CAN path, needing about 6.5 ms of CPU per 10 ms cycle
+across the daemon, the hub and the servo, falls 3 and more cycles behind, and the servo's
+watchdog or the daemon's stale-state check stops the arm, as on a real arm.
 
 ``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar
 -x -C DIR``, with the commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before

@@ -81,7 +81,7 @@ SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
 GAP_S = 0.020  # a gap in a 100 Hz stream worth listing (two cycles)
 PROBE_PRIORITY = 90
 PROBE_STALL_MS = 5.0
-PROBE_WORK = 400  # sum(range(N)): about 10 us of CPU that keeps the GIL
+PROBE_WORK = 2000  # sum(range(N)): about 15 us of CPU that keeps the GIL
 PROBE_SLOW_FACTOR = 10.0  # the probe's work this many times slower than its fastest: a slow CPU
 SLOW_JOIN_S = 0.05  # slow probe moments closer than this are one slow-down
 
@@ -411,8 +411,8 @@ def probe(cpu: int, path: str) -> int:
     """bench/probe.py's measure until SIGTERM: wake-ups on 1 ms deadlines pinned to ``cpu``
     (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end. Each
     wake-up also times a fixed piece of work (:data:`PROBE_WORK`, a C loop that keeps the GIL,
-    about 10 us): one that took over PROBE_SLOW_FACTOR times the fastest so far (and over
-    0.2 ms) is a moment the CPU itself ran slowly, which the lateness alone does not show when
+    about 15 us): one that took over PROBE_SLOW_FACTOR times the fastest so far (and over
+    0.1 ms) is a moment the CPU itself ran slowly, which the lateness alone does not show when
     the probe still wakes on time: such a slow-down takes a process needing milliseconds of CPU
     a cycle tens of ms behind while this probe stays within its 1 ms. Written as ``slow``:
     [monotonic s, the work's duration in ms]."""
@@ -428,7 +428,7 @@ def probe(cpu: int, path: str) -> int:
         sum(range(PROBE_WORK))
         work = time.perf_counter() - t0
         fastest = min(fastest, work)
-        if work > max(PROBE_SLOW_FACTOR * fastest, 2e-4):
+        if work > max(PROBE_SLOW_FACTOR * fastest, 1e-4):
             slow.append([round(time.monotonic(), 4), round(work * 1e3, 3)])
         late = time.monotonic() - nxt
         if late * 1e3 >= PROBE_STALL_MS:

@@ -34,7 +34,22 @@ them), ``status_at_hub`` (the servo's first status answering each sync, as the h
 silence in ``sync_at_hub`` is the driver's or the hub's receive side; in ``sync_at_servo``
 only, the hub's forwarding or the servo's process; in ``status_at_hub`` only, the servo's.
 ``legs_ms``: per sync, hub to servo, servo to hub and the round trip at the hub (p50 / p99 /
-max).
+max). ``probe_slow``: the moments the probes' fixed work ran over 10 times slower than their
+fastest (the CPU itself slow while the probes still wake on time), joined into slow-downs
+[start, length ms, moments, slowest work ms]. The summary's ``early_with`` says per early end
+whether a probe stall, a probe slow-down or steal came with it; ``slowdowns_utc`` lists the
+slow-downs over 10 ms by wall-clock time. Each run's ``pids`` and ``threads`` (tid, name,
+SCHED_FIFO priority) find its threads in a kernel trace (``bench/stallwatch.py trace``).
+
+What ended runs early on this VM (2026-12-25, bench/stallwatch.py's traces and canaries): a
+slow-down of the whole VM for 50-120 ms every 120.05 s (its phase drifting 45 ms a period, so
+at a fixed wall-clock time that moves by a second an hour), in which every task, the SCHED_FIFO
+90 probes too, runs 15-100 times slower (the probes' 20 us wake-ups take 0.3-2.3 ms) while
+nothing else in the guest takes the CPUs: no other task, no interrupt storm, no I/O, reclaim,
+compaction, DAMON action or page-cache fill, and no steal time accounted. The probes' 1 ms
+lateness hardly moves (5-7 ms); the CAN path, needing about 6.5 ms of CPU per 10 ms cycle
+across the daemon, the hub and the servo, falls 3 and more cycles behind, and the servo's
+watchdog or the daemon's stale-state check stops the arm, as on a real arm.
 
 ``--root DIR`` runs another tree's code on this tree's config (e.g. ``git archive COMMIT | tar
 -x -C DIR``, with the commit in ``DIR/COMMIT``) and ``--hub can_remote`` starts the hub as before
@@ -66,6 +81,9 @@ SYNC_ID, STATUS_IDS = 0x080, range(0x181, 0x188)
 GAP_S = 0.020  # a gap in a 100 Hz stream worth listing (two cycles)
 PROBE_PRIORITY = 90
 PROBE_STALL_MS = 5.0
+PROBE_WORK = 2000  # sum(range(N)): about 15 us of CPU that keeps the GIL
+PROBE_SLOW_FACTOR = 10.0  # the probe's work this many times slower than its fastest: a slow CPU
+SLOW_JOIN_S = 0.05  # slow probe moments closer than this are one slow-down
 
 
 def _steal_s() -> float | None:
@@ -118,16 +136,51 @@ def _ours(pids) -> set[int]:
     return out
 
 
+def _threads(pids) -> dict[str, list]:
+    """Per process of the run: [tid, comm, SCHED_FIFO priority or 0] of each thread (to find them
+    in a scheduler trace, e.g. bench/stallwatch.py's)."""
+    out = {}
+    for pid in sorted(pids):
+        rows = []
+        for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+            try:
+                head, _, rest = (task / "stat").read_text().rpartition(")")
+                f = rest.split()
+                rows.append([int(task.name), head.partition("(")[2], int(f[37]) if f[38] == "1" else 0])
+            except (OSError, IndexError, ValueError):
+                continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode(errors="replace")
+        except OSError:
+            cmd = ""
+        out[str(pid)] = {"cmd": cmd, "threads": rows}
+    return out
+
+
 def _gaps(t: list[float], lo: float = -1e18, hi: float = 1e18) -> list[list[float]]:
     """[start s, length ms] of every interval over GAP_S between successive times in [lo, hi]."""
     t = sorted(x for x in t if lo <= x <= hi)
     return [[round(a, 4), round((b - a) * 1e3, 1)] for a, b in zip(t, t[1:]) if b - a > GAP_S]
 
 
+def _slowdowns(slow: list) -> list[list[float]]:
+    """The probes' slow moments (:func:`probe`) joined into slow-downs: [start monotonic s,
+    length ms, slow moments, the slowest work in ms], those closer than SLOW_JOIN_S as one."""
+    out: list[list[float]] = []
+    for t, ms in sorted(slow):
+        if out and t - (out[-1][0] + out[-1][1] / 1e3) <= SLOW_JOIN_S:
+            out[-1][1] = round((t - out[-1][0]) * 1e3, 1)
+            out[-1][2] += 1
+            out[-1][3] = max(out[-1][3], ms)
+        else:
+            out.append([t, 0.0, 1, ms])
+    return out
+
+
 def _streams(tmp: Path) -> dict[str, list[float]]:
     """Monotonic times of each stream (module docstring)."""
     out: dict[str, list[float]] = {"sync_at_hub": [], "status_at_hub": [], "at_listener": [],
-                                   "sync_at_servo": [], "probe": []}
+                                   "sync_at_servo": [], "probe": [], "probe_slow": []}
     lf = tmp / "listener.csv"
     if lf.exists():
         lines = lf.read_text().splitlines()
@@ -158,6 +211,10 @@ def _streams(tmp: Path) -> dict[str, list[float]]:
         except (ValueError, KeyError):
             continue
         out["probe"] += [[round(t, 4), round(ms, 1)] for t, ms in ev if ms >= PROBE_STALL_MS]
+        try:
+            out["probe_slow"] += json.loads(f.read_text()).get("slow", [])
+        except ValueError:
+            pass
     return out
 
 
@@ -257,6 +314,10 @@ def run_once(i: int, args) -> dict:
                     start_new_session=True)
             t_ready = wait_ready(sock, daemon, 150)
             sock.close()
+            res["pids"] = {name: pr.pid for name, pr in procs.items()}
+            res["pids"]["daemon_children"] = sorted(_ours([daemon.pid]) - {daemon.pid})
+            res["threads"] = _threads(_ours([pr.pid for pr in procs.values()]))
+            res["ready_wall"] = round(time.time() - (time.monotonic() - t_ready), 3) if t_ready else None
             others = OtherFifo(_ours([os.getpid(), *(pr.pid for pr in procs.values())]))
             others.start()
             try:
@@ -294,11 +355,15 @@ def run_once(i: int, args) -> dict:
                 "servo_sync_jitter": servo_summary.get("sync_jitter"),
                 "counts": {k: len(v) for k, v in st.items()},
                 "legs_ms": _legs(tmp),
-                "gaps": {k: (v if k == "probe" else _gaps(v))[:40] for k, v in st.items()},
+                "gaps": {k: (v if k == "probe" else _slowdowns(v) if k == "probe_slow"
+                             else _gaps(v))[:40] for k, v in st.items()},
+                "wall_minus_monotonic": round(time.time() - time.monotonic(), 3),
             })
             if early and t_detect is not None:
                 res["before_detection"] = {
                     k: ([e for e in v if t_detect - 0.3 <= e[0] <= t_detect] if k == "probe"
+                        else [e for e in _slowdowns(v) if e[0] <= t_detect and
+                              e[0] + e[1] / 1e3 >= t_detect - 0.3] if k == "probe_slow"
                         else _gaps(v, t_detect - 0.3, t_detect) + [["last", round((t_detect - max(
                             [x for x in v if x <= t_detect], default=t_detect)) * 1e3, 1)]])
                     for k, v in st.items()}
@@ -344,23 +409,63 @@ def listen(url: str, path: str) -> int:
 
 def probe(cpu: int, path: str) -> int:
     """bench/probe.py's measure until SIGTERM: wake-ups on 1 ms deadlines pinned to ``cpu``
-    (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end."""
+    (SCHED_FIFO from the parent), every one later than PROBE_STALL_MS written at the end. Each
+    wake-up also times a fixed piece of work (:data:`PROBE_WORK`, a C loop that keeps the GIL,
+    about 15 us): one that took over PROBE_SLOW_FACTOR times the fastest so far (and over
+    0.1 ms) is a moment the CPU itself ran slowly, which the lateness alone does not show when
+    the probe still wakes on time: such a slow-down takes a process needing milliseconds of CPU
+    a cycle tens of ms behind while this probe stays within its 1 ms. Written as ``slow``:
+    [monotonic s, the work's duration in ms]."""
     os.sched_setaffinity(0, {cpu})
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
-    events, nxt = [], time.monotonic() + 1e-3
+    events, slow, nxt, fastest = [], [], time.monotonic() + 1e-3, float("inf")
     while not done.is_set():
         d = nxt - time.monotonic()
         if d > 0:
             time.sleep(d)
+        t0 = time.perf_counter()
+        sum(range(PROBE_WORK))
+        work = time.perf_counter() - t0
+        fastest = min(fastest, work)
+        if work > max(PROBE_SLOW_FACTOR * fastest, 1e-4):
+            slow.append([round(time.monotonic(), 4), round(work * 1e3, 3)])
         late = time.monotonic() - nxt
         if late * 1e3 >= PROBE_STALL_MS:
             events.append([nxt, late * 1e3])
         nxt += 1e-3
         if time.monotonic() > nxt:
             nxt = time.monotonic() + 1e-3
-    Path(path).write_text(json.dumps({"cpu": cpu, "events": events}))
+    Path(path).write_text(json.dumps({"cpu": cpu, "events": events, "slow": slow,
+                                      "fastest_work_ms": round(fastest * 1e3, 4)}))
     return 0
+
+
+def _early_with(runs: list) -> dict:
+    """Per early end (run number): what the machine did in the 0.3 s before the detection: the
+    probes late (``probe_stall``), the probes' CPU slowed (``probe_slow``), and the CPU time
+    the hypervisor stole during the run (``steal_s``)."""
+    out = {}
+    for r in runs:
+        if r.get("exit_code") == 0 or "before_detection" not in r:
+            continue
+        b = r["before_detection"]
+        out[str(r["run"])] = {"probe_stall": bool(b.get("probe")), "probe_slow": bool(b.get("probe_slow")),
+                              "steal_s": r.get("steal_s")}
+    return out
+
+
+def _slowdowns_utc(runs: list) -> list:
+    """Every slow-down the probes saw over 10 ms long, as [UTC time, length ms, slowest work
+    ms]: their times show whether they come at a fixed period (the host's) or at random."""
+    out = []
+    for r in runs:
+        off = r.get("wall_minus_monotonic")
+        for t, ms, _, worst in r.get("gaps", {}).get("probe_slow", []):
+            if off is not None and ms >= 10:
+                w = t + off
+                out.append([time.strftime("%H:%M:%S", time.gmtime(w)) + f"{w % 1:.3f}"[1:], ms, worst])
+    return out
 
 
 def main() -> int:
@@ -432,7 +537,9 @@ def _write(args, runs, t0, commit) -> None:
                           "early": [r["run"] for r in runs if r.get("exit_code") != 0],
                           "exit_codes": [r.get("exit_code", r.get("error")) for r in runs],
                           "ready_to_exit_s": [r.get("ready_to_exit_s") for r in runs],
-                          "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs]},
+                          "loadavg_1min": [r.get("loadavg_start", [None])[0] for r in runs],
+                          "early_with": _early_with(runs),
+                          "slowdowns_utc": _slowdowns_utc(runs)},
               "runs": runs}
     report = _RUN.finish(report)
     if args.out:

@@ -48,7 +48,7 @@ FILES = (
      "the scene, or a path)."),
     ("Jobs", "job", Job,
      "A job submitted to a running daemon (`amsipd job submit FILE`, or a query on "
-     f"`amsip/<robot_id>/jobs` with the job as JSON; the wire: docs/telemetry.md): at most {MAX_JOB_BYTES} "
+     f"`amsip/<robot_id>/jobs` with the job as JSON; how a lab uses them: docs/jobs.md, the wire: docs/telemetry.md): at most {MAX_JOB_BYTES} "
      f"bytes and {MAX_WAYPOINTS} path points."),
 )
 

@@ -196,8 +196,12 @@ def test_a_full_log_csv_is_one_line_the_run_goes_on_and_exits_1(tmp_path, monkey
                  "--set", "supervisor.optimizer_s=2.0",
                  "--set", "supervisor.camera_s=2.0"])  # a shared machine's stalls are not this test's
     assert code == 1
-    lines = lines_about(caplog, "log.csv")
+    # one line per file that stopped: the run's log.csv, and the scene's path's own job record
+    # (DIR/jobs/j0001/log.csv, on the same full disk), each once
+    lines = lines_about(caplog, str(out / "log.csv"))
     assert len(lines) == 1 and ENOSPC_TEXT in lines[0], lines
+    job_lines = lines_about(caplog, str(out / "jobs" / "j0001" / "log.csv"))
+    assert len(job_lines) == 1 and ENOSPC_TEXT in job_lines[0], job_lines
     messages = [r.getMessage() for r in caplog.records]
     stopped = next(i for i, m in enumerate(messages) if m.startswith("stopped:"))
     assert messages.index(lines[0]) < stopped  # said when it happened, not at the end

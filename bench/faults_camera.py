@@ -73,6 +73,8 @@ def _first_usable(text: str) -> float | None:
         if "holding the arm still: waiting for the first usable camera frame" in line:
             for later in lines[i + 1:]:
                 m = STAMP.search(later)
+                if "waiting for the first usable camera frame" in later:
+                    continue  # the same hold said again (the frame loop's and the status line)
                 if m and ("holding the arm still" in later or "the arm may move" in later):
                     return float(m.group(1))
     return None

@@ -67,7 +67,11 @@ def output_lines(text: str) -> dict[str, int]:
     lines = text.splitlines()
     return {"run.mcap": sum(("run.mcap" in ln and "output stopped" in ln) or "McapError" in ln
                             or "error logging message" in ln for ln in lines),
-            "log.csv": sum("log.csv" in ln and "output stopped" in ln for ln in lines),
+            # the run's own log.csv, and each job's record (DIR/jobs/<id>/log.csv: the scene's
+            # path is job j0001), one line per file that stopped
+            "log.csv": sum("/run/log.csv" in ln and "output stopped" in ln for ln in lines),
+            "jobs/j0001/log.csv": sum("/jobs/j0001/log.csv" in ln and "output stopped" in ln
+                                      for ln in lines),
             "report": sum("the report at the end is incomplete" in ln for ln in lines)}
 
 

@@ -194,6 +194,13 @@ class HandPath:
             return np.asarray(s_m, float) / self.speed_m_s
         return np.interp(s_m, self.cum_s_m, self.times_s)
 
+    def arclength_at(self, t_s: float) -> float:
+        """The path length (m) done at path time ``t_s`` (s), clamped to the path: the inverse of
+        :meth:`time_at_arclength`."""
+        if self.times_s is not None:
+            return float(np.interp(t_s, self.times_s, self.cum_s_m))
+        return float(min(max(t_s, 0.0) * self.speed_m_s, self.length_m))
+
     def at_arclength(self, s_m) -> np.ndarray:
         """Point(s) at arclength s (m), clamped to the path: (...,) -> (..., m)."""
         s = np.asarray(s_m, float)

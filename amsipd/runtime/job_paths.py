@@ -33,16 +33,11 @@ def hand_pose(arm, q) -> tuple[np.ndarray, np.ndarray]:
     return p[: arm.m].copy(), R.copy()
 
 
-def path_start(path: HandPath) -> tuple[np.ndarray, np.ndarray | None]:
-    """The path's first position (m) and orientation (None: a position-only path)."""
-    R = path.rotation(0.0)
-    return path.position(0.0), None if R is None else np.asarray(R)
-
-
-def path_end(path: HandPath) -> tuple[np.ndarray, np.ndarray | None]:
-    """The path's last position (m) and orientation (None: a position-only path)."""
-    R = path.rotation(path.duration_s)
-    return path.position(path.duration_s), None if R is None else np.asarray(R)
+def path_pose(path: HandPath, t_s: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """The path's position (m) and orientation (None: a position-only path) at path time
+    ``t_s`` (s): 0 for its start, its duration for its end."""
+    R = path.rotation(t_s)
+    return path.position(t_s), None if R is None else np.asarray(R)
 
 
 def _turn(arm, R0: np.ndarray, R1: np.ndarray) -> np.ndarray:
@@ -83,15 +78,8 @@ def straight(arm, p0, R0, p1, R1, speed_m_s: float, axis_only: bool = False) -> 
 def approach_path(arm, q, path: HandPath, speed_m_s: float) -> HandPath | None:
     """The approach from the TCP at q (n,) rad to the start of ``path`` (None: already there)."""
     p0, R0 = hand_pose(arm, q)
-    p1, R1 = path_start(path)
+    p1, R1 = path_pose(path, 0.0)
     return straight(arm, p0, R0, p1, R1, speed_m_s, path.axis_only)
-
-
-def arclength_at(path: HandPath, t_s: float) -> float:
-    """The path length (m) done at path time ``t_s`` (clamped to the path)."""
-    if path.times_s is not None:
-        return float(np.interp(t_s, path.times_s, path.cum_s_m))
-    return float(min(max(t_s, 0.0) * path.speed_m_s, path.length_m))
 
 
 def brake_time(path: HandPath, t_s: float, rate: float, accel_m_s2: float) -> float | None:
@@ -100,7 +88,7 @@ def brake_time(path: HandPath, t_s: float, rate: float, accel_m_s2: float) -> fl
     is at or past the path's end (the path ends first)."""
     a = accel_m_s2 if accel_m_s2 > 0 else BRAKE_M_S2
     v = float(np.linalg.norm(path.velocity(t_s))) * max(rate, 0.0)
-    s_stop = arclength_at(path, t_s) + v * v / (2.0 * a) + v * BRAKE_MARGIN_S + TINY_M
+    s_stop = path.arclength_at(t_s) + v * v / (2.0 * a) + v * BRAKE_MARGIN_S + TINY_M
     if s_stop >= path.length_m - TINY_M:
         return None
     return float(path.time_at_arclength(s_stop))
@@ -109,7 +97,7 @@ def brake_time(path: HandPath, t_s: float, rate: float, accel_m_s2: float) -> fl
 def cut_path(path: HandPath, t_stop_s: float) -> HandPath:
     """``path`` up to path time ``t_stop_s`` (s): the same geometry and timing, ending there
     (the clock's corner braking slows the hand into the new end)."""
-    s_stop = arclength_at(path, t_stop_s)
+    s_stop = path.arclength_at(t_stop_s)
     cum = path.cum_s_m
     k = int(np.searchsorted(cum, s_stop, side="left"))  # vertices [0, k) lie before s_stop
     k = max(k, 1)
@@ -134,8 +122,3 @@ def cut_path(path: HandPath, t_stop_s: float) -> HandPath:
     duration = float(times[-1]) if times is not None else float(c[-1] / path.speed_m_s)
     speed = path.speed_m_s if times is None else float(c[-1] / duration)
     return HandPath(v, c, speed, duration, times, rotations, rotvecs, path.axis_only)
-
-
-def planar_pose(R: np.ndarray) -> float:
-    """A planar hand's angle (rad) of its rotation about z."""
-    return math.atan2(R[1, 0], R[0, 0])

@@ -38,7 +38,7 @@ from ..errors import AmsipError
 from ..schema.job import ENDED_KEPT, WHERE, JobsConfig, JobStatus, idle_status, parse_job
 from .exits import Exit
 from .job_checks import Checked, approach_problems, check_job
-from .job_paths import (approach_path, arclength_at, brake_time, cut_path, hand_pose, path_end)
+from .job_paths import approach_path, brake_time, cut_path, hand_pose, path_pose
 
 log = logging.getLogger("amsipd")
 
@@ -276,7 +276,7 @@ class JobManager:
         or running job's path, or where the TCP is now; with how to say it."""
         last = self.queue[-1] if self.queue else self.running
         if last is not None:
-            return path_end(last.path), f"the end of job {last.id}'s path"
+            return path_pose(last.path, last.path.duration_s), f"the end of job {last.id}'s path"
         s = self.control.sample
         if s is None:
             return None
@@ -434,12 +434,12 @@ class JobManager:
         ended = e.state in ("done", "cancelled", "failed")
         path = e.path
         if e.state == "tracking":
-            progress = arclength_at(path, e.t_s)
+            progress = path.arclength_at(e.t_s)
             left = max(path.duration_s - e.t_s, 0.0)
         elif e.state == "done":
             progress, left = path.length_m, None
         elif e.state in ("cancelled", "failed"):
-            progress = arclength_at(path, e.t_s) if e.tracking_t is not None else 0.0
+            progress = path.arclength_at(e.t_s) if e.tracking_t is not None else 0.0
             left = None
         else:
             progress = 0.0

@@ -144,14 +144,17 @@ def _urdf_arm(robot: Robot) -> ArmModel:
 
 def _with_ranks(base: ArmModel) -> ArmModel:
     """The arm with its AMSI points' structural ranks (rank-0 points dropped), read-only."""
+    # read-only before the ranks are computed: the kernels they call (the task's rows, the
+    # Jacobians) then compile and load for the same chain type as every later call (numba
+    # specializes a read-only array apart from a writable one: twice the compile otherwise)
+    for arr in (*base.chain, base.cos_alpha, base.sin_alpha, base.a_m, base.d_m,
+                base.lower_rad, base.upper_rad, base.vmax_rad_s):
+        arr.setflags(write=False)
     ranks = structural_ranks(base)
     keep = ranks > 0
     object.__setattr__(base, "amsi_frames", base.amsi_frames[keep].copy())
     object.__setattr__(base, "ranks", ranks[keep].copy())
     object.__setattr__(base, "c_p", np.array([ball_volume(int(p)) for p in ranks[keep]]))
-    for arr in (*base.chain, base.cos_alpha, base.sin_alpha, base.a_m, base.d_m,
-                base.lower_rad, base.upper_rad, base.vmax_rad_s):
-        arr.setflags(write=False)
     return base
 
 

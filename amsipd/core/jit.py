@@ -12,10 +12,15 @@ under ``NUMBA_CACHE_DIR`` where that is set (the systemd unit's cache directory)
 ``$XDG_CACHE_HOME/amsipd/numba`` (``~/.cache``). A changed source starts a new directory; old
 ones can be deleted at will (``amsipd warm-up`` fills the new one). Where neither can be
 written, numba's own choice stays (next to the sources).
+
+It also makes numba's saves into a cache directory one after another across processes
+(:func:`lock_index_saves`), so that processes compiling at once (the warm-up's two parts, a
+cold daemon's children, pytest's workers) can share one cache.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
@@ -71,6 +76,49 @@ def _use_cache_dir() -> str | None:
 
 
 CACHE_DIR = _use_cache_dir()  # None: numba's default (next to the sources)
+
+LOCK_NAME = ".save.lock"  # in each of the cache's folders (one per source folder)
+
+
+def lock_index_saves() -> bool:
+    """Take an exclusive lock (``flock`` on :data:`LOCK_NAME` in the folder) around each of
+    numba's cache saves. A save reads the function's index, gives a new signature the first data
+    file number the index does not list, and writes the data file and the index (numba 0.68:
+    ``numba.core.caching.IndexDataCacheFile.save``): two processes saving signatures of one
+    function at once can both take number 1, and one signature's index entry then names the
+    other's machine code. Locked, the second save reads the first's index. Loads need no lock
+    (each file is replaced whole). False where numba has no such class (another version: its
+    saves are left as they are) or the system no ``flock``."""
+    try:
+        import fcntl
+
+        from numba.core.caching import IndexDataCacheFile
+    except ImportError:
+        return False
+    save = getattr(IndexDataCacheFile, "save", None)
+    if save is None:
+        return False
+    if getattr(save, "_amsipd_locked", False):
+        return True
+
+    @functools.wraps(save)
+    def locked_save(self, key, data):
+        try:
+            fd = os.open(os.path.join(self._cache_path, LOCK_NAME), os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError:  # a folder we cannot write: numba's own save (which fails as it does)
+            return save(self, key, data)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            return save(self, key, data)
+        finally:
+            os.close(fd)  # and the lock with it
+
+    locked_save._amsipd_locked = True
+    IndexDataCacheFile.save = locked_save
+    return True
+
+
+SAVES_LOCKED = lock_index_saves()
 
 
 def cache_is_cold() -> bool:

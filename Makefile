@@ -29,26 +29,26 @@ $(VENV)/.installed-test: $(VENV)/.installed
 	touch $@
 
 # numba's cache, built once in the set-up (the first start would otherwise compile before READY),
-# again when a kernel source changes (amsipd/core/jit.py keys the cache by them). make run warms
-# the planar arm's kernels only; make test the DH chain's and a URDF arm's too (the general
-# chain, docs/robots.md), which its daemons run
+# again when a kernel source changes (amsipd/core/jit.py keys the cache by them) or what the
+# warm-up calls does. Each warm-up compiles in two processes at once, one core each (numba
+# compiles in the calling thread; amsipd/core/jit.py locks its cache saves, so processes may share
+# one cache: amsipd/runtime/warm.py). make run warms the planar arm's kernels only; make test the
+# DH chain's and a URDF arm's too (the general chain, docs/robots.md), which its daemons run
 KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/task_kernels.py \
 	amsipd/core/linalg_kernels.py amsipd/core/index_kernels.py amsipd/core/clearance_kernels.py \
 	amsipd/core/bands.py amsipd/preview/control_kernel.py \
 	amsipd/runtime/shm.py amsipd/perception/extract.py amsipd/perception/geometry.py
-$(VENV)/.warm-run: $(VENV)/.installed $(KERNELS)
+$(VENV)/.warm-run: $(VENV)/.installed $(KERNELS) amsipd/runtime/warm.py
 	$(VENV)/bin/amsipd warm-up --config config/planar4_sim.yaml
 	touch $@
 
-$(VENV)/.warm-test: $(VENV)/.installed $(VENV)/.warm-run $(KERNELS)
+$(VENV)/.warm-test: $(VENV)/.installed $(VENV)/.warm-run $(KERNELS) amsipd/runtime/warm.py
 	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml
 	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml
 	touch $@
 
 # make test's set-up, two things at once: the test extra's install and byte-compiling (pip, then
-# compileall on both cores) beside the warm-ups, which need amsipd only and compile on one core
-# (numba compiles in the calling thread). The warm-ups stay one after another: two processes
-# filling one numba cache could each write an entry of the same kernel's index at the same time
+# compileall on both cores) beside the warm-ups, which need amsipd only
 SETUP_TEST := $(VENV)/.installed-test $(VENV)/.warm-test
 test-setup:
 	@$(MAKE) -q $(SETUP_TEST) 2> /dev/null || \

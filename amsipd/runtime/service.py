@@ -21,17 +21,16 @@ import hal
 from hal import ArmDriver, CameraDriver, HalError
 
 from ..core.checks import path_problems
-from ..core.index import clearance, evaluate
+from ..core.index import evaluate
 from ..core.jit import CACHE_DIR, COLD_AT_IMPORT
-from ..core.kinematics import hand
 from ..core.world import load_world
 from ..errors import AmsipError, ConfigError
-from ..preview.control import PreviewController, desired
+from ..preview.control import PreviewController
 from ..preview.pipeline import start_configuration
 from ..schema.daemon import DaemonConfig
 from . import shutdown, startup
 from .frame_loop import FrameRecords
-from .payloads import frame_payloads, pose_state
+from .payloads import frame_payloads
 from .realtime import apply_process_settings, freeze_garbage_collector, sched_fifo
 from .reload import Reloader, live_config
 from .sdnotify import Notifier
@@ -41,41 +40,6 @@ from .timing import CycleStats
 log = logging.getLogger("amsipd")
 
 FIRST_CYCLE_S = 5.0  # how long the control loop may take to its first command after go (s)
-
-
-def warm_kernels(cfg: DaemonConfig) -> float:
-    """Load (and on an empty cache compile) every kernel the daemon's processes call for ``cfg``:
-    the control step, the path, the index, the hand, the frame optimizer's and the shared-memory
-    slots', the band codes and distances of the object map and the viewer. Returns the seconds
-    it took. A set-up step can run it (``amsipd warm-up``) so that the first start does not
-    compile before READY."""
-    from ..core import bands
-    from ..preview.pipeline import FrameOptimizer
-    from . import shm
-    from .worker import warm_up
-
-    t0 = time.perf_counter()
-    world = load_world(cfg.scene)
-    arm, path = world.arm, world.scene.path
-    q = start_configuration(world, 0)
-    q.setflags(write=False)  # the driver's samples are read-only arrays
-    ctl = PreviewController(arm, world.scene, cfg.control or world.config.scene.control)
-    ctl.command(q, *desired(arm, path, np.zeros(2), 0.01), q, 0.01)
-    path.position(np.zeros(2))
-    evaluate(arm, world.scene, q)
-    clearance(arm, world.scene, q)
-    hand(arm, q)
-    pose_state(arm, path, q, 0.0)  # the telemetry's TCP orientation and its error
-    warm_up(FrameOptimizer(world, cfg.optimizer.ga))
-    bands.warm()  # the object map's grid, the viewer process's points
-    slots = shm.Slots({"x": shm.record_dtype(("v", "f8", (4,)))})
-    region = shm.SharedRegion(slots.size)
-    slot = slots.slot(region, "x")
-    slot.write(np.zeros(1, slot.dtype))
-    slot.read()
-    del slot
-    region.close()
-    return time.perf_counter() - t0
 
 
 def driver_problems(cfg: DaemonConfig, config_file: Path) -> list[str]:

@@ -12,6 +12,8 @@ large the cache was before). The parts are read from the Makefile's stamp files'
 (``.venv/.installed``, ``.venv/.warm-run`` ...): the install, the warm-up, and the target's own
 command after the last stamp. For ``make run``, the run's ``out/run/summary.json`` gives the
 figures the report keeps (S of the actual arm, collisions, tracking, overruns).
+``compiled_after_set_up`` names the kernels' cache files written after the last stamp: what the
+target's command compiled that the set-up's warm-up did not (none for ``make run``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,14 @@ def parts(clone: Path, t0: float, t_end: float) -> dict:
     return out
 
 
+def compiled_after_set_up(clone: Path, cache: Path) -> list[str] | None:
+    """numba's data files (one per kernel and signature) written after the last stamp."""
+    stamps = [p.stat().st_mtime for name in STAMPS if (p := clone / ".venv" / name).exists()]
+    if not stamps:
+        return None
+    return sorted(p.name for p in cache.rglob("*.nbc") if p.stat().st_mtime > max(stamps))
+
+
 def run_summary(clone: Path) -> dict | None:
     path = clone / "out" / "run" / "summary.json"
     if not path.exists():
@@ -91,6 +101,7 @@ def measure(source: Path, target: str, workdir: Path, keep: bool) -> dict:
               # children included): on a loaded machine the time is the load's, the CPU is not
               "cpu_s": round(usage.ru_utime - usage0.ru_utime + usage.ru_stime - usage0.ru_stime, 1),
               "parts_s": parts(clone, t0, t_end), "commit": reportlib.commit_of(clone),
+              "compiled_after_set_up": compiled_after_set_up(clone, cache),
               "load_average": {"before": load_before, "after": list(os.getloadavg())},
               "log_tail": log.read_text(errors="replace").splitlines()[-15:]}
     if target == "run":

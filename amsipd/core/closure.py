@@ -143,7 +143,10 @@ def dls_project(arm: ArmModel, q0_rad, target, iters: int = 15, damping: float =
     qb, lead = as_batch(arm, q0_rad)
     qb = qb.copy()
     w = arm.target_w
-    tg = np.ascontiguousarray(np.broadcast_to(np.asarray(target, float), lead + (w,)).reshape(-1, w))
+    # a copy where the broadcast is a read-only view (one target for one configuration): the
+    # kernel then meets one array type, not two to compile and load
+    tg = np.require(np.broadcast_to(np.asarray(target, float), lead + (w,)).reshape(-1, w),
+                    requirements=("C", "W"))
     err = np.empty(qb.shape[0])
     rot = np.empty(qb.shape[0])
     K.dls_project(qb, tg, arm.chain, arm.m, arm.task_code, arm.task_m, arm.lower_rad,

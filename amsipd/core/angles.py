@@ -45,10 +45,13 @@ def unwrap_towards(q_rad, ref_rad):
 
 
 def as_batch(arm, q) -> tuple[np.ndarray, tuple[int, ...]]:
-    """Configurations q (..., n) of ``arm`` (an ArmModel) -> a C-contiguous float64 (N, n) view
-    or copy, and the leading shape; ValueError naming the shape for a wrong one."""
+    """Configurations q (..., n) of ``arm`` (an ArmModel) -> a C-contiguous, writable float64
+    (N, n) view or copy, and the leading shape; ValueError naming the shape for a wrong one.
+    Writable: a read-only q (a driver's sample, a broadcast) is copied, so that the compiled
+    kernels meet one array type (numba compiles and loads a read-only array's signature apart)."""
     q = np.asarray(q, dtype=np.float64)
     if q.shape[-1:] != (arm.n,):
         raise ValueError(f"q has shape {q.shape}; {arm.name} needs (..., {arm.n}) joint angles (rad)")
     lead = q.shape[:-1]
-    return np.ascontiguousarray(q.reshape(-1, arm.n)), lead
+    qb = np.ascontiguousarray(q.reshape(-1, arm.n))
+    return (qb if qb.flags.writeable else qb.copy()), lead

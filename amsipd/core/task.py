@@ -32,7 +32,10 @@ def _lead(*shapes) -> tuple[int, ...]:
 
 
 def _flat(a, lead: tuple, tail: tuple) -> np.ndarray:
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), lead + tail).reshape((-1,) + tail))
+    # a writable C array (a copy where the broadcast is a read-only view): the kernels then meet
+    # one array type, not a read-only one too (each another signature to compile and load)
+    return np.require(np.broadcast_to(np.asarray(a, float), lead + tail).reshape((-1,) + tail),
+                      requirements=("C", "W"))
 
 
 def pack_target(arm, position_m, rotation=None) -> np.ndarray:

@@ -33,7 +33,8 @@ $(VENV)/.installed-test: $(VENV)/.installed
 # warm-up calls does. Each warm-up compiles in two processes at once, one core each (numba
 # compiles in the calling thread; amsipd/core/jit.py locks its cache saves, so processes may share
 # one cache: amsipd/runtime/warm.py). make run warms the planar arm's kernels only; make test the
-# DH chain's and a URDF arm's too (the general chain, docs/robots.md), which its daemons run
+# DH chain's and a URDF arm's too (the general chain, docs/robots.md), which its daemons run, and
+# for both the kernels that only the tools and the tests call (--tools)
 KERNELS := amsipd/core/jit.py amsipd/core/kernels.py amsipd/core/chain_kernels.py amsipd/core/task_kernels.py \
 	amsipd/core/linalg_kernels.py amsipd/core/index_kernels.py amsipd/core/clearance_kernels.py \
 	amsipd/core/bands.py amsipd/preview/control_kernel.py \
@@ -43,8 +44,8 @@ $(VENV)/.warm-run: $(VENV)/.installed $(KERNELS) amsipd/runtime/warm.py
 	touch $@
 
 $(VENV)/.warm-test: $(VENV)/.installed $(VENV)/.warm-run $(KERNELS) amsipd/runtime/warm.py
-	$(VENV)/bin/amsipd warm-up --config config/pa10_sim.yaml
-	$(VENV)/bin/amsipd warm-up --config config/panda_sim.yaml
+	$(VENV)/bin/amsipd warm-up --tools --config config/pa10_sim.yaml
+	$(VENV)/bin/amsipd warm-up --tools --config config/panda_sim.yaml
 	touch $@
 
 # make test's set-up, two things at once: the test extra's install and byte-compiling (pip, then

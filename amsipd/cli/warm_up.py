@@ -1,6 +1,7 @@
 """``amsipd warm-up --config FILE``: build numba's cache for a daemon configuration (a set-up
 step, so that the first start does not compile before READY). Its two parts
-(:mod:`amsipd.runtime.warm`) compile at once, one in a child process, where there are two cores."""
+(:mod:`amsipd.runtime.warm`) compile at once, one in a child process, where there are two cores:
+the child starts once the world's own kernels are compiled, which both parts load."""
 
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ def register(sub) -> None:
                    help="processes compiling at once (default: 2 where there are two cores)")
     c.add_argument("--part", choices=PARTS, default=None,
                    help="only this part's kernels (what each of the two processes does)")
+    c.add_argument("--tools", action="store_true",
+                   help="also the kernels no daemon process calls (amsipd kinematics, the oriented "
+                        "tasks' packing, the camera's extraction): the test suite's set-up")
     c.set_defaults(func=run)
 
 
@@ -40,12 +44,16 @@ def run(args) -> int:
     t0 = time.perf_counter()
     jobs = args.jobs or (2 if (os.cpu_count() or 1) >= 2 else 1)
     parts = (args.part,) if args.part else PARTS
-    child = _child(args, parts[-1]) if jobs == 2 and len(parts) == 2 else None
+    split = jobs == 2 and len(parts) == 2  # the last part in a child process
+    here = (parts[:-1] if split else parts) + (("tools",) if args.tools else ())
     from ..core import jit
+    from ..core.world import load_world
     from ..runtime.warm import warm_kernels
 
+    world = load_world(cfg.scene)  # its own kernels compiled once, before the second process
+    child = _child(args, parts[-1]) if split else None
     try:
-        warm_kernels(cfg, parts[:-1] if child is not None else parts)
+        warm_kernels(cfg, here, world)
     except BaseException:
         if child is not None:
             child.kill()

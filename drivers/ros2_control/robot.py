@@ -1,9 +1,10 @@
-"""``amsipd-ros2-robot``: a ros2_control robot played on rmw_zenoh, for tests and demos. It takes
+"""``amsipd-ros2-robot``: a ros2_control robot played on rmw_zenoh or real rclpy, for tests and demos. It takes
 ``std_msgs/msg/Float64MultiArray`` velocity commands on the controller's topic (in the
 controller's joint order) as a JointGroupVelocityController does (the last command is kept
 forever), follows each with a first-order servo lag, and publishes ``sensor_msgs/msg/JointState``
 at a fixed rate with the joints in its own order (the arm's reversed, with a gripper joint among
-them), as a joint_state_broadcaster does. :class:`StandInRobot` for tests in one process;
+them), as a joint_state_broadcaster does. :class:`StandInRobot` (rmw_zenoh) and
+:class:`RclpyStandInRobot` (rclpy) for tests in one process;
 :func:`main` runs it on the driver section of a daemon YAML.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -85,8 +87,12 @@ class StandInRobot:
             self.v[hit] = 0.0
 
     def _on_command(self, sample) -> None:
+        self._take(sample.payload.to_bytes())
+
+    def _take(self, data: bytes) -> None:
+        """A command as CDR: kept (the last one holds), or counted as malformed."""
         try:
-            values = R.read_float64_multi_array(sample.payload.to_bytes())
+            values = R.read_float64_multi_array(data)
         except Exception:  # noqa: BLE001 - counted
             self.malformed += 1
             return
@@ -123,6 +129,9 @@ class StandInRobot:
                                                self._on_command),
                           s.liveliness().declare_token(sub_token)]
         self._pub, self._attachment = pub, R.AttachmentWriter(R.entity_gid(pub_token))
+        self._start_thread()
+
+    def _start_thread(self) -> None:
         self._t = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="stand-in joint states", daemon=True)
         self._thread.start()
@@ -142,21 +151,21 @@ class StandInRobot:
             pos = np.array([q[i] if i >= 0 else 0.0 for i in self._to_order])
             vel = np.array([v[i] if i >= 0 else 0.0 for i in self._to_order])
             now_ns = time.time_ns()
-            payload = R.cdr_joint_state(now_ns, "base_link", self.order, pos, vel)
             try:
-                self._pub.put(payload, attachment=bytes(self._attachment.next(now_ns)))
+                self._send_state(now_ns, R.cdr_joint_state(now_ns, "base_link", self.order, pos, vel))
                 self.published += 1
             except Exception:  # noqa: BLE001 - the session is closing
                 return
+
+    def _send_state(self, now_ns: int, payload: bytes) -> None:
+        self._pub.put(payload, attachment=bytes(self._attachment.next(now_ns)))
 
     def mute(self) -> None:
         """Stop publishing joint states (commands are still taken)."""
         self.muted = True
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        self._stop_thread()
         for obj in reversed(self._declared):
             try:
                 obj.undeclare()
@@ -167,6 +176,11 @@ class StandInRobot:
             self._session.close()
             self._session = None
 
+    def _stop_thread(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
     def summary(self) -> dict:
         q, _ = self.state()
         times = [t for t, _ in self.commands]
@@ -175,6 +189,44 @@ class StandInRobot:
                 "last_command": self.commands[-1][1].tolist() if self.commands else None,
                 "malformed": self.malformed, "published": self.published, "q": q.tolist(),
                 "order": self.order}
+
+
+class RclpyStandInRobot(StandInRobot):
+    """:class:`StandInRobot` as a real rclpy node, on the RMW of ``RMW_IMPLEMENTATION`` (Fast
+    DDS when unset): what ``--backend rclpy`` runs, and the tests' robot for the driver's rclpy
+    backend. ``domain_id``, ``discovery_range`` (as the driver's) and its node's name
+    ``node_name``. Its QoS are ros2_control's: the broadcaster publishes and the controller
+    subscribes reliable, keep-last 10, volatile (rclcpp's SystemDefaultsQoS)."""
+
+    def __init__(self, *args, domain_id: int = 0, discovery_range: str = "LOCALHOST",
+                 node_name: str = "ros2_control_stand_in", **kw):
+        kw.pop("router", None)
+        super().__init__(*args, domain_id=domain_id, **kw)
+        self.discovery_range, self.node_name, self.router = discovery_range, node_name, None
+        self.ros = None  # a RosNode once started
+
+    def start(self) -> None:
+        from sensor_msgs.msg import JointState
+
+        from .rclpy_backend import RosNode, qos
+        from std_msgs.msg import Float64MultiArray
+
+        self.ros = ros = RosNode(self.node_name, self.domain_id, self.discovery_range)
+        self._pub = ros.node.create_publisher(JointState, self.joint_states_topic,
+                                              qos(reliable=True, depth=10))
+        ros.node.create_subscription(Float64MultiArray, self.command_topic, self._take,
+                                     qos(reliable=True, depth=10), raw=True)
+        ros.start()
+        self._start_thread()
+
+    def _send_state(self, now_ns: int, payload: bytes) -> None:
+        self._pub.publish(payload)  # the CDR as rmw serializes it (encapsulation header first)
+
+    def close(self) -> None:
+        self._stop_thread()
+        ros, self.ros = self.ros, None
+        if ros is not None:
+            ros.close()
 
 
 # --------------------------------------------------------------------------- console script
@@ -189,17 +241,20 @@ def _robot_file(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
     return [str(j["name"]) for j in joints], lim[:, 0], lim[:, 1]
 
 
-def from_config(config: Path, robot: Path, rate_hz: float) -> StandInRobot:
-    """The stand-in for the ``driver.config`` of a daemon YAML: its router, domain, topics and
-    command joints, and ``sim`` (``initial_q_rad``, ``time_constant_s``). Raises ValueError
-    naming the key."""
+def from_config(config: Path, robot: Path, rate_hz: float, backend: str | None = None) -> StandInRobot:
+    """The stand-in for the ``driver.config`` of a daemon YAML: its backend (``backend`` when
+    given), router, domain, discovery range, topics and command joints, and ``sim``
+    (``initial_q_rad``, ``time_constant_s``). Raises ValueError naming the key."""
     import yaml
 
     dcfg = dict((yaml.safe_load(config.read_text()).get("driver") or {}).get("config") or {})
     sim = dict(dcfg.get("sim") or {})
     names, lower, upper = _robot_file(robot)
+    backend = backend or dcfg.get("backend", "zenoh")
+    if backend not in ("zenoh", "rclpy"):
+        raise ValueError(f"driver.config.backend: {backend!r} (allowed: zenoh, rclpy)")
     router = dcfg.get("router", DEFAULT_ROUTER)
-    for key, why in (("router", router_problem(router)),
+    for key, why in (("router", router_problem(router) if backend == "zenoh" else None),
                      ("joint_states_topic", topic_problem(dcfg.get("joint_states_topic", "/joint_states"))),
                      ("command_topic", topic_problem(dcfg.get("command_topic",
                                                               "/forward_velocity_controller/commands")))):
@@ -211,8 +266,22 @@ def from_config(config: Path, robot: Path, rate_hz: float) -> StandInRobot:
                          f"joint of {robot}")
     kw = {k: dcfg[k] for k in ("domain_id", "joint_states_topic", "command_topic", "command_joints")
           if k in dcfg}
+    tau = float(sim.get("time_constant_s", 0.01))
+    if backend == "rclpy":
+        from .rclpy_backend import RANGES, missing, requested_range
+
+        why = missing()
+        if why is not None:
+            raise ValueError(f"driver.config.backend: rclpy: {why}")
+        env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
+        kw.setdefault("domain_id", int(env_domain) if env_domain.isdigit() else 0)
+        rng = dcfg.get("discovery_range", requested_range())
+        if rng not in RANGES:
+            raise ValueError(f"driver.config.discovery_range: {rng!r} (allowed: {', '.join(RANGES)})")
+        return RclpyStandInRobot(names, lower, upper, q0, rate_hz=rate_hz, time_constant_s=tau,
+                                 discovery_range=rng, **kw)
     return StandInRobot(names, lower, upper, q0, router=router, rate_hz=rate_hz,
-                        time_constant_s=float(sim.get("time_constant_s", 0.01)), **kw)
+                        time_constant_s=tau, **kw)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="the daemon YAML: driver.config gives the router, domain, topics and "
                          "command joints, driver.config.sim the start shape (initial_q_rad) and "
                          "the servo lag (time_constant_s)")
+    ap.add_argument("--backend", choices=("zenoh", "rclpy"),
+                    help="rmw_zenoh through the router, or real rclpy on the RMW of "
+                         "RMW_IMPLEMENTATION (default: the config's driver.config.backend, else zenoh)")
     ap.add_argument("--robot", type=Path, default=DEFAULT_ROBOT,
                     help=f"robot YAML for the joint names and limits (default {DEFAULT_ROBOT})")
     ap.add_argument("--rate", type=float, default=100.0, help="joint states per second (default 100)")
@@ -237,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="on exit, one CSV line per command taken: monotonic s, then the values")
     args = ap.parse_args(argv)
     try:
-        robot = from_config(args.config, args.robot, args.rate)
+        robot = from_config(args.config, args.robot, args.rate, args.backend)
     except (OSError, KeyError, TypeError, ValueError) as e:
         print(f"amsipd-ros2-robot: {args.config}: {e}", file=sys.stderr)
         return 2
@@ -248,11 +320,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         robot.start()
     except Exception as e:  # noqa: BLE001 - one line
-        print(f"amsipd-ros2-robot: the router at {robot.router} did not answer: {e}", file=sys.stderr)
+        where = "rclpy did not start" if robot.router is None else f"the router at {robot.router} did not answer"
+        print(f"amsipd-ros2-robot: {where}: {e}", file=sys.stderr)
         robot.close()
         return 3
+    where = (f"router {robot.router}" if robot.router is not None else
+             f"rclpy, ROS domain {robot.domain_id}, {os.environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp'}")
     print(f"amsipd-ros2-robot: {len(robot.joints)} joints + {GRIPPER} on {robot.joint_states_topic} "
-          f"at {args.rate:g} Hz, commands on {robot.command_topic}, router {robot.router}",
+          f"at {args.rate:g} Hz, commands on {robot.command_topic}, {where}",
           file=sys.stderr, flush=True)
     t0 = time.monotonic()
     while not done.wait(0.01):

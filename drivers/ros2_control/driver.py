@@ -47,7 +47,8 @@ from .zenoh_link import ZenohLink
 log = logging.getLogger("amsipd.drivers.ros2_control")
 
 BACKENDS = ("zenoh", "rclpy")
-NAME_WAIT_S = 0.05  # how long a publisher the graph lists without its node's name may wait for it
+NAME_WAIT_S = 0.15  # how long a publisher that the graph lists without its node's name waits for it
+# (rmw_fastrtps names a node 15-115 ms after its endpoints, measured; rmw_zenoh's token has it)
 
 ALLOWED = {
     "router": f"backend zenoh only: the rmw_zenohd endpoint to connect to, on the loopback "
@@ -66,8 +67,9 @@ ALLOWED = {
     "node_name": "the driver's ROS node name (letters, digits, _); default amsipd_ros2_control",
     "backend": "zenoh (rmw_zenoh through the router, no ROS 2 install) or rclpy (real rclpy on the "
                "RMW that RMW_IMPLEMENTATION names, Fast DDS when unset); default zenoh",
-    "discovery_range": "backend rclpy only: ROS_AUTOMATIC_DISCOVERY_RANGE, one of "
-                       f"{', '.join(rclpy_backend.RANGES)}; default the environment's, else LOCALHOST",
+    "discovery_range": "backend rclpy only: ROS_AUTOMATIC_DISCOVERY_RANGE when the environment "
+                       f"sets none, one of {', '.join(rclpy_backend.RANGES)} (any case); default "
+                       "LOCALHOST",
     "sim": "a mapping for amsipd-ros2-robot, the stand-in robot (ignored by the driver)",
 }
 
@@ -106,9 +108,13 @@ class Ros2ControlDriver(ArmDriver):
                 raise self._bad("backend", f"rclpy: {why}")
             if "router" in self.config:
                 raise self._bad("router", "not used by backend rclpy (the RMW finds its peers)")
-            rng = self.config.get("discovery_range", rclpy_backend.requested_range())
-            if rng not in rclpy_backend.RANGES:
+            rng = self.config.get("discovery_range")
+            if rng is not None and (not isinstance(rng, str) or rng.upper() not in rclpy_backend.RANGES):
                 raise self._bad("discovery_range", f"{rng!r}")
+            rng = rclpy_backend.requested_range(rng)
+            if rng not in rclpy_backend.RANGES:
+                raise self._bad("discovery_range", f"ROS_AUTOMATIC_DISCOVERY_RANGE={rng!r} in the "
+                                "environment")
             self.discovery_range = rng
         elif "discovery_range" in self.config:
             raise self._bad("discovery_range", "not used by backend zenoh (rmw_zenoh reaches its router)")
@@ -213,10 +219,14 @@ class Ros2ControlDriver(ArmDriver):
                                     "name the arm's joints as the robot does (the robot file's "
                                     "joint names), or fix driver.config.joint_states_topic")
         # the robot: the publisher of that state, once the graph lists it (a wait on the graph)
+        named_by = None  # every publisher listed and named, or NAME_WAIT_S since the robot was
         while True:
             pubs = link.publishers(self.joint_states_topic)
             robot = [p for p in pubs if p[1] == self._source]
-            if robot and robot[0][0] != rclpy_backend.UNKNOWN_NODE or time.monotonic() > deadline:
+            if robot and named_by is None:
+                named_by = time.monotonic() + NAME_WAIT_S
+            if robot and (all(n != rclpy_backend.UNKNOWN_NODE for n, _ in pubs)
+                          or time.monotonic() > named_by) or time.monotonic() > deadline:
                 break
             time.sleep(0.005)
         others = [n for n, g in pubs if g != self._source]

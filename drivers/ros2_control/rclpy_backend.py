@@ -38,12 +38,13 @@ _lock = threading.Lock()
 _prepared: dict[str, str] | None = None
 
 
-def requested_range(environ=os.environ) -> str:
-    """The discovery range asked for: this process's first (:func:`import_rclpy`), else the
-    environment's ``ROS_AUTOMATIC_DISCOVERY_RANGE``, else LOCALHOST."""
+def requested_range(configured: str | None = None, environ=os.environ) -> str:
+    """The discovery range in force: this process's first (:func:`import_rclpy`), else the
+    environment's ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (it wins, as for every ROS 2 node), else
+    ``configured``, else LOCALHOST; upper case."""
     if _prepared is not None:
         return _prepared["range"]
-    return environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"
+    return (environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or configured or "LOCALHOST").upper()
 
 
 def missing() -> str | None:

@@ -44,7 +44,7 @@ class StandInRobot:
                  domain_id: int = 0, joint_states_topic: str = "/joint_states",
                  command_topic: str = "/forward_velocity_controller/commands",
                  command_joints: Sequence[str] | None = None, time_constant_s: float = 0.01,
-                 rate_hz: float = 100.0):
+                 rate_hz: float = 100.0, node_name: str = "ros2_control_stand_in"):
         self.joints = list(joints)
         n = len(self.joints)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
@@ -57,7 +57,7 @@ class StandInRobot:
         self.order = order[:2] + [GRIPPER] + order[2:]
         self._to_order = [self.joints.index(j) if j in self.joints else -1 for j in self.order]
         self.tau, self.period = float(time_constant_s), 1.0 / float(rate_hz)
-        self.router, self.domain_id = router, domain_id
+        self.router, self.domain_id, self.node_name = router, domain_id, node_name
         self.joint_states_topic, self.command_topic = joint_states_topic, command_topic
         self.commands: list[tuple[float, np.ndarray]] = []
         self.malformed = 0
@@ -116,7 +116,7 @@ class StandInRobot:
         import zenoh
 
         s = self._session = zenoh.open(client_config(self.router))
-        node = R.NodeInfo(self.domain_id, str(s.zid()), 0, "ros2_control_stand_in")
+        node = R.NodeInfo(self.domain_id, str(s.zid()), 0, self.node_name)
         pub_token = R.entity_token(node, 1, R.PUBLISHER, self.joint_states_topic, R.JOINT_STATE, R.Qos())
         sub_token = R.entity_token(node, 2, R.SUBSCRIPTION, self.command_topic,
                                    R.FLOAT64_MULTI_ARRAY, R.Qos())
@@ -198,11 +198,10 @@ class RclpyStandInRobot(StandInRobot):
     ``node_name``. Its QoS are ros2_control's: the broadcaster publishes and the controller
     subscribes reliable, keep-last 10, volatile (rclcpp's SystemDefaultsQoS)."""
 
-    def __init__(self, *args, domain_id: int = 0, discovery_range: str = "LOCALHOST",
-                 node_name: str = "ros2_control_stand_in", **kw):
+    def __init__(self, *args, discovery_range: str = "LOCALHOST", **kw):
         kw.pop("router", None)
-        super().__init__(*args, domain_id=domain_id, **kw)
-        self.discovery_range, self.node_name, self.router = discovery_range, node_name, None
+        super().__init__(*args, **kw)
+        self.discovery_range, self.router = discovery_range, None
         self.ros = None  # a RosNode once started
 
     def start(self) -> None:
@@ -275,7 +274,7 @@ def from_config(config: Path, robot: Path, rate_hz: float, backend: str | None =
             raise ValueError(f"driver.config.backend: rclpy: {why}")
         env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
         kw.setdefault("domain_id", int(env_domain) if env_domain.isdigit() else 0)
-        rng = dcfg.get("discovery_range", requested_range())
+        rng = requested_range(dcfg.get("discovery_range"))
         if rng not in RANGES:
             raise ValueError(f"driver.config.discovery_range: {rng!r} (allowed: {', '.join(RANGES)})")
         return RclpyStandInRobot(names, lower, upper, q0, rate_hz=rate_hz, time_constant_s=tau,

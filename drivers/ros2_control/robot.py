@@ -232,12 +232,34 @@ class RclpyStandInRobot(StandInRobot):
 
 
 def _robot_file(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """(joint names, lower, upper rad) of a robot YAML (``joints: [{name, position_limits_deg}]``)."""
+    """(joint names, lower, upper rad) of a robot YAML: ``joints: [{name, position_limits_deg}]``,
+    or ``kind: urdf`` (its ``urdf`` file, the chain ``base_link`` -> ``tip_link``, each moving
+    joint's ``<limit>``; a continuous joint +-pi)."""
     import yaml
 
-    joints = yaml.safe_load(path.read_text())["joints"]
+    data = yaml.safe_load(path.read_text())
+    if data.get("kind") == "urdf":
+        return _urdf_chain(path.parent / data["urdf"], data["base_link"], data["tip_link"])
+    joints = data["joints"]
     lim = np.radians([j["position_limits_deg"] for j in joints])
     return [str(j["name"]) for j in joints], lim[:, 0], lim[:, 1]
+
+
+def _urdf_chain(urdf: Path, base: str, tip: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+    import xml.etree.ElementTree as ET
+
+    by_child = {j.find("child").get("link"): j for j in ET.parse(urdf).getroot().iter("joint")}
+    chain, link = [], tip
+    while link != base:
+        j = by_child[link]  # KeyError: the tip is not below the base
+        if j.get("type") in ("revolute", "continuous", "prismatic"):
+            lim = j.find("limit")
+            lo, hi = ((-math.pi, math.pi) if j.get("type") == "continuous" or lim is None else
+                      (float(lim.get("lower")), float(lim.get("upper"))))
+            chain.append((j.get("name"), lo, hi))
+        link = j.find("parent").get("link")
+    chain.reverse()
+    return [c[0] for c in chain], np.array([c[1] for c in chain]), np.array([c[2] for c in chain])
 
 
 def from_config(config: Path, robot: Path, rate_hz: float, backend: str | None = None) -> StandInRobot:
@@ -299,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robot", type=Path, default=DEFAULT_ROBOT,
                     help=f"robot YAML for the joint names and limits (default {DEFAULT_ROBOT})")
     ap.add_argument("--rate", type=float, default=100.0, help="joint states per second (default 100)")
+    ap.add_argument("--node-name", default="ros2_control_stand_in",
+                    help="its ROS node's name (default ros2_control_stand_in)")
     ap.add_argument("--mute-after", type=float, metavar="S", help="stop publishing S s after start")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s")
     ap.add_argument("--drain-s", type=float, default=0.5, metavar="S",
@@ -309,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         robot = from_config(args.config, args.robot, args.rate, args.backend)
+        robot.node_name = args.node_name
     except (OSError, KeyError, TypeError, ValueError) as e:
         print(f"amsipd-ros2-robot: {args.config}: {e}", file=sys.stderr)
         return 2

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from faultlib import shm_names, shm_orphans
-from graphs import FORGED_OFFSET_RAD, ros_domain
+from graphs import ros_domain
 from helpers import ROOT
 from helpers.daemon import NotifySocket
 from helpers.net import free_port, wait_for
@@ -81,8 +81,9 @@ class DaemonHost:
         f = open(self.tmp / f"{name}.log", "w")
         if kw.get("stdout") == "stderr":
             kw["stdout"] = f
+        kw.setdefault("stdin", subprocess.DEVNULL)
         p = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stderr=f, text=True,
-                             stdin=subprocess.DEVNULL, process_group=self.pgid or 0, **kw)
+                             process_group=self.pgid or 0, **kw)
         if self.pgid is None:
             self.pgid = p.pid
         return p
@@ -102,27 +103,23 @@ class DaemonHost:
         assert self.daemon.poll() is None, self.text("daemon")[-3000:]
         return self.notify.lines("READY=1")[0][0]
 
-    def start_forger(self) -> subprocess.Popen:
-        """A second publisher of the joint states: the robot's start shape 0.05 rad off, node
-        /forger (it takes no commands: its command topic is its own)."""
-        cfg = json.loads(json.dumps(self.cfg))
-        sim = cfg["driver"]["config"]["sim"]
-        sim["initial_q_rad"] = (np.array(sim["initial_q_rad"]) + FORGED_OFFSET_RAD).tolist()
-        cfg["driver"]["config"]["command_topic"] = "/forger/commands"
-        p = self._start("forger", [str(BIN / "amsipd-ros2-robot"), "--config",
-                                   str(self._write("forger.yaml", cfg)), "--node-name", "forger"],
-                        stdout=subprocess.DEVNULL)
-        self.extra.append(p)
-        return p
-
-    def start_commander(self) -> subprocess.Popen:
-        """A second commander of the robot, node /rogue_commander."""
+    def intruder(self, role: str) -> subprocess.Popen:
+        """A node that does not belong (intruder.py: ``forger``, node /forger, the joint states
+        0.05 rad off; ``commander``, node /rogue_commander), started now and waiting for
+        :meth:`arm`: its interpreter's start is not timed."""
         where = (["--router-port", str(self.router_port)] if self.backend == "zenoh"
                  else ["--domain", str(self.domain)])
-        p = self._start("commander", [sys.executable, str(ROOT / "tests" / "ros2_driver" / "intruder.py"),
-                                      "--backend", self.backend, *where], stdout="stderr")
+        p = self._start(role, [sys.executable, str(ROOT / "tests" / "ros2_driver" / "intruder.py"),
+                               "--backend", self.backend, "--role", role, "--config",
+                               str(self.config), *where], stdout="stderr", stdin=subprocess.PIPE)
         self.extra.append(p)
+        assert wait_for(lambda: "ready" in self.text(role) or p.poll() is not None, 60), self.text(role)
         return p
+
+    @staticmethod
+    def arm(p: subprocess.Popen) -> None:
+        p.stdin.write("go\n")
+        p.stdin.flush()
 
     def wait_daemon(self, timeout_s: float) -> tuple[int, float]:
         rc = self.daemon.wait(timeout_s)

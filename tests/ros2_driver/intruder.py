@@ -1,9 +1,12 @@
-"""A node that does not belong, in a process of its own: it publishes ``--speed`` rad/s on every
-joint on the controller's command topic at 100 Hz (as a second commander of the robot would),
-on rmw_zenoh (``--router-port``) or rclpy (``--domain``), until SIGTERM; prints
-``publishing`` once its publisher exists.
+"""A node that does not belong, in a process of its own, started ahead and armed by a line on
+its standard input (so that its interpreter's start, seconds on a loaded machine, is not part of
+what a test times): ``--role commander`` publishes ``--speed`` rad/s on every joint on the
+controller's command topic at 100 Hz (a second commander of the robot); ``--role forger`` is a
+second joint_state_broadcaster (the stand-in robot of ``--config`` as node /forger, its joints
+0.05 rad off the config's start shape). On rmw_zenoh (``--router-port``) or rclpy (``--domain``).
+Prints ``ready`` once imported, ``publishing`` once its publisher exists; runs until SIGTERM.
 
-    python tests/ros2_driver/intruder.py --backend rclpy --domain 7 --node rogue_commander
+    python tests/ros2_driver/intruder.py --backend rclpy --domain 7 --role commander
 """
 
 from __future__ import annotations
@@ -14,9 +17,13 @@ import sys
 import threading
 from pathlib import Path
 
-sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parents[2] / "bench")]
+HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(HERE), str(HERE.parent), str(HERE.parents[1] / "bench")]
 
-from graphs import NAMES, RclpyCommander, ZenohCommander  # noqa: E402
+
+from drivers.ros2_control.robot import from_config  # noqa: E402
+from graphs import FORGED_OFFSET_RAD, NAMES, RclpyCommander, ZenohCommander  # noqa: E402
+from helpers import ROOT  # noqa: E402
 
 
 class _Graph:  # what a Commander reads of its graph
@@ -28,19 +35,33 @@ class _Graph:  # what a Commander reads of its graph
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--backend", choices=("zenoh", "rclpy"), required=True)
+    ap.add_argument("--role", choices=("commander", "forger"), required=True)
     ap.add_argument("--router-port", type=int, default=0)
     ap.add_argument("--domain", type=int, default=0)
-    ap.add_argument("--node", default="rogue_commander")
+    ap.add_argument("--config", type=Path, help="forger: the daemon YAML of the run")
     ap.add_argument("--speed", type=float, default=0.05)
     args = ap.parse_args()
     done = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: done.set())
-    c = (ZenohCommander if args.backend == "zenoh" else RclpyCommander)(_Graph(args), args.node, args.speed)
-    c.start()
-    print(f"publishing on {len(NAMES)} joints as /{args.node}", flush=True)
+    if args.role == "commander":
+        node = (ZenohCommander if args.backend == "zenoh" else RclpyCommander)(
+            _Graph(args), "rogue_commander", args.speed)
+        if args.backend == "rclpy":
+            from drivers.ros2_control.rclpy_backend import import_rclpy
+
+            import_rclpy("LOCALHOST")
+    else:
+        node = from_config(args.config, ROOT / "config" / "robots" / "pa10.yaml", 100.0, args.backend)
+        node.q += FORGED_OFFSET_RAD
+        node.node_name, node.command_topic = "forger", "/forger/commands"
+    print("ready", flush=True)
+    if sys.stdin.readline().strip() != "go":
+        return 0
+    node.start()
+    print(f"publishing ({args.role}, {len(NAMES)} joints)", flush=True)
     done.wait()
-    c.close()
+    node.close()
     return 0
 
 

@@ -65,7 +65,7 @@ def test_the_pa10_path_over_rclpy(make_host, duration_s):
                "command_rate_median_hz": median_rate(t[run]),
                "command_rate_mean_hz": (run.sum() - 1) / (t[run][-1] - t[run][0]),
                "commands": int(run.sum()), "last_command": cmd[-1].tolist(),
-               "timing": {k: v for k, v in summary.items() if "late" in k or "cycle" in k}}
+               "timing": [ln.split("stopped: ", 1)[1] for ln in log.splitlines() if "stopped: " in ln]}
     print("\nFIGURES", json.dumps(figures))
     assert figures["S_actual_min"] > 0
     assert figures["path_error_max_mm"] < 2.0
@@ -100,17 +100,14 @@ def test_the_robot_gone_over_rclpy(make_host, fault):
 @pytest.mark.parametrize("intruder", ["a second joint-state publisher", "a second commander"])
 def test_a_participant_that_does_not_belong_stops_the_daemon(make_host, backend, intruder):
     host = make_host(backend)
+    role = "forger" if "joint-state" in intruder else "commander"
+    node = host.intruder(role)  # started, not yet publishing
+    says = ("a second publisher of /joint_states: node /forger" if role == "forger" else
+            "another publisher of /forward_velocity_controller/commands: node /rogue_commander")
     host.start_daemon(duration_s=60)
     time.sleep(2.0)  # past READY, the arm moving
-    t_start = time.monotonic()
-    if intruder == "a second joint-state publisher":
-        host.start_forger()
-        says = "a second publisher of /joint_states: node /forger"
-    else:
-        host.start_commander()
-        says = "another publisher of /forward_velocity_controller/commands: node /rogue_commander"
-    name, line = ("forger", "joints +") if "joint-state" in intruder else ("commander", "publishing")
-    wait_for(lambda: line in host.text(name) or host.daemon.poll() is not None, 30, step_s=0.005)
+    host.arm(node)
+    wait_for(lambda: "publishing" in host.text(role) or host.daemon.poll() is not None, 30, step_s=0.005)
     t_appeared = time.monotonic()  # its publisher exists (it printed so), to 5 ms
     rc, t_exit = host.wait_daemon(30)
     log = host.text("daemon")
@@ -118,7 +115,7 @@ def test_a_participant_that_does_not_belong_stops_the_daemon(make_host, backend,
     summary_file = host.tmp / "out" / "summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.exists() else {}
     figures = {"backend": backend, "intruder": intruder, "rc": rc,
-               "exit_after_intruder_start_s": t_exit - t_start,
+               "fault_after_its_publisher_s": (stamp(DETECTED, log) or np.nan) - t_appeared,
                "exit_after_its_publisher_s": t_exit - t_appeared,
                "S_actual_min": summary.get("S_actual_min"),
                "path_error_max_mm": 1e3 * summary["path_error_max_m"] if summary else None,
@@ -129,5 +126,5 @@ def test_a_participant_that_does_not_belong_stops_the_daemon(make_host, backend,
     # no forged state used: the arm as in a clean run up to the stop
     assert summary and summary["S_actual_min"] > 0 and figures["path_error_max_mm"] < 2.0, figures
     t, cmd = host.command_log() if host.stop_robot() else (None, None)
-    if intruder == "a second joint-state publisher":
+    if role == "forger":
         assert not cmd[-1].any()  # the daemon's zeros were the last the robot took

@@ -47,14 +47,16 @@ def main() -> int:
     if args.role == "commander":
         node = (ZenohCommander if args.backend == "zenoh" else RclpyCommander)(
             _Graph(args), "rogue_commander", args.speed)
-        if args.backend == "rclpy":
-            from drivers.ros2_control.rclpy_backend import import_rclpy
-
-            import_rclpy("LOCALHOST")
     else:
         node = from_config(args.config, ROOT / "config" / "robots" / "pa10.yaml", 100.0, args.backend)
         node.q += FORGED_OFFSET_RAD
         node.node_name, node.command_topic = "forger", "/forger/commands"
+    if args.backend == "rclpy":  # the import's CPU (0.5 s) before the run, not in it
+        from drivers.ros2_control.rclpy_backend import import_rclpy
+
+        import_rclpy("LOCALHOST")
+        import sensor_msgs.msg  # noqa: F401
+        import std_msgs.msg  # noqa: F401
     print("ready", flush=True)
     if sys.stdin.readline().strip() != "go":
         return 0

@@ -78,6 +78,7 @@ def trial(backend: str, seconds: float, tmp: Path) -> dict:
     if backend == "zenoh":
         ep = f"tcp/127.0.0.1:{free_port()}"
         dcfg["router"] = ep
+        dcfg["domain_id"] = 0
         log = open(tmp / "router.log", "w")
         procs.append(subprocess.Popen([str(BIN / "amsipd-zenoh-router"), "--listen", ep], env=env,
                                       stderr=log, stdin=subprocess.DEVNULL))

@@ -288,14 +288,14 @@ def from_config(config: Path, robot: Path, rate_hz: float, backend: str | None =
     kw = {k: dcfg[k] for k in ("domain_id", "joint_states_topic", "command_topic", "command_joints")
           if k in dcfg}
     tau = float(sim.get("time_constant_s", 0.01))
+    env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()  # as the driver: the config's, else this
+    kw.setdefault("domain_id", int(env_domain) if env_domain.isdigit() else 0)
     if backend == "rclpy":
         from .rclpy_backend import RANGES, missing, requested_range
 
         why = missing()
         if why is not None:
             raise ValueError(f"driver.config.backend: rclpy: {why}")
-        env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
-        kw.setdefault("domain_id", int(env_domain) if env_domain.isdigit() else 0)
         rng = requested_range(dcfg.get("discovery_range"))
         if rng not in RANGES:
             raise ValueError(f"driver.config.discovery_range: {rng!r} (allowed: {', '.join(RANGES)})")

@@ -36,9 +36,12 @@ def stage_has_backends() -> bool:
 
 
 class DaemonHost:
-    def __init__(self, backend: str, tmp: Path):
+    def __init__(self, backend: str, tmp: Path, robot_file: Path | None = None):
+        """``robot_file``: the stand-in's robot of other joints (each side's controller its own)."""
         self.backend, self.tmp = backend, tmp
         cfg = yaml.safe_load(CONFIGS[backend].read_text())
+        if robot_file is not None:
+            del cfg["driver"]["config"]["command_joints"]
         cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         self.env.pop("NOTIFY_SOCKET", None)
@@ -65,7 +68,8 @@ class DaemonHost:
                 assert wait_for(lambda: "listening on" in self.text("router"), 20), self.text("router")
             self.commands = tmp / "commands.csv"
             self.robot = self._start("robot", [str(BIN / "amsipd-ros2-robot"), "--config",
-                                               str(self.config), "--command-log", str(self.commands)],
+                                               str(self.config), "--command-log", str(self.commands)]
+                                     + (["--robot", str(robot_file)] if robot_file else []),
                                      stdout=subprocess.PIPE)
             assert wait_for(lambda: "joints +" in self.text("robot"), 30), self.text("robot")
         except BaseException:

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 import yaml
 
-from faultlib import DETECTED, shm_names, shm_orphans, stamp
+from faultlib import DETECTED, stamp
 from helpers import ROOT
-from helpers.daemon import NotifySocket
-from helpers.net import free_port, wait_for
+from helpers.net import free_port
+from hosts import DaemonHost
 
 pytest.importorskip("xxhash", reason="xxhash (extra ros2) not installed")
 pytestmark = pytest.mark.integration
@@ -33,104 +33,16 @@ BIN = Path(sys.executable).parent
 RATE_HZ = 100.0
 
 
-class Ros2Host:
+class Ros2Host(DaemonHost):
     """The router and the stand-in robot (what a ROS 2 host runs), then the daemon, all in the
     router's process group; the config is config/pa10_ros2.yaml on free ports."""
 
     def __init__(self, tmp: Path, robot_file: Path | None = None):
-        self.tmp = tmp
-        self.router_port = free_port()
-        ep = f"tcp/127.0.0.1:{self.router_port}"
-        cfg = yaml.safe_load(CONFIG.read_text())
-        cfg["driver"]["config"]["router"] = ep
-        cfg["telemetry"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
-        cfg["telemetry"]["ros2"]["router"] = ep
-        if robot_file is not None:  # a robot of other joints: each side's controller its own
-            del cfg["driver"]["config"]["command_joints"]
-        self.config = tmp / "pa10_ros2.yaml"
-        self.config.write_text(yaml.safe_dump(cfg))
-        self.shm_before = shm_names()
-        self.env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.env.pop("NOTIFY_SOCKET", None)
-        self.daemon = self.robot = self.notify = None
-        # a process group of its own in this session (the others join it: setpgid)
-        self.router = self._start("router", [str(BIN / "amsipd-zenoh-router"), "--listen", ep],
-                                  process_group=0)
-        self.pgid = self.router.pid
-        try:
-            assert wait_for(lambda: "listening on" in self.text("router"), 20), self.text("router")
-            self.commands = tmp / "commands.csv"
-            self.robot = self._start("robot", [str(BIN / "amsipd-ros2-robot"), "--config",
-                                               str(self.config), "--command-log", str(self.commands)]
-                                     + (["--robot", str(robot_file)] if robot_file else []),
-                                     process_group=self.pgid, stdout=subprocess.PIPE)
-            assert wait_for(lambda: "joints +" in self.text("robot"), 20), self.text("robot")
-        except BaseException:
-            self.close()
-            raise
-
-    def _start(self, name, cmd, **kw):
-        f = open(self.tmp / f"{name}.log", "w")
-        return subprocess.Popen(cmd, cwd=ROOT, env=self.env, stderr=f, text=True,
-                                stdin=subprocess.DEVNULL, **kw)
-
-    def text(self, name: str) -> str:
-        return (self.tmp / f"{name}.log").read_text()
-
-    def start_daemon(self, duration_s: float, out: bool = True) -> float:
-        """The daemon (with ``--out``: its report, figures included, written before it exits);
-        the monotonic time of its READY=1."""
-        self.notify = NotifySocket(self.tmp / "notify")
-        self.env["NOTIFY_SOCKET"] = str(self.tmp / "notify")
-        self.daemon = self._start("daemon", [sys.executable, "-m", "amsipd.cli", "run", "--config",
-                                             str(self.config), "--duration", str(duration_s)]
-                                  + (["--out", str(self.tmp / "out")] if out else []),
-                                  process_group=self.pgid)
-        assert wait_for(lambda: self.notify.lines("READY=1") or self.daemon.poll() is not None,
-                        150), self.text("daemon")[-3000:]
-        assert self.daemon.poll() is None, self.text("daemon")[-3000:]
-        return self.notify.lines("READY=1")[0][0]
-
-    def wait_daemon(self, timeout_s: float) -> tuple[int, float]:
-        rc = self.daemon.wait(timeout_s)
-        return rc, time.monotonic()
-
-    def stop_robot(self) -> dict:
-        """SIGTERM to the stand-in; its JSON summary."""
-        if self.robot.poll() is None:
-            self.robot.send_signal(signal.SIGTERM)
-        out, _ = self.robot.communicate(timeout=10)
-        assert self.robot.returncode == 0, self.text("robot")
-        return json.loads(out.strip().splitlines()[-1])
-
-    def command_log(self) -> tuple[np.ndarray, np.ndarray]:
-        rows = np.loadtxt(self.commands, delimiter=",", ndmin=2)
-        return rows[:, 0], rows[:, 1:]
-
-    def close(self) -> None:
-        """Everything ended (SIGKILL to what is left), then nothing may be left."""
-        procs = [p for p in (self.daemon, self.robot, self.router) if p is not None]
-        try:
-            os.killpg(self.pgid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        for p in procs:
-            p.wait(10)
-        if self.notify is not None:
-            self.notify.close()
+        super().__init__("zenoh", tmp, robot_file)
 
     def assert_nothing_left(self) -> None:
-        assert wait_for(lambda: not _group_alive(self.pgid), 5.0), f"left in group {self.pgid}"
-        left = shm_orphans() - self.shm_before
+        left = self.left_in_shm()
         assert not left, f"left in /dev/shm: {left}"
-
-
-def _group_alive(pgid: int) -> bool:
-    try:
-        os.killpg(pgid, 0)
-        return True
-    except ProcessLookupError:
-        return False
 
 
 @pytest.fixture

@@ -722,9 +722,27 @@ def sec_ga(reps) -> tuple[list[str], list]:
     return out + made_by(rep), status
 
 
+def sec_ros2_latency(reps) -> tuple[list[str], list]:
+    out, rep = begin(reps, "bench_ros2_latency", "python bench/bench_ros2_latency.py --seconds 30 "
+                     "--report docs/bench/bench_ros2_latency.json",
+                     ["## ROS 2 command latency", "", "`bench/bench_ros2_latency.py`: the ros2_control "
+                      "driver's write() to the stand-in robot's receipt (another process, the loopback), "
+                      "100 Hz, per backend: rmw_zenoh through a loopback router, real rclpy on Fast DDS "
+                      "(the driver's UDP-on-127.0.0.1 profile); and what read() + write() take in the "
+                      "control thread, in ms.", ""])
+    if rep is None:
+        return out, []
+    rows = [[r["backend"], f"{r['commands_received']} / {r['commands_sent']}", str(r["lost"]),
+             f(r["latency"]["p50_ms"], 2), f(r["latency"]["p99_ms"], 2), f(r["latency"]["max_ms"], 2),
+             f(r["driver_read_write"]["p50_ms"], 3), f(r["driver_read_write"]["p99_ms"], 3)]
+            for r in rep["results"]]
+    out += table(["backend", "received", "lost", "latency p50", "p99", "max", "read+write p50", "p99"], rows)
+    return out + made_by(rep), []
+
+
 SECTIONS = (sec_index, sec_ga, sec_offline, sec_pose_scans, sec_peer, sec_mujoco, sec_loop, sec_probe, sec_faults,
             sec_camera, sec_vision, sec_can, sec_can_floor, sec_viz_cost, sec_viz_stages, sec_memory, sec_jobs,
-            sec_fresh_clone)
+            sec_fresh_clone, sec_ros2_latency)
 
 
 # ---------------------------------------------------------------- the pages

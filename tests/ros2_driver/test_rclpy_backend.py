@@ -128,3 +128,22 @@ def test_nothing_is_left_in_dev_shm_after_a_kill_9(tmp_path):
             p.wait(10)
     assert wait_for(lambda: not (shm_orphans() - before), 2.0), shm_orphans() - before
     assert not during, during  # nothing at all, not only nothing left
+
+
+def test_the_daemons_profile_is_the_drivers():
+    """The daemon's ROS 2 stage ships its own copy (amsipd may not import drivers): the same."""
+    stage = ROOT / "amsipd" / "ros2" / "fastdds_loopback.xml"
+    if not stage.exists():
+        pytest.skip("no amsipd/ros2/fastdds_loopback.xml in this tree (the daemon's rclpy stage)")
+    assert stage.read_bytes() == rclpy_backend.PROFILE.read_bytes()
+
+
+@pytest.mark.parametrize("name", ["pa10_ros2_dds.yaml", "panda_ros2_dds.yaml"])
+def test_the_shipped_rclpy_configs_load(name):
+    from amsipd.schema.daemon import load_daemon_config
+    from hosts import stage_has_backends
+
+    if not stage_has_backends():
+        pytest.skip("telemetry.ros2.backend is not in this tree's schema (the daemon's rclpy stage)")
+    cfg = load_daemon_config(ROOT / "config" / name, [])
+    assert cfg.telemetry.ros2.backend == "rclpy" and cfg.driver.config["backend"] == "rclpy"

@@ -154,6 +154,21 @@ class DaemonHost:
         if self.notify is not None:
             self.notify.close()
 
+    def path_run(self, t_ready: float, t_exit: float) -> tuple[dict, dict, np.ndarray]:
+        """After a clean exit with --out: (the figures of the path run, the robot's summary, the
+        commands it took); the figures from the daemon's summary.json and the robot's log of
+        the commands taken between READY and the exit."""
+        summary = json.loads((self.tmp / "out" / "summary.json").read_text())
+        robot = self.stop_robot()
+        t, cmd = self.command_log()
+        run = (t > t_ready) & (t < t_exit)
+        return {"S_actual_min": summary["S_actual_min"],
+                "path_error_max_mm": 1e3 * summary["path_error_max_m"],
+                "tracking_error_max_mm": 1e3 * summary["tracking_error_max_m"],
+                "command_rate_median_hz": 1.0 / float(np.median(np.diff(t[run]))),
+                "command_rate_mean_hz": (run.sum() - 1) / (t[run][-1] - t[run][0]),
+                "commands": int(run.sum()), "last_command": cmd[-1].tolist()}, robot, cmd
+
     def left_in_shm(self) -> set[str]:
         """What the run left in /dev/shm (no process of the group alive any more)."""
         assert wait_for(lambda: not group_alive(self.pgid), 5.0), f"left in group {self.pgid}"

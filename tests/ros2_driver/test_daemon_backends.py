@@ -40,10 +40,6 @@ def make_host(tmp_path):
         assert not left, f"left in /dev/shm: {left}"
 
 
-def median_rate(t: np.ndarray) -> float:
-    return 1.0 / float(np.median(np.diff(t)))
-
-
 @needs_rclpy
 @pytest.mark.parametrize("duration_s", [
     pytest.param(8.0, id="first 8 s"),
@@ -55,17 +51,8 @@ def test_the_pa10_path_over_rclpy(make_host, duration_s):
     rc, t_exit = host.wait_daemon(90)
     log = host.text("daemon")
     assert rc == 0, log[-3000:]
-    summary = json.loads((host.tmp / "out" / "summary.json").read_text())
-    robot = host.stop_robot()
-    t, cmd = host.command_log()
-    run = (t > t_ready) & (t < t_exit)
-    figures = {"S_actual_min": summary["S_actual_min"],
-               "path_error_max_mm": 1e3 * summary["path_error_max_m"],
-               "tracking_error_max_mm": 1e3 * summary["tracking_error_max_m"],
-               "command_rate_median_hz": median_rate(t[run]),
-               "command_rate_mean_hz": (run.sum() - 1) / (t[run][-1] - t[run][0]),
-               "commands": int(run.sum()), "last_command": cmd[-1].tolist(),
-               "timing": [ln.split("stopped: ", 1)[1] for ln in log.splitlines() if "stopped: " in ln]}
+    figures, robot, cmd = host.path_run(t_ready, t_exit)
+    figures["timing"] = [ln.split("stopped: ", 1)[1] for ln in log.splitlines() if "stopped: " in ln]
     print("\nFIGURES", json.dumps(figures))
     assert figures["S_actual_min"] > 0
     assert figures["path_error_max_mm"] < 2.0

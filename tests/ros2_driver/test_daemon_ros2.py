@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -54,10 +53,6 @@ def host(tmp_path):
         h.close()
 
 
-def median_rate(t: np.ndarray) -> float:
-    return 1.0 / float(np.median(np.diff(t)))
-
-
 @pytest.mark.parametrize("duration_s", [
     pytest.param(8.0, id="first 8 s"),
     pytest.param(22.0, id="whole path", marks=pytest.mark.slow),  # the evidence of issue 20
@@ -77,19 +72,9 @@ def test_the_whole_path_through_the_ros2_control_driver(host, duration_s):
     rc, t_exit = host.wait_daemon(60)
     log = host.text("daemon")
     assert rc == 0, log[-3000:]
-    summary = json.loads((host.tmp / "out" / "summary.json").read_text())
-    robot = host.stop_robot()
-    t, cmd = host.command_log()
-    run = (t > t_ready) & (t < t_exit)
-    figures = {"S_actual_min": summary["S_actual_min"],
-               "path_error_max_mm": 1e3 * summary["path_error_max_m"],
-               "tracking_error_max_mm": 1e3 * summary["tracking_error_max_m"],
-               "command_rate_median_hz": median_rate(t[run]),
-               "command_rate_mean_hz": (run.sum() - 1) / (t[run][-1] - t[run][0]),
-               "commands": int(run.sum()), "last_command": cmd[-1].tolist(),
-               "participant": {k: (v["n"], round(v["per_s"], 1), round(v["rate_hz"], 1))
-                               for k, v in rep["received"].items()},
-               "topics": rep["topics"]}
+    figures, robot, cmd = host.path_run(t_ready, t_exit)
+    figures.update(participant={k: (v["n"], round(v["per_s"], 1), round(v["rate_hz"], 1))
+                                for k, v in rep["received"].items()}, topics=rep["topics"])
     print("\nFIGURES", json.dumps(figures))
     assert figures["S_actual_min"] > 0
     assert figures["path_error_max_mm"] < 2.0

@@ -1,9 +1,10 @@
-"""``amsipd-ros2-robot``: a ros2_control robot played on rmw_zenoh, for tests and demos. It takes
+"""``amsipd-ros2-robot``: a ros2_control robot played on rmw_zenoh or real rclpy, for tests and demos. It takes
 ``std_msgs/msg/Float64MultiArray`` velocity commands on the controller's topic (in the
 controller's joint order) as a JointGroupVelocityController does (the last command is kept
 forever), follows each with a first-order servo lag, and publishes ``sensor_msgs/msg/JointState``
 at a fixed rate with the joints in its own order (the arm's reversed, with a gripper joint among
-them), as a joint_state_broadcaster does. :class:`StandInRobot` for tests in one process;
+them), as a joint_state_broadcaster does. :class:`StandInRobot` (rmw_zenoh) and
+:class:`RclpyStandInRobot` (rclpy) for tests in one process;
 :func:`main` runs it on the driver section of a daemon YAML.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -42,7 +44,7 @@ class StandInRobot:
                  domain_id: int = 0, joint_states_topic: str = "/joint_states",
                  command_topic: str = "/forward_velocity_controller/commands",
                  command_joints: Sequence[str] | None = None, time_constant_s: float = 0.01,
-                 rate_hz: float = 100.0):
+                 rate_hz: float = 100.0, node_name: str = "ros2_control_stand_in"):
         self.joints = list(joints)
         n = len(self.joints)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
@@ -55,7 +57,7 @@ class StandInRobot:
         self.order = order[:2] + [GRIPPER] + order[2:]
         self._to_order = [self.joints.index(j) if j in self.joints else -1 for j in self.order]
         self.tau, self.period = float(time_constant_s), 1.0 / float(rate_hz)
-        self.router, self.domain_id = router, domain_id
+        self.router, self.domain_id, self.node_name = router, domain_id, node_name
         self.joint_states_topic, self.command_topic = joint_states_topic, command_topic
         self.commands: list[tuple[float, np.ndarray]] = []
         self.malformed = 0
@@ -85,8 +87,12 @@ class StandInRobot:
             self.v[hit] = 0.0
 
     def _on_command(self, sample) -> None:
+        self._take(sample.payload.to_bytes())
+
+    def _take(self, data: bytes) -> None:
+        """A command as CDR: kept (the last one holds), or counted as malformed."""
         try:
-            values = R.read_float64_multi_array(sample.payload.to_bytes())
+            values = R.read_float64_multi_array(data)
         except Exception:  # noqa: BLE001 - counted
             self.malformed += 1
             return
@@ -110,7 +116,7 @@ class StandInRobot:
         import zenoh
 
         s = self._session = zenoh.open(client_config(self.router))
-        node = R.NodeInfo(self.domain_id, str(s.zid()), 0, "ros2_control_stand_in")
+        node = R.NodeInfo(self.domain_id, str(s.zid()), 0, self.node_name)
         pub_token = R.entity_token(node, 1, R.PUBLISHER, self.joint_states_topic, R.JOINT_STATE, R.Qos())
         sub_token = R.entity_token(node, 2, R.SUBSCRIPTION, self.command_topic,
                                    R.FLOAT64_MULTI_ARRAY, R.Qos())
@@ -123,6 +129,9 @@ class StandInRobot:
                                                self._on_command),
                           s.liveliness().declare_token(sub_token)]
         self._pub, self._attachment = pub, R.AttachmentWriter(R.entity_gid(pub_token))
+        self._start_thread()
+
+    def _start_thread(self) -> None:
         self._t = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="stand-in joint states", daemon=True)
         self._thread.start()
@@ -142,21 +151,21 @@ class StandInRobot:
             pos = np.array([q[i] if i >= 0 else 0.0 for i in self._to_order])
             vel = np.array([v[i] if i >= 0 else 0.0 for i in self._to_order])
             now_ns = time.time_ns()
-            payload = R.cdr_joint_state(now_ns, "base_link", self.order, pos, vel)
             try:
-                self._pub.put(payload, attachment=bytes(self._attachment.next(now_ns)))
+                self._send_state(now_ns, R.cdr_joint_state(now_ns, "base_link", self.order, pos, vel))
                 self.published += 1
             except Exception:  # noqa: BLE001 - the session is closing
                 return
+
+    def _send_state(self, now_ns: int, payload: bytes) -> None:
+        self._pub.put(payload, attachment=bytes(self._attachment.next(now_ns)))
 
     def mute(self) -> None:
         """Stop publishing joint states (commands are still taken)."""
         self.muted = True
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        self._stop_thread()
         for obj in reversed(self._declared):
             try:
                 obj.undeclare()
@@ -166,6 +175,11 @@ class StandInRobot:
         if self._session is not None:
             self._session.close()
             self._session = None
+
+    def _stop_thread(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
 
     def summary(self) -> dict:
         q, _ = self.state()
@@ -177,29 +191,91 @@ class StandInRobot:
                 "order": self.order}
 
 
+class RclpyStandInRobot(StandInRobot):
+    """:class:`StandInRobot` as a real rclpy node, on the RMW of ``RMW_IMPLEMENTATION`` (Fast
+    DDS when unset): what ``--backend rclpy`` runs, and the tests' robot for the driver's rclpy
+    backend. ``domain_id``, ``discovery_range`` (as the driver's) and its node's name
+    ``node_name``. Its QoS are ros2_control's: the broadcaster publishes and the controller
+    subscribes reliable, keep-last 10, volatile (rclcpp's SystemDefaultsQoS)."""
+
+    def __init__(self, *args, discovery_range: str = "LOCALHOST", **kw):
+        kw.pop("router", None)
+        super().__init__(*args, **kw)
+        self.discovery_range, self.router = discovery_range, None
+        self.ros = None  # a RosNode once started
+
+    def start(self) -> None:
+        from sensor_msgs.msg import JointState
+
+        from .rclpy_backend import RosNode, qos
+        from std_msgs.msg import Float64MultiArray
+
+        self.ros = ros = RosNode(self.node_name, self.domain_id, self.discovery_range)
+        self._pub = ros.node.create_publisher(JointState, self.joint_states_topic,
+                                              qos(reliable=True, depth=10))
+        ros.node.create_subscription(Float64MultiArray, self.command_topic, self._take,
+                                     qos(reliable=True, depth=10), raw=True)
+        ros.start()
+        self._start_thread()
+
+    def _send_state(self, now_ns: int, payload: bytes) -> None:
+        self._pub.publish(payload)  # the CDR as rmw serializes it (encapsulation header first)
+
+    def close(self) -> None:
+        self._stop_thread()
+        ros, self.ros = self.ros, None
+        if ros is not None:
+            ros.close()
+
+
 # --------------------------------------------------------------------------- console script
 
 
 def _robot_file(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """(joint names, lower, upper rad) of a robot YAML (``joints: [{name, position_limits_deg}]``)."""
+    """(joint names, lower, upper rad) of a robot YAML: ``joints: [{name, position_limits_deg}]``,
+    or ``kind: urdf`` (its ``urdf`` file, the chain ``base_link`` -> ``tip_link``, each moving
+    joint's ``<limit>``; a continuous joint +-pi)."""
     import yaml
 
-    joints = yaml.safe_load(path.read_text())["joints"]
+    data = yaml.safe_load(path.read_text())
+    if data.get("kind") == "urdf":
+        return _urdf_chain(path.parent / data["urdf"], data["base_link"], data["tip_link"])
+    joints = data["joints"]
     lim = np.radians([j["position_limits_deg"] for j in joints])
     return [str(j["name"]) for j in joints], lim[:, 0], lim[:, 1]
 
 
-def from_config(config: Path, robot: Path, rate_hz: float) -> StandInRobot:
-    """The stand-in for the ``driver.config`` of a daemon YAML: its router, domain, topics and
-    command joints, and ``sim`` (``initial_q_rad``, ``time_constant_s``). Raises ValueError
-    naming the key."""
+def _urdf_chain(urdf: Path, base: str, tip: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+    import xml.etree.ElementTree as ET
+
+    by_child = {j.find("child").get("link"): j for j in ET.parse(urdf).getroot().iter("joint")}
+    chain, link = [], tip
+    while link != base:
+        j = by_child[link]  # KeyError: the tip is not below the base
+        if j.get("type") in ("revolute", "continuous", "prismatic"):
+            lim = j.find("limit")
+            lo, hi = ((-math.pi, math.pi) if j.get("type") == "continuous" or lim is None else
+                      (float(lim.get("lower")), float(lim.get("upper"))))
+            chain.append((j.get("name"), lo, hi))
+        link = j.find("parent").get("link")
+    chain.reverse()
+    return [c[0] for c in chain], np.array([c[1] for c in chain]), np.array([c[2] for c in chain])
+
+
+def from_config(config: Path, robot: Path, rate_hz: float, backend: str | None = None) -> StandInRobot:
+    """The stand-in for the ``driver.config`` of a daemon YAML: its backend (``backend`` when
+    given), router, domain, discovery range, topics and command joints, and ``sim``
+    (``initial_q_rad``, ``time_constant_s``). Raises ValueError naming the key."""
     import yaml
 
     dcfg = dict((yaml.safe_load(config.read_text()).get("driver") or {}).get("config") or {})
     sim = dict(dcfg.get("sim") or {})
     names, lower, upper = _robot_file(robot)
+    backend = backend or dcfg.get("backend", "zenoh")
+    if backend not in ("zenoh", "rclpy"):
+        raise ValueError(f"driver.config.backend: {backend!r} (allowed: zenoh, rclpy)")
     router = dcfg.get("router", DEFAULT_ROUTER)
-    for key, why in (("router", router_problem(router)),
+    for key, why in (("router", router_problem(router) if backend == "zenoh" else None),
                      ("joint_states_topic", topic_problem(dcfg.get("joint_states_topic", "/joint_states"))),
                      ("command_topic", topic_problem(dcfg.get("command_topic",
                                                               "/forward_velocity_controller/commands")))):
@@ -211,8 +287,22 @@ def from_config(config: Path, robot: Path, rate_hz: float) -> StandInRobot:
                          f"joint of {robot}")
     kw = {k: dcfg[k] for k in ("domain_id", "joint_states_topic", "command_topic", "command_joints")
           if k in dcfg}
+    tau = float(sim.get("time_constant_s", 0.01))
+    env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()  # as the driver: the config's, else this
+    kw.setdefault("domain_id", int(env_domain) if env_domain.isdigit() else 0)
+    if backend == "rclpy":
+        from .rclpy_backend import RANGES, missing, requested_range
+
+        why = missing()
+        if why is not None:
+            raise ValueError(f"driver.config.backend: rclpy: {why}")
+        rng = requested_range(dcfg.get("discovery_range"))
+        if rng not in RANGES:
+            raise ValueError(f"driver.config.discovery_range: {rng!r} (allowed: {', '.join(RANGES)})")
+        return RclpyStandInRobot(names, lower, upper, q0, rate_hz=rate_hz, time_constant_s=tau,
+                                 discovery_range=rng, **kw)
     return StandInRobot(names, lower, upper, q0, router=router, rate_hz=rate_hz,
-                        time_constant_s=float(sim.get("time_constant_s", 0.01)), **kw)
+                        time_constant_s=tau, **kw)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,9 +315,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="the daemon YAML: driver.config gives the router, domain, topics and "
                          "command joints, driver.config.sim the start shape (initial_q_rad) and "
                          "the servo lag (time_constant_s)")
+    ap.add_argument("--backend", choices=("zenoh", "rclpy"),
+                    help="rmw_zenoh through the router, or real rclpy on the RMW of "
+                         "RMW_IMPLEMENTATION (default: the config's driver.config.backend, else zenoh)")
     ap.add_argument("--robot", type=Path, default=DEFAULT_ROBOT,
                     help=f"robot YAML for the joint names and limits (default {DEFAULT_ROBOT})")
     ap.add_argument("--rate", type=float, default=100.0, help="joint states per second (default 100)")
+    ap.add_argument("--node-name", default="ros2_control_stand_in",
+                    help="its ROS node's name (default ros2_control_stand_in)")
     ap.add_argument("--mute-after", type=float, metavar="S", help="stop publishing S s after start")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S s")
     ap.add_argument("--drain-s", type=float, default=0.5, metavar="S",
@@ -237,7 +332,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="on exit, one CSV line per command taken: monotonic s, then the values")
     args = ap.parse_args(argv)
     try:
-        robot = from_config(args.config, args.robot, args.rate)
+        robot = from_config(args.config, args.robot, args.rate, args.backend)
+        robot.node_name = args.node_name
     except (OSError, KeyError, TypeError, ValueError) as e:
         print(f"amsipd-ros2-robot: {args.config}: {e}", file=sys.stderr)
         return 2
@@ -248,11 +344,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         robot.start()
     except Exception as e:  # noqa: BLE001 - one line
-        print(f"amsipd-ros2-robot: the router at {robot.router} did not answer: {e}", file=sys.stderr)
+        where = "rclpy did not start" if robot.router is None else f"the router at {robot.router} did not answer"
+        print(f"amsipd-ros2-robot: {where}: {e}", file=sys.stderr)
         robot.close()
         return 3
+    where = (f"router {robot.router}" if robot.router is not None else
+             f"rclpy, ROS domain {robot.domain_id}, {os.environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp'}")
     print(f"amsipd-ros2-robot: {len(robot.joints)} joints + {GRIPPER} on {robot.joint_states_topic} "
-          f"at {args.rate:g} Hz, commands on {robot.command_topic}, router {robot.router}",
+          f"at {args.rate:g} Hz, commands on {robot.command_topic}, {where}",
           file=sys.stderr, flush=True)
     t0 = time.monotonic()
     while not done.wait(0.01):

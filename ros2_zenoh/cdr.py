@@ -87,6 +87,26 @@ def cdr_pose_stamped(stamp_ns: int, frame_id: str, position, orientation_xyzw=(0
     return bytes(w.buf)
 
 
+def cdr_string(text: str) -> bytes:
+    """A ``std_msgs/msg/String`` as CDR."""
+    w = _Cdr()
+    w.string(text)
+    return bytes(w.buf)
+
+
+def cdr_path(stamp_ns: int, frame_id: str, poses) -> bytes:
+    """A ``nav_msgs/msg/Path`` as CDR: ``poses`` is a sequence of (stamp ns, frame_id, position
+    (x, y, z) m, orientation (x, y, z, w)), each a ``geometry_msgs/msg/PoseStamped``."""
+    w = _Cdr()
+    w.header(stamp_ns, frame_id)
+    w.u32(len(poses))
+    for stamp, frame, position, orientation in poses:
+        w.header(stamp, frame)
+        w.doubles(np.asarray(position, float).ravel()[:3])
+        w.doubles(np.asarray(orientation, float).ravel()[:4])
+    return bytes(w.buf)
+
+
 def planar_orientation(angle_rad: float) -> tuple[float, float, float, float]:
     """The quaternion (x, y, z, w) of a rotation by ``angle_rad`` about z (a planar hand)."""
     return (0.0, 0.0, math.sin(angle_rad / 2.0), math.cos(angle_rad / 2.0))
@@ -179,6 +199,11 @@ class _Reader:
         at = self._take(8 * n, 8)
         return np.frombuffer(self.b, self.end + "f8", count=n, offset=at).astype(float)
 
+    def fixed_doubles(self, n: int) -> np.ndarray:
+        """A fixed run of ``n`` > 0 float64 (a Point, a Quaternion)."""
+        at = self._take(8 * n, 8)
+        return np.frombuffer(self.b, self.end + "f8", count=n, offset=at).astype(float)
+
     def stamp_ns(self) -> int:
         sec = self.i32()
         return sec * 1_000_000_000 + self.u32()
@@ -205,3 +230,27 @@ def read_float64_multi_array(data) -> np.ndarray:
         r.u32()
     r.u32()
     return r.doubles()
+
+
+def read_string(data) -> str:
+    """The ``data`` of a ``std_msgs/msg/String`` CDR payload; raises CdrError when malformed."""
+    return _Reader(data).string()
+
+
+def read_path(data) -> tuple[int, str, np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """(stamp ns, frame_id, the poses' stamps (k,) int64 ns, positions (k, 3) m, orientations
+    (k, 4) [x, y, z, w], the poses' frame_ids) of a ``nav_msgs/msg/Path`` CDR payload; raises
+    CdrError for a malformed payload (as many poses as :attr:`_Reader.MAX_SEQUENCE` at most)."""
+    r = _Reader(data)
+    stamp = r.stamp_ns()
+    frame = r.string()
+    k = r.length()
+    stamps = np.zeros(k, np.int64)
+    pos, quat = np.zeros((k, 3)), np.zeros((k, 4))
+    frames = []
+    for i in range(k):
+        stamps[i] = r.stamp_ns()
+        frames.append(r.string())
+        pos[i] = r.fixed_doubles(3)
+        quat[i] = r.fixed_doubles(4)
+    return stamp, frame, stamps, pos, quat, tuple(frames)

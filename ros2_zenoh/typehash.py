@@ -32,6 +32,7 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 MULTI_ARRAY_DIMENSION = "std_msgs/msg/MultiArrayDimension"
 MULTI_ARRAY_LAYOUT = "std_msgs/msg/MultiArrayLayout"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"  # a JointGroupVelocityController's command
+PATH = "nav_msgs/msg/Path"  # a hand path submitted to the daemon as a job
 
 # type name -> fields (name, type_id, nested type name or "")
 TYPE_FIELDS: dict[str, tuple[tuple[str, int, str], ...]] = {
@@ -54,6 +55,8 @@ TYPE_FIELDS: dict[str, tuple[tuple[str, int, str], ...]] = {
                          ("data_offset", FIELD_UINT32, "")),
     FLOAT64_MULTI_ARRAY: (("layout", FIELD_NESTED, MULTI_ARRAY_LAYOUT),
                           ("data", FIELD_DOUBLE + UNBOUNDED_SEQUENCE, "")),
+    PATH: (("header", FIELD_NESTED, HEADER),
+           ("poses", FIELD_NESTED + UNBOUNDED_SEQUENCE, POSE_STAMPED)),
 }
 
 

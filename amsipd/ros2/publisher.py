@@ -1,7 +1,11 @@
 """ROS 2 topics over rmw_zenoh from an open Zenoh session: a node, a ``sensor_msgs/msg/JointState``
-publisher on ``/amsip/<robot>/joint_states`` and a ``geometry_msgs/msg/PoseStamped`` publisher on
-``/amsip/<robot>/hand_pose`` (:mod:`.topics`), in the wire form of :mod:`ros2_zenoh` (key
-expressions, liveliness tokens, CDR and the attachment rmw_zenoh subscribers require).
+publisher on ``/amsip/<robot>/joint_states``, a ``geometry_msgs/msg/PoseStamped`` publisher on
+``/amsip/<robot>/hand_pose``, a ``std_msgs/msg/String`` publisher on ``/amsip/<robot>/job_state``
+and, given a :class:`.path_job.PathIntake`, a ``nav_msgs/msg/Path`` subscription on
+``/amsip/<robot>/path`` (:mod:`.topics`), in the wire form of :mod:`ros2_zenoh` (key
+expressions, liveliness tokens, CDR and the attachment rmw_zenoh subscribers require). The
+subscription's callback runs in Zenoh's thread and only hands the payload to the intake (whose
+job submission queues it for the job thread).
 
 Where it stands in the rmw_zenoh network (rmw_zenoh's docs/design.md, "Brief overview"): rmw_zenoh's
 nodes are peers that learn of each other through the router's gossip and then connect to each
@@ -29,7 +33,10 @@ from ros2_zenoh import entity_gid
 
 from ..errors import AmsipError, ConfigError
 from ..schema.network import ALLOWED_ENDPOINTS, endpoint_problem, session_config
-from .topics import hand_pose_topic, joint_states_topic
+from ..schema.job import idle_status
+from ..schema.telemetry import dumps
+from .path_job import PathIntake
+from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
 log = logging.getLogger("amsipd.ros2")
 
@@ -78,12 +85,14 @@ class Ros2Publisher:
         volatile, keep last 10); samples are put with congestion control DROP either way, as
         rmw_zenoh does for KEEP_LAST.
     :param node_id: the node's id within the session (entity ids follow it); unique per session.
+    :param intake: takes the Paths of ``/amsip/<robot>/path`` (None: no subscription).
     Raises ConfigError for a bad name or domain, AmsipError if Zenoh refuses a declaration.
     """
 
     def __init__(self, session: Any, robot_id: str, joint_names: Sequence[str], *,
                  domain_id: int = 0, node_name: str = "amsipd", frame_id: str = "world",
-                 qos: R.Qos = R.Qos(), node_id: int = 0, router: str | None = None):
+                 qos: R.Qos = R.Qos(), node_id: int = 0, router: str | None = None,
+                 intake: PathIntake | None = None):
         import zenoh
 
         if not isinstance(domain_id, int) or not 0 <= domain_id <= 232:
@@ -111,7 +120,9 @@ class Ros2Publisher:
         self._decl: list[Any] = []
         self._pubs: dict[str, Any] = {}
         specs = {"joint_states": (joint_states_topic(robot_id), R.JOINT_STATE),
-                 "hand_pose": (hand_pose_topic(robot_id), R.POSE_STAMPED)}
+                 "hand_pose": (hand_pose_topic(robot_id), R.POSE_STAMPED),
+                 "job_state": (job_state_topic(robot_id), R.STRING)}
+        self.intake = intake
         try:
             self._decl.append(session.liveliness().declare_token(self.node_token))
             for k, (name, (topic, type_name)) in enumerate(specs.items(), start=1):
@@ -126,16 +137,49 @@ class Ros2Publisher:
                 self._decl.append(pub)
                 self._decl.append(session.liveliness().declare_token(token))
                 self.topics[name], self._pubs[name], self._seq[name] = t, pub, 1
+            if intake is not None:
+                self._subscribe(node_id + len(specs) + 1, path_topic(robot_id), qos)
         except Exception as e:
             self.close()
             raise AmsipError(f"ros2: cannot declare the ROS 2 node {node_name!r} on the Zenoh "
                              f"session: {e}") from None
 
+    def _subscribe(self, entity_id: int, topic: str, qos: R.Qos) -> None:
+        token = R.entity_token(self.node, entity_id, R.SUBSCRIPTION, topic, R.PATH, qos)
+        t = Ros2Topic(topic, R.PATH, R.topic_keyexpr(self.node.domain_id, topic, R.PATH), token,
+                      entity_gid(token))
+        intake = self.intake
+
+        def on_path(sample) -> None:  # Zenoh's thread: hand over, never raise
+            try:
+                intake.take_cdr(sample.payload.to_bytes())
+            except Exception as e:
+                self._error(f"path: {e}")
+
+        self._decl.append(self.session.declare_subscriber(t.keyexpr, on_path))
+        self._decl.append(self.session.liveliness().declare_token(token))
+        self.topics["path"] = t
+
+    def use_jobs(self, submit) -> None:
+        """The daemon's job submission (``JobManager.submit``): Paths become jobs from now."""
+        if self.intake is not None:
+            self.intake.submit = submit
+
+    def answer(self, text: str) -> None:
+        """One ``std_msgs/msg/String`` on job_state (a Path's answer); never raises."""
+        if self.closed:
+            return
+        try:
+            self._put("job_state", R.cdr_string(text), time.time_ns())
+        except Exception as e:
+            self._error(f"job_state: {e}")
+
     def publish(self, q, qdot, hand_m, hand_orientation_xyzw=(0.0, 0.0, 0.0, 1.0),
-                stamp_ns: int | None = None) -> None:
-        """Put one JointState (position q rad, velocity qdot rad/s) and one PoseStamped (the
+                stamp_ns: int | None = None, job=None) -> None:
+        """Put one JointState (position q rad, velocity qdot rad/s), one PoseStamped (the
         hand, the TCP, at ``hand_m``, 2 or 3 coordinates, turned by the unit quaternion
-        ``hand_orientation_xyzw``); never raises (errors are counted)."""
+        ``hand_orientation_xyzw``) and the job topic's JSON (``job``, a JobStatus; None: the
+        idle status) on job_state; never raises (errors are counted)."""
         if self.closed:
             return
         try:
@@ -145,6 +189,7 @@ class Ros2Publisher:
             pose = R.cdr_pose_stamped(now, self.frame_id, hand_m, hand_orientation_xyzw)
             self._put("joint_states", js, now)
             self._put("hand_pose", pose, now)
+            self._put("job_state", R.cdr_string(dumps(idle_status() if job is None else job)), now)
         except Exception as e:
             self._error(f"publish: {e}")
 

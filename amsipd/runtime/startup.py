@@ -127,7 +127,7 @@ def _start_viewing(svc) -> int | None:
     mcap = svc.mcap_path or t.mcap.path
     parts = [f"Foxglove on ws://{t.foxglove.listen.rsplit(':', 1)[0]}:{port}" if port else "",
              f"MCAP to {mcap}" if mcap else "",
-             f"ROS 2 (domain {t.ros2.domain_id})" if t.ros2.enabled else ""]
+             f"ROS 2 ({t.ros2.backend})" if t.ros2.enabled else ""]
     log.info("viewing: %s", ", ".join(p for p in parts if p))
     return None
 
@@ -146,6 +146,9 @@ def build_loops(svc) -> None:
     svc.frames = FrameLoop(svc.live, svc.world, svc.cam_thread, svc.worker, svc.control,
                            svc.supervisor, svc.frame_stats, telemetry=svc.stage,
                            viewing=svc.viewing, records=svc.records, jobs=svc.jobs)
+    ros2 = getattr(svc.viewing, "ros2", None)
+    if ros2 is not None:  # Paths on ROS 2 submitted as jobs (amsipd.ros2.path_job)
+        ros2.use_jobs(svc.jobs.submit)
     session = getattr(svc.telemetry, "session", None)
     if session is not None:  # the jobs' queryables on the telemetry's loopback session
         svc.job_wire = JobWire(session, cfg.robot_id, svc.jobs)

@@ -130,16 +130,10 @@ class ViewingStage:
                 self._start_child(cfg, mcap_path, child)
                 logging.getLogger("amsipd").addHandler(self.log_queue)
                 self._handler_on = True
-            if t.ros2.enabled:
-                if session is None and t.ros2.router is None:
-                    raise AmsipError("telemetry.ros2 needs the daemon's Zenoh session "
-                                     "(telemetry.enabled: true) or a telemetry.ros2.router")
-                from ..ros2.publisher import Ros2Publisher
+            if t.ros2.enabled:  # its backend, the arm's joint names, Paths as jobs
+                from ..ros2.stage import open_stage
 
-                # with a router, a client session of its own: rmw_zenoh's peers reach it
-                self.ros2 = Ros2Publisher(session, cfg.robot_id, self.joint_names,
-                                          domain_id=t.ros2.domain_id, node_name=t.ros2.node_name,
-                                          router=t.ros2.router)
+                self.ros2 = open_stage(cfg, arm, session)
         except Exception:
             self.close()
             raise
@@ -244,7 +238,7 @@ class ViewingStage:
         if self.ros2 is not None:
             t4 = clock()
             self.ros2.publish(s.q, s.qdot, hand(self.arm, s.q), tcp_quaternion(self.arm, s.q),
-                              stamp_ns=now_ns)
+                              stamp_ns=now_ns, job=v.job)
             self.stats["ros2"].add(clock() - t4, 0.0)
 
     def _send(self, msg) -> None:

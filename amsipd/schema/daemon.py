@@ -214,14 +214,27 @@ class McapSection(Strict):
 
 
 class Ros2Section(Strict):
-    """ROS 2 topics over rmw_zenoh on the daemon's own Zenoh session."""
+    """The daemon's ROS 2 topics (docs/viewing.md, ROS 2): over rmw_zenoh on a Zenoh session
+    (backend zenoh, the project's wire code), or as an rclpy node on the RMW the environment
+    names (backend rclpy: RMW_IMPLEMENTATION, Fast DDS when unset; the extra ros2-rclpy or a
+    sourced ROS 2)."""
 
-    enabled: bool = Field(False, description="publish ROS 2 topics (needs telemetry.enabled)")
-    domain_id: Annotated[int, Field(ge=0, le=232)] = Field(0, description="ROS_DOMAIN_ID")
+    enabled: bool = Field(False, description="publish ROS 2 topics (backend zenoh: needs "
+                          "telemetry.enabled)")
+    backend: Literal["zenoh", "rclpy"] = Field(
+        "zenoh", description="zenoh: rmw_zenoh's wire form on a Zenoh session; rclpy: an rclpy "
+        "node (RMW from RMW_IMPLEMENTATION, Fast DDS when unset)")
+    domain_id: Annotated[int, Field(ge=0, le=232)] | None = Field(
+        0, description="ROS_DOMAIN_ID (null: the environment's ROS_DOMAIN_ID, 0 when unset)")
+    discovery_range: Literal["localhost", "subnet", "off", "system_default"] | None = Field(
+        "localhost", description="backend rclpy: ROS_AUTOMATIC_DISCOVERY_RANGE (null: the "
+        "environment's; a set ROS_AUTOMATIC_DISCOVERY_RANGE wins either way)")
     node_name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")] = Field(
         "amsipd", description="the ROS node's name")
-    router: str | None = Field(RMW_ZENOH_ROUTER, description="the rmw_zenohd router to connect "
-                               "to, on the loopback (null: none)")
+    router: str | None = Field(RMW_ZENOH_ROUTER, description="backend zenoh: the rmw_zenohd "
+                               "router to connect to, on the loopback (null: none)")
+    paths: bool = Field(True, description="take nav_msgs/msg/Path on /amsip/<robot>/path as "
+                        "jobs (answers on /amsip/<robot>/job_state)")
 
     @field_validator("router")
     @classmethod
@@ -245,11 +258,11 @@ class TelemetrySection(Strict):
         1, description="publish every n-th frame")
     foxglove: FoxgloveSection = Field(FoxgloveSection(), description="the live Foxglove view")
     mcap: McapSection = Field(McapSection(), description="the daemon's MCAP recording")
-    ros2: Ros2Section = Field(Ros2Section(), description="ROS 2 over rmw_zenoh")
+    ros2: Ros2Section = Field(Ros2Section(), description="ROS 2 topics: over rmw_zenoh or rclpy")
 
     @model_validator(mode="after")
     def _ros2_fits(self) -> "TelemetrySection":
-        if not self.ros2.enabled:
+        if not self.ros2.enabled or self.ros2.backend == "rclpy":
             return self
         if not self.enabled:
             raise FieldProblem("ros2.enabled", "ROS 2 publishes on the daemon's Zenoh session, "

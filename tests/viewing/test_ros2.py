@@ -8,6 +8,7 @@ No ROS 2 host was available: nothing here runs ``ros2 topic echo``.
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -208,12 +209,12 @@ def test_second_session_sees_tokens_and_every_sample(typestore):
         dsub = sub_session.declare_subscriber("7/amsip/**", on_sample)
         names = [f"j{k}" for k in range(1, 5)]
         pub = Ros2Publisher(pub_session, "planar4-sim", names, domain_id=7)
-        js, hp = pub.topics["joint_states"], pub.topics["hand_pose"]
-        assert wait_for(lambda: len(tokens) == 3), tokens
+        js, hp, st = pub.topics["joint_states"], pub.topics["hand_pose"], pub.topics["job_state"]
+        assert wait_for(lambda: len(tokens) == 4), tokens
         zid = str(pub_session.zid())
         assert tokens == {
             f"@ros2_lv/7/{zid}/0/0/NN/%/%/amsipd": "SampleKind.PUT",
-            js.token: "SampleKind.PUT", hp.token: "SampleKind.PUT"}
+            js.token: "SampleKind.PUT", hp.token: "SampleKind.PUT", st.token: "SampleKind.PUT"}
         assert js.token == (f"@ros2_lv/7/{zid}/0/1/MP/%/%/amsipd/%amsip%planar4_sim%joint_states/"
                             "sensor_msgs::msg::dds_::JointState_/RIHS01_"
                             + GENERATED_HASHES[R.JOINT_STATE] + "/::,10:,:,:,,")
@@ -225,13 +226,14 @@ def test_second_session_sees_tokens_and_every_sample(typestore):
             stamp = time.time_ns()
             pub.publish(q, q * 2, [0.5 + 0.01 * k, 0.6], stamp_ns=stamp)
             sent.append((q, stamp))
-        assert wait_for(lambda: len(samples) == 2 * count), len(samples)
+        assert wait_for(lambda: len(samples) == 3 * count), len(samples)
         pub.close()
         assert wait_for(lambda: all(v == "SampleKind.DELETE" for v in tokens.values()))
-        by_key = {js.keyexpr: [], hp.keyexpr: []}
+        by_key = {js.keyexpr: [], hp.keyexpr: [], st.keyexpr: []}
         for key, payload, att in samples:
             by_key[key].append((payload, att))
-        for topic, got in ((js, by_key[js.keyexpr]), (hp, by_key[hp.keyexpr])):
+        for topic, got in ((js, by_key[js.keyexpr]), (hp, by_key[hp.keyexpr]),
+                           (st, by_key[st.keyexpr])):
             assert len(got) == count
             gid = entity_gid(topic.token)
             for k, (payload, att) in enumerate(got):
@@ -243,6 +245,8 @@ def test_second_session_sees_tokens_and_every_sample(typestore):
                     np.testing.assert_array_equal(msg.position, sent[k][0])
                     np.testing.assert_array_equal(msg.velocity, 2 * sent[k][0])
                     assert list(msg.name) == names
+                elif topic is st:  # the job topic's JSON: idle without a job
+                    assert json.loads(msg.data)["state"] == "idle"
                 else:
                     assert msg.pose.position.x == pytest.approx(0.5 + 0.01 * k, abs=0)
         assert pub.errors == 0

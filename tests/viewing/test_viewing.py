@@ -222,10 +222,12 @@ def test_ros2_second_session_sees_tokens_and_every_sample(daemon):
         lsub = session.liveliness().declare_subscriber(f"@ros2_lv/{daemon.domain}/**", on_token,
                                                        history=True)
         dsub = session.declare_subscriber(f"{daemon.domain}/amsip/**", on_sample)
-        assert wait_for(lambda: len(tokens) >= 3, 10), tokens
+        assert wait_for(lambda: len(tokens) >= 5, 10), tokens
         node = [t for t in tokens if "/NN/" in t]
         pubs = [t for t in tokens if "/MP/" in t]
-        assert len(node) == 1 and node[0].endswith("/%/%/amsipd") and len(pubs) == 2
+        # joint_states, hand_pose, job_state; the Path subscription
+        assert len(node) == 1 and node[0].endswith("/%/%/amsipd") and len(pubs) == 3
+        assert [t for t in tokens if "/MS/" in t and "%path/nav_msgs" in t]
         time.sleep(3.0)
         dsub.undeclare()
         lsub.undeclare()

@@ -52,6 +52,8 @@ class RclpyPeer:
 
         prepare(None, "localhost")  # the domain from ROS_DOMAIN_ID, Fast DDS without shm
         import rclpy
+        import rclpy.context
+        import rclpy.node
         from nav_msgs.msg import Path
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile

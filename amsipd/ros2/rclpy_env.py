@@ -1,9 +1,19 @@
-"""The environment an rclpy node of the daemon reads, set up before rclpy is imported: the RMW
-(``RMW_IMPLEMENTATION``, Fast DDS when unset), the domain, the discovery range and Fast DDS's
-profile without the shared-memory transport (nothing in /dev/shm, a SIGKILL included).
+"""The environment an rclpy node of the daemon reads, set up before rclpy is imported (the same
+rules as the ros2_control driver's rclpy backend, /work notes of issue 31 and
+drivers/ros2_control/README.md):
 
-ROS 2's own variables win where they are set (a lab's ROS 2 environment is sourced as it is for
-its other nodes); the config's values fill in where they are not.
+- ``RMW_IMPLEMENTATION`` left alone (unset: rmw_fastrtps_cpp, the wheels' only RMW);
+- the domain: the config's ``domain_id``, else ``ROS_DOMAIN_ID``, else 0;
+- ``ROS_AUTOMATIC_DISCOVERY_RANGE``: the environment's, else the config's (``localhost`` in
+  every shipped config). rmw_fastrtps's LOCALHOST adds Fast DDS's shared-memory transport of
+  its own, whatever the profile says (its segments stay in /dev/shm after a SIGKILL); so with
+  LOCALHOST on Fast DDS and no profile of the lab's, the process gets
+  :data:`PROFILE_FILE` (UDPv4 on 127.0.0.1 only, the built-in transports off) and the range
+  SYSTEM_DEFAULT, under which rmw keeps the profile's transports: still the loopback only;
+- the tracing library (lttng-ust, linked into rcl by the wheels) creates
+  ``/dev/shm/lttng-ust-wait-*`` when rclpy is imported and never removes them: those the import
+  created are unlinked right after it (the mapping stays valid; an lttng-sessiond host has them
+  already, and they are left alone).
 """
 
 from __future__ import annotations
@@ -18,15 +28,17 @@ RMW_DEFAULT = "rmw_fastrtps_cpp"  # what rmw_implementation loads with RMW_IMPLE
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 EXTRA = "ros2-rclpy"
 WHERE = "<telemetry.ros2>"
-# Fast DDS reads its default profile from this file: UDPv4 on the loopback's stack only, the
-# builtin transports (shared memory among them) off
-PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
-PROFILE_FILE = Path(__file__).resolve().parents[2] / "config" / "fastdds_no_shm.xml"
+PROFILE_VAR = "FASTDDS_DEFAULT_PROFILES_FILE"
+PROFILE_FILE = Path(__file__).resolve().with_name("fastdds_loopback.xml")
+SHM_DIR = Path("/dev/shm")
+LTTNG_PREFIX = "lttng-ust-wait"
+RCL_ARGS = ["--ros-args", "--disable-external-lib-logs"]  # no ~/.ros/log files of rcl's
 
 
 @dataclass(frozen=True)
 class RosEnv:
-    """What the node runs on: the RMW's name, the domain and the discovery range in force."""
+    """What the node runs on: the RMW's name, the domain, the discovery range asked for and
+    the Fast DDS profile in force (None: Fast DDS's defaults, or the RMW is not Fast DDS)."""
 
     rmw: str
     domain_id: int
@@ -35,6 +47,7 @@ class RosEnv:
 
 
 def domain_from_env() -> int:
+    """ROS_DOMAIN_ID (0 when unset); ConfigError for one that is not 0..232."""
     raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
     if not raw:
         return 0
@@ -44,27 +57,47 @@ def domain_from_env() -> int:
     return int(raw)
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """The same profile: one path, or the same bytes (the driver's copy of the file)."""
+    try:
+        return a.resolve() == b.resolve() or a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
+
+
 def prepare(domain_id: int | None, discovery_range: str | None,
-            profile: Path | None = PROFILE_FILE) -> RosEnv:
-    """Set the environment for rclpy (before its import; this process's environment): the
-    discovery range where ROS_AUTOMATIC_DISCOVERY_RANGE is unset, Fast DDS's profile where no
-    profile variable is set; the domain from ROS_DOMAIN_ID when ``domain_id`` is None."""
+            profile: Path = PROFILE_FILE) -> RosEnv:
+    """Set this process's environment for rclpy (before its import) as the module says."""
     env = os.environ
-    if discovery_range is not None and not env.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery_range.upper()
-    rng = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "SYSTEM_DEFAULT"
-    if rng.upper() not in DISCOVERY_RANGES:
+    rng = (env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or (discovery_range or "")).upper()
+    if rng and rng not in DISCOVERY_RANGES:
         raise ConfigError([f"{WHERE}: discovery_range: ROS_AUTOMATIC_DISCOVERY_RANGE={rng!r} "
                            f"in the environment (allowed: {', '.join(DISCOVERY_RANGES)})"])
-    used = next((env[v] for v in PROFILE_VARS if env.get(v)), None)
-    if used is None and profile is not None and profile.is_file():
-        env[PROFILE_VARS[0]] = used = str(profile)
+    rmw = env.get("RMW_IMPLEMENTATION") or RMW_DEFAULT
+    fast_dds = rmw.startswith("rmw_fastrtps")
+    used = env.get(PROFILE_VAR) or None
+    ours = used is None or _same_file(Path(used), profile)  # ours: set earlier, or inherited
+    if rng == "LOCALHOST" and fast_dds and ours and profile.is_file():
+        if used is None:
+            env[PROFILE_VAR] = used = str(profile)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"  # rmw keeps the profile's
+    elif rng:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = rng
     domain = domain_from_env() if domain_id is None else int(domain_id)
-    return RosEnv(env.get("RMW_IMPLEMENTATION") or RMW_DEFAULT, domain, rng.upper(), used)
+    return RosEnv(rmw, domain, rng or "SYSTEM_DEFAULT", used if fast_dds else None)
+
+
+def _lttng_names() -> set[str]:
+    try:
+        return {n for n in os.listdir(SHM_DIR) if n.startswith(LTTNG_PREFIX)}
+    except OSError:
+        return set()
 
 
 def import_rclpy():
-    """rclpy and the message packages the stage uses, or a ConfigError naming the extra."""
+    """rclpy and the message packages the stage uses, or a ConfigError naming the extra; the
+    tracing library's /dev/shm files that the import created unlinked."""
+    before = _lttng_names()
     try:
         import geometry_msgs.msg  # noqa: F401
         import nav_msgs.msg  # noqa: F401
@@ -80,4 +113,10 @@ def import_rclpy():
                            f"import here ({e}) (allowed: 'zenoh'; or install the extra "
                            f"{EXTRA}: pip install 'amsipd[{EXTRA}]', or source a ROS 2 "
                            "install)"]) from None
+    finally:
+        for name in _lttng_names() - before:
+            try:
+                os.unlink(SHM_DIR / name)
+            except OSError:
+                pass
     return rclpy

@@ -6,9 +6,9 @@ topics as :mod:`.publisher` (:mod:`.topics`) on whatever RMW the environment nam
   is imported only here, when the stage opens: without it, a ConfigError naming
   ``telemetry.ros2.backend`` and the extra.
 - The environment is read as ROS 2 reads it: ``ROS_DOMAIN_ID`` (when ``domain_id`` is null),
-  ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``discovery_range`` sets it where it is unset; LOCALHOST in
-  the shipped configs), and the Fast DDS profile with the shared-memory transport off
-  (:func:`.rclpy_env.prepare`): a daemon killed with SIGKILL leaves nothing in /dev/shm.
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``discovery_range`` where it is unset; LOCALHOST in the
+  shipped configs), and Fast DDS's profile with the shared-memory transport off
+  (:mod:`.rclpy_env`): a daemon killed with SIGKILL leaves nothing in /dev/shm.
 - One context of the daemon process's own (the control side's driver, if rclpy too, has its
   own in its process), no signal handlers (the daemon keeps its own), no rosout, no parameter
   services: the node has the four topics only.
@@ -30,7 +30,7 @@ from ..errors import AmsipError
 from ..schema.job import idle_status
 from ..schema.telemetry import dumps
 from .path_job import PathIntake
-from .rclpy_env import import_rclpy, prepare
+from .rclpy_env import RCL_ARGS, import_rclpy, prepare
 from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
 log = logging.getLogger("amsipd.ros2")
@@ -71,7 +71,7 @@ class RclpyStage:
         self.context = rclpy.context.Context()
         self.node = self.executor = None
         try:
-            rclpy.init(context=self.context, domain_id=self.env.domain_id,
+            rclpy.init(args=RCL_ARGS, context=self.context, domain_id=self.env.domain_id,
                        signal_handler_options=SignalHandlerOptions.NO)
             self.node = rclpy.node.Node(node_name, context=self.context, enable_rosout=False,
                                         start_parameter_services=False)
@@ -100,8 +100,9 @@ class RclpyStage:
             raise AmsipError(f"ros2: the rclpy node {node_name!r} did not start on "
                              f"{self.env.rmw} (domain {self.env.domain_id}): "
                              f"{type(e).__name__}: {e}") from None
-        log.info("ros2: rclpy node %s on %s, domain %d, discovery %s", node_name, self.env.rmw,
-                 self.env.domain_id, self.env.discovery_range)
+        log.info("ros2: rclpy node %s on %s, domain %d, discovery %s%s", node_name, self.env.rmw,
+                 self.env.domain_id, self.env.discovery_range,
+                 f" (Fast DDS profile {self.env.profile})" if self.env.profile else "")
 
     # -- the subscription ---------------------------------------------------------------------
     def _spin(self) -> None:

@@ -225,7 +225,7 @@ class Ros2Section(Strict):
         "zenoh", description="zenoh: rmw_zenoh's wire form on a Zenoh session; rclpy: an rclpy "
         "node (RMW from RMW_IMPLEMENTATION, Fast DDS when unset)")
     domain_id: Annotated[int, Field(ge=0, le=232)] | None = Field(
-        0, description="ROS_DOMAIN_ID (null: the environment's ROS_DOMAIN_ID, 0 when unset)")
+        None, description="the ROS domain (null: the environment's ROS_DOMAIN_ID, 0 when unset)")
     discovery_range: Literal["localhost", "subnet", "off", "system_default"] | None = Field(
         "localhost", description="backend rclpy: ROS_AUTOMATIC_DISCOVERY_RANGE (null: the "
         "environment's; a set ROS_AUTOMATIC_DISCOVERY_RANGE wins either way)")

@@ -48,12 +48,10 @@ class RclpyPeer:
     """An rclpy node of the test process (its own context; the environment's domain)."""
 
     def __init__(self, robot_id: str, name: str = "amsipd_test_peer"):
-        from amsipd.ros2.rclpy_env import prepare
+        from amsipd.ros2.rclpy_env import RCL_ARGS, import_rclpy, prepare
 
         prepare(None, "localhost")  # the domain from ROS_DOMAIN_ID, Fast DDS without shm
-        import rclpy
-        import rclpy.context
-        import rclpy.node
+        rclpy = import_rclpy()
         from nav_msgs.msg import Path
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
@@ -65,7 +63,7 @@ class RclpyPeer:
         self.topics = {k: getattr(topics, f"{k}_topic")(robot_id)
                        for k in ("joint_states", "hand_pose", "job_state", "path")}
         self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=RCL_ARGS, context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.node.Node(name, context=self.ctx, enable_rosout=False,
                                     start_parameter_services=False)
         qos = QoSProfile(depth=10)

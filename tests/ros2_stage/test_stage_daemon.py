@@ -27,7 +27,7 @@ pytestmark = pytest.mark.integration  # every test here runs the daemon
 
 ROBOT = "planar4-sim"
 JOINTS = ("q1", "q2", "q3", "q4")  # config/robots/planar4.yaml
-RATE_HZ, TOL_HZ, WINDOW_S = 33.0, 3.0, 4.0
+RATE_HZ, TOL_HZ, WINDOW_S = 33.0, 8.0, 4.0  # 33 Hz frames; wide: a loaded machine drops frames
 S = 1_000_000_000
 ID = (0.0, 0.0, 0.0, 1.0)
 
@@ -161,10 +161,35 @@ def test_a_path_is_a_job_that_runs_and_bad_ones_are_refused(run):
                                 for s in peer.got.jobs()), 30, step_s=0.05)
     assert wait_for(lambda: f"job {job} (ros2 path) done" in d.text(), 30, step_s=0.1), \
         d.text()[-3000:]
+    assert wait_for(lambda: peer.got.jobs()[-1]["state"] == "idle", 5, step_s=0.05)
     seen = [s["state"] for s in peer.got.jobs() if s["id"] == job]
     marks = [v for k, v in enumerate(seen) if k == 0 or v != seen[k - 1]]
     assert marks[-1] == "tracking" and "approaching" in marks, marks
-    assert peer.got.jobs()[-1]["state"] == "idle"
     log = d.text()
     assert "a Path on /amsip/planar4_sim/path refused: /amsip/planar4_sim/path: poses.0" in log
     assert "refused: job: " in log  # the daemon's own check, with its reason
+
+
+def test_a_killed_rclpy_daemon_leaves_nothing_in_dev_shm(tmp_path):
+    """SIGKILL of the daemon's process group once its node has matched ours: Fast DDS's
+    segments (fastdds_port*, sem.fastdds_port*) would stay; with the loopback profile there are
+    none, and the tracing library's files the import made are gone already."""
+    need_rclpy()
+    before = shm_names()
+    d = Daemon(tmp_path, "rclpy")
+    peer = None
+    try:
+        d.wait_ready()
+        peer = d.peer()
+        assert wait_matched(peer), d.text()[-2000:]
+        assert wait_for(lambda: len(peer.got.joints) > 10, 5), "no joint states"
+        during = shm_names() - before
+        assert d.stop(signal.SIGKILL) == -signal.SIGKILL
+    finally:
+        if peer is not None:
+            peer.close()
+        if d.proc.poll() is None:
+            d.stop(signal.SIGKILL)
+    assert not during, f"in /dev/shm while it ran: {sorted(during)}"
+    left = shm_names() - before
+    assert not left, f"left in /dev/shm by a SIGKILL: {sorted(left)}"

@@ -7,6 +7,7 @@ Discovery waits on the graph; nothing is left in /dev/shm, a SIGKILL of the daem
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -33,8 +34,11 @@ ID = (0.0, 0.0, 0.0, 1.0)
 
 
 def need_rclpy() -> None:
-    pytest.importorskip("rclpy", reason="rclpy not importable: install the extra ros2-rclpy "
-                        "(the ros-rclpy[fastrtps] wheels) to run the rclpy backend's tests")
+    """Skip without rclpy; found, not imported (the stage's own import unlinks the tracing
+    library's /dev/shm files, a plain import here would leave them)."""
+    if importlib.util.find_spec("rclpy") is None:
+        pytest.skip("rclpy not importable: install the extra ros2-rclpy (the ros-rclpy[fastrtps] "
+                    "wheels) to run the rclpy backend's tests")
 
 
 def _domain() -> int:

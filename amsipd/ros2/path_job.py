@@ -13,7 +13,8 @@ import the runtime) then checks the job as any submitted one (reach, limits, the
 
 Every answer, accepted or refused, is the job submission's reply (a
 :class:`amsipd.schema.job.SubmitReply`) as JSON on ``job_state`` and a log line; every frame
-``job_state`` carries the job topic's JSON (:class:`amsipd.schema.job.JobStatus`).
+``job_state`` carries the job topic's JSON (:class:`amsipd.schema.job.JobStatus`), and once
+a job has left the topic (it ended), its final status, once (:class:`JobStateFeed`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ import numpy as np
 
 import ros2_zenoh as R
 
-from ..schema.job import MAX_WAYPOINTS, SubmitReply
+from ..schema.job import MAX_WAYPOINTS, SubmitReply, idle_status
+from ..schema.telemetry import dumps
 
 log = logging.getLogger("amsipd.ros2")
 
@@ -109,6 +111,31 @@ def path_job(stamps_ns, positions_m, quats_xyzw, frame_id: str, frames, *, task:
     if problems:
         return None, problems
     return {"name": name, "path": {"kind": "waypoints", "waypoints": waypoints}}, []
+
+
+class JobStateFeed:
+    """The job_state texts of one frame: the job topic's JSON, after the final status of the job
+    that was running at the previous frame and is not any more (``status(id)``: the daemon's
+    ``JobManager.status``, None until the jobs run). Called from the publishing thread only."""
+
+    def __init__(self):
+        self.status: Callable[[str], dict | None] | None = None
+        self._running: str | None = None
+
+    def frame(self, job) -> list[str]:
+        job = idle_status() if job is None else job
+        out = []
+        was, self._running = self._running, job.get("id")
+        if was is not None and was != self._running and self.status is not None:
+            try:
+                ended = self.status(was)
+            except Exception as e:  # the jobs' lock or a bug: the frame goes on
+                log.debug("ros2: the status of job %s: %s", was, e)
+                ended = None
+            if ended is not None:
+                out.append(dumps(ended))
+        out.append(dumps(job))
+        return out
 
 
 class PathIntake:

@@ -33,9 +33,7 @@ from ros2_zenoh import entity_gid
 
 from ..errors import AmsipError, ConfigError
 from ..schema.network import ALLOWED_ENDPOINTS, endpoint_problem, session_config
-from ..schema.job import idle_status
-from ..schema.telemetry import dumps
-from .path_job import PathIntake
+from .path_job import JobStateFeed, PathIntake
 from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
 log = logging.getLogger("amsipd.ros2")
@@ -123,6 +121,7 @@ class Ros2Publisher:
                  "hand_pose": (hand_pose_topic(robot_id), R.POSE_STAMPED),
                  "job_state": (job_state_topic(robot_id), R.STRING)}
         self.intake = intake
+        self.feed = JobStateFeed()
         try:
             self._decl.append(session.liveliness().declare_token(self.node_token))
             for k, (name, (topic, type_name)) in enumerate(specs.items(), start=1):
@@ -160,10 +159,12 @@ class Ros2Publisher:
         self._decl.append(self.session.liveliness().declare_token(token))
         self.topics["path"] = t
 
-    def use_jobs(self, submit) -> None:
-        """The daemon's job submission (``JobManager.submit``): Paths become jobs from now."""
+    def use_jobs(self, submit, status=None) -> None:
+        """The daemon's job submission (``JobManager.submit``: Paths become jobs from now) and
+        its ``status(job id)`` (an ended job's final status on job_state)."""
         if self.intake is not None:
             self.intake.submit = submit
+        self.feed.status = status
 
     def answer(self, text: str) -> None:
         """One ``std_msgs/msg/String`` on job_state (a Path's answer); never raises."""
@@ -189,7 +190,8 @@ class Ros2Publisher:
             pose = R.cdr_pose_stamped(now, self.frame_id, hand_m, hand_orientation_xyzw)
             self._put("joint_states", js, now)
             self._put("hand_pose", pose, now)
-            self._put("job_state", R.cdr_string(dumps(idle_status() if job is None else job)), now)
+            for text in self.feed.frame(job):
+                self._put("job_state", R.cdr_string(text), now)
         except Exception as e:
             self._error(f"publish: {e}")
 

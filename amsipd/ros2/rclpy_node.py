@@ -27,9 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import AmsipError
-from ..schema.job import idle_status
-from ..schema.telemetry import dumps
-from .path_job import PathIntake
+from .path_job import JobStateFeed, PathIntake
 from .rclpy_env import RCL_ARGS, import_rclpy, prepare
 from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
@@ -63,6 +61,7 @@ class RclpyStage:
         self.joint_names = [str(j) for j in joint_names]
         self.frame_id = frame_id
         self.intake = intake
+        self.feed = JobStateFeed()
         self.errors = 0
         self.closed = False
         self._last_log = -float("inf")
@@ -116,10 +115,12 @@ class RclpyStage:
                 if not self.context.ok():
                     return
 
-    def use_jobs(self, submit) -> None:
-        """The daemon's job submission (``JobManager.submit``): Paths become jobs from now."""
+    def use_jobs(self, submit, status=None) -> None:
+        """The daemon's job submission (``JobManager.submit``: Paths become jobs from now) and
+        its ``status(job id)`` (an ended job's final status on job_state)."""
         if self.intake is not None:
             self.intake.submit = submit
+        self.feed.status = status
 
     def _on_path(self, msg) -> None:  # the executor's thread: hand over, never raise
         try:
@@ -174,8 +175,8 @@ class RclpyStage:
              pose.pose.orientation.w) = o[:4].tolist()
             self.pubs["joint_states"].publish(js)
             self.pubs["hand_pose"].publish(pose)
-            self.pubs["job_state"].publish(String(data=dumps(idle_status() if job is None
-                                                             else job)))
+            for text in self.feed.frame(job):
+                self.pubs["job_state"].publish(String(data=text))
         except Exception as e:
             self._error(f"publish: {type(e).__name__}: {e}")
 

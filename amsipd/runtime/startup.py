@@ -148,7 +148,7 @@ def build_loops(svc) -> None:
                            viewing=svc.viewing, records=svc.records, jobs=svc.jobs)
     ros2 = getattr(svc.viewing, "ros2", None)
     if ros2 is not None:  # Paths on ROS 2 submitted as jobs (amsipd.ros2.path_job)
-        ros2.use_jobs(svc.jobs.submit)
+        ros2.use_jobs(svc.jobs.submit, svc.jobs.status)
     session = getattr(svc.telemetry, "session", None)
     if session is not None:  # the jobs' queryables on the telemetry's loopback session
         svc.job_wire = JobWire(session, cfg.robot_id, svc.jobs)

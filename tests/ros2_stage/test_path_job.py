@@ -149,3 +149,19 @@ def test_refusal_lines_are_bounded(caplog):
     t[0] = 11.0
     intake.take(stamps, pos, quat, "world", ("", ""))
     assert f"{50 - REFUSAL_LOGS} more Paths on {TOPIC} refused" in caplog.text
+
+
+def test_job_state_feed_says_an_ended_jobs_final_status_once():
+    from amsipd.ros2.path_job import JobStateFeed
+    from amsipd.schema.job import idle_status
+
+    feed = JobStateFeed()
+    running = {**idle_status(), "id": "j0001", "name": "ros2 path", "state": "tracking"}
+    ended = {**running, "state": "done", "exit_code": 0, "reason": "the path's end reached"}
+    assert [json.loads(t)["state"] for t in feed.frame(None)] == ["idle"]
+    assert [json.loads(t)["state"] for t in feed.frame(running)] == ["tracking"]
+    assert [json.loads(t)["state"] for t in feed.frame(None)] == ["idle"]  # no status yet
+    feed.status = {"j0001": ended}.get
+    feed.frame(running)
+    assert [json.loads(t)["state"] for t in feed.frame(None)] == ["done", "idle"]
+    assert [json.loads(t)["state"] for t in feed.frame(None)] == ["idle"]

@@ -168,7 +168,8 @@ def test_a_path_is_a_job_that_runs_and_bad_ones_are_refused(run):
     assert wait_for(lambda: peer.got.jobs()[-1]["state"] == "idle", 5, step_s=0.05)
     seen = [s["state"] for s in peer.got.jobs() if s["id"] == job]
     marks = [v for k, v in enumerate(seen) if k == 0 or v != seen[k - 1]]
-    assert marks[-1] == "tracking" and "approaching" in marks, marks
+    assert marks[-3:] == ["approaching", "tracking", "done"], marks  # the end, once
+    assert seen.count("done") == 1
     log = d.text()
     assert "a Path on /amsip/planar4_sim/path refused: /amsip/planar4_sim/path: poses.0" in log
     assert "refused: job: " in log  # the daemon's own check, with its reason

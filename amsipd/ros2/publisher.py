@@ -33,12 +33,12 @@ from ros2_zenoh import entity_gid
 
 from ..errors import AmsipError, ConfigError
 from ..schema.network import ALLOWED_ENDPOINTS, endpoint_problem, session_config
-from .path_job import JobStateFeed, PathIntake
+from .base import StageBase
+from .path_job import PathIntake
 from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
 log = logging.getLogger("amsipd.ros2")
 
-ERROR_LOG_INTERVAL_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ def open_client_session(router: str):
                          f" {e}; start the router first (docs/viewing.md, ROS 2)") from None
 
 
-class Ros2Publisher:
+class Ros2Publisher(StageBase):
     """A ROS 2 node with the two publishers, on ``session`` (a :class:`zenoh.Session`).
 
     :param session: an open Zenoh session (shared; not closed here), used when ``router`` is None.
@@ -107,9 +107,7 @@ class Ros2Publisher:
         self.session = session
         self.joint_names = [str(j) for j in joint_names]
         self.frame_id = frame_id
-        self.errors = 0
-        self.closed = False
-        self._last_log = -float("inf")
+        super().__init__(intake)
         self._lock = threading.Lock()
         self._seq = {}
         self.node = R.NodeInfo(domain_id, str(session.zid()), node_id, node_name)
@@ -120,8 +118,6 @@ class Ros2Publisher:
         specs = {"joint_states": (joint_states_topic(robot_id), R.JOINT_STATE),
                  "hand_pose": (hand_pose_topic(robot_id), R.POSE_STAMPED),
                  "job_state": (job_state_topic(robot_id), R.STRING)}
-        self.intake = intake
-        self.feed = JobStateFeed()
         try:
             self._decl.append(session.liveliness().declare_token(self.node_token))
             for k, (name, (topic, type_name)) in enumerate(specs.items(), start=1):
@@ -159,13 +155,6 @@ class Ros2Publisher:
         self._decl.append(self.session.liveliness().declare_token(token))
         self.topics["path"] = t
 
-    def use_jobs(self, submit, status=None) -> None:
-        """The daemon's job submission (``JobManager.submit``: Paths become jobs from now) and
-        its ``status(job id)`` (an ended job's final status on job_state)."""
-        if self.intake is not None:
-            self.intake.submit = submit
-        self.feed.status = status
-
     def answer(self, text: str) -> None:
         """One ``std_msgs/msg/String`` on job_state (a Path's answer); never raises."""
         if self.closed:
@@ -202,13 +191,6 @@ class Ros2Publisher:
         att = R.encode_attachment(seq, stamp_ns, self.topics[name].gid)
         self._pubs[name].put(payload, attachment=att)
 
-    def _error(self, what: str) -> None:
-        self.errors += 1
-        now = time.monotonic()
-        if now - self._last_log >= ERROR_LOG_INTERVAL_S:
-            log.warning("ros2: %s; %d errors so far", what, self.errors)
-            self._last_log = now
-
     def close(self) -> None:
         """Undeclare the publishers and tokens (the session stays open); idempotent."""
         if self.closed:
@@ -226,9 +208,3 @@ class Ros2Publisher:
                 own.close()
             except Exception:
                 pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -27,18 +27,18 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import AmsipError
-from .path_job import JobStateFeed, PathIntake
+from .base import StageBase
+from .path_job import PathIntake
 from .rclpy_env import RCL_ARGS, import_rclpy, prepare
 from .topics import hand_pose_topic, job_state_topic, joint_states_topic, path_topic
 
 log = logging.getLogger("amsipd.ros2")
 
-ERROR_LOG_INTERVAL_S = 10.0
 QOS_DEPTH = 10  # reliable, volatile, keep last 10: rclpy's default profile (and our zenoh one)
 SPIN_TIMEOUT_S = 0.1  # the executor's wait, so that close() is seen within it
 
 
-class RclpyStage:
+class RclpyStage(StageBase):
     """An rclpy node with the daemon's topics. Arguments as :class:`.publisher.Ros2Publisher`'s;
     ``domain_id`` None: the environment's ROS_DOMAIN_ID; ``discovery_range``: the
     ROS_AUTOMATIC_DISCOVERY_RANGE to set where the environment has none (None: leave it).
@@ -60,11 +60,7 @@ class RclpyStage:
         self._types = (JointState, PoseStamped, String)
         self.joint_names = [str(j) for j in joint_names]
         self.frame_id = frame_id
-        self.intake = intake
-        self.feed = JobStateFeed()
-        self.errors = 0
-        self.closed = False
-        self._last_log = -float("inf")
+        super().__init__(intake)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.context = rclpy.context.Context()
@@ -114,13 +110,6 @@ class RclpyStage:
                     time.sleep(SPIN_TIMEOUT_S)
                 if not self.context.ok():
                     return
-
-    def use_jobs(self, submit, status=None) -> None:
-        """The daemon's job submission (``JobManager.submit``: Paths become jobs from now) and
-        its ``status(job id)`` (an ended job's final status on job_state)."""
-        if self.intake is not None:
-            self.intake.submit = submit
-        self.feed.status = status
 
     def _on_path(self, msg) -> None:  # the executor's thread: hand over, never raise
         try:
@@ -180,13 +169,6 @@ class RclpyStage:
         except Exception as e:
             self._error(f"publish: {type(e).__name__}: {e}")
 
-    def _error(self, what: str) -> None:
-        self.errors += 1
-        now = time.monotonic()
-        if now - self._last_log >= ERROR_LOG_INTERVAL_S:
-            log.warning("ros2: %s; %d errors so far", what, self.errors)
-            self._last_log = now
-
     def close(self) -> None:
         """The spin ended, the node destroyed, the context shut down; idempotent."""
         if self.closed:
@@ -202,9 +184,3 @@ class RclpyStage:
                 step()
             except Exception as e:
                 log.debug("ros2: closing the rclpy node: %s", e)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -170,8 +170,8 @@ class ZenohPeer:
         js = R.mangle(self.topics["joint_states"])
         with self._lock:
             toks = list(self.tokens)
-        return any(f"/MS/" in t and f"/{path}/" in t for t in toks) and \
-            any(f"/MP/" in t and f"/{js}/" in t and "amsipd_test_peer" not in t for t in toks)
+        return any("/MS/" in t and f"/{path}/" in t for t in toks) and \
+            any("/MP/" in t and f"/{js}/" in t and "amsipd_test_peer" not in t for t in toks)
 
     def publish_path(self, stamps_ns, positions, quats, frame_id: str = "world") -> None:
         poses = [(int(t), "", (list(p) + [0.0] * 3)[:3], q)

@@ -25,10 +25,15 @@ class Received:
         self.lock = threading.Lock()
         self.joints: list[tuple[float, tuple, np.ndarray]] = []
         self.states: list[tuple[float, dict]] = []
+        self.poses: list[float] = []  # receipt times of hand_pose
 
     def joint(self, names, position) -> None:
         with self.lock:
             self.joints.append((time.monotonic(), tuple(names), np.asarray(position, float)))
+
+    def pose(self) -> None:
+        with self.lock:
+            self.poses.append(time.monotonic())
 
     def state(self, text: str) -> None:
         with self.lock:
@@ -69,6 +74,10 @@ class RclpyPeer:
         qos = QoSProfile(depth=10)
         self.node.create_subscription(JointState, self.topics["joint_states"],
                                       lambda m: self.got.joint(m.name, m.position), qos)
+        from geometry_msgs.msg import PoseStamped
+
+        self.node.create_subscription(PoseStamped, self.topics["hand_pose"],
+                                      lambda m: self.got.pose(), qos)
         self.node.create_subscription(String, self.topics["job_state"],
                                       lambda m: self.got.state(m.data), qos)
         self.path_pub = self.node.create_publisher(Path, self.topics["path"], qos)
@@ -147,6 +156,9 @@ class ZenohPeer:
         self._decl.append(self.session.declare_subscriber(
             R.topic_keyexpr(domain_id, self.topics["joint_states"], R.JOINT_STATE),
             lambda s: self.got.joint(*R.read_joint_state(s.payload.to_bytes())[2:4])))
+        self._decl.append(self.session.declare_subscriber(
+            R.topic_keyexpr(domain_id, self.topics["hand_pose"], R.POSE_STAMPED),
+            lambda s: self.got.pose()))
         self._decl.append(self.session.declare_subscriber(
             R.topic_keyexpr(domain_id, self.topics["job_state"], R.STRING),
             lambda s: self.got.state(R.read_string(s.payload.to_bytes()))))

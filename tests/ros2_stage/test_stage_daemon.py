@@ -1,7 +1,7 @@
 """The daemon's ROS 2 stage against a running daemon (``amsipd run`` of planar4_sim ``--idle``),
 on each backend: a real rclpy node (backend rclpy, Fast DDS on the loopback) or an rmw_zenoh
 participant of the project's wire code (backend zenoh) sees ``joint_states`` at the frame rate
-(33 Hz) with the robot's joint names, and a ``nav_msgs/msg/Path`` it publishes is a job that
+(33 Hz) with the robot's joint names, ``hand_pose`` and ``job_state`` at the same rate, and a ``nav_msgs/msg/Path`` it publishes is a job that
 runs to its end; bad Paths (NaN, out of reach) are refused with the reason on ``job_state``.
 Discovery waits on the graph; nothing is left in /dev/shm, a SIGKILL of the daemon included."""
 
@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from faultlib import shm_names
+from faultlib import children_of, shm_names, shm_orphans
 
 from helpers import ROOT
 from helpers.daemon import NotifySocket
@@ -43,6 +43,34 @@ def need_rclpy() -> None:
 
 def _domain() -> int:
     return 1 + (os.getpid() * 7 + time.monotonic_ns() // 1000) % 200
+
+
+def _tree(pid: int) -> set[int]:
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        out.add(p)
+        todo.extend(children_of(p))
+    return out
+
+
+def shm_held_by(pids: set[int]) -> set[str]:
+    """/dev/shm entries that one of ``pids`` maps or holds open (the directory is the whole
+    machine's: other users' rclpy processes come and go in it)."""
+    held = set()
+    for pid in pids:
+        d = f"/proc/{pid}"
+        try:
+            with open(f"{d}/maps") as f:
+                held.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in f
+                            if "/dev/shm/" in line and "(deleted)" not in line)
+            for fd in os.listdir(f"{d}/fd"):
+                link = os.readlink(f"{d}/fd/{fd}")
+                if link.startswith("/dev/shm/") and "(deleted)" not in link:
+                    held.add(link[len("/dev/shm/"):])
+        except OSError:
+            continue
+    return held
 
 
 class Daemon:
@@ -118,7 +146,7 @@ def run(request, tmp_path_factory):
         rc = d.stop()
         print(d.text()[-4000:])
     assert rc == 0, d.text()[-3000:]
-    left = shm_names() - before
+    left = (shm_names() - before) & shm_orphans()
     assert not left, f"left in /dev/shm: {sorted(left)}"
 
 
@@ -129,12 +157,15 @@ def test_subscriber_sees_joint_states_at_the_frame_rate_with_the_robots_names(ru
     with peer.got.lock:
         got = [j for j in peer.got.joints if t0 <= j[0] < t0 + WINDOW_S]
         states = [s for t, s in peer.got.states if t0 <= t < t0 + WINDOW_S]
+        poses = [t for t in peer.got.poses if t0 <= t < t0 + WINDOW_S]
     rate = len(got) / WINDOW_S
-    print(f"\nFIGURES {d.backend}: joint_states {rate:.1f} Hz, job_state {len(states) / WINDOW_S:.1f} Hz")
+    print(f"\nFIGURES {d.backend}: joint_states {rate:.1f} Hz, job_state {len(states) / WINDOW_S:.1f} Hz, "
+          f"hand_pose {len(poses) / WINDOW_S:.1f} Hz")
     assert abs(rate - RATE_HZ) <= TOL_HZ, rate
     assert {names for _, names, _ in got} == {JOINTS}
     assert all(p.shape == (4,) and np.all(np.isfinite(p)) for _, _, p in got)
     assert abs(len(states) / WINDOW_S - RATE_HZ) <= TOL_HZ
+    assert abs(len(poses) / WINDOW_S - RATE_HZ) <= TOL_HZ
     assert all(s["state"] == "idle" for s in states), states[-1]
 
 
@@ -188,7 +219,7 @@ def test_a_killed_rclpy_daemon_leaves_nothing_in_dev_shm(tmp_path):
         peer = d.peer()
         assert wait_matched(peer), d.text()[-2000:]
         assert wait_for(lambda: len(peer.got.joints) > 10, 5), "no joint states"
-        during = shm_names() - before
+        during = shm_held_by(_tree(d.proc.pid) | {os.getpid()})
         assert d.stop(signal.SIGKILL) == -signal.SIGKILL
     finally:
         if peer is not None:
@@ -196,5 +227,5 @@ def test_a_killed_rclpy_daemon_leaves_nothing_in_dev_shm(tmp_path):
         if d.proc.poll() is None:
             d.stop(signal.SIGKILL)
     assert not during, f"in /dev/shm while it ran: {sorted(during)}"
-    left = shm_names() - before
+    left = (shm_names() - before) & shm_orphans()  # what nobody holds: left behind
     assert not left, f"left in /dev/shm by a SIGKILL: {sorted(left)}"

@@ -65,7 +65,8 @@ def test_the_participant_lists_and_receives_the_ros2_stage():
         pub.close()
         router.close()
     assert rep["topics"] == {JS: ["sensor_msgs/msg/JointState"],
-                             HP: ["geometry_msgs/msg/PoseStamped"]}
+                             HP: ["geometry_msgs/msg/PoseStamped"],
+                             "/amsip/pa10_ros2/job_state": ["std_msgs/msg/String"]}
     js, hp = rep["received"][JS], rep["received"][HP]
     assert js["last"]["name"] == ["S1", "S2"] and js["last"]["position"] == [0.25, -0.5]
     assert hp["last"]["position_xyz"] == [0.5, 0.1, 0.3]

@@ -77,14 +77,14 @@ class Daemon:
     """``amsipd run`` of planar4_sim, idle, with the ROS 2 stage on ``backend`` (own process
     group: a SIGKILL reaches its children too)."""
 
-    def __init__(self, tmp, backend: str):
+    def __init__(self, tmp, backend: str, config: str = "planar4_sim.yaml"):
         self.tmp, self.backend, self.port, self.domain = tmp, backend, free_port(), _domain()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", ROS_DOMAIN_ID=str(self.domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                         NOTIFY_SOCKET=str(tmp / "notify"), WATCHDOG_USEC="1000000")
         self.notify = NotifySocket(tmp / "notify")
         cmd = [sys.executable, "-m", "amsipd.cli", "run", "--config",
-               str(ROOT / "config" / "planar4_sim.yaml"), "--idle", "--out", str(tmp / "out"),
+               str(ROOT / "config" / config), "--idle", "--out", str(tmp / "out"),
                "--set", f"telemetry.listen=[tcp/127.0.0.1:{self.port}]",
                "--set", "telemetry.ros2.enabled=true", "--set", f"telemetry.ros2.backend={backend}",
                "--set", "telemetry.ros2.domain_id=null", "--set", "telemetry.ros2.router=null",
@@ -103,12 +103,12 @@ class Daemon:
                         240), self.text()[-3000:]
         assert self.proc.poll() is None, self.text()[-3000:]
 
-    def peer(self):
+    def peer(self, robot: str = ROBOT):
         if self.backend == "rclpy":
             os.environ["ROS_DOMAIN_ID"] = str(self.domain)
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-            return RclpyPeer(ROBOT)
-        return ZenohPeer(f"tcp/127.0.0.1:{self.port}", ROBOT, self.domain)
+            return RclpyPeer(robot)
+        return ZenohPeer(f"tcp/127.0.0.1:{self.port}", robot, self.domain)
 
     def stop(self, sig=signal.SIGTERM) -> int:
         try:

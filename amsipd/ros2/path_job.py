@@ -55,6 +55,10 @@ def _yaw_deg(q: np.ndarray) -> float:
     return math.degrees(math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
+def poses_problem(topic: str, k: int) -> str:
+    return f"{topic}: poses: {k} poses (allowed: 2 to {MAX_WAYPOINTS})"
+
+
 def path_job(stamps_ns, positions_m, quats_xyzw, frame_id: str, frames, *, task: str, m: int,
              topic: str, own_frame: str = "world", name: str = JOB_NAME
              ) -> tuple[dict | None, list[str]]:
@@ -67,10 +71,8 @@ def path_job(stamps_ns, positions_m, quats_xyzw, frame_id: str, frames, *, task:
     quat = np.asarray(quats_xyzw, float).reshape(-1, 4)
     k = pos.shape[0]
     problems: list[str] = []
-    if k < 2:
-        return None, [f"{topic}: poses: {k} poses (allowed: 2 to {MAX_WAYPOINTS})"]
-    if k > MAX_WAYPOINTS:
-        return None, [f"{topic}: poses: {k} poses (allowed: 2 to {MAX_WAYPOINTS})"]
+    if not 2 <= k <= MAX_WAYPOINTS:
+        return None, [poses_problem(topic, k)]
     if frame_id not in ("", own_frame):
         problems.append(f"{topic}: header.frame_id: {frame_id!r} (allowed: {own_frame!r}, the "
                         "daemon's frame, or empty)")
@@ -162,6 +164,11 @@ class PathIntake:
                           "errors": [f"{self.topic}: <payload>: not a nav_msgs/msg/Path ({e})"]})
             return
         self.take(stamps, pos, quat, frame, frames)
+
+    def too_many(self, k: int) -> None:
+        """A Path of ``k`` > MAX_WAYPOINTS poses, refused before its poses are read."""
+        self.taken += 1
+        self._answer({"accepted": False, "id": None, "errors": [poses_problem(self.topic, k)]})
 
     def take(self, stamps_ns, positions_m, quats_xyzw, frame_id: str, frames) -> None:
         self.taken += 1

@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import AmsipError
+from ..schema.job import MAX_WAYPOINTS
 from .base import StageBase
 from .path_job import PathIntake
 from .rclpy_env import RCL_ARGS, import_rclpy, prepare
@@ -114,6 +115,8 @@ class RclpyStage(StageBase):
     def _on_path(self, msg) -> None:  # the executor's thread: hand over, never raise
         try:
             poses = msg.poses
+            if len(poses) > MAX_WAYPOINTS:  # refused before a long loop over them
+                return self.intake.too_many(len(poses))
             stamps = [p.header.stamp.sec * 1_000_000_000 + p.header.stamp.nanosec for p in poses]
             pos = [(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in poses]
             quat = [(p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,

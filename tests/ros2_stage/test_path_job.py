@@ -165,3 +165,18 @@ def test_job_state_feed_says_an_ended_jobs_final_status_once():
     feed.frame(running)
     assert [json.loads(t)["state"] for t in feed.frame(None)] == ["done", "idle"]
     assert [json.loads(t)["state"] for t in feed.frame(None)] == ["idle"]
+
+
+def test_too_many_poses_are_refused_with_their_count():
+    from amsipd.schema.job import MAX_WAYPOINTS
+
+    rec = Recorder()
+    intake = PathIntake(TOPIC, "position", 2, rec.answer, submit=rec.submit)
+    intake.too_many(MAX_WAYPOINTS + 5)
+    k = MAX_WAYPOINTS + 1
+    stamps, pos, quat = _poses(np.c_[np.linspace(0.3, 0.6, k), np.full(k, 0.8)].tolist())
+    intake.take(stamps, pos, quat, "world", ("",) * k)
+    assert [a["errors"] for a in rec.answers] == [
+        [f"{TOPIC}: poses: {MAX_WAYPOINTS + 5} poses (allowed: 2 to {MAX_WAYPOINTS})"],
+        [f"{TOPIC}: poses: {k} poses (allowed: 2 to {MAX_WAYPOINTS})"]]
+    assert not rec.submitted

@@ -6,6 +6,7 @@ job to the submission, its reply published as JSON."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 
@@ -180,3 +181,35 @@ def test_too_many_poses_are_refused_with_their_count():
         [f"{TOPIC}: poses: {MAX_WAYPOINTS + 5} poses (allowed: 2 to {MAX_WAYPOINTS})"],
         [f"{TOPIC}: poses: {k} poses (allowed: 2 to {MAX_WAYPOINTS})"]]
     assert not rec.submitted
+
+
+def test_path_and_string_cdr_decode_with_rosbags_and_rclpy():
+    """Our CDR of nav_msgs/Path and std_msgs/String read by decoders that are not ours (rosbags;
+    rclpy's own serialization where the wheels are installed), and theirs read by ours."""
+    ts = pytest.importorskip("rosbags.typesys", reason="rosbags (extra viz) not installed")
+    store = ts.get_typestore(ts.Stores.ROS2_JAZZY)
+    poses = [(5 * S + 1, "world", (0.3, 0.8, 0.0), (0.0, 0.0, 0.6, 0.8)),
+             (6 * S + 2, "", (0.6, 0.8, 0.1), (1.0, 0.0, 0.0, 0.0))]
+    data = R.cdr_path(4 * S, "world", poses)
+    msg = store.deserialize_cdr(data, R.PATH)
+    assert msg.header.frame_id == "world" and len(msg.poses) == 2
+    p = msg.poses[1]
+    assert (p.header.stamp.sec, p.header.stamp.nanosec) == (6, 2)
+    assert (p.pose.position.z, p.pose.orientation.x) == (0.1, 1.0)
+    assert store.deserialize_cdr(R.cdr_string('{"a": "é"}'), R.STRING).data == '{"a": "é"}'
+    assert R.rihs01(R.PATH) == store.hash_rihs01(R.PATH)
+    if importlib.util.find_spec("rclpy") is None:
+        return
+    from amsipd.ros2.rclpy_env import import_rclpy
+
+    import_rclpy()
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    theirs = deserialize_message(data, Path)
+    assert theirs.poses[0].pose.orientation.w == 0.8 and theirs.poses[1].header.frame_id == ""
+    stamp, frame, stamps, pos, quat, frames = R.read_path(serialize_message(theirs))
+    assert (stamp, frame, frames) == (4 * S, "world", ("world", ""))
+    assert stamps.tolist() == [5 * S + 1, 6 * S + 2]
+    np.testing.assert_array_equal(pos, [p[2] for p in poses])
+    np.testing.assert_array_equal(quat, [p[3] for p in poses])

@@ -60,9 +60,9 @@ run: $(VENV)/.installed $(VENV)/.warm-run
 	$(VENV)/bin/amsipd run --config config/planar4_sim.yaml --duration 56 --out out/run --progress
 
 # the whole suite (what .ci/run runs) on both cores: the timed integration tests (the daemon, the
-# CAN rig, the unit sandbox) one after another on one worker, since they share the CPU their
+# CAN rig: cycle timing checked) one after another on one worker, since they share the CPU their
 # timing needs; the unit-level tests on the other, with the untimed daemon tests one after
-# another (the GA in the test's process, about a core as a unit-level test takes) and those that
+# another (checked by outcomes; a daemon takes no more CPU than a unit-level test) and those that
 # run no real-time loop (tests/conftest.py: the xdist groups);
 # test-fast: the unit-level tests only, for the inner loop, on both cores. Both after the
 # warm-up: the first daemon of a run on a cold cache compiled for a minute inside a timed test

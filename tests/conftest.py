@@ -20,9 +20,10 @@ def pytest_collection_modifyitems(config, items):
     test) while the other worker takes the unit-level tests, the integration tests marked
     ``alongside`` (no real-time loop: a configuration refused, no daemon, the offline simulator)
     and, one after another, those marked ``untimed`` (a daemon checked by outcomes, not by
-    cycle-level timing: exit codes, lines, files, counts with wide margins; the GA in the test's
-    own process, so that it takes about one core, as the unit-level tests beside the timed
-    ones do)."""
+    cycle-level timing: exit codes, lines, files, counts with wide margins). A daemon takes the
+    CPU of a unit-level test or less beside the timed ones: a few seconds of it to start (its
+    imports and numba's cache, in each of its processes), then about a fifth of a core (the GA
+    is one generation a frame), wherever its optimizer runs."""
     for item in items:
         if CAN_RIG & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.integration)

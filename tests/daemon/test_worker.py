@@ -107,6 +107,7 @@ def test_a_child_that_hangs_is_reported_and_killed_in_bounded_time(planar, proc_
     assert time.monotonic() - t1 < 1.0 and _gone(pid)
 
 
+@pytest.mark.alongside  # no loop: the child fails while it starts
 def test_a_child_that_fails_to_start_raises_optimizer_error(planar):
     w = ProcessWorker("no-such-scene", None, planar.arm.n, planar.scene.workpiece)
     t0 = time.monotonic()
@@ -115,6 +116,7 @@ def test_a_child_that_fails_to_start_raises_optimizer_error(planar):
     assert time.monotonic() - t0 < 30.0 and _gone(w.proc.pid)
 
 
+@pytest.mark.alongside  # no loop: the start is interrupted before the child is ready
 def test_a_stop_request_interrupts_the_start(planar):
     w = ProcessWorker("paper-planar4", None, planar.arm.n, planar.scene.workpiece)
     stop = threading.Event()
@@ -168,6 +170,7 @@ def test_a_slow_frame_is_not_a_fault_a_hung_optimizer_is(planar, monkeypatch, sl
         w.stop(0.3)
 
 
+@pytest.mark.alongside  # no process: the lines on a fake clock
 def test_slow_frames_are_one_line_per_interval(caplog):
     """30 slow frames over 15 s: the first line at once, the next with the count and the longest
     10 s later (one line per frame buried the log of a 500 Hz run)."""

@@ -176,6 +176,7 @@ def test_a_client_without_a_certificate_of_the_lab_ca_is_not_let_in(certs, lab, 
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # who may submit: the replies and the jobs listed
 def test_the_real_daemon_behind_the_router(certs, tmp_path):
     """``amsipd run --idle`` of the planar simulation behind the router: the watcher follows
     the job topic and its submit never becomes a job; the submitter's does."""

@@ -212,6 +212,7 @@ def test_watch_shows_the_job_and_its_progress_bar():
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the CLI's exit codes and the jobs' states
 def test_the_cli_against_the_real_daemon(tmp_path, capsys):
     """``amsipd run --idle`` of the planar simulation: a job to done (--wait, exit 0), a job
     cancelled while it runs (--wait exits 1), an unknown id (exit 4)."""

@@ -190,6 +190,7 @@ def real_client(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the replies and samples against the schema files, the job done
 def test_the_real_daemon_speaks_the_schema_files(real_client):
     c = real_client
     (ok, _, err), = c.ask("jobs/j0999")

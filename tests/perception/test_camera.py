@@ -375,6 +375,7 @@ def test_the_daemon_on_the_spatial_scene_never_thinks_its_camera_is_gone(caplog)
 
 
 @pytest.mark.integration
+@pytest.mark.untimed  # the GA in the daemon's process; the exit code, the line, the report's files
 def test_a_stalled_camera_read_ends_in_exit_6_with_the_report_and_no_crash(tmp_path):
     """An opencv_camera video of 8000 x 6000 frames: each read() takes longer than
     supervisor.camera_s, the supervisor stops the arm and the daemon shuts down while the camera

@@ -259,6 +259,7 @@ def test_bad_config_is_a_clear_line_before_anything_moves(tmp_path, key, value, 
     assert out.returncode in (2, 3) and len(lines) == 1, out.stderr[-2000:]
 
 
+@pytest.mark.alongside  # the driver refuses to configure: the daemon exits before any loop runs
 def test_a_joint_the_robot_never_lists_is_named_at_configure(tmp_path):
     """The robot's URDF calls the last joint W2_link: the daemon exits 3 (the driver did not
     configure) with one line naming W2 and the joints the robot lists."""

@@ -491,6 +491,7 @@ def sandbox_base():
         shutil.rmtree(base, ignore_errors=True)
 
 
+@pytest.mark.untimed  # who it runs as and what it holds, READY, a reload, the stop: no cycle timing
 @pytest.mark.parametrize("grant", ["rlimit", "cap_sys_nice"])
 def test_daemon_as_unprivileged_user_in_the_units_sandbox_gets_sched_fifo(grant, sandbox_base):
     """``rlimit`` is the unit's own grant (LimitRTPRIO=, no capability). ``cap_sys_nice`` is the

@@ -75,6 +75,7 @@ def test_out_is_checked_before_the_run_starts():
 
 
 @pytest.mark.integration
+@pytest.mark.alongside  # the offline simulator: no daemon, no real-time loop
 def test_a_full_disk_while_writing_the_report_is_one_line(capsys, monkeypatch, tmp_path):
     import errno
 

@@ -176,6 +176,7 @@ def test_sigkill_of_the_daemon_takes_the_control_process_with_it_and_stops_the_a
     d.assert_nothing_left()
 
 
+@pytest.mark.untimed  # the reload's READY=1 within 10 s, exit 0, the control process's line
 def test_a_reload_puts_the_new_gain_in_effect_in_the_control_process(tmp_path):
     import subprocess
     import sys

@@ -95,6 +95,7 @@ def test_rates_notify_and_sigterm(tmp_path):
         notify.close()
 
 
+@pytest.mark.untimed  # the gain in the status within 2 s, the config's replies, the lines, exit 0
 def test_sighup_puts_the_new_gain_in_effect_and_refuses_the_rest(tmp_path):
     cfg = yaml.safe_load(CONFIG.read_text())
     path = tmp_path / "site.yaml"
@@ -298,8 +299,8 @@ def test_a_stale_optimizer_result_holds_the_shape(monkeypatch):
     assert d.telemetry.last["status"]["message"].startswith("holding the shape")
 
 
-# thread: the GA in this process, the retune seen within 2 s (untimed); process: the GA in a child
-@pytest.mark.parametrize("isolation", [pytest.param("thread", marks=pytest.mark.untimed), "process"])
+@pytest.mark.untimed  # either isolation: the GA's generations, the retune seen within 2 s
+@pytest.mark.parametrize("isolation", ["thread", "process"])
 def test_live_ga_retune(isolation):
     """A reload's optimizer.ga reaches the running GA in both isolation modes."""
     from amsipd.schema.daemon import load_daemon_config as load

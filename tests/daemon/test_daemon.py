@@ -387,7 +387,6 @@ print(json.dumps(seen))
 """
 
 
-@pytest.mark.untimed  # the kernel signatures loaded, the exit code and a frame count (20 of some 50)
 @pytest.mark.parametrize("config", [CONFIG, ROOT / "config" / "planar4_camera.yaml"], ids=["sim", "camera"])
 def test_no_kernel_signature_is_first_compiled_while_the_loops_run(config):
     """A kernel's first call with a new array type loads it from numba's cache or compiles it,

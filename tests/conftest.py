@@ -20,10 +20,11 @@ def pytest_collection_modifyitems(config, items):
     test) while the other worker takes the unit-level tests, the integration tests marked
     ``alongside`` (no real-time loop: a configuration refused, no daemon, the offline simulator)
     and, one after another, those marked ``untimed`` (a daemon checked by outcomes, not by
-    cycle-level timing: exit codes, lines, files, counts with wide margins). A daemon takes the
-    CPU of a unit-level test or less beside the timed ones: a few seconds of it to start (its
-    imports and numba's cache, in each of its processes), then about a fifth of a core (the GA
-    is one generation a frame), wherever its optimizer runs."""
+    cycle-level timing: exit codes, lines, files, counts with wide margins). A daemon's start
+    takes a few CPU-seconds (imports and numba's cache in each of its processes), its run then
+    about a fifth of a core (the GA is one generation a frame) wherever its optimizer runs. A
+    test whose outcome a starved CPU can change (a rate or an overrun checked; every thread at
+    normal priority under the default supervisors, as the kernel-signature probe) stays timed."""
     for item in items:
         if CAN_RIG & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.integration)

@@ -5,7 +5,10 @@ problem ``job: field: what (allowed: ...)``:
   scene file's own rules (:func:`amsipd.schema.loading.task_problems`);
 - every point of the path within reach, with its orientation where the task has one (the
   start-up path check, :func:`amsipd.core.checks.path_problems`);
-- the path outside the workpiece (the job's own, or the scene's);
+- the path outside the workpiece (the job's own, or the scene's), and at every sample some
+  shape of the arm that meets the task there with S > 0 (eq. 19): a point the hand reaches only
+  with the arm's body through the object (a narrow gap, a wall between it and the base) is
+  refused before anything moves;
 - the approach from where the hand will be (now, or where the job before it ends) to the path's
   start: outside the workpiece, and at every sample some shape of the arm that reaches it with
   S > 0 (eq. 19).
@@ -32,7 +35,7 @@ from .codec import BOXES_CAPACITY, CELLS_CAPACITY, POLYGON_CAPACITY
 from .job_paths import straight
 
 STEP_M = 0.005  # the path and the approach are checked against the workpiece every 5 mm
-S_STEP_M = 0.02  # ... and for a shape with S > 0 every 2 cm along the approach
+S_STEP_M = 0.02  # ... and for a shape with S > 0 every 2 cm along the path and the approach
 INSIDE_TOL_M = 1e-4  # a point more than this inside the object (m) is through it (a path may
 #                      run on its surface, as the paper's does)
 PLANAR_GRID = 41  # free-joint values per joint tried for a shape with S > 0 (planar arms)
@@ -197,19 +200,23 @@ def approach_problems(world: World, start: tuple, path: HandPath, speed_m_s: flo
         return []
     what = (f"the approach from {where} ({', '.join(f'{x:.3f}' for x in p0)}) m to the "
             "path's start")
-    out = _through(world, a, what)
-    if out:
-        return out
-    t, _ = _samples(a, S_STEP_M)
-    S = best_S(world, a.target(world.arm, t))
+    return _through(world, a, what) or _shapeless(world, a, what, "an approach")
+
+
+def _shapeless(world: World, path: HandPath, what: str, allowed: str) -> list[str]:
+    """The samples of ``path`` every S_STEP_M (and at its vertices) where no shape of the arm
+    that meets the task there has S > 0 (:func:`best_S`): one line, ``allowed`` naming what
+    would pass."""
+    t, _ = _samples(path, S_STEP_M)
+    S = best_S(world, path.target(world.arm, t))
     bad = np.flatnonzero(~(S > 0.0))
-    if bad.size:
-        i = int(bad[0])
-        at = ", ".join(f"{x:.3f}" for x in a.position(t[i]))
-        out.append(f"{WHERE}: path: {what} has no shape of the arm with S > 0 at {bad.size} of "
-                   f"its {len(t)} checked points, the first ({at}) m (best S "
-                   f"{S[i]:.3g}) (allowed: an approach the arm can make clear of the object)")
-    return out
+    if not bad.size:
+        return []
+    i = int(bad[0])
+    at = ", ".join(f"{x:.3f}" for x in path.position(t[i]))
+    return [f"{WHERE}: path: {what} has no shape of the arm with S > 0 at {bad.size} of its "
+            f"{len(t)} checked points, the first at t = {t[i]:.2f} s ({at}) m (best S "
+            f"{S[i]:.3g}) (allowed: {allowed} the arm can make clear of the object)"]
 
 
 def check_job(world: World, job: Job, workpiece: Workpiece, start: tuple, where: str,
@@ -221,6 +228,9 @@ def check_job(world: World, job: Job, workpiece: Workpiece, start: tuple, where:
     checked = job_world(world, job, workpiece)
     problems = path_problems(checked.world, WHERE)
     problems += _through(checked.world, checked.path, "the path")
+    if problems:
+        return None, problems
+    problems = _shapeless(checked.world, checked.path, "the path", "a path")
     if problems:
         return None, problems
     problems = approach_problems(checked.world, start, checked.path, speed_m_s, where)

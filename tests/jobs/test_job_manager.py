@@ -16,9 +16,10 @@ from amsipd.core.world import load_world
 from amsipd.preview.pipeline import start_configuration
 from amsipd.runtime.codec import pack_path, path_dtype, unpack_path_order
 from amsipd.runtime.control_loop import ArmSample
+from amsipd.runtime.job_checks import approach_problems, check_job, job_world
 from amsipd.runtime.job_paths import approach_path, brake_time, cut_path, straight
 from amsipd.runtime.jobs import SETTLE_S, JobManager
-from amsipd.schema.job import JobsConfig
+from amsipd.schema.job import JobsConfig, parse_job
 
 B = {"name": "B", "path": {"kind": "line", "start_m": [0.5, 1.2], "velocity_m_s": [0.075, 0.0],
                            "duration_s": 4.0}}
@@ -245,3 +246,52 @@ def test_a_queued_job_whose_approach_from_where_the_hand_stopped_fails_its_check
     assert st["exit_code"] == 2 and "where the hand stopped" in st["reason"], st
     assert "passes through the workpiece" in st["reason"] and ctl.orders == [(None, False)]
     jm.stop()
+
+
+# a slot 10 cm wide and 1.1 m deep, open below, in a job's own object: a point in it is outside
+# the object and within the arm's reach, but the hand link (1 m) reaching in puts link 3's end
+# and the points next to it within the nearest band of the slot's bottom corners
+SLOT = [[-0.6, 0.3], [0.45, 0.3], [0.45, 1.4], [0.55, 1.4], [0.55, 0.3], [1.6, 0.3], [1.6, 1.6],
+        [-0.6, 1.6]]
+IN_SLOT = {"name": "slot", "object": {"polygon_m": SLOT}, "path": {
+    "kind": "line", "start_m": [0.5, 1.3], "velocity_m_s": [0.0, 0.025], "duration_s": 2.0}}
+BELOW_SLOT = {**IN_SLOT, "path": {**IN_SLOT["path"], "start_m": [0.5, 0.1],
+                                  "velocity_m_s": [0.05, 0.0]}}
+
+
+def test_a_path_the_arm_reaches_only_with_its_body_in_the_bands_is_refused_and_nothing_moves(planar):
+    """Every point of the path reachable and outside the object, but no shape with S > 0 there:
+    refused by the path check with that reason, before any order."""
+    world, q = planar
+    ctl = Control(q)
+    jm = JobManager(world, ctl, JobsConfig(), 0.2, lambda: world.scene.workpiece)
+    jm.start(None)
+    r = _submit(jm, IN_SLOT)
+    assert not r["accepted"] and r["id"] is None and len(r["errors"]) == 1, r
+    e = r["errors"][0]
+    assert e.startswith("job: path: the path has no shape of the arm with S > 0 at "), e
+    assert "the first at t = 0.00 s (0.500, 1.300) m" in e and "(allowed: a path the arm" in e, e
+    assert ctl.orders == [(None, False)] and jm.totals()["refused"] == 1
+    jm.stop()
+    # with the same object, a line 20 cm below the slot's mouth is a job the arm can do (from a
+    # hand beside it: the hand at (0.10, 1.40) is inside this object)
+    job, errors = parse_job(json.dumps(BELOW_SLOT).encode())
+    checked, errors = check_job(world, job, world.scene.workpiece,
+                                (np.array([0.3, 0.1]), np.eye(3)), "the hand's position", 0.05)
+    assert checked is not None and errors == [], errors
+
+
+def test_an_approach_out_of_the_slot_is_refused_for_its_shapes(planar):
+    """The hand where a job before ends, deep in the slot of the next job's own object: the
+    approach from there runs outside the object, but no shape along its first part has S > 0."""
+    world, _ = planar
+    job, errors = parse_job(json.dumps(BELOW_SLOT).encode())
+    assert job is not None, errors
+    checked = job_world(world, job, world.scene.workpiece)
+    start = (np.array([0.5, 1.3]), np.eye(3))
+    out = approach_problems(checked.world, start, checked.path, 0.05, "the end of job j0001's path")
+    assert len(out) == 1 and "has no shape of the arm with S > 0" in out[0], out
+    assert "the approach from the end of job j0001's path (0.500, 1.300) m" in out[0], out
+    assert "(allowed: an approach the arm can make clear of the object)" in out[0], out
+    assert approach_problems(checked.world, (np.array([0.3, 0.1]), np.eye(3)), checked.path, 0.05,
+                             "the hand's position") == []

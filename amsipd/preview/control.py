@@ -56,8 +56,12 @@ PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (nu
 # Near a singularity of J_n (e.g. the arm stretched towards a target out of reach) J^+ is damped
 # (numerical filtering): lambda^2 = (1 - (s_min / SIGMA0)^2) LAMBDA_MAX^2 below SIGMA0, so the task
 # term stays bounded and does not flip sign from one cycle to the next. SIGMA0 is below the
-# smallest singular value met along either paper scene (0.101 m/rad PA10, 0.712 planar4).
-SIGMA0_M = 0.05
+# smallest singular value met along either paper scene (0.101 m/rad PA10, 0.712 planar4) and
+# along the Panda's pose jobs near its shoulder singularity (q2 ~ 0: 0.015 m/rad), where a
+# SIGMA0 of 0.05 dropped 90 % of the path's velocity along the weak direction (the hand 1.3 mm
+# behind). The null-space projector N_t stays the exact one (null_projector): only the task
+# term is damped.
+SIGMA0_M = 0.01
 LAMBDA_MAX_M = 0.05
 
 
@@ -114,6 +118,20 @@ def damped_pinv(J: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(J, PINV_RCOND)
     lam2 = (1.0 - (s_min / SIGMA0_M) ** 2) * LAMBDA_MAX_M ** 2
     return J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(J.shape[0]))
+
+
+def null_projector(J: np.ndarray) -> np.ndarray:
+    """N_t = I - J^+ J (n, n) with the exact pseudo-inverse (singular values below PINV_RCOND
+    times the largest count as zero), also where the task term's J^+ is damped: the damped
+    I - J^+ J is no projector onto J's null space, J (I - J^+ J) = lambda^2 (J J^T +
+    lambda^2 I)^-1 J, so near a singularity the null-space pull would move the TCP along the
+    weak direction, where the damped feedback hardly brings it back (the Panda near its
+    shoulder singularity, q2 ~ 0, drifted 4.8 mm off a job's path under 0.3 rad/s of pull)."""
+    _, s, vh = np.linalg.svd(J)
+    if s[-1] >= SIGMA0_M:  # as the compiled step computes it (a candidate's judgement can sit
+        return np.eye(J.shape[1]) - np.linalg.pinv(J, PINV_RCOND) @ J  # on a rounding's edge)
+    keep = vh[: len(s)][s > PINV_RCOND * s[0]]
+    return np.eye(J.shape[1]) - keep.T @ keep
 
 
 class PreviewController:
@@ -191,7 +209,7 @@ class PreviewController:
         (rad/s), N_t itself and the task error e_t (task_m,)."""
         J = task_jacobian(self.arm, q, x_d)
         Jp = damped_pinv(J)
-        N = self.eye - Jp @ J
+        N = null_projector(J)
         e = task_error(self.arm, q, x_d)
         task = Jp @ (xdot_d + self.gains * e)
         null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))

@@ -120,13 +120,24 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
     e = np.empty(tm)
     err, err_rad = task_rows_one(o, z, task_code, m, x_d, J, e)
     err_deg = np.nan if task_code == TASK_POSITION else math.degrees(err_rad)
-    s_min = np.linalg.svd(J)[1][-1]
+    _, sv, vh = np.linalg.svd(J)
+    s_min = sv[-1]
     if s_min >= sigma0:
         Jp = np.ascontiguousarray(np.linalg.pinv(J, rcond))
+        N = np.eye(n) - Jp @ J
     else:  # near a singularity: damped (numerical filtering, control.damped_pinv)
         lam2 = (1.0 - (s_min / sigma0) ** 2) * lambda_max * lambda_max
         Jp = np.ascontiguousarray(J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(tm)))
-    N = np.eye(n) - Jp @ J
+        # ... but the null space exact (control.null_projector): I - Jp J of the damped Jp
+        # would move the TCP along the weak direction
+        # (the loop's names are its own: judge below is a closure, inlined by numba)
+        N = np.eye(n)
+        tol = rcond * sv[0]
+        for sk in range(sv.shape[0]):
+            if sv[sk] > tol:
+                for ni in range(n):
+                    for nj in range(n):
+                        N[ni, nj] -= vh[sk, ni] * vh[sk, nj]
     # task term J_t^+ (xdot_d + K e_t) (eq. 11 with task-space feedback)
     w = np.empty(tm)
     for r in range(tm):

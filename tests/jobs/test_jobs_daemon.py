@@ -165,6 +165,13 @@ def _bad_planar(w: Wire) -> None:
     _refused(w.submit({"name": "t", "path": _line([0.5, 1.2], [0.0, 0.1], 6.0)}),
              "passes through the workpiece")
     _refused(w.submit({"name": "f", "path": _line([3.5, 1.2], [0.5, 0.0], 2.0)}), "cannot reach")
+    # outside its own object and within reach, but deep in a slot 10 cm wide: no shape of the
+    # arm with S > 0 there (tests/jobs/test_job_manager.py has the slot)
+    slot = [[-0.6, 0.3], [0.45, 0.3], [0.45, 1.4], [0.55, 1.4], [0.55, 0.3], [1.6, 0.3],
+            [1.6, 1.6], [-0.6, 1.6]]
+    _refused(w.submit({"name": "s", "object": {"polygon_m": slot},
+                       "path": _line([0.5, 1.3], [0.0, 0.025], 2.0)}),
+             "the path has no shape of the arm with S > 0")
     for key in (f"{w.base}/j0099", f"{w.base}/j0099/cancel"):
         replies = w.query(key)
         assert replies == [(False, None, {"error": "unknown job id j0099"})], replies
@@ -237,7 +244,7 @@ def test_planar4_idle_jobs_cancel_and_bad_jobs(tmp_path):
     out = tmp_path / "out"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["jobs"]["done"] == 3 and summary["jobs"]["cancelled"] == 1
-    assert summary["jobs"]["refused"] == 9
+    assert summary["jobs"]["refused"] == 10
     for i, state in (("j0001", "done"), ("j0004", "cancelled")):
         js = json.loads((out / "jobs" / i / "summary.json").read_text())
         assert js["job"]["state"] == state and js["frames"] > 10
@@ -265,11 +272,11 @@ PANDA = {  # the tool pointing down at the box (rpy 180, 0, 0), then tilted 15 d
 }
 
 
-@pytest.mark.xfail(run=False, strict=True, reason=(
-    "known failure, the jobs' open acceptance line: the Panda's hand lags 0.5-2.9 mm behind the path "
-    "in the first 0.1-0.3 s of a job's tracking (seen at load 10-14; the cause not found yet); "
-    "run it with --runxfail"))
 def test_panda_pose_idle_and_three_jobs(tmp_path):
+    """P1's start is near the Panda's shoulder singularity (q2 ~ 0, the task Jacobian's smallest
+    singular value 0.015 m/rad): the hand lagged 0.5-4.8 mm there while the control law's null
+    space leaked into the task and its damping dropped the path's velocity along the weak
+    direction (amsipd.preview.control: null_projector, SIGMA0_M)."""
     proc, notify, port = _start(tmp_path, "panda_pose_sim.yaml")
     w = None
     try:

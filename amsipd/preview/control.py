@@ -63,6 +63,12 @@ PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (nu
 # term is damped.
 SIGMA0_M = 0.01
 LAMBDA_MAX_M = 0.05
+# Below this smallest singular value the optimizer's null-space pull is dropped for a cycle
+# where it would bring the task Jacobian nearer a singularity (its smallest singular value one
+# step ahead lower with it than without): a target across a singularity (the Panda's q2 < 0
+# while the arm is at q2 > 0) would drive the arm through it, where the damped task term lets
+# the hand lag (3 mm on a pose job's path).
+SINGULAR_GUARD_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -193,7 +199,7 @@ class PreviewController:
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
             np.ascontiguousarray(scene.sdf_m, dtype=np.float32), scene.sdf_geom,
             np.array(NULL_SCALES), np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD,
-            LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M)
+            LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M, SINGULAR_GUARD_M)
 
     def use_workpiece(self, workpiece: Workpiece) -> None:
         """Judge from now on around ``workpiece`` (a new object map): the next command sees it
@@ -214,6 +220,19 @@ class PreviewController:
         task = Jp @ (xdot_d + self.gains * e)
         null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))
         return task, null, N, e
+
+    def guard_singular(self, q, x_d, task, null, dt_s: float) -> np.ndarray:
+        """The null-space term, or zero where the task Jacobian's smallest singular value is
+        below SINGULAR_GUARD_M and one step of it (after the task's) would lower it."""
+        arm = self.arm
+
+        def s_min(qq):
+            return float(np.linalg.svd(task_jacobian(arm, qq, x_d), compute_uv=False)[-1])
+
+        if s_min(q) >= SINGULAR_GUARD_M:
+            return null
+        qa = q + dt_s * task
+        return np.zeros_like(null) if s_min(qa + dt_s * null) < s_min(qa) else null
 
     def limit_push(self, q, N) -> np.ndarray:
         """Null-space velocity (rad/s) that moves joints within LIMIT_ZONE_RAD of a limit back
@@ -260,6 +279,7 @@ class PreviewController:
         """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
         q = np.asarray(q, float)
         task, null, N, e = self.terms(q, x_d, xdot_d, q_target)
+        null = self.guard_singular(q, x_d, task, null, dt_s)
         err = float(np.linalg.norm(e[: self.arm.m]))
         err_deg = float("nan") if self.arm.task_kind == "position" else \
             float(orientation_error_deg(self.arm, q, x_d))

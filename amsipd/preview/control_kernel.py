@@ -98,11 +98,24 @@ def _null_direction(g, N, vmax, out):
 
 
 @njit(**NJIT)
+def _s_min_at(q, chain, m, task_code, x_d, tm):
+    """The smallest singular value of the task Jacobian at ``q`` (n,) rad."""
+    n = q.shape[0]
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))
+    frames_one(q, chain, o, z)
+    J = np.zeros((tm, n))
+    e = np.empty(tm)
+    task_rows_one(o, z, task_code, m, x_d, J, e)
+    return np.linalg.svd(J)[1][-1]
+
+
+@njit(**NJIT)
 def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_clear_m,
                  min_hand_m, floor_m, chain, m, task_code, lo, hi, vmax, cont, seg_from, seg_to, seg_pen,
                  per_link, poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad,
                  limit_margin_rad, limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max,
-                 out_qdot):
+                 singular_guard, out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
     ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
     position error |p_d - p| (m), orientation error (deg; NaN for a position task), safe).
@@ -151,6 +164,12 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
             dj = wrap_one(dj)
         dq[j] = kv_per_s * dj
     null = N @ dq
+    if s_min < singular_guard:  # the optimizer's pull may not bring the arm nearer a
+        # singularity of the task (control.PreviewController.guard_singular)
+        qa = q + dt_s * task
+        if _s_min_at(qa + dt_s * null, chain, m, task_code, x_d, tm) < \
+                _s_min_at(qa, chain, m, task_code, x_d, tm):
+            null[:] = 0.0
     if not safety:
         s = _limit(task, null, 1.0, vmax, out_qdot)
         return s, 1.0, False, np.nan, err, err_deg, True

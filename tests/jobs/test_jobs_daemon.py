@@ -273,10 +273,11 @@ PANDA = {  # the tool pointing down at the box (rpy 180, 0, 0), then tilted 15 d
 
 
 def test_panda_pose_idle_and_three_jobs(tmp_path):
-    """P1's start is near the Panda's shoulder singularity (q2 ~ 0, the task Jacobian's smallest
-    singular value 0.015 m/rad): the hand lagged 0.5-4.8 mm there while the control law's null
-    space leaked into the task and its damping dropped the path's velocity along the weak
-    direction (amsipd.preview.control: null_projector, SIGMA0_M)."""
+    """The approach to P1's start brought the arm near the Panda's shoulder singularity (q2 ~ 0,
+    the task Jacobian's smallest singular value 0.015 m/rad), the optimizer's target across it:
+    the hand lagged 0.5-4.8 mm while the control law's null space leaked into the task, its
+    damping dropped the path's velocity along the weak direction and the pull drove the arm
+    through q2 = 0 (amsipd.preview.control: null_projector, SIGMA0_M, SINGULAR_GUARD_M)."""
     proc, notify, port = _start(tmp_path, "panda_pose_sim.yaml")
     w = None
     try:

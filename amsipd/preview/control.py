@@ -56,9 +56,19 @@ PINV_RCOND = 1e-15  # J^+ drops singular values below this times the largest (nu
 # Near a singularity of J_n (e.g. the arm stretched towards a target out of reach) J^+ is damped
 # (numerical filtering): lambda^2 = (1 - (s_min / SIGMA0)^2) LAMBDA_MAX^2 below SIGMA0, so the task
 # term stays bounded and does not flip sign from one cycle to the next. SIGMA0 is below the
-# smallest singular value met along either paper scene (0.101 m/rad PA10, 0.712 planar4).
-SIGMA0_M = 0.05
+# smallest singular value met along either paper scene (0.101 m/rad PA10, 0.712 planar4) and
+# along the Panda's pose jobs near its shoulder singularity (q2 ~ 0: 0.015 m/rad), where a
+# SIGMA0 of 0.05 dropped 90 % of the path's velocity along the weak direction (the hand 1.3 mm
+# behind). The null-space projector N_t stays the exact one (null_projector): only the task
+# term is damped.
+SIGMA0_M = 0.01
 LAMBDA_MAX_M = 0.05
+# Below this smallest singular value the optimizer's null-space pull is dropped for a cycle
+# where it would bring the task Jacobian nearer a singularity (its smallest singular value one
+# step ahead lower with it than without): a target across a singularity (the Panda's q2 < 0
+# while the arm is at q2 > 0) would drive the arm through it, where the damped task term lets
+# the hand lag (3 mm on a pose job's path).
+SINGULAR_GUARD_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -114,6 +124,20 @@ def damped_pinv(J: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(J, PINV_RCOND)
     lam2 = (1.0 - (s_min / SIGMA0_M) ** 2) * LAMBDA_MAX_M ** 2
     return J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(J.shape[0]))
+
+
+def null_projector(J: np.ndarray) -> np.ndarray:
+    """N_t = I - J^+ J (n, n) with the exact pseudo-inverse (singular values below PINV_RCOND
+    times the largest count as zero), also where the task term's J^+ is damped: the damped
+    I - J^+ J is no projector onto J's null space, J (I - J^+ J) = lambda^2 (J J^T +
+    lambda^2 I)^-1 J, so near a singularity the null-space pull would move the TCP along the
+    weak direction, where the damped feedback hardly brings it back (the Panda near its
+    shoulder singularity, q2 ~ 0, drifted 4.8 mm off a job's path under 0.3 rad/s of pull)."""
+    _, s, vh = np.linalg.svd(J)
+    if s[-1] >= SIGMA0_M:  # as the compiled step computes it (a candidate's judgement can sit
+        return np.eye(J.shape[1]) - np.linalg.pinv(J, PINV_RCOND) @ J  # on a rounding's edge)
+    keep = vh[: len(s)][s > PINV_RCOND * s[0]]
+    return np.eye(J.shape[1]) - keep.T @ keep
 
 
 class PreviewController:
@@ -175,7 +199,7 @@ class PreviewController:
             arm.seg_pen_only, arm.per_link, scene.polygon_m, scene.boxes_m,
             np.ascontiguousarray(scene.sdf_m, dtype=np.float32), scene.sdf_geom,
             np.array(NULL_SCALES), np.array(REPULSE_SCALES), LIMIT_ZONE_RAD, LIMIT_MARGIN_RAD,
-            LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M)
+            LIMIT_GAIN_PER_S, HAND_ZONE_M, PINV_RCOND, SIGMA0_M, LAMBDA_MAX_M, SINGULAR_GUARD_M)
 
     def use_workpiece(self, workpiece: Workpiece) -> None:
         """Judge from now on around ``workpiece`` (a new object map): the next command sees it
@@ -191,11 +215,24 @@ class PreviewController:
         (rad/s), N_t itself and the task error e_t (task_m,)."""
         J = task_jacobian(self.arm, q, x_d)
         Jp = damped_pinv(J)
-        N = self.eye - Jp @ J
+        N = null_projector(J)
         e = task_error(self.arm, q, x_d)
         task = Jp @ (xdot_d + self.gains * e)
         null = N @ (self.cfg.kv_per_s * self.arm.joint_diff(q_target, q))
         return task, null, N, e
+
+    def guard_singular(self, q, x_d, task, null, dt_s: float) -> np.ndarray:
+        """The null-space term, or zero where the task Jacobian's smallest singular value is
+        below SINGULAR_GUARD_M and one step of it (after the task's) would lower it."""
+        arm = self.arm
+
+        def s_min(qq):
+            return float(np.linalg.svd(task_jacobian(arm, qq, x_d), compute_uv=False)[-1])
+
+        if s_min(q) >= SINGULAR_GUARD_M:
+            return null
+        qa = q + dt_s * task
+        return np.zeros_like(null) if s_min(qa + dt_s * null) < s_min(qa) else null
 
     def limit_push(self, q, N) -> np.ndarray:
         """Null-space velocity (rad/s) that moves joints within LIMIT_ZONE_RAD of a limit back
@@ -242,6 +279,7 @@ class PreviewController:
         """:meth:`command` in numpy: the readable statement of the law and the safety layer."""
         q = np.asarray(q, float)
         task, null, N, e = self.terms(q, x_d, xdot_d, q_target)
+        null = self.guard_singular(q, x_d, task, null, dt_s)
         err = float(np.linalg.norm(e[: self.arm.m]))
         err_deg = float("nan") if self.arm.task_kind == "position" else \
             float(orientation_error_deg(self.arm, q, x_d))

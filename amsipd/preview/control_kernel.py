@@ -98,11 +98,24 @@ def _null_direction(g, N, vmax, out):
 
 
 @njit(**NJIT)
+def _s_min_at(q, chain, m, task_code, x_d, tm):
+    """The smallest singular value of the task Jacobian at ``q`` (n,) rad."""
+    n = q.shape[0]
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))
+    frames_one(q, chain, o, z)
+    J = np.zeros((tm, n))
+    e = np.empty(tm)
+    task_rows_one(o, z, task_code, m, x_d, J, e)
+    return np.linalg.svd(J)[1][-1]
+
+
+@njit(**NJIT)
 def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_clear_m,
                  min_hand_m, floor_m, chain, m, task_code, lo, hi, vmax, cont, seg_from, seg_to, seg_pen,
                  per_link, poly, boxes, sdf, sdf_geom, null_scales, repulse_scales, limit_zone_rad,
                  limit_margin_rad, limit_gain_per_s, hand_zone_m, rcond, sigma0, lambda_max,
-                 out_qdot):
+                 singular_guard, out_qdot):
     """One control step for configuration ``q`` (n,) rad: writes the joint velocity (rad/s) into
     ``out_qdot`` and returns (scale, null_scale, repulsing, body clearance one step ahead (m),
     position error |p_d - p| (m), orientation error (deg; NaN for a position task), safe).
@@ -120,13 +133,24 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
     e = np.empty(tm)
     err, err_rad = task_rows_one(o, z, task_code, m, x_d, J, e)
     err_deg = np.nan if task_code == TASK_POSITION else math.degrees(err_rad)
-    s_min = np.linalg.svd(J)[1][-1]
+    _, sv, vh = np.linalg.svd(J)
+    s_min = sv[-1]
     if s_min >= sigma0:
         Jp = np.ascontiguousarray(np.linalg.pinv(J, rcond))
+        N = np.eye(n) - Jp @ J
     else:  # near a singularity: damped (numerical filtering, control.damped_pinv)
         lam2 = (1.0 - (s_min / sigma0) ** 2) * lambda_max * lambda_max
         Jp = np.ascontiguousarray(J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(tm)))
-    N = np.eye(n) - Jp @ J
+        # ... but the null space exact (control.null_projector): I - Jp J of the damped Jp
+        # would move the TCP along the weak direction
+        # (the loop's names are its own: judge below is a closure, inlined by numba)
+        N = np.eye(n)
+        tol = rcond * sv[0]
+        for sk in range(sv.shape[0]):
+            if sv[sk] > tol:
+                for ni in range(n):
+                    for nj in range(n):
+                        N[ni, nj] -= vh[sk, ni] * vh[sk, nj]
     # task term J_t^+ (xdot_d + K e_t) (eq. 11 with task-space feedback)
     w = np.empty(tm)
     for r in range(tm):
@@ -140,6 +164,12 @@ def control_step(q, x_d, xdot_d, q_target, dt_s, gains, kv_per_s, safety, min_cl
             dj = wrap_one(dj)
         dq[j] = kv_per_s * dj
     null = N @ dq
+    if s_min < singular_guard:  # the optimizer's pull may not bring the arm nearer a
+        # singularity of the task (control.PreviewController.guard_singular)
+        qa = q + dt_s * task
+        if _s_min_at(qa + dt_s * null, chain, m, task_code, x_d, tm) < \
+                _s_min_at(qa, chain, m, task_code, x_d, tm):
+            null[:] = 0.0
     if not safety:
         s = _limit(task, null, 1.0, vmax, out_qdot)
         return s, 1.0, False, np.nan, err, err_deg, True

@@ -5,7 +5,8 @@
 - :func:`planar_pose_close`: a planar arm's pose task (position and the hand's angle phi): the
   first n-3 joints free, the wrist (joint n) from the hand's angle, joints n-2 and n-1 by the
   2-link inverse kinematics onto it, q_n = phi - psi - (q_1 + ... + q_{n-1}).
-- :func:`dls_project`: any chain and task, batched damped-least-squares steps onto x_d.
+- :func:`dls_project`: any chain and task, batched damped-least-squares steps onto x_d;
+  :func:`dls_project_evaluate` the same with the index of the projected shapes, in one pass.
 
 All return the configurations and a ``reachable`` mask; an unreachable one still gets the
 configuration closest to the target (stretched towards it / the last DLS iterate), so that its
@@ -18,8 +19,9 @@ import numpy as np
 
 from . import kernels as K
 from .angles import wrap
+from .index import IndexResult, _amsi_svd, evaluate
 from .kinematics import as_batch, frames
-from .model import ArmModel
+from .model import ArmModel, SceneModel
 
 TOL_RAD = 1e-4  # a closure reaches an orientation within this (rad; 0.006 deg)
 
@@ -149,3 +151,33 @@ def dls_project(arm: ArmModel, q0_rad, target, iters: int = 15, damping: float =
     K.dls_project(qb, tg, arm.chain, arm.m, arm.task_code, arm.task_m, arm.lower_rad,
                   arm.upper_rad, iters, damping, err, rot)
     return qb.reshape(lead + (arm.n,)), ((err < tol_m) & (rot < tol_rad)).reshape(lead)
+
+
+def dls_project_evaluate(arm: ArmModel, scene: SceneModel, q0_rad, target, iters: int = 15,
+                         damping: float = 1e-3, tol_m: float = 1e-4, tol_rad: float = TOL_RAD
+                         ) -> tuple[np.ndarray, np.ndarray, IndexResult]:
+    """:func:`dls_project` of configurations (N, n) onto one target x_d (target_w,) and
+    :func:`amsipd.core.index.evaluate` of the result with ``reachable`` = the projection's, the
+    same numbers from one compiled pass: the index reads the frames the projection's last step
+    computed. Returns (q (N, n), reachable (N,), the index). Any other shape, or a non-finite
+    value (which the compiled code must not see), takes the two calls."""
+    q = np.array(q0_rad, float)
+    tg = np.ascontiguousarray(target, float)
+    if q.ndim != 2 or q.shape[1] != arm.n or tg.shape != (arm.target_w,) or not (
+            np.isfinite(q).all() and np.isfinite(tg).all()):
+        q, ok = dls_project(arm, q0_rad, target, iters, damping, tol_m, tol_rad)
+        return q, ok, evaluate(arm, scene, q, reachable=ok)
+    N = q.shape[0]
+    ok = np.empty(N, bool)
+    E = np.empty(N)
+    U = np.empty(N)
+    V = np.empty((N, len(arm.amsi_frames)))
+    K.dls_index_batch(q, tg, arm.chain, arm.m, arm.task_code, arm.task_m, arm.lower_rad,
+                      arm.upper_rad, iters, damping, tol_m, tol_rad, arm.amsi_frames, arm.ranks,
+                      arm.c_p, arm.seg_from, arm.seg_to, arm.seg_pen_only, arm.per_link,
+                      scene.polygon_m, scene.boxes_m, scene.grid, *scene.grid_origin_m,
+                      scene.grid_h_m, scene.v0, scene.v, scene.dh_m, ok, E, U, V)
+    singular = np.isnan(E)
+    if singular.any():  # evaluate()'s SVD of those rows
+        E[singular], V[singular] = _amsi_svd(arm, q[singular])
+    return q, ok, IndexResult(E, U, E + U, V)

@@ -16,7 +16,7 @@ from numba import njit
 from .bands import band_value, box_halves, boxes_sdist_below, polygon_sdist  # the one definition (eqs. 9-10)
 from .chain_kernels import frames_one, specified_point
 from .jit import NJIT, NJIT_INLINE
-from .linalg_kernels import elem_sym, gram, gram2, inv_spd
+from .linalg_kernels import elem_sym, gram, gram2, gram_lower, inv_spd
 from .task_kernels import jacobian_one, task_jacobian_one
 
 # Accuracy guards. Below det / tr^m = GRAM_RTOL for C = J_n J_n^T (a near-singular hand; 5-6 task
@@ -89,7 +89,7 @@ def _sv_product(Ji, Bm, Ci, Jn, m, tm, p, M):
 
 
 @njit(**NJIT_INLINE)
-def _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L, out_V):
+def amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L, out_V):
     """V_i of every AMSI point and E for one configuration (eqs. 6, 13-17), N = I - J_t^+ J_t
     the null space of the task's tm rows J_t (the hand position's m rows for the position task).
 
@@ -98,7 +98,10 @@ def _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
     """
     n = o.shape[0] - 1
     task_jacobian_one(o, z, code, m, z[n, 0], z[n, 1], z[n, 2], Jn)
-    gram(Jn, Jn, tm, C)
+    if tm > 3:
+        gram_lower(Jn, tm, C)  # what inv_spd reads of it
+    else:
+        gram(Jn, Jn, tm, C)
     if not inv_spd(C, tm, Ci, GRAM_RTOL, GRAM_PIVOT, L):
         return np.nan
     E = 0.0
@@ -162,7 +165,7 @@ def _grid_code(x, y, grid, x0, y0, h):
 
 
 @njit(**NJIT_INLINE)
-def _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid, gx0, gy0, gh,
+def potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid, gx0, gy0, gh,
                    v0, v, dh):
     """Potential U of eqs. 9-10 for one configuration: the sum of a(s_ij) over specified points
     (a spatial object: the boxes as :func:`amsipd.core.bands.box_halves` gives them)."""
@@ -215,7 +218,7 @@ def index_batch(q, chain, m, code, tm, pts, ranks, cp, seg_from, seg_to, seg_pen
     box_halves(boxes, halves)
     for b in range(N):
         frames_one(q[b], chain, o, z)
-        out_E[b] = _amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
+        out_E[b] = amsi_one(o, z, m, code, tm, pts, ranks, cp, Jn, Ji, C, Ci, A, Bm, G, Mw, L,
                              out_V[b])
-        out_U[b] = _potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid,
+        out_U[b] = potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid,
                                   gx0, gy0, gh, v0, v, dh)

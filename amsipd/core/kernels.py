@@ -26,12 +26,13 @@ import numpy as np
 from numba import njit
 
 # numba's cache keyed by all the kernel sources (before any @njit), and the compile options
-from .jit import NJIT  # (NJIT is imported from here by other kernels)
+from .jit import NJIT, NJIT_INLINE  # (NJIT is imported from here by other kernels)
 
 from .chain_kernels import frames_one
 from .clearance_kernels import clearance_batch, polygon_field  # noqa: F401
-from .index_kernels import index_batch  # noqa: F401
-from .linalg_kernels import gram, inv_spd
+from .bands import box_halves
+from .index_kernels import amsi_one, index_batch, potential_one  # noqa: F401
+from .linalg_kernels import gram, gram_lower, inv_spd
 from .task_kernels import (TASK_AXIS, jacobian_one, pack_target_one, pack_velocity_one,  # noqa: F401
                            task_error_one, task_jacobian_one, task_rows_one, tcp_rotation_one,
                            wrap_one)
@@ -57,6 +58,47 @@ def jac_batch(q, chain, frame, m, out_J):
         jacobian_one(o, z, frame, m, out_J[b])
 
 
+@njit(**NJIT_INLINE)
+def dls_one(q, x_d, chain, m, code, tm, lo, hi, iters, lam2, o, z, J, C, Ci, L, e, w):
+    """The damped-least-squares projection of one configuration q (n,) onto x_d, in place (see
+    :func:`dls_project`); returns (position error m, orientation error rad) at the final q, and
+    leaves that q's frames in ``o``, ``z`` (n+3 rows)."""
+    n = q.shape[0]
+    for it in range(iters + 1):
+        frames_one(q, chain, o, z)
+        pe, re = task_error_one(o, z, code, m, x_d, e)
+        err2 = 0.0
+        for r in range(tm):
+            err2 += e[r] * e[r]
+        if it == iters or err2 < 1e-24:
+            break
+        if code == TASK_AXIS:
+            s = 1.0 / math.sqrt(x_d[3] * x_d[3] + x_d[4] * x_d[4] + x_d[5] * x_d[5])
+            task_jacobian_one(o, z, code, m, x_d[3] * s, x_d[4] * s, x_d[5] * s, J)
+        else:
+            task_jacobian_one(o, z, code, m, 0.0, 0.0, 1.0, J)
+        if tm > 3:
+            gram_lower(J, tm, C)  # what inv_spd reads of it
+        else:
+            gram(J, J, tm, C)
+        for r in range(tm):
+            C[r, r] += lam2
+        if not inv_spd(C, tm, Ci, 1e-14, 1e-14, L):
+            break
+        for r in range(tm):
+            s = 0.0
+            for c in range(tm):
+                s += Ci[r, c] * e[c]
+            w[r] = s
+        for j in range(n):
+            s = 0.0
+            for r in range(tm):
+                s += J[r, j] * w[r]
+            qj = q[j] + s
+            q[j] = min(hi[j], max(lo[j], qj))
+    return pe, re
+
+
 @njit(**NJIT)
 def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err, out_rot):
     """Damped-least-squares projection of each q (N, n) onto the task's target x_d (N,
@@ -74,38 +116,49 @@ def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err,
     w = np.empty(tm)
     lam2 = damping * damping
     for b in range(N):
-        x_d = targets[b]
-        for it in range(iters + 1):
-            frames_one(q[b], chain, o, z)
-            pe, re = task_error_one(o, z, code, m, x_d, e)
-            err2 = 0.0
-            for r in range(tm):
-                err2 += e[r] * e[r]
-            if it == iters or err2 < 1e-24:
-                break
-            if code == TASK_AXIS:
-                s = 1.0 / math.sqrt(x_d[3] * x_d[3] + x_d[4] * x_d[4] + x_d[5] * x_d[5])
-                task_jacobian_one(o, z, code, m, x_d[3] * s, x_d[4] * s, x_d[5] * s, J)
-            else:
-                task_jacobian_one(o, z, code, m, 0.0, 0.0, 1.0, J)
-            gram(J, J, tm, C)
-            for r in range(tm):
-                C[r, r] += lam2
-            if not inv_spd(C, tm, Ci, 1e-14, 1e-14, L):
-                break
-            for r in range(tm):
-                s = 0.0
-                for c in range(tm):
-                    s += Ci[r, c] * e[c]
-                w[r] = s
-            for j in range(n):
-                s = 0.0
-                for r in range(tm):
-                    s += J[r, j] * w[r]
-                qj = q[b, j] + s
-                q[b, j] = min(hi[j], max(lo[j], qj))
-        out_err[b] = pe
-        out_rot[b] = re
+        out_err[b], out_rot[b] = dls_one(q[b], targets[b], chain, m, code, tm, lo, hi, iters,
+                                         lam2, o, z, J, C, Ci, L, e, w)
+
+
+@njit(**NJIT)
+def dls_index_batch(q, x_d, chain, m, code, tm, lo, hi, iters, damping, tol_m, tol_rad,
+                    pts, ranks, cp, seg_from, seg_to, seg_pen, per_link, poly, boxes, grid, gx0,
+                    gy0, gh, v0, v, dh, out_ok, out_E, out_U, out_V):
+    """:func:`dls_project` of q (N, n) onto one target x_d (target_w,), in place, then the index
+    (:func:`amsipd.core.index_kernels.index_batch`) of each projected q from the frames its last
+    step computed: out_ok (N,) position error < tol_m and orientation error < tol_rad; E and V
+    0 where not (eq. 18), NaN where J_t is singular (the caller's SVD); U for every q."""
+    N, n = q.shape
+    o = np.empty((n + 1, 3))
+    z = np.empty((n + 3, 3))
+    J = np.empty((tm, n))
+    C = np.empty((tm, tm))
+    Ci = np.empty((tm, tm))
+    L = np.empty((tm, tm))
+    e = np.empty(tm)
+    w = np.empty(tm)
+    Ji = np.empty((m, n))
+    A = np.empty((m, m))
+    Bm = np.empty((m, tm))
+    G = np.empty((m, m))
+    Mw = np.empty((m, n))
+    halves = np.empty(boxes.shape)
+    box_halves(boxes, halves)
+    lam2 = damping * damping
+    for b in range(N):
+        pe, re = dls_one(q[b], x_d, chain, m, code, tm, lo, hi, iters, lam2, o, z, J, C, Ci, L,
+                         e, w)
+        ok = pe < tol_m and re < tol_rad
+        out_ok[b] = ok
+        if ok:
+            out_E[b] = amsi_one(o, z, m, code, tm, pts, ranks, cp, J, Ji, C, Ci, A, Bm, G, Mw, L,
+                                out_V[b])
+        else:
+            out_E[b] = 0.0
+            for i in range(out_V.shape[1]):
+                out_V[b, i] = 0.0
+        out_U[b] = potential_one(o, seg_from, seg_to, seg_pen, per_link, m, poly, halves, grid,
+                                 gx0, gy0, gh, v0, v, dh)
 
 
 @njit(**NJIT)

@@ -22,6 +22,19 @@ def gram(A, B, m, out):
 
 
 @njit(**NJIT_INLINE)
+def gram_lower(A, m, out):
+    """The lower triangle (diagonal included) of out = A A^T for an (m, n) matrix: what
+    :func:`inv_spd`'s Cholesky (m >= 4) reads; each entry as :func:`gram` computes it."""
+    n = A.shape[1]
+    for r in range(m):
+        for c in range(r + 1):
+            s = 0.0
+            for j in range(n):
+                s += A[r, j] * A[c, j]
+            out[r, c] = s
+
+
+@njit(**NJIT_INLINE)
 def gram2(A, ra, B, rb, out):
     """out (ra, rb) = A B^T of the first ra rows of A and rb rows of B, (., n) each."""
     n = A.shape[1]
@@ -73,6 +86,7 @@ def inv_spd(C, t, out, rtol, pivot, L):
     its diagonal entry (a measure that the rows' units - m and rad - do not change)."""
     if t <= 3:
         return inv_sym(C, t, out, rtol)
+    # (only C's lower triangle is read from here on)
     for j in range(t):
         d = C[j, j]
         for k in range(j):
@@ -86,13 +100,21 @@ def inv_spd(C, t, out, rtol, pivot, L):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / d
-    for c in range(t):  # column c of C^-1: L y = e_c, then L^T x = y, in place in out[:, c]
-        for i in range(t):
+    # C^-1 column by column: L y = e_c, then L^T x = y, in place in out[:, c]. Row by row over
+    # all columns (the columns' chains interleave), each entry's operations in the order of its
+    # column's solve; y[k, c] = 0 for k < c adds nothing. (L[i, i] is read at each division: one
+    # divisor shared by a row's divisions would let fastmath turn them into a reciprocal's
+    # products, other numbers than the division's.)
+    for i in range(t):
+        for c in range(i + 1):
             s = 1.0 if i == c else 0.0
-            for k in range(i):
+            for k in range(c, i):
                 s -= L[i, k] * out[k, c]
             out[i, c] = s / L[i, i]
-        for i in range(t - 1, -1, -1):
+        for c in range(i + 1, t):
+            out[i, c] = 0.0
+    for i in range(t - 1, -1, -1):
+        for c in range(t):
             s = out[i, c]
             for k in range(i + 1, t):
                 s -= L[k, i] * out[k, c]

@@ -20,7 +20,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from ..core.angles import wrap
-from ..core.closure import dls_project, planar_close_task, planar_free, planar_links
+from ..core.closure import dls_project_evaluate, planar_close_task, planar_free, planar_links
 from ..core.index import evaluate
 from ..core.model import ArmModel, SceneModel
 from ..errors import OptimizerError
@@ -138,13 +138,12 @@ class ImaginaryArm:
         return q.copy()
 
     def repair(self, genes: np.ndarray) -> np.ndarray:
-        """Wrap angles / clamp to the joint limits; branch genes to +-1."""
+        """Wrap angles / clamp to the joint limits; branch genes to +-1 (a new array)."""
+        if not self.planar:
+            return np.clip(genes, self.lo, self.hi)
         g = genes.copy()
-        if self.planar:
-            g[:, :-1] = wrap(g[:, :-1])
-            g[:, -1] = np.where(g[:, -1] < 0, -1.0, 1.0)
-        else:
-            g = np.clip(g, self.lo, self.hi)
+        g[:, :-1] = wrap(g[:, :-1])
+        g[:, -1] = np.where(g[:, -1] < 0, -1.0, 1.0)
         return g
 
     def __call__(self, genes: np.ndarray, target: np.ndarray) -> Evaluation:
@@ -153,10 +152,11 @@ class ImaginaryArm:
         if self.planar:
             q, ok = planar_close_task(self.arm, target, genes[:, :-1], genes[:, -1])
             new_genes = genes
+            idx = evaluate(self.arm, self.scene, q, reachable=ok)
         else:
-            q, ok = dls_project(self.arm, genes, target, iters=self.dls_iters)
+            q, ok, idx = dls_project_evaluate(self.arm, self.scene, genes, target,
+                                              iters=self.dls_iters)
             new_genes = q
-        idx = evaluate(self.arm, self.scene, q, reachable=ok)
         S = idx.S
         fit = np.where(ok & np.isfinite(S), S, INFEASIBLE)
         return Evaluation(fit, S, idx.E, idx.U, q, ok, new_genes)
@@ -254,11 +254,12 @@ class OneStepGA:
         a, b = genes[idx[0]], genes[idx[1]]
         # blend crossover (BLX-alpha) along the shorter arc of each periodic gene
         per = self.fitness.periodic
-        diff = np.where(per, wrap(b - a), b - a)
+        angles = per.all()  # a chain's genes: no discrete gene to take or flip
+        diff = wrap(b - a) if angles else np.where(per, wrap(b - a), b - a)
         u = rng.uniform(-cfg.blend_alpha, 1 + cfg.blend_alpha, size=(n_child, g))
         cross = rng.random(n_child) < cfg.crossover_rate
         child = np.where(cross[:, None], a + u * diff, a)
-        if not per.all():  # discrete genes (the elbow branch) come from either parent
+        if not angles:  # discrete genes (the elbow branch) come from either parent
             pick = rng.random((n_child, g)) < 0.5
             child[:, ~per] = np.where(pick, a, b)[:, ~per]
         # mutation: most genes small steps (local refinement), some large (exploration)
@@ -266,9 +267,11 @@ class OneStepGA:
         big = rng.random((n_child, g)) < cfg.large_mutation_fraction
         sigma = np.where(big, cfg.mutation_sigma_large_rad, cfg.mutation_sigma_rad)
         step = rng.normal(size=(n_child, g)) * sigma
-        child = np.where(mut & per, child + step, child)
-        flip = mut & ~per & big
-        child = np.where(flip, -child, child)
+        if angles:
+            child = np.where(mut, child + step, child)
+        else:
+            child = np.where(mut & per, child + step, child)
+            child = np.where(mut & ~per & big, -child, child)
         nxt = np.concatenate([genes[:n_elite], child])
         if cfg.niches > 1:
             # clearing: the best of each further peak carried unchanged after the elite, and one

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from amsipd.core import task as T
-from amsipd.core.closure import dls_project, planar_close, planar_close_task, planar_pose_close
+from amsipd.core.closure import (dls_project, dls_project_evaluate, planar_close, planar_close_task,
+                                 planar_pose_close)
 from amsipd.core.index import _amsi_svd, evaluate
 from amsipd.core.rotations import so3_exp
 from amsipd.core.world import build_arm, load_world
@@ -124,6 +125,29 @@ def test_dls_lands_on_the_target(arm):
     assert np.all((q >= arm.lower_rad - 1e-12) & (q <= arm.upper_rad + 1e-12))
     far = T.pack_target(arm, np.full((1, arm.m), 10.0), T.tcp_pose(arm, q_true[:1])[1])
     assert not dls_project(arm, q0[:1], far, iters=20)[1].any()
+
+
+def test_the_one_pass_projection_and_index_are_the_two_calls(arm):
+    """dls_project_evaluate (the GA's fitness of a chain: one compiled pass, the index from the
+    projection's last frames) gives the numbers of dls_project then evaluate, to the bit: the
+    shapes that reach the target and those that do not (E = V = 0), and a non-finite shape
+    (the two calls, NaN)."""
+    scene = load_world("paper-planar4" if arm.m == 2 else "paper-pa10").scene
+    rng = np.random.default_rng(14)
+    q_true = arm.random_q(rng, 1)
+    x_d = on_target(arm, q_true)[0]
+    q0 = np.clip(q_true + rng.normal(scale=0.3, size=(300, arm.n)), arm.lower_rad, arm.upper_rad)
+    reached = []
+    for genes in (q0, np.r_[q0[:5], np.full((1, arm.n), np.nan)]):
+        q, ok, idx = dls_project_evaluate(arm, scene, genes, x_d, iters=4)
+        q2, ok2 = dls_project(arm, genes, x_d, iters=4)
+        idx2 = evaluate(arm, scene, q2, reachable=ok2)
+        np.testing.assert_array_equal(q, q2)
+        np.testing.assert_array_equal(ok, ok2)
+        for a, b in ((idx.E, idx2.E), (idx.U, idx2.U), (idx.S, idx2.S), (idx.V, idx2.V)):
+            np.testing.assert_array_equal(a, b)
+        reached.append(ok.mean())
+    assert 0.0 < reached[0] < 1.0  # both kinds of shape were there
 
 
 @pytest.mark.parametrize("tool", [None, PLANAR_TOOL], ids=["tip", "tool"])

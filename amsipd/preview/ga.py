@@ -250,7 +250,10 @@ class OneStepGA:
         n_elite = min(cfg.elite, P)
         n_child = P - n_elite
         # tournament selection of two parents per child
-        idx = rng.integers(0, P, size=(2, n_child, cfg.tournament)).min(axis=-1)  # sorted: lower is fitter
+        draws = rng.integers(0, P, size=(2, n_child, cfg.tournament))  # sorted: lower is fitter
+        idx = draws[..., 0]
+        for k in range(1, cfg.tournament):  # the min over the last axis, a few times faster
+            idx = np.minimum(idx, draws[..., k])
         a, b = genes[idx[0]], genes[idx[1]]
         # blend crossover (BLX-alpha) along the shorter arc of each periodic gene
         per = self.fitness.periodic

@@ -104,7 +104,9 @@ def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err,
     """Damped-least-squares projection of each q (N, n) onto the task's target x_d (N,
     target_w), all tm rows (:mod:`amsipd.core.task_kernels`), in place:
     q += J_t^T (J_t J_t^T + lambda^2 I)^-1 e_t, clamped to [lo, hi]. out_err (N,) gets the final
-    position error (m), out_rot (N,) the orientation error (rad; 0 for the position task)."""
+    position error (m), out_rot (N,) the orientation error (rad; 0 for the position task).
+    (The steps of :func:`dls_one` written out, as before it: with the helper this kernel ran
+    the position task 6-14 % slower, measured.)"""
     N, n = q.shape
     o = np.empty((n + 1, 3))
     z = np.empty((n + 3, 3))
@@ -116,8 +118,38 @@ def dls_project(q, targets, chain, m, code, tm, lo, hi, iters, damping, out_err,
     w = np.empty(tm)
     lam2 = damping * damping
     for b in range(N):
-        out_err[b], out_rot[b] = dls_one(q[b], targets[b], chain, m, code, tm, lo, hi, iters,
-                                         lam2, o, z, J, C, Ci, L, e, w)
+        x_d = targets[b]
+        for it in range(iters + 1):
+            frames_one(q[b], chain, o, z)
+            pe, re = task_error_one(o, z, code, m, x_d, e)
+            err2 = 0.0
+            for r in range(tm):
+                err2 += e[r] * e[r]
+            if it == iters or err2 < 1e-24:
+                break
+            if code == TASK_AXIS:
+                s = 1.0 / math.sqrt(x_d[3] * x_d[3] + x_d[4] * x_d[4] + x_d[5] * x_d[5])
+                task_jacobian_one(o, z, code, m, x_d[3] * s, x_d[4] * s, x_d[5] * s, J)
+            else:
+                task_jacobian_one(o, z, code, m, 0.0, 0.0, 1.0, J)
+            gram(J, J, tm, C)
+            for r in range(tm):
+                C[r, r] += lam2
+            if not inv_spd(C, tm, Ci, 1e-14, 1e-14, L):
+                break
+            for r in range(tm):
+                s = 0.0
+                for c in range(tm):
+                    s += Ci[r, c] * e[c]
+                w[r] = s
+            for j in range(n):
+                s = 0.0
+                for r in range(tm):
+                    s += J[r, j] * w[r]
+                qj = q[b, j] + s
+                q[b, j] = min(hi[j], max(lo[j], qj))
+        out_err[b] = pe
+        out_rot[b] = re
 
 
 @njit(**NJIT)

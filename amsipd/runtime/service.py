@@ -237,6 +237,8 @@ class Service:
             self.supervisor.supervise(self.t_ready, self.duration_s, self.progress)
             return self.exit_code
         finally:
+            if self.control is not None:  # the arm first: zero velocity at the control loop's next
+                self.control.request_stop()  # cycle, before the jobs' records and the wire close
             if self.job_wire is not None:
                 self.job_wire.close()
             if self.jobs is not None:

@@ -40,14 +40,14 @@ def stop_everything(svc) -> list[str]:
     inside a device read that does not return: the process must then leave without Python's
     finalization, which would free the device under the read)."""
     svc.stop_event.set()
+    control = svc.control
+    if control is not None:  # first: zero velocity at the control loop's next cycle
+        control.request_stop()
     svc.notify.stopping()
     if svc.stage is not None:
         svc.stage.wake()
     if svc.viewing is not None:
         svc.viewing.wake()
-    control = svc.control
-    if control is not None:
-        control.request_stop()  # zero velocity at the control loop's next cycle
     if svc.camera is not None:  # a grab() that hangs returns once the camera is stopped
         bounded("camera stop", svc.camera.stop, SHUTDOWN_S)
     t_end = time.monotonic() + JOIN_S

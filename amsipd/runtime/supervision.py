@@ -55,9 +55,11 @@ class Supervisor:
             log.error("%s (detected at monotonic %.6f s)", message, self.fault_t)
 
     def request_stop(self, reason: str) -> None:
-        """A clean stop (SIGTERM, SIGINT): the same path as a fault, with exit code 0."""
-        log.info("%s: stopping", reason)
+        """A clean stop (SIGTERM, SIGINT): the same path as a fault, with exit code 0. The event
+        first, the line after it: a signal handler's line waits for the logging lock, and the
+        main thread takes the stop to the control side only once it sees the event."""
         self.stop_event.set()
+        log.info("%s: stopping", reason)
 
     def wait_first_cycle(self, timeout_s: float) -> bool:
         """Until the control loop's first command; False (the fault recorded) when it failed,

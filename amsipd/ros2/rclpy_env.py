@@ -18,7 +18,10 @@ drivers/ros2_control/README.md):
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,6 +90,27 @@ def prepare(domain_id: int | None, discovery_range: str | None,
     return RosEnv(rmw, domain, rng or "SYSTEM_DEFAULT", used if fast_dds else None)
 
 
+# The wait files have one name per user, not per process: two processes importing rclpy at once
+# (the stage and the ros2_control driver in the control process, two test workers) could each
+# see the other's files as there before and leave them (drivers/ros2_control/rclpy_backend.py
+# takes the same lock).
+IMPORT_LOCK = os.path.join(tempfile.gettempdir(), f"amsipd-rclpy-import-{os.getuid()}.lock")
+
+
+@contextlib.contextmanager
+def _import_lock():
+    try:
+        fd = os.open(IMPORT_LOCK, os.O_RDWR | os.O_CREAT, 0o600)
+    except OSError:  # no writable temporary folder: the import unlocked
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def _lttng_names() -> set[str]:
     try:
         return {n for n in os.listdir(SHM_DIR) if n.startswith(LTTNG_PREFIX)}
@@ -97,6 +121,11 @@ def _lttng_names() -> set[str]:
 def import_rclpy():
     """rclpy and the message packages the stage uses, or a ConfigError naming the extra; the
     tracing library's /dev/shm files that the import created unlinked."""
+    with _import_lock():  # the look, the import and the unlink one step across processes
+        return _import_rclpy()
+
+
+def _import_rclpy():
     before = _lttng_names()
     try:
         import geometry_msgs.msg  # noqa: F401

@@ -22,8 +22,11 @@ The environment, prepared once before rclpy is imported (:func:`prepare_env`):
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import importlib.util
 import os
+import tempfile
 import threading
 from pathlib import Path
 
@@ -69,22 +72,44 @@ def prepare_env(discovery_range: str, environ=os.environ) -> dict[str, str]:
     return changes
 
 
+# The wait files have one name per user, not per process: two processes importing rclpy at once
+# (the daemon's stage and the driver in the control process, two test workers) could each see
+# the other's files as there before and leave them. The look, the import and the unlink are
+# one step across processes (amsipd.ros2.rclpy_env takes the same lock).
+IMPORT_LOCK = os.path.join(tempfile.gettempdir(), f"amsipd-rclpy-import-{os.getuid()}.lock")
+
+
+@contextlib.contextmanager
+def _import_lock():
+    try:
+        fd = os.open(IMPORT_LOCK, os.O_RDWR | os.O_CREAT, 0o600)
+    except OSError:  # no writable temporary folder: the import unlocked, as before
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def import_rclpy(discovery_range: str):
     """``rclpy``, imported once per process after :func:`prepare_env` (a second call with
     another range is refused: rcl read the first). Raises ImportError, RuntimeError."""
     global _prepared
     with _lock:
         if _prepared is None:
-            before = {n for n in _LTTNG_WAIT if (_SHM / n).exists()}
             _prepared = dict(prepare_env(discovery_range), range=discovery_range)
-            try:
-                importlib.import_module("rclpy")  # loads rcl, and lttng-ust with it
-            finally:
-                for n in set(_LTTNG_WAIT) - before:
-                    try:
-                        (_SHM / n).unlink()
-                    except OSError:
-                        pass
+            with _import_lock():  # another process's import between our look and our unlink
+                before = {n for n in _LTTNG_WAIT if (_SHM / n).exists()}  # would leave its files
+                try:
+                    importlib.import_module("rclpy")  # loads rcl, and lttng-ust with it
+                finally:
+                    for n in set(_LTTNG_WAIT) - before:
+                        try:
+                            (_SHM / n).unlink()
+                        except OSError:
+                            pass
         elif discovery_range not in (_prepared["range"], os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")):
             raise RuntimeError(f"this process's rclpy was set up for discovery range "
                                f"{_prepared['range']}, not {discovery_range}")

@@ -26,7 +26,7 @@ import reportlib
 SCENES = ("paper-planar4-pose", "paper-pa10-pose", "panda-box-pose", "iiwa-shelf-axis")
 SEEDS = (1, 2, 3)
 SCAN_EVERY = 33
-# the acceptance (issue 28): TCP position max (mm), orientation max (deg), S min, GA / max p05
+# what each run must meet: TCP position max (mm), orientation max (deg), S min, GA / max p05
 POSITION_MAX_MM, ORIENTATION_MAX_DEG, GA_P05_MIN = 0.5, 0.1, 0.99
 
 

@@ -1,6 +1,5 @@
 """The environment an rclpy node of the daemon reads, set up before rclpy is imported (the same
-rules as the ros2_control driver's rclpy backend, /work notes of issue 31 and
-drivers/ros2_control/README.md):
+rules as the ros2_control driver's rclpy backend, drivers/ros2_control/README.md):
 
 - ``RMW_IMPLEMENTATION`` left alone (unset: rmw_fastrtps_cpp, the wheels' only RMW);
 - the domain: the config's ``domain_id``, else ``ROS_DOMAIN_ID``, else 0;
